@@ -1,0 +1,53 @@
+# kgpose: KGpose RGB-D 6D pose estimation on a tensor library of its own.
+cmake_minimum_required(VERSION 3.25)
+project(kgpose VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+# -O2 -g; never -ffast-math (see docs/decisions.md). NDEBUG stays off in RelWithDebInfo so asserts in
+# kernels keep guarding preconditions; the hot loops do not assert.
+set(CMAKE_CXX_FLAGS_RELWITHDEBINFO "-O2 -g")
+
+option(KG_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(KG_BUILD_BENCH "Build the Google Benchmark programs in tests/bench" ON)
+option(KG_ENABLE_AVX2 "Compile the AVX2+FMA kernels (chosen at run time)" ON)
+option(KG_ENABLE_AVX512 "Compile the AVX-512 kernels (chosen at run time)" ON)
+option(KG_NATIVE "Compile everything with -march=native (binaries will not move between hosts)" OFF)
+option(KG_WERROR "Treat warnings as errors" OFF)
+option(KG_SANITIZE "Build with address and undefined-behaviour sanitizers" OFF)
+set(KG_WITH_MPI "AUTO" CACHE STRING "Data-parallel training over MPI: ON, OFF or AUTO")
+
+add_compile_options(-Wall -Wextra)
+if(KG_WERROR)
+  add_compile_options(-Werror)
+endif()
+if(KG_NATIVE)
+  add_compile_options(-march=native)
+endif()
+if(KG_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(OpenMP REQUIRED)
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+
+include(cmake/kg_helpers.cmake)
+
+add_subdirectory(core)
+add_subdirectory(nn)
+add_subdirectory(data)
+add_subdirectory(train)
+add_subdirectory(eval)
+
+if(KG_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

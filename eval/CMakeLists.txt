@@ -1,0 +1,10 @@
+# kg_eval: ADD / ADD-S / AUC, BOP CSV, reports, overlays, inference runner; kgpose_eval, kgpose_infer.
+kg_glob_sources(KG_EVAL_SRCS ${CMAKE_CURRENT_SOURCE_DIR})
+if(KG_EVAL_SRCS)
+  add_library(kg_eval STATIC ${KG_EVAL_SRCS})
+  target_link_libraries(kg_eval PUBLIC kg_data nlohmann_json::nlohmann_json)
+  if(TARGET kg_train)
+    target_link_libraries(kg_eval PUBLIC kg_train)
+  endif()
+  kg_add_mains(${CMAKE_CURRENT_SOURCE_DIR} kg_eval CLI11::CLI11)
+endif()

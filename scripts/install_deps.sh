@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Installs every Debian package kgpose needs to build, test and run. Idempotent and non-interactive.
+# Usage: scripts/install_deps.sh [--with-torch]
+#   --with-torch  also installs Debian's python3-torch/torchvision/scipy, used only by the fixture
+#                 generators and the PyTorch comparison scripts (never by the product or CI tests).
+set -euo pipefail
+
+with_torch=0
+for a in "$@"; do
+  case "$a" in
+    --with-torch) with_torch=1 ;;
+    *) echo "install_deps.sh: unknown option '$a' (expected --with-torch)" >&2; exit 2 ;;
+  esac
+done
+
+pkgs=(
+  build-essential cmake ninja-build pkg-config git
+  libeigen3-dev
+  libopencv-dev
+  libopenimageio-dev
+  libnanoflann-dev
+  libassimp-dev
+  libmatio-dev
+  libyaml-cpp-dev
+  libcli11-dev
+  nlohmann-json3-dev
+  libgtest-dev libgmock-dev
+  libbenchmark-dev
+  libopenmpi-dev openmpi-bin
+  python3 python3-numpy
+)
+if [ "$with_torch" = 1 ]; then
+  pkgs+=(python3-torch python3-torchvision python3-scipy)
+fi
+
+SUDO=""
+if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
+
+missing=()
+for p in "${pkgs[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install_deps.sh: all ${#pkgs[@]} packages already installed"
+  exit 0
+fi
+
+echo "install_deps.sh: installing ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -q
+$SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"

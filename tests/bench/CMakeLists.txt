@@ -1,0 +1,13 @@
+# Google Benchmark programs (not run by ctest): every bench_<name>.cpp becomes kg_bench_<name>.
+find_package(benchmark REQUIRED)
+file(GLOB benches CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
+foreach(b ${benches})
+  get_filename_component(stem ${b} NAME_WE)
+  string(REGEX REPLACE "^bench_" "" name ${stem})
+  add_executable(kg_bench_${name} ${b})
+  target_link_libraries(kg_bench_${name} PRIVATE kg_data benchmark::benchmark)
+  if(TARGET kg_train)
+    target_link_libraries(kg_bench_${name} PRIVATE kg_train)
+  endif()
+  set_target_properties(kg_bench_${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+endforeach()

@@ -1,0 +1,1 @@
+kg_add_test_dir(kg_core_tests kg_core)

@@ -1,0 +1,1 @@
+kg_add_test_dir(kg_data_tests kg_data)
