@@ -1,0 +1,62 @@
+// The kernel table: raw-pointer f32 kernels, one entry per operation, filled once at run time for the best
+// ISA this CPU has (ref -> avx2 -> avx512). Ops call kernels() and never name an ISA.
+//
+// Contract for every entry (docs/kernels.md): outputs first; contiguous pointers; no allocation; no threads
+// inside (the op layer splits work with parallel_for) except sgemm, which runs its own blocked, threaded
+// driver; any alignment; in-place (y == a) allowed for elementwise entries. The scalar ref/ versions are the
+// specification: every SIMD variant is tested against them. Double-precision versions (used by gradcheck)
+// are the ref templates in core/kernels/ref/*.h, called directly by the ops for f64 tensors.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+namespace kg {
+
+enum class Isa { scalar = 0, avx2 = 1, avx512 = 2 };
+const char* isa_name(Isa isa);
+
+/// The best ISA of this CPU (cpuid, once), lowered by the environment variable KG_ISA=scalar|avx2|avx512
+/// when set (for tests and bug reports; a value above what the CPU has is clamped down, with a warning).
+Isa detected_isa();
+
+using UnaryFn = void (*)(float* y, const float* x, int64_t n);
+using BinaryFn = void (*)(float* y, const float* a, const float* b, int64_t n);
+using ScalarFn = void (*)(float* y, const float* a, float s, int64_t n);
+/// Backward of an activation: gx = gy * f'(.) where `s` is the saved input or output (per entry).
+using ActBackwardFn = void (*)(float* gx, const float* s, const float* gy, int64_t n);
+using ReduceFn = float (*)(const float* x, int64_t n);
+
+struct KernelTable {
+  Isa isa = Isa::scalar;
+
+  // y = a op b, elementwise.
+  BinaryFn add = nullptr, sub = nullptr, mul = nullptr, div = nullptr, maximum = nullptr, minimum = nullptr;
+  // y = a op s.
+  ScalarFn add_scalar = nullptr, mul_scalar = nullptr;
+  // y += s * a  (axpy; y may not alias a).
+  ScalarFn axpy = nullptr;
+  // y = f(x).
+  UnaryFn neg = nullptr, exp = nullptr, log = nullptr, sqrt = nullptr, abs = nullptr, relu = nullptr,
+          sigmoid = nullptr, tanh = nullptr, mish = nullptr;
+  // Backward: relu/sigmoid/tanh take the saved output y; mish takes the saved input x.
+  ActBackwardFn relu_backward = nullptr, sigmoid_backward = nullptr, tanh_backward = nullptr,
+                mish_backward = nullptr;
+  // Sums accumulate blockwise (not naively left to right) to keep float error low on long vectors.
+  ReduceFn sum = nullptr, max = nullptr, min = nullptr;
+
+  /// C(M,N) = alpha * op(A)(M,K) * op(B)(K,N) + beta * C, row-major, op = transpose when trans_*.
+  /// lda/ldb/ldc are row strides of the matrices as stored. beta == 0 overwrites C (NaN in C ignored).
+  /// Threaded internally over the whole machine (parallel_for); call it from outside parallel regions.
+  void (*sgemm)(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
+                int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) = nullptr;
+};
+
+/// The table for detected_isa(), built on first use (thread-safe).
+const KernelTable& kernels();
+/// The table for a given ISA, for tests and benchmarks; throws kg::Error if this CPU or build lacks it.
+const KernelTable& kernels_for(Isa isa);
+/// Whether this CPU and build can run `isa`.
+bool isa_supported(Isa isa);
+
+}  // namespace kg
