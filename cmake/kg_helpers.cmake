@@ -1,12 +1,14 @@
 # Helpers shared by the per-directory CMakeLists.
 #
 # kg_add_library(NAME DIR ...): a static library from every .cpp below DIR except *_main.cpp files and
-# files under DIR/kernels (core's kernels are added by core/kernels/CMakeLists.txt with per-file ISA flags).
+# files under core/kernels (added by core/kernels/CMakeLists.txt with per-file ISA flags) and data/synth
+# (its own library, kg_synth).
 # Files are globbed with CONFIGURE_DEPENDS so that adding a source file needs no CMake edit (docs/decisions.md).
 function(kg_glob_sources out dir)
   file(GLOB_RECURSE srcs CONFIGURE_DEPENDS "${dir}/*.cpp")
   list(FILTER srcs EXCLUDE REGEX "_main\\.cpp$")
   list(FILTER srcs EXCLUDE REGEX "/core/kernels/")
+  list(FILTER srcs EXCLUDE REGEX "/data/synth/")
   set(${out} ${srcs} PARENT_SCOPE)
 endfunction()
 

@@ -17,3 +17,4 @@ target_link_libraries(kg_data PUBLIC kg_core Eigen3::Eigen ${OpenCV_LIBS} PkgCon
   assimp::assimp nanoflann::nanoflann PkgConfig::MATIO nlohmann_json::nlohmann_json)
 target_include_directories(kg_data PUBLIC ${OpenCV_INCLUDE_DIRS})
 kg_add_mains(${CMAKE_CURRENT_SOURCE_DIR} kg_data CLI11::CLI11)
+add_subdirectory(synth)

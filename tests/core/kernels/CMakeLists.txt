@@ -1,0 +1,1 @@
+kg_add_test_dir(kg_kernels_tests kg_core)

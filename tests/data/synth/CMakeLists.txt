@@ -1,0 +1,1 @@
+kg_add_test_dir(kg_synth_tests kg_synth)
