@@ -1,0 +1,46 @@
+// Shared test helpers: closeness checks that print the first bad indices and the max difference.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "core/autograd/gradcheck.h"
+#include "core/tensor.h"
+
+namespace kg::test {
+
+/// Asserts |a - b| <= atol + rtol * |b| elementwise (same shape); reports the first 5 failures.
+inline ::testing::AssertionResult all_close(const Tensor& a, const Tensor& b, double rtol = 1e-5, double atol = 1e-6) {
+  if (a.shape() != b.shape())
+    return ::testing::AssertionFailure() << "shapes differ: " << shape_str(a.shape()) << " vs " << shape_str(b.shape());
+  const std::vector<double> x = a.to_vector<double>(), y = b.to_vector<double>();
+  std::ostringstream os;
+  int bad = 0;
+  double maxd = 0;
+  for (size_t i = 0; i < x.size(); ++i) {
+    const double d = std::fabs(x[i] - y[i]);
+    const bool nan_mismatch = std::isnan(x[i]) != std::isnan(y[i]);
+    if (!std::isnan(d)) maxd = std::max(maxd, d);
+    if (nan_mismatch || d > atol + rtol * std::fabs(y[i])) {
+      if (bad < 5) os << "\n  [" << i << "] " << x[i] << " vs " << y[i];
+      ++bad;
+    }
+  }
+  if (bad == 0) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << bad << " of " << x.size() << " elements differ (max |diff| " << maxd
+                                       << ", rtol " << rtol << ", atol " << atol << "):" << os.str();
+}
+
+inline ::testing::AssertionResult gradcheck_ok(const std::function<Tensor(const std::vector<Tensor>&)>& fn,
+                                               const std::vector<Tensor>& inputs,
+                                               const autograd::GradcheckOptions& opt = {}) {
+  autograd::GradcheckResult r = autograd::gradcheck(fn, inputs, opt);
+  if (r.ok) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << "gradcheck failed (max err " << r.max_abs_err << "):\n" << r.report;
+}
+
+}  // namespace kg::test
