@@ -1,0 +1,4 @@
+// (being written) activation ops.
+#pragma once
+
+#include "core/tensor.h"

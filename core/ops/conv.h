@@ -1,0 +1,4 @@
+// (being written) conv ops.
+#pragma once
+
+#include "core/tensor.h"

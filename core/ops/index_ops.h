@@ -1,0 +1,4 @@
+// (being written) index_ops ops.
+#pragma once
+
+#include "core/tensor.h"

@@ -1,0 +1,4 @@
+// (being written) linalg ops.
+#pragma once
+
+#include "core/tensor.h"

@@ -1,0 +1,4 @@
+// (being written) misc ops.
+#pragma once
+
+#include "core/tensor.h"

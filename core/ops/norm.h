@@ -1,0 +1,4 @@
+// (being written) norm ops.
+#pragma once
+
+#include "core/tensor.h"

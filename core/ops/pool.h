@@ -1,0 +1,4 @@
+// (being written) pool ops.
+#pragma once
+
+#include "core/tensor.h"

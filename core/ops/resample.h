@@ -1,0 +1,4 @@
+// (being written) resample ops.
+#pragma once
+
+#include "core/tensor.h"
