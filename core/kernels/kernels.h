@@ -6,6 +6,7 @@
 // driver; any alignment; in-place (y == a) allowed for elementwise entries. The scalar ref/ versions are the
 // specification: every SIMD variant is tested against them. Double-precision versions (used by gradcheck)
 // are the ref templates in core/kernels/ref/*.h, called directly by the ops for f64 tensors.
+// Convolutions (forward, backward input/weight on raw NCHW pointers) are in core/kernels/conv.h.
 #pragma once
 
 #include <cstdint>

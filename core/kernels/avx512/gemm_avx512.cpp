@@ -1,0 +1,131 @@
+// AVX-512 SGEMM micro-kernels: MR rows x (16*NV) columns of C held in MR*NV zmm accumulators; each depth step
+// loads NV vectors of packed B and broadcasts MR scalars of packed A (embedded-broadcast FMAs).
+// GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics.
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#include <immintrin.h>
+
+#include <cstdint>
+
+#include "core/kernels/isa_fill.h"
+
+namespace kg::kernels_detail {
+namespace {
+
+template <int MR, int NV>
+void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __restrict b, float* __restrict c,
+                          int64_t ldc, float alpha, float beta) {
+  __m512 acc[MR][NV];
+  // Start the C lines on their way now; they are needed only after the depth loop.
+#pragma GCC unroll 32
+  for (int i = 0; i < MR; ++i)
+#pragma GCC unroll 8
+    for (int j = 0; j < NV; ++j) {
+      _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc + j * 16), _MM_HINT_T0);
+      acc[i][j] = _mm512_setzero_ps();
+    }
+  for (int64_t p = 0; p < kc; ++p) {
+    __m512 bv[NV];
+#pragma GCC unroll 8
+    for (int j = 0; j < NV; ++j) bv[j] = _mm512_load_ps(b + j * 16);
+#pragma GCC unroll 32
+    for (int i = 0; i < MR; ++i) {
+      const __m512 av = _mm512_set1_ps(a[i]);
+#pragma GCC unroll 8
+      for (int j = 0; j < NV; ++j) acc[i][j] = _mm512_fmadd_ps(av, bv[j], acc[i][j]);
+    }
+    a += MR;
+    b += NV * 16;
+  }
+  const __m512 va = _mm512_set1_ps(alpha);
+  if (beta == 0.f) {
+#pragma GCC unroll 32
+    for (int i = 0; i < MR; ++i)
+#pragma GCC unroll 8
+      for (int j = 0; j < NV; ++j) _mm512_storeu_ps(c + i * ldc + j * 16, _mm512_mul_ps(va, acc[i][j]));
+  } else {
+    const __m512 vb = _mm512_set1_ps(beta);
+#pragma GCC unroll 32
+    for (int i = 0; i < MR; ++i)
+#pragma GCC unroll 8
+      for (int j = 0; j < NV; ++j) {
+        float* cp = c + i * ldc + j * 16;
+        _mm512_storeu_ps(cp, _mm512_fmadd_ps(va, acc[i][j], _mm512_mul_ps(vb, _mm512_loadu_ps(cp))));
+      }
+  }
+}
+
+template <int MR, int NV>
+void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const float* __restrict b,
+                                   const int64_t* __restrict b_off, float* __restrict c, int64_t ldc,
+                                   const float* __restrict bias, bool accumulate) {
+  __m512 acc[MR][NV];
+#pragma GCC unroll 32
+  for (int i = 0; i < MR; ++i) {
+    const __m512 init = bias ? _mm512_set1_ps(bias[i]) : _mm512_setzero_ps();
+#pragma GCC unroll 8
+    for (int j = 0; j < NV; ++j) {
+      _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc + j * 16), _MM_HINT_T0);
+      acc[i][j] = init;
+    }
+  }
+  for (int64_t p = 0; p < kc; ++p) {
+    const float* bp = b + b_off[p];
+    __m512 bv[NV];
+#pragma GCC unroll 8
+    for (int j = 0; j < NV; ++j) bv[j] = _mm512_loadu_ps(bp + j * 16);
+#pragma GCC unroll 32
+    for (int i = 0; i < MR; ++i) {
+      const __m512 av = _mm512_set1_ps(a[i]);
+#pragma GCC unroll 8
+      for (int j = 0; j < NV; ++j) acc[i][j] = _mm512_fmadd_ps(av, bv[j], acc[i][j]);
+    }
+    a += MR;
+  }
+#pragma GCC unroll 32
+  for (int i = 0; i < MR; ++i)
+#pragma GCC unroll 8
+    for (int j = 0; j < NV; ++j) {
+      float* cp = c + i * ldc + j * 16;
+      _mm512_storeu_ps(cp, accumulate ? _mm512_add_ps(acc[i][j], _mm512_loadu_ps(cp)) : acc[i][j]);
+    }
+}
+
+}  // namespace
+
+bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk) {
+  // Alternatives kept for the micro-kernel benchmark (bench_gemm.cpp, bm_ukernel). Only the tile and the
+  // micro-kernel change; the caller keeps its pack functions.
+  const GemmUkernel keep = uk;
+  const bool ok = [&] {
+  switch (index) {
+    case 0: uk = GemmUkernel{14, 32, 14 * 24, 384, 32 * 20, &sgemm_ukernel_avx512<14, 2>}; return true;
+    case 1: uk = GemmUkernel{12, 32, 12 * 28, 384, 32 * 20, &sgemm_ukernel_avx512<12, 2>}; return true;
+    case 2: uk = GemmUkernel{8, 48, 8 * 40, 384, 48 * 14, &sgemm_ukernel_avx512<8, 3>}; return true;
+    case 3: uk = GemmUkernel{6, 64, 6 * 56, 384, 64 * 10, &sgemm_ukernel_avx512<6, 4>}; return true;
+    case 4: uk = GemmUkernel{4, 96, 4 * 84, 384, 96 * 7, &sgemm_ukernel_avx512<4, 6>}; return true;
+    case 5: uk = GemmUkernel{8, 32, 8 * 42, 384, 32 * 20, &sgemm_ukernel_avx512<8, 2>}; return true;
+    case 6: uk = GemmUkernel{16, 16, 16 * 21, 384, 16 * 40, &sgemm_ukernel_avx512<16, 1>}; return true;
+    default: return false;
+  }
+  }();
+  uk.pack_a = keep.pack_a;
+  uk.pack_b = keep.pack_b;
+  uk.pack_im2col = keep.pack_im2col;
+  uk.pack_gather_b = keep.pack_gather_b;
+  uk.fn_indirect = keep.mr == uk.mr && keep.nr == uk.nr ? keep.fn_indirect : nullptr;
+  return ok;
+}
+
+void fill_gemm_avx512(GemmUkernel& uk) {
+  // 14 x 32: 28 accumulators + 2 B vectors + 1 broadcast of the 32 zmm registers (measured: docs/kernels.md).
+  uk.mr = 14;
+  uk.nr = 32;
+  uk.mc = 14 * 24;
+  uk.kc = 384;
+  uk.nc = 32 * 20;
+  uk.fn = &sgemm_ukernel_avx512<14, 2>;
+  uk.fn_indirect = &sgemm_ukernel_indirect_avx512<14, 2>;
+}
+
+}  // namespace kg::kernels_detail

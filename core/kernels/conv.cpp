@@ -1,0 +1,306 @@
+// Convolution on the blocked GEMM driver (see conv.h for the algorithm). The ISA follows kernels() (detected_isa,
+// KG_ISA) through gemm_ukernel(); packing is the ISA's implicit-im2col packer.
+#include "core/kernels/conv.h"
+
+#include <algorithm>
+#include <cstring>
+#include <vector>
+
+#include "core/check.h"
+#include "core/kernels/gemm.h"
+#include "core/kernels/kernels.h"
+#include "core/kernels/workspace.h"
+#include "core/parallel.h"
+
+namespace kg {
+using kernels_detail::GemmUkernel;
+using kernels_detail::WorkspaceSlot;
+using kernels_detail::workspace;
+
+namespace {
+
+const GemmUkernel& conv_ukernel(Isa isa) {
+  KG_CHECK(isa_supported(isa), "conv2d: ISA ", isa_name(isa), " is not supported by this CPU or build");
+  return kernels_detail::gemm_ukernel(isa);
+}
+
+kernels_detail::Im2colGeom geom_of(const Conv2dShape& s, const float* x_image, bool ones_row) {
+  kernels_detail::Im2colGeom g;
+  g.x = x_image;
+  g.C = s.C;
+  g.H = s.H;
+  g.W = s.W;
+  g.KH = s.KH;
+  g.KW = s.KW;
+  g.stride_h = s.stride_h;
+  g.stride_w = s.stride_w;
+  g.pad_h = s.pad_h;
+  g.pad_w = s.pad_w;
+  g.dil_h = s.dil_h;
+  g.dil_w = s.dil_w;
+  g.OH = s.OH();
+  g.OW = s.OW();
+  g.ones_row = ones_row;
+  return g;
+}
+
+// Copies one image (C, H, W) into the zero-padded (C, H + 2 pad_h, W + 2 pad_w) buffer xp, parallel over channels.
+void pad_image(float* xp, const float* xb, const Conv2dShape& s) {
+  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
+  parallel_for(0, s.C, 1, [&](int64_t c0, int64_t c1) {
+    for (int64_t c = c0; c < c1; ++c) {
+      float* dst = xp + c * plane;
+      std::fill(dst, dst + s.pad_h * Wp, 0.f);
+      for (int64_t h = 0; h < s.H; ++h) {
+        float* row = dst + (s.pad_h + h) * Wp;
+        std::fill(row, row + s.pad_w, 0.f);
+        std::memcpy(row + s.pad_w, xb + (c * s.H + h) * s.W, sizeof(float) * s.W);
+        std::fill(row + s.pad_w + s.W, row + Wp, 0.f);
+      }
+      std::fill(dst + (s.pad_h + s.H) * Wp, dst + plane, 0.f);
+    }
+  });
+}
+
+// Stride-1 convolutions whose output rows are at least about one tile wide run as a direct convolution: the
+// input is copied once into a zero-padded buffer, after which row k = (c, kh, kw) of the im2col matrix, for a tile
+// of NR consecutive outputs of one output row, is simply NR consecutive floats of that buffer at a fixed offset.
+// The indirect micro-kernel reads them in place, so the B operand is never packed (packing it cost about as
+// much as the FMAs at O = 64).
+// Depth block of the direct path. Measured (one thread, CPU time, 64->64 3x3 at 240x320): 192 -> 52-56 ms,
+// 384 -> 45-46 ms, 576 -> 46-54 ms.
+constexpr int64_t kDirectKc = 384;
+
+bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
+  if (s.stride_h != 1 || s.stride_w != 1 || !uk.fn_indirect) return false;
+  const int64_t ow = s.OW(), tiles = (ow + uk.nr - 1) / uk.nr;
+  return tiles * uk.nr * 4 <= ow * 5;  // at most 20% of the tile columns wasted
+}
+
+void conv2d_forward_direct(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
+                           const GemmUkernel& uk) {
+  const int MR = uk.mr, NR = uk.nr;
+  const int64_t OH = s.OH(), OW = s.OW(), pixels = OH * OW, KK = s.KH * s.KW, ckk = s.C * KK;
+  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
+  const int64_t opad = (s.O + MR - 1) / MR * MR, kc_block = std::min<int64_t>(kDirectKc, ckk);
+  const int64_t tiles_w = (OW + NR - 1) / NR, tiles = OH * tiles_w;
+  // Slack past the end: the last tile of a row may read up to NR floats beyond its row.
+  const size_t xp_size = static_cast<size_t>(s.C * plane + 2 * NR + Wp);
+  float* xp = workspace(WorkspaceSlot::conv_col, xp_size);
+  float* pa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(opad * ckk));
+  std::vector<int64_t> off(static_cast<size_t>(ckk));
+  for (int64_t c = 0; c < s.C; ++c)
+    for (int64_t kh = 0; kh < s.KH; ++kh)
+      for (int64_t kw = 0; kw < s.KW; ++kw)
+        off[static_cast<size_t>((c * s.KH + kh) * s.KW + kw)] = c * plane + kh * s.dil_h * Wp + kw * s.dil_w;
+  std::vector<float> bias_pad;
+  if (bias) {
+    bias_pad.assign(static_cast<size_t>(opad), 0.f);
+    std::copy(bias, bias + s.O, bias_pad.begin());
+  }
+  // Weights packed once per call, block by depth block: block pc holds opad x kc at pa + pc * opad.
+  for (int64_t pc = 0; pc < ckk; pc += kc_block)
+    uk.pack_a(pa + pc * opad, w, ckk, false, 0, s.O, pc, std::min(kc_block, ckk - pc), MR);
+  std::fill(xp + s.C * plane, xp + xp_size, 0.f);
+  for (int64_t b = 0; b < s.B; ++b) {
+    const float* xb = x + b * s.C * s.H * s.W;
+    float* yb = y + b * s.O * pixels;
+    pad_image(xp, xb, s);
+    parallel_for(0, tiles, 1, [&](int64_t t0, int64_t t1) {
+      alignas(64) float tmp[32 * 64];
+      for (int64_t t = t0; t < t1; ++t) {
+        const int64_t oh = t / tiles_w, ow0 = (t - oh * tiles_w) * NR;
+        const int64_t nr = std::min<int64_t>(NR, OW - ow0);
+        const float* base = xp + oh * Wp + ow0;
+        float* ct = yb + oh * OW + ow0;
+        if (nr == NR) {
+          for (int64_t pc = 0; pc < ckk; pc += kc_block) {
+            const int64_t kc = std::min(kc_block, ckk - pc);
+            const float* ablk = pa + pc * opad;
+            for (int64_t ir = 0; ir < s.O; ir += MR) {
+              const float* bi = bias && pc == 0 ? bias_pad.data() + ir : nullptr;
+              if (ir + MR <= s.O) {
+                uk.fn_indirect(kc, ablk + ir * kc, base, off.data() + pc, ct + ir * pixels, pixels, bi, pc > 0);
+              } else {
+                // Last, partial block of output channels: through tmp, rows beyond O dropped.
+                const int64_t rows = s.O - ir;
+                if (pc > 0)
+                  for (int64_t i = 0; i < rows; ++i) std::memcpy(tmp + i * NR, ct + (ir + i) * pixels, sizeof(float) * NR);
+                uk.fn_indirect(kc, ablk + ir * kc, base, off.data() + pc, tmp, NR, bi, pc > 0);
+                for (int64_t i = 0; i < rows; ++i) std::memcpy(ct + (ir + i) * pixels, tmp + i * NR, sizeof(float) * NR);
+              }
+            }
+          }
+        } else {
+          // Partial tile at the end of a row: accumulate each channel block over all depth blocks in tmp.
+          for (int64_t ir = 0; ir < s.O; ir += MR) {
+            for (int64_t pc = 0; pc < ckk; pc += kc_block) {
+              const int64_t kc = std::min(kc_block, ckk - pc);
+              const float* bi = bias && pc == 0 ? bias_pad.data() + ir : nullptr;
+              uk.fn_indirect(kc, pa + pc * opad + ir * kc, base, off.data() + pc, tmp, NR, bi, pc > 0);
+            }
+            const int64_t rows = std::min<int64_t>(MR, s.O - ir);
+            for (int64_t i = 0; i < rows; ++i) std::memcpy(ct + (ir + i) * pixels, tmp + i * NR, sizeof(float) * nr);
+          }
+        }
+      }
+    });
+  }
+}
+
+}  // namespace
+
+void conv2d_check_shape(const Conv2dShape& s) {
+  KG_CHECK(s.B >= 1 && s.C >= 1 && s.H >= 1 && s.W >= 1 && s.O >= 1 && s.KH >= 1 && s.KW >= 1,
+           "conv2d: sizes must be >= 1, got B=", s.B, " C=", s.C, " H=", s.H, " W=", s.W, " O=", s.O, " KH=", s.KH,
+           " KW=", s.KW);
+  KG_CHECK(s.stride_h >= 1 && s.stride_w >= 1 && s.dil_h >= 1 && s.dil_w >= 1 && s.pad_h >= 0 && s.pad_w >= 0,
+           "conv2d: expected stride >= 1, dilation >= 1, padding >= 0; got stride=(", s.stride_h, ",", s.stride_w,
+           ") dilation=(", s.dil_h, ",", s.dil_w, ") padding=(", s.pad_h, ",", s.pad_w, ")");
+  KG_CHECK(s.OH() >= 1 && s.OW() >= 1, "conv2d: empty output for input ", s.H, "x", s.W, " with kernel ", s.KH,
+           "x", s.KW, " (padding ", s.pad_h, ",", s.pad_w, ", dilation ", s.dil_h, ",", s.dil_w, ")");
+}
+
+void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s) {
+  conv2d_forward(y, x, w, bias, s, detected_isa());
+}
+void conv2d_backward_input(float* gx, const float* gy, const float* w, const Conv2dShape& s) {
+  conv2d_backward_input(gx, gy, w, s, detected_isa());
+}
+void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s) {
+  conv2d_backward_weight(gw, gbias, gy, x, s, detected_isa());
+}
+
+void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s, Isa isa) {
+  conv2d_check_shape(s);
+  const GemmUkernel& uk = conv_ukernel(isa);
+  if (use_direct(s, uk)) {
+    conv2d_forward_direct(y, x, w, bias, s, uk);
+    return;
+  }
+  const int64_t ckk = s.C * s.KH * s.KW, pixels = s.OH() * s.OW();
+  // The bias is folded into the GEMM as one more depth step: A = [w | bias] (O x ckk+1), B gets a ones row.
+  const float* a = w;
+  int64_t k = ckk;
+  if (bias) {
+    k = ckk + 1;
+    float* wa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(s.O * k));
+    for (int64_t o = 0; o < s.O; ++o) {
+      std::memcpy(wa + o * k, w + o * ckk, sizeof(float) * ckk);
+      wa[o * k + ckk] = bias[o];
+    }
+    a = wa;
+  }
+  const kernels_detail::MatrixASource as(a, k, false, uk.pack_a);
+  for (int64_t b = 0; b < s.B; ++b) {
+    const kernels_detail::Im2colBSource bs(geom_of(s, x + b * s.C * s.H * s.W, bias != nullptr), uk.pack_im2col);
+    kernels_detail::gemm_driver(uk, s.O, pixels, k, 1.f, as, bs, 0.f, y + b * s.O * pixels, pixels, true);
+  }
+}
+
+void conv2d_backward_input(float* gx, const float* gy, const float* w, const Conv2dShape& s, Isa isa) {
+  conv2d_check_shape(s);
+  const int64_t OH = s.OH(), OW = s.OW(), KK = s.KH * s.KW, ckk = s.C * KK, pixels = OH * OW;
+  const int64_t fpad_h = s.dil_h * (s.KH - 1) - s.pad_h, fpad_w = s.dil_w * (s.KW - 1) - s.pad_w;
+  if (s.stride_h == 1 && s.stride_w == 1 && fpad_h >= 0 && fpad_w >= 0) {
+    // Stride 1: gx = conv(gy, w') with w'[c][o][kh][kw] = w[o][c][KH-1-kh][KW-1-kw] and padding d(K-1) - p.
+    // The flipped weight lives in a std::vector: conv2d_forward uses the conv_w workspace itself.
+    std::vector<float> wf(static_cast<size_t>(s.C * s.O * KK));
+    for (int64_t o = 0; o < s.O; ++o)
+      for (int64_t c = 0; c < s.C; ++c)
+        for (int64_t t = 0; t < KK; ++t) wf[(c * s.O + o) * KK + (KK - 1 - t)] = w[(o * s.C + c) * KK + t];
+    Conv2dShape f;
+    f.B = s.B;
+    f.C = s.O;
+    f.H = OH;
+    f.W = OW;
+    f.O = s.C;
+    f.KH = s.KH;
+    f.KW = s.KW;
+    f.pad_h = fpad_h;
+    f.pad_w = fpad_w;
+    f.dil_h = s.dil_h;
+    f.dil_w = s.dil_w;
+    KG_CHECK(f.OH() == s.H && f.OW() == s.W, "conv2d_backward_input: internal size mismatch");
+    conv2d_forward(gx, gy, wf.data(), nullptr, f, isa);
+    return;
+  }
+  // General stride: col(ckk, n) = w^T gy over chunks of output pixels, then col2im (parallel over channels,
+  // which write disjoint planes of gx).
+  const GemmUkernel& uk = conv_ukernel(isa);
+  // Whole output rows per chunk, so col2im needs no division per element.
+  const int64_t rows_per_chunk = std::max<int64_t>(1, std::min<int64_t>(OH, (int64_t(1) << 22) / (ckk * OW)));
+  const int64_t chunk = rows_per_chunk * OW;
+  float* col = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(ckk * chunk));
+  const kernels_detail::MatrixASource as(w, ckk, true, uk.pack_a);
+  for (int64_t b = 0; b < s.B; ++b) {
+    float* gxb = gx + b * s.C * s.H * s.W;
+    std::memset(gxb, 0, sizeof(float) * s.C * s.H * s.W);
+    for (int64_t oh0 = 0; oh0 < OH; oh0 += rows_per_chunk) {
+      const int64_t rows = std::min(rows_per_chunk, OH - oh0), len = rows * OW;
+      const kernels_detail::MatrixBSource bs(gy + b * s.O * pixels + oh0 * OW, pixels, false, uk.pack_b);
+      kernels_detail::gemm_driver(uk, ckk, len, s.O, 1.f, as, bs, 0.f, col, len, true);
+      parallel_for(0, s.C, 1, [&](int64_t c0, int64_t c1) {
+        for (int64_t c = c0; c < c1; ++c) {
+          float* plane = gxb + c * s.H * s.W;
+          for (int64_t kh = 0; kh < s.KH; ++kh)
+            for (int64_t kw = 0; kw < s.KW; ++kw) {
+              const float* crow = col + ((c * s.KH + kh) * s.KW + kw) * len;
+              // Output columns whose input column iw = ow*sw + shift lies inside the image.
+              const int64_t shift = kw * s.dil_w - s.pad_w;
+              const int64_t ow_lo = shift >= 0 ? 0 : (-shift + s.stride_w - 1) / s.stride_w;
+              const int64_t ow_hi =
+                  std::min<int64_t>(OW, s.W - shift > 0 ? (s.W - shift + s.stride_w - 1) / s.stride_w : 0);
+              for (int64_t r = 0; r < rows; ++r) {
+                const int64_t ih = (oh0 + r) * s.stride_h - s.pad_h + kh * s.dil_h;
+                if (ih < 0 || ih >= s.H) continue;
+                float* prow = plane + ih * s.W;
+                const float* src = crow + r * OW;
+                for (int64_t ow = ow_lo; ow < ow_hi; ++ow) prow[ow * s.stride_w + shift] += src[ow];
+              }
+            }
+        }
+      });
+    }
+  }
+}
+
+void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s,
+                            Isa isa) {
+  conv2d_check_shape(s);
+  const GemmUkernel& uk = conv_ukernel(isa);
+  const int64_t OH = s.OH(), OW = s.OW(), ckk = s.C * s.KH * s.KW, pixels = OH * OW;
+  if (gbias) {
+    const auto& kt = kernels_for(isa);
+    for (int64_t o = 0; o < s.O; ++o) {
+      float acc = 0.f;
+      for (int64_t b = 0; b < s.B; ++b) acc += kt.sum(gy + (b * s.O + o) * pixels, pixels);
+      gbias[o] = acc;
+    }
+  }
+  // gw (O x ckk) = sum_b gy_b (O x pixels) * colT_b (pixels x ckk), one GEMM per image over all pixels (the
+  // driver blocks the depth). colT_b(n, k) = xp[row_base[n] + col_off[k]] on the zero-padded image xp, so the
+  // GEMM's B panels are gathered straight from the image: no column buffer, no extra pass.
+  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
+  KG_CHECK(s.C * plane < (int64_t(1) << 29), "conv2d_backward_weight: padded input of ", s.C, "x", Hp, "x", Wp,
+           " exceeds the 2^29-float gather range");
+  std::vector<int64_t> row_base(static_cast<size_t>(pixels));
+  for (int64_t oh = 0; oh < OH; ++oh)
+    for (int64_t ow = 0; ow < OW; ++ow)
+      row_base[static_cast<size_t>(oh * OW + ow)] = oh * s.stride_h * Wp + ow * s.stride_w;
+  std::vector<int32_t> col_off(static_cast<size_t>(ckk));
+  for (int64_t c = 0; c < s.C; ++c)
+    for (int64_t kh = 0; kh < s.KH; ++kh)
+      for (int64_t kw = 0; kw < s.KW; ++kw)
+        col_off[static_cast<size_t>((c * s.KH + kh) * s.KW + kw)] =
+            static_cast<int32_t>(c * plane + kh * s.dil_h * Wp + kw * s.dil_w);
+  float* xp = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(s.C * plane));
+  for (int64_t b = 0; b < s.B; ++b) {
+    pad_image(xp, x + b * s.C * s.H * s.W, s);
+    const kernels_detail::MatrixASource as(gy + b * s.O * pixels, pixels, false, uk.pack_a);
+    const kernels_detail::GatherBSource bs(xp, row_base.data(), col_off.data(), uk.pack_gather_b);
+    kernels_detail::gemm_driver(uk, s.O, ckk, pixels, 1.f, as, bs, b == 0 ? 0.f : 1.f, gw, ckk, true);
+  }
+}
+
+}  // namespace kg

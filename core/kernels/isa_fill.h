@@ -1,0 +1,78 @@
+// What each ISA file exports: fill functions for the kernel table and the GEMM micro-kernel description.
+// Deliberately tiny and free of inline code, because the ISA files (compiled with -mavx2/-mavx512*) include it:
+// an inline function emitted there could be picked by the linker for scalar callers (SIGILL on older CPUs).
+#pragma once
+
+#include <cstdint>
+
+namespace kg {
+struct KernelTable;
+}
+
+namespace kg::kernels_detail {
+
+/// C[i*ldc + j] (i < MR, j < NR) = alpha * sum_p a[p*MR + i] * b[p*NR + j] + beta * C; beta == 0 never reads C.
+/// a and b are 64-byte aligned packed panels; kc >= 1.
+using GemmUkernelFn = void (*)(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, float alpha,
+                               float beta);
+
+/// Indirect micro-kernel for direct convolution: like GemmUkernelFn, but row p of B is read straight from
+/// memory at b + b_off[p] (NR floats, unaligned, no packing). When `bias` is not null the tile starts from
+/// bias[i] in row i and overwrites C; otherwise C is overwritten when !accumulate and added to when accumulate.
+using GemmIndirectUkernelFn = void (*)(int64_t kc, const float* a, const float* b, const int64_t* b_off, float* c,
+                                       int64_t ldc, const float* bias, bool accumulate);
+
+/// One image's geometry for packing GEMM B panels straight from an NCHW image (implicit im2col):
+/// op(B)(k, n) = x[c, oh*sh - ph + kh*dh, ow*sw - pw + kw*dw] (0 outside), k = (c*KH + kh)*KW + kw, n = oh*OW + ow;
+/// when ones_row, row k = C*KH*KW is all ones (the bias folded into the GEMM as an extra depth step).
+struct Im2colGeom {
+  const float* x = nullptr;
+  int64_t C = 0, H = 0, W = 0, KH = 0, KW = 0, stride_h = 1, stride_w = 1, pad_h = 0, pad_w = 0, dil_h = 1,
+          dil_w = 1, OH = 0, OW = 0;
+  bool ones_row = false;
+};
+
+/// Packs rows [i0, i0+mc) x depth [p0, p0+kc) of op(A) (A[i*lda+p], or A[p*lda+i] when trans) (gemm.h layout).
+using GemmPackAFn = void (*)(float* dst, const float* a, int64_t lda, bool trans, int64_t i0, int64_t mc,
+                             int64_t p0, int64_t kc, int mr);
+/// Packs depth [p0, p0+kc) x columns [j0, j0+nc) of op(B) (B[p*ldb+j], or B[j*ldb+p] when trans).
+using GemmPackBFn = void (*)(float* dst, const float* b, int64_t ldb, bool trans, int64_t p0, int64_t kc,
+                             int64_t j0, int64_t nc, int nr);
+/// Packs depth [p0, p0+kc) x columns [j0, j0+nc) of the implicit im2col matrix of g.
+using GemmPackIm2colFn = void (*)(float* dst, const Im2colGeom& g, int64_t p0, int64_t kc, int64_t j0, int64_t nc,
+                                  int nr);
+
+/// Packs depth [p0, p0+kc) x columns [j0, j0+nc) of op(B)(p, j) = x[row_base[p] + col_off[j]] (a matrix given by
+/// two offset tables, e.g. the transposed im2col matrix of a zero-padded image).
+using GemmPackGatherBFn = void (*)(float* dst, const float* x, const int64_t* row_base, const int32_t* col_off,
+                                   int64_t p0, int64_t kc, int64_t j0, int64_t nc, int nr);
+
+struct GemmUkernel {
+  int mr = 0, nr = 0;
+  int64_t mc = 0, kc = 0, nc = 0;  // cache blocking, mc % mr == 0 and nc % nr == 0
+  GemmUkernelFn fn = nullptr;
+  GemmPackAFn pack_a = nullptr;
+  GemmPackBFn pack_b = nullptr;
+  GemmPackIm2colFn pack_im2col = nullptr;
+  GemmIndirectUkernelFn fn_indirect = nullptr;  // same mr x nr tile as fn
+  GemmPackGatherBFn pack_gather_b = nullptr;
+};
+
+/// Fills the three pack functions of `uk` (one per ISA; scalar in ref/pack_scalar.cpp).
+void fill_pack_scalar(GemmUkernel& uk);
+void fill_pack_avx2(GemmUkernel& uk);
+void fill_pack_avx512(GemmUkernel& uk);
+
+// Filled by the ISA files (compiled with their flags); scalar lives in gemm.cpp.
+void fill_gemm_avx2(GemmUkernel& uk);
+void fill_gemm_avx512(GemmUkernel& uk);
+/// Alternative AVX-512 micro-kernels for benchmarking (index 0 is the default); false past the last one.
+/// Only call when isa_supported(Isa::avx512).
+bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk);
+
+// Elementwise fill functions (ref in ref/elementwise_ref.cpp, SIMD in the ISA folders).
+void fill_elementwise_ref(KernelTable& t);
+void fill_elementwise_avx2(KernelTable& t);
+void fill_elementwise_avx512(KernelTable& t);
+
+}  // namespace kg::kernels_detail

@@ -1,0 +1,93 @@
+// conv2d throughput (GFLOP/s, % of peak) forward and forward+backward (input + weight + bias grads) at the
+// ResNet34-PSP shapes of a 480x640 input and the 64->64 3x3 240x320 target. Counts 2*MACs per pass, so
+// forward+backward = 3 x forward flops. Also reports the process's peak RSS.
+//   kg_bench_conv [--benchmark_filter=...]   (threads: OMP_NUM_THREADS; ISA: KG_ISA)
+#include <benchmark/benchmark.h>
+#include <sys/resource.h>
+
+#include <cstdlib>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "core/kernels/conv.h"
+#include "core/kernels/kernels.h"
+#include "core/parallel.h"
+#include "bench_cpu_time.h"
+
+namespace {
+
+double peak_gflops() {
+  const char* e = std::getenv("KG_PEAK_GFLOPS");
+  return e ? std::atof(e) : 455.0;
+}
+double max_rss_mb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss / 1024.0;
+}
+
+std::vector<float> random_vec(int64_t n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> d(-1.f, 1.f);
+  std::vector<float> v(static_cast<size_t>(n));
+  for (auto& x : v) x = d(rng);
+  return v;
+}
+
+kg::Conv2dShape make(int64_t C, int64_t H, int64_t W, int64_t O, int64_t K, int64_t stride, int64_t pad,
+                     int64_t dil) {
+  kg::Conv2dShape s;
+  s.B = 1, s.C = C, s.H = H, s.W = W, s.O = O, s.KH = K, s.KW = K;
+  s.stride_h = s.stride_w = stride;
+  s.pad_h = s.pad_w = pad;
+  s.dil_h = s.dil_w = dil;
+  return s;
+}
+
+// pass: 0 forward, 1 forward + both backward, 2 backward input only, 3 backward weight (+bias) only.
+void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass) {
+  auto x = random_vec(s.B * s.C * s.H * s.W, 1), w = random_vec(s.O * s.C * s.KH * s.KW, 2);
+  auto bias = random_vec(s.O, 3), gy = random_vec(s.B * s.O * s.OH() * s.OW(), 4);
+  std::vector<float> y(gy.size()), gx(x.size()), gw(w.size()), gb(s.O);
+  auto run = [&] {
+    if (pass <= 1) kg::conv2d_forward(y.data(), x.data(), w.data(), bias.data(), s);
+    if (pass == 1 || pass == 2) kg::conv2d_backward_input(gx.data(), gy.data(), w.data(), s);
+    if (pass == 1 || pass == 3) kg::conv2d_backward_weight(gw.data(), gb.data(), gy.data(), x.data(), s);
+  };
+  run();  // warm the workspaces
+  const double cpu0 = kg::bench::process_cpu_seconds();
+  for (auto _ : state) {
+    run();
+    benchmark::ClobberMemory();
+  }
+  const double cpu = kg::bench::process_cpu_seconds() - cpu0;
+  const double flops = s.flops() * (pass == 1 ? 3.0 : 1.0);
+  // Uncontended estimate: flops per process CPU-second times the thread count.
+  state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * kg::num_threads();
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["pct_peak"] =
+      benchmark::Counter(flops * state.iterations() / 1e9 / peak_gflops() * 100.0, benchmark::Counter::kIsRate);
+  state.counters["maxrss_MB"] = max_rss_mb();
+  state.counters["threads"] = kg::num_threads();
+  state.SetLabel(kg::isa_name(kg::detected_isa()));
+}
+
+#define KG_CONV_BENCH(name, shape)                                                                     \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_fwd, shape, 0)->Unit(benchmark::kMillisecond)->UseRealTime(); \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_fwdbwd, shape, 1)->Unit(benchmark::kMillisecond)->UseRealTime()
+
+KG_CONV_BENCH(target_64x240x320_3x3, make(64, 240, 320, 64, 3, 1, 1, 1));
+BENCHMARK_CAPTURE(bm_conv_pass, target_bwd_input_only, make(64, 240, 320, 64, 3, 1, 1, 1), 2)
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(bm_conv_pass, target_bwd_weight_only, make(64, 240, 320, 64, 3, 1, 1, 1), 3)
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
+KG_CONV_BENCH(conv1_3x480x640_7x7s2, make(3, 480, 640, 64, 7, 2, 3, 1));
+KG_CONV_BENCH(layer1_64x120x160_3x3, make(64, 120, 160, 64, 3, 1, 1, 1));
+KG_CONV_BENCH(layer2_128x60x80_3x3, make(128, 60, 80, 128, 3, 1, 1, 1));
+KG_CONV_BENCH(layer3_256x60x80_3x3d2, make(256, 60, 80, 256, 3, 1, 2, 2));
+KG_CONV_BENCH(layer4_512x60x80_3x3d4, make(512, 60, 80, 512, 3, 1, 4, 4));
+
+}  // namespace
+
+BENCHMARK_MAIN();

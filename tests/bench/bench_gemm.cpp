@@ -1,0 +1,172 @@
+// SGEMM throughput: GFLOP/s and % of the machine's peak for square sizes and the conv-shaped 64 x 76800 x 576,
+// per ISA. Peak defaults to 455 GFLOP/s (two AVX-512 cores here); override with KG_PEAK_GFLOPS.
+//   kg_bench_gemm [--benchmark_filter=...]   (threads: OMP_NUM_THREADS, default all cores)
+#include <benchmark/benchmark.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "core/kernels/gemm.h"
+#include "core/kernels/kernels.h"
+#include "core/parallel.h"
+#include "bench_cpu_time.h"
+
+namespace {
+
+double peak_gflops() {
+  const char* e = std::getenv("KG_PEAK_GFLOPS");
+  return e ? std::atof(e) : 455.0;
+}
+
+std::vector<float> random_vec(int64_t n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> d(-1.f, 1.f);
+  std::vector<float> v(static_cast<size_t>(n));
+  for (auto& x : v) x = d(rng);
+  return v;
+}
+
+void bm_sgemm(benchmark::State& state, kg::Isa isa, bool ta, bool tb) {
+  if (!kg::isa_supported(isa)) {
+    state.SkipWithError("ISA not supported");
+    return;
+  }
+  const int64_t M = state.range(0), N = state.range(1), K = state.range(2);
+  auto a = random_vec(M * K, 1), b = random_vec(K * N, 2);
+  std::vector<float> c(static_cast<size_t>(M * N), 0.f);
+  const auto& t = kg::kernels_for(isa);
+  const int64_t lda = ta ? M : K, ldb = tb ? K : N;
+  t.sgemm(ta, tb, M, N, K, 1.f, a.data(), lda, b.data(), ldb, 0.f, c.data(), N);  // warm workspaces
+  const double cpu0 = kg::bench::process_cpu_seconds();
+  for (auto _ : state) {
+    t.sgemm(ta, tb, M, N, K, 1.f, a.data(), lda, b.data(), ldb, 0.f, c.data(), N);
+    benchmark::ClobberMemory();
+  }
+  const double cpu = kg::bench::process_cpu_seconds() - cpu0;
+  const double flops = 2.0 * M * N * K;
+  // Uncontended estimate: flops per process CPU-second times the thread count used.
+  const int used = M * N * K >= 64 * 64 * 64 ? kg::num_threads() : 1;
+  state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * used;
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["pct_peak"] =
+      benchmark::Counter(flops * state.iterations() / 1e9 / peak_gflops() * 100.0, benchmark::Counter::kIsRate);
+  state.counters["threads"] = kg::num_threads();
+  state.SetLabel(std::string(kg::isa_name(isa)) + " peak " + std::to_string(static_cast<int>(peak_gflops())));
+}
+
+void shapes(benchmark::internal::Benchmark* b) {
+  b->Args({256, 256, 256})->Args({1024, 1024, 1024})->Args({2048, 2048, 2048})->Args({64, 76800, 576});
+  b->Unit(benchmark::kMillisecond)->UseRealTime();
+}
+
+// The micro-kernel alone on L1/L2-resident packed panels: the ceiling the blocked driver can reach (1 thread).
+void bm_ukernel(benchmark::State& state, kg::Isa isa) {
+  if (!kg::isa_supported(isa)) {
+    state.SkipWithError("ISA not supported");
+    return;
+  }
+  kg::kernels_detail::GemmUkernel uk = kg::kernels_detail::gemm_ukernel(isa);
+  if (state.range(2) > 0 && !kg::kernels_detail::gemm_ukernel_candidate_avx512(static_cast<int>(state.range(2)), uk)) {
+    state.SkipWithError("no such candidate");
+    return;
+  }
+  const int64_t kc = state.range(0), panels = state.range(1);
+  auto a = random_vec(uk.mr * kc, 1), b = random_vec(uk.nr * kc * panels, 2);
+  std::vector<float> c(static_cast<size_t>(uk.mr * uk.nr * panels));
+  // std::vector data is 16-byte aligned only; copy into 64-byte aligned buffers as the driver's workspace is.
+  float* ap = static_cast<float*>(std::aligned_alloc(64, a.size() * 4 + 64));
+  float* bp = static_cast<float*>(std::aligned_alloc(64, b.size() * 4 + 64));
+  std::copy(a.begin(), a.end(), ap);
+  std::copy(b.begin(), b.end(), bp);
+  for (auto _ : state) {
+    for (int64_t r = 0; r < panels; ++r)
+      uk.fn(kc, ap, bp + r * uk.nr * kc, c.data() + r * uk.nr, uk.nr * panels, 1.f, 1.f);
+    benchmark::ClobberMemory();
+  }
+  const double flops = 2.0 * uk.mr * uk.nr * kc * panels;
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.SetLabel(std::string(kg::isa_name(isa)) + " " + std::to_string(uk.mr) + "x" + std::to_string(uk.nr));
+  std::free(ap);
+  std::free(bp);
+}
+
+// SGEMM 1024^3 (AVX-512) under other cache blocking: args mc, kc, nc. Restores the default afterwards.
+void bm_blocking(benchmark::State& state) {
+  if (!kg::isa_supported(kg::Isa::avx512)) {
+    state.SkipWithError("ISA not supported");
+    return;
+  }
+  const auto saved = kg::kernels_detail::gemm_ukernel(kg::Isa::avx512);
+  kg::kernels_detail::set_gemm_ukernel_candidate_avx512(static_cast<int>(state.range(6)));
+  const auto& cand = kg::kernels_detail::gemm_ukernel(kg::Isa::avx512);
+  // mc and nc are given in tiles of the candidate.
+  kg::kernels_detail::set_gemm_blocking(kg::Isa::avx512, state.range(0) * cand.mr, state.range(1),
+                                        state.range(2) * cand.nr);
+  state.SetLabel(std::to_string(cand.mr) + "x" + std::to_string(cand.nr));
+  const int64_t M = state.range(3), N = state.range(4), K = state.range(5);
+  auto a = random_vec(M * K, 1), b = random_vec(K * N, 2);
+  std::vector<float> c(static_cast<size_t>(M * N), 0.f);
+  const auto& t = kg::kernels_for(kg::Isa::avx512);
+  t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.f, c.data(), N);
+  const double cpu0 = kg::bench::process_cpu_seconds();
+  for (auto _ : state) {
+    t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.f, c.data(), N);
+    benchmark::ClobberMemory();
+  }
+  const double cpu = kg::bench::process_cpu_seconds() - cpu0;
+  const double flops = 2.0 * M * N * K;
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * (M * N * K >= 64 * 64 * 64 ? kg::num_threads() : 1);
+  kg::kernels_detail::set_gemm_ukernel_candidate_avx512(0);
+  kg::kernels_detail::set_gemm_blocking(kg::Isa::avx512, saved.mc, saved.kc, saved.nc);
+}
+
+// Packing alone: all of a K x N row-major B (trans = false) or its transpose, in (kc x nc) blocks, as the
+// driver does; reports packed elements per CPU nanosecond. Args: K, N, trans.
+void bm_pack_b(benchmark::State& state) {
+  const auto& uk = kg::kernels_detail::gemm_ukernel(kg::detected_isa());
+  const int64_t K = state.range(0), N = state.range(1);
+  const bool trans = state.range(2) != 0;
+  auto b = random_vec(K * N, 1);
+  float* dst = static_cast<float*>(std::aligned_alloc(64, sizeof(float) * uk.kc * uk.nc));
+  const double cpu0 = kg::bench::process_cpu_seconds();
+  for (auto _ : state) {
+    for (int64_t jc = 0; jc < N; jc += uk.nc)
+      for (int64_t pc = 0; pc < K; pc += uk.kc)
+        uk.pack_b(dst, b.data(), trans ? K : N, trans, pc, std::min(uk.kc, K - pc), jc, std::min(uk.nc, N - jc),
+                  uk.nr);
+    benchmark::ClobberMemory();
+  }
+  const double cpu = kg::bench::process_cpu_seconds() - cpu0;
+  state.counters["elems_per_ns"] = K * N * state.iterations() / cpu / 1e9;
+  std::free(dst);
+}
+
+}  // namespace
+
+BENCHMARK(bm_pack_b)->Args({576, 76800, 0})->Args({576, 4096, 0})->Args({1024, 1024, 1})->Args({1024, 1024, 0})
+    ->Unit(benchmark::kMillisecond);
+
+// Args: mc (in MR tiles), kc, nc (in NR tiles), then M, N, K, then the AVX-512 micro-kernel candidate.
+// Rates are per CPU second of the (single) benchmark thread unless threads are used.
+BENCHMARK(bm_blocking)
+    ->ArgsProduct({{24}, {256, 384, 512}, {20, 64}, {1024}, {1024}, {1024}, {0}})
+    ->ArgsProduct({{24}, {384}, {20}, {1024}, {1024}, {1024}, {1, 2, 3}})
+    ->ArgsProduct({{24}, {288, 384, 577}, {10, 20, 40}, {64}, {76800}, {576}, {0, 2}})
+    ->ArgsProduct({{24}, {384}, {20}, {64, 128, 256}, {4096, 76800}, {576}, {0, 2}})
+    ->Unit(benchmark::kMillisecond);
+
+// Args: kc, number of B panels (1: all in L1; 8: B streams from L2), AVX-512 candidate index (0 = default).
+BENCHMARK_CAPTURE(bm_ukernel, avx512, kg::Isa::avx512)
+    ->ArgsProduct({{384}, {1, 8}, {0, 1, 2, 3, 4, 5, 6}})->UseRealTime();
+BENCHMARK_CAPTURE(bm_ukernel, avx2, kg::Isa::avx2)->Args({256, 8, 0})->UseRealTime();
+BENCHMARK_CAPTURE(bm_sgemm, avx512_nn, kg::Isa::avx512, false, false)->Apply(shapes);
+BENCHMARK_CAPTURE(bm_sgemm, avx512_tn, kg::Isa::avx512, true, false)->Apply(shapes);
+BENCHMARK_CAPTURE(bm_sgemm, avx512_nt, kg::Isa::avx512, false, true)->Apply(shapes);
+BENCHMARK_CAPTURE(bm_sgemm, avx2_nn, kg::Isa::avx2, false, false)->Apply(shapes);
+BENCHMARK_CAPTURE(bm_sgemm, scalar_nn, kg::Isa::scalar, false, false)->Args({256, 256, 256})->Unit(benchmark::kMillisecond)->UseRealTime();
+
+BENCHMARK_MAIN();

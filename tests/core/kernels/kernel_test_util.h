@@ -1,0 +1,45 @@
+// Helpers shared by the kernel tests: the ISAs to test, seeded random buffers, misaligned copies.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cstdint>
+#include <random>
+#include <vector>
+
+#include "core/kernels/kernels.h"
+
+namespace kg::test {
+
+inline const Isa kAllIsas[] = {Isa::scalar, Isa::avx2, Isa::avx512};
+
+/// Vector width in floats of an ISA (1 for scalar, whose "tails" are then trivial).
+inline int64_t isa_width(Isa isa) { return isa == Isa::avx512 ? 16 : isa == Isa::avx2 ? 8 : 4; }
+
+/// The sizes every elementwise kernel is tested at: 1, W-1, W, W+1, 3W+5 (plus a long one).
+inline std::vector<int64_t> tail_sizes(Isa isa) {
+  const int64_t w = isa_width(isa);
+  return {1, w - 1, w, w + 1, 3 * w + 5, 1000};
+}
+
+inline std::vector<float> random_floats(int64_t n, float lo, float hi, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> d(lo, hi);
+  std::vector<float> v(static_cast<size_t>(n));
+  for (auto& x : v) x = d(rng);
+  return v;
+}
+
+/// A buffer whose data() + 1 is misaligned by one float relative to a 64-byte boundary.
+struct Misaligned {
+  std::vector<float> storage;
+  float* p = nullptr;
+  explicit Misaligned(const std::vector<float>& v) : storage(v.size() + 32) {
+    auto addr = reinterpret_cast<uintptr_t>(storage.data());
+    const uintptr_t aligned = (addr + 63) / 64 * 64;
+    p = reinterpret_cast<float*>(aligned) + 1;
+    std::copy(v.begin(), v.end(), p);
+  }
+};
+
+}  // namespace kg::test

@@ -1,0 +1,146 @@
+// conv2d forward / backward input / backward weight (+bias) of every ISA against the direct f64 loops of
+// ref/conv.h, over shapes with stride, padding, dilation, odd sizes and batches.
+// Tolerance: max abs error <= 1e-5 * (terms summed) with inputs in [-1, 1] (float rounding of the sums).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include "core/check.h"
+#include "core/kernels/conv.h"
+#include "core/kernels/ref/conv.h"
+#include "kernel_test_util.h"
+
+namespace kg {
+namespace {
+
+Conv2dShape shape(int64_t B, int64_t C, int64_t H, int64_t W, int64_t O, int64_t KH, int64_t KW, int64_t sh,
+                  int64_t sw, int64_t ph, int64_t pw, int64_t dh, int64_t dw) {
+  Conv2dShape s;
+  s.B = B, s.C = C, s.H = H, s.W = W, s.O = O, s.KH = KH, s.KW = KW;
+  s.stride_h = sh, s.stride_w = sw, s.pad_h = ph, s.pad_w = pw, s.dil_h = dh, s.dil_w = dw;
+  return s;
+}
+
+const Conv2dShape kShapes[] = {
+    shape(1, 3, 9, 11, 5, 3, 3, 1, 1, 1, 1, 1, 1),    // 3x3 pad 1
+    shape(2, 4, 13, 10, 6, 7, 7, 2, 2, 3, 3, 1, 1),   // conv1-like 7x7 / 2
+    shape(1, 5, 12, 17, 3, 3, 3, 1, 1, 2, 2, 2, 2),   // dilation 2
+    shape(2, 6, 8, 9, 7, 1, 1, 2, 2, 0, 0, 1, 1),     // 1x1 / 2 (downsample)
+    shape(1, 2, 10, 10, 4, 3, 2, 2, 1, 0, 1, 1, 3),   // asymmetric everything
+    shape(1, 16, 7, 40, 33, 3, 3, 1, 1, 1, 1, 1, 1),  // more channels, N spans several tiles
+    shape(1, 3, 6, 6, 2, 1, 1, 1, 1, 0, 0, 1, 1),     // 1x1 stride 1
+    shape(1, 2, 5, 5, 3, 2, 2, 1, 1, 3, 3, 1, 1),     // padding larger than d(K-1): general backward path
+    // Wide rows: the direct (unpacked) stride-1 path on every ISA, with partial channel blocks (O % MR != 0),
+    // partial tiles at row ends, dilation, and depth beyond one KC block (C*KH*KW = 450 > 384).
+    shape(1, 5, 9, 60, 17, 3, 3, 1, 1, 1, 1, 1, 1),
+    shape(2, 3, 10, 62, 30, 3, 3, 1, 1, 2, 2, 2, 2),
+    shape(1, 50, 6, 64, 20, 3, 3, 1, 1, 1, 1, 1, 1),
+};
+
+double max_err(const std::vector<float>& got, const std::vector<double>& want) {
+  double e = 0;
+  for (size_t i = 0; i < got.size(); ++i) {
+    const double d = std::fabs(got[i] - want[i]);
+    if (!(d <= e)) e = std::isnan(d) ? std::numeric_limits<double>::infinity() : d;
+  }
+  return e;
+}
+std::vector<double> to_double(const std::vector<float>& v) { return {v.begin(), v.end()}; }
+
+class KernelsConv : public ::testing::TestWithParam<Isa> {
+ protected:
+  void SetUp() override {
+    if (!isa_supported(GetParam())) GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
+  }
+};
+
+TEST_P(KernelsConv, ForwardMatchesDirect) {
+  uint32_t seed = 1;
+  for (const auto& s : kShapes) {
+    for (bool with_bias : {false, true}) {
+      auto x = test::random_floats(s.B * s.C * s.H * s.W, -1, 1, seed++);
+      auto w = test::random_floats(s.O * s.C * s.KH * s.KW, -1, 1, seed++);
+      auto bias = test::random_floats(s.O, -1, 1, seed++);
+      std::vector<float> y(s.B * s.O * s.OH() * s.OW(), std::numeric_limits<float>::quiet_NaN());
+      conv2d_forward(y.data(), x.data(), w.data(), with_bias ? bias.data() : nullptr, s, GetParam());
+      std::vector<double> yr(y.size());
+      auto xd = to_double(x), wd = to_double(w), bd = to_double(bias);
+      ref::conv2d_forward_ref<double>(yr.data(), xd.data(), wd.data(), with_bias ? bd.data() : nullptr, s);
+      EXPECT_LE(max_err(y, yr), 1e-5 * (s.C * s.KH * s.KW + 1))
+          << "C=" << s.C << " H=" << s.H << " W=" << s.W << " O=" << s.O << " K=" << s.KH << "x" << s.KW
+          << " bias=" << with_bias;
+    }
+  }
+}
+
+TEST_P(KernelsConv, BackwardInputMatchesDirect) {
+  uint32_t seed = 100;
+  for (const auto& s : kShapes) {
+    auto gy = test::random_floats(s.B * s.O * s.OH() * s.OW(), -1, 1, seed++);
+    auto w = test::random_floats(s.O * s.C * s.KH * s.KW, -1, 1, seed++);
+    std::vector<float> gx(s.B * s.C * s.H * s.W, std::numeric_limits<float>::quiet_NaN());
+    conv2d_backward_input(gx.data(), gy.data(), w.data(), s, GetParam());
+    std::vector<double> gxr(gx.size());
+    auto gyd = to_double(gy), wd = to_double(w);
+    ref::conv2d_backward_input_ref<double>(gxr.data(), gyd.data(), wd.data(), s);
+    EXPECT_LE(max_err(gx, gxr), 1e-5 * s.O * s.KH * s.KW)
+        << "C=" << s.C << " H=" << s.H << " W=" << s.W << " O=" << s.O << " K=" << s.KH << "x" << s.KW
+        << " stride=" << s.stride_h << "," << s.stride_w;
+  }
+}
+
+TEST_P(KernelsConv, BackwardWeightMatchesDirect) {
+  uint32_t seed = 200;
+  for (const auto& s : kShapes) {
+    auto gy = test::random_floats(s.B * s.O * s.OH() * s.OW(), -1, 1, seed++);
+    auto x = test::random_floats(s.B * s.C * s.H * s.W, -1, 1, seed++);
+    // Pre-filled with garbage: the entry overwrites (does not accumulate).
+    std::vector<float> gw(s.O * s.C * s.KH * s.KW, 123.f), gb(s.O, 123.f);
+    conv2d_backward_weight(gw.data(), gb.data(), gy.data(), x.data(), s, GetParam());
+    std::vector<double> gwr(gw.size()), gbr(gb.size());
+    auto gyd = to_double(gy), xd = to_double(x);
+    ref::conv2d_backward_weight_ref<double>(gwr.data(), gbr.data(), gyd.data(), xd.data(), s);
+    const double terms = static_cast<double>(s.B * s.OH() * s.OW());
+    EXPECT_LE(max_err(gw, gwr), 1e-5 * terms) << "C=" << s.C << " O=" << s.O << " K=" << s.KH << "x" << s.KW;
+    EXPECT_LE(max_err(gb, gbr), 1e-5 * terms);
+    // Without a bias gradient requested the weights come out the same.
+    std::vector<float> gw2(gw.size(), -7.f);
+    conv2d_backward_weight(gw2.data(), nullptr, gy.data(), x.data(), s, GetParam());
+    EXPECT_LE(max_err(gw2, gwr), 1e-5 * terms);
+  }
+}
+
+// Big enough that the GEMM is threaded, the pixel range is split into several chunks and several cache blocks.
+TEST_P(KernelsConv, LargerImageAllPasses) {
+  const Conv2dShape s = shape(1, 24, 30, 70, 40, 3, 3, 1, 1, 1, 1, 1, 1);
+  auto x = test::random_floats(s.C * s.H * s.W, -1, 1, 5), w = test::random_floats(s.O * s.C * 9, -1, 1, 6);
+  auto gy = test::random_floats(s.O * s.OH() * s.OW(), -1, 1, 7), bias = test::random_floats(s.O, -1, 1, 8);
+  auto xd = to_double(x), wd = to_double(w), gyd = to_double(gy), bd = to_double(bias);
+  std::vector<float> y(gy.size()), gx(x.size()), gw(w.size()), gb(s.O);
+  std::vector<double> yr(y.size()), gxr(gx.size()), gwr(gw.size()), gbr(gb.size());
+  conv2d_forward(y.data(), x.data(), w.data(), bias.data(), s, GetParam());
+  conv2d_backward_input(gx.data(), gy.data(), w.data(), s, GetParam());
+  conv2d_backward_weight(gw.data(), gb.data(), gy.data(), x.data(), s, GetParam());
+  ref::conv2d_forward_ref<double>(yr.data(), xd.data(), wd.data(), bd.data(), s);
+  ref::conv2d_backward_input_ref<double>(gxr.data(), gyd.data(), wd.data(), s);
+  ref::conv2d_backward_weight_ref<double>(gwr.data(), gbr.data(), gyd.data(), xd.data(), s);
+  EXPECT_LE(max_err(y, yr), 1e-5 * 217);
+  EXPECT_LE(max_err(gx, gxr), 1e-5 * 360);
+  EXPECT_LE(max_err(gw, gwr), 1e-5 * 2100);
+  EXPECT_LE(max_err(gb, gbr), 1e-5 * 2100);
+}
+
+INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsConv, ::testing::ValuesIn(test::kAllIsas),
+                         [](const auto& info) { return std::string(isa_name(info.param)); });
+
+TEST(KernelsConvShape, RejectsBadShapes) {
+  EXPECT_THROW(conv2d_check_shape(shape(1, 0, 5, 5, 1, 3, 3, 1, 1, 0, 0, 1, 1)), Error);
+  EXPECT_THROW(conv2d_check_shape(shape(1, 1, 2, 2, 1, 3, 3, 1, 1, 0, 0, 1, 1)), Error);  // empty output
+  EXPECT_THROW(conv2d_check_shape(shape(1, 1, 5, 5, 1, 3, 3, 0, 1, 0, 0, 1, 1)), Error);  // stride 0
+  EXPECT_NO_THROW(conv2d_check_shape(shape(1, 1, 3, 3, 1, 3, 3, 1, 1, 0, 0, 1, 1)));
+}
+
+}  // namespace
+}  // namespace kg

@@ -1,0 +1,214 @@
+// Every elementwise/reduction entry of every ISA's table against the ref templates (f32), at n in
+// {1, W-1, W, W+1, 3W+5, 1000}, with pointers misaligned by one float, and in place (y == first input).
+// Tolerances: exact IEEE ops must match bit for bit; approximations state their bound next to the entry
+// (max relative error, measured values printed as "max_rel" lines and recorded in docs/kernels.md).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <functional>
+#include <iostream>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "core/kernels/kernels.h"
+#include "core/kernels/ref/elementwise.h"
+#include "kernel_test_util.h"
+
+namespace kg {
+namespace {
+
+struct Tol {
+  double rel = 0, abs = 0;  // both 0: bitwise equality (NaN == NaN)
+};
+
+bool close(float got, float want, Tol t, double* rel_seen) {
+  if (std::isnan(want) || std::isnan(got)) return std::isnan(want) && std::isnan(got);
+  if (t.rel == 0 && t.abs == 0) return std::memcmp(&got, &want, sizeof(float)) == 0;
+  if (std::isinf(want) || std::isinf(got)) return got == want;
+  const double d = std::fabs(double(got) - double(want));
+  const double rel = d / std::max(std::fabs(double(want)), 1e-30);
+  if (d > t.abs) *rel_seen = std::max(*rel_seen, rel);
+  return d <= t.abs + t.rel * std::fabs(double(want));
+}
+
+using Runner = std::function<void(const KernelTable&, float* y, const float* a, const float* b, int64_t n)>;
+using RefRunner = std::function<void(float* y, const float* a, const float* b, int64_t n)>;
+
+struct Case {
+  std::string name;
+  float lo_a, hi_a, lo_b, hi_b;
+  Tol tol;
+  Runner run;
+  RefRunner ref;
+  bool in_place = true;  // may y alias the first input
+};
+
+#define KG_BIN(op) [](const KernelTable& t, float* y, const float* a, const float* b, int64_t n) { t.op(y, a, b, n); }
+#define KG_BIN_REF(op) [](float* y, const float* a, const float* b, int64_t n) { ref::op##_ref<float>(y, a, b, n); }
+#define KG_UN(op) [](const KernelTable& t, float* y, const float* a, const float*, int64_t n) { t.op(y, a, n); }
+#define KG_UN_REF(op) [](float* y, const float* a, const float*, int64_t n) { ref::op##_ref<float>(y, a, n); }
+#define KG_SC(op) [](const KernelTable& t, float* y, const float* a, const float*, int64_t n) { t.op(y, a, 0.37f, n); }
+#define KG_SC_REF(op) [](float* y, const float* a, const float*, int64_t n) { ref::op##_ref<float>(y, a, 0.37f, n); }
+
+std::vector<Case> cases() {
+  const Tol exact{};
+  return {
+      {"add", -10, 10, -10, 10, exact, KG_BIN(add), KG_BIN_REF(add)},
+      {"sub", -10, 10, -10, 10, exact, KG_BIN(sub), KG_BIN_REF(sub)},
+      {"mul", -10, 10, -10, 10, exact, KG_BIN(mul), KG_BIN_REF(mul)},
+      {"div", -10, 10, 0.5f, 2, exact, KG_BIN(div), KG_BIN_REF(div)},
+      {"maximum", -10, 10, -10, 10, exact, KG_BIN(maximum), KG_BIN_REF(maximum)},
+      {"minimum", -10, 10, -10, 10, exact, KG_BIN(minimum), KG_BIN_REF(minimum)},
+      {"add_scalar", -10, 10, 0, 0, exact, KG_SC(add_scalar), KG_SC_REF(add_scalar)},
+      {"mul_scalar", -10, 10, 0, 0, exact, KG_SC(mul_scalar), KG_SC_REF(mul_scalar)},
+      // axpy: SIMD uses one fused multiply-add, the ref rounds twice.
+      {"axpy", -10, 10, 0, 0, Tol{2e-6, 1e-6}, KG_SC(axpy), KG_SC_REF(axpy), false},
+      {"neg", -10, 10, 0, 0, exact, KG_UN(neg), KG_UN_REF(neg)},
+      {"exp", -87, 88, 0, 0, Tol{4e-7, 0}, KG_UN(exp), KG_UN_REF(exp)},
+      {"log", 1e-3f, 1e3f, 0, 0, Tol{4e-7, 1e-7}, KG_UN(log), KG_UN_REF(log)},
+      {"sqrt", 0, 100, 0, 0, exact, KG_UN(sqrt), KG_UN_REF(sqrt)},
+      {"abs", -10, 10, 0, 0, exact, KG_UN(abs), KG_UN_REF(abs)},
+      {"relu", -10, 10, 0, 0, exact, KG_UN(relu), KG_UN_REF(relu)},
+      {"sigmoid", -30, 30, 0, 0, Tol{1e-6, 0}, KG_UN(sigmoid), KG_UN_REF(sigmoid)},
+      {"tanh", -10, 10, 0, 0, Tol{1e-6, 0}, KG_UN(tanh), KG_UN_REF(tanh)},
+      {"mish", -20, 25, 0, 0, Tol{1e-6, 1e-12}, KG_UN(mish), KG_UN_REF(mish)},
+      {"relu_backward", -10, 10, -10, 10, exact, KG_BIN(relu_backward), KG_BIN_REF(relu_backward)},
+      {"sigmoid_backward", 0, 1, -10, 10, exact, KG_BIN(sigmoid_backward), KG_BIN_REF(sigmoid_backward)},
+      {"tanh_backward", -1, 1, -10, 10, exact, KG_BIN(tanh_backward), KG_BIN_REF(tanh_backward)},
+      // mish'(x) crosses zero near x = -1.19, hence the absolute part.
+      {"mish_backward", -20, 25, -2, 2, Tol{2e-6, 2e-7}, KG_BIN(mish_backward), KG_BIN_REF(mish_backward)},
+  };
+}
+
+class KernelsElementwise : public ::testing::TestWithParam<Isa> {
+ protected:
+  void SetUp() override {
+    if (!isa_supported(GetParam())) GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
+  }
+};
+
+// One case at one size: aligned, misaligned, and in place; returns the largest relative error seen.
+double check_case(const Case& c, const KernelTable& t, int64_t n, uint32_t seed) {
+  const auto a = test::random_floats(n, c.lo_a, c.hi_a, seed);
+  const auto b = test::random_floats(n, c.lo_b, c.hi_b, seed + 1);
+  auto yinit = test::random_floats(n, -1, 1, seed + 2);  // axpy accumulates into y
+  std::vector<float> want = yinit;
+  c.ref(want.data(), a.data(), b.data(), n);
+  double rel = 0;
+  auto expect_all = [&](const float* got, const char* what) {
+    for (int64_t i = 0; i < n; ++i)
+      if (!close(got[i], want[i], c.tol, &rel)) {
+        ADD_FAILURE() << c.name << " " << isa_name(t.isa) << " " << what << " n=" << n << " i=" << i
+                      << " x=" << a[i] << " got " << got[i] << " want " << want[i];
+        return;
+      }
+  };
+  std::vector<float> y = yinit;
+  c.run(t, y.data(), a.data(), b.data(), n);
+  expect_all(y.data(), "aligned");
+  test::Misaligned ma(a), mb(b), my(yinit);
+  c.run(t, my.p, ma.p, mb.p, n);
+  expect_all(my.p, "misaligned");
+  if (c.in_place) {
+    test::Misaligned ip(a);
+    c.run(t, ip.p, ip.p, mb.p, n);
+    expect_all(ip.p, "in place");
+  }
+  // Nothing past the end is written.
+  EXPECT_EQ(my.p[n], 0.f) << c.name << " wrote past the end at n=" << n;
+  return rel;
+}
+
+TEST_P(KernelsElementwise, AllEntriesTailsMisalignedInPlace) {
+  const auto& t = kernels_for(GetParam());
+  uint32_t seed = 1;
+  for (const auto& c : cases()) {
+    double rel = 0;
+    for (int64_t n : test::tail_sizes(GetParam())) rel = std::max(rel, check_case(c, t, n, seed += 3));
+    // A long run for the approximations' error statistics.
+    rel = std::max(rel, check_case(c, t, 100003, seed += 3));
+    if (c.tol.rel > 0) std::cout << "max_rel " << isa_name(GetParam()) << " " << c.name << " " << rel << "\n";
+  }
+}
+
+TEST_P(KernelsElementwise, SpecialValues) {
+  const auto& t = kernels_for(GetParam());
+  const float inf = std::numeric_limits<float>::infinity(), nan = std::numeric_limits<float>::quiet_NaN();
+  const std::vector<float> x = {0.f, -0.f, 1.f, -1.f, 89.f, -89.f, -100.f, -104.f, 1e-40f, inf, -inf, nan,
+                                20.5f, -20.5f, 1e30f, 5e-39f, 3e38f, 0.625f, -0.625f, 0.62f};
+  const int64_t n = static_cast<int64_t>(x.size());
+  struct U {
+    const char* name;
+    UnaryFn fn;
+    void (*ref)(float*, const float*, int64_t);
+    Tol tol;
+  };
+  const U us[] = {{"exp", t.exp, &ref::exp_ref<float>, {4e-7, 0}},
+                  {"log", t.log, &ref::log_ref<float>, {4e-7, 0}},
+                  {"sigmoid", t.sigmoid, &ref::sigmoid_ref<float>, {1e-6, 1e-45}},
+                  {"tanh", t.tanh, &ref::tanh_ref<float>, {1e-6, 0}},
+                  {"mish", t.mish, &ref::mish_ref<float>, {1e-6, 1e-38}},
+                  {"relu", t.relu, &ref::relu_ref<float>, {}},
+                  {"abs", t.abs, &ref::abs_ref<float>, {}},
+                  {"sqrt", t.sqrt, &ref::sqrt_ref<float>, {}}};
+  for (const auto& u : us) {
+    std::vector<float> got(x.size()), want(x.size());
+    u.fn(got.data(), x.data(), n);
+    u.ref(want.data(), x.data(), n);
+    double rel = 0;
+    for (int64_t i = 0; i < n; ++i)
+      EXPECT_TRUE(close(got[i], want[i], u.tol, &rel))
+          << u.name << "(" << x[i] << ") = " << got[i] << ", want " << want[i];
+  }
+  // NaN propagates through maximum/minimum in either operand.
+  const std::vector<float> a = {nan, 1.f, nan, 2.f}, b = {1.f, nan, nan, -0.f};
+  std::vector<float> y(4);
+  t.maximum(y.data(), a.data(), b.data(), 4);
+  EXPECT_TRUE(std::isnan(y[0]) && std::isnan(y[1]) && std::isnan(y[2]));
+  EXPECT_EQ(y[3], 2.f);
+  t.minimum(y.data(), a.data(), b.data(), 4);
+  EXPECT_TRUE(std::isnan(y[0]) && std::isnan(y[1]) && std::isnan(y[2]));
+  EXPECT_TRUE(y[3] == 0.f && std::signbit(y[3]));
+}
+
+TEST_P(KernelsElementwise, Reductions) {
+  const auto& t = kernels_for(GetParam());
+  uint32_t seed = 50;
+  auto sizes = test::tail_sizes(GetParam());
+  sizes.push_back(1 << 20);
+  for (int64_t n : sizes) {
+    const auto x = test::random_floats(n, -1, 2, seed++);
+    test::Misaligned mx(x);
+    double exact = 0, abs_sum = 0;
+    for (float v : x) exact += v, abs_sum += std::fabs(v);
+    // Blocked float sums: error bound ~ (block + n / block) * eps * sum|x|; 1e-6 * sum|x| covers it.
+    EXPECT_NEAR(t.sum(mx.p, n), exact, 1e-6 * abs_sum + 1e-6) << "n=" << n;
+    EXPECT_EQ(t.max(mx.p, n), ref::max_ref<float>(x.data(), n)) << "n=" << n;
+    EXPECT_EQ(t.min(mx.p, n), ref::min_ref<float>(x.data(), n)) << "n=" << n;
+  }
+  EXPECT_EQ(t.sum(nullptr, 0), 0.f);
+  EXPECT_EQ(t.max(nullptr, 0), -std::numeric_limits<float>::infinity());
+  EXPECT_EQ(t.min(nullptr, 0), std::numeric_limits<float>::infinity());
+  // A NaN anywhere (including the masked tail) makes max/min NaN.
+  for (int64_t n : {int64_t(5), int64_t(37)}) {
+    auto x = test::random_floats(n, -1, 1, 9);
+    x[n - 1] = std::numeric_limits<float>::quiet_NaN();
+    EXPECT_TRUE(std::isnan(t.max(x.data(), n))) << n;
+    EXPECT_TRUE(std::isnan(t.min(x.data(), n))) << n;
+  }
+}
+
+// Summing 2^24 ones exposes naive accumulation (which sticks at 16777216); the blocked sum is exact.
+TEST_P(KernelsElementwise, SumIsBlocked) {
+  const int64_t n = (int64_t(1) << 24) + 1000;
+  std::vector<float> x(static_cast<size_t>(n), 1.f);
+  EXPECT_EQ(kernels_for(GetParam()).sum(x.data(), n), static_cast<float>(n));
+}
+
+INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsElementwise, ::testing::ValuesIn(test::kAllIsas),
+                         [](const auto& info) { return std::string(isa_name(info.param)); });
+
+}  // namespace
+}  // namespace kg

@@ -1,0 +1,115 @@
+// SGEMM of every ISA against ref::gemm_ref in double: all transpose combinations, odd sizes, alpha/beta,
+// beta = 0 ignoring NaN in C, leading dimensions larger than the width, threaded and serial paths.
+// Tolerance: max |C - C_ref| <= 1e-5 * K * max|a||b| scale (inputs in [-1, 1], so 1e-5 * K), i.e. float rounding
+// of a K-term dot product with generous headroom.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include "core/kernels/kernels.h"
+#include "core/kernels/ref/gemm.h"
+#include "core/parallel.h"
+#include "kernel_test_util.h"
+
+namespace kg {
+namespace {
+
+struct GemmCase {
+  bool ta, tb;
+  int64_t M, N, K;
+  float alpha, beta;
+};
+
+// Runs one case on `isa` with padded leading dimensions and returns the max abs error vs the f64 reference.
+double gemm_error(Isa isa, const GemmCase& c, uint32_t seed) {
+  const int64_t arows = c.ta ? c.K : c.M, acols = c.ta ? c.M : c.K;
+  const int64_t brows = c.tb ? c.N : c.K, bcols = c.tb ? c.K : c.N;
+  const int64_t lda = acols + 3, ldb = bcols + 5, ldc = c.N + 2;
+  auto a = test::random_floats(arows * lda, -1, 1, seed);
+  auto b = test::random_floats(brows * ldb, -1, 1, seed + 1);
+  auto c0 = test::random_floats(c.M * ldc, -1, 1, seed + 2);
+  std::vector<float> cf = c0;
+  if (c.beta == 0.f)
+    for (auto& v : cf) v = std::numeric_limits<float>::quiet_NaN();  // must be ignored
+  kernels_for(isa).sgemm(c.ta, c.tb, c.M, c.N, c.K, c.alpha, a.data(), lda, b.data(), ldb, c.beta, cf.data(), ldc);
+  std::vector<double> ad(a.begin(), a.end()), bd(b.begin(), b.end()), cd(c0.begin(), c0.end());
+  ref::gemm_ref<double>(c.ta, c.tb, c.M, c.N, c.K, c.alpha, ad.data(), lda, bd.data(), ldb, c.beta, cd.data(), ldc);
+  double err = 0;
+  for (int64_t i = 0; i < c.M; ++i)
+    for (int64_t j = 0; j < c.N; ++j) {
+      const double d = std::fabs(cf[i * ldc + j] - cd[i * ldc + j]);
+      if (!(d <= err)) err = std::isnan(d) ? std::numeric_limits<double>::infinity() : d;
+    }
+  // Padding columns of C beyond N must be untouched.
+  for (int64_t i = 0; i < c.M; ++i)
+    for (int64_t j = c.N; j < ldc; ++j)
+      if (!(cf[i * ldc + j] == c0[i * ldc + j]) && !(c.beta == 0.f && std::isnan(cf[i * ldc + j])))
+        return std::numeric_limits<double>::infinity();
+  return err;
+}
+
+class KernelsGemm : public ::testing::TestWithParam<Isa> {
+ protected:
+  void SetUp() override {
+    if (!isa_supported(GetParam())) GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
+  }
+};
+
+TEST_P(KernelsGemm, OddSizesAllTransposes) {
+  const int64_t sizes[] = {1, 7, 17, 33, 100};
+  uint32_t seed = 1;
+  for (bool ta : {false, true})
+    for (bool tb : {false, true})
+      for (int64_t M : sizes)
+        for (int64_t N : sizes)
+          for (int64_t K : {int64_t(1), int64_t(17), int64_t(100)}) {
+            const GemmCase c{ta, tb, M, N, K, 1.f, 0.f};
+            const double err = gemm_error(GetParam(), c, seed++);
+            ASSERT_LE(err, 1e-5 * K) << "ta=" << ta << " tb=" << tb << " M=" << M << " N=" << N << " K=" << K;
+          }
+}
+
+TEST_P(KernelsGemm, AlphaBeta) {
+  const GemmCase cases[] = {{false, false, 33, 65, 40, 0.5f, 1.f},  {true, false, 20, 70, 31, -2.f, 0.25f},
+                            {false, true, 57, 33, 129, 1.f, -1.f},  {true, true, 15, 47, 9, 3.f, 2.f},
+                            {false, false, 16, 32, 0, 1.f, 0.5f},   {false, false, 16, 32, 5, 0.f, 2.f}};
+  uint32_t seed = 100;
+  for (const auto& c : cases) {
+    const double err = gemm_error(GetParam(), c, seed++);
+    EXPECT_LE(err, 1e-5 * (c.K + 1) * (std::fabs(c.alpha) + std::fabs(c.beta)))
+        << "M=" << c.M << " N=" << c.N << " K=" << c.K << " alpha=" << c.alpha << " beta=" << c.beta;
+  }
+}
+
+// Larger than one cache block in every dimension, so the blocking, the thread split and edge tiles all run.
+TEST_P(KernelsGemm, LargerThanBlocks) {
+  const GemmCase cases[] = {{false, false, 257, 700, 520, 1.f, 0.f}, {true, true, 400, 257, 391, 1.f, 1.f},
+                            {false, true, 700, 100, 450, 1.f, 0.f},  {true, false, 64, 1500, 576, 1.f, 0.f}};
+  uint32_t seed = 200;
+  for (const auto& c : cases) {
+    const double err = gemm_error(GetParam(), c, seed++);
+    EXPECT_LE(err, 1e-5 * c.K) << "ta=" << c.ta << " tb=" << c.tb << " M=" << c.M << " N=" << c.N << " K=" << c.K;
+  }
+}
+
+// Serial inside a parallel region gives the same numbers as the threaded call (split is along M or N only,
+// never K, so results are bitwise identical).
+TEST_P(KernelsGemm, ThreadedEqualsSerial) {
+  const int64_t M = 150, N = 300, K = 200;
+  auto a = test::random_floats(M * K, -1, 1, 7), b = test::random_floats(K * N, -1, 1, 8);
+  std::vector<float> c1(M * N), c2(M * N);
+  const auto& t = kernels_for(GetParam());
+  t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.f, c1.data(), N);
+  parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
+    if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.f, c2.data(), N);
+  });
+  EXPECT_EQ(c1, c2);
+}
+
+INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsGemm, ::testing::ValuesIn(test::kAllIsas),
+                         [](const auto& info) { return std::string(isa_name(info.param)); });
+
+}  // namespace
+}  // namespace kg
