@@ -1,0 +1,33 @@
+# The built-in default: the synthetic dataset of kgpose_synth, sized for 2 CPU cores and a training budget of
+# about 30 minutes (scripts/demo.sh). Frames are rendered at 160x120 (a quarter of YCB's 640x480 in each
+# dimension, with the intrinsics scaled alike) and 2,048 points are sampled per frame, 1/6 of the paper's 12,800.
+# The one-cycle schedule spans epochs * steps_per_epoch; max_minutes stops early with a checkpoint if the
+# machine is slower than planned (the schedule then ends unfinished, so size `epochs` to the time budget).
+model:
+  pretrained_resnet: ""
+data:
+  kind: synthetic
+  root: data/synthetic
+  train_split: train
+  val_split: val
+  image_height: 120
+  image_width: 160
+  input_scale: 1.0
+  n_points: 2048
+  n_model_points: 200
+  real_ratio: 0.0
+  augment: true
+  num_workers: 1
+train:
+  epochs: 8
+  batch_size: 4
+  lr: 0.002
+  weight_decay: 0.01
+  log_every: 10
+  checkpoint_every: 200
+  keep_last: 2
+  max_minutes: 30
+eval:
+  split: val
+  every_epochs: 2
+  max_frames: 64

@@ -1,0 +1,403 @@
+// Config schema table, YAML reading with key-naming errors, --set overrides, validation and YAML dump.
+#include "train/config.h"
+
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <cstdlib>
+#include <set>
+#include <variant>
+
+#include "core/atomic_file.h"
+#include "core/check.h"
+
+namespace kg::train {
+
+namespace {
+
+using FieldPtr = std::variant<bool*, int64_t*, double*, std::string*, std::vector<int64_t>*>;
+
+struct Field {
+  std::string key;  // "section.name"
+  FieldPtr ptr;
+  const char* doc;
+};
+
+const char* const kSections[] = {"model", "data", "train", "eval"};
+
+// The schema: one line per key. Order = dump order.
+std::vector<Field> fields(Config& c) {
+  ModelConfig& m = c.model;
+  DataConfig& d = c.data;
+  TrainConfig& t = c.train;
+  EvalConfig& e = c.eval;
+  return {
+      {"model.n_classes", &m.n_classes, "segmentation classes including background"},
+      {"model.n_keypoints", &m.n_keypoints, "keypoints per object"},
+      {"model.pretrained_resnet", &m.pretrained_resnet, "converted ImageNet ResNet34 .safetensors; empty: random init"},
+      {"model.graph_layers", &m.graph_layers, "local graph embedding layers"},
+      {"model.graph_k", &m.graph_k, "k of the feature-space k-NN graphs"},
+      {"data.kind", &d.kind, "ycb or synthetic"},
+      {"data.root", &d.root, "dataset root"},
+      {"data.train_split", &d.train_split, "training split / list name"},
+      {"data.val_split", &d.val_split, "validation split / list name"},
+      {"data.image_height", &d.image_height, "network input height (pixels, after input_scale)"},
+      {"data.image_width", &d.image_width, "network input width (pixels, after input_scale)"},
+      {"data.input_scale", &d.input_scale, "resize factor for frames and intrinsics"},
+      {"data.n_points", &d.n_points, "points sampled per frame"},
+      {"data.n_model_points", &d.n_model_points, "model points used by the rotation loss"},
+      {"data.real_ratio", &d.real_ratio, "share of real frames per epoch (rest synthetic)"},
+      {"data.augment", &d.augment, "training augmentation"},
+      {"data.rgb_normalization", &d.rgb_normalization, "imagenet or none"},
+      {"data.symmetric_ids", &d.symmetric_ids, "classes scored with ADD-S"},
+      {"data.num_workers", &d.num_workers, "data loader threads"},
+      {"train.epochs", &t.epochs, "epochs"},
+      {"train.batch_size", &t.batch_size, "frames per step"},
+      {"train.optimizer", &t.optimizer, "adamw"},
+      {"train.lr", &t.lr, "peak learning rate (one-cycle max_lr)"},
+      {"train.weight_decay", &t.weight_decay, "decoupled weight decay"},
+      {"train.beta1", &t.beta1, "Adam beta1 (cycled when cycle_momentum)"},
+      {"train.beta2", &t.beta2, "Adam beta2"},
+      {"train.eps", &t.eps, "Adam epsilon"},
+      {"train.no_decay_bn_bias", &t.no_decay_bn_bias, "no weight decay on BatchNorm and bias parameters"},
+      {"train.schedule", &t.schedule, "one_cycle or constant"},
+      {"train.pct_start", &t.pct_start, "one-cycle: share of steps increasing the lr"},
+      {"train.div_factor", &t.div_factor, "one-cycle: initial lr = lr / div_factor"},
+      {"train.final_div_factor", &t.final_div_factor, "one-cycle: final lr = initial lr / final_div_factor"},
+      {"train.anneal_strategy", &t.anneal_strategy, "one-cycle: cos or linear"},
+      {"train.cycle_momentum", &t.cycle_momentum, "one-cycle: cycle beta1"},
+      {"train.base_momentum", &t.base_momentum, "one-cycle: lowest beta1"},
+      {"train.max_momentum", &t.max_momentum, "one-cycle: highest beta1"},
+      {"train.focal_gamma", &t.focal_gamma, "focal loss gamma"},
+      {"train.focal_detach_weight", &t.focal_detach_weight, "FFB6D's focal variant: no gradient through (1-p)^gamma"},
+      {"train.alpha", &t.alpha, "weight of the segmentation loss"},
+      {"train.beta", &t.beta, "weight of the keypoint-offset loss"},
+      {"train.gamma", &t.gamma, "weight of the keypoint-geometry loss"},
+      {"train.mu", &t.mu, "weight of the translation loss inside the delta term"},
+      {"train.delta_first", &t.delta_first, "delta of the pose term before delta_switch"},
+      {"train.delta_second", &t.delta_second, "delta of the pose term after delta_switch"},
+      {"train.delta_switch", &t.delta_switch, "fraction of the epochs using delta_first"},
+      {"train.seed", &t.seed, "seed of every random stream"},
+      {"train.deterministic", &t.deterministic, "single-threaded bit-reproducible mode"},
+      {"train.num_threads", &t.num_threads, "compute threads; 0: all cores"},
+      {"train.log_every", &t.log_every, "steps between metric records"},
+      {"train.checkpoint_every", &t.checkpoint_every, "steps between checkpoints; 0: every epoch end"},
+      {"train.keep_last", &t.keep_last, "step checkpoints kept (besides best)"},
+      {"train.max_steps", &t.max_steps, "stop after this many steps; 0: no limit"},
+      {"train.max_minutes", &t.max_minutes, "stop with a checkpoint after this wall time; 0: no limit"},
+      {"eval.split", &e.split, "split evaluated during training"},
+      {"eval.every_epochs", &e.every_epochs, "evaluate every N epochs; 0: only at the end"},
+      {"eval.max_frames", &e.max_frames, "frames evaluated; 0: the whole split"},
+      {"eval.batch_size", &e.batch_size, "evaluation batch size"},
+      {"eval.auc_max_threshold", &e.auc_max_threshold, "AUC range in metres"},
+  };
+}
+
+size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    cur[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j)
+      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
+    std::swap(prev, cur);
+  }
+  return prev[b.size()];
+}
+
+std::string leaf_of(const std::string& key) { return key.substr(key.find('.') + 1); }
+
+// " (did you mean X?)" or "".
+std::string suggestion(const std::string& key, const std::vector<std::string>& known) {
+  std::string best;
+  size_t best_d = SIZE_MAX;
+  const std::string leaf = leaf_of(key);
+  for (const std::string& k : known) {
+    // The same name in another section is the likeliest mistake.
+    const size_t d = leaf_of(k) == leaf ? 1 : edit_distance(key, k);
+    if (d < best_d) best_d = d, best = k;
+  }
+  const size_t limit = std::max<size_t>(2, key.size() / 4);
+  return best_d <= limit ? " (did you mean " + best + "?)" : "";
+}
+
+std::string where(const std::string& source, const YAML::Node& n) {
+  const YAML::Mark mk = n.Mark();
+  return mk.line >= 0 ? source + ":" + std::to_string(mk.line + 1) : source;
+}
+
+std::string describe(const YAML::Node& n) {
+  switch (n.Type()) {
+    case YAML::NodeType::Null: return "nothing (null)";
+    case YAML::NodeType::Scalar: return "'" + n.Scalar() + "'";
+    case YAML::NodeType::Sequence: return "a list";
+    case YAML::NodeType::Map: return "a mapping";
+    default: return "an undefined value";
+  }
+}
+
+bool parse_int(const std::string& s, int64_t* out) {
+  const char* b = s.data();
+  const char* e = s.data() + s.size();
+  if (b != e && *b == '+') ++b;
+  auto [p, ec] = std::from_chars(b, e, *out);
+  return b != e && ec == std::errc() && p == e;
+}
+
+bool parse_double(const std::string& s, double* out) {
+  if (s.empty() || std::isspace(static_cast<unsigned char>(s[0]))) return false;
+  char* end = nullptr;
+  *out = std::strtod(s.c_str(), &end);
+  return end == s.c_str() + s.size() && std::isfinite(*out);
+}
+
+bool parse_bool(const std::string& s, bool* out) {
+  if (s == "true" || s == "True" || s == "TRUE") return *out = true, true;
+  if (s == "false" || s == "False" || s == "FALSE") return *out = false, true;
+  return false;
+}
+
+// Sets one field from a YAML node; `ctx` prefixes errors ("file:line: key").
+void set_field(const Field& f, const YAML::Node& n, const std::string& ctx) {
+  std::visit(
+      [&](auto* p) {
+        using T = std::remove_pointer_t<decltype(p)>;
+        if constexpr (std::is_same_v<T, std::string>) {
+          if (n.IsNull()) {
+            *p = "";
+            return;
+          }
+          KG_CHECK(n.IsScalar(), ctx, ": expected a string, got ", describe(n));
+          *p = n.Scalar();
+        } else if constexpr (std::is_same_v<T, bool>) {
+          KG_CHECK(n.IsScalar() && parse_bool(n.Scalar(), p), ctx, ": expected true or false, got ", describe(n));
+        } else if constexpr (std::is_same_v<T, int64_t>) {
+          KG_CHECK(n.IsScalar() && parse_int(n.Scalar(), p), ctx, ": expected an integer, got ", describe(n));
+        } else if constexpr (std::is_same_v<T, double>) {
+          KG_CHECK(n.IsScalar() && parse_double(n.Scalar(), p), ctx, ": expected a number, got ", describe(n));
+        } else {
+          KG_CHECK(n.IsSequence(), ctx, ": expected a list of integers, got ", describe(n));
+          std::vector<int64_t> v;
+          for (size_t i = 0; i < n.size(); ++i) {
+            int64_t x = 0;
+            KG_CHECK(n[i].IsScalar() && parse_int(n[i].Scalar(), &x), ctx, "[", i, "]: expected an integer, got ",
+                     describe(n[i]));
+            v.push_back(x);
+          }
+          *p = std::move(v);
+        }
+      },
+      f.ptr);
+}
+
+const Field* find_field(const std::vector<Field>& fs, const std::string& key) {
+  for (const Field& f : fs)
+    if (f.key == key) return &f;
+  return nullptr;
+}
+
+std::string fmt_double(double v) {
+  char buf[64];
+  auto [p, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  std::string s(buf, p);
+  // Keep it a float to a YAML reader ("40" would read as an int elsewhere).
+  if (s.find_first_of(".eEn") == std::string::npos) s += ".0";
+  return s;
+}
+
+void apply_node(Config& cfg, const YAML::Node& root, const std::string& source) {
+  if (root.IsNull()) return;  // an empty file: all defaults
+  KG_CHECK(root.IsMap(), where(source, root), ": expected a mapping with sections model / data / train / eval, got ",
+           describe(root));
+  std::vector<Field> fs = fields(cfg);
+  std::vector<std::string> keys;
+  for (const Field& f : fs) keys.push_back(f.key);
+  std::set<std::string> seen;
+  for (const auto& sec : root) {
+    const std::string name = sec.first.as<std::string>();
+    KG_CHECK(std::find(std::begin(kSections), std::end(kSections), name) != std::end(kSections),
+             where(source, sec.first), ": ", name, ": unknown section (expected model, data, train or eval)");
+    KG_CHECK(seen.insert(name).second, where(source, sec.first), ": ", name, ": duplicate section");
+    if (sec.second.IsNull()) continue;
+    KG_CHECK(sec.second.IsMap(), where(source, sec.second), ": ", name, ": expected a mapping of keys, got ",
+             describe(sec.second));
+    for (const auto& kv : sec.second) {
+      const std::string key = name + "." + kv.first.as<std::string>();
+      const Field* f = find_field(fs, key);
+      KG_CHECK(f != nullptr, where(source, kv.first), ": ", key, ": unknown key", suggestion(key, keys));
+      KG_CHECK(seen.insert(key).second, where(source, kv.first), ": ", key, ": duplicate key");
+      set_field(*f, kv.second, where(source, kv.second) + ": " + key);
+    }
+  }
+}
+
+}  // namespace
+
+std::vector<std::string> config_keys() {
+  Config c;
+  std::vector<std::string> out;
+  for (const Field& f : fields(c)) out.push_back(f.key);
+  return out;
+}
+
+void apply_override(Config& cfg, const std::string& assignment) {
+  const size_t eq = assignment.find('=');
+  KG_CHECK(eq != std::string::npos && eq > 0, "--set ", assignment, ": expected key=value (e.g. train.lr=0.001)");
+  const std::string key = assignment.substr(0, eq);
+  const std::string value = assignment.substr(eq + 1);
+  std::vector<Field> fs = fields(cfg);
+  const Field* f = find_field(fs, key);
+  if (f == nullptr) KG_FAIL("--set ", key, ": unknown key", suggestion(key, config_keys()));
+  YAML::Node n;
+  try {
+    n = YAML::Load(value);
+  } catch (const YAML::Exception& e) {
+    KG_FAIL("--set ", key, ": cannot read the value '", value, "' as YAML: ", e.msg);
+  }
+  set_field(*f, n, "--set " + key);
+}
+
+Config parse_config(const std::string& text, const std::string& source, const std::vector<std::string>& overrides) {
+  Config cfg;
+  YAML::Node root;
+  try {
+    root = YAML::Load(text);
+  } catch (const YAML::Exception& e) {
+    KG_FAIL(source, ":", e.mark.line + 1, ": invalid YAML: ", e.msg);
+  }
+  try {
+    apply_node(cfg, root, source);
+  } catch (const YAML::Exception& e) {
+    KG_FAIL(source, ":", e.mark.line + 1, ": ", e.msg);
+  }
+  for (const std::string& o : overrides) apply_override(cfg, o);
+  validate_config(cfg, source);
+  return cfg;
+}
+
+Config load_config(const std::filesystem::path& file, const std::vector<std::string>& overrides) {
+  return parse_config(read_text_file(file), file.string(), overrides);
+}
+
+void validate_config(const Config& c, const std::string& source) {
+  const std::string prefix = source.empty() ? "" : source + ": ";
+  auto need = [&](bool ok, const char* key, const std::string& what, auto value) {
+    KG_CHECK(ok, prefix, key, ": ", what, ", got ", value);
+  };
+  need(c.model.n_classes >= 2, "model.n_classes", "expected >= 2", c.model.n_classes);
+  need(c.model.n_keypoints >= 2, "model.n_keypoints", "expected >= 2", c.model.n_keypoints);
+  need(c.model.graph_layers >= 1, "model.graph_layers", "expected >= 1", c.model.graph_layers);
+  need(c.model.graph_k >= 1, "model.graph_k", "expected >= 1", c.model.graph_k);
+  need(c.data.kind == "ycb" || c.data.kind == "synthetic", "data.kind", "expected ycb or synthetic",
+       "'" + c.data.kind + "'");
+  need(c.data.image_height >= 8, "data.image_height", "expected >= 8", c.data.image_height);
+  need(c.data.image_width >= 8, "data.image_width", "expected >= 8", c.data.image_width);
+  need(c.data.input_scale > 0 && c.data.input_scale <= 4, "data.input_scale", "expected in (0, 4]",
+       c.data.input_scale);
+  need(c.data.n_points >= 1, "data.n_points", "expected >= 1", c.data.n_points);
+  need(c.data.n_model_points >= 1, "data.n_model_points", "expected >= 1", c.data.n_model_points);
+  need(c.data.real_ratio >= 0 && c.data.real_ratio <= 1, "data.real_ratio", "expected in [0, 1]", c.data.real_ratio);
+  need(c.data.rgb_normalization == "imagenet" || c.data.rgb_normalization == "none", "data.rgb_normalization",
+       "expected imagenet or none", "'" + c.data.rgb_normalization + "'");
+  for (int64_t id : c.data.symmetric_ids)
+    need(id >= 1 && id < c.model.n_classes, "data.symmetric_ids",
+         "expected class ids in [1, model.n_classes - 1 = " + std::to_string(c.model.n_classes - 1) + "]", id);
+  need(c.data.num_workers >= 0, "data.num_workers", "expected >= 0", c.data.num_workers);
+  const TrainConfig& t = c.train;
+  need(t.epochs >= 1, "train.epochs", "expected >= 1", t.epochs);
+  need(t.batch_size >= 1, "train.batch_size", "expected >= 1", t.batch_size);
+  need(t.optimizer == "adamw", "train.optimizer", "expected adamw", "'" + t.optimizer + "'");
+  need(t.lr > 0, "train.lr", "expected > 0", t.lr);
+  need(t.weight_decay >= 0, "train.weight_decay", "expected >= 0", t.weight_decay);
+  need(t.beta1 >= 0 && t.beta1 < 1, "train.beta1", "expected in [0, 1)", t.beta1);
+  need(t.beta2 >= 0 && t.beta2 < 1, "train.beta2", "expected in [0, 1)", t.beta2);
+  need(t.eps > 0, "train.eps", "expected > 0", t.eps);
+  need(t.schedule == "one_cycle" || t.schedule == "constant", "train.schedule", "expected one_cycle or constant",
+       "'" + t.schedule + "'");
+  need(t.pct_start > 0 && t.pct_start < 1, "train.pct_start", "expected in (0, 1)", t.pct_start);
+  need(t.div_factor > 0, "train.div_factor", "expected > 0", t.div_factor);
+  need(t.final_div_factor > 0, "train.final_div_factor", "expected > 0", t.final_div_factor);
+  need(t.anneal_strategy == "cos" || t.anneal_strategy == "linear", "train.anneal_strategy", "expected cos or linear",
+       "'" + t.anneal_strategy + "'");
+  need(t.base_momentum >= 0 && t.base_momentum < 1, "train.base_momentum", "expected in [0, 1)", t.base_momentum);
+  need(t.max_momentum >= t.base_momentum && t.max_momentum < 1, "train.max_momentum",
+       "expected in [train.base_momentum, 1)", t.max_momentum);
+  need(t.focal_gamma >= 0, "train.focal_gamma", "expected >= 0", t.focal_gamma);
+  for (auto [key, v] : {std::pair{"train.alpha", t.alpha}, {"train.beta", t.beta}, {"train.gamma", t.gamma},
+                        {"train.mu", t.mu}, {"train.delta_first", t.delta_first},
+                        {"train.delta_second", t.delta_second}})
+    need(v >= 0, key, "expected >= 0", v);
+  need(t.delta_switch >= 0 && t.delta_switch <= 1, "train.delta_switch", "expected in [0, 1]", t.delta_switch);
+  need(t.num_threads >= 0, "train.num_threads", "expected >= 0", t.num_threads);
+  need(t.log_every >= 1, "train.log_every", "expected >= 1", t.log_every);
+  need(t.checkpoint_every >= 0, "train.checkpoint_every", "expected >= 0", t.checkpoint_every);
+  need(t.keep_last >= 1, "train.keep_last", "expected >= 1", t.keep_last);
+  need(t.max_steps >= 0, "train.max_steps", "expected >= 0", t.max_steps);
+  need(t.max_minutes >= 0, "train.max_minutes", "expected >= 0", t.max_minutes);
+  need(c.eval.every_epochs >= 0, "eval.every_epochs", "expected >= 0", c.eval.every_epochs);
+  need(c.eval.max_frames >= 0, "eval.max_frames", "expected >= 0", c.eval.max_frames);
+  need(c.eval.batch_size >= 1, "eval.batch_size", "expected >= 1", c.eval.batch_size);
+  need(c.eval.auc_max_threshold > 0, "eval.auc_max_threshold", "expected > 0", c.eval.auc_max_threshold);
+}
+
+std::string config_to_yaml(const Config& cfg) {
+  Config copy = cfg;
+  std::vector<Field> fs = fields(copy);
+  YAML::Emitter out;
+  out << YAML::BeginMap;
+  std::string section;
+  for (const Field& f : fs) {
+    const std::string sec = f.key.substr(0, f.key.find('.'));
+    if (sec != section) {
+      if (!section.empty()) out << YAML::EndMap;
+      section = sec;
+      out << YAML::Key << sec << YAML::Value << YAML::BeginMap;
+    }
+    out << YAML::Key << leaf_of(f.key) << YAML::Value;
+    std::visit(
+        [&](auto* p) {
+          using T = std::remove_pointer_t<decltype(p)>;
+          if constexpr (std::is_same_v<T, std::string>)
+            out << YAML::DoubleQuoted << *p;
+          else if constexpr (std::is_same_v<T, bool>)
+            out << (*p ? "true" : "false");
+          else if constexpr (std::is_same_v<T, int64_t>)
+            out << std::to_string(*p);
+          else if constexpr (std::is_same_v<T, double>)
+            out << fmt_double(*p);
+          else {
+            out << YAML::Flow << YAML::BeginSeq;
+            for (int64_t v : *p) out << std::to_string(v);
+            out << YAML::EndSeq;
+          }
+        },
+        f.ptr);
+    out << YAML::Comment(f.doc);
+  }
+  if (!section.empty()) out << YAML::EndMap;
+  out << YAML::EndMap;
+  return std::string(out.c_str()) + "\n";
+}
+
+bool operator==(const Config& a, const Config& b) {
+  Config ca = a, cb = b;
+  std::vector<Field> fa = fields(ca), fb = fields(cb);
+  for (size_t i = 0; i < fa.size(); ++i) {
+    const bool same = std::visit(
+        [&](auto* p) {
+          using P = decltype(p);
+          return *p == *std::get<P>(fb[i].ptr);
+        },
+        fa[i].ptr);
+    if (!same) return false;
+  }
+  return true;
+}
+
+double loss_delta(const TrainConfig& t, int64_t epoch) {
+  return static_cast<double>(epoch) < t.delta_switch * static_cast<double>(t.epochs) ? t.delta_first : t.delta_second;
+}
+
+}  // namespace kg::train

@@ -1,0 +1,117 @@
+// The training/evaluation configuration: a typed schema with a default for every key, read from YAML
+// (yaml-cpp), overridden with dotted `--set key=value` assignments and dumped back to YAML.
+//
+// Every key of every section is listed in config.cpp's field table (one line each: key, member, doc). A YAML
+// file may set any subset; unknown keys, sections that are not model / data / train / eval, duplicate keys
+// and values of the wrong type are errors that name the file, line and dotted key, e.g.
+//   configs/x.yaml:7: train.lr: expected a number, got 'abc'
+//   configs/x.yaml:9: train.lrr: unknown key (did you mean train.lr?)
+// The defaults are the paper's setting (configs/ycb.yaml spells them out).
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace kg::train {
+
+struct ModelConfig {
+  int64_t n_classes = 22;          // segmentation classes including background (YCB: 21 objects + 1)
+  int64_t n_keypoints = 8;
+  std::string pretrained_resnet;   // converted ImageNet ResNet34 weights (.safetensors); empty: random init
+  int64_t graph_layers = 3;        // local graph embedding layers L
+  int64_t graph_k = 16;            // k of the feature-space k-NN graphs
+};
+
+struct DataConfig {
+  std::string kind = "ycb";        // "ycb" (YCB-Video layout) or "synthetic" (kgpose_synth output)
+  std::string root;                // dataset root
+  std::string train_split = "train";
+  std::string val_split = "test";
+  int64_t image_height = 480;      // network input size after input_scale
+  int64_t image_width = 640;
+  double input_scale = 1.0;        // resize factor applied to frames and intrinsics before sampling
+  int64_t n_points = 12800;
+  int64_t n_model_points = 500;    // fixed model-point subsample for the rotation loss
+  double real_ratio = 0.2;         // share of real frames in a training epoch (rest synthetic; FFB6D 0.2)
+  bool augment = true;
+  std::string rgb_normalization = "imagenet";  // "imagenet" or "none" (FFB6D's raw 0-255)
+  std::vector<int64_t> symmetric_ids = {13, 16, 19, 20, 21};
+  int64_t num_workers = 2;
+};
+
+struct TrainConfig {
+  int64_t epochs = 40;
+  int64_t batch_size = 4;
+  std::string optimizer = "adamw";
+  double lr = 1e-3;                // peak lr (one-cycle max_lr; the constant lr otherwise)
+  double weight_decay = 1e-2;
+  double beta1 = 0.9;              // overridden by momentum cycling when cycle_momentum
+  double beta2 = 0.999;
+  double eps = 1e-8;
+  bool no_decay_bn_bias = true;    // no weight decay on BatchNorm and bias parameters
+  std::string schedule = "one_cycle";  // "one_cycle" or "constant"
+  double pct_start = 0.3;
+  double div_factor = 25.0;
+  double final_div_factor = 1e4;
+  std::string anneal_strategy = "cos";
+  bool cycle_momentum = true;
+  double base_momentum = 0.85;
+  double max_momentum = 0.95;
+  double focal_gamma = 2.0;
+  bool focal_detach_weight = false;  // FFB6D's variant: no gradient through (1 - p)^gamma
+  double alpha = 2.0;              // segmentation weight
+  double beta = 1.0;               // keypoint-offset weight
+  double gamma = 1.0;              // keypoint-geometry weight
+  double mu = 2.0;                 // translation weight inside the delta term
+  double delta_first = 0.01;       // delta before delta_switch * epochs
+  double delta_second = 1.0;       // delta after
+  double delta_switch = 0.5;       // fraction of the epochs after which delta_second applies
+  int64_t seed = 0;
+  bool deterministic = false;      // single-threaded, bit-reproducible mode
+  int64_t num_threads = 0;         // 0: all cores
+  int64_t log_every = 10;          // steps between metrics.jsonl / TensorBoard records
+  int64_t checkpoint_every = 0;    // steps between checkpoints; 0: at the end of every epoch
+  int64_t keep_last = 3;           // step checkpoints kept (plus `best`)
+  int64_t max_steps = 0;           // stop after this many steps; 0: no limit
+  double max_minutes = 0.0;        // stop (with a checkpoint) after this wall time; 0: no limit
+};
+
+struct EvalConfig {
+  std::string split = "test";
+  int64_t every_epochs = 1;        // evaluate every N epochs; 0: only at the end
+  int64_t max_frames = 0;          // 0: the whole split
+  int64_t batch_size = 1;
+  double auc_max_threshold = 0.1;  // metres (the VOCap AUC range)
+};
+
+struct Config {
+  ModelConfig model;
+  DataConfig data;
+  TrainConfig train;
+  EvalConfig eval;
+};
+
+/// Reads a YAML file, then applies `overrides` ("key=value", in order), then validate_config(). Throws kg::Error
+/// naming the file (and line) or the override and the key.
+Config load_config(const std::filesystem::path& file, const std::vector<std::string>& overrides = {});
+/// The same from text; `source` names it in errors. Starts from the defaults.
+Config parse_config(const std::string& yaml_text, const std::string& source = "<config>",
+                    const std::vector<std::string>& overrides = {});
+/// Applies one dotted "section.key=value" assignment; the value is read as YAML ("[1, 2]" is a list).
+void apply_override(Config& cfg, const std::string& assignment);
+/// Range and choice checks (lr > 0, batch_size >= 1, known schedule, symmetric ids inside the classes, ...).
+/// Throws kg::Error naming `source` (when not empty), the key and the allowed range.
+void validate_config(const Config& cfg, const std::string& source = "");
+/// The whole config as YAML with every key (and its doc as a comment); parse_config(config_to_yaml(c)) == c.
+std::string config_to_yaml(const Config& cfg);
+/// Every dotted key in schema order.
+std::vector<std::string> config_keys();
+bool operator==(const Config& a, const Config& b);
+
+/// delta of the loss for a 0-based epoch: delta_first while epoch < delta_switch * epochs, else delta_second
+/// (the paper: 0.01 for the first 20 of 40 epochs, then 1.0).
+double loss_delta(const TrainConfig& t, int64_t epoch);
+
+}  // namespace kg::train

@@ -1,0 +1,48 @@
+// Optimiser and schedule from the config (see optim_setup.h).
+#include "train/optim_setup.h"
+
+#include "core/check.h"
+
+namespace kg::train {
+
+AdamWOptions adamw_options(const TrainConfig& t) {
+  AdamWOptions o;
+  o.lr = t.lr;
+  o.beta1 = t.beta1;
+  o.beta2 = t.beta2;
+  o.eps = t.eps;
+  o.weight_decay = t.weight_decay;
+  return o;
+}
+
+std::unique_ptr<AdamW> make_optimizer(const TrainConfig& t, const std::vector<NamedParameter>& params) {
+  KG_CHECK(t.optimizer == "adamw", "train.optimizer: only adamw is implemented, got '", t.optimizer, "'");
+  return std::make_unique<AdamW>(make_param_groups(params, adamw_options(t), t.no_decay_bn_bias));
+}
+
+std::optional<OneCycleOptions> one_cycle_options(const TrainConfig& t, int64_t total_steps) {
+  KG_CHECK(total_steps >= 1, "one-cycle schedule: total_steps must be >= 1, got ", total_steps);
+  if (t.schedule == "constant") return std::nullopt;
+  KG_CHECK(t.schedule == "one_cycle", "train.schedule: expected one_cycle or constant, got '", t.schedule, "'");
+  OneCycleOptions o;
+  o.max_lr = t.lr;
+  o.total_steps = total_steps;
+  o.pct_start = t.pct_start;
+  o.anneal_strategy = t.anneal_strategy;
+  o.cycle_momentum = t.cycle_momentum;
+  o.base_momentum = t.base_momentum;
+  o.max_momentum = t.max_momentum;
+  o.div_factor = t.div_factor;
+  o.final_div_factor = t.final_div_factor;
+  return o;
+}
+
+OptimizerSetup make_optimizer_setup(const TrainConfig& t, const std::vector<NamedParameter>& params,
+                                    int64_t total_steps) {
+  OptimizerSetup s;
+  s.optimizer = make_optimizer(t, params);
+  if (auto o = one_cycle_options(t, total_steps)) s.schedule = std::make_unique<OneCycleLR>(*s.optimizer, *o);
+  return s;
+}
+
+}  // namespace kg::train
