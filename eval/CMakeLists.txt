@@ -1,10 +1,22 @@
 # kg_eval: ADD / ADD-S / AUC, BOP CSV, reports, overlays, inference runner; kgpose_eval, kgpose_infer.
+# Imported targets are directory-scoped, so the packages kg_eval names itself are found here again.
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nanoflann REQUIRED)
 kg_glob_sources(KG_EVAL_SRCS ${CMAKE_CURRENT_SOURCE_DIR})
 if(KG_EVAL_SRCS)
   add_library(kg_eval STATIC ${KG_EVAL_SRCS})
-  target_link_libraries(kg_eval PUBLIC kg_data nlohmann_json::nlohmann_json)
+  target_link_libraries(kg_eval PUBLIC kg_data nlohmann_json::nlohmann_json nanoflann::nanoflann)
   if(TARGET kg_train)
     target_link_libraries(kg_eval PUBLIC kg_train)
   endif()
   kg_add_mains(${CMAKE_CURRENT_SOURCE_DIR} kg_eval CLI11::CLI11)
+  # tests/bench links its programs with kg_data only; kg_bench_eval measures kg_eval, so link it here once the
+  # whole tree is configured (the bench target does not exist yet when this directory is processed).
+  function(kg_eval_link_bench)
+    if(TARGET kg_bench_eval)
+      target_link_libraries(kg_bench_eval PRIVATE kg_eval)
+    endif()
+  endfunction()
+  cmake_language(DEFER DIRECTORY ${PROJECT_SOURCE_DIR} CALL kg_eval_link_bench)
 endif()

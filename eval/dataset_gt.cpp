@@ -1,0 +1,81 @@
+// Loads the ground truth of a split (meta files) and the model points of the classes it contains.
+#include "eval/dataset_gt.h"
+
+#include <set>
+
+#include "core/check.h"
+#include "data/ycb_meta.h"
+
+namespace kg::eval {
+
+namespace fs = std::filesystem;
+
+long DatasetGt::find(int scene_id, int im_id) const {
+  auto it = index.find({scene_id, im_id});
+  return it == index.end() ? -1 : static_cast<long>(it->second);
+}
+
+DatasetGt load_dataset_gt(const fs::path& root, const std::string& split,
+                          const std::function<void(size_t, size_t)>& progress) {
+  KG_CHECK(fs::is_directory(root), "dataset root ", root, " does not exist or is not a folder");
+  DatasetGt out;
+  out.root = root;
+  out.split_file = data::resolve_split(root, split);
+  out.frames = data::read_split_list(out.split_file);
+  KG_CHECK(!out.frames.empty(), "split list ", out.split_file, " holds no frame");
+  KG_CHECK(fs::is_directory(root / "data"), "dataset root ", root, " has no data/ folder (expected data/NNNN/",
+           "NNNNNN-meta.mat for the frames of ", out.split_file, ")");
+  out.gt.resize(out.frames.size());
+  out.K.resize(out.frames.size());
+  for (size_t i = 0; i < out.frames.size(); ++i) {
+    const data::FrameId& id = out.frames[i];
+    KG_CHECK(!id.synthetic(), "split list ", out.split_file, " names the synthetic frame ", id.short_name(),
+             ": evaluation uses real frames data/NNNN/NNNNNN (BOP scene_id = sequence, im_id = frame)");
+    const auto [it, inserted] = out.index.try_emplace({id.sequence, id.frame}, i);
+    KG_CHECK(inserted, "split list ", out.split_file, " names frame ", id.short_name(), " twice");
+    const fs::path meta_path = data::frame_paths(root, id).meta;
+    const data::YcbMeta meta = data::read_ycb_meta(meta_path);
+    FrameGt& g = out.gt[i];
+    g.frame = id.short_name();
+    for (size_t k = 0; k < meta.cls_indexes.size(); ++k) {
+      GtObject obj;
+      obj.class_id = meta.cls_indexes[k];
+      obj.pose.R = meta.poses[k].leftCols<3>();
+      obj.pose.t = meta.poses[k].col(3);
+      g.objects.push_back(obj);
+    }
+    out.K[i] = meta.K;
+    if (progress && ((i + 1) % 256 == 0 || i + 1 == out.frames.size())) progress(i + 1, out.frames.size());
+  }
+  return out;
+}
+
+ModelSet load_model_set(const fs::path& root, const std::vector<int>& class_ids) {
+  data::ModelPaths paths;
+  paths.root = root;
+  KG_CHECK(fs::is_directory(root / "models"), "dataset root ", root,
+           " has no models/ folder (expected models/<class>/points.xyz)");
+  ModelSet set;
+  for (int id : class_ids) {
+    const fs::path file = paths.points(id);
+    set.emplace(id, ModelPoints(data::read_xyz_file(file), file.string()));
+  }
+  return set;
+}
+
+ModelSet make_model_set(const data::ObjectModelSet& models, const std::vector<int>& class_ids) {
+  ModelSet set;
+  for (int id : class_ids) {
+    set.emplace(id, ModelPoints(models.get(id).points, "model points of class " + std::to_string(id)));
+  }
+  return set;
+}
+
+std::vector<int> gt_class_ids(const DatasetGt& gt) {
+  std::set<int> ids;
+  for (const FrameGt& f : gt.gt)
+    for (const GtObject& o : f.objects) ids.insert(o.class_id);
+  return {ids.begin(), ids.end()};
+}
+
+}  // namespace kg::eval

@@ -1,0 +1,219 @@
+// ADD / ADD-S distances on a shared k-d tree, the VOCap AUC and the per-class / mean / ALL summary.
+#include "eval/pose_metrics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+
+#include <nanoflann.hpp>
+
+#include "core/check.h"
+#include "data/ycb_classes.h"
+
+namespace kg::eval {
+
+// nanoflann reads the points straight from the (N, 3) row-major matrix.
+struct CloudAdaptor {
+  const ModelCloud* cloud;
+  size_t kdtree_get_point_count() const { return static_cast<size_t>(cloud->rows()); }
+  double kdtree_get_pt(size_t i, size_t d) const {
+    return (*cloud)(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(d));
+  }
+  template <class Box>
+  bool kdtree_get_bbox(Box&) const {
+    return false;
+  }
+};
+
+using KdTree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, CloudAdaptor>,
+                                                   CloudAdaptor, 3, uint32_t>;
+
+struct ModelPoints::Impl {
+  ModelCloud cloud;
+  CloudAdaptor adaptor;
+  std::unique_ptr<KdTree> tree;
+};
+
+ModelPoints::ModelPoints(ModelCloud points, const std::string& what) {
+  KG_CHECK(points.rows() >= 1, what, ": expected at least one point, got none");
+  KG_CHECK(points.allFinite(), what, ": contains non-finite coordinates");
+  auto impl = std::make_shared<Impl>();
+  impl->cloud = std::move(points);
+  impl->adaptor.cloud = &impl->cloud;
+  // Leaf size 10: a few hundred nodes for ~2.6k points; the constructor builds the tree (once per class).
+  impl->tree = std::make_unique<KdTree>(3, impl->adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(10));
+  impl_ = std::move(impl);
+}
+
+int64_t ModelPoints::size() const { return impl_ ? impl_->cloud.rows() : 0; }
+
+const ModelCloud& ModelPoints::points() const {
+  KG_CHECK(impl_, "ModelPoints::points: empty model");
+  return impl_->cloud;
+}
+
+int64_t ModelPoints::nearest(const Eigen::Vector3d& q) const {
+  KG_CHECK(impl_, "ModelPoints::nearest: empty model");
+  uint32_t index = 0;
+  double dist2 = 0;
+  nanoflann::KNNResultSet<double, uint32_t> result(1);
+  result.init(&index, &dist2);
+  impl_->tree->findNeighbors(result, q.data(), nanoflann::SearchParams());
+  return index;
+}
+
+namespace {
+
+bool pose_finite(const Pose& p) { return p.R.allFinite() && p.t.allFinite(); }
+
+}  // namespace
+
+double pose_add(const ModelPoints& model, const Pose& gt, const Pose& pred) {
+  KG_CHECK(!model.empty(), "pose_add: empty model");
+  if (!pose_finite(pred) || !pose_finite(gt)) return kMissedDistance;
+  const ModelCloud& m = model.points();
+  // (R̂ − R)·m + (t̂ − t): one 3×3 product per point instead of two.
+  const Eigen::Matrix3d dR = pred.R - gt.R;
+  const Eigen::Vector3d dt = pred.t - gt.t;
+  double sum = 0;
+  for (Eigen::Index i = 0; i < m.rows(); ++i) {
+    sum += (dR * m.row(i).transpose() + dt).norm();
+  }
+  return sum / static_cast<double>(m.rows());
+}
+
+double pose_adds(const ModelPoints& model, const Pose& gt, const Pose& pred) {
+  KG_CHECK(!model.empty(), "pose_adds: empty model");
+  if (!pose_finite(pred) || !pose_finite(gt)) return kMissedDistance;
+  const ModelCloud& m = model.points();
+  // Query in the predicted object frame: q_obj = R̂ᵀ(R m + t − t̂) = A m + b.
+  const Eigen::Matrix3d A = pred.R.transpose() * gt.R;
+  const Eigen::Vector3d b = pred.R.transpose() * (gt.t - pred.t);
+  double sum = 0;
+  for (Eigen::Index i = 0; i < m.rows(); ++i) {
+    const Eigen::Vector3d mi = m.row(i).transpose();
+    const int64_t j = model.nearest(A * mi + b);
+    const Eigen::Vector3d mj = m.row(static_cast<Eigen::Index>(j)).transpose();
+    sum += ((gt.R * mi + gt.t) - (pred.R * mj + pred.t)).norm();
+  }
+  return sum / static_cast<double>(m.rows());
+}
+
+bool is_symmetric(int class_id, SymmetricSet set) {
+  if (set == SymmetricSet::ycb) {
+    return std::find(data::kYcbSymmetricIds.begin(), data::kYcbSymmetricIds.end(), class_id) !=
+           data::kYcbSymmetricIds.end();
+  }
+  return std::find(data::kBopYcbvSymmetricIds.begin(), data::kBopYcbvSymmetricIds.end(), class_id) !=
+         data::kBopYcbvSymmetricIds.end();
+}
+
+std::string_view symmetric_set_name(SymmetricSet set) { return set == SymmetricSet::ycb ? "ycb" : "bop"; }
+
+SymmetricSet parse_symmetric_set(std::string_view name) {
+  if (name == "ycb") return SymmetricSet::ycb;
+  if (name == "bop") return SymmetricSet::bop;
+  KG_FAIL("unknown symmetric set '", name, "': expected 'ycb' ({13,16,19,20,21}) or 'bop' ({1,13,14,16,18,19,20,21})");
+}
+
+double pose_auc(const std::vector<double>& distances, double max_threshold) {
+  KG_CHECK(max_threshold > 0, "pose_auc: max_threshold must be > 0, got ", max_threshold);
+  const size_t n = distances.size();
+  if (n == 0) return 0.0;
+  // Toolbox step 1: D(D > max) = inf (NaN, a broken pose, is a failure too); sort ascending.
+  std::vector<double> d(distances);
+  for (double& x : d) {
+    if (!(x <= max_threshold)) x = kMissedDistance;
+  }
+  std::sort(d.begin(), d.end());
+  // accuracy(k) = k / n over all n (∞ included); VOCap then keeps only the finite entries.
+  std::vector<double> rec{0.0};
+  std::vector<double> prec{0.0};
+  for (size_t k = 0; k < n; ++k) {
+    if (!std::isfinite(d[k])) break;  // sorted: every ∞ is at the end
+    rec.push_back(d[k]);
+    prec.push_back(static_cast<double>(k + 1) / static_cast<double>(n));
+  }
+  if (rec.size() == 1) return 0.0;  // no finite value
+  const double last_prec = prec.back();
+  rec.push_back(max_threshold);
+  prec.push_back(last_prec);
+  for (size_t i = 1; i < prec.size(); ++i) prec[i] = std::max(prec[i], prec[i - 1]);
+  // Sum over the indices where rec changes; ties contribute zero-width steps and are skipped as in VOCap.
+  double ap = 0.0;
+  for (size_t i = 1; i < rec.size(); ++i) {
+    if (rec[i] != rec[i - 1]) ap += (rec[i] - rec[i - 1]) * prec[i];
+  }
+  return 100.0 * ap / max_threshold;
+}
+
+double pose_accuracy_below(const std::vector<double>& distances, double threshold) {
+  if (distances.empty()) return 0.0;
+  const auto hits = std::count_if(distances.begin(), distances.end(), [&](double x) { return x < threshold; });
+  return 100.0 * static_cast<double>(hits) / static_cast<double>(distances.size());
+}
+
+double addsym_distance(const InstanceScore& s, SymmetricSet set) {
+  return is_symmetric(s.class_id, set) ? s.adds : s.add;
+}
+
+namespace {
+
+MetricRow metric_row(const std::vector<InstanceScore>& scores, SymmetricSet set) {
+  std::vector<double> add, adds, addsym;
+  add.reserve(scores.size());
+  adds.reserve(scores.size());
+  addsym.reserve(scores.size());
+  for (const InstanceScore& s : scores) {
+    add.push_back(s.add);
+    adds.push_back(s.adds);
+    addsym.push_back(addsym_distance(s, set));
+  }
+  MetricRow r;
+  r.add_auc = pose_auc(add);
+  r.adds_auc = pose_auc(adds);
+  r.addsym_auc = pose_auc(addsym);
+  r.adds_2cm = pose_accuracy_below(adds, 0.02);
+  return r;
+}
+
+}  // namespace
+
+EvalSummary summarize(const std::vector<InstanceScore>& scores, SymmetricSet set) {
+  std::map<int, std::vector<InstanceScore>> by_class;
+  for (const InstanceScore& s : scores) {
+    KG_CHECK(s.class_id >= 1 && s.class_id <= data::kNumYcbObjects, "summarize: class id ", s.class_id,
+             " (frame ", s.frame, ") outside 1..", data::kNumYcbObjects);
+    by_class[s.class_id].push_back(s);
+  }
+  EvalSummary out;
+  out.symmetric = set;
+  for (const auto& [id, list] : by_class) {
+    ClassRow row;
+    row.id = id;
+    row.name = std::string(data::ycb_class_name(id));
+    row.instances = static_cast<int64_t>(list.size());
+    row.missed = std::count_if(list.begin(), list.end(), [](const InstanceScore& s) { return !s.found; });
+    row.metrics = metric_row(list, set);
+    out.instances += row.instances;
+    out.missed += row.missed;
+    out.classes.push_back(std::move(row));
+  }
+  if (!out.classes.empty()) {
+    const double k = static_cast<double>(out.classes.size());
+    for (const ClassRow& c : out.classes) {
+      out.mean.add_auc += c.metrics.add_auc;
+      out.mean.adds_auc += c.metrics.adds_auc;
+      out.mean.addsym_auc += c.metrics.addsym_auc;
+      out.mean.adds_2cm += c.metrics.adds_2cm;
+    }
+    out.mean.add_auc /= k;
+    out.mean.adds_auc /= k;
+    out.mean.addsym_auc /= k;
+    out.mean.adds_2cm /= k;
+  }
+  out.all = metric_row(scores, set);
+  return out;
+}
+
+}  // namespace kg::eval

@@ -1,0 +1,120 @@
+// ADD, ADD-S, ADD(S), the VOCap AUC and the per-class / mean / pooled ("ALL") summary of the YCB-Video protocol
+// (reference/facts.md §4). Scoring of whole frames (prediction ↔ ground-truth matching) is in eval/scoring.h.
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace kg::eval {
+
+/// A rigid object→camera pose, x_cam = R·x_obj + t, in metres (the convention of YCB-Video meta `poses`).
+struct Pose {
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+};
+
+/// Model points of one object, in its object frame, metres: (N, 3), one point a row.
+using ModelCloud = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
+
+/// Distance standing for a missed object (no prediction): counts as a failure at every threshold.
+inline constexpr double kMissedDistance = std::numeric_limits<double>::infinity();
+
+/// The points of one class plus a k-d tree (nanoflann) over them, built once and shared by every instance of the
+/// class. Cheap to copy (the tree is shared, immutable, and safe to query from several threads).
+class ModelPoints {
+ public:
+  ModelPoints() = default;
+  /// points: (N, 3) in metres, N >= 1, all finite. Throws kg::Error otherwise (naming `what`, e.g. the file).
+  explicit ModelPoints(ModelCloud points, const std::string& what = "model points");
+
+  int64_t size() const;
+  bool empty() const { return size() == 0; }
+  const ModelCloud& points() const;
+  /// Index of the model point nearest to q (object frame, metres). Precondition: !empty().
+  int64_t nearest(const Eigen::Vector3d& q) const;
+
+ private:
+  struct Impl;
+  std::shared_ptr<const Impl> impl_;
+};
+
+/// ADD = mean over m ∈ M of ‖(R̂m + t̂) − (Rm + t)‖, metres. Non-finite poses give kMissedDistance.
+double pose_add(const ModelPoints& model, const Pose& gt, const Pose& pred);
+
+/// ADD-S ("adi") = mean over m ∈ M of min over m' ∈ M of ‖(Rm + t) − (R̂m' + t̂)‖: each ground-truth-posed point
+/// is matched to its nearest prediction-posed point (this direction, as in the toolbox and FFB6D).
+/// The nearest neighbour is found in the model's k-d tree by mapping the query into the predicted object frame,
+/// R̂ᵀ(Rm + t − t̂); that equals the camera-space nearest neighbour when R̂ is a rotation (BOP CSV input is checked
+/// to 1e-3), and the reported distance is always recomputed in camera space. Non-finite poses give kMissedDistance.
+double pose_adds(const ModelPoints& model, const Pose& gt, const Pose& pred);
+
+/// Which classes count as symmetric in ADD(S): the PoseCNN/FFB6D set {13,16,19,20,21} (the default, and the one
+/// papers on YCB-Video report) or BOP's ycbv list {1,13,14,16,18,19,20,21}.
+enum class SymmetricSet { ycb, bop };
+
+bool is_symmetric(int class_id, SymmetricSet set);
+/// "ycb" or "bop".
+std::string_view symmetric_set_name(SymmetricSet set);
+/// Parses "ycb" / "bop"; throws kg::Error naming the value otherwise.
+SymmetricSet parse_symmetric_set(std::string_view name);
+
+/// VOCap AUC of the accuracy–threshold curve over [0, max_threshold], in percent, exactly as YCB_Video_toolbox
+/// plot_accuracy_keyframe.m / FFB6D cal_auc: distances > max_threshold (and NaN) become ∞; sort; accuracy of the
+/// k-th is k/n with n = all instances (∞ included); keep the m finite ones; rec = [0, d_1..d_m, max_threshold],
+/// prec = [0, 1/n..m/n, m/n]; running max of prec; AP = Σ over indices where rec changes of Δrec·prec, divided by
+/// max_threshold (the toolbox's ·10 for 0.1 m). Empty input or no finite value gives 0.
+double pose_auc(const std::vector<double>& distances, double max_threshold = 0.1);
+
+/// Percentage of distances strictly below threshold (∞ counted in the denominator); 0 for empty input.
+double pose_accuracy_below(const std::vector<double>& distances, double threshold);
+
+/// The distances of one ground-truth instance. add/adds are kMissedDistance when the object was not predicted.
+struct InstanceScore {
+  int class_id = 0;
+  std::string frame;  // "0048/000001"; informational
+  bool found = false;
+  double add = kMissedDistance;
+  double adds = kMissedDistance;
+};
+
+/// ADD(S) distance of an instance: ADD-S for symmetric classes, ADD otherwise.
+double addsym_distance(const InstanceScore& s, SymmetricSet set);
+
+/// The four numbers of a table row, all in percent: AUCs with the 0.1 m cap, and ADD-S < 2 cm accuracy.
+struct MetricRow {
+  double add_auc = 0;     // ADD
+  double adds_auc = 0;    // ADD-S
+  double addsym_auc = 0;  // ADD(S)
+  double adds_2cm = 0;    // ADD-S < 0.02 m
+};
+
+struct ClassRow {
+  int id = 0;            // 1..21
+  std::string name;      // "002_master_chef_can"
+  int64_t instances = 0; // ground-truth instances (missed ones included)
+  int64_t missed = 0;    // instances without a prediction
+  MetricRow metrics;
+};
+
+/// Per-class rows (classes with at least one instance, by id), and the two summary rows that papers confuse:
+///  - mean: the mean of the per-class numbers over the classes present ("average of all objects");
+///  - all:  the metrics of all instances pooled together ("ALL", the number in PoseCNN/FFB6D tables).
+struct EvalSummary {
+  std::vector<ClassRow> classes;
+  MetricRow mean;
+  MetricRow all;
+  int64_t instances = 0;
+  int64_t missed = 0;
+  SymmetricSet symmetric = SymmetricSet::ycb;
+};
+
+/// Builds the summary. Throws kg::Error for a class id outside 1..21.
+EvalSummary summarize(const std::vector<InstanceScore>& scores, SymmetricSet set = SymmetricSet::ycb);
+
+}  // namespace kg::eval

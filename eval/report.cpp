@@ -1,0 +1,178 @@
+// Terminal table, JSON and CSV reports, and the accuracy–threshold curve plot (OpenCV drawing).
+#include "eval/report.h"
+
+#include <algorithm>
+#include <cstdio>
+#include <sstream>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/check.h"
+#include "data/atomic_file.h"
+#include "data/image_io.h"
+
+namespace kg::eval {
+
+namespace {
+
+std::string symmetric_ids_text(SymmetricSet set) {
+  return set == SymmetricSet::ycb ? "{13,16,19,20,21}" : "{1,13,14,16,18,19,20,21}";
+}
+
+std::string row_text(const std::string& label, const std::string& count, const MetricRow& m) {
+  char buf[160];
+  std::snprintf(buf, sizeof(buf), "%-34s %8s  %7.2f  %7.2f  %9.2f\n", label.c_str(), count.c_str(), m.adds_auc,
+                m.addsym_auc, m.adds_2cm);
+  return buf;
+}
+
+nlohmann::ordered_json metrics_json(const MetricRow& m) {
+  return {{"add_auc", m.add_auc}, {"adds_auc", m.adds_auc}, {"addsym_auc", m.addsym_auc}, {"adds_2cm", m.adds_2cm}};
+}
+
+std::string fixed4(double x) {
+  char buf[48];
+  std::snprintf(buf, sizeof(buf), "%.4f", x);
+  return buf;
+}
+
+}  // namespace
+
+std::string format_table(const EvalSummary& s) {
+  std::ostringstream os;
+  os << "AUC of accuracy vs. distance threshold, 0 to 0.1 m (VOCap, YCB-Video toolbox), in %; "
+     << "symmetric set: " << symmetric_set_name(s.symmetric) << " " << symmetric_ids_text(s.symmetric) << "\n";
+  char head[160];
+  std::snprintf(head, sizeof(head), "%-34s %8s  %7s  %7s  %9s\n", "object", "inst.", "ADD-S", "ADD(S)", "ADD-S<2cm");
+  os << head << std::string(74, '-') << "\n";
+  for (const ClassRow& c : s.classes) {
+    const std::string label = (is_symmetric(c.id, s.symmetric) ? "*" : " ") + c.name;
+    os << row_text(label, std::to_string(c.instances), c.metrics);
+  }
+  os << std::string(74, '-') << "\n";
+  os << row_text("MEAN of " + std::to_string(s.classes.size()) + " classes (per-class avg)", "-", s.mean);
+  os << row_text("ALL instances pooled", std::to_string(s.instances), s.all);
+  os << "* symmetric: ADD(S) uses ADD-S for these classes, ADD for the others.\n"
+     << "MEAN = average of the per-class numbers above (FFB6D's \"Average of all object\"); "
+     << "ALL = every instance pooled into one curve (the \"ALL\" of the PoseCNN/FFB6D tables).\n";
+  if (s.missed > 0) {
+    os << "missed objects (no prediction): " << s.missed << " of " << s.instances
+       << " instances, counted as failures (distance = infinity).\n";
+  }
+  return os.str();
+}
+
+nlohmann::ordered_json report_json(const EvalSummary& s) {
+  nlohmann::ordered_json classes = nlohmann::ordered_json::array();
+  for (const ClassRow& c : s.classes) {
+    nlohmann::ordered_json j = {{"id", c.id}, {"name", c.name}, {"instances", c.instances}};
+    j.update(metrics_json(c.metrics));
+    classes.push_back(std::move(j));
+  }
+  nlohmann::ordered_json protocol = {
+      {"mean", "mean of the per-class values over the classes present"},
+      {"all", "all instances pooled into one accuracy-threshold curve (the tables' ALL)"},
+      {"auc", "VOCap area under accuracy vs. threshold, 0 to 0.1 m, percent"},
+      {"adds_2cm", "percent of instances with ADD-S < 0.02 m"},
+      {"symmetric_set", std::string(symmetric_set_name(s.symmetric))},
+      {"symmetric_ids", s.symmetric == SymmetricSet::ycb ? std::vector<int>{13, 16, 19, 20, 21}
+                                                         : std::vector<int>{1, 13, 14, 16, 18, 19, 20, 21}},
+      {"instances", s.instances},
+      {"missed", s.missed}};
+  return {{"classes", classes}, {"mean", metrics_json(s.mean)}, {"all", metrics_json(s.all)}, {"protocol", protocol}};
+}
+
+void write_json_report(const std::filesystem::path& path, const EvalSummary& s) {
+  data::write_text_atomically(path, report_json(s).dump(2) + "\n");
+}
+
+std::string format_report_csv(const EvalSummary& s) {
+  std::string out = "row,id,name,instances,add_auc,adds_auc,addsym_auc,adds_2cm\n";
+  auto line = [&](const std::string& row, const std::string& id, const std::string& name, int64_t n,
+                  const MetricRow& m) {
+    out += row + ',' + id + ',' + name + ',' + std::to_string(n) + ',' + fixed4(m.add_auc) + ',' +
+           fixed4(m.adds_auc) + ',' + fixed4(m.addsym_auc) + ',' + fixed4(m.adds_2cm) + '\n';
+  };
+  for (const ClassRow& c : s.classes) line("class", std::to_string(c.id), c.name, c.instances, c.metrics);
+  line("mean", "", "mean of classes", s.instances, s.mean);
+  line("all", "", "all instances pooled", s.instances, s.all);
+  return out;
+}
+
+void write_csv_report(const std::filesystem::path& path, const EvalSummary& s) {
+  data::write_text_atomically(path, format_report_csv(s));
+}
+
+double accuracy_at(const std::vector<double>& sorted_distances, double threshold) {
+  if (sorted_distances.empty()) return 0.0;
+  const auto it = std::upper_bound(sorted_distances.begin(), sorted_distances.end(), threshold);
+  return 100.0 * static_cast<double>(it - sorted_distances.begin()) / static_cast<double>(sorted_distances.size());
+}
+
+cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set, int width, int height) {
+  KG_CHECK(width >= 320 && height >= 240, "render_curves: image must be at least 320x240, got ", width, "x", height);
+  cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int left = 70, right = 20, top = 50, bottom = 60;
+  const int pw = width - left - right, ph = height - top - bottom;
+  auto px = [&](double metres) { return left + static_cast<int>(std::lround(metres / 0.1 * pw)); };
+  auto py = [&](double percent) { return top + ph - static_cast<int>(std::lround(percent / 100.0 * ph)); };
+  const cv::Scalar black(0, 0, 0), grid(225, 225, 225);
+  const int font = cv::FONT_HERSHEY_SIMPLEX;
+  for (int cm = 0; cm <= 10; ++cm) {
+    const int x = px(cm / 100.0);
+    cv::line(img, {x, top}, {x, top + ph}, grid, 1);
+    cv::line(img, {x, top + ph}, {x, top + ph + 5}, black, 1);
+    const std::string t = std::to_string(cm);
+    cv::putText(img, t, {x - 4 * static_cast<int>(t.size()), top + ph + 20}, font, 0.45, black, 1, cv::LINE_AA);
+  }
+  for (int p = 0; p <= 100; p += 10) {
+    const int y = py(p);
+    cv::line(img, {left, y}, {left + pw, y}, grid, 1);
+    cv::line(img, {left - 5, y}, {left, y}, black, 1);
+    const std::string t = std::to_string(p);
+    cv::putText(img, t, {left - 12 - 8 * static_cast<int>(t.size()), y + 5}, font, 0.45, black, 1, cv::LINE_AA);
+  }
+  cv::rectangle(img, {left, top}, {left + pw, top + ph}, black, 1);
+  cv::putText(img, "distance threshold (cm)", {left + pw / 2 - 95, height - 15}, font, 0.5, black, 1, cv::LINE_AA);
+  cv::putText(img, "accuracy (%)", {8, top - 12}, font, 0.5, black, 1, cv::LINE_AA);
+  cv::putText(img, "ALL: " + std::to_string(scores.size()) + " instances pooled", {left + pw / 2 - 110, 22}, font,
+              0.55, black, 1, cv::LINE_AA);
+
+  std::vector<double> adds, addsym;
+  for (const InstanceScore& s : scores) {
+    adds.push_back(s.adds);
+    addsym.push_back(addsym_distance(s, set));
+  }
+  const double auc_adds = pose_auc(adds), auc_addsym = pose_auc(addsym);
+  std::sort(adds.begin(), adds.end());
+  std::sort(addsym.begin(), addsym.end());
+  struct Curve {
+    const std::vector<double>* d;
+    cv::Scalar colour;  // RGB
+    std::string label;
+  };
+  char l1[64], l2[64];
+  std::snprintf(l1, sizeof(l1), "ADD-S   AUC %.2f", auc_adds);
+  std::snprintf(l2, sizeof(l2), "ADD(S)  AUC %.2f", auc_addsym);
+  const Curve curves[2] = {{&adds, cv::Scalar(31, 119, 180), l1}, {&addsym, cv::Scalar(214, 39, 40), l2}};
+  for (int c = 0; c < 2; ++c) {
+    // One vertex per pixel column: the step curve at the plot's resolution.
+    std::vector<cv::Point> pts;
+    for (int i = 0; i <= pw; ++i) {
+      const double th = 0.1 * i / pw;
+      pts.emplace_back(left + i, py(accuracy_at(*curves[c].d, th)));
+    }
+    cv::polylines(img, pts, false, curves[c].colour, 2, cv::LINE_AA);
+    const int ly = top + ph - 50 + 22 * c;
+    cv::line(img, {left + pw - 190, ly - 4}, {left + pw - 160, ly - 4}, curves[c].colour, 2, cv::LINE_AA);
+    cv::putText(img, curves[c].label, {left + pw - 150, ly}, font, 0.45, black, 1, cv::LINE_AA);
+  }
+  return img;
+}
+
+void write_curves_png(const std::filesystem::path& path, const std::vector<InstanceScore>& scores, SymmetricSet set,
+                      int width, int height) {
+  data::write_color_png(path, render_curves(scores, set, width, height));
+}
+
+}  // namespace kg::eval

@@ -1,0 +1,129 @@
+// Report formats: JSON shape and values, CSV rows, table labels, curve plot, overlays.
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "data/atomic_file.h"
+#include "data/image_io.h"
+#include "eval/overlay.h"
+#include "eval/report.h"
+#include "tiny_root.h"
+
+using namespace kg::eval;
+
+namespace {
+InstanceScore inst(int cls, double add, double adds) {
+  InstanceScore s;
+  s.class_id = cls;
+  s.found = std::isfinite(add);
+  s.add = add;
+  s.adds = adds;
+  return s;
+}
+const double kInf = std::numeric_limits<double>::infinity();
+std::vector<InstanceScore> sample_scores() {
+  return {inst(1, 0.01, 0.005), inst(1, 0.03, 0.01), inst(13, 0.2, 0.004), inst(20, kInf, kInf)};
+}
+}  // namespace
+
+TEST(Report, JsonHasTheDocumentedShape) {
+  const EvalSummary s = summarize(sample_scores());
+  kg::eval::test::TempDir dir("report");
+  write_json_report(dir.path / "report.json", s);
+  const auto j = nlohmann::json::parse(kg::data::read_text_file(dir.path / "report.json"));
+  ASSERT_TRUE(j["classes"].is_array());
+  ASSERT_EQ(j["classes"].size(), 3u);
+  const auto& c0 = j["classes"][0];
+  EXPECT_EQ(c0["id"], 1);
+  EXPECT_EQ(c0["name"], "002_master_chef_can");
+  EXPECT_EQ(c0["instances"], 2);
+  for (const char* k : {"add_auc", "adds_auc", "addsym_auc", "adds_2cm"}) {
+    EXPECT_TRUE(c0.contains(k)) << k;
+    EXPECT_TRUE(j["mean"].contains(k)) << k;
+    EXPECT_TRUE(j["all"].contains(k)) << k;
+  }
+  EXPECT_EQ(j["mean"].size(), 4u);
+  EXPECT_EQ(j["all"].size(), 4u);
+  EXPECT_DOUBLE_EQ(j["all"]["adds_auc"].get<double>(), s.all.adds_auc);
+  EXPECT_DOUBLE_EQ(j["mean"]["addsym_auc"].get<double>(), s.mean.addsym_auc);
+  // Bowl: ADD 0.2 m fails, ADD-S 4 mm; one instance → VOCap step over [0, 0.1] is 100 (ADD(S) uses ADD-S).
+  EXPECT_DOUBLE_EQ(j["classes"][1]["addsym_auc"].get<double>(), 100.0);
+  EXPECT_DOUBLE_EQ(j["classes"][1]["add_auc"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(j["all"]["adds_2cm"].get<double>(), 75.0);
+  EXPECT_EQ(j["protocol"]["symmetric_set"], "ycb");
+  EXPECT_EQ(j["protocol"]["missed"], 1);
+}
+
+TEST(Report, CsvHasClassMeanAndAllRows) {
+  const EvalSummary s = summarize(sample_scores());
+  const std::string csv = format_report_csv(s);
+  std::vector<std::string> lines;
+  std::istringstream in(csv);
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  ASSERT_EQ(lines.size(), 1u + 3u + 2u);
+  EXPECT_EQ(lines[0], "row,id,name,instances,add_auc,adds_auc,addsym_auc,adds_2cm");
+  EXPECT_EQ(lines[1].rfind("class,1,002_master_chef_can,2,", 0), 0u) << lines[1];
+  EXPECT_EQ(lines[4].rfind("mean,,mean of classes,4,", 0), 0u) << lines[4];
+  EXPECT_EQ(lines[5].rfind("all,,all instances pooled,4,", 0), 0u) << lines[5];
+}
+
+TEST(Report, TableLabelsMeanAndAllRowsAndMarksSymmetric) {
+  const EvalSummary s = summarize(sample_scores());
+  const std::string t = format_table(s);
+  EXPECT_NE(t.find("ADD-S<2cm"), std::string::npos);
+  EXPECT_NE(t.find("*024_bowl"), std::string::npos);
+  EXPECT_NE(t.find(" 002_master_chef_can"), std::string::npos);
+  EXPECT_NE(t.find("MEAN of 3 classes"), std::string::npos);
+  EXPECT_NE(t.find("ALL instances pooled"), std::string::npos);
+  EXPECT_NE(t.find("missed objects (no prediction): 1 of 4"), std::string::npos);
+  char all_row[64];
+  std::snprintf(all_row, sizeof(all_row), "%7.2f  %7.2f", s.all.adds_auc, s.all.addsym_auc);
+  EXPECT_NE(t.find(all_row), std::string::npos) << t;
+}
+
+TEST(Report, CurvesPngIsWrittenWithBothCurves) {
+  kg::eval::test::TempDir dir("curves");
+  const auto path = dir.path / "curves.png";
+  write_curves_png(path, sample_scores(), SymmetricSet::ycb);
+  const cv::Mat img = kg::data::read_color_png(path);
+  EXPECT_EQ(img.cols, 800);
+  EXPECT_EQ(img.rows, 560);
+  int blue = 0, red = 0;
+  for (int v = 0; v < img.rows; ++v)
+    for (int u = 0; u < img.cols; ++u) {
+      const auto p = img.at<cv::Vec3b>(v, u);
+      blue += p == cv::Vec3b(31, 119, 180);
+      red += p == cv::Vec3b(214, 39, 40);
+    }
+  EXPECT_GT(blue, 500);
+  EXPECT_GT(red, 500);
+}
+
+TEST(Report, AccuracyAtIsInclusiveStep) {
+  const std::vector<double> d = {0.01, 0.02, 0.05, kInf};
+  EXPECT_DOUBLE_EQ(accuracy_at(d, 0.0), 0.0);
+  EXPECT_DOUBLE_EQ(accuracy_at(d, 0.02), 50.0);
+  EXPECT_DOUBLE_EQ(accuracy_at(d, 0.1), 75.0);
+}
+
+TEST(Overlay, ProjectsModelPointsInClassColour) {
+  const cv::Mat rgb(480, 640, CV_8UC3, cv::Scalar(0, 0, 0));
+  ModelSet models;
+  ModelCloud one(1, 3);
+  one << 0.0, 0.0, 0.0;
+  models.emplace(4, ModelPoints(one));
+  Eigen::Matrix3d K;
+  K << 1000, 0, 320, 0, 1000, 240, 0, 0, 1;
+  PosePrediction p;
+  p.class_id = 4;  // colour without a zero channel
+  p.pose.t = Eigen::Vector3d(0.1, -0.05, 1.0);  // → u = 420, v = 190
+  PosePrediction behind = p;
+  behind.pose.t.z() = -1.0;
+  const cv::Mat out = draw_pose_overlay(rgb, K, {p, behind}, models);
+  const auto c = class_colour(4);
+  EXPECT_EQ(out.at<cv::Vec3b>(190, 420), cv::Vec3b(c[0], c[1], c[2]));
+  EXPECT_EQ(cv::countNonZero(out.reshape(1)), 3);  // one pixel, three channels; the point behind is skipped
+  EXPECT_EQ(cv::countNonZero(rgb.reshape(1)), 0);  // input untouched
+}
