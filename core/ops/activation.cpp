@@ -13,6 +13,7 @@
 #include "core/kernels/ref/elementwise.h"
 #include "core/ops.h"
 #include "core/ops/dispatch.h"
+#include "core/ops/strided.h"
 #include "core/parallel.h"
 
 namespace kg {
@@ -307,16 +308,8 @@ inline void v_maximum(double* y, const double* a, const double* b, int64_t n) {
   ref::maximum_ref(y, a, b, n);
 }
 
-struct Layout3 {
-  int64_t outer = 1, d = 1, inner = 1;
-};
-Layout3 layout_around(const Shape& s, int64_t dim) {
-  Layout3 l;
-  for (int64_t i = 0; i < dim; ++i) l.outer *= s[static_cast<size_t>(i)];
-  l.d = s[static_cast<size_t>(dim)];
-  for (size_t i = static_cast<size_t>(dim) + 1; i < s.size(); ++i) l.inner *= s[i];
-  return l;
-}
+using detail::Layout3;
+using detail::layout_around;
 
 // Short rows over the last dim (inner == 1) are processed in blocks of about this many elements.
 constexpr int64_t kRowBlock = 4096;

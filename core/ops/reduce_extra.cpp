@@ -12,6 +12,7 @@
 #include "core/kernels/kernels.h"
 #include "core/ops.h"
 #include "core/ops/dispatch.h"
+#include "core/ops/strided.h"
 #include "core/parallel.h"
 
 namespace kg {
@@ -22,16 +23,8 @@ Tensor contig(const Tensor& t) {
   return t.contiguous();
 }
 
-struct Layout3 {
-  int64_t outer = 1, d = 1, inner = 1;
-};
-Layout3 layout_around(const Shape& s, int64_t dim) {
-  Layout3 l;
-  for (int64_t i = 0; i < dim; ++i) l.outer *= s[static_cast<size_t>(i)];
-  l.d = s[static_cast<size_t>(dim)];
-  for (size_t i = static_cast<size_t>(dim) + 1; i < s.size(); ++i) l.inner *= s[i];
-  return l;
-}
+using detail::Layout3;
+using detail::layout_around;
 
 /// Whether v replaces the current best: strictly better, or the first NaN (which then stays).
 template <bool IsMax, class T>

@@ -74,4 +74,17 @@ struct StridedLoop {
   }
 };
 
+/// A contiguous tensor of shape s seen as (outer, d, inner) around `dim`: the layout of reductions and
+/// softmax over one dim.
+struct Layout3 {
+  int64_t outer = 1, d = 1, inner = 1;
+};
+inline Layout3 layout_around(const Shape& s, int64_t dim) {
+  Layout3 l;
+  for (int64_t i = 0; i < dim; ++i) l.outer *= s[static_cast<size_t>(i)];
+  l.d = s[static_cast<size_t>(dim)];
+  for (size_t i = static_cast<size_t>(dim) + 1; i < s.size(); ++i) l.inner *= s[i];
+  return l;
+}
+
 }  // namespace kg::detail
