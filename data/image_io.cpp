@@ -1,0 +1,128 @@
+// PNG reading/writing through OpenImageIO into cv::Mat buffers, with checks on size, channels and bit depth.
+#include "data/image_io.h"
+
+#include <string>
+
+#include <OpenImageIO/imageio.h>
+#include <opencv2/core.hpp>
+
+#include "core/check.h"
+#include "data/atomic_file.h"
+
+namespace kg::data {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string bits_name(const OIIO::TypeDesc& t) {
+  if (t == OIIO::TypeDesc::UINT8) return "8-bit";
+  if (t == OIIO::TypeDesc::UINT16) return "16-bit";
+  return std::string(t.c_str());
+}
+
+// OIIO error texts may span lines; keep messages on one line.
+std::string one_line(std::string s) {
+  while (!s.empty() && s.back() == '\n') s.pop_back();
+  for (auto& c : s)
+    if (c == '\n') c = ';';
+  return s;
+}
+
+// Opens the file and checks its size; returns the input with its spec. `what` names the image role.
+std::unique_ptr<OIIO::ImageInput> open_checked(const fs::path& path, const char* what, ImageSize expect) {
+  KG_CHECK(fs::exists(path), "missing ", what, " image ", path);
+  // Unassociated alpha: by default OIIO premultiplies RGBA PNGs, which would darken (or zero) colour where
+  // alpha < 255; we drop alpha and want the stored RGB.
+  OIIO::ImageSpec config;
+  config.attribute("oiio:UnassociatedAlpha", 1);
+  auto in = OIIO::ImageInput::open(path.string(), &config);
+  if (!in) {
+    const std::string err = one_line(OIIO::geterror());
+    KG_FAIL("cannot read ", what, " image ", path, ": ", err.empty() ? "unknown format" : err);
+  }
+  const auto& spec = in->spec();
+  if (expect.width > 0 && expect.height > 0)
+    KG_CHECK(spec.width == expect.width && spec.height == expect.height, what, " image ", path, " is ", spec.width,
+             "x", spec.height, ", expected ", expect.width, "x", expect.height);
+  return in;
+}
+
+void read_pixels(OIIO::ImageInput& in, const fs::path& path, const char* what, int nch, OIIO::TypeDesc type,
+                 cv::Mat& out) {
+  if (!in.read_image(0, 0, 0, nch, type, out.data)) {
+    const std::string err = one_line(in.geterror());
+    KG_FAIL("cannot decode ", what, " image ", path, " (truncated or corrupt?): ", err);
+  }
+}
+
+void write_png(const fs::path& path, const cv::Mat& img, int nch, OIIO::TypeDesc type) {
+  write_atomically(path, [&](const fs::path& tmp) {
+    auto out = OIIO::ImageOutput::create(tmp.string());
+    KG_CHECK(out != nullptr, "cannot create PNG writer for ", tmp, ": ", OIIO::geterror());
+    OIIO::ImageSpec spec(img.cols, img.rows, nch, type);
+    KG_CHECK(out->open(tmp.string(), spec), "cannot open ", tmp, " for writing: ", out->geterror());
+    const cv::Mat c = img.isContinuous() ? img : img.clone();
+    KG_CHECK(out->write_image(type, c.data), "cannot write ", tmp, ": ", out->geterror());
+    KG_CHECK(out->close(), "cannot close ", tmp, ": ", out->geterror());
+  });
+}
+
+}  // namespace
+
+cv::Mat read_color_png(const fs::path& path, ImageSize expect) {
+  auto in = open_checked(path, "colour", expect);
+  const auto& spec = in->spec();
+  KG_CHECK(spec.format == OIIO::TypeDesc::UINT8, "colour image ", path, " is ", bits_name(spec.format),
+           ", expected 8-bit RGB or RGBA");
+  KG_CHECK(spec.nchannels == 1 || spec.nchannels == 3 || spec.nchannels == 4, "colour image ", path, " has ",
+           spec.nchannels, " channels, expected 3 (RGB) or 4 (RGBA)");
+  cv::Mat rgb(spec.height, spec.width, CV_8UC3);
+  if (spec.nchannels == 1) {
+    cv::Mat grey(spec.height, spec.width, CV_8UC1);
+    read_pixels(*in, path, "colour", 1, OIIO::TypeDesc::UINT8, grey);
+    cv::Mat planes[] = {grey, grey, grey};
+    cv::merge(planes, 3, rgb);
+  } else {
+    // Channels [0, 3) only: RGBA files lose their alpha here, as FFB6D keeps the first 3 channels.
+    read_pixels(*in, path, "colour", 3, OIIO::TypeDesc::UINT8, rgb);
+  }
+  return rgb;
+}
+
+cv::Mat read_depth_png(const fs::path& path, ImageSize expect) {
+  auto in = open_checked(path, "depth", expect);
+  const auto& spec = in->spec();
+  KG_CHECK(spec.nchannels == 1 && spec.format == OIIO::TypeDesc::UINT16, "depth image ", path, " is ",
+           bits_name(spec.format), " with ", spec.nchannels, " channel(s), expected 16-bit single-channel");
+  cv::Mat d(spec.height, spec.width, CV_16UC1);
+  read_pixels(*in, path, "depth", 1, OIIO::TypeDesc::UINT16, d);
+  return d;
+}
+
+cv::Mat read_label_png(const fs::path& path, ImageSize expect) {
+  auto in = open_checked(path, "label", expect);
+  const auto& spec = in->spec();
+  KG_CHECK(spec.nchannels == 1 && spec.format == OIIO::TypeDesc::UINT8, "label image ", path, " is ",
+           bits_name(spec.format), " with ", spec.nchannels, " channel(s), expected 8-bit single-channel");
+  cv::Mat l(spec.height, spec.width, CV_8UC1);
+  read_pixels(*in, path, "label", 1, OIIO::TypeDesc::UINT8, l);
+  return l;
+}
+
+void write_color_png(const fs::path& path, const cv::Mat& rgb) {
+  KG_CHECK(rgb.type() == CV_8UC3, "write_color_png ", path, ": expected CV_8UC3 RGB, got type ", rgb.type());
+  write_png(path, rgb, 3, OIIO::TypeDesc::UINT8);
+}
+
+void write_depth_png(const fs::path& path, const cv::Mat& depth) {
+  KG_CHECK(depth.type() == CV_16UC1, "write_depth_png ", path, ": expected CV_16UC1, got type ", depth.type());
+  write_png(path, depth, 1, OIIO::TypeDesc::UINT16);
+}
+
+void write_label_png(const fs::path& path, const cv::Mat& label) {
+  KG_CHECK(label.type() == CV_8UC1, "write_label_png ", path, ": expected CV_8UC1, got type ", label.type());
+  write_png(path, label, 1, OIIO::TypeDesc::UINT8);
+}
+
+}  // namespace kg::data

@@ -1,0 +1,181 @@
+// nanoflann KD-tree k-NN and the per-sample table layout of FFB6D's RandLA-Net.
+#include "data/neighbours.h"
+
+#include <algorithm>
+#include <limits>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <numeric>
+#include <thread>
+
+#include <nanoflann.hpp>
+
+#include "core/check.h"
+
+namespace kg::data {
+
+namespace {
+
+struct CloudView {
+  const float* p;
+  size_t n;
+  size_t kdtree_get_point_count() const { return n; }
+  float kdtree_get_pt(size_t i, size_t d) const { return p[3 * i + d]; }
+  template <class BBox>
+  bool kdtree_get_bbox(BBox&) const { return false; }
+};
+
+using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, CloudView>, CloudView, 3, uint32_t>;
+
+struct KdIndex {
+  CloudView view;
+  std::unique_ptr<Tree> tree;
+  KdIndex(const float* p, int64_t n) : view{p, static_cast<size_t>(n)} {
+    tree = std::make_unique<Tree>(3, view, nanoflann::KDTreeSingleIndexAdaptorParams(10));
+  }
+  void query_rows(const float* q, int64_t begin, int64_t end, int k, int64_t* out) const {
+    std::vector<uint32_t> ids(static_cast<size_t>(k));
+    std::vector<float> d2(static_cast<size_t>(k));
+    for (int64_t i = begin; i < end; ++i) {
+      nanoflann::KNNResultSet<float, uint32_t> rs(static_cast<uint32_t>(k));
+      rs.init(ids.data(), d2.data());
+      tree->findNeighbors(rs, q + 3 * i, nanoflann::SearchParams(32, 0.0f, true));
+      int64_t* row = out + i * k;
+      for (int j = 0; j < k; ++j) row[j] = ids[static_cast<size_t>(j)];
+    }
+  }
+  IndexTable query(const float* q, int64_t nq, int k, int threads) const {
+    KG_CHECK(k >= 1 && static_cast<size_t>(k) <= view.n, "knn: k = ", k, " but only ", view.n, " support points");
+    IndexTable t;
+    t.rows = nq;
+    t.cols = k;
+    t.idx.resize(static_cast<size_t>(nq * k));
+    // Below a few thousand queries a thread costs more than it saves.
+    const int nt = static_cast<int>(std::clamp<int64_t>(std::min<int64_t>(threads, nq / 2048), 1, 64));
+    if (nt == 1) {
+      query_rows(q, 0, nq, k, t.idx.data());
+      return t;
+    }
+    std::vector<std::thread> pool;
+    std::exception_ptr err;
+    std::mutex err_mu;
+    for (int w = 0; w < nt; ++w)
+      pool.emplace_back([&, w] {
+        try {
+          query_rows(q, nq * w / nt, nq * (w + 1) / nt, k, t.idx.data());
+        } catch (...) {
+          std::lock_guard<std::mutex> lock(err_mu);
+          err = std::current_exception();
+        }
+      });
+    for (auto& th : pool) th.join();
+    if (err) std::rethrow_exception(err);
+    return t;
+  }
+};
+
+}  // namespace
+
+IndexTable knn(const float* support, int64_t ns, const float* query, int64_t nq, int k, int threads) {
+  KG_CHECK(k >= 1 && k <= ns, "knn: k = ", k, " but only ", ns, " support points");
+  return KdIndex(support, ns).query(query, nq, k, threads);
+}
+
+IndexTable knn_brute_force(const float* support, int64_t ns, const float* query, int64_t nq, int k) {
+  KG_CHECK(k >= 1 && k <= ns, "knn_brute_force: k = ", k, " but only ", ns, " support points");
+  IndexTable t;
+  t.rows = nq;
+  t.cols = k;
+  t.idx.resize(static_cast<size_t>(nq * k));
+  std::vector<std::pair<float, int64_t>> d(static_cast<size_t>(ns));
+  for (int64_t i = 0; i < nq; ++i) {
+    const float* q = query + 3 * i;
+    for (int64_t j = 0; j < ns; ++j) {
+      const float* s = support + 3 * j;
+      const float a = s[0] - q[0], b = s[1] - q[1], c = s[2] - q[2];
+      d[static_cast<size_t>(j)] = {a * a + b * b + c * c, j};
+    }
+    std::partial_sort(d.begin(), d.begin() + k, d.end());
+    for (int j = 0; j < k; ++j) t.idx[static_cast<size_t>(i * k + j)] = d[static_cast<size_t>(j)].second;
+  }
+  return t;
+}
+
+NeighbourTables build_neighbour_tables(const float* points, int64_t n, const float* xyz_map, int H, int W,
+                                       const NeighbourOptions& opt) {
+  const int r = opt.sub_ratio;
+  KG_CHECK(r >= 2 && n / (int64_t(r) * r * r * r) >= 1, "neighbour tables: ", n, " points cannot be subsampled by ",
+           r, " four times");
+  NeighbourTables t;
+  // Pixel maps per stride, and their KD-trees, built once and shared by all searches that use them.
+  std::map<int, std::vector<float>> pix;
+  std::map<int, std::unique_ptr<KdIndex>> pix_tree;
+  auto pixels = [&](int s) -> std::vector<float>& {
+    auto it = pix.find(s);
+    if (it != pix.end()) return it->second;
+    const int h = H / s, w = W / s;
+    std::vector<float> out(static_cast<size_t>(h) * w * 3);
+    for (int i = 0; i < h; ++i)
+      for (int j = 0; j < w; ++j)
+        std::copy_n(xyz_map + 3 * (int64_t(i * s) * W + j * s), 3, out.data() + 3 * (int64_t(i) * w + j));
+    return pix[s] = std::move(out);
+  };
+  auto pixel_tree = [&](int s) -> const KdIndex& {
+    auto& p = pixels(s);
+    auto& tr = pix_tree[s];
+    if (!tr) tr = std::make_unique<KdIndex>(p.data(), static_cast<int64_t>(p.size() / 3));
+    return *tr;
+  };
+  auto count = [&](const IndexTable& tab) {
+    t.num_queries += tab.rows;
+    ++t.num_searches;
+  };
+
+  std::vector<float> cur(points, points + 3 * n);
+  std::unique_ptr<KdIndex> cur_tree = std::make_unique<KdIndex>(cur.data(), n);
+  for (int i = 0; i < 4; ++i) {
+    const int64_t ni = static_cast<int64_t>(cur.size() / 3), nsub = ni / r;
+    KG_CHECK(ni >= opt.k, "neighbour tables: layer ", i, " has ", ni, " points, fewer than k = ", opt.k);
+    t.cld_xyz[i] = cur;
+    t.n_points[i] = ni;
+    t.cld_nei_idx[i] = cur_tree->query(cur.data(), ni, opt.k, opt.threads);
+    count(t.cld_nei_idx[i]);
+    IndexTable& sub = t.cld_sub_idx[i];
+    sub.rows = nsub;
+    sub.cols = opt.k;
+    sub.idx.assign(t.cld_nei_idx[i].idx.begin(), t.cld_nei_idx[i].idx.begin() + nsub * opt.k);
+
+    std::vector<float> sub_pts(cur.begin(), cur.begin() + 3 * nsub);
+    auto sub_tree = std::make_unique<KdIndex>(sub_pts.data(), nsub);
+    t.cld_interp_idx[i] = sub_tree->query(cur.data(), ni, 1, opt.threads);
+    count(t.cld_interp_idx[i]);
+
+    const int s = opt.ds_rgb_stride[static_cast<size_t>(i)];
+    const KdIndex& ptree = pixel_tree(s);
+    const auto& p = pixels(s);
+    t.r2p_ds_nei_idx[i] = ptree.query(sub_pts.data(), nsub, opt.k, opt.threads);
+    count(t.r2p_ds_nei_idx[i]);
+    t.p2r_ds_nei_idx[i] = sub_tree->query(p.data(), static_cast<int64_t>(p.size() / 3), 1, opt.threads);
+    count(t.p2r_ds_nei_idx[i]);
+
+    // The sub points are the next layer's points: moving the vector keeps its buffer, so the tree stays valid.
+    cur = std::move(sub_pts);
+    cur_tree = std::move(sub_tree);
+  }
+  for (int j = 0; j < 3; ++j) {
+    const std::vector<float>& pts = t.cld_xyz[static_cast<size_t>(3 - j)];
+    const int64_t np = static_cast<int64_t>(pts.size() / 3);
+    const int s = opt.up_rgb_stride[static_cast<size_t>(j)];
+    const KdIndex& ptree = pixel_tree(s);
+    const auto& p = pixels(s);
+    t.r2p_up_nei_idx[j] = ptree.query(pts.data(), np, opt.k, opt.threads);
+    count(t.r2p_up_nei_idx[j]);
+    KdIndex ct(pts.data(), np);
+    t.p2r_up_nei_idx[j] = ct.query(p.data(), static_cast<int64_t>(p.size() / 3), 1, opt.threads);
+    count(t.p2r_up_nei_idx[j]);
+  }
+  return t;
+}
+
+}  // namespace kg::data

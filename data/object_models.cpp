@@ -1,0 +1,147 @@
+// Object model files: xyz point lists, keypoints, corners (plain text) and meshes (assimp).
+#include "data/object_models.h"
+
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include <assimp/Importer.hpp>
+#include <assimp/postprocess.h>
+#include <assimp/scene.h>
+
+#include "core/check.h"
+#include "data/atomic_file.h"
+#include "data/ycb_classes.h"
+
+namespace kg::data {
+
+namespace fs = std::filesystem;
+
+Points3 read_xyz_file(const fs::path& path, int expect_rows) {
+  KG_CHECK(fs::exists(path), "missing point file ", path);
+  const std::string text = read_text_file(path);
+  std::vector<double> v;
+  std::istringstream lines(text);
+  std::string line;
+  int lineno = 0;
+  while (std::getline(lines, line)) {
+    ++lineno;
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    std::istringstream ls(line);
+    double x, y, z;
+    KG_CHECK(static_cast<bool>(ls >> x >> y >> z), path.string(), ":", lineno, ": expected 3 numbers \"x y z\", got \"",
+             line, "\"");
+    KG_CHECK(std::isfinite(x) && std::isfinite(y) && std::isfinite(z), path.string(), ":", lineno, ": non-finite coordinate");
+    v.insert(v.end(), {x, y, z});
+  }
+  const auto rows = static_cast<Eigen::Index>(v.size() / 3);
+  KG_CHECK(rows > 0, path, ": holds no point");
+  KG_CHECK(expect_rows <= 0 || rows == expect_rows, path, ": holds ", rows, " points, expected ", expect_rows);
+  Points3 pts(rows, 3);
+  for (Eigen::Index i = 0; i < rows; ++i)
+    for (int c = 0; c < 3; ++c) pts(i, c) = v[static_cast<size_t>(3 * i + c)];
+  return pts;
+}
+
+void write_xyz_file(const fs::path& path, const Points3& pts) {
+  std::string out;
+  out.reserve(static_cast<size_t>(pts.rows()) * 30);
+  char buf[96];
+  for (Eigen::Index i = 0; i < pts.rows(); ++i) {
+    std::snprintf(buf, sizeof buf, "%.9g %.9g %.9g\n", pts(i, 0), pts(i, 1), pts(i, 2));
+    out += buf;
+  }
+  write_text_atomically(path, out);
+}
+
+TriMesh read_mesh(const fs::path& path) {
+  KG_CHECK(fs::exists(path), "missing mesh file ", path);
+  Assimp::Importer imp;
+  // No JoinIdenticalVertices: it would reorder vertices; OBJ vertices keep their file order per mesh.
+  const aiScene* scene = imp.ReadFile(path.string(), aiProcess_Triangulate);
+  KG_CHECK(scene != nullptr && scene->mRootNode != nullptr, "cannot read mesh ", path, ": ", imp.GetErrorString());
+  size_t nv = 0, nf = 0;
+  bool all_uv = scene->mNumMeshes > 0;
+  for (unsigned m = 0; m < scene->mNumMeshes; ++m) {
+    nv += scene->mMeshes[m]->mNumVertices;
+    for (unsigned f = 0; f < scene->mMeshes[m]->mNumFaces; ++f) nf += scene->mMeshes[m]->mFaces[f].mNumIndices == 3;
+    all_uv = all_uv && scene->mMeshes[m]->HasTextureCoords(0);
+  }
+  KG_CHECK(nf > 0, "mesh ", path, " has no triangle");
+  TriMesh mesh;
+  mesh.vertices.resize(static_cast<Eigen::Index>(nv), 3);
+  mesh.faces.resize(static_cast<Eigen::Index>(nf), 3);
+  if (all_uv) mesh.uv.resize(static_cast<Eigen::Index>(nv), 2);
+  Eigen::Index vi = 0, fi = 0;
+  for (unsigned m = 0; m < scene->mNumMeshes; ++m) {
+    const aiMesh* am = scene->mMeshes[m];
+    const Eigen::Index base = vi;
+    for (unsigned v = 0; v < am->mNumVertices; ++v, ++vi) {
+      mesh.vertices.row(vi) << am->mVertices[v].x, am->mVertices[v].y, am->mVertices[v].z;
+      if (all_uv) mesh.uv.row(vi) << am->mTextureCoords[0][v].x, am->mTextureCoords[0][v].y;
+    }
+    for (unsigned f = 0; f < am->mNumFaces; ++f) {
+      const aiFace& face = am->mFaces[f];
+      if (face.mNumIndices != 3) continue;  // points/lines left by Triangulate
+      mesh.faces.row(fi++) << static_cast<int>(base + face.mIndices[0]), static_cast<int>(base + face.mIndices[1]),
+          static_cast<int>(base + face.mIndices[2]);
+    }
+  }
+  for (unsigned m = 0; m < scene->mNumMaterials && mesh.texture.empty(); ++m) {
+    aiString tex;
+    if (scene->mMaterials[m]->GetTexture(aiTextureType_DIFFUSE, 0, &tex) == AI_SUCCESS && tex.length > 0)
+      mesh.texture = fs::absolute(path.parent_path() / tex.C_Str());
+  }
+  return mesh;
+}
+
+fs::path ModelPaths::points(int cls) const {
+  return root / "models" / std::string(ycb_class_name(cls)) / "points.xyz";
+}
+fs::path ModelPaths::mesh(int cls) const {
+  return root / "models" / std::string(ycb_class_name(cls)) / "textured.obj";
+}
+fs::path ModelPaths::keypoints(int cls) const {
+  const fs::path dir = keypoint_dir.empty() ? root / "keypoints" : keypoint_dir;
+  return dir / (std::string(ycb_class_name(cls)) + "_8_kps.txt");
+}
+fs::path ModelPaths::corners(int cls) const {
+  const fs::path dir = keypoint_dir.empty() ? root / "keypoints" : keypoint_dir;
+  return dir / (std::string(ycb_class_name(cls)) + "_corners.txt");
+}
+
+ObjectModel load_object_model(const ModelPaths& paths, int cls) {
+  KG_CHECK(cls >= 1 && cls <= kNumYcbObjects, "object model: class id ", cls, " out of range 1..", kNumYcbObjects);
+  ObjectModel m;
+  m.cls = cls;
+  m.name = std::string(ycb_class_name(cls));
+  m.points = read_xyz_file(paths.points(cls));
+  m.keypoints = read_xyz_file(paths.keypoints(cls), 8);
+  m.corners = read_xyz_file(paths.corners(cls), 8);
+  m.center = m.corners.colwise().mean().transpose();
+  return m;
+}
+
+ObjectModelSet::ObjectModelSet(const ModelPaths& paths, const std::vector<int>& classes) {
+  std::vector<int> cl = classes;
+  if (cl.empty())
+    for (int c = 1; c <= kNumYcbObjects; ++c) cl.push_back(c);
+  for (int c : cl) {
+    models_[static_cast<size_t>(c - 1)] = load_object_model(paths, c);
+    loaded_[static_cast<size_t>(c - 1)] = true;
+  }
+}
+
+const ObjectModel& ObjectModelSet::get(int cls) const {
+  KG_CHECK(has(cls), "object model of class ", cls, " was not loaded");
+  return models_[static_cast<size_t>(cls - 1)];
+}
+
+double model_diameter(const Points3& pts) {
+  double best = 0;
+  for (Eigen::Index i = 0; i < pts.rows(); ++i)
+    for (Eigen::Index j = i + 1; j < pts.rows(); ++j) best = std::max(best, (pts.row(i) - pts.row(j)).squaredNorm());
+  return std::sqrt(best);
+}
+
+}  // namespace kg::data

@@ -1,0 +1,166 @@
+// The per-frame preprocessing chain of FFB6D (facts.md §2.2-2.5) with kgpose's defaults (design.md).
+#include "data/ycb_video.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/check.h"
+#include "data/pointcloud.h"
+#include "data/ycb_classes.h"
+
+namespace kg::data {
+
+namespace fs = std::filesystem;
+
+RawFrame read_raw_frame(const fs::path& root, const FrameId& id, ImageSize expect) {
+  RawFrame f;
+  f.id = id;
+  f.paths = frame_paths(root, id);
+  f.rgb = read_color_png(f.paths.color, expect);
+  const ImageSize sz{f.rgb.cols, f.rgb.rows};
+  f.depth = read_depth_png(f.paths.depth, sz);
+  f.label = read_label_png(f.paths.label, sz);
+  double max_label = 0;
+  cv::minMaxLoc(f.label, nullptr, &max_label);
+  KG_CHECK(max_label <= kNumYcbObjects, "label image ", f.paths.label, " holds class id ", max_label,
+           ", expected 0..", kNumYcbObjects);
+  f.meta = read_ycb_meta(f.paths.meta);
+  return f;
+}
+
+YcbVideoDataset::YcbVideoDataset(DatasetOptions opt) : opt_(std::move(opt)) {
+  KG_CHECK(fs::is_directory(opt_.root), "dataset root ", opt_.root, " is not a folder");
+  KG_CHECK(opt_.num_points > 0, "dataset: num_points must be > 0, got ", opt_.num_points);
+  KG_CHECK(opt_.input_scale > 0 && opt_.input_scale <= 1, "dataset: input_scale must be in (0, 1], got ",
+           opt_.input_scale);
+  model_paths_ = {opt_.root, opt_.keypoint_dir};
+  if (!opt_.frames.empty()) {
+    frames_ = opt_.frames;
+  } else {
+    const fs::path list = resolve_split(opt_.root, opt_.split);
+    frames_ = read_split_list(list);
+    KG_CHECK(!frames_.empty(), "split list ", list, " is empty");
+  }
+  for (size_t i = 0; i < frames_.size(); ++i) (frames_[i].synthetic() ? syn_ : real_).push_back(i);
+  backgrounds_ = opt_.background_frames;
+  if (backgrounds_.empty())
+    for (size_t i : real_) backgrounds_.push_back(frames_[i]);
+}
+
+const ObjectModel& YcbVideoDataset::model(int cls) const {
+  KG_CHECK(cls >= 1 && cls <= kNumYcbObjects, "class id ", cls, " out of range 1..", kNumYcbObjects);
+  std::lock_guard<std::mutex> lock(model_mutex_);
+  auto& slot = models_[static_cast<size_t>(cls - 1)];
+  if (!slot) slot = std::make_shared<const ObjectModel>(load_object_model(model_paths_, cls));
+  return *slot;
+}
+
+Sample YcbVideoDataset::get(size_t i, uint64_t seed, uint64_t epoch) const {
+  Generator gen = Generator::derive(seed, {epoch, static_cast<uint64_t>(i)});
+  return load(frame(i), gen, opt_.augment);
+}
+
+Sample YcbVideoDataset::load(const FrameId& id, Generator& gen, bool augment) const {
+  RawFrame raw = read_raw_frame(opt_.root, id, opt_.image_size);
+  // Models first: a missing model or keypoint file fails before any heavy work.
+  std::vector<const ObjectModel*> inst_models;
+  for (int c : raw.meta.cls_indexes) inst_models.push_back(&model(c));
+
+  cv::Mat rgb = raw.rgb, label = raw.label;
+  cv::Mat depth = depth_to_metres(raw.depth, raw.meta.factor_depth);
+  Eigen::Matrix3d K = raw.meta.K;
+
+  if (augment && opt_.aug.enabled) {
+    color_jitter(rgb, opt_.aug, gen);
+    if (id.synthetic()) {
+      rgb_add_noise(rgb, gen);
+      if (opt_.aug.background_paste && !backgrounds_.empty()) {
+        const FrameId& bid = backgrounds_[gen.randint(backgrounds_.size())];
+        RawFrame back = read_raw_frame(opt_.root, bid, {rgb.cols, rgb.rows});
+        paste_real_background(rgb, depth, label, back.rgb, depth_to_metres(back.depth, back.meta.factor_depth),
+                              back.label);
+      }
+      if (gen.uniform() < opt_.aug.second_noise_prob) rgb_add_noise(rgb, gen);
+    }
+  }
+
+  if (opt_.input_scale != 1.0) {
+    const int w = std::max(1, static_cast<int>(std::lround(rgb.cols * opt_.input_scale)));
+    const int h = std::max(1, static_cast<int>(std::lround(rgb.rows * opt_.input_scale)));
+    const double sx = double(w) / rgb.cols, sy = double(h) / rgb.rows;
+    cv::Mat r2, d2, l2;
+    cv::resize(rgb, r2, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+    // Nearest (OpenCV takes source pixel floor(x / s)): depth is never interpolated across object edges, and
+    // a kept pixel u' = u·s back-projects exactly with fx·s, cx·s.
+    cv::resize(depth, d2, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
+    cv::resize(label, l2, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
+    rgb = r2, depth = d2, label = l2;
+    K.row(0) *= sx;
+    K.row(1) *= sy;
+  }
+
+  Sample s;
+  s.id = id;
+  s.height = rgb.rows, s.width = rgb.cols, s.num_points = opt_.num_points;
+  s.K = K;
+  s.factor_depth = raw.meta.factor_depth;
+  s.valid_depth_pixels = count_valid_depth(depth);
+  KG_CHECK(s.valid_depth_pixels > 0, "depth image ", raw.paths.depth, " has no valid pixel");
+
+  cv::Mat filled = opt_.fill_holes ? fill_depth_multiscale(depth, opt_.fill) : depth;
+  s.filled_depth_pixels = count_valid_depth(filled);
+  KG_CHECK(s.filled_depth_pixels >= opt_.min_valid_points, "depth image ", raw.paths.depth, " has only ",
+           s.filled_depth_pixels, " valid pixels, fewer than min_valid_points = ", opt_.min_valid_points);
+
+  NormalOptions nopt = opt_.normals;
+  nopt.ring = std::max(1, static_cast<int>(std::lround(nopt.ring * opt_.input_scale)));
+  const cv::Mat normals = compute_normals(filled, K(0, 0), K(1, 1), K(0, 2), K(1, 2), nopt);
+  const cv::Mat xyz = backproject(filled, K);
+  s.choose = sample_pixels(filled, opt_.num_points, gen);
+
+  const auto N = static_cast<size_t>(opt_.num_points);
+  const int W = rgb.cols;
+  s.points.resize(N * 9);
+  s.labels.resize(N);
+  std::vector<float> pts3(N * 3);
+  for (size_t p = 0; p < N; ++p) {
+    const int64_t c = s.choose[p];
+    const int v = static_cast<int>(c / W), u = static_cast<int>(c % W);
+    const cv::Vec3f x = xyz.at<cv::Vec3f>(v, u);
+    const cv::Vec3b col = rgb.at<cv::Vec3b>(v, u);
+    const cv::Vec3f n = normals.at<cv::Vec3f>(v, u);
+    float* o = s.points.data() + 9 * p;
+    for (int k = 0; k < 3; ++k) {
+      o[k] = x[k];
+      o[3 + k] = col[k] / 255.0f;
+      o[6 + k] = n[k];
+      pts3[3 * p + static_cast<size_t>(k)] = x[k];
+    }
+    s.labels[p] = label.at<uint8_t>(v, u);
+  }
+
+  const size_t HW = static_cast<size_t>(rgb.rows) * W;
+  s.rgb.resize(3 * HW);
+  s.rgb_labels.resize(HW);
+  for (int v = 0; v < rgb.rows; ++v) {
+    const cv::Vec3b* row = rgb.ptr<cv::Vec3b>(v);
+    const uint8_t* lrow = label.ptr<uint8_t>(v);
+    for (int u = 0; u < W; ++u) {
+      const size_t q = static_cast<size_t>(v) * W + u;
+      for (int c = 0; c < 3; ++c) s.rgb[c * HW + q] = (row[u][c] / 255.0f - kImagenetMean[c]) / kImagenetStd[c];
+      s.rgb_labels[q] = lrow[u];
+    }
+  }
+
+  if (opt_.build_tables) {
+    KG_CHECK(xyz.isContinuous(), "internal: xyz map not continuous");
+    s.tables = build_neighbour_tables(pts3.data(), opt_.num_points, xyz.ptr<float>(), rgb.rows, W, opt_.neighbours);
+  }
+  s.targets = build_pose_targets(raw.meta, inst_models, s.points.data(), 9, s.labels.data(), opt_.num_points,
+                                 opt_.max_instances);
+  return s;
+}
+
+}  // namespace kg::data

@@ -1,0 +1,95 @@
+// YcbVideoDataset: a split of a YCB-Video root (original layout) -> preprocessed Samples.
+// Reading, hole filling, normals, sampling, tables and targets run here; threading is the DataLoader's.
+#pragma once
+
+#include <array>
+#include <filesystem>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include <opencv2/core/mat.hpp>
+
+#include "core/random.h"
+#include "data/depth_fill.h"
+#include "data/image_io.h"
+#include "data/neighbours.h"
+#include "data/normals.h"
+#include "data/object_models.h"
+#include "data/sample.h"
+#include "data/transforms.h"
+#include "data/ycb_meta.h"
+#include "data/ycb_split.h"
+
+namespace kg::data {
+
+/// One frame as stored on disk.
+struct RawFrame {
+  FrameId id;
+  FramePaths paths;
+  cv::Mat rgb;    ///< CV_8UC3 RGB
+  cv::Mat depth;  ///< CV_16UC1 raw
+  cv::Mat label;  ///< CV_8UC1 class ids
+  YcbMeta meta;
+};
+
+/// Reads and checks one frame: all images of `expect` size (0 = the colour image's size), labels ≤ 21.
+/// Throws kg::Error naming the file and what was wrong.
+RawFrame read_raw_frame(const std::filesystem::path& root, const FrameId& id, ImageSize expect = {640, 480});
+
+struct DatasetOptions {
+  std::filesystem::path root;
+  /// Split name or list path (see resolve_split); ignored when `frames` is set.
+  std::string split = "train";
+  std::vector<FrameId> frames;
+  std::filesystem::path keypoint_dir;       ///< default ROOT/keypoints
+  ImageSize image_size = {640, 480};        ///< expected size on disk; {0,0} accepts any
+  double input_scale = 1.0;                 ///< e.g. 0.25 -> 160×120; K is scaled by the same factor
+  int64_t num_points = 12800;
+  int64_t min_valid_points = 400;           ///< fewer valid depth pixels (after filling) -> bad frame
+  int max_instances = 22;
+  bool fill_holes = true;
+  DepthFillOptions fill;
+  NormalOptions normals;                    ///< ring is scaled by input_scale (at least 1)
+  bool build_tables = true;
+  NeighbourOptions neighbours;
+  bool augment = false;                     ///< training augmentation (transforms.h)
+  AugmentOptions aug;
+  /// Real frames used for the background paste of synthetic frames; default: the real frames of the list.
+  std::vector<FrameId> background_frames;
+};
+
+class YcbVideoDataset {
+ public:
+  /// Reads the split list. Throws kg::Error when the root or the list is missing or the list is empty.
+  explicit YcbVideoDataset(DatasetOptions opt);
+
+  size_t size() const { return frames_.size(); }
+  const FrameId& frame(size_t i) const { return frames_.at(i); }
+  const std::vector<FrameId>& frames() const { return frames_; }
+  /// Positions in frames() of real / synthetic frames.
+  const std::vector<size_t>& real_indices() const { return real_; }
+  const std::vector<size_t>& synthetic_indices() const { return syn_; }
+  const DatasetOptions& options() const { return opt_; }
+
+  /// Preprocesses frame i with the generator Generator::derive(seed, {epoch, key}) (key defaults to i);
+  /// augmentation when options().augment. Thread-safe. Throws kg::Error naming the file on bad input.
+  Sample get(size_t i, uint64_t seed = 0, uint64_t epoch = 0) const;
+  /// Preprocesses `id` drawing all randomness (augmentation, point sampling) from gen.
+  Sample load(const FrameId& id, Generator& gen, bool augment) const;
+
+  /// The model of class cls, loaded on first use (thread-safe). Throws kg::Error naming the missing file.
+  const ObjectModel& model(int cls) const;
+
+ private:
+  DatasetOptions opt_;
+  ModelPaths model_paths_;
+  std::vector<FrameId> frames_;
+  std::vector<size_t> real_, syn_;
+  std::vector<FrameId> backgrounds_;
+  mutable std::mutex model_mutex_;
+  mutable std::array<std::shared_ptr<const ObjectModel>, 21> models_{};
+};
+
+}  // namespace kg::data

@@ -1,0 +1,237 @@
+// Built-in procedural objects (dimensions, symmetry in geometry and texture) and the rasteriser.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <map>
+
+#include "core/check.h"
+
+#include "data/synth/rasterizer.h"
+#include "data/synth/scene.h"
+#include "data/synth/ycb_objects.h"
+#include "data/ycb_classes.h"
+
+namespace {
+
+using namespace kg::data::synth;
+
+PinholeCamera small_camera() { return PinholeCamera::from_K(default_intrinsics(320, 240), 320, 240); }
+
+/// Renders one mesh at `pose`; returns the shaded image and fills the G-buffer.
+std::vector<float> render(const TexturedMesh& m, const Eigen::Isometry3f& pose, GBuffer& gb) {
+  const PinholeCamera cam = small_camera();
+  const std::vector<DrawItem> items = {{&m, pose, 0}};
+  rasterize(cam, items, gb);
+  Lighting light;
+  light.to_light = Eigen::Vector3f(0.2f, -0.5f, -1.f).normalized();
+  std::vector<float> rgb;
+  shade(cam, items, gb, light, Eigen::Vector3f::Zero(), rgb);
+  return rgb;
+}
+
+Eigen::Isometry3f view_pose() {
+  Eigen::Isometry3f T = Eigen::Isometry3f::Identity();
+  T.linear() = (Eigen::AngleAxisf(0.7f, Eigen::Vector3f(1, 0.3f, 0.2f).normalized())).toRotationMatrix();
+  T.translation() = Eigen::Vector3f(0.01f, -0.005f, 0.55f);
+  return T;
+}
+
+/// Mean absolute colour difference over pixels covered in either image, and mask IoU.
+std::pair<double, double> compare(const std::vector<float>& a, const GBuffer& ga, const std::vector<float>& b,
+                                  const GBuffer& gb) {
+  double diff = 0;
+  long n = 0, inter = 0, uni = 0;
+  for (size_t p = 0; p < ga.item.size(); ++p) {
+    const bool ia = ga.item[p] >= 0, ib = gb.item[p] >= 0;
+    inter += ia && ib;
+    uni += ia || ib;
+    if (!(ia && ib)) continue;
+    for (int k = 0; k < 3; ++k) diff += std::abs(a[p * 3 + k] - b[p * 3 + k]);
+    ++n;
+  }
+  return {diff / std::max<long>(1, 3 * n), static_cast<double>(inter) / std::max<long>(1, uni)};
+}
+
+TEST(SynthObjects, AllClassesBuildWithYcbDimensions) {
+  // Bounding-box extents (m) of the real objects, approximately; the procedural ones must be within 15 %.
+  const std::map<int, Eigen::Vector3f> dims = {
+      {1, {0.1024f, 0.1024f, 0.1402f}}, {2, {0.06f, 0.158f, 0.21f}}, {4, {0.067f, 0.067f, 0.1016f}},
+      {13, {0.161f, 0.161f, 0.055f}},   {16, {0.085f, 0.085f, 0.2f}}, {21, {0.05f, 0.075f, 0.05f}}};
+  for (int c = 1; c <= 21; ++c) {
+    const TexturedMesh m = make_ycb_object(c, 256);
+    EXPECT_NO_THROW(m.validate("class"));
+    const Eigen::AlignedBox3f b = m.bounds();
+    EXPECT_LT(b.center().norm(), 1e-5) << "class " << c << " not centred";
+    EXPECT_GT(b.diagonal().norm(), 0.03) << c;
+    EXPECT_LT(b.diagonal().norm(), 0.4) << c;
+    if (dims.count(c)) {
+      const Eigen::Vector3f rel = (b.sizes() - dims.at(c)).cwiseQuotient(dims.at(c)).cwiseAbs();
+      EXPECT_LT(rel.maxCoeff(), 0.15) << "class " << c << " sizes " << b.sizes().transpose();
+    }
+  }
+  EXPECT_THROW(make_ycb_object(0), kg::Error);
+  EXPECT_THROW(make_ycb_object(22), kg::Error);
+}
+
+TEST(SynthObjects, SymmetricClassesLookIdenticalUnderTheirSymmetries) {
+  for (int c : kg::data::kYcbSymmetricIds) {
+    const TexturedMesh m = make_ycb_object(c, 512);
+    const auto syms = ycb_object_symmetries(c);
+    ASSERT_FALSE(syms.empty()) << c;
+    GBuffer g0;
+    const auto img0 = render(m, view_pose(), g0);
+    for (const auto& S : syms) {
+      GBuffer g1;
+      const auto img1 = render(m, view_pose() * Eigen::Isometry3f(S.matrix()), g1);
+      const auto [diff, iou] = compare(img0, g0, img1, g1);
+      EXPECT_GT(iou, 0.98) << "class " << c;
+      EXPECT_LT(diff, 0.01) << "class " << c << ": texture not symmetric";
+    }
+  }
+}
+
+TEST(SynthObjects, AsymmetricClassesChangeUnderRotation) {
+  // The same 180° turns make the non-symmetric classes look different (texture or shape).
+  for (int c : {1, 2, 4, 5, 14, 18}) {
+    const TexturedMesh m = make_ycb_object(c, 512);
+    GBuffer g0, g1;
+    const auto img0 = render(m, view_pose(), g0);
+    const Eigen::Isometry3f S(Eigen::AngleAxisf(3.14159265f, Eigen::Vector3f::UnitZ()));
+    const auto img1 = render(m, view_pose() * S, g1);
+    const auto [diff, iou] = compare(img0, g0, img1, g1);
+    EXPECT_TRUE(diff > 0.03 || iou < 0.95) << "class " << c << " looks symmetric: diff " << diff << " iou " << iou;
+  }
+}
+
+TEST(SynthRasterizer, DepthAndPerspectiveCorrectUvOnATiltedPlane) {
+  // A 1 m square in the object's xy plane, uv = (x + 0.5, y + 0.5), tilted 50° about x, 1.2 m away.
+  TexturedMesh q;
+  for (int j = 0; j < 2; ++j)
+    for (int i = 0; i < 2; ++i) {
+      q.positions.emplace_back(i - 0.5f, j - 0.5f, 0.f);
+      q.normals.emplace_back(0.f, 0.f, 1.f);
+      q.uvs.emplace_back(static_cast<float>(i), static_cast<float>(j));
+    }
+  q.triangles = {{0, 1, 3}, {0, 3, 2}};
+  q.texture = Texture(2, 2);
+  Eigen::Isometry3f T = Eigen::Isometry3f::Identity();
+  T.linear() = Eigen::AngleAxisf(0.87f, Eigen::Vector3f::UnitX()).toRotationMatrix();
+  T.translation() = Eigen::Vector3f(0.05f, 0.02f, 1.2f);
+  const PinholeCamera cam = small_camera();
+  GBuffer gb;
+  rasterize(cam, {{&q, T, 0}}, gb);
+  const Eigen::Vector3f n = T.linear() * Eigen::Vector3f::UnitZ();
+  const Eigen::Vector3f o = T.translation();
+  int checked = 0;
+  for (int y = 0; y < cam.height; y += 7)
+    for (int x = 0; x < cam.width; x += 7) {
+      const int p = y * cam.width + x;
+      const Eigen::Vector3f ray(static_cast<float>((x - cam.cx) / cam.fx), static_cast<float>((y - cam.cy) / cam.fy), 1.f);
+      const float z = n.dot(o) / n.dot(ray);  // ray-plane intersection depth
+      const Eigen::Vector3f local = T.inverse() * (ray * z);
+      const bool inside = std::abs(local.x()) < 0.49f && std::abs(local.y()) < 0.49f;
+      if (!inside) continue;
+      ASSERT_GE(gb.item[p], 0) << x << "," << y;
+      EXPECT_NEAR(gb.depth[p], z, 1e-4);
+      // Interpolated uv must be the intersection point's uv (affine screen interpolation would be off by cm).
+      const auto& f = q.triangles[gb.tri[p]];
+      const float w1 = gb.b1[p], w2 = gb.b2[p], w0 = 1 - w1 - w2;
+      const Eigen::Vector2f uv = w0 * q.uvs[f[0]] + w1 * q.uvs[f[1]] + w2 * q.uvs[f[2]];
+      EXPECT_NEAR(uv.x(), local.x() + 0.5f, 1e-3);
+      EXPECT_NEAR(uv.y(), local.y() + 0.5f, 1e-3);
+      ++checked;
+    }
+  EXPECT_GT(checked, 100);
+}
+
+TEST(SynthRasterizer, NearestSurfaceWinsAndNearPlaneClips) {
+  const TexturedMesh box = make_ycb_object(21, 64);  // 5 × 7.5 × 5 cm
+  Eigen::Isometry3f a = Eigen::Isometry3f::Identity(), b = a;
+  a.translation() = Eigen::Vector3f(0, 0, 0.5f);
+  b.translation() = Eigen::Vector3f(0.01f, 0, 0.8f);
+  const PinholeCamera cam = small_camera();
+  GBuffer gb;
+  rasterize(cam, {{&box, b, 1}, {&box, a, 0}}, gb);
+  const int centre = static_cast<int>(std::lround(cam.cy)) * cam.width + static_cast<int>(std::lround(cam.cx));
+  EXPECT_EQ(gb.item[centre], 1);  // DrawItem index 1 = the near box, drawn second
+  EXPECT_NEAR(gb.depth[centre], 0.5f - 0.025f, 1e-4);
+  // A box straddling the near plane: only the part beyond it is drawn, nothing nearer than `near`.
+  Eigen::Isometry3f c = Eigen::Isometry3f::Identity();
+  c.translation() = Eigen::Vector3f(0, 0, 0.03f);
+  rasterize(cam, {{&box, c, 0}}, gb, 0.04f);
+  float zmin = 1e9f;
+  int covered = 0;
+  for (size_t p = 0; p < gb.depth.size(); ++p)
+    if (gb.item[p] >= 0) {
+      zmin = std::min(zmin, gb.depth[p]);
+      ++covered;
+    }
+  EXPECT_GT(covered, 0);
+  EXPECT_GE(zmin, 0.04f - 1e-5f);
+}
+
+TEST(SynthScene, LayoutsRestOnThePlaneWithoutOverlap) {
+  ObjectLibrary lib{};
+  SceneOptions opt;
+  opt.width = 160;
+  opt.height = 120;
+  opt.K = default_intrinsics(160, 120);
+  for (int c : {2, 3, 7, 8, 9, 16, 21}) {
+    lib[c - 1] = std::make_shared<const TexturedMesh>(make_ycb_object(c, 64));
+    opt.classes.push_back(c);
+  }
+  opt.objects_per_frame = 6;
+  for (int s = 0; s < 4; ++s) {
+    const SceneLayout L = make_layout(lib, opt, 3, s);
+    ASSERT_EQ(L.objects.size(), 6u);
+    std::vector<Eigen::AlignedBox3d> boxes;
+    for (const auto& o : L.objects) {
+      double zmin = 1e9;
+      Eigen::AlignedBox3d bb;
+      for (const auto& p : lib[o.cls - 1]->positions) {
+        const Eigen::Vector3d w = o.world_from_object * p.cast<double>();
+        zmin = std::min(zmin, w.z());
+        bb.extend(w);
+      }
+      EXPECT_NEAR(zmin, 0.0, 1e-6) << "object not resting on the plane";
+      boxes.push_back(bb);
+    }
+    // Boxes (all rest on a face, so their world boxes are tight up to yaw) must not intersect in volume
+    // beyond what the yaw-rotated footprints allow: check vertex containment instead, which is exact.
+    for (size_t i = 0; i < L.objects.size(); ++i)
+      for (size_t j = 0; j < L.objects.size(); ++j) {
+        if (i == j) continue;
+        const Eigen::Isometry3d inv = L.objects[j].world_from_object.inverse();
+        const Eigen::AlignedBox3f local = lib[L.objects[j].cls - 1]->bounds();
+        int inside = 0;
+        for (const auto& p : lib[L.objects[i].cls - 1]->positions) {
+          const Eigen::Vector3f q = (inv * (L.objects[i].world_from_object * p.cast<double>())).cast<float>();
+          inside += local.contains(q);
+        }
+        EXPECT_EQ(inside, 0) << "objects " << i << " and " << j << " interpenetrate in sequence " << s;
+      }
+    const auto T = camera_from_world(L, 0);
+    const double dist = (T.inverse().translation() - L.target).norm();
+    EXPECT_GE(dist, 0.6 - 1e-9);
+    EXPECT_LE(dist, 1.3 + 1e-9);
+  }
+}
+
+}  // namespace
+
+namespace {
+
+TEST(SynthScene, StableRestFacesExcludeTippingPoses) {
+  using namespace kg::data::synth;
+  const auto box = stable_rest_faces(make_ycb_object(2, 64));
+  EXPECT_EQ(box, (std::vector<int>{0, 1, 2, 3, 4, 5}));  // a box stays on any face
+  const auto mug = stable_rest_faces(make_ycb_object(14, 64));
+  ASSERT_FALSE(mug.empty());
+  EXPECT_EQ(mug[0], 0);
+  // Face 4 turns +x (the handle side) down: the mug would tip over its handle.
+  EXPECT_EQ((rest_rotation(4) * Eigen::Vector3d::UnitX() - Eigen::Vector3d(0, 0, -1)).norm() < 1e-9, true);
+  EXPECT_EQ(std::count(mug.begin(), mug.end(), 4), 0);
+  EXPECT_THROW(rest_rotation(6), kg::Error);
+}
+
+}  // namespace
