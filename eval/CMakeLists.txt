@@ -11,12 +11,4 @@ if(KG_EVAL_SRCS)
     target_link_libraries(kg_eval PUBLIC kg_train)
   endif()
   kg_add_mains(${CMAKE_CURRENT_SOURCE_DIR} kg_eval CLI11::CLI11)
-  # tests/bench links its programs with kg_data only; kg_bench_eval measures kg_eval, so link it here once the
-  # whole tree is configured (the bench target does not exist yet when this directory is processed).
-  function(kg_eval_link_bench)
-    if(TARGET kg_bench_eval)
-      target_link_libraries(kg_bench_eval PRIVATE kg_eval)
-    endif()
-  endfunction()
-  cmake_language(DEFER DIRECTORY ${PROJECT_SOURCE_DIR} CALL kg_eval_link_bench)
 endif()
