@@ -269,7 +269,7 @@ void write_ycb_meta(const fs::path& path, const YcbMeta& meta, const MetaWriteOp
   init_matio_log();
   write_atomically(path, [&](const fs::path& tmp) {
     std::lock_guard<std::mutex> lock(matio_mutex());
-    MatPtr mat(Mat_CreateVer(tmp.c_str(), nullptr, MAT_FT_MAT5));
+    MatPtr mat(Mat_CreateVer(tmp.c_str(), opt.header.empty() ? nullptr : opt.header.c_str(), MAT_FT_MAT5));
     KG_CHECK(mat != nullptr, "cannot create ", tmp);
 
     std::vector<double> cls_d(meta.cls_indexes.begin(), meta.cls_indexes.end());

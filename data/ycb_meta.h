@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include <Eigen/Core>
@@ -56,6 +57,9 @@ struct MetaWriteOptions {
   MetaClsType cls_type = MetaClsType::f64;
   /// zlib-compressed variables, as MATLAB's default v5 files.
   bool compress = true;
+  /// The 116-byte text header. Empty: matio's default, which stamps the creation time (so two writes of the
+  /// same meta differ); a fixed text makes the file a function of its contents (the synthetic generator).
+  std::string header;
 };
 
 /// Writes a MATLAB v5 -meta.mat like YCB-Video's: cls_indexes (N,1), poses 3×4×N double (3×4 when N = 1,

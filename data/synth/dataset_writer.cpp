@@ -52,22 +52,6 @@ void run_parallel(int n, int threads, const std::function<void(int)>& fn) {
   if (error) std::rethrow_exception(error);
 }
 
-/// matio stamps the creation time into the 116-byte text header of a MAT v5 file; a fixed text keeps
-/// equal options → byte-identical files.
-void fix_mat_header(const fs::path& path) {
-  std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
-  KG_CHECK(f, "cannot reopen ", path);
-  char head[116];
-  f.read(head, sizeof head);
-  KG_CHECK(f && std::strncmp(head, "MATLAB 5.0 MAT-file", 19) == 0, path, ": not a MAT v5 file after writing");
-  std::memset(head, ' ', sizeof head);
-  const char text[] = "MATLAB 5.0 MAT-file, Platform: GLNXA64, Created by: kgpose_synth";
-  std::memcpy(head, text, sizeof text - 1);
-  f.seekp(0);
-  f.write(head, sizeof head);
-  KG_CHECK(f, "write error on ", path);
-}
-
 std::string seq_name(int s) {
   char b[16];
   std::snprintf(b, sizeof b, "%04d", s);
@@ -198,10 +182,10 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
     write_color_png(p.color, fr.color);
     write_depth_png(p.depth, fr.depth);
     write_label_png(p.label, fr.label);
-    write_atomically(p.meta, [&](const fs::path& tmp) {
-      write_ycb_meta(tmp, fr.meta);
-      fix_mat_header(tmp);
-    });
+    MetaWriteOptions meta_opt;
+    // A fixed header instead of matio's creation time: equal options give byte-identical files.
+    meta_opt.header = "MATLAB 5.0 MAT-file, Platform: GLNXA64, Created by: kgpose_synth";
+    write_ycb_meta(p.meta, fr.meta, meta_opt);
     write_box_file(p.box, fr.boxes);
     std::lock_guard<std::mutex> lock(progress_mutex);
     ++done;

@@ -95,7 +95,7 @@ TEST(YcbMeta, NonDoubleClassIndexes) {
   const auto dir = fresh_dir("meta");
   for (MetaClsType t : {MetaClsType::u8, MetaClsType::i32}) {
     const YcbMeta m = example_meta(2);
-    write_ycb_meta(dir / "c-meta.mat", m, {t, false});
+    write_ycb_meta(dir / "c-meta.mat", m, {t, false, ""});
     mat_t* mat = Mat_Open((dir / "c-meta.mat").c_str(), MAT_ACC_RDONLY);
     matvar_t* v = Mat_VarReadInfo(mat, "cls_indexes");
     EXPECT_EQ(v->class_type, t == MetaClsType::u8 ? MAT_C_UINT8 : MAT_C_INT32);
@@ -138,14 +138,14 @@ TEST(YcbMetaBadInput, MissingFile) {
 
 TEST(YcbMetaBadInput, TruncatedOrGarbageFile) {
   const auto dir = fresh_dir("meta");
-  write_ycb_meta(dir / "t-meta.mat", example_meta(3), {MetaClsType::f64, true});
+  write_ycb_meta(dir / "t-meta.mat", example_meta(3), {MetaClsType::f64, true, ""});
   const auto full = fs::file_size(dir / "t-meta.mat");
   fs::resize_file(dir / "t-meta.mat", full / 2);
   std::string e = error_of(dir / "t-meta.mat");
   EXPECT_NE(e.find("t-meta.mat"), std::string::npos) << e;
   EXPECT_NE(e.find("truncated"), std::string::npos) << e;
   // Cut inside the first field too, and uncompressed.
-  write_ycb_meta(dir / "u-meta.mat", example_meta(3), {MetaClsType::f64, false});
+  write_ycb_meta(dir / "u-meta.mat", example_meta(3), {MetaClsType::f64, false, ""});
   fs::resize_file(dir / "u-meta.mat", 140);
   e = error_of(dir / "u-meta.mat");
   EXPECT_NE(e.find("truncated"), std::string::npos) << e;
