@@ -21,7 +21,6 @@ option(KG_ENABLE_AVX512 "Compile the AVX-512 kernels (chosen at run time)" ON)
 option(KG_NATIVE "Compile everything with -march=native (binaries will not move between hosts)" OFF)
 option(KG_WERROR "Treat warnings as errors" OFF)
 option(KG_SANITIZE "Build with address and undefined-behaviour sanitizers" OFF)
-set(KG_WITH_MPI "AUTO" CACHE STRING "Data-parallel training over MPI: ON, OFF or AUTO")
 
 add_compile_options(-Wall -Wextra)
 if(KG_WERROR)
