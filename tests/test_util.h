@@ -3,7 +3,11 @@
 
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <atomic>
 #include <cmath>
+#include <filesystem>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -12,6 +16,35 @@
 #include "core/tensor.h"
 
 namespace kg::test {
+
+/// A fresh, empty folder under the system temp dir, removed with everything in it when the object dies.
+struct TempDir {
+  std::filesystem::path path;
+  explicit TempDir(const std::string& tag = "test") {
+    static std::atomic<int> counter{0};
+    path = std::filesystem::temp_directory_path() /
+           ("kg_" + tag + "_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
+    std::filesystem::remove_all(path);
+    std::filesystem::create_directories(path);
+  }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+};
+
+/// The message of the kg::Error that f() throws, or "" when it throws none (other exceptions propagate).
+template <typename F>
+std::string error_message(F&& f) {
+  try {
+    f();
+  } catch (const kg::Error& e) {
+    return e.what();
+  }
+  return "";
+}
 
 /// Asserts |a - b| <= atol + rtol * |b| elementwise (same shape); reports the first 5 failures.
 inline ::testing::AssertionResult all_close(const Tensor& a, const Tensor& b, double rtol = 1e-5, double atol = 1e-6) {

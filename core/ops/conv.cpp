@@ -65,19 +65,7 @@ struct Conv2dBackward final : autograd::Node {
 
 }  // namespace
 
-Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dOptions& opt) {
-  KG_CHECK(x.dim() == 4, "conv2d: expected x (B, C, H, W), got ", shape_str(x.shape()));
-  KG_CHECK(w.dim() == 4, "conv2d: expected w (O, C, KH, KW), got ", shape_str(w.shape()));
-  KG_CHECK(x.size(1) == w.size(1), "conv2d: x ", shape_str(x.shape()), " has ", x.size(1),
-           " channels but w ", shape_str(w.shape()), " expects ", w.size(1), " (groups = 1 only)");
-  KG_CHECK(x.dtype() == DType::f32 || x.dtype() == DType::f64, "conv2d: expected f32 or f64 x, got ",
-           dtype_name(x.dtype()));
-  check_same_dtype(w, x, "w", "conv2d");
-  if (bias.defined()) {
-    check_same_dtype(bias, x, "bias", "conv2d");
-    KG_CHECK(bias.dim() == 1 && bias.size(0) == w.size(0), "conv2d: bias must be (", w.size(0), "), got ",
-             shape_str(bias.shape()));
-  }
+Conv2dShape conv2d_shape(const Tensor& x, const Tensor& w, const Conv2dOptions& opt) {
   Conv2dShape s;
   s.B = x.size(0);
   s.C = x.size(1);
@@ -92,6 +80,23 @@ Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2d
   s.pad_w = opt.pad_w;
   s.dil_h = opt.dil_h;
   s.dil_w = opt.dil_w;
+  return s;
+}
+
+Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dOptions& opt) {
+  KG_CHECK(x.dim() == 4, "conv2d: expected x (B, C, H, W), got ", shape_str(x.shape()));
+  KG_CHECK(w.dim() == 4, "conv2d: expected w (O, C, KH, KW), got ", shape_str(w.shape()));
+  KG_CHECK(x.size(1) == w.size(1), "conv2d: x ", shape_str(x.shape()), " has ", x.size(1),
+           " channels but w ", shape_str(w.shape()), " expects ", w.size(1), " (groups = 1 only)");
+  KG_CHECK(x.dtype() == DType::f32 || x.dtype() == DType::f64, "conv2d: expected f32 or f64 x, got ",
+           dtype_name(x.dtype()));
+  check_same_dtype(w, x, "w", "conv2d");
+  if (bias.defined()) {
+    check_same_dtype(bias, x, "bias", "conv2d");
+    KG_CHECK(bias.dim() == 1 && bias.size(0) == w.size(0), "conv2d: bias must be (", w.size(0), "), got ",
+             shape_str(bias.shape()));
+  }
+  const Conv2dShape s = conv2d_shape(x, w, opt);
   conv2d_check_shape(s);
   const Tensor xc = x.detach().contiguous(), wc = w.detach().contiguous();
   const Tensor bc = bias.defined() ? bias.detach().contiguous() : Tensor();

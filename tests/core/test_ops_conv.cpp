@@ -18,23 +18,6 @@ Tensor leaf64(const Shape& s, uint64_t seed) {
   return randn(s, g, 0.0, 1.0, DType::f64).set_requires_grad();
 }
 
-Conv2dShape shape_of(const Tensor& x, const Tensor& w, const Conv2dOptions& o) {
-  Conv2dShape s;
-  s.B = x.size(0);
-  s.C = x.size(1);
-  s.H = x.size(2);
-  s.W = x.size(3);
-  s.O = w.size(0);
-  s.KH = w.size(2);
-  s.KW = w.size(3);
-  s.stride_h = o.stride_h;
-  s.stride_w = o.stride_w;
-  s.pad_h = o.pad_h;
-  s.pad_w = o.pad_w;
-  s.dil_h = o.dil_h;
-  s.dil_w = o.dil_w;
-  return s;
-}
 
 struct Case {
   Shape x, w;
@@ -71,7 +54,7 @@ TEST(OpsConv, ValuesAndGradsMatchReferenceLoops) {
     Tensor x = randn(c.x, g).set_requires_grad(), w = randn(c.w, g).set_requires_grad();
     Tensor b = c.bias ? randn({c.w[0]}, g).set_requires_grad() : Tensor();
     Tensor y = conv2d(x, w, b, c.o);
-    const Conv2dShape s = shape_of(x, w, c.o);
+    const Conv2dShape s = conv2d_shape(x, w, c.o);
     ASSERT_EQ(y.shape(), (Shape{s.B, s.O, s.OH(), s.OW()})) << i;
     // Reference in double.
     const Tensor x64 = x.detach().to(DType::f64), w64 = w.detach().to(DType::f64);

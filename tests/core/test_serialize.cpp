@@ -15,20 +15,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-fs::path temp_file(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("kg_serialize_" + std::to_string(::getpid()));
-  fs::create_directories(d);
-  return d / name;
-}
-
-std::string message_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using test::error_message;
 
 TEST(Serialize, RoundTripAllDtypesAndMetadata) {
   Generator g(1);
@@ -41,7 +28,8 @@ TEST(Serialize, RoundTripAllDtypesAndMetadata) {
   m["u8"] = arange(4).to(DType::u8);
   m["flag"] = gt(arange(3), scalar_tensor(0, DType::i64));
   m["scalar"] = scalar_tensor(7.5);
-  const fs::path p = temp_file("a.safetensors");
+  test::TempDir dir("serialize");
+  const fs::path p = dir.path / "a.safetensors";
   save_safetensors(p, m, {{"format", "pt"}, {"step", "12"}});
   MetadataMap meta;
   TensorMap r = load_safetensors(p, &meta);
@@ -62,10 +50,10 @@ TEST(Serialize, RoundTripAllDtypesAndMetadata) {
 
 TEST(Serialize, TruncatedFile) {
   const std::string bytes = safetensors_bytes({{"x", ones({100})}});
-  EXPECT_NE(message_of([&] { parse_safetensors(bytes.substr(0, bytes.size() - 4), "t.st"); }).find("outside the data section"),
+  EXPECT_NE(error_message([&] { parse_safetensors(bytes.substr(0, bytes.size() - 4), "t.st"); }).find("outside the data section"),
             std::string::npos);
-  EXPECT_NE(message_of([&] { parse_safetensors(bytes.substr(0, 5), "t.st"); }).find("truncated"), std::string::npos);
-  EXPECT_NE(message_of([&] { parse_safetensors(bytes.substr(0, 20), "t.st"); }).find("exceeds the file size"),
+  EXPECT_NE(error_message([&] { parse_safetensors(bytes.substr(0, 5), "t.st"); }).find("truncated"), std::string::npos);
+  EXPECT_NE(error_message([&] { parse_safetensors(bytes.substr(0, 20), "t.st"); }).find("exceeds the file size"),
             std::string::npos);
 }
 
@@ -77,18 +65,18 @@ std::string with_header(const std::string& json, size_t data_bytes) {
 }
 
 TEST(Serialize, BadHeaderDtypeAndShape) {
-  EXPECT_NE(message_of([] { parse_safetensors(with_header("{not json", 0), "h.st"); }).find("not valid JSON"),
+  EXPECT_NE(error_message([] { parse_safetensors(with_header("{not json", 0), "h.st"); }).find("not valid JSON"),
             std::string::npos);
-  EXPECT_NE(message_of([] {
+  EXPECT_NE(error_message([] {
               parse_safetensors(with_header(R"({"x":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}})", 4), "h.st");
             }).find("unsupported dtype"),
             std::string::npos);
-  const std::string msg = message_of([] {
+  const std::string msg = error_message([] {
     parse_safetensors(with_header(R"({"x":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}})", 8), "h.st");
   });
   EXPECT_NE(msg.find("'x'"), std::string::npos);
   EXPECT_NE(msg.find("needs 12"), std::string::npos);
-  EXPECT_NE(message_of([] { load_safetensors("/nonexistent/file.safetensors"); }).find("/nonexistent/file.safetensors"),
+  EXPECT_NE(error_message([] { load_safetensors("/nonexistent/file.safetensors"); }).find("/nonexistent/file.safetensors"),
             std::string::npos);
 }
 

@@ -8,21 +8,15 @@
 #include "data/image_io.h"
 #include "tiny_dataset.h"
 
+#include "test_util.h"
+
 namespace kg::data {
 namespace {
 
 namespace fs = std::filesystem;
 using testing::fresh_dir;
 
-template <typename F>
-std::string error_of(F&& f) {
-  try {
-    f();
-  } catch (const kg::Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using kg::test::error_message;
 
 void write_oiio(const fs::path& p, int w, int h, int nch, OIIO::TypeDesc t, const void* data) {
   auto out = OIIO::ImageOutput::create(p.string());
@@ -69,7 +63,7 @@ TEST(ImageIo, RgbaColourDropsAlpha) {
 TEST(ImageIoBadInput, WrongSize) {
   const auto dir = fresh_dir("img");
   write_depth_png(dir / "d.png", cv::Mat(4, 6, CV_16UC1, cv::Scalar(5)));
-  const std::string e = error_of([&] { read_depth_png(dir / "d.png", {640, 480}); });
+  const std::string e = error_message([&] { read_depth_png(dir / "d.png", {640, 480}); });
   EXPECT_NE(e.find("d.png"), std::string::npos) << e;
   EXPECT_NE(e.find("is 6x4, expected 640x480"), std::string::npos) << e;
 }
@@ -77,16 +71,16 @@ TEST(ImageIoBadInput, WrongSize) {
 TEST(ImageIoBadInput, WrongBitDepthOrChannels) {
   const auto dir = fresh_dir("img");
   write_label_png(dir / "eight.png", cv::Mat(4, 6, CV_8UC1, cv::Scalar(1)));
-  std::string e = error_of([&] { read_depth_png(dir / "eight.png"); });
+  std::string e = error_message([&] { read_depth_png(dir / "eight.png"); });
   EXPECT_NE(e.find("is 8-bit with 1 channel(s), expected 16-bit single-channel"), std::string::npos) << e;
   write_depth_png(dir / "sixteen.png", cv::Mat(4, 6, CV_16UC1, cv::Scalar(1)));
-  e = error_of([&] { read_label_png(dir / "sixteen.png"); });
+  e = error_message([&] { read_label_png(dir / "sixteen.png"); });
   EXPECT_NE(e.find("label image"), std::string::npos) << e;
   EXPECT_NE(e.find("expected 8-bit single-channel"), std::string::npos) << e;
-  e = error_of([&] { read_color_png(dir / "sixteen.png"); });
+  e = error_message([&] { read_color_png(dir / "sixteen.png"); });
   EXPECT_NE(e.find("is 16-bit, expected 8-bit RGB"), std::string::npos) << e;
   write_color_png(dir / "rgb.png", cv::Mat(4, 6, CV_8UC3, cv::Scalar(1, 2, 3)));
-  e = error_of([&] { read_label_png(dir / "rgb.png"); });
+  e = error_message([&] { read_label_png(dir / "rgb.png"); });
   EXPECT_NE(e.find("with 3 channel(s)"), std::string::npos) << e;
 }
 
@@ -96,21 +90,21 @@ TEST(ImageIoBadInput, TruncatedAndMissing) {
   cv::randu(d, 0, 65535);  // noise does not compress: truncation hits pixel data
   write_depth_png(dir / "t.png", d);
   fs::resize_file(dir / "t.png", fs::file_size(dir / "t.png") / 2);
-  std::string e = error_of([&] { read_depth_png(dir / "t.png"); });
+  std::string e = error_message([&] { read_depth_png(dir / "t.png"); });
   EXPECT_NE(e.find("t.png"), std::string::npos) << e;
   EXPECT_NE(e.find("depth image"), std::string::npos) << e;
-  e = error_of([&] { read_color_png(dir / "none.png"); });
+  e = error_message([&] { read_color_png(dir / "none.png"); });
   EXPECT_NE(e.find("missing colour image"), std::string::npos) << e;
   {
     std::ofstream(dir / "junk.png") << "not a png";
   }
-  e = error_of([&] { read_label_png(dir / "junk.png"); });
+  e = error_message([&] { read_label_png(dir / "junk.png"); });
   EXPECT_NE(e.find("cannot read label image"), std::string::npos) << e;
 }
 
 TEST(ImageIoBadInput, WriterRejectsWrongType) {
   const auto dir = fresh_dir("img");
-  const std::string e = error_of([&] { write_depth_png(dir / "x.png", cv::Mat(2, 2, CV_8UC1)); });
+  const std::string e = error_message([&] { write_depth_png(dir / "x.png", cv::Mat(2, 2, CV_8UC1)); });
   EXPECT_NE(e.find("expected CV_16UC1"), std::string::npos) << e;
   EXPECT_FALSE(fs::exists(dir / "x.png"));
 }

@@ -8,21 +8,15 @@
 #include "data/ycb_split.h"
 #include "tiny_dataset.h"
 
+#include "test_util.h"
+
 namespace kg::data {
 namespace {
 
 namespace fs = std::filesystem;
 using testing::fresh_dir;
 
-template <typename F>
-std::string error_of(F&& f) {
-  try {
-    f();
-  } catch (const kg::Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using kg::test::error_message;
 
 TEST(ObjectModels, LoadsPointsKeypointsCornersAndCentre) {
   const auto root = fresh_dir("models");
@@ -48,23 +42,23 @@ TEST(ObjectModels, LoadsPointsKeypointsCornersAndCentre) {
 TEST(ObjectModelsBadInput, MissingAndMalformedFiles) {
   const auto root = fresh_dir("models");
   testing::write_plate_model(root, 4, 0.05);
-  std::string e = error_of([&] { load_object_model({root, {}}, 7); });
+  std::string e = error_message([&] { load_object_model({root, {}}, 7); });
   EXPECT_NE(e.find("missing point file"), std::string::npos) << e;
   EXPECT_NE(e.find("008_pudding_box/points.xyz"), std::string::npos) << e;
-  e = error_of([&] { load_object_model({root, {}}, 0); });
+  e = error_message([&] { load_object_model({root, {}}, 0); });
   EXPECT_NE(e.find("class id 0 out of range"), std::string::npos) << e;
   fs::remove(root / "keypoints" / "005_tomato_soup_can_8_kps.txt");
-  e = error_of([&] { load_object_model({root, {}}, 4); });
+  e = error_message([&] { load_object_model({root, {}}, 4); });
   EXPECT_NE(e.find("005_tomato_soup_can_8_kps.txt"), std::string::npos) << e;
   {
     std::ofstream(root / "keypoints" / "005_tomato_soup_can_8_kps.txt") << "0 0 0\n1 1 1\n";
   }
-  e = error_of([&] { load_object_model({root, {}}, 4); });
+  e = error_message([&] { load_object_model({root, {}}, 4); });
   EXPECT_NE(e.find("holds 2 points, expected 8"), std::string::npos) << e;
   {
     std::ofstream(root / "bad.xyz") << "0 0 0\n1 x 1\n";
   }
-  e = error_of([&] { read_xyz_file(root / "bad.xyz"); });
+  e = error_message([&] { read_xyz_file(root / "bad.xyz"); });
   EXPECT_NE(e.find("bad.xyz:2: expected 3 numbers"), std::string::npos) << e;
 }
 
@@ -81,7 +75,7 @@ TEST(ObjectModels, ReadsObjMeshWithTexture) {
   EXPECT_EQ(m.uv.rows(), m.vertices.rows());
   EXPECT_EQ(m.texture.filename(), "texture_map.png");
   EXPECT_NEAR(m.vertices.col(0).maxCoeff(), 1.0, 1e-9);
-  const std::string e = error_of([&] { read_mesh(dir / "none.obj"); });
+  const std::string e = error_message([&] { read_mesh(dir / "none.obj"); });
   EXPECT_NE(e.find("missing mesh file"), std::string::npos) << e;
 }
 
@@ -113,12 +107,12 @@ TEST(YcbSplit, ReadsListsAndResolvesNames) {
   EXPECT_TRUE(train[1].synthetic());
   write_split_list(root / "out.txt", train, true);
   EXPECT_EQ(read_split_list(root / "out.txt"), train);
-  std::string e = error_of([&] { resolve_split(root, "val"); });
+  std::string e = error_message([&] { resolve_split(root, "val"); });
   EXPECT_NE(e.find("split \"val\" not found"), std::string::npos) << e;
   {
     std::ofstream(root / "bad.txt") << "0048/000001\n48-1\n";
   }
-  e = error_of([&] { read_split_list(root / "bad.txt"); });
+  e = error_message([&] { read_split_list(root / "bad.txt"); });
   EXPECT_NE(e.find("bad.txt:2"), std::string::npos) << e;
   EXPECT_NE(e.find("\"48-1\""), std::string::npos) << e;
 }
@@ -133,7 +127,7 @@ TEST(YcbSplit, BoxFileRoundTripAndErrors) {
   {
     std::ofstream(dir / "x-box.txt") << "999_nothing 1 2 3 4\n";
   }
-  const std::string e = error_of([&] { read_box_file(dir / "x-box.txt"); });
+  const std::string e = error_message([&] { read_box_file(dir / "x-box.txt"); });
   EXPECT_NE(e.find("unknown class name \"999_nothing\""), std::string::npos) << e;
 }
 

@@ -20,24 +20,11 @@
 #include "data/ycb_meta.h"
 #include "data/ycb_split.h"
 #include "eval/pose_metrics.h"
+#include "test_util.h"
 
 namespace kg::eval::test {
 
-/// A fresh, empty temp folder removed when the object dies.
-struct TempDir {
-  std::filesystem::path path;
-  explicit TempDir(const std::string& tag) {
-    static std::atomic<int> counter{0};
-    path = std::filesystem::temp_directory_path() /
-           ("kg_eval_" + tag + "_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
-    std::filesystem::remove_all(path);
-    std::filesystem::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path, ec);
-  }
-};
+using kg::test::TempDir;
 
 /// Deterministic model points of a class: a box-ish cloud of `n` points, a few cm across, distinct per class.
 inline ModelCloud tiny_model(int cls, int n = 300) {

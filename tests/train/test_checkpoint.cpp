@@ -21,28 +21,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    static std::atomic<int> n{0};
-    path = fs::temp_directory_path() / ("kg_train_ckpt_" + std::to_string(::getpid()) + "_" + std::to_string(n++));
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
+using kg::test::TempDir;
 
-template <class F>
-std::string error_of(F&& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using kg::test::error_message;
 
 Checkpoint make_checkpoint(int64_t step) {
   Generator g(42);
@@ -120,24 +101,24 @@ TEST(Checkpoint, IncompleteOrCorruptIsDetected) {
   // Missing commit marker (a write interrupted before state.json).
   fs::path moved = tmp.path / "state.json.bak";
   fs::rename(dir / "state.json", moved);
-  std::string msg = error_of([&] { load_checkpoint(dir); });
+  std::string msg = error_message([&] { load_checkpoint(dir); });
   EXPECT_NE(msg.find("is incomplete"), std::string::npos) << msg;
   EXPECT_NE(msg.find("state.json"), std::string::npos) << msg;
   fs::rename(moved, dir / "state.json");
   EXPECT_NO_THROW(verify_checkpoint(dir));
   // A truncated model file.
   fs::resize_file(dir / "model.safetensors", fs::file_size(dir / "model.safetensors") - 5);
-  msg = error_of([&] { load_checkpoint(dir); });
+  msg = error_message([&] { load_checkpoint(dir); });
   EXPECT_NE(msg.find("model.safetensors has"), std::string::npos) << msg;
   // A missing optimiser file.
   save_checkpoint(dir, make_checkpoint(5));
   fs::remove(dir / "optimizer.safetensors");
-  msg = error_of([&] { load_checkpoint(dir); });
+  msg = error_message([&] { load_checkpoint(dir); });
   EXPECT_NE(msg.find("optimizer.safetensors is missing"), std::string::npos) << msg;
   // Garbage JSON and a bad RNG state.
   save_checkpoint(dir, make_checkpoint(5));
   { std::ofstream(dir / "state.json") << "{ not json"; }
-  msg = error_of([&] { load_checkpoint(dir); });
+  msg = error_message([&] { load_checkpoint(dir); });
   EXPECT_NE(msg.find("not valid JSON"), std::string::npos) << msg;
   save_checkpoint(dir, make_checkpoint(5));
   std::string st = read_text_file(dir / "state.json");
@@ -145,9 +126,9 @@ TEST(Checkpoint, IncompleteOrCorruptIsDetected) {
   ASSERT_NE(p, std::string::npos);
   st.replace(p + 11, 4, "zzzz");
   { std::ofstream(dir / "state.json") << st; }
-  msg = error_of([&] { load_checkpoint(dir); });
+  msg = error_message([&] { load_checkpoint(dir); });
   EXPECT_NE(msg.find("RNG state 'loader'"), std::string::npos) << msg;
-  msg = error_of([&] { load_checkpoint(tmp.path / "nope"); });
+  msg = error_message([&] { load_checkpoint(tmp.path / "nope"); });
   EXPECT_NE(msg.find("does not exist"), std::string::npos) << msg;
 }
 

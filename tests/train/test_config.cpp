@@ -6,23 +6,17 @@
 #include "core/check.h"
 #include "train/config.h"
 
+#include "test_util.h"
+
 namespace kg::train {
 namespace {
 
 // The message of the kg::Error thrown by fn ("" when nothing is thrown).
-template <class F>
-std::string error_of(F&& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using kg::test::error_message;
 
 #define EXPECT_ERROR_HAS(expr, text)                                          \
   do {                                                                        \
-    const std::string msg_ = error_of([&] { (void)(expr); });                 \
+    const std::string msg_ = error_message([&] { (void)(expr); });                 \
     EXPECT_NE(msg_.find(text), std::string::npos) << "message: '" << msg_ << "'"; \
   } while (0)
 
@@ -70,7 +64,7 @@ TEST(Config, UnknownKeysAreErrorsWithSuggestions) {
                    "x.yaml:2: train.lrr: unknown key (did you mean train.lr?)");
   EXPECT_ERROR_HAS(parse_config("train:\n  n_points: 10\n", "x.yaml"),
                    "train.n_points: unknown key (did you mean data.n_points?)");
-  const std::string far = error_of([] { parse_config("train:\n  completely_unrelated: 1\n", "x.yaml"); });
+  const std::string far = error_message([] { parse_config("train:\n  completely_unrelated: 1\n", "x.yaml"); });
   EXPECT_NE(far.find("train.completely_unrelated: unknown key"), std::string::npos) << far;
   EXPECT_EQ(far.find("did you mean"), std::string::npos) << far;
   EXPECT_ERROR_HAS(parse_config("optim:\n  lr: 1\n", "x.yaml"), "optim: unknown section");

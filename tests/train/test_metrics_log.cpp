@@ -12,23 +12,14 @@
 #include "core/check.h"
 #include "train/metrics_log.h"
 
+#include "test_util.h"
+
 namespace kg::train {
 namespace {
 
 namespace fs = std::filesystem;
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    static std::atomic<int> n{0};
-    path = fs::temp_directory_path() / ("kg_train_log_" + std::to_string(::getpid()) + "_" + std::to_string(n++));
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
+using kg::test::TempDir;
 
 TEST(MetricsLog, JsonlAppendsOneObjectPerLine) {
   TempDir tmp;
