@@ -4,7 +4,23 @@
 # The one-cycle schedule spans epochs * steps_per_epoch; max_minutes stops early with a checkpoint if the
 # machine is slower than planned (the schedule then ends unfinished, so size `epochs` to the time budget).
 model:
+  # KGposeConfig::small(): a quarter of the paper's widths.
   pretrained_resnet: ""
+  rgb_width_mult: 0.25
+  randla_d_out: [8, 16, 32, 64]
+  ds_rgbd_channels: [16, 32, 64, 128]
+  up_rgbd_channels: [64, 32, 16]
+  final_rgbd_channels: 32
+  attention_reduction: 4          # keeps >= 4 hidden units in the narrowest CBAM gates
+  seg_hidden: [32, 32]
+  kp_hidden: [32, 32]
+  kp_graph_channels: 16
+  graph_width: 16
+  graph_layers: 2
+  graph_k: 8
+  graph_out: 32
+  rot_hidden: [32, 32]
+  trans_hidden: [32, 32]
 data:
   kind: synthetic
   root: data/synthetic

@@ -6,8 +6,30 @@ model:
   n_classes: 22
   n_keypoints: 8
   pretrained_resnet: ""        # e.g. weights/resnet34_imagenet.safetensors (converted torchvision weights)
+  rgb_width_mult: 1.0          # FFB6D's ResNet34-PSP widths
+  rgb_drop_1: 0.3
+  rgb_drop_2: 0.15
+  randla_d_out: [32, 64, 128, 256]   # FFB6D's RandLA-Net for YCB
+  randla_k: 16
+  randla_sub_ratio: 4
+  ds_rgbd_channels: [64, 128, 256, 512]
+  up_rgbd_channels: [256, 128, 64]
+  final_rgbd_channels: 128
+  attention_reduction: 16
+  attention_spatial_kernel: 7
+  short_skips: true
+  long_skips: true
+  bn_momentum: 0.1
+  seg_hidden: [128, 128, 128]
+  kp_hidden: [128, 128, 128]
+  kp_graph_channels: 64
+  graph_width: 64
   graph_layers: 3
   graph_k: 16
+  graph_out: 128
+  pool_background: false
+  rot_hidden: [128, 128]
+  trans_hidden: [128, 128]
 data:
   kind: ycb
   root: ""

@@ -10,6 +10,8 @@
 #include <set>
 #include <variant>
 
+#include "train/net_factory.h"
+
 #include "core/atomic_file.h"
 #include "core/check.h"
 
@@ -37,8 +39,30 @@ std::vector<Field> fields(Config& c) {
       {"model.n_classes", &m.n_classes, "segmentation classes including background"},
       {"model.n_keypoints", &m.n_keypoints, "keypoints per object"},
       {"model.pretrained_resnet", &m.pretrained_resnet, "converted ImageNet ResNet34 .safetensors; empty: random init"},
+      {"model.rgb_width_mult", &m.rgb_width_mult, "scales every channel count of the ResNet34-PSP branch"},
+      {"model.rgb_drop_1", &m.rgb_drop_1, "Dropout2d after the PSP module"},
+      {"model.rgb_drop_2", &m.rgb_drop_2, "Dropout2d after the first two RGB decoder stages"},
+      {"model.randla_d_out", &m.randla_d_out, "RandLA-Net widths of the 4 levels (outputs are 2x)"},
+      {"model.randla_k", &m.randla_k, "k of RandLA-Net's xyz neighbour tables"},
+      {"model.randla_sub_ratio", &m.randla_sub_ratio, "points kept per level: N/ratio (also the sparse graph)"},
+      {"model.ds_rgbd_channels", &m.ds_rgbd_channels, "RGB-D feature widths of the 4 encoder stages"},
+      {"model.up_rgbd_channels", &m.up_rgbd_channels, "RGB-D feature widths of the 3 decoder stages"},
+      {"model.final_rgbd_channels", &m.final_rgbd_channels, "width of the final RGB-D feature at all N points"},
+      {"model.attention_reduction", &m.attention_reduction, "CBAM channel-gate reduction"},
+      {"model.attention_spatial_kernel", &m.attention_spatial_kernel, "image spatial-gate kernel (odd)"},
+      {"model.short_skips", &m.short_skips, "attentional short skip connections"},
+      {"model.long_skips", &m.long_skips, "attentional long skip connections"},
+      {"model.bn_momentum", &m.bn_momentum, "BatchNorm momentum outside RandLA-Net (PyTorch convention)"},
+      {"model.seg_hidden", &m.seg_hidden, "segmentation head hidden widths"},
+      {"model.kp_hidden", &m.kp_hidden, "keypoint-offset head hidden widths"},
+      {"model.kp_graph_channels", &m.kp_graph_channels, "keypoint-graph embedding width"},
+      {"model.graph_width", &m.graph_width, "local graph embedding layer width"},
       {"model.graph_layers", &m.graph_layers, "local graph embedding layers"},
       {"model.graph_k", &m.graph_k, "k of the feature-space k-NN graphs"},
+      {"model.graph_out", &m.graph_out, "aggregated local graph feature width"},
+      {"model.pool_background", &m.pool_background, "also pool the background segment"},
+      {"model.rot_hidden", &m.rot_hidden, "rotation head hidden widths"},
+      {"model.trans_hidden", &m.trans_hidden, "translation head hidden widths"},
       {"data.kind", &d.kind, "ycb or synthetic"},
       {"data.root", &d.root, "dataset root"},
       {"data.train_split", &d.train_split, "training split / list name"},
@@ -290,6 +314,12 @@ void validate_config(const Config& c, const std::string& source) {
   need(c.model.n_keypoints >= 2, "model.n_keypoints", "expected >= 2", c.model.n_keypoints);
   need(c.model.graph_layers >= 1, "model.graph_layers", "expected >= 1", c.model.graph_layers);
   need(c.model.graph_k >= 1, "model.graph_k", "expected >= 1", c.model.graph_k);
+  need(c.model.randla_d_out.size() == 4, "model.randla_d_out", "expected 4 widths", c.model.randla_d_out.size());
+  need(c.model.ds_rgbd_channels.size() == 4, "model.ds_rgbd_channels", "expected 4 widths",
+       c.model.ds_rgbd_channels.size());
+  need(c.model.up_rgbd_channels.size() == 3, "model.up_rgbd_channels", "expected 3 widths",
+       c.model.up_rgbd_channels.size());
+  need(c.model.randla_sub_ratio >= 2, "model.randla_sub_ratio", "expected >= 2", c.model.randla_sub_ratio);
   need(c.data.kind == "ycb" || c.data.kind == "synthetic", "data.kind", "expected ycb or synthetic",
        "'" + c.data.kind + "'");
   need(c.data.image_height >= 8, "data.image_height", "expected >= 8", c.data.image_height);
@@ -340,6 +370,15 @@ void validate_config(const Config& c, const std::string& source) {
   need(c.eval.max_frames >= 0, "eval.max_frames", "expected >= 0", c.eval.max_frames);
   need(c.eval.batch_size >= 1, "eval.batch_size", "expected >= 1", c.eval.batch_size);
   need(c.eval.auc_max_threshold > 0, "eval.auc_max_threshold", "expected > 0", c.eval.auc_max_threshold);
+  need(c.data.image_height % 8 == 0 && c.data.image_width % 8 == 0, "data.image_height/image_width",
+       "expected multiples of 8 (the RGB branch's stride)",
+       std::to_string(c.data.image_height) + "x" + std::to_string(c.data.image_width));
+  // The network's own checks (point counts per level against k, widths, the sparse graph's size).
+  try {
+    net_config(c).validate();
+  } catch (const Error& e) {
+    KG_FAIL(prefix, "model/data: ", e.what());
+  }
 }
 
 std::string config_to_yaml(const Config& cfg) {

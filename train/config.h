@@ -17,11 +17,35 @@
 namespace kg::train {
 
 struct ModelConfig {
+  // Defaults: the paper's network (nn::kgpose::KGposeConfig::paper()); configs/synthetic.yaml and tiny.yaml
+  // spell out smaller widths. N, H and W come from data.n_points / image_height / image_width.
   int64_t n_classes = 22;          // segmentation classes including background (YCB: 21 objects + 1)
   int64_t n_keypoints = 8;
   std::string pretrained_resnet;   // converted ImageNet ResNet34 weights (.safetensors); empty: random init
+  double rgb_width_mult = 1.0;     // scales every channel count of the ResNet34-PSP branch
+  double rgb_drop_1 = 0.3;         // Dropout2d after the PSP module
+  double rgb_drop_2 = 0.15;        // Dropout2d after the first two decoder stages
+  std::vector<int64_t> randla_d_out = {32, 64, 128, 256};  // RandLA-Net widths (outputs 2x)
+  int64_t randla_k = 16;           // k of RandLA-Net's xyz neighbour tables (and of the data pipeline)
+  int64_t randla_sub_ratio = 4;    // points kept per level: N_{i+1} = N_i / ratio (also the sparse graph's)
+  std::vector<int64_t> ds_rgbd_channels = {64, 128, 256, 512};  // RGB-D feature widths, 4 encoder stages
+  std::vector<int64_t> up_rgbd_channels = {256, 128, 64};       // 3 decoder stages
+  int64_t final_rgbd_channels = 128;  // the RGB-D feature at all N points
+  int64_t attention_reduction = 16;   // CBAM channel-gate reduction
+  int64_t attention_spatial_kernel = 7;  // image spatial-gate kernel
+  bool short_skips = true;         // attentional short skip connections
+  bool long_skips = true;          // attentional long skip connections
+  double bn_momentum = 0.1;        // BatchNorms outside RandLA-Net (PyTorch convention)
+  std::vector<int64_t> seg_hidden = {128, 128, 128};  // segmentation head hidden widths
+  std::vector<int64_t> kp_hidden = {128, 128, 128};   // keypoint-offset head hidden widths
+  int64_t kp_graph_channels = 64;  // keypoint-graph embedding width
+  int64_t graph_width = 64;        // local graph embedding layer width
   int64_t graph_layers = 3;        // local graph embedding layers L
   int64_t graph_k = 16;            // k of the feature-space k-NN graphs
+  int64_t graph_out = 128;         // aggregated local graph feature width
+  bool pool_background = false;    // pool the background segment too
+  std::vector<int64_t> rot_hidden = {128, 128};    // rotation head hidden widths
+  std::vector<int64_t> trans_hidden = {128, 128};  // translation head hidden widths
 };
 
 struct DataConfig {

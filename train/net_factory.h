@@ -1,0 +1,39 @@
+// Building the network, and the dataset options, from a training config; restoring a trained model from a
+// checkpoint directory. Shared by kgpose_train, kgpose_eval and kgpose_infer.
+#pragma once
+
+#include <filesystem>
+#include <memory>
+
+#include "core/random.h"
+#include "data/ycb_video.h"
+#include "nn/kgpose/kgpose_net.h"
+#include "train/config.h"
+
+namespace kg::train {
+
+/// The network config of a training config (model.* keys, data.n_points / image size / n_classes).
+nn::kgpose::KGposeConfig net_config(const Config& cfg);
+
+/// Dataset options of a config for `split` (root, input scale, points, neighbour k from the model's
+/// randla k, augmentation only when `training` and data.augment).
+data::DatasetOptions dataset_options(const Config& cfg, const std::string& split, bool training);
+
+/// The model keypoints (num_classes, num_keypoints, 3) f32 of every class the dataset has models for (row 0 and
+/// classes without a keypoint file are zero). Throws kg::Error naming the file of a malformed keypoint file.
+Tensor model_keypoints_tensor(const data::YcbVideoDataset& ds, int64_t num_classes, int64_t num_keypoints);
+
+/// A fresh network for `cfg` (weights from gen; the backbone file when model.pretrained_resnet is set).
+std::shared_ptr<nn::kgpose::KGposeNet> make_net(const Config& cfg, Generator& gen);
+
+/// A trained model: the config stored in the checkpoint's state.json (with `overrides` applied) and the network
+/// with its weights and model keypoints, in eval mode. Throws kg::Error naming the directory when it is not a
+/// complete checkpoint or its weights do not match the config's network.
+struct LoadedModel {
+  Config config;
+  std::shared_ptr<nn::kgpose::KGposeNet> net;
+  int64_t step = 0, epoch = 0;
+};
+LoadedModel load_model(const std::filesystem::path& checkpoint_dir, const std::vector<std::string>& overrides = {});
+
+}  // namespace kg::train
