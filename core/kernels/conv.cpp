@@ -121,6 +121,10 @@ void conv2d_forward_direct(float* y, const float* x, const float* w, const float
               const float* bi = bias && pc == 0 ? bias_pad.data() + ir : nullptr;
               if (ir + MR <= s.O) {
                 uk.fn_indirect(kc, ablk + ir * kc, base, off.data() + pc, ct + ir * pixels, pixels, bi, pc > 0);
+              } else if (uk.fn_indirect_rows[s.O - ir]) {
+                // Last, partial block of output channels: only its rows are computed, straight into y.
+                uk.fn_indirect_rows[s.O - ir](kc, ablk + ir * kc, base, off.data() + pc, ct + ir * pixels, pixels,
+                                              bi, pc > 0);
               } else {
                 // Last, partial block of output channels: through tmp, rows beyond O dropped.
                 const int64_t rows = s.O - ir;

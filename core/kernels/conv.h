@@ -1,10 +1,12 @@
 // 2-D convolution kernels on raw pointers (NCHW, groups = 1), built on the blocked SGEMM driver.
 //
 // Shapes: x (B, C, H, W), w (O, C, KH, KW), bias (O) or null, y (B, O, OH, OW).
-// Algorithm (docs/kernels.md): forward is an implicit GEMM per image, y_b(O, OH*OW) = w(O, C*KH*KW) * col_b,
-// where the GEMM's B panels are packed straight from x (im2col fused into packing, no im2col buffer). Backward
+// Algorithm (docs/kernels.md): forward with stride 1 and rows about a tile wide is a direct convolution (an
+// indirect micro-kernel reads the zero-padded image in place, B is never packed); otherwise an implicit GEMM
+// per image, y_b(O, OH*OW) = w(O, C*KH*KW) * col_b, with the GEMM's B panels packed straight from x. Backward
 // input is, for stride 1, the forward convolution of gy with the flipped, transposed weight; for stride > 1 a
-// chunked col = w^T * gy followed by col2im. Backward weight is chunked im2col + GEMM with per-thread partial sums.
+// chunked col = w^T * gy followed by col2im. Backward weight is one GEMM per image, gw += gy_b * colT_b, whose B
+// panels are gathered (AVX-512: loaded along pixels and transposed in registers) from the padded image.
 // All entries are threaded internally (parallel_for) and use cached per-thread workspaces (no fresh pages per call).
 #pragma once
 

@@ -109,8 +109,8 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
             const int64_t nr = std::min<int64_t>(NR, nc - jr);
             const float* bp = pb + jr * kc;
             float* c = C + (ic + ir) * ldc + jc + jr;
-            if (mr == MR && nr == NR) {
-              uk.fn(kc, ap, bp, c, ldc, alpha, beta_eff);
+            if (nr == NR && (mr == MR || uk.fn_rows[mr])) {
+              (mr == MR ? uk.fn : uk.fn_rows[mr])(kc, ap, bp, c, ldc, alpha, beta_eff);
               continue;
             }
             uk.fn(kc, ap, bp, tmp, NR, 1.f, 0.f);

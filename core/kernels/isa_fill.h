@@ -47,6 +47,9 @@ using GemmPackIm2colFn = void (*)(float* dst, const Im2colGeom& g, int64_t p0, i
 using GemmPackGatherBFn = void (*)(float* dst, const float* x, const int64_t* row_base, const int32_t* col_off,
                                    int64_t p0, int64_t kc, int64_t j0, int64_t nc, int nr);
 
+/// Largest tile height of any micro-kernel (sizes the row-variant tables below).
+constexpr int kMaxUkernelRows = 16;
+
 struct GemmUkernel {
   int mr = 0, nr = 0;
   int64_t mc = 0, kc = 0, nc = 0;  // cache blocking, mc % mr == 0 and nc % nr == 0
@@ -56,6 +59,10 @@ struct GemmUkernel {
   GemmPackIm2colFn pack_im2col = nullptr;
   GemmIndirectUkernelFn fn_indirect = nullptr;  // same mr x nr tile as fn
   GemmPackGatherBFn pack_gather_b = nullptr;
+  // Optional row-count variants (null when absent): entry r (1 <= r <= mr) computes only r rows of the tile from
+  // the same mr-wide packed A panels, so a partial last row block needs no padding rows and no staging tile.
+  GemmUkernelFn fn_rows[kMaxUkernelRows + 1] = {};
+  GemmIndirectUkernelFn fn_indirect_rows[kMaxUkernelRows + 1] = {};
 };
 
 /// Fills the three pack functions of `uk` (one per ISA; scalar in ref/pack_scalar.cpp).

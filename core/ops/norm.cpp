@@ -38,13 +38,13 @@ struct ScalarRowOps {
       sgx += static_cast<double>(gy[i]) * (x[i] - mean);
     }
   }
-  // y = a * x + c
-  static void affine(T* y, const T* x, int64_t n, T a, T c) {
-    for (int64_t i = 0; i < n; ++i) y[i] = a * x[i] + c;
+  // y = a * (x - m) + c
+  static void affine(T* y, const T* x, int64_t n, T m, T a, T c) {
+    for (int64_t i = 0; i < n; ++i) y[i] = a * (x[i] - m) + c;
   }
-  // dx = k1 * gy + k2 * x + k3
-  static void combine(T* dx, const T* x, const T* gy, int64_t n, T k1, T k2, T k3) {
-    for (int64_t i = 0; i < n; ++i) dx[i] = k1 * gy[i] + k2 * x[i] + k3;
+  // dx = k1 * gy + k2 * (x - m) + k3
+  static void combine(T* dx, const T* x, const T* gy, int64_t n, T m, T k1, T k2, T k3) {
+    for (int64_t i = 0; i < n; ++i) dx[i] = k1 * gy[i] + k2 * (x[i] - m) + k3;
   }
 };
 
@@ -79,21 +79,23 @@ struct RowOps<float> {
       sgx += k.sum(tmp, len);
     }
   }
-  static void affine(float* y, const float* x, int64_t n, float a, float c) {
-    if (n < kShortRun) return Plain::affine(y, x, n, a, c);
+  static void affine(float* y, const float* x, int64_t n, float m, float a, float c) {
+    if (n < kShortRun) return Plain::affine(y, x, n, m, a, c);
     const KernelTable& k = kernels();
     for (int64_t i = 0; i < n; i += kChunk) {
       const int64_t len = std::min(kChunk, n - i);
-      k.mul_scalar(y + i, x + i, a, len);
+      k.add_scalar(y + i, x + i, -m, len);
+      k.mul_scalar(y + i, y + i, a, len);
       k.add_scalar(y + i, y + i, c, len);
     }
   }
-  static void combine(float* dx, const float* x, const float* gy, int64_t n, float k1, float k2, float k3) {
-    if (n < kShortRun) return Plain::combine(dx, x, gy, n, k1, k2, k3);
+  static void combine(float* dx, const float* x, const float* gy, int64_t n, float m, float k1, float k2, float k3) {
+    if (n < kShortRun) return Plain::combine(dx, x, gy, n, m, k1, k2, k3);
     const KernelTable& k = kernels();
     for (int64_t i = 0; i < n; i += kChunk) {
       const int64_t len = std::min(kChunk, n - i);
-      k.mul_scalar(dx + i, x + i, k2, len);
+      k.add_scalar(dx + i, x + i, -m, len);
+      k.mul_scalar(dx + i, dx + i, k2, len);
       k.axpy(dx + i, gy + i, k1, len);
       k.add_scalar(dx + i, dx + i, k3, len);
     }
@@ -132,6 +134,7 @@ struct BatchNormBackward final : autograd::Node {
   Tensor x;       // contiguous (B, C, S) data of the input
   Tensor weight;  // (C) or undefined
   Tensor mean, rstd;  // (C), x's dtype
+  std::vector<double> mean64;  // (C) the batch mean before rounding to x's dtype (batch statistics only)
   BnDims d;
   bool batch_stats = true;
   Shape x_shape;
@@ -165,13 +168,19 @@ struct BatchNormBackward final : autograd::Node {
             },
             [&](int64_t c) {
               const size_t i = static_cast<size_t>(c - c0);
-              if (need_w) gw.data<T>()[c] = static_cast<T>(sgx[i] * pr[c]);
+              // The rows were centred on pm[c], the mean rounded to T; dm = pm[c] - exact mean. Centring on the
+              // rounded mean and correcting in double keeps dx free of the cancellation k2 x + k3 had when |mean|
+              // is large against the spread (an error of eps |mean| / std relative, amplified again upstream).
+              const double dm = batch_stats ? static_cast<double>(pm[c]) - mean64[static_cast<size_t>(c)] : 0.0;
+              const double sgxc = sgx[i] + dm * sg[i];  // sum(gy (x - mean))
+              if (need_w) gw.data<T>()[c] = static_cast<T>(sgxc * pr[c]);
               if (need_b) gb.data<T>()[c] = static_cast<T>(sg[i]);
-              // dx = w r (gy - sum(gy)/n - xhat sum(gy xhat)/n) = k1 gy + k2 x + k3 (batch stats); w r gy (eval).
+              // dx = w r (gy - sum(gy)/n - xhat sum(gy xhat)/n) = k1 gy + k2 (x - pm) + k3 (batch stats);
+              // w r gy (eval).
               const double w = pw ? pw[c] : 1.0, r = pr[c];
               const double a = w * r;
-              const double bx = batch_stats ? -w * r * r * r * sgx[i] / n : 0.0;
-              const double cst = batch_stats ? -a * sg[i] / n - bx * pm[c] : 0.0;
+              const double bx = batch_stats ? -w * r * r * r * sgxc / n : 0.0;
+              const double cst = batch_stats ? -a * sg[i] / n + bx * dm : 0.0;
               k1[i] = static_cast<T>(a);
               k2[i] = static_cast<T>(bx);
               k3[i] = static_cast<T>(cst);
@@ -180,7 +189,7 @@ struct BatchNormBackward final : autograd::Node {
               if (!need_x) return;
               const int64_t o = (b * d.C + c) * d.S;
               const size_t i = static_cast<size_t>(c - c0);
-              RowOps<T>::combine(pgx + o, px + o, pg + o, d.S, k1[i], k2[i], k3[i]);
+              RowOps<T>::combine(pgx + o, px + o, pg + o, d.S, pm[c], k1[i], k2[i], k3[i]);
             });
       });
     });
@@ -226,6 +235,7 @@ Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, con
   const Tensor xc = x.detach().contiguous();
   Tensor y = empty(x.shape(), x.dtype());
   Tensor mean = empty({d.C}, x.dtype()), rstd = empty({d.C}, x.dtype());
+  std::vector<double> mean64(static_cast<size_t>(d.C), 0.0);
   detail::visit_float(x.dtype(), "batch_norm", [&]<class T>() {
     const T* px = xc.data<T>();
     T* py = y.data<T>();
@@ -242,7 +252,7 @@ Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, con
     parallel_for(0, d.C, channel_grain(d), [&](int64_t c0, int64_t c1) {
       const size_t nc = static_cast<size_t>(c1 - c0);
       std::vector<double> s1(nc, 0.0), s2(nc, 0.0);
-      std::vector<T> scale(nc), shift(nc);
+      std::vector<T> scale(nc), shift(nc), centre(nc);
       channel_phases(
           d, c0, c1,
           [&](int64_t b, int64_t c) {
@@ -267,14 +277,18 @@ Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, con
             const double r = 1.0 / std::sqrt(var + eps);
             pm[c] = static_cast<T>(m);
             pr[c] = static_cast<T>(r);
+            if (batch_stats) mean64[static_cast<size_t>(c)] = m;
+            // y = sc (x - m) + b, computed as sc (x - pm) + (b + sc (pm - m)) with pm = m rounded to T: no
+            // cancellation between sc x and sc m when |m| is large against the spread.
             const double sc = (pw ? pw[c] : 1.0) * r;
+            centre[i] = pm[c];
             scale[i] = static_cast<T>(sc);
-            shift[i] = static_cast<T>((pb ? pb[c] : 0.0) - m * sc);
+            shift[i] = static_cast<T>((pb ? pb[c] : 0.0) + sc * (static_cast<double>(pm[c]) - m));
           },
           [&](int64_t b, int64_t c) {
             const int64_t o = (b * d.C + c) * d.S;
             const size_t i = static_cast<size_t>(c - c0);
-            RowOps<T>::affine(py + o, px + o, d.S, scale[i], shift[i]);
+            RowOps<T>::affine(py + o, px + o, d.S, centre[i], scale[i], shift[i]);
           });
     });
   });
@@ -283,6 +297,7 @@ Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, con
     nd.weight = weight.defined() ? weight.detach() : Tensor();
     nd.mean = mean;
     nd.rstd = rstd;
+    nd.mean64 = std::move(mean64);
     nd.d = d;
     nd.batch_stats = batch_stats;
     nd.x_shape = x.shape();

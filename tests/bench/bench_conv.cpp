@@ -5,6 +5,8 @@
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cstdlib>
 #include <random>
 #include <string>
@@ -16,6 +18,14 @@
 #include "bench_cpu_time.h"
 
 namespace {
+
+// Per-thread CPU time of one call, minimum over the benchmark's iterations: on the shared machine this is the
+// figure least disturbed by other jobs (with OMP_NUM_THREADS=1 it is the whole call's CPU cost).
+inline double thread_cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
 
 double peak_gflops() {
   const char* e = std::getenv("KG_PEAK_GFLOPS");
@@ -57,12 +67,20 @@ void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass) {
   };
   run();  // warm the workspaces
   const double cpu0 = kg::bench::process_cpu_seconds();
+  double min_thread = 1e30, min_wall = 1e30;
   for (auto _ : state) {
+    const double t0 = thread_cpu_seconds();
+    const auto w0 = std::chrono::steady_clock::now();
     run();
     benchmark::ClobberMemory();
+    min_wall = std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
+    min_thread = std::min(min_thread, thread_cpu_seconds() - t0);
   }
   const double cpu = kg::bench::process_cpu_seconds() - cpu0;
   const double flops = s.flops() * (pass == 1 ? 3.0 : 1.0);
+  // Best single call: flops per CPU-second of the calling thread (= the whole call with one thread), and wall.
+  state.counters["min_thread_GFLOP/s"] = flops / 1e9 / min_thread;
+  state.counters["best_wall_GFLOP/s"] = flops / 1e9 / min_wall;
   // Uncontended estimate: flops per process CPU-second times the thread count.
   state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * kg::num_threads();
   state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);

@@ -4,6 +4,7 @@
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cstdlib>
 #include <random>
 #include <string>
@@ -15,6 +16,14 @@
 #include "bench_cpu_time.h"
 
 namespace {
+
+// Per-thread CPU time of one call, minimum over the benchmark's iterations: on the shared machine this is the
+// figure least disturbed by other jobs (with OMP_NUM_THREADS=1 it is the whole call's CPU cost).
+inline double thread_cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
 
 double peak_gflops() {
   const char* e = std::getenv("KG_PEAK_GFLOPS");
@@ -41,12 +50,20 @@ void bm_sgemm(benchmark::State& state, kg::Isa isa, bool ta, bool tb) {
   const int64_t lda = ta ? M : K, ldb = tb ? K : N;
   t.sgemm(ta, tb, M, N, K, 1.f, a.data(), lda, b.data(), ldb, 0.f, c.data(), N);  // warm workspaces
   const double cpu0 = kg::bench::process_cpu_seconds();
+  double min_thread = 1e30, min_wall = 1e30;
   for (auto _ : state) {
+    const double t0 = thread_cpu_seconds();
+    const auto w0 = std::chrono::steady_clock::now();
     t.sgemm(ta, tb, M, N, K, 1.f, a.data(), lda, b.data(), ldb, 0.f, c.data(), N);
     benchmark::ClobberMemory();
+    min_wall = std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
+    min_thread = std::min(min_thread, thread_cpu_seconds() - t0);
   }
   const double cpu = kg::bench::process_cpu_seconds() - cpu0;
   const double flops = 2.0 * M * N * K;
+  // Best single call: flops per CPU-second of the calling thread (= the whole call with one thread), and wall.
+  state.counters["min_thread_GFLOP/s"] = flops / 1e9 / min_thread;
+  state.counters["best_wall_GFLOP/s"] = flops / 1e9 / min_wall;
   // Uncontended estimate: flops per process CPU-second times the thread count used.
   const int used = M * N * K >= 64 * 64 * 64 ? kg::num_threads() : 1;
   state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * used;
@@ -81,12 +98,17 @@ void bm_ukernel(benchmark::State& state, kg::Isa isa) {
   float* bp = static_cast<float*>(std::aligned_alloc(64, b.size() * 4 + 64));
   std::copy(a.begin(), a.end(), ap);
   std::copy(b.begin(), b.end(), bp);
+  double min_thread = 1e30;
   for (auto _ : state) {
-    for (int64_t r = 0; r < panels; ++r)
-      uk.fn(kc, ap, bp + r * uk.nr * kc, c.data() + r * uk.nr, uk.nr * panels, 1.f, 1.f);
+    const double t0 = thread_cpu_seconds();
+    for (int rep = 0; rep < 16; ++rep)
+      for (int64_t r = 0; r < panels; ++r)
+        uk.fn(kc, ap, bp + r * uk.nr * kc, c.data() + r * uk.nr, uk.nr * panels, 1.f, 1.f);
     benchmark::ClobberMemory();
+    min_thread = std::min(min_thread, thread_cpu_seconds() - t0);
   }
-  const double flops = 2.0 * uk.mr * uk.nr * kc * panels;
+  const double flops = 16 * 2.0 * uk.mr * uk.nr * kc * panels;
+  state.counters["min_thread_GFLOP/s"] = flops / 1e9 / min_thread;
   state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
   state.SetLabel(std::string(kg::isa_name(isa)) + " " + std::to_string(uk.mr) + "x" + std::to_string(uk.nr));
   std::free(ap);

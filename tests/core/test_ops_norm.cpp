@@ -116,6 +116,33 @@ TEST(OpsNorm, BatchNormFloat32GradsMatchFloat64) {
   }
 }
 
+// Data whose mean is large against its spread (here 4000 vs 1): computing y = a x + c or dx = k1 gy + k2 x + k3
+// directly cancels two terms of size ~|mean| / std and loses ~eps * 4000 relative accuracy (about 5e-4);
+// centring on the rounded mean and correcting in double keeps f32 within a few ulps of f64.
+TEST(OpsNorm, BatchNormFloat32AccurateForLargeMeans) {
+  Generator g(5);
+  for (const Shape& shape : {Shape{2, 3, 40, 50}, Shape{64, 3}}) {
+    // Inputs rounded to f32 first, so both precisions see the same values.
+    Tensor x64 = randn(shape, g, 4000.0, 1.0, DType::f32).to(DType::f64);
+    Tensor w64 = randn({3}, g, 1.0, 0.2, DType::f64), b64 = randn({3}, g, 0.0, 1.0, DType::f64);
+    Tensor gy64 = randn(x64.shape(), g, 0.0, 1.0, DType::f32).to(DType::f64);
+    std::vector<Tensor> out[2];
+    for (int k = 0; k < 2; ++k) {
+      const DType dt = k == 0 ? DType::f32 : DType::f64;
+      Tensor x = x64.to(dt).set_requires_grad(), w = w64.to(dt).set_requires_grad();
+      Tensor b = b64.to(dt).set_requires_grad();
+      Tensor y = batch_norm(x, w, b, Tensor(), Tensor(), true);
+      y.backward(gy64.to(dt));
+      out[k] = {y.detach(), x.grad(), w.grad(), b.grad()};
+    }
+    for (size_t i = 0; i < 4; ++i) {
+      const Tensor diff = abs(sub(out[0][i].to(DType::f64), out[1][i]));
+      const double scale = max(abs(out[1][i])).item<double>();
+      EXPECT_LE(max(diff).item<double>(), 1e-5 * scale) << shape_str(shape) << " output " << i;
+    }
+  }
+}
+
 TEST(OpsNorm, BatchNormErrors) {
   Tensor x = ones({2, 3, 4});
   EXPECT_THROW(batch_norm(ones({3}), Tensor(), Tensor(), Tensor(), Tensor(), true), Error);

@@ -6,13 +6,16 @@
 #include <immintrin.h>
 
 #include <cstdint>
+#include <utility>
 
 #include "core/kernels/isa_fill.h"
 
 namespace kg::kernels_detail {
 namespace {
 
-template <int MR, int NV>
+// R rows of C (R <= MR) from A panels packed MR wide (AS = MR): the full tile is R = MR; smaller R serve the last,
+// partial row block without computing (or copying) padding rows.
+template <int MR, int NV, int AS = MR>
 void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __restrict b, float* __restrict c,
                           int64_t ldc, float alpha, float beta) {
   __m512 acc[MR][NV];
@@ -24,6 +27,7 @@ void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __
       _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc + j * 16), _MM_HINT_T0);
       acc[i][j] = _mm512_setzero_ps();
     }
+  asm volatile("" : "+r"(c));
   for (int64_t p = 0; p < kc; ++p) {
     __m512 bv[NV];
 #pragma GCC unroll 8
@@ -34,9 +38,12 @@ void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __
 #pragma GCC unroll 8
       for (int j = 0; j < NV; ++j) acc[i][j] = _mm512_fmadd_ps(av, bv[j], acc[i][j]);
     }
-    a += MR;
+    a += AS;
     b += NV * 16;
   }
+  // Make c opaque here so that GCC recomputes the row addresses instead of keeping them live through the depth
+  // loop (it spilled a B vector to the stack for that at 12 x 32).
+  asm volatile("" : "+r"(c));
   const __m512 va = _mm512_set1_ps(alpha);
   if (beta == 0.f) {
 #pragma GCC unroll 32
@@ -55,7 +62,7 @@ void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __
   }
 }
 
-template <int MR, int NV>
+template <int MR, int NV, int AS = MR>
 void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const float* __restrict b,
                                    const int64_t* __restrict b_off, float* __restrict c, int64_t ldc,
                                    const float* __restrict bias, bool accumulate) {
@@ -69,6 +76,7 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
       acc[i][j] = init;
     }
   }
+  asm volatile("" : "+r"(c));
   for (int64_t p = 0; p < kc; ++p) {
     const float* bp = b + b_off[p];
     __m512 bv[NV];
@@ -80,8 +88,9 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
 #pragma GCC unroll 8
       for (int j = 0; j < NV; ++j) acc[i][j] = _mm512_fmadd_ps(av, bv[j], acc[i][j]);
     }
-    a += MR;
+    a += AS;
   }
+  asm volatile("" : "+r"(c));
 #pragma GCC unroll 32
   for (int i = 0; i < MR; ++i)
 #pragma GCC unroll 8
@@ -89,6 +98,13 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
       float* cp = c + i * ldc + j * 16;
       _mm512_storeu_ps(cp, accumulate ? _mm512_add_ps(acc[i][j], _mm512_loadu_ps(cp)) : acc[i][j]);
     }
+}
+
+// Row-count variants of the 14 x 32 tile: entry r computes r rows from 14-wide A panels.
+template <int... R>
+void fill_rows(GemmUkernel& uk, std::integer_sequence<int, R...>) {
+  ((uk.fn_rows[R + 1] = &sgemm_ukernel_avx512<R + 1, 2, 14>), ...);
+  ((uk.fn_indirect_rows[R + 1] = &sgemm_ukernel_indirect_avx512<R + 1, 2, 14>), ...);
 }
 
 }  // namespace
@@ -113,7 +129,12 @@ bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk) {
   uk.pack_b = keep.pack_b;
   uk.pack_im2col = keep.pack_im2col;
   uk.pack_gather_b = keep.pack_gather_b;
-  uk.fn_indirect = keep.mr == uk.mr && keep.nr == uk.nr ? keep.fn_indirect : nullptr;
+  const bool same_tile = keep.mr == uk.mr && keep.nr == uk.nr;
+  uk.fn_indirect = same_tile ? keep.fn_indirect : nullptr;
+  for (int r = 0; r <= kMaxUkernelRows; ++r) {
+    uk.fn_rows[r] = same_tile ? keep.fn_rows[r] : nullptr;
+    uk.fn_indirect_rows[r] = same_tile ? keep.fn_indirect_rows[r] : nullptr;
+  }
   return ok;
 }
 
@@ -126,6 +147,7 @@ void fill_gemm_avx512(GemmUkernel& uk) {
   uk.nc = 32 * 20;
   uk.fn = &sgemm_ukernel_avx512<14, 2>;
   uk.fn_indirect = &sgemm_ukernel_indirect_avx512<14, 2>;
+  fill_rows(uk, std::make_integer_sequence<int, 14>());
 }
 
 }  // namespace kg::kernels_detail

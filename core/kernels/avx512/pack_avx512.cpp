@@ -14,8 +14,99 @@ namespace {
 #include "core/kernels/avx512/simd_prims_avx512.inc"
 #include "core/kernels/simd_pack.inc"
 
+// In-register transpose of 16 rows of 16 floats: on return r[q] holds column q (lane i = old r[i][q]).
+__attribute__((always_inline)) inline void transpose16(__m512 r[16]) {
+  __m512 t[16], u[16];
+  for (int i = 0; i < 16; i += 2) {
+    t[i] = _mm512_unpacklo_ps(r[i], r[i + 1]);
+    t[i + 1] = _mm512_unpackhi_ps(r[i], r[i + 1]);
+  }
+  // Per 128-bit lane L, u[g + k] holds column 4L + k of rows g..g+3.
+  for (int g = 0; g < 16; g += 4) {
+    u[g + 0] = _mm512_shuffle_ps(t[g + 0], t[g + 2], _MM_SHUFFLE(1, 0, 1, 0));
+    u[g + 1] = _mm512_shuffle_ps(t[g + 0], t[g + 2], _MM_SHUFFLE(3, 2, 3, 2));
+    u[g + 2] = _mm512_shuffle_ps(t[g + 1], t[g + 3], _MM_SHUFFLE(1, 0, 1, 0));
+    u[g + 3] = _mm512_shuffle_ps(t[g + 1], t[g + 3], _MM_SHUFFLE(3, 2, 3, 2));
+  }
+  for (int k = 0; k < 4; ++k) {
+    const __m512 v_lo = _mm512_shuffle_f32x4(u[k], u[4 + k], _MM_SHUFFLE(2, 0, 2, 0));
+    const __m512 v_hi = _mm512_shuffle_f32x4(u[k], u[4 + k], _MM_SHUFFLE(3, 1, 3, 1));
+    const __m512 w_lo = _mm512_shuffle_f32x4(u[8 + k], u[12 + k], _MM_SHUFFLE(2, 0, 2, 0));
+    const __m512 w_hi = _mm512_shuffle_f32x4(u[8 + k], u[12 + k], _MM_SHUFFLE(3, 1, 3, 1));
+    r[k] = _mm512_shuffle_f32x4(v_lo, w_lo, _MM_SHUFFLE(2, 0, 2, 0));
+    r[8 + k] = _mm512_shuffle_f32x4(v_lo, w_lo, _MM_SHUFFLE(3, 1, 3, 1));
+    r[4 + k] = _mm512_shuffle_f32x4(v_hi, w_hi, _MM_SHUFFLE(2, 0, 2, 0));
+    r[12 + k] = _mm512_shuffle_f32x4(v_hi, w_hi, _MM_SHUFFLE(3, 1, 3, 1));
+  }
+}
+
+// Row-major A (not transposed) into mr-wide panels: 16 depth steps of up to 16 rows are loaded as rows and
+// transposed in registers, instead of one strided gather per depth step (about 3x faster at lda = 1024-76800).
+void pack_a_avx512(float* dst, const float* a, int64_t lda, bool trans, int64_t i0, int64_t mc, int64_t p0,
+                   int64_t kc, int mr) {
+  if (trans || mr > 16) {
+    pack_a_impl(dst, a, lda, trans, i0, mc, p0, kc, mr);
+    return;
+  }
+  const __mmask16 store_mask = vtail_mask(mr);
+  for (int64_t r0 = 0; r0 < mc; r0 += mr) {
+    const int64_t rows = mc - r0 < mr ? mc - r0 : mr;
+    float* d = dst + r0 * kc;
+    for (int64_t p = 0; p < kc; p += 16) {
+      const int64_t cnt = kc - p < 16 ? kc - p : 16;
+      const __mmask16 load_mask = vtail_mask(cnt);
+      __m512 r[16];
+      for (int i = 0; i < 16; ++i)
+        r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, a + (i0 + r0 + i) * lda + p0 + p) : _mm512_setzero_ps();
+      transpose16(r);
+      // Rows past `rows` are zero, so each store also writes the panel's zero padding.
+      for (int64_t q = 0; q < cnt; ++q) _mm512_mask_storeu_ps(d + (p + q) * mr, store_mask, r[q]);
+    }
+  }
+}
+
+// op(B)(p, j) = x[row_base[p] + col_off[j]] (the transposed im2col matrix of conv backward weight). Where 16
+// consecutive depth rows p are 16 consecutive floats of x (stride-1 pixels of one output row), 16 columns are
+// read as 16 contiguous runs along p and transposed in registers; elsewhere one masked gather per depth row.
+// Gathers touch 16 unrelated cache lines each and ran at ~2.3 elements/ns; this is several times faster.
+void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, const int32_t* col_off, int64_t p0,
+                          int64_t kc, int64_t j0, int64_t nc, int nr) {
+  if (nr % 16 != 0) {
+    pack_gather_b_impl(dst, x, row_base, col_off, p0, kc, j0, nc, nr);
+    return;
+  }
+  const int64_t* rb = row_base + p0;
+  for (int64_t r0 = 0; r0 < nc; r0 += nr) {
+    const int64_t cols = nc - r0 < nr ? nc - r0 : nr;
+    const int32_t* off = col_off + j0 + r0;
+    float* d = dst + r0 * kc;
+    for (int64_t p = 0; p < kc; p += 16) {
+      const int64_t pcnt = kc - p < 16 ? kc - p : 16;
+      const bool contiguous = pcnt == 16 && rb[p + 15] - rb[p] == 15;
+      for (int64_t t = 0; t < nr; t += 16) {
+        const int64_t tc = cols - t <= 0 ? 0 : (cols - t < 16 ? cols - t : 16);
+        if (contiguous && tc == 16) {
+          const float* base = x + rb[p];
+          __m512 v[16];
+          for (int i = 0; i < 16; ++i) v[i] = _mm512_loadu_ps(base + off[t + i]);
+          transpose16(v);
+          for (int q = 0; q < 16; ++q) _mm512_storeu_ps(d + (p + q) * nr + t, v[q]);
+          continue;
+        }
+        // Masked-off lanes are zero, so the panel's zero padding is written too.
+        for (int64_t q = 0; q < pcnt; ++q)
+          _mm512_storeu_ps(d + (p + q) * nr + t, tc == 0 ? _mm512_setzero_ps() : vgather_idx_n(x + rb[p + q], off + t, tc));
+      }
+    }
+  }
+}
+
 }  // namespace
 
-void fill_pack_avx512(GemmUkernel& uk) { fill_pack_fns(uk); }
+void fill_pack_avx512(GemmUkernel& uk) {
+  fill_pack_fns(uk);
+  uk.pack_a = &pack_a_avx512;
+  uk.pack_gather_b = &pack_gather_b_avx512;
+}
 
 }  // namespace kg::kernels_detail

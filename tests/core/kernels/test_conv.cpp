@@ -37,6 +37,8 @@ const Conv2dShape kShapes[] = {
     shape(1, 5, 9, 60, 17, 3, 3, 1, 1, 1, 1, 1, 1),
     shape(2, 3, 10, 62, 30, 3, 3, 1, 1, 2, 2, 2, 2),
     shape(1, 50, 6, 64, 20, 3, 3, 1, 1, 1, 1, 1, 1),
+    // O = 64 (the ResNet width): 4 full 14-row blocks plus an 8-row block computed by a row-count variant.
+    shape(1, 8, 4, 64, 64, 3, 3, 1, 1, 1, 1, 1, 1),
 };
 
 double max_err(const std::vector<float>& got, const std::vector<double>& want) {
