@@ -1,4 +1,5 @@
-// Graph embeddings of KGpose: feature-space k-NN, EdgeConv, keypoint-graph embedding, local graph embedding.
+// Graph embeddings of KGpose: EdgeConv, keypoint-graph embedding, local graph embedding (the feature-space
+// k-NN is in knn_graph.cpp).
 #include "nn/kgpose/graph_embedding.h"
 
 #include <algorithm>
@@ -14,92 +15,12 @@
 namespace kg::nn::kgpose {
 namespace {
 
-// k-NN rows [r0, r0 + R) of one sample: x (C, N) contiguous, sq (N) squared norms, inner (R, N) = x_rᵀ x.
-// Writes k indices per row into out (row-major, (R, k)).
-template <typename T>
-void select_rows(const T* inner, const T* sq, int64_t r0, int64_t R, int64_t N, int64_t k, int64_t* out) {
-  parallel_for(0, R, 16, [&](int64_t rb, int64_t re) {
-    using Item = std::pair<T, int64_t>;
-    // Orders by distance, then index: a max-heap under it keeps the k-1 best seen so far.
-    auto better = [](const Item& a, const Item& b) { return a.first < b.first || (a.first == b.first && a.second < b.second); };
-    std::vector<Item> heap;
-    heap.reserve(static_cast<size_t>(k));
-    std::vector<T> drow(static_cast<size_t>(N));
-    for (int64_t r = rb; r < re; ++r) {
-      const int64_t i = r0 + r;
-      const T* ip = inner + r * N;
-      const T si = sq[i];
-      const size_t want = static_cast<size_t>(k - 1);
-      heap.clear();
-      if (want > 0) {
-        for (int64_t j = 0; j < N; ++j) drow[static_cast<size_t>(j)] = si + sq[j] - T(2) * ip[j];  // vectorises
-        int64_t j = 0;
-        for (; j < N && heap.size() < want; ++j) {
-          if (j == i) continue;
-          heap.push_back(Item{drow[static_cast<size_t>(j)], j});
-          std::push_heap(heap.begin(), heap.end(), better);
-        }
-        // Heap full: j only grows, so a later point wins only with a strictly smaller distance.
-        T worst = heap.front().first;
-        for (; j < N; ++j) {
-          const T d = drow[static_cast<size_t>(j)];
-          if (!(d < worst) || j == i) continue;
-          std::pop_heap(heap.begin(), heap.end(), better);
-          heap.back() = Item{d, j};
-          std::push_heap(heap.begin(), heap.end(), better);
-          worst = heap.front().first;
-        }
-        std::sort_heap(heap.begin(), heap.end(), better);
-      }
-      int64_t* o = out + r * k;
-      o[0] = i;
-      for (size_t m = 0; m < heap.size(); ++m) o[m + 1] = heap[m].second;
-    }
-  });
-}
-
-template <typename T>
-void knn_impl(const Tensor& x, int64_t k, int64_t chunk, const Tensor& out) {
-  const int64_t B = x.size(0), C = x.size(1), N = x.size(2);
-  int64_t* op = out.data<int64_t>();
-  for (int64_t b = 0; b < B; ++b) {
-    const Tensor xb = x.select(0, b).contiguous();  // (C, N)
-    const T* xp = xb.data<T>();
-    std::vector<T> sq(static_cast<size_t>(N), T(0));
-    for (int64_t c = 0; c < C; ++c)
-      for (int64_t n = 0; n < N; ++n) sq[static_cast<size_t>(n)] += xp[c * N + n] * xp[c * N + n];
-    for (int64_t r0 = 0; r0 < N; r0 += chunk) {
-      const int64_t R = std::min(chunk, N - r0);
-      const Tensor inner = matmul(xb.slice(1, r0, r0 + R).transpose(0, 1), xb).contiguous();  // (R, N)
-      select_rows<T>(inner.data<T>(), sq.data(), r0, R, N, k, op + (b * N + r0) * k);
-    }
-  }
-}
-
 void check_bn_tensors(const Tensor& w, int64_t O, const char* who) {
   KG_CHECK(!w.defined() || (w.dim() == 1 && w.size(0) == O), who, ": expected BatchNorm tensors of shape (", O,
            "), got ", shape_str(w.shape()));
 }
 
 }  // namespace
-
-Tensor knn_feature_graph(const Tensor& feats, int64_t k, int64_t chunk) {
-  KG_CHECK(feats.defined() && feats.dim() == 3, "knn_feature_graph: expected feats (B, C, N), got ",
-           feats.defined() ? shape_str(feats.shape()) : std::string("undefined"));
-  KG_CHECK(feats.dtype() == DType::f32 || feats.dtype() == DType::f64,
-           "knn_feature_graph: expected f32 or f64 feats, got ", dtype_name(feats.dtype()));
-  const int64_t N = feats.size(2);
-  KG_CHECK(k >= 1 && k <= N, "knn_feature_graph: k must be in [1, N = ", N, "], got ", k);
-  KG_CHECK(chunk >= 1, "knn_feature_graph: chunk must be >= 1, got ", chunk);
-  NoGradGuard no_grad;
-  const Tensor x = feats.detach();
-  Tensor out = empty({feats.size(0), N, k}, DType::i64);
-  if (x.dtype() == DType::f32)
-    knn_impl<float>(x, k, chunk, out);
-  else
-    knn_impl<double>(x, k, chunk, out);
-  return out;
-}
 
 Tensor edge_conv_forward(const Tensor& x, const Tensor& idx, const EdgeConvTensors& t, bool training,
                          double momentum) {
@@ -115,12 +36,12 @@ Tensor edge_conv_forward(const Tensor& x, const Tensor& idx, const EdgeConvTenso
   const int64_t O = t.theta_w.size(0), M = idx.size(1);
   check_bn_tensors(t.bn_w, O, "EdgeConv");
   const Tensor tx = pointwise_conv(x, t.theta_w, Tensor());  // (B, O, N)
-  const Tensor px = pointwise_conv(x, t.phi_w, Tensor());
-  // θ·x_i + φ·x_i at the centres, minus θ·x_j at the neighbours: (B, O, M, K).
-  const Tensor centre = add(tx, px).slice(2, 0, M).unsqueeze(3);
-  Tensor e = sub(centre, gather_neighbors(tx, idx));
-  e = batch_norm(e, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training, momentum);
-  return max(mish(e), 3).values;
+  const Tensor px = pointwise_conv(x.slice(2, 0, M), t.phi_w, Tensor());
+  // θ·x_i + φ·x_i at the centres, minus θ·x_j at the neighbours, BN, Mish and the max over j in one op that
+  // never materialises the (B, O, M, K) edges (the composite's several 50 MB tensors at the paper's size).
+  const Tensor centre = add(tx.slice(2, 0, M), px);  // (B, O, M)
+  return edge_bn_mish_max(centre, tx, idx, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training,
+                          momentum);
 }
 
 EdgeConv::EdgeConv(const Options& opt, Generator& gen) : opt_(opt) {

@@ -21,8 +21,10 @@ namespace kg::nn::kgpose {
 /// feats: (B, C, N) f32/f64, any strides, never differentiated -> idx (B, N, k) i64, nearest first. The point
 /// itself is always its own first neighbour (DGCNN includes it at distance 0; forcing it keeps that true
 /// under rounding and duplicates); the rest are sorted by distance, ties broken by the lower index.
-/// Distances come from |x_i|² − 2 x_iᵀx_j + |x_j|² with one (rows × N) GEMM per block of `chunk` rows, so
-/// memory is O(chunk · N). Throws kg::Error unless 1 <= k <= N, feats is 3-D floating, chunk >= 1.
+/// Distances |x_i|² − 2 x_iᵀx_j + |x_j|² come from GEMM tiles of min(chunk, 224) rows × 512 columns, each
+/// scanned for the k best while it is in cache (nn/kgpose/knn_graph.cpp), so memory is O(threads · tile) plus
+/// a (C + 2) × N copy per sample; the result does not depend on chunk. Points with NaN/inf features fall back to
+/// an exact per-row sort (NaN last). Throws kg::Error unless 1 <= k <= N, feats is 3-D floating, chunk >= 1.
 Tensor knn_feature_graph(const Tensor& feats, int64_t k, int64_t chunk = 512);
 
 /// Tensors of one EdgeConv layer (module handles or test copies): theta_w, phi_w (O, C, 1, 1) (1x1 Conv2d
