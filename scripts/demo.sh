@@ -1,44 +1,90 @@
 #!/usr/bin/env bash
 # The README's main command: install dependencies, build, generate the built-in synthetic YCB-Video-format
-# dataset, train KGpose on it (not available yet: until then the trivial centroid baseline is scored),
-# evaluate on the held-out sequences and print the table.
+# dataset, train KGpose on it (configs/synthetic.yaml, bounded by its train.max_minutes), evaluate the trained
+# checkpoint on the held-out sequences, print the per-class table beside the trivial centroid baseline and
+# write overlay images.
 #
 # Usage: scripts/demo.sh [OUT_DIR]     (default: ./demo)
+#   DEMO_MINUTES                        training budget in minutes (default: the config's train.max_minutes)
 #   KG_DEMO_SEQUENCES / KG_DEMO_FRAMES  size of the generated dataset (default 8 sequences x 20 frames)
+#   KG_DEMO_CONFIG                      training config (default configs/synthetic.yaml)
+#   KG_BUILD_DIR                        build directory (default ./build)
+#   KG_DEMO_SKIP_INSTALL=1              skip scripts/install_deps.sh (dependencies already installed)
+# Running it again reuses the dataset and continues the training run in OUT_DIR/run (--resume auto) with a
+# fresh time budget; delete OUT_DIR/run to start over. Ctrl-C during training saves a checkpoint and stops.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="$(mkdir -p "${1:-$here/demo}" && cd "${1:-$here/demo}" && pwd)"
-build="$here/build"
+build="${KG_BUILD_DIR:-$here/build}"
 bin="$build/bin"
 seqs="${KG_DEMO_SEQUENCES:-8}"
 frames="${KG_DEMO_FRAMES:-20}"
+config="${KG_DEMO_CONFIG:-$here/configs/synthetic.yaml}"
 
-echo "== 1/5 dependencies"
-bash "$here/scripts/install_deps.sh"
+# The frame size the config trains at (data.image_width x data.image_height, input_scale 1).
+config_value() { sed -n "s/^  $1: *\([0-9.]*\).*/\1/p" "$config" | head -n 1; }
+width="$(config_value image_width)"
+height="$(config_value image_height)"
 
-echo "== 2/5 build ($build)"
+echo "== 1/6 dependencies"
+if [ "${KG_DEMO_SKIP_INSTALL:-0}" = 1 ]; then
+  echo "   (skipped: KG_DEMO_SKIP_INSTALL=1)"
+else
+  bash "$here/scripts/install_deps.sh"
+fi
+
+echo "== 2/6 build ($build)"
 cmake -S "$here" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
 # Only the programs the demo runs (scripts/test.sh builds and runs the tests).
-cmake --build "$build" -j "$(nproc)" --target kgpose_synth kgpose_baseline kgpose_eval
+cmake --build "$build" -j "$(nproc)" --target kgpose_synth kgpose_train kgpose_eval kgpose_baseline
 
 root="$out/ycb_synth"
-echo "== 3/5 synthetic dataset ($root: $seqs sequences x $frames frames, 640x480, the last 2 sequences held out)"
+echo "== 3/6 synthetic dataset ($root: $seqs sequences x $frames frames, ${width}x${height}, the last 2 sequences held out)"
 if [ -f "$root/image_sets/keyframe.txt" ]; then
   echo "   (already there; delete $root to regenerate)"
 else
-  "$bin/kgpose_synth" --out "$root" --sequences "$seqs" --frames "$frames" --seed 0 --test-sequences 2
+  "$bin/kgpose_synth" --out "$root" --sequences "$seqs" --frames "$frames" --seed 0 --test-sequences 2 \
+    --width "$width" --height "$height"
 fi
 
-echo "== 4/5 training"
-preds="$out/predictions.csv"
-echo "   Not available yet: the KGpose network and kgpose_train are still being written (issues 4 and 7)."
-echo "   Scoring the trivial reference method instead: translation = centroid of the object's depth pixels"
-echo "   under the ground-truth label image, rotation = identity."
-"$bin/kgpose_baseline" --dataset "$root" --split keyframe --out "$preds"
+run="$out/run"
+echo "== 4/6 training ($config -> $run)"
+train_args=(--config "$config" --set "data.root=$root" --run-dir "$run")
+if [ -n "${DEMO_MINUTES:-}" ]; then
+  train_args+=(--set "train.max_minutes=$DEMO_MINUTES")
+fi
+if compgen -G "$run/checkpoints/step-*/state.json" > /dev/null; then
+  echo "   (continuing the run in $run; delete it to start over)"
+  train_args+=(--resume auto)
+fi
+status=0
+"$bin/kgpose_train" "${train_args[@]}" || status=$?
+if [ "$status" -ne 0 ]; then
+  echo "kgpose_train exited with $status (130: interrupted, 3: non-finite loss); stopping the demo." >&2
+  exit "$status"
+fi
+# The best validation checkpoint when there is one, else the newest step checkpoint.
+ckpt="$run/checkpoints/best"
+if [ ! -f "$ckpt/state.json" ]; then
+  ckpt="$(ls -d "$run"/checkpoints/step-* | sort | tail -n 1)"
+fi
 
-echo "== 5/5 evaluation (held-out keyframes)"
-"$bin/kgpose_eval" --predictions "$preds" --dataset "$root" --split keyframe \
+echo "== 5/6 baseline on the held-out keyframes (translation = centroid of the labelled depth pixels, R = identity)"
+"$bin/kgpose_baseline" --dataset "$root" --split keyframe --out "$out/baseline_predictions.csv"
+"$bin/kgpose_eval" --predictions "$out/baseline_predictions.csv" --dataset "$root" --split keyframe \
+  --out "$out/baseline_report.json" --csv "$out/baseline_report.csv" > "$out/baseline_table.txt"
+
+echo "== 6/6 KGpose ($ckpt) on the held-out keyframes"
+"$bin/kgpose_eval" --checkpoint "$ckpt" --dataset "$root" --split keyframe \
   --out "$out/report.json" --csv "$out/report.csv" --curves "$out/curves.png" \
-  --overlays "$out/overlays" --overlay-limit 8
+  --save-predictions "$out/predictions.csv" --overlays "$out/overlays" --overlay-limit 8 > "$out/model_table.txt"
+
 echo
+echo "Baseline (centroid translation, identity rotation):"
+cat "$out/baseline_table.txt"
+echo
+echo "KGpose, trained checkpoint $ckpt:"
+cat "$out/model_table.txt"
+echo
+echo "Run: $run (metrics.jsonl, TensorBoard: tensorboard --logdir $run/tb)"
 echo "Report: $out/report.json, curves: $out/curves.png, overlays: $out/overlays/"

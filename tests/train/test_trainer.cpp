@@ -1,0 +1,187 @@
+// The Trainer on a tiny synthetic dataset: checkpoint round trip, interrupted + resumed == uninterrupted (bit for
+// bit), non-finite loss, Ctrl-C, the `best` checkpoint, and kgpose_train's command line.
+#include <gtest/gtest.h>
+
+#include <csignal>
+#include <cmath>
+#include <limits>
+
+#include "core/ops.h"
+#include "test_trainer_util.h"
+#include "train/checkpoint.h"
+#include "train/net_factory.h"
+#include "train/trainer.h"
+
+namespace kg::train {
+namespace {
+
+namespace fs = std::filesystem;
+using kg::test::TempDir;
+using test::read_metrics;
+using test::same_tensors;
+using test::tiny_config;
+
+TEST(Trainer, CheckpointRoundTrip) {
+  TempDir dir("trainer_ck");
+  const Config cfg = tiny_config({"train.max_steps=2", "train.checkpoint_every=1"});
+  Trainer tr(cfg, dir.path / "run");
+  const TrainResult r = tr.run();
+  EXPECT_EQ(r.status, TrainStatus::stopped) << r.message;
+  EXPECT_EQ(r.step, 2);
+  ASSERT_EQ(r.last_checkpoint, dir.path / "run" / "checkpoints" / "step-000000002");
+  const Checkpoint ck = load_checkpoint(r.last_checkpoint);
+  EXPECT_EQ(ck.state.step, 2);
+  EXPECT_EQ(ck.state.extra.at("batch_in_epoch").get<int64_t>(), 2);
+  EXPECT_EQ(ck.state.extra.at("steps_per_epoch").get<int64_t>(), 2);
+  EXPECT_TRUE(same_tensors(ck.model, tr.net()->state_dict()));
+  EXPECT_FALSE(ck.optimizer.empty());
+  EXPECT_EQ(ck.state.scheduler.at("last_step").get<int64_t>(), 2);
+  EXPECT_EQ(parse_config(ck.state.config_yaml), cfg);
+  EXPECT_EQ(load_config(dir.path / "run" / "config.yaml"), cfg);
+  // keep_last = 2 of the tiny config: step 1 and 2 are both kept.
+  EXPECT_TRUE(fs::exists(dir.path / "run" / "checkpoints" / "step-000000001"));
+  // The inference path restores the same weights.
+  const LoadedModel m = load_model(r.last_checkpoint);
+  EXPECT_TRUE(same_tensors(m.net->state_dict(), ck.model));
+  EXPECT_EQ(m.step, 2);
+  // Two logged steps with every term.
+  const auto recs = read_metrics(dir.path / "run");
+  ASSERT_EQ(recs.size(), 2u);
+  for (const char* k : {"seg", "kp", "geom", "t", "rot", "total"}) EXPECT_TRUE(recs[1]["loss"].contains(k)) << k;
+  EXPECT_GT(recs[1]["lr"].get<double>(), 0.0);
+  EXPECT_FALSE(fs::is_empty(dir.path / "run" / "tb"));
+}
+
+TEST(Trainer, InterruptedAndResumedEqualsUninterrupted) {
+  TempDir dir("trainer_resume");
+  // 3 epochs of 2 steps; the interruption at step 3 falls inside epoch 1.
+  const std::vector<std::string> base = {"train.epochs=3", "train.checkpoint_every=0"};
+  auto with = [&](std::vector<std::string> more) {
+    more.insert(more.begin(), base.begin(), base.end());
+    return tiny_config(more);
+  };
+  const TrainResult full = Trainer(with({"train.max_steps=6"}), dir.path / "full").run();
+  ASSERT_EQ(full.step, 6) << full.message;
+
+  const TrainResult first = Trainer(with({"train.max_steps=3"}), dir.path / "split").run();
+  ASSERT_EQ(first.status, TrainStatus::stopped) << first.message;
+  ASSERT_EQ(first.step, 3);
+  TrainerOptions o;
+  o.resume = first.last_checkpoint;
+  const TrainResult second = Trainer(with({"train.max_steps=6"}), dir.path / "split", o).run();
+  ASSERT_EQ(second.step, 6) << second.message;
+
+  const auto a = read_metrics(dir.path / "full"), b = read_metrics(dir.path / "split");
+  ASSERT_EQ(a.size(), 6u);
+  ASSERT_EQ(b.size(), 6u);
+  for (size_t i = 0; i < 6; ++i) {
+    EXPECT_EQ(a[i]["step"], b[i]["step"]);
+    EXPECT_EQ(a[i]["lr"].get<double>(), b[i]["lr"].get<double>()) << "step " << i + 1;
+    for (const auto& [k, v] : a[i]["loss"].items())
+      EXPECT_EQ(v.get<double>(), b[i]["loss"][k].get<double>()) << "step " << i + 1 << " term " << k;
+  }
+  const Checkpoint ca = load_checkpoint(full.last_checkpoint), cb = load_checkpoint(second.last_checkpoint);
+  EXPECT_TRUE(same_tensors(ca.model, cb.model));
+  EXPECT_TRUE(same_tensors(ca.optimizer, cb.optimizer));
+  EXPECT_EQ(ca.state.scheduler, cb.state.scheduler);
+}
+
+TEST(Trainer, NonFiniteLossStopsAndKeepsLastGoodCheckpoint) {
+  TempDir dir("trainer_nan");
+  TrainerOptions o;
+  o.before_step = [](int64_t step, nn::kgpose::KGposeNet& net) {
+    if (step != 2) return;
+    const Tensor w = net.named_parameters().front().second;  // the first conv of the RGB branch
+    copy_into(w, full(w.shape(), std::numeric_limits<double>::quiet_NaN(), w.dtype()));
+  };
+  const TrainResult r = Trainer(tiny_config({"train.checkpoint_every=1"}), dir.path / "run", o).run();
+  EXPECT_EQ(r.status, TrainStatus::non_finite);
+  EXPECT_EQ(train_exit_code(r.status), 3);
+  EXPECT_EQ(r.step, 1);
+  EXPECT_NE(r.message.find("step 2"), std::string::npos) << r.message;
+  EXPECT_NE(r.message.find("term '"), std::string::npos) << r.message;
+  EXPECT_NE(r.message.find("step-000000001"), std::string::npos) << r.message;
+  EXPECT_EQ(find_latest_checkpoint(dir.path / "run"), dir.path / "run" / "checkpoints" / "step-000000001");
+  // The kept checkpoint has finite weights.
+  for (const auto& [k, t] : load_checkpoint(r.last_checkpoint).model) {
+    if (!is_floating(t.dtype())) continue;
+    for (double v : t.to_vector<double>()) ASSERT_TRUE(std::isfinite(v)) << k;
+  }
+  EXPECT_EQ(read_metrics(dir.path / "run", "error").size(), 1u);
+}
+
+TEST(Trainer, CtrlCSavesACheckpointAndReturnsInterrupted) {
+  TempDir dir("trainer_sigint");
+  TrainerOptions o;
+  o.after_step = [](int64_t step, const std::map<std::string, double>&) {
+    if (step == 1) std::raise(SIGINT);
+  };
+  const TrainResult r = Trainer(tiny_config({"train.checkpoint_every=0"}), dir.path / "run", o).run();
+  EXPECT_EQ(r.status, TrainStatus::interrupted) << r.message;
+  EXPECT_EQ(train_exit_code(r.status), 130);
+  EXPECT_EQ(r.step, 1);
+  ASSERT_TRUE(fs::exists(dir.path / "run" / "checkpoints" / "step-000000001" / "state.json"));
+  const Checkpoint ck = load_checkpoint(r.last_checkpoint);
+  EXPECT_EQ(ck.state.extra.at("batch_in_epoch").get<int64_t>(), 1);
+  // The handler is removed again after run().
+  struct sigaction now {};
+  sigaction(SIGINT, nullptr, &now);
+  EXPECT_EQ(now.sa_handler, SIG_DFL);
+}
+
+TEST(Trainer, BestCheckpointFollowsValidation) {
+  TempDir dir("trainer_best");
+  TrainerOptions o;
+  int calls = 0;
+  o.validate = [&](nn::kgpose::KGposeNet& net, const Config&) {
+    EXPECT_TRUE(net.is_training());
+    ValidationResult v;
+    v.adds_auc = ++calls == 1 ? 40.0 : 20.0;  // epoch 0 is the best
+    return v;
+  };
+  const TrainResult r = Trainer(tiny_config({"train.checkpoint_every=0"}), dir.path / "run", o).run();
+  ASSERT_EQ(r.status, TrainStatus::completed) << r.message;
+  EXPECT_EQ(calls, 2);
+  EXPECT_EQ(r.best_adds_auc, 40.0);
+  const Checkpoint best = load_checkpoint(dir.path / "run" / "checkpoints" / "best");
+  EXPECT_EQ(best.state.step, 2);
+  EXPECT_EQ(best.state.extra.at("best_step").get<int64_t>(), 2);
+  const auto val = read_metrics(dir.path / "run", "val");
+  ASSERT_EQ(val.size(), 2u);
+  EXPECT_EQ(val[1]["adds_auc"].get<double>(), 20.0);
+}
+
+TEST(TrainMain, ConfigErrorsNameTheKeyAndExit2) {
+  const std::string cfgfile = std::string(KG_SOURCE_DIR) + "/configs/tiny.yaml";
+  auto r = test::run_program("kgpose_train", "--config " + cfgfile + " --set train.lrr=1");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("train.lrr"), std::string::npos) << r.output;
+  r = test::run_program("kgpose_train", "--config /nonexistent/x.yaml");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("/nonexistent/x.yaml"), std::string::npos) << r.output;
+  r = test::run_program("kgpose_train", "--config " + cfgfile + " --set data.root=/nonexistent/root");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("data.root"), std::string::npos) << r.output;
+}
+
+TEST(TrainMain, TrainsAndResumesFromTheCommandLine) {
+  TempDir dir("trainer_cli");
+  const std::string args = "--config " + std::string(KG_SOURCE_DIR) + "/configs/tiny.yaml --set data.root=" +
+                           test::tiny_dataset().string() + " --run-dir " + (dir.path / "run").string() + " --quiet";
+  auto r = test::run_program("kgpose_train", args + " --set train.max_steps=1 --set eval.every_epochs=0");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(fs::exists(dir.path / "run" / "checkpoints" / "step-000000001"));
+  // A second fresh run into the same directory is refused.
+  r = test::run_program("kgpose_train", args + " --set train.max_steps=1");
+  EXPECT_EQ(r.code, 2) << r.output;
+  EXPECT_NE(r.output.find("--resume"), std::string::npos) << r.output;
+  // --resume (auto) continues to step 2.
+  r = test::run_program("kgpose_train", args + " --set train.max_steps=2 --set eval.every_epochs=0 --resume");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("resuming from"), std::string::npos) << r.output;
+  EXPECT_EQ(find_latest_checkpoint(dir.path / "run"), dir.path / "run" / "checkpoints" / "step-000000002");
+  EXPECT_EQ(read_metrics(dir.path / "run").size(), 2u);
+}
+
+}  // namespace
+}  // namespace kg::train

@@ -1,0 +1,196 @@
+// kgpose_train: trains KGpose from a YAML config (train/trainer.h), with dotted --set overrides, a run directory
+// and exact resume. Exit codes: 0 finished or stopped at a limit, 130 interrupted by Ctrl-C (checkpoint saved),
+// 3 non-finite loss (last good checkpoint kept), 2 usage or config error, 1 any other error.
+#include <chrono>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <iostream>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "core/check.h"
+#include "eval/model_predict.h"
+#include "train/checkpoint.h"
+#include "train/config.h"
+#include "train/trainer.h"
+
+namespace fs = std::filesystem;
+using namespace kg;
+using namespace kg::train;
+
+namespace {
+
+struct UsageError : Error {
+  using Error::Error;
+};
+
+void say(const std::string& msg) { std::cerr << "kgpose_train: " << msg << "\n"; }
+
+std::string percent(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.2f", v);
+  return buf;
+}
+
+std::string timestamp() {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  localtime_r(&now, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof(buf), "%Y%m%d-%H%M%S", &tm);
+  return buf;
+}
+
+// The newest runs/<stem>-* directory holding a complete checkpoint (names end in a sortable timestamp).
+std::optional<fs::path> newest_run(const std::string& stem) {
+  std::optional<fs::path> best;
+  if (!fs::is_directory("runs")) return best;
+  for (const auto& e : fs::directory_iterator("runs")) {
+    const std::string name = e.path().filename().string();
+    if (!e.is_directory() || name.rfind(stem + "-", 0) != 0) continue;
+    if (!find_latest_checkpoint(e.path())) continue;
+    if (!best || name > best->filename().string()) best = e.path();
+  }
+  return best;
+}
+
+struct Plan {
+  fs::path run_dir, checkpoint;  // checkpoint empty: a fresh run
+};
+
+// Resolves --run-dir / --resume into the run directory and the checkpoint to continue from.
+Plan resolve(const std::string& config, const std::string& run_dir, const std::optional<std::string>& resume) {
+  Plan p;
+  const std::string stem = config.empty() ? "run" : fs::path(config).stem().string();
+  if (!resume) {
+    if (config.empty()) throw UsageError("--config FILE is required (or --resume to continue a run)");
+    p.run_dir = run_dir.empty() ? fs::path("runs") / (stem + "-" + timestamp()) : fs::path(run_dir);
+    if (find_latest_checkpoint(p.run_dir))
+      throw UsageError("run directory " + p.run_dir.string() +
+                       " already holds checkpoints: continue it with --resume auto, or choose another --run-dir");
+    return p;
+  }
+  if (*resume == "auto") {
+    if (!run_dir.empty()) {
+      p.run_dir = run_dir;
+    } else {
+      if (config.empty()) throw UsageError("--resume auto needs --run-dir DIR or --config FILE");
+      auto r = newest_run(stem);
+      if (!r) throw UsageError("--resume auto: no run directory runs/" + stem + "-* with a checkpoint");
+      p.run_dir = *r;
+    }
+    std::string skipped;
+    auto ck = find_latest_checkpoint(p.run_dir, &skipped);
+    if (!ck)
+      throw UsageError("--resume auto: no complete checkpoint under " + (p.run_dir / "checkpoints").string() +
+                       (skipped.empty() ? "" : " (" + skipped + ")"));
+    p.checkpoint = *ck;
+    return p;
+  }
+  const fs::path dir = *resume;
+  if (fs::exists(dir / "state.json")) {
+    p.checkpoint = dir;
+    const fs::path parent = fs::absolute(dir).lexically_normal().parent_path();
+    if (!run_dir.empty())
+      p.run_dir = run_dir;
+    else if (parent.filename() == "checkpoints")
+      p.run_dir = parent.parent_path();
+    else
+      throw UsageError("--resume " + dir.string() + ": not inside <run>/checkpoints/; give --run-dir DIR");
+  } else if (fs::is_directory(dir / "checkpoints")) {
+    p.run_dir = run_dir.empty() ? dir : fs::path(run_dir);
+    auto ck = find_latest_checkpoint(dir);
+    if (!ck) throw UsageError("--resume " + dir.string() + ": no complete checkpoint under " + (dir / "checkpoints").string());
+    p.checkpoint = *ck;
+  } else {
+    throw UsageError("--resume " + dir.string() + ": neither a checkpoint directory (state.json) nor a run directory");
+  }
+  verify_checkpoint(p.checkpoint);
+  return p;
+}
+
+ValidationResult validate(nn::kgpose::KGposeNet& net, const Config& cfg) {
+  eval::ModelPredictOptions o;
+  o.max_frames = cfg.eval.max_frames;
+  o.batch_size = cfg.eval.batch_size;
+  const eval::EvalSummary s = eval::evaluate_model(net, cfg, cfg.eval.split, o);
+  ValidationResult v;
+  v.adds_auc = s.all.adds_auc;
+  v.addsym_auc = s.all.addsym_auc;
+  v.add_auc = s.all.add_auc;
+  v.adds_2cm = s.all.adds_2cm;
+  v.instances = s.instances;
+  return v;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"kgpose_train: train KGpose from a YAML config (see configs/*.yaml)."};
+  std::string config, run_dir;
+  std::vector<std::string> sets;
+  std::optional<std::string> resume;
+  bool quiet = false;
+  app.add_option("--config", config, "YAML config file (configs/synthetic.yaml, configs/ycb.yaml, ...)");
+  app.add_option("--set", sets, "override a config key: --set train.lr=0.001 (repeatable)")->take_all();
+  app.add_option("--run-dir", run_dir, "run directory (default runs/<config stem>-<timestamp>)");
+  app.add_option("--resume", resume, "continue from the latest checkpoint (auto), a checkpoint or a run directory")
+      ->expected(0, 1)
+      ->default_str("auto");
+  app.add_flag("--quiet", quiet, "no progress bar");
+  app.footer("Exit codes: 0 done or stopped at train.max_steps / max_minutes, 130 interrupted (Ctrl-C; a checkpoint "
+             "is saved), 3 non-finite loss, 2 usage or config error, 1 other error.");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);
+    return 2;
+  }
+  if (resume && resume->empty()) resume = "auto";
+
+  Plan plan;
+  Config cfg;
+  try {
+    plan = resolve(config, run_dir, resume);
+    // A resumed run without --config continues with the config saved in its run directory.
+    const fs::path cfg_file = !config.empty() ? fs::path(config) : plan.run_dir / "config.yaml";
+    cfg = load_config(cfg_file, sets);
+    if (cfg.data.root.empty() || !fs::is_directory(cfg.data.root))
+      throw UsageError("data.root = '" + cfg.data.root + "' (from " + cfg_file.string() +
+                       "): no such directory; generate one with kgpose_synth or set --set data.root=DIR");
+  } catch (const Error& e) {
+    say(std::string("error: ") + e.what());
+    return 2;
+  }
+
+  try {
+    TrainerOptions opt;
+    opt.resume = plan.checkpoint;
+    opt.validate = validate;
+    if (!quiet) opt.progress = &std::cerr;
+    say("run directory " + plan.run_dir.string() +
+        (plan.checkpoint.empty() ? "" : ", resuming from " + plan.checkpoint.string()));
+    Trainer trainer(cfg, plan.run_dir, opt);
+    const TrainResult r = trainer.run();
+    say(std::string(train_status_name(r.status)) + ": " + r.message);
+    if (r.last_validation)
+      say("last validation on '" + cfg.eval.split + "': ADD-S AUC " + percent(r.last_validation->adds_auc) +
+          ", ADD(S) AUC " + percent(r.last_validation->addsym_auc));
+    if (r.best_adds_auc >= 0)
+      say("best validation ADD-S AUC " + percent(r.best_adds_auc) + " (" +
+          (plan.run_dir / "checkpoints" / "best").string() + ")");
+    return train_exit_code(r.status);
+  } catch (const Error& e) {
+    say(std::string("error: ") + e.what());
+    return 1;
+  } catch (const std::exception& e) {
+    say(std::string("error: ") + e.what());
+    return 1;
+  }
+}

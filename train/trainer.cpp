@@ -1,0 +1,418 @@
+// The training loop (see trainer.h). One step: dropout reseed -> batch_to_tensors -> forward -> losses ->
+// non-finite check -> backward -> (after_backward hook) -> AdamW step -> one-cycle step -> logs -> checkpoints.
+#include "train/trainer.h"
+
+#include <chrono>
+#include <csignal>
+#include <cmath>
+#include <ctime>
+#include <fstream>
+#include <limits>
+#include <sstream>
+
+#include "core/atomic_file.h"
+#include "core/check.h"
+#include "core/ops.h"
+#include "core/parallel.h"
+#include "core/random.h"
+#include "data/dataloader.h"
+#include "nn/dropout.h"
+#include "train/batch_tensors.h"
+#include "train/checkpoint.h"
+#include "train/metrics_log.h"
+#include "train/net_factory.h"
+#include "train/optim_setup.h"
+#include "train/pose_loss.h"
+
+namespace kg::train {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+volatile std::sig_atomic_t g_stop = 0;
+
+extern "C" void on_sigint(int) { g_stop = 1; }
+
+// Installs on_sigint with SA_RESETHAND (a second Ctrl-C gets the default action and kills the process; the
+// checkpoint writes are atomic, so that is safe) and restores the previous handler on destruction.
+class SigintScope {
+ public:
+  explicit SigintScope(bool on) : on_(on) {
+    if (!on_) return;
+    struct sigaction sa {};
+    sa.sa_handler = on_sigint;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESETHAND;
+    sigaction(SIGINT, &sa, &old_);
+  }
+  ~SigintScope() {
+    if (on_) sigaction(SIGINT, &old_, nullptr);
+  }
+  SigintScope(const SigintScope&) = delete;
+  SigintScope& operator=(const SigintScope&) = delete;
+
+ private:
+  bool on_;
+  struct sigaction old_ {};
+};
+
+// Restores the compute thread count that was set before the run (deterministic mode changes it).
+class ThreadScope {
+ public:
+  explicit ThreadScope(int n) : prev_(num_threads()) {
+    if (n > 0) set_num_threads(n);
+  }
+  ~ThreadScope() { set_num_threads(prev_); }
+  ThreadScope(const ThreadScope&) = delete;
+  ThreadScope& operator=(const ThreadScope&) = delete;
+
+ private:
+  int prev_;
+};
+
+// Dropout / Dropout2d streams of the network by module name (depth-first order, stable for a config).
+std::vector<std::pair<std::string, Generator*>> dropout_streams(const nn::Module& m) {
+  std::vector<std::pair<std::string, Generator*>> out;
+  for (const auto& [name, mod] : m.named_modules()) {
+    if (const auto* d = dynamic_cast<const nn::Dropout*>(mod)) out.emplace_back(name, &d->generator());
+    if (const auto* d = dynamic_cast<const nn::Dropout2d*>(mod)) out.emplace_back(name, &d->generator());
+  }
+  return out;
+}
+
+data::LoaderOptions loader_options(const Config& cfg, uint64_t seed, int rank, int world_size) {
+  data::LoaderOptions lo;
+  lo.batch_size = cfg.train.batch_size;
+  // The loader always builds batches on background threads; data.num_workers = 0 means one.
+  lo.num_workers = static_cast<int>(std::max<int64_t>(1, cfg.data.num_workers));
+  lo.shuffle = true;
+  lo.drop_last = true;
+  lo.seed = seed;
+  // A kgpose_synth root lists its frames as real-layout frames only: mixing applies to YCB roots.
+  lo.real_ratio = cfg.data.kind == "ycb" ? cfg.data.real_ratio : -1.0;
+  lo.rank = rank;
+  lo.world_size = world_size;
+  return lo;
+}
+
+std::string fmt(double v) {
+  std::ostringstream os;
+  os << v;
+  return os.str();
+}
+
+double now_seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+double unix_time() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+// Keeps only the metrics.jsonl records of steps <= step (a resumed run rewrites what followed its checkpoint).
+void truncate_metrics(const fs::path& path, int64_t step) {
+  if (!fs::exists(path)) return;
+  std::istringstream in(read_text_file(path));
+  std::string line, kept;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
+    if (j.is_discarded() || !j.contains("step") || !j["step"].is_number_integer()) continue;  // a torn last line
+    if (j["step"].get<int64_t>() <= step) kept += line + "\n";
+  }
+  write_text_atomically(path, kept);
+}
+
+nlohmann::json validation_json(const ValidationResult& v) {
+  return {{"adds_auc", v.adds_auc},
+          {"addsym_auc", v.addsym_auc},
+          {"add_auc", v.add_auc},
+          {"adds_2cm", v.adds_2cm},
+          {"instances", v.instances}};
+}
+
+}  // namespace
+
+void request_stop() { g_stop = 1; }
+bool stop_requested() { return g_stop != 0; }
+void clear_stop_request() { g_stop = 0; }
+
+const char* train_status_name(TrainStatus s) {
+  switch (s) {
+    case TrainStatus::completed: return "completed";
+    case TrainStatus::stopped: return "stopped";
+    case TrainStatus::interrupted: return "interrupted";
+    case TrainStatus::non_finite: return "non_finite";
+  }
+  return "?";
+}
+
+int train_exit_code(TrainStatus s) {
+  switch (s) {
+    case TrainStatus::completed:
+    case TrainStatus::stopped: return 0;
+    case TrainStatus::interrupted: return 130;
+    case TrainStatus::non_finite: return 3;
+  }
+  return 1;
+}
+
+Trainer::Trainer(Config cfg, fs::path run_dir, TrainerOptions opt)
+    : cfg_(std::move(cfg)), run_dir_(std::move(run_dir)), opt_(std::move(opt)) {
+  validate_config(cfg_);
+  KG_CHECK(!run_dir_.empty(), "Trainer: empty run directory");
+  KG_CHECK(opt_.world_size >= 1 && opt_.rank >= 0 && opt_.rank < opt_.world_size, "Trainer: rank ", opt_.rank,
+           " outside [0, world_size = ", opt_.world_size, ")");
+}
+
+Trainer::~Trainer() = default;
+
+TrainResult Trainer::run() {
+  const TrainConfig& t = cfg_.train;
+  const uint64_t seed = static_cast<uint64_t>(t.seed);
+  const bool main_rank = opt_.rank == 0;
+  ThreadScope threads(t.deterministic ? 1 : static_cast<int>(t.num_threads));
+  clear_stop_request();
+  SigintScope sigint(opt_.handle_sigint);
+  const double t_start = now_seconds();
+
+  std::optional<Checkpoint> ck;
+  if (!opt_.resume.empty()) ck = load_checkpoint(opt_.resume);
+  const nlohmann::json extra = ck ? ck->state.extra : nlohmann::json::object();
+
+  // Data. The data seed is taken from the checkpoint so that a resumed run keeps its streams.
+  auto ds = std::make_shared<const data::YcbVideoDataset>(dataset_options(cfg_, cfg_.data.train_split, true));
+  uint64_t data_seed = Generator::derive(seed, {kDataStream}).next_u64();
+  if (ck && extra.contains("data_seed")) data_seed = extra["data_seed"].get<uint64_t>();
+  data::DataLoader loader(ds, loader_options(cfg_, data_seed, opt_.rank, opt_.world_size));
+  const int64_t steps_per_epoch = loader.num_batches();
+  KG_CHECK(steps_per_epoch >= 1, "training split '", cfg_.data.train_split, "' of ", cfg_.data.root, " has ",
+           ds->size(), " frames: fewer than one batch (train.batch_size = ", t.batch_size, ", ", opt_.world_size,
+           " process(es))");
+  const int64_t total_steps = t.epochs * steps_per_epoch;
+
+  // Network, model points, optimiser and schedule.
+  Generator init = Generator::derive(seed, {kInitStream});
+  net_ = make_net(cfg_, init);
+  net_->set_model_keypoints(model_keypoints_tensor(*ds, cfg_.model.n_classes, cfg_.model.n_keypoints));
+  net_->train();
+  const auto dropouts = dropout_streams(*net_);
+  const ModelPointTable table = model_point_table(*ds, cfg_.model.n_classes, cfg_.data.n_model_points, seed);
+  const std::vector<NamedParameter> params = net_->named_parameters();
+  OptimizerSetup os = make_optimizer_setup(t, params, total_steps);
+
+  TrainResult res;
+  int64_t step = 0, epoch = 0, batch_in_epoch = 0, best_step = -1;
+  double best = -1;
+  if (ck) {
+    const std::string src = opt_.resume.string();
+    KG_CHECK(extra.value("steps_per_epoch", steps_per_epoch) == steps_per_epoch, "resume from ", src,
+             ": the checkpoint was written with ", extra.value("steps_per_epoch", int64_t(0)),
+             " steps per epoch, the training split now gives ", steps_per_epoch,
+             " (data.root, data.train_split or train.batch_size changed)");
+    net_->load_state_dict(ck->model, true, (opt_.resume / "model.safetensors").string());
+    os.optimizer->load_state(ck->optimizer, ck->optimizer_meta);
+    if (os.schedule) {
+      KG_CHECK(!ck->state.scheduler.is_null(), "resume from ", src,
+               ": the checkpoint has no one-cycle state but train.schedule is one_cycle");
+      os.schedule->load_state(ck->state.scheduler);
+    }
+    for (const auto& [name, gen] : dropouts) {
+      auto it = ck->state.rngs.find("dropout." + name);
+      if (it != ck->state.rngs.end()) *gen = Generator::from_string(it->second);
+    }
+    step = ck->state.step;
+    epoch = ck->state.epoch;
+    batch_in_epoch = extra.value("batch_in_epoch", int64_t(0));
+    best = extra.value("best_adds_auc", -1.0);
+    best_step = extra.value("best_step", int64_t(-1));
+    res.last_checkpoint = opt_.resume;
+  }
+  if (opt_.after_build) opt_.after_build(*net_);
+
+  // Outputs (rank 0 only).
+  std::unique_ptr<CheckpointManager> ckpts;
+  std::unique_ptr<JsonlWriter> metrics;
+  std::unique_ptr<TensorBoardWriter> tb;
+  std::unique_ptr<ProgressBar> bar;
+  if (main_rank) {
+    fs::create_directories(run_dir_);
+    write_text_atomically(run_dir_ / "config.yaml", config_to_yaml(cfg_));
+    ckpts = std::make_unique<CheckpointManager>(run_dir_, t.keep_last);
+    if (ck) truncate_metrics(run_dir_ / "metrics.jsonl", step);
+    metrics = std::make_unique<JsonlWriter>(run_dir_ / "metrics.jsonl");
+    tb = std::make_unique<TensorBoardWriter>(run_dir_ / "tb");
+  }
+  const int64_t max_steps = t.max_steps > 0 ? t.max_steps : std::numeric_limits<int64_t>::max();
+  const int64_t shown_total = std::min(total_steps, max_steps);
+  // Off a terminal the bar prints a line every log_every steps.
+  if (main_rank && opt_.progress)
+    bar = std::make_unique<ProgressBar>(shown_total, *opt_.progress, opt_.progress_tty, t.log_every);
+
+  auto save = [&](int64_t next_epoch, int64_t next_batch) {
+    if (!main_rank) return;
+    Checkpoint c;
+    c.model = net_->state_dict();
+    c.optimizer = os.optimizer->state_tensors();
+    c.optimizer_meta = os.optimizer->state_metadata();
+    c.state.step = step;
+    c.state.epoch = next_epoch;
+    c.state.scheduler = os.schedule ? os.schedule->state() : nlohmann::json();
+    for (const auto& [name, gen] : dropouts) c.state.rngs["dropout." + name] = gen->to_string();
+    c.state.config_yaml = config_to_yaml(cfg_);
+    c.state.extra = {{"data_seed", data_seed},          {"batch_in_epoch", next_batch},
+                     {"steps_per_epoch", steps_per_epoch}, {"total_steps", total_steps},
+                     {"best_adds_auc", best},           {"best_step", best_step}};
+    res.last_checkpoint = ckpts->save(c);
+  };
+  auto finish = [&](TrainStatus s, std::string msg) {
+    if (bar) bar->finish();
+    res.status = s;
+    res.step = step;
+    res.epoch = epoch;
+    res.message = std::move(msg);
+    res.best_adds_auc = best;
+    return res;
+  };
+  auto where = [&] { return "step " + std::to_string(step) + " (epoch " + std::to_string(epoch) + ")"; };
+
+  if (step >= max_steps)
+    return finish(TrainStatus::stopped, "already at step " + std::to_string(step) + " >= train.max_steps");
+
+  const std::vector<std::string> order = {"total", "seg", "kp", "geom", "t", "rot"};
+  double interval_start = now_seconds();
+  int64_t interval_samples = 0;
+  double last_sps = 0;
+  for (; epoch < t.epochs; ++epoch) {
+    loader.start_epoch(epoch);
+    for (int64_t k = 0; k < batch_in_epoch; ++k)  // batches the checkpoint had consumed (deterministic order)
+      KG_CHECK(loader.next().has_value(), "resume: epoch ", epoch, " has fewer than ", batch_in_epoch, " batches");
+    const LossWeights w = loss_weights(t, epoch);
+    double t_wait = now_seconds();
+    while (auto batch = loader.next()) {
+      const double t0 = now_seconds();
+      ++batch_in_epoch;
+      if (opt_.before_step) opt_.before_step(step + 1, *net_);
+      for (size_t j = 0; j < dropouts.size(); ++j)
+        *dropouts[j].second = Generator::derive(seed, {kDropoutStream, static_cast<uint64_t>(step + 1), j});
+
+      const BatchTensors bt = batch_to_tensors(*batch);
+      os.optimizer->zero_grad();
+      const nn::kgpose::KGposeOutputs out = net_->forward(bt.inputs);
+      const LossTerms terms = compute_losses(make_loss_inputs(out, bt.targets, table, cfg_.data.symmetric_ids), w);
+      const double t1 = now_seconds();
+      const std::string bad = terms.first_non_finite();
+      if (!bad.empty()) {
+        const double v = terms.values().at(bad);
+        std::ostringstream m;
+        m << "non-finite loss at step " << step + 1 << " (epoch " << epoch << ", batch " << batch_in_epoch
+          << "): term '" << bad << "' = " << v << "; training stopped without saving; ";
+        if (res.last_checkpoint.empty())
+          m << "no checkpoint had been written yet";
+        else
+          m << "the last good checkpoint is " << res.last_checkpoint.string();
+        if (metrics) metrics->write({{"type", "error"}, {"step", step + 1}, {"epoch", epoch}, {"message", m.str()}});
+        return finish(TrainStatus::non_finite, m.str());
+      }
+      terms.total.backward();
+      if (opt_.after_backward) opt_.after_backward(params);
+      const double t2 = now_seconds();
+      const double lr = os.optimizer->groups().front().lr;  // the lr this update used
+      os.optimizer->step();
+      os.schedule_step();
+      ++step;
+      const double t3 = now_seconds();
+      // Seconds of this step: waiting for the loader, forward + losses, backward, optimiser.
+      const nlohmann::json timing = {{"data", t0 - t_wait}, {"forward", t1 - t0}, {"backward", t2 - t1},
+                                     {"optimizer", t3 - t2}};
+      interval_samples += batch->size * opt_.world_size;
+      res.last_losses = terms.values();
+
+      if (main_rank && step % t.log_every == 0) {
+        const double now = now_seconds();
+        const double sps = static_cast<double>(interval_samples) / std::max(1e-9, now - interval_start);
+        nlohmann::json loss = nlohmann::json::object();
+        std::map<std::string, double> scalars = {{"train/lr", lr}, {"train/samples_per_s", sps}};
+        for (const auto& [k, v] : res.last_losses) {
+          loss[k] = v;
+          scalars["train/loss_" + k] = v;
+        }
+        metrics->write({{"type", "train"}, {"step", step}, {"epoch", epoch}, {"batch", batch_in_epoch},
+                        {"lr", lr}, {"samples_per_s", sps}, {"time", unix_time()}, {"loss", loss},
+                        {"seconds", timing}});
+        tb->add_scalars(scalars, step);
+        interval_start = now;
+        interval_samples = 0;
+        last_sps = sps;
+      }
+      if (bar) {
+        // Every step (the bar throttles itself); samples/s of the last logged interval, or of the current one
+        // before the first record.
+        const double sps = last_sps > 0 ? last_sps
+                                        : static_cast<double>(interval_samples) /
+                                              std::max(1e-9, now_seconds() - interval_start);
+        std::vector<std::pair<std::string, double>> shown;
+        for (const auto& k : order) shown.emplace_back(k, res.last_losses.at(k));
+        bar->update(step, epoch, shown, lr, sps);
+      }
+      if (opt_.after_step) opt_.after_step(step, res.last_losses);
+
+      if (stop_requested()) {
+        save(epoch, batch_in_epoch);
+        return finish(TrainStatus::interrupted, "interrupted at " + where() + "; checkpoint " +
+                                                    res.last_checkpoint.string() + " (resume with --resume auto)");
+      }
+      if (step >= max_steps) {
+        save(epoch, batch_in_epoch);
+        return finish(TrainStatus::stopped, "train.max_steps = " + std::to_string(t.max_steps) + " reached at " +
+                                                where() + "; checkpoint " + res.last_checkpoint.string());
+      }
+      if (t.max_minutes > 0 && now_seconds() - t_start >= t.max_minutes * 60.0) {
+        save(epoch, batch_in_epoch);
+        return finish(TrainStatus::stopped, "train.max_minutes = " + fmt(t.max_minutes) +
+                                                " reached at " + where() + "; checkpoint " +
+                                                res.last_checkpoint.string());
+      }
+      if (t.checkpoint_every > 0 && step % t.checkpoint_every == 0 && batch_in_epoch < steps_per_epoch)
+        save(epoch, batch_in_epoch);
+      t_wait = now_seconds();
+    }
+
+    // End of the epoch: validation (it decides `best`), then the epoch checkpoint.
+    batch_in_epoch = 0;
+    const bool last_epoch = epoch + 1 == t.epochs;
+    const int64_t every = cfg_.eval.every_epochs;
+    bool improved = false;
+    if (opt_.validate && (last_epoch || (every > 0 && (epoch + 1) % every == 0))) {
+      const ValidationResult v = opt_.validate(*net_, cfg_);
+      res.last_validation = v;
+      if (v.adds_auc > best) {
+        best = v.adds_auc;
+        best_step = step;
+        improved = true;
+      }
+      if (main_rank) {
+        nlohmann::json rec = {{"type", "val"}, {"step", step}, {"epoch", epoch}, {"time", unix_time()}};
+        rec.update(validation_json(v));
+        metrics->write(rec);
+        tb->add_scalars({{"val/adds_auc", v.adds_auc},
+                         {"val/addsym_auc", v.addsym_auc},
+                         {"val/add_auc", v.add_auc},
+                         {"val/adds_2cm", v.adds_2cm}},
+                        step);
+      }
+    }
+    save(epoch + 1, 0);
+    if (improved && main_rank) ckpts->mark_best(res.last_checkpoint);
+    if (stop_requested()) {
+      ++epoch;
+      return finish(TrainStatus::interrupted, "interrupted at the end of epoch " + std::to_string(epoch - 1) +
+                                                  "; checkpoint " + res.last_checkpoint.string());
+    }
+  }
+  return finish(TrainStatus::completed, "finished " + std::to_string(t.epochs) + " epochs (" + std::to_string(step) +
+                                            " steps); checkpoint " + res.last_checkpoint.string());
+}
+
+}  // namespace kg::train

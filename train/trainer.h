@@ -1,0 +1,127 @@
+// Trainer: the epoch/step loop of kgpose_train (seeding, data, network, AdamW + one-cycle, losses, logging,
+// checkpoints, validation, exact resume, Ctrl-C). Validation itself is a callback (kg_train cannot depend on
+// kg_eval; train_main.cpp wires eval::evaluate_model into it).
+//
+// Run directory layout:
+//   <run>/config.yaml          the merged config (config_to_yaml), written atomically at start
+//   <run>/metrics.jsonl        one record per logged step ("type": "train": step, epoch, batch, lr, samples_per_s,
+//                              loss.{seg,kp,geom,t,rot,total}, seconds.{data,forward,backward,optimizer} of that
+//                              step), per validation ("type": "val") and for a non-finite stop ("type": "error")
+//   <run>/tb/                  TensorBoard scalars (train/<term>, train/lr, train/samples_per_s, val/<metric>)
+//   <run>/checkpoints/step-NNNNNNNNN/, checkpoints/best/   (train/checkpoint.h)
+//
+// Random streams (all from train.seed; design.md: no hidden RNG):
+//   model init  Generator::derive(seed, {kInitStream})  -> make_net (each Dropout draws its own seed from it)
+//   data        Generator::derive(seed, {kDataStream}).next_u64() = the DataLoader seed: epoch order and every
+//               sample's point sampling / augmentation (Generator::derive(data_seed, {epoch, slot, attempt}))
+//   dropout     before step s, dropout module j gets Generator::derive(seed, {kDropoutStream, s, j}), so a step's
+//               masks depend only on (seed, s, j) and a resumed run draws the same masks
+// The checkpoint stores the data seed, the epoch and the number of batches of that epoch already consumed
+// (state.extra) and the dropout streams (state.rngs); resuming restarts the epoch's loader and skips the
+// consumed batches, so in deterministic mode a resumed run repeats the uninterrupted one bit for bit.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <optional>
+#include <ostream>
+#include <string>
+
+#include "nn/kgpose/kgpose_net.h"
+#include "train/config.h"
+#include "train/optimizer.h"
+
+namespace kg::train {
+
+/// What validation reports to the trainer (percent, the "ALL" rows of eval::EvalSummary).
+struct ValidationResult {
+  double adds_auc = 0;    // ADD-S AUC: decides the `best` checkpoint
+  double addsym_auc = 0;  // ADD(S) AUC
+  double add_auc = 0;
+  double adds_2cm = 0;
+  int64_t instances = 0;
+};
+/// Validation of the network on cfg.eval.split. Called in train mode; it must leave the network's mode as it
+/// found it (eval::predict_split does) and must not draw from the trainer's streams.
+using ValidationFn = std::function<ValidationResult(nn::kgpose::KGposeNet& net, const Config& cfg)>;
+
+enum class TrainStatus {
+  completed,    // all epochs done
+  stopped,      // train.max_steps or train.max_minutes reached (a checkpoint was saved)
+  interrupted,  // SIGINT / request_stop(): a checkpoint was saved at the end of the current step
+  non_finite,   // a loss term was NaN or infinite: stopped without saving, the last good checkpoint is kept
+};
+const char* train_status_name(TrainStatus s);
+/// kgpose_train's exit code: 0 for completed / stopped, 130 for interrupted (128 + SIGINT, the shell
+/// convention), 3 for non_finite. (2 is a config/usage error, 1 any other error; see train_main.cpp.)
+int train_exit_code(TrainStatus s);
+
+struct TrainResult {
+  TrainStatus status = TrainStatus::completed;
+  int64_t step = 0;   // optimiser steps done (global, across resumes)
+  int64_t epoch = 0;  // epoch the run would continue in
+  std::string message;                         // one line for the user
+  std::filesystem::path last_checkpoint;       // newest checkpoint written or resumed from (may be empty)
+  std::map<std::string, double> last_losses;   // loss terms of the last finished step
+  std::optional<ValidationResult> last_validation;
+  double best_adds_auc = -1;                   // < 0: no validation yet
+};
+
+struct TrainerOptions {
+  /// Checkpoint directory to resume from (train_main resolves `--resume auto`); empty: a fresh run.
+  std::filesystem::path resume;
+  ValidationFn validate;  // empty: no validation, no `best` checkpoint
+  std::ostream* progress = nullptr;  // progress bar destination; nullptr: none
+  int progress_tty = -1;             // ProgressBar's tty argument
+  /// Installs a SIGINT handler for the duration of run() (the first Ctrl-C requests a stop, a second one kills).
+  bool handle_sigint = true;
+  /// Data shard of this process (the MPI trainer); only rank 0 writes logs and checkpoints.
+  int rank = 0, world_size = 1;
+  /// Called once the network is built (and restored when resuming), before the first step (e.g. the MPI
+  /// trainer's weight broadcast).
+  std::function<void(nn::kgpose::KGposeNet& net)> after_build;
+  /// Called after backward and before the optimiser step (e.g. the MPI trainer's gradient all-reduce).
+  std::function<void(const std::vector<NamedParameter>& params)> after_backward;
+  /// Test hooks: step = the 1-based global index of the step about to run / just finished.
+  std::function<void(int64_t step, nn::kgpose::KGposeNet& net)> before_step;
+  std::function<void(int64_t step, const std::map<std::string, double>& losses)> after_step;
+};
+
+/// Requests a stop at the end of the current step (what the SIGINT handler does); safe from a signal handler.
+void request_stop();
+bool stop_requested();
+void clear_stop_request();
+
+class Trainer {
+ public:
+  /// Validates cfg. Nothing is read or written before run().
+  Trainer(Config cfg, std::filesystem::path run_dir, TrainerOptions opt = {});
+  ~Trainer();
+  Trainer(const Trainer&) = delete;
+  Trainer& operator=(const Trainer&) = delete;
+
+  /// Trains until the epochs are done, a limit is reached, a stop is requested or a loss goes non-finite
+  /// (see TrainStatus). Throws kg::Error on bad data, a config that does not fit the dataset, or a checkpoint
+  /// that does not fit the config (naming the file / key).
+  TrainResult run();
+
+  const Config& config() const { return cfg_; }
+  const std::filesystem::path& run_dir() const { return run_dir_; }
+  /// The network (after run() started); for tests and hooks.
+  std::shared_ptr<nn::kgpose::KGposeNet> net() const { return net_; }
+
+ private:
+  struct State;
+  Config cfg_;
+  std::filesystem::path run_dir_;
+  TrainerOptions opt_;
+  std::shared_ptr<nn::kgpose::KGposeNet> net_;
+};
+
+/// Stream keys of Generator::derive(train.seed, {key, ...}).
+inline constexpr uint64_t kInitStream = 1, kDataStream = 2, kDropoutStream = 3;
+
+}  // namespace kg::train
