@@ -62,6 +62,86 @@ Sample YcbVideoDataset::get(size_t i, uint64_t seed, uint64_t epoch) const {
   return load(frame(i), gen, opt_.augment);
 }
 
+Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix3d K, const DatasetOptions& opt,
+                        Generator& gen, const std::string& depth_name) {
+  KG_CHECK(rgb.type() == CV_8UC3 && depth.type() == CV_32FC1 && rgb.size() == depth.size(),
+           "preprocess_frame: expected an 8-bit RGB image and a float depth map of one size (depth ", depth_name,
+           "), got ", rgb.cols, "x", rgb.rows, " and ", depth.cols, "x", depth.rows);
+  KG_CHECK(label.empty() || (label.type() == CV_8UC1 && label.size() == rgb.size()),
+           "preprocess_frame: the label image of ", depth_name, " must be 8-bit and of the colour image's size");
+  if (opt.input_scale != 1.0) {
+    const int w = std::max(1, static_cast<int>(std::lround(rgb.cols * opt.input_scale)));
+    const int h = std::max(1, static_cast<int>(std::lround(rgb.rows * opt.input_scale)));
+    const double sx = double(w) / rgb.cols, sy = double(h) / rgb.rows;
+    cv::Mat r2, d2, l2;
+    cv::resize(rgb, r2, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+    // Nearest (OpenCV takes source pixel floor(x / s)): depth is never interpolated across object edges, and
+    // a kept pixel u' = u·s back-projects exactly with fx·s, cx·s.
+    cv::resize(depth, d2, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
+    if (!label.empty()) cv::resize(label, l2, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
+    rgb = r2, depth = d2, label = l2;
+    K.row(0) *= sx;
+    K.row(1) *= sy;
+  }
+
+  Sample s;
+  s.height = rgb.rows, s.width = rgb.cols, s.num_points = opt.num_points;
+  s.K = K;
+  s.valid_depth_pixels = count_valid_depth(depth);
+  KG_CHECK(s.valid_depth_pixels > 0, "depth image ", depth_name, " has no valid pixel (all zero)");
+
+  cv::Mat filled = opt.fill_holes ? fill_depth_multiscale(depth, opt.fill) : depth;
+  s.filled_depth_pixels = count_valid_depth(filled);
+  KG_CHECK(s.filled_depth_pixels >= opt.min_valid_points, "depth image ", depth_name, " has only ",
+           s.filled_depth_pixels, " valid pixels, fewer than min_valid_points = ", opt.min_valid_points);
+
+  NormalOptions nopt = opt.normals;
+  nopt.ring = std::max(1, static_cast<int>(std::lround(nopt.ring * opt.input_scale)));
+  const cv::Mat normals = compute_normals(filled, K(0, 0), K(1, 1), K(0, 2), K(1, 2), nopt);
+  const cv::Mat xyz = backproject(filled, K);
+  s.choose = sample_pixels(filled, opt.num_points, gen);
+
+  const auto N = static_cast<size_t>(opt.num_points);
+  const int W = rgb.cols;
+  s.points.resize(N * 9);
+  s.labels.resize(N);
+  std::vector<float> pts3(N * 3);
+  for (size_t p = 0; p < N; ++p) {
+    const int64_t c = s.choose[p];
+    const int v = static_cast<int>(c / W), u = static_cast<int>(c % W);
+    const cv::Vec3f x = xyz.at<cv::Vec3f>(v, u);
+    const cv::Vec3b col = rgb.at<cv::Vec3b>(v, u);
+    const cv::Vec3f n = normals.at<cv::Vec3f>(v, u);
+    float* o = s.points.data() + 9 * p;
+    for (int k = 0; k < 3; ++k) {
+      o[k] = x[k];
+      o[3 + k] = col[k] / 255.0f;
+      o[6 + k] = n[k];
+      pts3[3 * p + static_cast<size_t>(k)] = x[k];
+    }
+    s.labels[p] = label.empty() ? 0 : label.at<uint8_t>(v, u);
+  }
+
+  const size_t HW = static_cast<size_t>(rgb.rows) * W;
+  s.rgb.resize(3 * HW);
+  s.rgb_labels.resize(HW);
+  for (int v = 0; v < rgb.rows; ++v) {
+    const cv::Vec3b* row = rgb.ptr<cv::Vec3b>(v);
+    const uint8_t* lrow = label.empty() ? nullptr : label.ptr<uint8_t>(v);
+    for (int u = 0; u < W; ++u) {
+      const size_t q = static_cast<size_t>(v) * W + u;
+      for (int c = 0; c < 3; ++c) s.rgb[c * HW + q] = (row[u][c] / 255.0f - kImagenetMean[c]) / kImagenetStd[c];
+      s.rgb_labels[q] = lrow ? lrow[u] : 0;
+    }
+  }
+
+  if (opt.build_tables) {
+    KG_CHECK(xyz.isContinuous(), "internal: xyz map not continuous");
+    s.tables = build_neighbour_tables(pts3.data(), opt.num_points, xyz.ptr<float>(), rgb.rows, W, opt.neighbours);
+  }
+  return s;
+}
+
 Sample YcbVideoDataset::load(const FrameId& id, Generator& gen, bool augment) const {
   RawFrame raw = read_raw_frame(opt_.root, id, opt_.image_size);
   // Models first: a missing model or keypoint file fails before any heavy work.
@@ -86,78 +166,9 @@ Sample YcbVideoDataset::load(const FrameId& id, Generator& gen, bool augment) co
     }
   }
 
-  if (opt_.input_scale != 1.0) {
-    const int w = std::max(1, static_cast<int>(std::lround(rgb.cols * opt_.input_scale)));
-    const int h = std::max(1, static_cast<int>(std::lround(rgb.rows * opt_.input_scale)));
-    const double sx = double(w) / rgb.cols, sy = double(h) / rgb.rows;
-    cv::Mat r2, d2, l2;
-    cv::resize(rgb, r2, cv::Size(w, h), 0, 0, cv::INTER_AREA);
-    // Nearest (OpenCV takes source pixel floor(x / s)): depth is never interpolated across object edges, and
-    // a kept pixel u' = u·s back-projects exactly with fx·s, cx·s.
-    cv::resize(depth, d2, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
-    cv::resize(label, l2, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
-    rgb = r2, depth = d2, label = l2;
-    K.row(0) *= sx;
-    K.row(1) *= sy;
-  }
-
-  Sample s;
+  Sample s = preprocess_frame(rgb, depth, label, K, opt_, gen, raw.paths.depth.string());
   s.id = id;
-  s.height = rgb.rows, s.width = rgb.cols, s.num_points = opt_.num_points;
-  s.K = K;
   s.factor_depth = raw.meta.factor_depth;
-  s.valid_depth_pixels = count_valid_depth(depth);
-  KG_CHECK(s.valid_depth_pixels > 0, "depth image ", raw.paths.depth, " has no valid pixel");
-
-  cv::Mat filled = opt_.fill_holes ? fill_depth_multiscale(depth, opt_.fill) : depth;
-  s.filled_depth_pixels = count_valid_depth(filled);
-  KG_CHECK(s.filled_depth_pixels >= opt_.min_valid_points, "depth image ", raw.paths.depth, " has only ",
-           s.filled_depth_pixels, " valid pixels, fewer than min_valid_points = ", opt_.min_valid_points);
-
-  NormalOptions nopt = opt_.normals;
-  nopt.ring = std::max(1, static_cast<int>(std::lround(nopt.ring * opt_.input_scale)));
-  const cv::Mat normals = compute_normals(filled, K(0, 0), K(1, 1), K(0, 2), K(1, 2), nopt);
-  const cv::Mat xyz = backproject(filled, K);
-  s.choose = sample_pixels(filled, opt_.num_points, gen);
-
-  const auto N = static_cast<size_t>(opt_.num_points);
-  const int W = rgb.cols;
-  s.points.resize(N * 9);
-  s.labels.resize(N);
-  std::vector<float> pts3(N * 3);
-  for (size_t p = 0; p < N; ++p) {
-    const int64_t c = s.choose[p];
-    const int v = static_cast<int>(c / W), u = static_cast<int>(c % W);
-    const cv::Vec3f x = xyz.at<cv::Vec3f>(v, u);
-    const cv::Vec3b col = rgb.at<cv::Vec3b>(v, u);
-    const cv::Vec3f n = normals.at<cv::Vec3f>(v, u);
-    float* o = s.points.data() + 9 * p;
-    for (int k = 0; k < 3; ++k) {
-      o[k] = x[k];
-      o[3 + k] = col[k] / 255.0f;
-      o[6 + k] = n[k];
-      pts3[3 * p + static_cast<size_t>(k)] = x[k];
-    }
-    s.labels[p] = label.at<uint8_t>(v, u);
-  }
-
-  const size_t HW = static_cast<size_t>(rgb.rows) * W;
-  s.rgb.resize(3 * HW);
-  s.rgb_labels.resize(HW);
-  for (int v = 0; v < rgb.rows; ++v) {
-    const cv::Vec3b* row = rgb.ptr<cv::Vec3b>(v);
-    const uint8_t* lrow = label.ptr<uint8_t>(v);
-    for (int u = 0; u < W; ++u) {
-      const size_t q = static_cast<size_t>(v) * W + u;
-      for (int c = 0; c < 3; ++c) s.rgb[c * HW + q] = (row[u][c] / 255.0f - kImagenetMean[c]) / kImagenetStd[c];
-      s.rgb_labels[q] = lrow[u];
-    }
-  }
-
-  if (opt_.build_tables) {
-    KG_CHECK(xyz.isContinuous(), "internal: xyz map not continuous");
-    s.tables = build_neighbour_tables(pts3.data(), opt_.num_points, xyz.ptr<float>(), rgb.rows, W, opt_.neighbours);
-  }
   s.targets = build_pose_targets(raw.meta, inst_models, s.points.data(), 9, s.labels.data(), opt_.num_points,
                                  opt_.max_instances);
   return s;

@@ -60,6 +60,16 @@ struct DatasetOptions {
   std::vector<FrameId> background_frames;
 };
 
+/// The preprocessing of one frame after reading (and augmentation): resize by opt.input_scale (colour INTER_AREA,
+/// depth and labels nearest; K scaled alike), hole filling, normals, back-projection, sampling of
+/// opt.num_points pixels with gen, the (N, 9) point features, the normalised image and the neighbour tables
+/// (when opt.build_tables). rgb: 8-bit RGB, depth: float metres (0 = missing), label: 8-bit class ids or empty
+/// (every point background), all of one size; K: intrinsics at that size. Targets and id are the caller's.
+/// Throws kg::Error naming depth_name when the depth has no valid pixel or fewer than opt.min_valid_points after
+/// filling, or when the images disagree.
+Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix3d K, const DatasetOptions& opt,
+                        Generator& gen, const std::string& depth_name);
+
 class YcbVideoDataset {
  public:
   /// Reads the split list. Throws kg::Error when the root or the list is missing or the list is empty.

@@ -1,11 +1,15 @@
-// kgpose_eval: scores BOP-format pose predictions (or the ground truth itself, --gt) against a YCB-Video-layout
-// root with the YCB-Video protocol (ADD-S / ADD(S) AUC, ADD-S < 2 cm) and writes the paper's table, JSON, CSV,
-// curves and overlays. Evaluating a checkpoint (--config/--checkpoint) needs the network, not in this build yet.
+// kgpose_eval: scores a checkpoint on a split (--checkpoint), BOP-format pose predictions (--predictions) or the
+// ground truth itself (--gt) against a YCB-Video-layout root with the YCB-Video protocol (ADD-S / ADD(S) AUC,
+// ADD-S < 2 cm) and writes the paper's table, JSON, CSV, curves and overlays. A checkpoint's detections are
+// written as a BOP results CSV first and scored from that file, through the same reader as --predictions, so
+// the printed table is exactly what anyone scoring the CSV gets.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <string>
+#include <vector>
 
 #include <unistd.h>
 
@@ -15,8 +19,11 @@
 #include "core/parallel.h"
 #include "data/image_io.h"
 #include "eval/bop_predictions.h"
+#include "eval/model_predict.h"
 #include "eval/overlay.h"
 #include "eval/report.h"
+#include "train/config.h"
+#include "train/net_factory.h"
 
 namespace fs = std::filesystem;
 using namespace kg;
@@ -26,11 +33,29 @@ namespace {
 
 struct Args {
   std::string predictions, dataset, split = "keyframe", out, csv, curves, overlays, symmetric = "ycb";
-  std::string config, checkpoint;
+  std::string config, checkpoint, save_predictions;
+  std::vector<std::string> overrides;
   bool gt = false;
+  bool split_given = false;
   int threads = 0;
   int overlay_limit = 0;
+  int64_t max_frames = 0;
+  int64_t batch_size = 0;
 };
+
+// --out: a path ending in .json is the JSON report; anything else is a folder that receives report.json,
+// report.csv, curves.png and (with --checkpoint) predictions.csv. Explicit --csv / --curves / --save-predictions
+// win over the folder's defaults.
+void resolve_out(Args& a) {
+  if (a.out.empty()) return;
+  const fs::path out = a.out;
+  if (out.extension() == ".json") return;
+  fs::create_directories(out);
+  a.out = (out / "report.json").string();
+  if (a.csv.empty()) a.csv = (out / "report.csv").string();
+  if (a.curves.empty()) a.curves = (out / "curves.png").string();
+  if (a.save_predictions.empty()) a.save_predictions = (out / "predictions.csv").string();
+}
 
 class Stopwatch {
  public:
@@ -71,49 +96,38 @@ void write_overlays(const Args& a, const DatasetGt& gt, const GroupedPredictions
   say("wrote " + std::to_string(written) + " overlay images to " + dir.string());
 }
 
-int run(const Args& a) {
-  if (!a.config.empty() || !a.checkpoint.empty()) {
-    say("error: model evaluation (--config/--checkpoint) is not available in this build yet: the KGpose network "
-        "and its inference runner are not implemented. Score existing predictions with --predictions FILE.csv "
-        "--dataset ROOT, or check the scoring path with --gt --dataset ROOT.");
-    return 2;
-  }
-  KG_CHECK(a.gt != !a.predictions.empty(), "give exactly one of --predictions FILE.csv or --gt");
-  KG_CHECK(!a.dataset.empty(), "--dataset ROOT is required");
-  if (a.threads > 0) set_num_threads(a.threads);
-  const SymmetricSet sym = parse_symmetric_set(a.symmetric);
-  Stopwatch clock, total;
+// The frames of `gt` up to max_frames (list order), for a checkpoint evaluated on a prefix of the split.
+DatasetGt first_frames(const DatasetGt& gt, size_t n) {
+  if (n >= gt.frames.size()) return gt;
+  DatasetGt out;
+  out.root = gt.root;
+  out.split_file = gt.split_file;
+  out.frames.assign(gt.frames.begin(), gt.frames.begin() + static_cast<std::ptrdiff_t>(n));
+  out.gt.assign(gt.gt.begin(), gt.gt.begin() + static_cast<std::ptrdiff_t>(n));
+  out.K.assign(gt.K.begin(), gt.K.begin() + static_cast<std::ptrdiff_t>(n));
+  for (size_t i = 0; i < n; ++i) out.index.emplace(std::make_pair(gt.frames[i].sequence, gt.frames[i].frame), i);
+  return out;
+}
 
+DatasetGt read_gt(const std::string& root, const std::string& split, Stopwatch& clock) {
   // A progress line that rewrites itself on a terminal; logs (not a TTY) get only the summary line below.
   const bool tty = ::isatty(2) != 0;
-  const DatasetGt gt = load_dataset_gt(a.dataset, a.split, [tty](size_t done, size_t n) {
+  DatasetGt gt = load_dataset_gt(root, split, [tty](size_t done, size_t n) {
     if (tty) std::cerr << "\rkgpose_eval: reading ground truth " << done << "/" << n << " frames" << std::flush;
   });
   if (tty) std::cerr << "\n";
-  say("split '" + a.split + "' = " + gt.split_file.string() + ": " + std::to_string(gt.frames.size()) +
+  say("split '" + split + "' = " + gt.split_file.string() + ": " + std::to_string(gt.frames.size()) +
       " frames, read in " + seconds(clock.lap()));
-  const std::vector<int> classes = gt_class_ids(gt);
-  const ModelSet models = load_model_set(a.dataset, classes);
-  say("model points of " + std::to_string(classes.size()) + " classes + k-d trees in " + seconds(clock.lap()));
+  return gt;
+}
 
-  std::vector<BopEstimate> rows;
-  const BopReadOptions opt = read_options(gt, a.split);
-  if (a.gt) {
-    // Through the whole path: GT → BOP CSV on disk → strict reader → scoring. Must give 100.
-    const fs::path tmp = fs::temp_directory_path() / ("kgpose_eval_gt_" + std::to_string(::getpid()) + ".csv");
-    write_bop_csv(tmp, gt_as_bop(gt));
-    try {
-      rows = read_bop_csv(tmp, opt);
-    } catch (...) {
-      fs::remove(tmp);
-      throw;
-    }
-    fs::remove(tmp);
-    say("--gt: ground truth written as BOP CSV and read back: " + std::to_string(rows.size()) + " rows");
-  } else {
-    rows = read_bop_csv(a.predictions, opt);
-    say("read " + std::to_string(rows.size()) + " rows from " + a.predictions + " in " + seconds(clock.lap()));
-  }
+// Everything after the rows are read: grouping, scoring, the table and the report files. Shared by --gt,
+// --predictions and --checkpoint, so all three print and write the same layout.
+void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopEstimate>& rows, SymmetricSet sym,
+                      Stopwatch& clock) {
+  const std::vector<int> classes = gt_class_ids(gt);
+  const ModelSet models = load_model_set(gt.root, classes);
+  say("model points of " + std::to_string(classes.size()) + " classes + k-d trees in " + seconds(clock.lap()));
   const GroupedPredictions grouped = group_predictions(rows, gt);
   if (grouped.lower_score_dropped > 0) {
     say(std::to_string(grouped.lower_score_dropped) +
@@ -151,6 +165,125 @@ int run(const Args& a) {
     say("wrote " + a.curves);
   }
   if (!a.overlays.empty()) write_overlays(a, gt, grouped, models);
+}
+
+// The model's config for evaluation: the network settings always come from the checkpoint (the weights must
+// match them); --config supplies everything else (dataset root, splits, symmetric set, eval.*); --set and
+// --dataset apply last.
+train::Config evaluation_config(const Args& a, const train::LoadedModel& m) {
+  train::Config cfg = m.config;
+  if (!a.config.empty()) {
+    train::Config file = train::load_config(a.config, a.overrides);
+    train::Config probe = cfg;  // the checkpoint's config with the file's model section
+    probe.model = file.model;
+    const bool same_net = probe == cfg;
+    if (!same_net || file.data.n_points != cfg.data.n_points || file.data.image_height != cfg.data.image_height ||
+        file.data.image_width != cfg.data.image_width) {
+      say("note: " + a.config + " describes a different network than the checkpoint; the checkpoint's model.* "
+          "keys and data.n_points / image_height / image_width are used");
+    }
+    file.model = cfg.model;
+    file.data.n_points = cfg.data.n_points;
+    file.data.image_height = cfg.data.image_height;
+    file.data.image_width = cfg.data.image_width;
+    cfg = file;
+  }
+  if (!a.dataset.empty()) cfg.data.root = a.dataset;
+  KG_CHECK(!cfg.data.root.empty(), "no dataset root: the checkpoint's config has an empty data.root; give --dataset "
+           "ROOT or --set data.root=ROOT");
+  return cfg;
+}
+
+std::vector<BopEstimate> predict_checkpoint(const Args& a, std::string& split, std::string& root,
+                                            Stopwatch& clock) {
+  const train::LoadedModel m = train::load_model(a.checkpoint, a.overrides);
+  const train::Config cfg = evaluation_config(a, m);
+  say("checkpoint " + a.checkpoint + " (step " + std::to_string(m.step) + ", epoch " + std::to_string(m.epoch) +
+      ", " + std::to_string(m.net->num_parameters()) + " parameters) loaded in " + seconds(clock.lap()));
+  if (!a.split_given) split = cfg.eval.split;
+  root = cfg.data.root;
+  ModelPredictOptions opt;
+  opt.max_frames = a.max_frames;
+  opt.batch_size = a.batch_size > 0 ? a.batch_size : cfg.eval.batch_size;
+  opt.progress = ::isatty(2) != 0;
+  const SplitPredictions p = predict_split(*m.net, cfg, split, opt);
+  double net_time = 0;
+  for (double s : p.seconds) net_time += s;
+  char buf[160];
+  std::snprintf(buf, sizeof(buf), "predicted %zu frames in %s (network + selection %.4f s per frame, batch %lld)",
+                p.ids.size(), seconds(clock.lap()).c_str(), net_time / static_cast<double>(std::max<size_t>(1, p.ids.size())),
+                static_cast<long long>(opt.batch_size));
+  say(buf);
+  if (p.depth_failures > 0) {
+    say(std::to_string(p.depth_failures) + " frames have too few valid depth pixels to preprocess; their objects "
+        "count as misses. First: " + p.depth_failure_messages.front());
+  }
+  if (p.nonfinite_dropped > 0) {
+    say(std::to_string(p.nonfinite_dropped) + " detections had a non-finite pose and were left out (misses)");
+  }
+  return to_bop_rows(p);
+}
+
+int run(Args a) {
+  const int modes = int(a.gt) + int(!a.predictions.empty()) + int(!a.checkpoint.empty());
+  KG_CHECK(modes == 1, "give exactly one of --checkpoint DIR, --predictions FILE.csv or --gt");
+  KG_CHECK(!a.checkpoint.empty() || !a.dataset.empty(), "--dataset ROOT is required with --predictions and --gt");
+  KG_CHECK(a.config.empty() || !a.checkpoint.empty(), "--config needs --checkpoint DIR (the weights to evaluate)");
+  KG_CHECK(a.save_predictions.empty() || !a.checkpoint.empty(), "--save-predictions needs --checkpoint DIR");
+  KG_CHECK(a.max_frames >= 0, "--max-frames must be >= 0, got ", a.max_frames);
+  if (a.threads > 0) set_num_threads(a.threads);
+  const bool predictions_to_folder = !a.out.empty() && fs::path(a.out).extension() != ".json";
+  resolve_out(a);
+  if (a.checkpoint.empty() && predictions_to_folder) a.save_predictions.clear();
+  const SymmetricSet sym = parse_symmetric_set(a.symmetric);
+  Stopwatch clock, total;
+
+  std::vector<BopEstimate> rows;
+  if (!a.checkpoint.empty()) {
+    std::string split = a.split, root;
+    const std::vector<BopEstimate> predicted = predict_checkpoint(a, split, root, clock);
+    DatasetGt gt = read_gt(root, split, clock);
+    if (a.max_frames > 0) gt = first_frames(gt, static_cast<size_t>(a.max_frames));
+    // Scored from the file on disk (the user's --save-predictions, else a temporary one).
+    const bool keep = !a.save_predictions.empty();
+    const fs::path csv = keep ? fs::path(a.save_predictions)
+                              : fs::temp_directory_path() / ("kgpose_eval_pred_" + std::to_string(::getpid()) + ".csv");
+    write_bop_csv(csv, predicted);
+    try {
+      rows = read_bop_csv(csv, read_options(gt, split));
+    } catch (...) {
+      if (!keep) fs::remove(csv);
+      throw;
+    }
+    if (keep) {
+      say("wrote " + std::to_string(predicted.size()) + " BOP rows to " + csv.string());
+    } else {
+      fs::remove(csv);
+    }
+    score_and_report(a, gt, rows, sym, clock);
+    say("total " + seconds(total.lap()));
+    return 0;
+  }
+
+  const DatasetGt gt = read_gt(a.dataset, a.split, clock);
+  const BopReadOptions opt = read_options(gt, a.split);
+  if (a.gt) {
+    // Through the whole path: GT → BOP CSV on disk → strict reader → scoring. Must give 100.
+    const fs::path tmp = fs::temp_directory_path() / ("kgpose_eval_gt_" + std::to_string(::getpid()) + ".csv");
+    write_bop_csv(tmp, gt_as_bop(gt));
+    try {
+      rows = read_bop_csv(tmp, opt);
+    } catch (...) {
+      fs::remove(tmp);
+      throw;
+    }
+    fs::remove(tmp);
+    say("--gt: ground truth written as BOP CSV and read back: " + std::to_string(rows.size()) + " rows");
+  } else {
+    rows = read_bop_csv(a.predictions, opt);
+    say("read " + std::to_string(rows.size()) + " rows from " + a.predictions + " in " + seconds(clock.lap()));
+  }
+  score_and_report(a, gt, rows, sym, clock);
   say("total " + seconds(total.lap()));
   return 0;
 }
@@ -161,6 +294,7 @@ int main(int argc, char** argv) {
   CLI::App app{
       "kgpose_eval: YCB-Video pose evaluation (ADD-S / ADD(S) AUC up to 0.1 m, ADD-S < 2 cm) of BOP-format "
       "predictions against a YCB-Video-layout dataset root.\n"
+      "  kgpose_eval --checkpoint DIR [--config FILE] [--dataset ROOT] [--split S] [--max-frames N] [--out DIR]\n"
       "  kgpose_eval --predictions FILE.csv --dataset ROOT [--split keyframe]\n"
       "  kgpose_eval --gt --dataset ROOT            (ground truth scored against itself: must print 100)\n"
       "BOP ids: scene_id = sequence (48 for data/0048), im_id = frame (1 for 000001), obj_id = class 1..21."};
@@ -168,9 +302,12 @@ int main(int argc, char** argv) {
   app.add_option("--predictions", a.predictions, "BOP results CSV: scene_id,im_id,obj_id,score,R,t,time (t in mm)");
   app.add_flag("--gt", a.gt, "score the ground truth against itself through the CSV path (sanity check)");
   app.add_option("--dataset", a.dataset, "YCB-Video root (data/, models/, image_sets/ or *_data_list.txt)");
-  app.add_option("--split", a.split, "keyframe | test | NAME (image_sets/NAME.txt) | PATH to a list")
+  app.add_option("--split", a.split,
+                 "keyframe | test | NAME (image_sets/NAME.txt) | PATH to a list (--checkpoint: default eval.split)")
       ->capture_default_str();
-  app.add_option("--out", a.out, "JSON report");
+  app.add_option("--out", a.out,
+                 "JSON report (PATH.json), or a folder for report.json, report.csv, curves.png and, with "
+                 "--checkpoint, predictions.csv");
   app.add_option("--csv", a.csv, "CSV report");
   app.add_option("--curves", a.curves, "PNG of the accuracy-threshold curves (ALL)");
   app.add_option("--overlays", a.overlays, "folder for overlay PNGs of the predictions");
@@ -179,9 +316,16 @@ int main(int argc, char** argv) {
   app.add_option("--symmetric", a.symmetric, "symmetric set for ADD(S): ycb {13,16,19,20,21} | bop")
       ->capture_default_str();
   app.add_option("--threads", a.threads, "compute threads (0 = default)");
-  app.add_option("--config", a.config, "model config (model evaluation: not available in this build yet)");
-  app.add_option("--checkpoint", a.checkpoint, "checkpoint folder (model evaluation: not available yet)");
+  app.add_option("--checkpoint", a.checkpoint, "checkpoint folder to evaluate (model.safetensors + state.json)");
+  app.add_option("--config", a.config,
+                 "YAML config for the dataset/eval settings (with --checkpoint; the network's come from the checkpoint)");
+  app.add_option("--set", a.overrides, "config override key=value (repeatable; with --checkpoint)");
+  app.add_option("--max-frames", a.max_frames, "evaluate only the first N frames of the split (0 = all)")
+      ->capture_default_str();
+  app.add_option("--batch-size", a.batch_size, "frames per network call (0 = the config's eval.batch_size)");
+  app.add_option("--save-predictions", a.save_predictions, "BOP results CSV of the checkpoint's detections (t in mm)");
   CLI11_PARSE(app, argc, argv);
+  a.split_given = app.count("--split") > 0;
   try {
     return run(a);
   } catch (const std::exception& e) {

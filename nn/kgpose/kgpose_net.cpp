@@ -1,5 +1,6 @@
 #include "nn/kgpose/kgpose_net.h"
 
+#include <algorithm>
 #include <string>
 
 #include "core/autograd/grad_mode.h"
@@ -345,9 +346,20 @@ std::vector<std::vector<DetectedPose>> KGposeNet::predict(const KGposeInputs& in
   NoGradGuard ng;
   KGposeInputs in = in_given;
   in.labels = Tensor();
-  const KGposeOutputs out = forward(in);
-  const int64_t B = out.seg_logits.size(0), C = cfg_.num_classes, N = cfg_.num_points;
-  const Tensor prob = softmax(out.seg_logits, 1).contiguous();  // (B, C, N)
+  return select_detections(forward(in), opt);
+}
+
+std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out,
+                                                                     const PredictOptions& opt) {
+  NoGradGuard ng;
+  KG_CHECK(out.seg_logits.defined() && out.pose_labels.defined() && out.R.defined() && out.t.defined(),
+           "select_detections: the outputs lack seg_logits, pose_labels, R or t");
+  KG_CHECK(out.seg_logits.dim() == 3 && out.pose_labels.dim() == 2 &&
+               out.pose_labels.size(0) == out.seg_logits.size(0) && out.pose_labels.size(1) == out.seg_logits.size(2),
+           "select_detections: seg_logits ", shape_str(out.seg_logits.shape()), " and pose_labels ",
+           shape_str(out.pose_labels.shape()), " are not (B, C, N) and (B, N)");
+  const int64_t B = out.seg_logits.size(0), C = out.seg_logits.size(1), N = out.seg_logits.size(2);
+  const Tensor prob = softmax(out.seg_logits, 1).contiguous();
   const Tensor labels = out.pose_labels.contiguous();
   const Tensor R = out.R.contiguous().to(DType::f64), t = out.t.contiguous().to(DType::f64);
   const float* pp = prob.data<float>();
@@ -358,6 +370,7 @@ std::vector<std::vector<DetectedPose>> KGposeNet::predict(const KGposeInputs& in
     std::vector<double> prob_sum(static_cast<size_t>(C), 0.0);
     for (int64_t n = 0; n < N; ++n) {
       const int64_t l = lp[b * N + n];
+      KG_CHECK(l >= 0 && l < C, "select_detections: label ", l, " outside [0, ", C, ")");
       ++count[static_cast<size_t>(l)];
       prob_sum[static_cast<size_t>(l)] += pp[(b * C + l) * N + n];
     }
@@ -368,8 +381,8 @@ std::vector<std::vector<DetectedPose>> KGposeNet::predict(const KGposeInputs& in
       const Tensor Rs = sel.R.contiguous(), ts = sel.t.contiguous();
       DetectedPose d;
       d.cls = cls;
-      for (int k = 0; k < 9; ++k) d.R[static_cast<size_t>(k)] = Rs.data<double>()[k];
-      for (int k = 0; k < 3; ++k) d.t[static_cast<size_t>(k)] = ts.data<double>()[k];
+      for (size_t k = 0; k < 9; ++k) d.R[k] = Rs.data<double>()[k];
+      for (size_t k = 0; k < 3; ++k) d.t[k] = ts.data<double>()[k];
       d.score = prob_sum[static_cast<size_t>(cls)] / static_cast<double>(cnt);
       d.num_points = cnt;
       result[static_cast<size_t>(b)].push_back(d);

@@ -108,17 +108,25 @@ struct PredictOptions {
   int64_t min_points = 1;  // a class needs at least this many predicted points to be reported
 };
 
+/// The selection step of predict() on the outputs of a forward already made (so callers can time the network
+/// and the selection apart): one detection per class in [1, C) with at least min_points points of
+/// out.pose_labels, pose by select_object_pose, score = mean softmax probability of the class over its points.
+/// Returns [b] = detections of sample b by class id. Throws kg::Error when the tensors are missing or not
+/// (B, C, N) / (B, N), or a label is outside [0, C).
+std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out, const PredictOptions& opt = {});
+
 class KGposeNet : public Module {
  public:
   /// Builds the network (and loads cfg.pretrained_backbone when set). Throws kg::Error on an invalid config.
   KGposeNet(const KGposeConfig& cfg, Generator& gen);
 
   /// The full forward. Throws kg::Error naming the input and the expected shape on any mismatch
-  /// (B, N, H, W, table sizes, dtypes) and when the model keypoints are not set.
+  /// (B, N, H, W, table sizes, dtypes). The model keypoints are whatever set_model_keypoints() stored (zeros
+  /// until then; the trainer and load_model() set them).
   KGposeOutputs forward(const KGposeInputs& in) const;
 
   /// Inference: eval mode is the caller's (module.eval()); runs forward without autograd on the predicted
-  /// labels and selects one pose per predicted class of each sample -> [b] = its detections, by class id.
+  /// labels, then select_detections -> [b] = the detections of sample b, by class id.
   std::vector<std::vector<DetectedPose>> predict(const KGposeInputs& in, const PredictOptions& opt = {}) const;
 
   /// The model keypoints of every class (num_classes, num_keypoints, 3) f32 in the object frame (metres);

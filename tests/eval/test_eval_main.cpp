@@ -179,13 +179,15 @@ TEST_F(EvalMain, MissingDatasetPartsAreNamed) {
   EXPECT_NE(r.output.find("0050/000008-meta.mat"), std::string::npos) << r.output;
 }
 
-TEST_F(EvalMain, ModelEvaluationIsNotAvailableYet) {
-  const RunResult r = run_eval("--config configs/ycb.yaml --checkpoint runs/x --dataset " + q(root));
-  EXPECT_EQ(r.rc, 2);
-  EXPECT_NE(r.output.find("not available in this build yet"), std::string::npos) << r.output;
+// Model evaluation itself is tested in test_model_predict.cpp; here only the mode checks.
+TEST_F(EvalMain, MissingCheckpointAndNoModeAreErrors) {
+  const fs::path missing = dir.path / "runs" / "x";
+  const RunResult r = run_eval("--config configs/ycb.yaml --checkpoint " + q(missing) + " --dataset " + q(root));
+  EXPECT_EQ(r.rc, 1);
+  EXPECT_NE(r.output.find(missing.string()), std::string::npos) << r.output;
   const RunResult none = run_eval("--dataset " + q(root));
   EXPECT_EQ(none.rc, 1);
-  EXPECT_NE(none.output.find("exactly one of --predictions"), std::string::npos) << none.output;
+  EXPECT_NE(none.output.find("exactly one of --checkpoint DIR, --predictions"), std::string::npos) << none.output;
 }
 
 // The trainer's path: models already loaded as data::ObjectModelSet, ground truth in memory, no files written.

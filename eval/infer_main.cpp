@@ -1,0 +1,189 @@
+// kgpose_infer: runs a trained checkpoint on one RGB-D frame of the user's own camera (no ground truth) and
+// reports the 6D pose of every detected object as JSON, an overlay PNG and the time of each stage.
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <set>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "core/atomic_file.h"
+#include "core/check.h"
+#include "core/parallel.h"
+#include "data/image_io.h"
+#include "data/ycb_meta.h"
+#include "eval/dataset_gt.h"
+#include "eval/infer_runner.h"
+#include "train/net_factory.h"
+
+namespace fs = std::filesystem;
+using namespace kg;
+using namespace kg::eval;
+
+namespace {
+
+struct Args {
+  std::string checkpoint, color, depth, intrinsics, meta, out, models;
+  std::vector<std::string> overrides;
+  double depth_scale = 10000.0;
+  bool depth_scale_given = false;
+  int64_t min_points = 1;
+  uint64_t seed = 0;
+  int threads = 0;
+};
+
+void say(const std::string& msg) { std::cerr << "kgpose_infer: " << msg << "\n"; }
+
+double since(std::chrono::steady_clock::time_point& t0) {
+  const auto now = std::chrono::steady_clock::now();
+  const double s = std::chrono::duration<double>(now - t0).count();
+  t0 = now;
+  return s;
+}
+
+// Model points for the overlay: ROOT/models/<class>/points.xyz of the detected classes, where present.
+ModelSet overlay_models(const std::string& root, const std::vector<nn::kgpose::DetectedPose>& det) {
+  ModelSet set;
+  if (root.empty()) return set;
+  data::ModelPaths paths;
+  paths.root = root;
+  for (const auto& d : det) {
+    const int c = static_cast<int>(d.cls);
+    if (c < 1 || c > 21 || set.count(c) > 0 || !fs::exists(paths.points(c))) continue;
+    const fs::path file = paths.points(c);
+    set.emplace(c, ModelPoints(data::read_xyz_file(file), file.string()));
+  }
+  return set;
+}
+
+int run(const Args& a) {
+  KG_CHECK(a.intrinsics.empty() != a.meta.empty(),
+           "give exactly one of --intrinsics fx,fy,cx,cy or --meta FILE-meta.mat (the colour camera's intrinsics)");
+  if (a.threads > 0) set_num_threads(a.threads);
+  auto total0 = std::chrono::steady_clock::now();
+  auto t0 = total0;
+  nlohmann::ordered_json times;
+
+  Eigen::Matrix3d K;
+  double depth_scale = a.depth_scale;
+  if (!a.meta.empty()) {
+    const data::YcbMeta meta = data::read_ycb_meta(a.meta);
+    K = meta.K;
+    if (!a.depth_scale_given) depth_scale = meta.factor_depth;
+  } else {
+    K = parse_intrinsics(a.intrinsics);
+  }
+  KG_CHECK(depth_scale > 0, "--depth-scale must be > 0 (raw depth units per metre; YCB-Video: 10000), got ",
+           depth_scale);
+  // The user's files first: a wrong path or type fails before the (slow) model load.
+  const RgbdImages images = read_rgbd_images(a.color, a.depth);
+  times["read"] = since(t0);
+  const train::LoadedModel m = train::load_model(a.checkpoint, a.overrides);
+  times["load_model"] = since(t0);
+
+  const data::DatasetOptions opt = infer_dataset_options(m.config, images.rgb.cols, images.rgb.rows, a.color);
+  nn::kgpose::PredictOptions popt;
+  popt.min_points = a.min_points;
+  const InferResult r = infer_frame(*m.net, images, K, depth_scale, opt, popt, a.seed);
+  since(t0);
+  times["preprocess"] = r.times.preprocess;
+  times["network"] = r.times.network;
+  times["selection"] = r.times.selection;
+
+  nlohmann::ordered_json j;
+  j["checkpoint"] = a.checkpoint;
+  j["step"] = m.step;
+  j["color"] = a.color;
+  j["depth"] = a.depth;
+  j["image"] = {{"width", images.rgb.cols}, {"height", images.rgb.rows}};
+  j["network_input"] = {{"width", m.config.data.image_width},
+                        {"height", m.config.data.image_height},
+                        {"scale", r.input_scale},
+                        {"num_points", m.config.data.n_points}};
+  j["intrinsics"] = {{"fx", K(0, 0)}, {"fy", K(1, 1)}, {"cx", K(0, 2)}, {"cy", K(1, 2)}};
+  j["depth_scale"] = depth_scale;
+  j["valid_depth_pixels"] = r.valid_depth_pixels;
+  j["units"] = "R: row-major object-to-camera rotation (x_cam = R x_obj + t); t: metres; score: mean predicted "
+               "probability of the class over its points";
+  j["detections"] = detections_json(r.detections);
+
+  std::string overlay_path;
+  if (!a.out.empty()) {
+    fs::create_directories(a.out);
+    const std::string root = a.models.empty() ? m.config.data.root : a.models;
+    const ModelSet models = overlay_models(root, r.detections);
+    const cv::Mat img = draw_detections(images.rgb, K, r.detections, models, m.net->model_keypoints());
+    overlay_path = (fs::path(a.out) / "overlay.png").string();
+    data::write_color_png(overlay_path, img);
+    j["overlay"] = overlay_path;
+    j["overlay_shows"] = models.empty() ? "model keypoints (no models/<class>/points.xyz found; --models ROOT)"
+                                        : "model points (" + root + "/models) and keypoints of classes without";
+  }
+  times["total"] = since(total0);
+  j["times_s"] = times;
+
+  const std::string text = j.dump(2) + "\n";
+  if (a.out.empty()) {
+    std::cout << text << std::flush;
+  } else {
+    const fs::path json = fs::path(a.out) / "poses.json";
+    write_text_atomically(json, text);
+    std::printf("%-4s %-26s %7s %7s  %s\n", "id", "name", "score", "points", "t (m)");
+    for (const auto& d : j["detections"]) {
+      std::printf("%-4lld %-26s %7.3f %7lld  %.4f %.4f %.4f\n", static_cast<long long>(d["class_id"].get<int64_t>()),
+                  d["name"].get<std::string>().c_str(), d["score"].get<double>(),
+                  static_cast<long long>(d["num_points"].get<int64_t>()), d["t"][0].get<double>(),
+                  d["t"][1].get<double>(), d["t"][2].get<double>());
+    }
+    std::fflush(stdout);
+    say("wrote " + json.string() + " and " + overlay_path);
+  }
+  char buf[200];
+  std::snprintf(buf, sizeof(buf),
+                "%zu objects; preprocess %.3f s, network %.3f s, selection %.4f s (%d threads, %lldx%lld input, "
+                "%lld points)",
+                r.detections.size(), r.times.preprocess, r.times.network, r.times.selection, num_threads(),
+                static_cast<long long>(m.config.data.image_width), static_cast<long long>(m.config.data.image_height),
+                static_cast<long long>(m.config.data.n_points));
+  say(buf);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "kgpose_infer: 6D poses of the objects in one RGB-D frame with a trained KGpose checkpoint.\n"
+      "  kgpose_infer --checkpoint DIR --color C.png --depth D.png (--intrinsics fx,fy,cx,cy | --meta M.mat)\n"
+      "               [--depth-scale 10000] [--out DIR]\n"
+      "The frame is resized to the model's input (same aspect ratio, intrinsics scaled alike). Without --out the\n"
+      "JSON goes to stdout; with --out, DIR/poses.json and DIR/overlay.png are written."};
+  Args a;
+  app.add_option("--checkpoint", a.checkpoint, "checkpoint folder (model.safetensors + state.json)")->required();
+  app.add_option("--color", a.color, "colour PNG (8-bit RGB)")->required();
+  app.add_option("--depth", a.depth, "depth PNG (16-bit single channel, same size as the colour image)")->required();
+  app.add_option("--intrinsics", a.intrinsics, "colour camera fx,fy,cx,cy in pixels of the given images");
+  app.add_option("--meta", a.meta, "YCB-Video -meta.mat to take the intrinsics (and factor_depth) from");
+  app.add_option("--depth-scale", a.depth_scale,
+                 "raw depth units per metre (YCB-Video 10000, RealSense/Kinect mm PNGs 1000); default 10000, or "
+                 "the meta file's factor_depth with --meta");
+  app.add_option("--out", a.out, "output folder for poses.json and overlay.png");
+  app.add_option("--models", a.models, "dataset root whose models/<class>/points.xyz the overlay draws "
+                                       "(default: the checkpoint's data.root)");
+  app.add_option("--min-points", a.min_points, "points a class needs to be reported")->capture_default_str();
+  app.add_option("--seed", a.seed, "seed of the point sampling")->capture_default_str();
+  app.add_option("--set", a.overrides, "config override key=value (repeatable)");
+  app.add_option("--threads", a.threads, "compute threads (0 = default)");
+  CLI11_PARSE(app, argc, argv);
+  a.depth_scale_given = app.count("--depth-scale") > 0;
+  try {
+    return run(a);
+  } catch (const std::exception& e) {
+    std::cerr << "kgpose_infer: error: " << e.what() << "\n";
+    return 1;
+  }
+}

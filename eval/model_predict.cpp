@@ -1,0 +1,226 @@
+// predict_split: the dataset's frames -> batches -> KGposeNet::predict -> detections per frame, with the frame's
+// ground truth read from its meta.mat. The next batch is preprocessed on a worker thread while the network runs
+// on the current one (preprocessing uses no OpenMP, the network does), so a split evaluates at about the
+// network's speed.
+#include "eval/model_predict.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <future>
+#include <iostream>
+#include <optional>
+#include <set>
+
+#include "core/autograd/grad_mode.h"
+#include "core/check.h"
+#include "data/sample.h"
+#include "data/ycb_meta.h"
+#include "train/batch_tensors.h"
+#include "train/net_factory.h"
+
+namespace kg::eval {
+
+namespace {
+
+// Restores the module's train/eval mode when the scope ends (also on an exception).
+class ModeRestore {
+ public:
+  explicit ModeRestore(nn::Module& m) : m_(m), was_training_(m.is_training()) {}
+  ~ModeRestore() { m_.train(was_training_); }
+  ModeRestore(const ModeRestore&) = delete;
+  ModeRestore& operator=(const ModeRestore&) = delete;
+
+ private:
+  nn::Module& m_;
+  bool was_training_;
+};
+
+// YcbVideoDataset::load reports a depth map it cannot sample from with one of these phrases; those frames are
+// scored as misses (a real sensor frame can be almost empty), every other error stops the evaluation.
+bool is_depth_shortage(const std::string& msg) {
+  return msg.find("valid pixels, fewer than min_valid_points") != std::string::npos ||
+         msg.find("has no valid pixel") != std::string::npos;
+}
+
+struct LoadedBatch {
+  std::vector<size_t> frames;  // positions in the split of the samples below
+  std::vector<data::Sample> samples;
+  std::vector<std::pair<size_t, std::string>> failures;  // depth shortages
+};
+
+LoadedBatch load_batch(const data::YcbVideoDataset& ds, size_t begin, size_t end, uint64_t seed) {
+  LoadedBatch b;
+  for (size_t i = begin; i < end; ++i) {
+    try {
+      b.samples.push_back(ds.get(i, seed, 0));
+      b.frames.push_back(i);
+    } catch (const Error& e) {
+      if (!is_depth_shortage(e.what())) throw;
+      b.failures.emplace_back(i, e.what());
+    }
+  }
+  return b;
+}
+
+FrameGt read_frame_gt(const std::filesystem::path& root, const data::FrameId& id) {
+  const data::YcbMeta meta = data::read_ycb_meta(data::frame_paths(root, id).meta);
+  FrameGt g;
+  g.frame = id.short_name();
+  for (size_t k = 0; k < meta.cls_indexes.size(); ++k) {
+    GtObject o;
+    o.class_id = meta.cls_indexes[k];
+    o.pose.R = meta.poses[k].leftCols<3>();
+    o.pose.t = meta.poses[k].col(3);
+    g.objects.push_back(o);
+  }
+  return g;
+}
+
+SymmetricSet symmetric_set_of(const train::Config& cfg) {
+  std::vector<int64_t> ids = cfg.data.symmetric_ids;
+  std::sort(ids.begin(), ids.end());
+  if (ids == std::vector<int64_t>{13, 16, 19, 20, 21}) return SymmetricSet::ycb;
+  if (ids == std::vector<int64_t>{1, 13, 14, 16, 18, 19, 20, 21}) return SymmetricSet::bop;
+  KG_FAIL("data.symmetric_ids: the evaluation supports the YCB-Video set [13, 16, 19, 20, 21] or BOP's ycbv set ",
+          "[1, 13, 14, 16, 18, 19, 20, 21]; got a different list of ", ids.size(), " ids");
+}
+
+}  // namespace
+
+PosePrediction to_pose_prediction(const nn::kgpose::DetectedPose& d) {
+  PosePrediction p;
+  p.class_id = static_cast<int>(d.cls);
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) p.pose.R(r, c) = d.R[static_cast<size_t>(3 * r + c)];
+    p.pose.t(r) = d.t[static_cast<size_t>(r)];
+  }
+  p.score = d.score;
+  KG_CHECK(p.pose.R.allFinite() && p.pose.t.allFinite(), "detection of class ", d.cls,
+           " has a non-finite rotation or translation");
+  return p;
+}
+
+std::vector<BopEstimate> to_bop_rows(const SplitPredictions& p) {
+  KG_CHECK(p.ids.size() == p.predictions.size() && p.seconds.size() == p.ids.size(),
+           "to_bop_rows: ids, predictions and seconds differ in length");
+  std::vector<BopEstimate> rows;
+  for (size_t i = 0; i < p.ids.size(); ++i) {
+    const data::FrameId& id = p.ids[i];
+    if (p.predictions[i].empty()) continue;
+    KG_CHECK(!id.synthetic(), "frame ", id.short_name(),
+             " is synthetic: BOP rows need real frames data/NNNN/NNNNNN (scene_id = sequence, im_id = frame)");
+    for (const PosePrediction& d : p.predictions[i]) {
+      BopEstimate e;
+      e.scene_id = id.sequence;
+      e.im_id = id.frame;
+      e.obj_id = d.class_id;
+      e.score = d.score;
+      e.R = d.pose.R;
+      e.t_mm = d.pose.t * 1000.0;
+      e.time = p.seconds[i];
+      rows.push_back(e);
+    }
+  }
+  return rows;
+}
+
+SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const train::Config& cfg, const std::string& split,
+                               const ModelPredictOptions& opt) {
+  KG_CHECK(opt.batch_size >= 1, "evaluation batch size must be >= 1, got ", opt.batch_size);
+  KG_CHECK(opt.max_frames >= 0, "max_frames must be >= 0, got ", opt.max_frames);
+  ModeRestore restore(net);
+  net.eval();
+
+  const data::YcbVideoDataset ds(train::dataset_options(cfg, split, false));
+  size_t n = ds.size();
+  if (opt.max_frames > 0) n = std::min(n, static_cast<size_t>(opt.max_frames));
+
+  SplitPredictions out;
+  out.ids.assign(ds.frames().begin(), ds.frames().begin() + static_cast<std::ptrdiff_t>(n));
+  out.gt.reserve(n);
+  std::set<int> classes;
+  for (const data::FrameId& id : out.ids) {
+    out.gt.push_back(read_frame_gt(ds.options().root, id));
+    for (const GtObject& o : out.gt.back().objects) classes.insert(o.class_id);
+  }
+  for (int c : classes) {
+    out.models.emplace(c, ModelPoints(ds.model(c).points, "model points of class " + std::to_string(c) + " (" +
+                                                              ds.model(c).name + ")"));
+  }
+  out.predictions.assign(n, {});
+  out.seconds.assign(n, 0.0);
+
+  nn::kgpose::PredictOptions popt;
+  popt.min_points = opt.min_points;
+  const auto seed = static_cast<uint64_t>(cfg.train.seed);
+  const auto B = static_cast<size_t>(opt.batch_size);
+  const auto t_start = std::chrono::steady_clock::now();
+  double net_seconds = 0;
+  size_t done = 0;
+
+  auto launch = [&](size_t begin) {
+    const size_t end = std::min(n, begin + B);
+    return std::async(std::launch::async, [&ds, begin, end, seed] { return load_batch(ds, begin, end, seed); });
+  };
+  std::optional<std::future<LoadedBatch>> next;
+  if (n > 0) next = launch(0);
+  for (size_t begin = 0; begin < n; begin += B) {
+    LoadedBatch lb = next->get();
+    next.reset();
+    if (begin + B < n) next = launch(begin + B);
+    for (auto& [i, msg] : lb.failures) {
+      ++out.depth_failures;
+      out.depth_failure_messages.push_back(msg);
+    }
+    if (!lb.samples.empty()) {
+      const data::Batch batch = data::collate(std::move(lb.samples));
+      train::BatchTensors bt = train::batch_to_tensors(batch);
+      // Inference: the pose branch must use the predicted segmentation, never the (empty) label targets.
+      bt.inputs.labels = Tensor();
+      const auto t0 = std::chrono::steady_clock::now();
+      std::vector<std::vector<nn::kgpose::DetectedPose>> det;
+      {
+        NoGradGuard no_grad;
+        det = net.predict(bt.inputs, popt);
+      }
+      const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      net_seconds += dt;
+      KG_CHECK(det.size() == lb.frames.size(), "KGposeNet::predict returned ", det.size(),
+               " detection lists for a batch of ", lb.frames.size());
+      for (size_t k = 0; k < lb.frames.size(); ++k) {
+        const size_t i = lb.frames[k];
+        out.seconds[i] = dt / static_cast<double>(lb.frames.size());
+        for (const nn::kgpose::DetectedPose& d : det[k]) {
+          bool finite = std::isfinite(d.score);
+          for (double x : d.R) finite = finite && std::isfinite(x);
+          for (double x : d.t) finite = finite && std::isfinite(x);
+          if (!finite) {
+            ++out.nonfinite_dropped;
+            continue;
+          }
+          out.predictions[i].push_back(to_pose_prediction(d));
+        }
+      }
+    }
+    done = std::min(n, begin + B);
+    if (opt.progress) {
+      const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+      std::fprintf(stderr, "\rpredict: %zu/%zu frames, network %.3f s/frame, %.1f s elapsed", done, n,
+                   net_seconds / static_cast<double>(std::max<size_t>(1, done)), wall);
+      if (done == n) std::fprintf(stderr, "\n");
+      std::fflush(stderr);
+    }
+  }
+  return out;
+}
+
+EvalSummary evaluate_model(nn::kgpose::KGposeNet& net, const train::Config& cfg, const std::string& split,
+                           const ModelPredictOptions& opt) {
+  const SymmetricSet set = symmetric_set_of(cfg);
+  const SplitPredictions p = predict_split(net, cfg, split, opt);
+  return evaluate_frames(p.gt, p.predictions, p.models, set);
+}
+
+}  // namespace kg::eval

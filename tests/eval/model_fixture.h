@@ -1,0 +1,103 @@
+// Test helper for the model half of evaluation: one tiny synthetic dataset (kg_synth) and one untrained tiny
+// KGposeNet saved as a checkpoint, made once per test program; running the kgpose_* programs.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <sys/wait.h>
+
+#include "core/random.h"
+#include "data/synth/dataset_writer.h"
+#include "data/ycb_video.h"
+#include "test_util.h"
+#include "train/checkpoint.h"
+#include "train/config.h"
+#include "train/net_factory.h"
+
+namespace kg::eval::model_test {
+
+/// 3 sequences x 2 frames at 80x64 (configs/tiny.yaml's size), classes 2, 5 and 13 (13 symmetric), 2 objects a
+/// frame; the last sequence (0002) is the val / keyframe split (2 frames), train has 4.
+inline const std::filesystem::path& synth_root() {
+  static kg::test::TempDir dir("eval_model_ds");
+  static const std::filesystem::path root = [] {
+    data::synth::SynthOptions o;
+    o.out = dir.path / "root";
+    o.sequences = 3;
+    o.frames = 2;
+    o.seed = 11;
+    o.width = 80;
+    o.height = 64;
+    o.classes = {2, 5, 13};
+    o.objects_per_frame = 2;
+    o.test_sequences = 1;
+    o.threads = 2;
+    data::synth::generate_dataset(o);
+    return o.out;
+  }();
+  return root;
+}
+
+/// configs/tiny.yaml on synth_root().
+inline train::Config tiny_config(const std::vector<std::string>& extra = {}) {
+  std::vector<std::string> sets = {"data.root=" + synth_root().string()};
+  sets.insert(sets.end(), extra.begin(), extra.end());
+  return train::load_config(std::filesystem::path(KG_SOURCE_DIR) / "configs/tiny.yaml", sets);
+}
+
+/// An untrained network of tiny_config() with the dataset's model keypoints, saved once as a checkpoint.
+struct TinyModel {
+  train::Config cfg;
+  std::shared_ptr<nn::kgpose::KGposeNet> net;
+  std::filesystem::path checkpoint;
+};
+
+inline const TinyModel& tiny_model() {
+  static kg::test::TempDir dir("eval_model_ck");
+  static const TinyModel m = [] {
+    TinyModel t;
+    t.cfg = tiny_config();
+    Generator gen(5);
+    t.net = train::make_net(t.cfg, gen);
+    const data::YcbVideoDataset ds(train::dataset_options(t.cfg, "val", false));
+    t.net->set_model_keypoints(train::model_keypoints_tensor(ds, t.cfg.model.n_classes, t.cfg.model.n_keypoints));
+    t.net->eval();
+    train::Checkpoint ck;
+    ck.model = t.net->state_dict();
+    ck.state.step = 7;
+    ck.state.config_yaml = train::config_to_yaml(t.cfg);
+    t.checkpoint = dir.path / "ck";
+    train::save_checkpoint(t.checkpoint, ck);
+    return t;
+  }();
+  return m;
+}
+
+struct ProgramResult {
+  int rc = -1;
+  std::string output;  // stdout + stderr
+};
+
+/// Runs KG_BIN_DIR/<program> <args>, capturing stdout and stderr.
+inline ProgramResult run_program(const std::string& program, const std::string& args) {
+  const std::string cmd = std::string(KG_BIN_DIR) + "/" + program + " " + args + " 2>&1";
+  ProgramResult r;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (p == nullptr) return r;
+  char buf[4096];
+  size_t n;
+  while ((n = std::fread(buf, 1, sizeof(buf), p)) > 0) r.output.append(buf, n);
+  const int status = ::pclose(p);
+  r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+inline std::string quoted(const std::filesystem::path& p) { return "'" + p.string() + "'"; }
+
+}  // namespace kg::eval::model_test
