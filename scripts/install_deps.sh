@@ -2,7 +2,10 @@
 # Installs every Debian package kgpose needs to build, test and run. Idempotent and non-interactive.
 # Usage: scripts/install_deps.sh [--with-torch]
 #   --with-torch  also installs Debian's python3-torch/torchvision/scipy, used only by the fixture
-#                 generators and the PyTorch comparison scripts (never by the product or CI tests).
+#                 generators and the PyTorch comparison scripts (never by the product or CI tests), and
+#                 libjemalloc2 (the allocator scripts/bench_vs_torch.sh preloads for PyTorch's best run) and
+#                 libopenblas0-pthread (without it Debian's torch runs matmul/bmm on the netlib reference BLAS,
+#                 ~0.7 GFLOP/s: no fair comparison).
 set -euo pipefail
 
 with_torch=0
@@ -30,7 +33,7 @@ pkgs=(
   python3 python3-numpy
 )
 if [ "$with_torch" = 1 ]; then
-  pkgs+=(python3-torch python3-torchvision python3-scipy)
+  pkgs+=(python3-torch python3-torchvision python3-scipy libjemalloc2 libopenblas0-pthread)
 fi
 
 SUDO=""
