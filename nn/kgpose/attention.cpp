@@ -50,7 +50,7 @@ Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t
   } else {
     s = pointwise_conv(maps, t.sa_w, Tensor());
   }
-  s = batch_norm(s, t.sa_bn_w, t.sa_bn_b, t.sa_bn_running_mean, t.sa_bn_running_var, training, momentum);
+  s = batch_norm_with_hook(s, t.sa_bn_w, t.sa_bn_b, t.sa_bn_running_mean, t.sa_bn_running_var, training, momentum);
   return sigmoid(s);
 }
 
@@ -63,7 +63,7 @@ Tensor attention_forward(const Tensor& x, const Tensor& y, FeatureKind kind, con
   KG_CHECK(same, "attention: x ", shape_str(x.shape()), " and y ", shape_str(y.shape()),
            " must agree in batch and spatial sizes");
   Tensor z = pointwise_conv(cat({x, y}, 1), t.conv_w, Tensor());
-  z = batch_norm(z, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training, momentum);
+  z = batch_norm_with_hook(z, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training, momentum);
   z = mul(z, channel_gate(z, t.mlp0_w, t.mlp0_b, t.mlp2_w, t.mlp2_b));
   z = mul(z, spatial_gate(z, kind, t, training, momentum));
   return mish(add(x, z));
@@ -97,6 +97,7 @@ Attention::Attention(FeatureKind kind, const AttentionOptions& opt, Generator& g
   t_.bn_b = bn->bias;
   t_.bn_running_mean = bn->running_mean;
   t_.bn_running_var = bn->running_var;
+  t_.bn_num_batches_tracked = bn->num_batches_tracked;
 
   auto cg = register_module("channel_gate", std::make_shared<Module>());
   auto mlp = cg->register_module("mlp", std::make_shared<Sequential>());
@@ -123,6 +124,7 @@ Attention::Attention(FeatureKind kind, const AttentionOptions& opt, Generator& g
   t_.sa_bn_b = sbn->bias;
   t_.sa_bn_running_mean = sbn->running_mean;
   t_.sa_bn_running_var = sbn->running_var;
+  t_.sa_bn_num_batches_tracked = sbn->num_batches_tracked;
 }
 
 Tensor Attention::forward(const Tensor& x, const Tensor& y) const {
@@ -130,6 +132,10 @@ Tensor Attention::forward(const Tensor& x, const Tensor& y) const {
            opt_.x_channels, " channels, got ", x.defined() ? shape_str(x.shape()) : std::string("undefined"));
   KG_CHECK(y.defined() && y.dim() >= 2 && y.size(1) == opt_.y_channels, "Attention: expected y with ",
            opt_.y_channels, " channels, got ", y.defined() ? shape_str(y.shape()) : std::string("undefined"));
+  if (is_training()) {  // as nn::BatchNorm*'s forward does for the layers it runs itself
+    for (const Tensor* n : {&t_.bn_num_batches_tracked, &t_.sa_bn_num_batches_tracked})
+      if (n->defined()) n->data<int64_t>()[0] += 1;
+  }
   return attention_forward(x, y, kind_, t_, is_training(), opt_.bn_momentum);
 }
 

@@ -29,6 +29,8 @@ struct AttentionTensors {
   Tensor conv_w, bn_w, bn_b, bn_running_mean, bn_running_var;
   Tensor mlp0_w, mlp0_b, mlp2_w, mlp2_b;
   Tensor sa_w, sa_bn_w, sa_bn_b, sa_bn_running_mean, sa_bn_running_var;
+  // The two BatchNorms' num_batches_tracked buffers (i64 scalars; Attention::forward counts them in training).
+  Tensor bn_num_batches_tracked, sa_bn_num_batches_tracked;
 };
 
 /// CBAM channel gate of z: (B, C, ...) -> gate (B, C, 1, ...) (z's rank, trailing dims 1) with values in (0, 1):

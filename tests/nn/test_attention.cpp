@@ -148,6 +148,24 @@ TEST(KgAttention, EvalModeUsesRunningStats) {
   EXPECT_TRUE(test::all_close(part, full.slice(2, 0, 6).contiguous(), 1e-5, 1e-6));
 }
 
+TEST(KgAttention, CountsBatchesTrackedInTrainingOnly) {
+  Generator gen(21);
+  AttentionOptions o;
+  o.x_channels = 8;
+  o.y_channels = 4;
+  o.reduction = 2;
+  PointAttention att(o, gen);
+  const Tensor x = randn({2, 8, 10}, gen), y = randn({2, 4, 10}, gen);
+  att.forward(x, y);
+  att.forward(x, y);
+  const TensorMap sd = att.state_dict();
+  EXPECT_EQ(sd.at("bn.num_batches_tracked").item(), 2.0);
+  EXPECT_EQ(sd.at("spatial_gate.bn.num_batches_tracked").item(), 2.0);
+  att.eval();
+  att.forward(x, y);
+  EXPECT_EQ(att.state_dict().at("bn.num_batches_tracked").item(), 2.0);
+}
+
 TEST(KgAttention, BadInputsThrow) {
   Generator gen(6);
   AttentionOptions o;
