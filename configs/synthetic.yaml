@@ -35,7 +35,7 @@ data:
   augment: true
   num_workers: 1
 train:
-  epochs: 8
+  epochs: 30                   # 1,500 steps on the demo's 200 training frames: ~17 min at 0.65 s per step
   batch_size: 4
   lr: 0.002
   weight_decay: 0.01
@@ -45,5 +45,5 @@ train:
   max_minutes: 30
 eval:
   split: val
-  every_epochs: 2
+  every_epochs: 10
   max_frames: 64

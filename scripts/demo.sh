@@ -6,7 +6,7 @@
 #
 # Usage: scripts/demo.sh [OUT_DIR]     (default: ./demo)
 #   DEMO_MINUTES                        training budget in minutes (default: the config's train.max_minutes)
-#   KG_DEMO_SEQUENCES / KG_DEMO_FRAMES  size of the generated dataset (default 8 sequences x 20 frames)
+#   KG_DEMO_SEQUENCES / KG_DEMO_FRAMES  size of the generated dataset (default 12 sequences x 20 frames)
 #   KG_DEMO_CONFIG                      training config (default configs/synthetic.yaml)
 #   KG_BUILD_DIR                        build directory (default ./build)
 #   KG_DEMO_SKIP_INSTALL=1              skip scripts/install_deps.sh (dependencies already installed)
@@ -17,7 +17,7 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="$(mkdir -p "${1:-$here/demo}" && cd "${1:-$here/demo}" && pwd)"
 build="${KG_BUILD_DIR:-$here/build}"
 bin="$build/bin"
-seqs="${KG_DEMO_SEQUENCES:-8}"
+seqs="${KG_DEMO_SEQUENCES:-12}"
 frames="${KG_DEMO_FRAMES:-20}"
 config="${KG_DEMO_CONFIG:-$here/configs/synthetic.yaml}"
 
