@@ -17,29 +17,18 @@
 #include "data/ycb_video.h"
 #include "test_util.h"
 #include "train/checkpoint.h"
+#include "tiny_synth_dataset.h"
 #include "train/config.h"
 #include "train/net_factory.h"
 
 namespace kg::eval::model_test {
 
-/// 3 sequences x 2 frames at 80x64 (configs/tiny.yaml's size), classes 2, 5 and 13 (13 symmetric), 2 objects a
-/// frame; the last sequence (0002) is the val / keyframe split (2 frames), train has 4.
+/// tests/tiny_synth_dataset.h's dataset (seed 11); the last sequence (0002) is the val / keyframe split.
 inline const std::filesystem::path& synth_root() {
   static kg::test::TempDir dir("eval_model_ds");
   static const std::filesystem::path root = [] {
-    data::synth::SynthOptions o;
-    o.out = dir.path / "root";
-    o.sequences = 3;
-    o.frames = 2;
-    o.seed = 11;
-    o.width = 80;
-    o.height = 64;
-    o.classes = {2, 5, 13};
-    o.objects_per_frame = 2;
-    o.test_sequences = 1;
-    o.threads = 2;
-    data::synth::generate_dataset(o);
-    return o.out;
+    kg::test::make_tiny_synth_dataset(dir.path / "root", 11);
+    return dir.path / "root";
   }();
   return root;
 }

@@ -20,27 +20,16 @@
 #include "core/serialize.h"
 #include "data/synth/dataset_writer.h"
 #include "test_util.h"
+#include "tiny_synth_dataset.h"
 #include "train/config.h"
 
 namespace kg::train::test {
 
-/// 3 sequences x 2 frames at 80x64 (the tiny config's size), classes 2, 5 and 13 (13 symmetric), 2 objects per
-/// frame; the last sequence is the val split, so train has 4 frames (2 steps per epoch at batch 2).
+/// tests/tiny_synth_dataset.h's dataset (seed 3): train has 4 frames (2 steps per epoch at batch 2).
 inline const std::filesystem::path& tiny_dataset() {
   static kg::test::TempDir dir("trainer_ds");
   static const bool made = [] {
-    data::synth::SynthOptions o;
-    o.out = dir.path / "root";
-    o.sequences = 3;
-    o.frames = 2;
-    o.seed = 3;
-    o.width = 80;
-    o.height = 64;
-    o.classes = {2, 5, 13};
-    o.objects_per_frame = 2;
-    o.test_sequences = 1;
-    o.threads = 2;
-    data::synth::generate_dataset(o);
+    kg::test::make_tiny_synth_dataset(dir.path / "root", 3);
     return true;
   }();
   (void)made;
