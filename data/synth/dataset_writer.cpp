@@ -68,6 +68,12 @@ void validate_options(const SynthOptions& o) {
            "--width/--height: expected 32..4096, got ", o.width, "x", o.height);
   KG_CHECK(o.test_sequences >= -1 && o.test_sequences <= o.sequences, "--test-sequences: expected 0..", o.sequences,
            " (at most --sequences), got ", o.test_sequences);
+  KG_CHECK(o.val_sequences >= 0, "--val-sequences: expected >= 0, got ", o.val_sequences);
+  {
+    const int T = o.test_sequences >= 0 ? o.test_sequences : (o.sequences >= 2 ? std::max(1, o.sequences / 4) : 0);
+    KG_CHECK(o.val_sequences + T < o.sequences || o.val_sequences == 0, "--val-sequences: ", o.val_sequences,
+             " validation + ", T, " test sequences leave no training sequence of ", o.sequences);
+  }
   std::set<int> seen;
   for (int c : o.classes) {
     KG_CHECK(c >= 1 && c <= 21, "--classes: class id ", c, " outside 1..21");
@@ -193,16 +199,23 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
   });
   const auto t2 = std::chrono::steady_clock::now();
 
-  // Splits: the last T sequences are the test / keyframe set.
+  // Splits: the last T sequences are the test / keyframe set, the V before them the validation set.
   const int T = opt.test_sequences >= 0 ? opt.test_sequences : (opt.sequences >= 2 ? std::max(1, opt.sequences / 4) : 0);
-  std::vector<FrameId> train, test, all;
+  const int V = opt.val_sequences;
+  std::vector<FrameId> train, val, test, all;
   for (int s = 0; s < opt.sequences; ++s)
     for (int f = 1; f <= opt.frames; ++f) {
-      (s >= opt.sequences - T ? test : train).push_back(FrameId{s, f});
-      all.push_back(FrameId{s, f});
+      const FrameId id{s, f};
+      if (s >= opt.sequences - T)
+        test.push_back(id);
+      else if (s >= opt.sequences - T - V)
+        val.push_back(id);
+      else
+        train.push_back(id);
+      all.push_back(id);
     }
   write_split_list(opt.out / "image_sets" / "train.txt", train, false);
-  write_split_list(opt.out / "image_sets" / "val.txt", test, false);
+  write_split_list(opt.out / "image_sets" / "val.txt", V > 0 ? val : test, false);
   write_split_list(opt.out / "image_sets" / "keyframe.txt", test, false);
   write_split_list(opt.out / "image_sets" / "trainval.txt", all, false);
   write_split_list(opt.out / "train_data_list.txt", train, true);

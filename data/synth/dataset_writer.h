@@ -21,6 +21,9 @@ struct SynthOptions {
   int width = 640, height = 480;    ///< K1 scaled proportionally from 640×480
   std::vector<int> classes;         ///< class ids to use; empty = all 21 (or, with mesh_dir, the meshes found)
   int test_sequences = -1;          ///< last T sequences → test/keyframe lists; -1 = max(1, N/4) when N ≥ 2, else 0
+  /// The V sequences before the test ones → val list (for model selection during training), kept out of train.
+  /// 0 = the val list is the test list (the layout of earlier versions).
+  int val_sequences = 0;
   std::filesystem::path mesh_dir;   ///< user meshes: DIR/<class>.<ext>, DIR/<id>.<ext> or DIR/<class>/textured.obj
   double mesh_scale = 1.0;          ///< multiplies user mesh coordinates (0.001 for millimetres)
   int objects_per_frame = 0;        ///< 0 = random 3..6 per sequence

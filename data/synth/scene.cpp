@@ -195,16 +195,34 @@ SceneLayout make_layout(const ObjectLibrary& lib, const SceneOptions& opt, uint6
   for (int c : opt.classes)
     KG_CHECK(c >= 1 && c <= 21 && lib[c - 1], "make_layout: class ", c, " has no mesh in the library");
   const int nc = static_cast<int>(opt.classes.size());
-  int k = opt.objects_per_frame;
+  // Sequence t draws its object count first from its own stream, so every sequence's count is known here.
+  auto objects_of = [&](Generator& gt) {
+    const int kt = opt.objects_per_frame > 0 ? opt.objects_per_frame : 3 + static_cast<int>(gt.randint(4));
+    return std::min(kt, nc);
+  };
   Generator g = Generator::derive(seed, {0x5ce4e, static_cast<uint64_t>(sequence)});
-  if (k <= 0) k = 3 + static_cast<int>(g.randint(4));
-  k = std::min(k, nc);
-  // A seed-wide shuffle of the classes; sequence s takes k consecutive entries starting at s·k.
-  std::vector<int> order = opt.classes;
-  Generator gs = Generator::derive(seed, {0xc1a55});
-  for (int i = nc - 1; i > 0; --i) std::swap(order[i], order[gs.randint(static_cast<uint64_t>(i) + 1)]);
+  const int k = objects_of(g);
+  // Classes come from a stream of independent seeded shuffles of opt.classes (round r = shuffle r); sequence s
+  // takes the next k distinct classes from position sum_{t<s} k_t. Every class thus appears about equally
+  // often over consecutive sequences, and which classes share a scene changes from round to round.
+  int64_t pos = 0;
+  for (int t = 0; t < sequence; ++t) {
+    Generator gt = Generator::derive(seed, {0x5ce4e, static_cast<uint64_t>(t)});
+    pos += objects_of(gt);
+  }
+  std::vector<int> round_order;
+  int64_t round = -1;
   std::vector<int> chosen;
-  for (int i = 0; i < k; ++i) chosen.push_back(order[(static_cast<size_t>(sequence) * k + i) % nc]);
+  for (int64_t q = pos; static_cast<int>(chosen.size()) < k; ++q) {
+    if (q / nc != round) {
+      round = q / nc;
+      round_order = opt.classes;
+      Generator gs = Generator::derive(seed, {0xc1a55, static_cast<uint64_t>(round)});
+      for (int i = nc - 1; i > 0; --i) std::swap(round_order[i], round_order[gs.randint(static_cast<uint64_t>(i) + 1)]);
+    }
+    const int c = round_order[q % nc];
+    if (std::find(chosen.begin(), chosen.end(), c) == chosen.end()) chosen.push_back(c);
+  }
 
   SceneLayout L;
   std::vector<Footprint> placed;

@@ -64,8 +64,8 @@ std::vector<int> stable_rest_faces(const TexturedMesh& mesh);
 
 /// Places the objects of sequence `sequence` without interpenetration: each rests on the plane on one of its
 /// bounding-box faces (its natural -z face most often) at a random yaw, and oriented footprint rectangles
-/// may not overlap. Which classes a sequence gets cycles through a seeded shuffle of opt.classes, so
-/// consecutive sequences together cover every class. Deterministic for (seed, sequence).
+/// may not overlap. Which classes a sequence gets comes from a stream of independent seeded shuffles of
+/// opt.classes, so consecutive sequences together cover every class about equally often, in changing company. Deterministic for (seed, sequence).
 SceneLayout make_layout(const ObjectLibrary& lib, const SceneOptions& opt, uint64_t seed, int sequence);
 
 /// Everything one frame produces.

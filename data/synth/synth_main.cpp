@@ -25,6 +25,9 @@ int main(int argc, char** argv) {
   app.add_option("--classes", opt.classes, "class ids 1..21 to use, comma separated (default: all, or those in --mesh-dir)")
       ->delimiter(',');
   app.add_option("--test-sequences", opt.test_sequences, "the last T sequences form the test/keyframe split (default max(1, N/4))");
+  app.add_option("--val-sequences", opt.val_sequences,
+                 "the V sequences before the test ones form the val split, kept out of train (0: val = test)")
+      ->capture_default_str();
   app.add_option("--mesh-dir", mesh_dir, "folder of user meshes named by class: <class>.<ext>, <id>.<ext> or <class>/textured.obj");
   app.add_option("--mesh-scale", opt.mesh_scale, "factor from mesh file units to metres (0.001 for mm)")->capture_default_str();
   app.add_option("--objects-per-frame", opt.objects_per_frame, "objects per sequence (0 = random 3..6)")->capture_default_str();

@@ -148,6 +148,25 @@ TEST(SynthDataset, DepthAgreesWithReRenderedModelsWithinSensorNoise) {
   EXPECT_GT(static_cast<double>(noisy) / checked, 0.5) << "depth is not noisy like a sensor";
 }
 
+TEST(SynthDataset, ValSequencesAreTheirOwnSplit) {
+  // 3 sequences, 1 frame each: sequence 0 trains, 1 validates, 2 is the held-out test sequence.
+  auto o = kg::synth_test::small_options(kg::synth_test::fresh_dir("val_split"));
+  o.frames = 1;
+  o.val_sequences = 1;
+  generate_dataset(o);
+  const auto train = read_split_list(o.out / "image_sets" / "train.txt");
+  const auto val = read_split_list(o.out / "image_sets" / "val.txt");
+  const auto key = read_split_list(o.out / "image_sets" / "keyframe.txt");
+  ASSERT_EQ(train.size(), 1u);
+  ASSERT_EQ(val.size(), 1u);
+  ASSERT_EQ(key.size(), 1u);
+  EXPECT_EQ(train[0].short_name(), "0000/000001");
+  EXPECT_EQ(val[0].short_name(), "0001/000001");
+  EXPECT_EQ(key[0].short_name(), "0002/000001");
+  EXPECT_EQ(read_split_list(o.out / "train_data_list.txt"), train);
+  EXPECT_EQ(read_split_list(o.out / "test_data_list.txt"), key);
+}
+
 TEST(SynthDataset, SplitListsAndModelFiles) {
   const fs::path root = small_dataset();
   const auto train = read_split_list(root / "image_sets" / "train.txt");

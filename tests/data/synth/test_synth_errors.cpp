@@ -88,6 +88,8 @@ TEST(SynthErrors, OptionValidationNamesTheFlag) {
   check([](SynthOptions& b) { b.classes = {3, 22}; }, "--classes");
   check([](SynthOptions& b) { b.classes = {3, 3}; }, "--classes");
   check([](SynthOptions& b) { b.test_sequences = 9; }, "--test-sequences");
+  check([](SynthOptions& b) { b.val_sequences = -1; }, "--val-sequences");
+  check([](SynthOptions& b) { b.val_sequences = b.sequences; }, "--val-sequences");
   check([](SynthOptions& b) { b.mesh_dir = "/nonexistent/meshes"; }, "--mesh-dir");
   check([](SynthOptions& b) { b.out.clear(); }, "--out");
   EXPECT_NO_THROW(validate_options(o));

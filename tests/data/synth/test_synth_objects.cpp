@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <map>
+#include <set>
 
 #include "core/check.h"
 
@@ -168,6 +169,38 @@ TEST(SynthRasterizer, NearestSurfaceWinsAndNearPlaneClips) {
     }
   EXPECT_GT(covered, 0);
   EXPECT_GE(zmin, 0.04f - 1e-5f);
+}
+
+TEST(SynthScene, ClassesAppearEvenlyInChangingCompany) {
+  ObjectLibrary lib{};
+  SceneOptions opt;
+  opt.width = 160;
+  opt.height = 120;
+  opt.K = default_intrinsics(160, 120);
+  for (int c : {1, 4, 6, 11, 12, 15, 18}) {
+    lib[c - 1] = std::make_shared<const TexturedMesh>(make_ycb_object(c, 32));
+    opt.classes.push_back(c);
+  }
+  opt.objects_per_frame = 3;
+  std::map<int, int> count;
+  std::set<std::pair<int, int>> pairs;
+  for (int s = 0; s < 42; ++s) {
+    const SceneLayout L = make_layout(lib, opt, 5, s);
+    ASSERT_EQ(L.objects.size(), 3u);
+    for (const auto& a : L.objects) {
+      ++count[a.cls];
+      for (const auto& b : L.objects)
+        if (a.cls < b.cls) pairs.insert({a.cls, b.cls});
+    }
+  }
+  // 42 scenes x 3 objects over 7 classes: 18 each when perfectly even.
+  ASSERT_EQ(count.size(), 7u);
+  for (const auto& [cls, n] : count) {
+    EXPECT_GE(n, 15) << "class " << cls;
+    EXPECT_LE(n, 21) << "class " << cls;
+  }
+  // Windows of one fixed shuffle would only ever pair classes at most 2 apart in it (14 of the 21 pairs).
+  EXPECT_EQ(pairs.size(), 21u) << "every pair of classes should share some scene";
 }
 
 TEST(SynthScene, LayoutsRestOnThePlaneWithoutOverlap) {
