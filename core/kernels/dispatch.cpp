@@ -91,12 +91,14 @@ struct Tables {
     (void)best;
     for (int i = 0; i < 3; ++i) {
       fill_elementwise_ref(t[i]);
+      fill_norm_ref(t[i]);
       t[i].isa = Isa::scalar;
       t[i].sgemm = &sgemm_scalar;
     }
 #ifdef KG_HAVE_AVX2_KERNELS
     for (int i = 1; i <= best; ++i) {
       fill_elementwise_avx2(t[i]);
+      fill_norm_avx2(t[i]);
       t[i].isa = Isa::avx2;
       t[i].sgemm = &sgemm_avx2;
     }
@@ -104,6 +106,7 @@ struct Tables {
 #ifdef KG_HAVE_AVX512_KERNELS
     if (best >= 2) {
       fill_elementwise_avx512(t[2]);
+      fill_norm_avx512(t[2]);
       t[2].isa = Isa::avx512;
       t[2].sgemm = &sgemm_avx512;
     }

@@ -82,4 +82,9 @@ void fill_elementwise_ref(KernelTable& t);
 void fill_elementwise_avx2(KernelTable& t);
 void fill_elementwise_avx512(KernelTable& t);
 
+// Normalisation row kernels (ref in ref/norm_ref.cpp, SIMD in avx2/norm_avx2.cpp and avx512/norm_avx512.cpp).
+void fill_norm_ref(KernelTable& t);
+void fill_norm_avx2(KernelTable& t);
+void fill_norm_avx512(KernelTable& t);
+
 }  // namespace kg::kernels_detail

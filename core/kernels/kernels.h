@@ -28,6 +28,21 @@ using ScalarFn = void (*)(float* y, const float* a, float s, int64_t n);
 using ActBackwardFn = void (*)(float* gx, const float* s, const float* gy, int64_t n);
 using ReduceFn = float (*)(const float* x, int64_t n);
 
+/// Two sums of one row, in double (the normalisation row kernels below). Trivial on purpose (no member
+/// initialisers): the ISA files return it, and must emit no inline special members the linker could share.
+struct NormSums {
+  double s1, s2;
+};
+/// {sum(x - shift), sum((x - shift)^2)}: the shifted moments of a batch_norm channel row.
+using NormStatsFn = NormSums (*)(const float* x, float shift, int64_t n);
+/// {sum(gy), sum(gy * (x - m))}: the gradient sums of a batch_norm channel row.
+using NormGradStatsFn = NormSums (*)(const float* x, const float* gy, float m, int64_t n);
+/// y = a * (x - m) + c.
+using NormAffineFn = void (*)(float* y, const float* x, float m, float a, float c, int64_t n);
+/// dx = k1 * gy + k2 * (x - m) + k3.
+using NormCombineFn = void (*)(float* dx, const float* x, const float* gy, float m, float k1, float k2, float k3,
+                               int64_t n);
+
 struct KernelTable {
   Isa isa = Isa::scalar;
 
@@ -45,6 +60,15 @@ struct KernelTable {
                 mish_backward = nullptr;
   // Sums accumulate blockwise (not naively left to right) to keep float error low on long vectors.
   ReduceFn sum = nullptr, max = nullptr, min = nullptr;
+
+  // Fused per-row passes of batch_norm / sync_batch_norm (core/ops/norm_rows.h), one sweep each. The sums
+  // are returned in double; the SIMD versions add the terms in float vectors over blocks of 1024 values (32
+  // or 64 terms per lane) and fold each block into double, so the error is that of a short float sum per
+  // block (the ref adds every term in double). affine/combine: in place (y == x, dx == x or dx == gy) allowed.
+  NormStatsFn norm_stats = nullptr;
+  NormGradStatsFn norm_grad_stats = nullptr;
+  NormAffineFn norm_affine = nullptr;
+  NormCombineFn norm_combine = nullptr;
 
   /// C(M,N) = alpha * op(A)(M,K) * op(B)(K,N) + beta * C, row-major, op = transpose when trans_*.
   /// lda/ldb/ldc are row strides of the matrices as stored. beta == 0 overwrites C (NaN in C ignored).

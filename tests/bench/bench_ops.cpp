@@ -1,6 +1,7 @@
 // Op-level throughput (the ops of core/ops, i.e. checks + kernels + autograd node, not the bare kernels):
 //   conv2d 3x3 pad 1, 64 -> 64 on 1x64x240x320: forward and forward + backward (both backward passes), GFLOP/s;
-//   batch_norm (training) on (1, 64, 240, 320) and (51200, 64): forward and forward + backward, GB/s of the
+//   batch_norm (training) on (1, 64, 240, 320) and (51200, 64), and at the network's shapes (the bn_* cases:
+//   RGB branch (B, C, H, W), RandLA-Net-like (B, C, N, K)): forward and forward + backward, GB/s of the
 //   minimum traffic (forward reads x and writes y: 8 bytes per element; backward reads x, gy, writes gx: 12).
 // Backward runs the op's node directly (y.grad_fn()->apply(gy)), without the engine's copy into .grad.
 // "cpu_est" = work per process CPU-second times the thread count: the uncontended rate on a shared machine.
@@ -52,8 +53,9 @@ void bm_conv2d(benchmark::State& state, bool backward) {
 
 void bm_batch_norm(benchmark::State& state, bool backward, Shape shape) {
   Generator g(2);
-  Tensor x = randn(shape, g, 1.0, 2.0), w = randn({64}, g), b = randn({64}, g);
-  Tensor rm = zeros({64}), rv = ones({64});
+  const int64_t C = shape[1];
+  Tensor x = randn(shape, g, 1.0, 2.0), w = randn({C}, g), b = randn({C}, g);
+  Tensor rm = zeros({C}), rv = ones({C});
   if (backward) {
     x.set_requires_grad();
     w.set_requires_grad();
@@ -122,6 +124,32 @@ BENCHMARK_CAPTURE(bm_batch_norm, fwd_bwd_1x64x240x320, true, Shape{1, 64, 240, 3
 BENCHMARK_CAPTURE(bm_batch_norm, fwd_bwd_51200x64, true, Shape{51200, 64})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+// The network's BatchNorm shapes: RGB branch (B, C, H, W) and RandLA-Net-like (B, C, N, K). Compare the CPU
+// column single-threaded (OMP_NUM_THREADS=1 kg_bench_ops --benchmark_filter=bn_ --benchmark_repetitions=5).
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_4x16x60x80, false, Shape{4, 16, 60, 80})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_bwd_4x16x60x80, true, Shape{4, 16, 60, 80})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_4x64x30x40, false, Shape{4, 64, 30, 40})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_bwd_4x64x30x40, true, Shape{4, 64, 30, 40})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_4x128x15x20, false, Shape{4, 128, 15, 20})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_bwd_4x128x15x20, true, Shape{4, 128, 15, 20})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_4x256x15x20, false, Shape{4, 256, 15, 20})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_bwd_4x256x15x20, true, Shape{4, 256, 15, 20})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_4x32x2048x16, false, Shape{4, 32, 2048, 16})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_bwd_4x32x2048x16, true, Shape{4, 32, 2048, 16})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_4x64x512x16, false, Shape{4, 64, 512, 16})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_bwd_4x64x512x16, true, Shape{4, 64, 512, 16})
+    ->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(bm_bilinear, fwd_256x60x80_to_240x320, false)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(bm_bilinear, fwd_bwd_256x60x80_to_240x320, true)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(bm_mul_scalar_reference)->Unit(benchmark::kMillisecond)->UseRealTime();

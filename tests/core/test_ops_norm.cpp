@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <memory>
 
 #include "core/ops.h"
 #include "test_util.h"
@@ -116,30 +117,88 @@ TEST(OpsNorm, BatchNormFloat32GradsMatchFloat64) {
   }
 }
 
+/// Inputs of an f32-against-f64 case: f64 tensors holding f32 values, so both precisions see the same data.
+struct NormCase {
+  Tensor x, w, b, gy;
+};
+NormCase norm_case(Generator& g, const Shape& shape, double mean, double std) {
+  const int64_t C = shape[1];
+  NormCase c;
+  c.x = randn(shape, g, mean, std, DType::f32).to(DType::f64);
+  c.w = randn({C}, g, 1.0, 0.2, DType::f64);
+  c.b = randn({C}, g, 0.0, 1.0, DType::f64);
+  c.gy = randn(shape, g, 0.0, 1.0, DType::f32).to(DType::f64);
+  return c;
+}
+
+/// {y, dx, dw, db} of y = op(x, w, b) and y.backward(gy) in dtype dt.
+template <class Op>
+std::vector<Tensor> norm_outputs(const NormCase& c, DType dt, Op&& op) {
+  // detach(): to(f64) of an f64 tensor returns it, and marking it would make a later to(f32) a non-leaf.
+  Tensor x = c.x.detach().to(dt).set_requires_grad(), w = c.w.detach().to(dt).set_requires_grad();
+  Tensor b = c.b.detach().to(dt).set_requires_grad();
+  Tensor y = op(x, w, b);
+  y.backward(c.gy.to(dt));
+  return {y.detach(), x.grad(), w.grad(), b.grad()};
+}
+
+Tensor bn_train(const Tensor& x, const Tensor& w, const Tensor& b) {
+  return batch_norm(x, w, b, Tensor(), Tensor(), true);
+}
+
+/// max |got - want| / max |want| over the tensor (compared in f64).
+double max_rel_diff(const Tensor& got, const Tensor& want) {
+  const Tensor w64 = want.to(DType::f64);
+  return max(abs(sub(got.to(DType::f64), w64))).item<double>() / max(abs(w64)).item<double>();
+}
+
 // Data whose mean is large against its spread (here 4000 vs 1): computing y = a x + c or dx = k1 gy + k2 x + k3
 // directly cancels two terms of size ~|mean| / std and loses ~eps * 4000 relative accuracy (about 5e-4);
 // centring on the rounded mean and correcting in double keeps f32 within a few ulps of f64.
 TEST(OpsNorm, BatchNormFloat32AccurateForLargeMeans) {
   Generator g(5);
   for (const Shape& shape : {Shape{2, 3, 40, 50}, Shape{64, 3}}) {
-    // Inputs rounded to f32 first, so both precisions see the same values.
-    Tensor x64 = randn(shape, g, 4000.0, 1.0, DType::f32).to(DType::f64);
-    Tensor w64 = randn({3}, g, 1.0, 0.2, DType::f64), b64 = randn({3}, g, 0.0, 1.0, DType::f64);
-    Tensor gy64 = randn(x64.shape(), g, 0.0, 1.0, DType::f32).to(DType::f64);
-    std::vector<Tensor> out[2];
-    for (int k = 0; k < 2; ++k) {
-      const DType dt = k == 0 ? DType::f32 : DType::f64;
-      Tensor x = x64.to(dt).set_requires_grad(), w = w64.to(dt).set_requires_grad();
-      Tensor b = b64.to(dt).set_requires_grad();
-      Tensor y = batch_norm(x, w, b, Tensor(), Tensor(), true);
-      y.backward(gy64.to(dt));
-      out[k] = {y.detach(), x.grad(), w.grad(), b.grad()};
-    }
-    for (size_t i = 0; i < 4; ++i) {
-      const Tensor diff = abs(sub(out[0][i].to(DType::f64), out[1][i]));
-      const double scale = max(abs(out[1][i])).item<double>();
-      EXPECT_LE(max(diff).item<double>(), 1e-5 * scale) << shape_str(shape) << " output " << i;
-    }
+    const NormCase c = norm_case(g, shape, 4000.0, 1.0);
+    const std::vector<Tensor> f32 = norm_outputs(c, DType::f32, bn_train);
+    const std::vector<Tensor> f64 = norm_outputs(c, DType::f64, bn_train);
+    for (size_t i = 0; i < 4; ++i)
+      EXPECT_LE(max_rel_diff(f32[i], f64[i]), 1e-5) << shape_str(shape) << " output " << i;
+  }
+}
+
+// Row lengths around the kernel table's short-run cut-off (16), the vector widths and the 1024-value blocks,
+// in both orders of work (batch-major below 512 values a row, channel by channel above): f32 against f64.
+TEST(OpsNorm, BatchNormFloat32OddRowLengthsMatchFloat64) {
+  Generator g(9);
+  for (const int64_t S : {1, 15, 16, 17, 31, 33, 511, 513, 2047, 2049}) {
+    const NormCase c = norm_case(g, {3, 2, S}, 2.0, 3.0);
+    const std::vector<Tensor> f32 = norm_outputs(c, DType::f32, bn_train);
+    const std::vector<Tensor> f64 = norm_outputs(c, DType::f64, bn_train);
+    for (size_t i = 0; i < 4; ++i)
+      EXPECT_LE(max_rel_diff(f32[i], f64[i]), 1e-5) << "S=" << S << " output " << i;
+  }
+}
+
+/// One process: the sum over all processes is the value itself.
+class SingleProcessReducer final : public StatReducer {
+ public:
+  void sum(double*, int64_t) override {}
+};
+
+// sync_batch_norm normalises about the rounded mean too (shared row passes with batch_norm), so large means
+// keep f32 within the same bound of f64, and f32 sync_batch_norm with one process tracks batch_norm closely.
+TEST(OpsNorm, SyncBatchNormFloat32AccurateForLargeMeans) {
+  Generator g(6);
+  auto red = std::make_shared<SingleProcessReducer>();
+  auto sync = [&](const Tensor& x, const Tensor& w, const Tensor& b) {
+    return sync_batch_norm(x, w, b, Tensor(), Tensor(), 0.1, 1e-5, red);
+  };
+  const NormCase c = norm_case(g, {2, 3, 40, 50}, 4000.0, 1.0);
+  const std::vector<Tensor> f32 = norm_outputs(c, DType::f32, sync), f64 = norm_outputs(c, DType::f64, sync);
+  const std::vector<Tensor> bn32 = norm_outputs(c, DType::f32, bn_train);
+  for (size_t i = 0; i < 4; ++i) {
+    EXPECT_LE(max_rel_diff(f32[i], f64[i]), 1e-5) << "against f64, output " << i;
+    EXPECT_LE(max_rel_diff(f32[i], bn32[i]), 1e-5) << "against f32 batch_norm, output " << i;
   }
 }
 
