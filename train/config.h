@@ -67,7 +67,8 @@ struct DataConfig {
 
 struct TrainConfig {
   int64_t epochs = 40;
-  int64_t batch_size = 4;
+  int64_t batch_size = 4;          // the GLOBAL batch: under mpirun -np W every process takes batch_size / W
+  bool sync_bn = true;             // MPI runs: BatchNorm statistics over the global batch (false: per process)
   std::string optimizer = "adamw";
   double lr = 1e-3;                // peak lr (one-cycle max_lr; the constant lr otherwise)
   double weight_decay = 1e-2;

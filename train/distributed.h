@@ -21,8 +21,9 @@ namespace kg::train {
 
 class Distributed {
  public:
-  /// Joins the process group. Under `mpirun -np N` each process gets its rank in [0, N); started directly,
-  /// the program is a group of one (also with MPI: Open MPI's singleton mode). Initialises MPI unless it is
+  /// Joins the process group. Under `mpirun -np N` each process gets its rank in [0, N); started directly
+  /// (no MPI launcher's environment, MPI not initialised yet), the program is a group of one that does not
+  /// initialise MPI at all (Open MPI's singleton start would cost seconds). Initialises MPI unless it is
   /// already initialised (then it also leaves finalising to its owner). argc/argv may be rewritten by MPI.
   /// Without MPI support this is always rank 0 of 1. Throws kg::Error when MPI was already finalised or
   /// fails to start.
@@ -47,6 +48,10 @@ class Distributed {
 
   /// Blocks until every rank has reached it.
   void barrier() const;
+  /// A barrier that sleeps between polls (MPI_Ibarrier, then MPI_Test about every `poll_ms` ms) instead of
+  /// busy-waiting as MPI's blocking calls do: for ranks waiting while rank 0 alone validates or writes a
+  /// checkpoint, so that they leave the cores to it. Same contract as barrier().
+  void idle_barrier(int poll_ms = 2) const;
   /// Ends every process of the job with `code` (MPI_Abort); without MPI, std::exit(code).
   [[noreturn]] void abort(int code) const;
 

@@ -35,6 +35,10 @@ std::string Distributed::description() const { return "local (built without MPI)
 
 void Distributed::barrier() const {}
 
+void Distributed::idle_barrier(int poll_ms) const {
+  KG_CHECK(poll_ms >= 0, "Distributed::idle_barrier: negative poll interval ", poll_ms);
+}
+
 void Distributed::abort(int code) const { std::exit(code); }
 
 void Distributed::broadcast_bytes(void*, int64_t bytes, int root) const {

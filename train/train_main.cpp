@@ -1,6 +1,11 @@
 // kgpose_train: trains KGpose from a YAML config (train/trainer.h), with dotted --set overrides, a run directory
 // and exact resume. Exit codes: 0 finished or stopped at a limit, 130 interrupted by Ctrl-C (checkpoint saved),
 // 3 non-finite loss (last good checkpoint kept), 2 usage or config error, 1 any other error.
+//
+// Under `mpirun -np W` it trains data-parallel (train/trainer.h): every process runs this main; the command
+// line, config and run directory are resolved on every rank and the ranks agree on failures before training
+// (all exit 2 together); rank 0 alone prints progress and messages. An error during training on any rank
+// aborts the whole MPI job (the other ranks may be blocked in a collective).
 #include <chrono>
 #include <cstdio>
 #include <ctime>
@@ -16,6 +21,7 @@
 #include "eval/model_predict.h"
 #include "train/checkpoint.h"
 #include "train/config.h"
+#include "train/distributed.h"
 #include "train/trainer.h"
 
 namespace fs = std::filesystem;
@@ -28,7 +34,31 @@ struct UsageError : Error {
   using Error::Error;
 };
 
-void say(const std::string& msg) { std::cerr << "kgpose_train: " << msg << "\n"; }
+// Rank 0's messages; errors of other ranks carry their rank (set in main).
+bool g_main_rank = true;
+std::string g_rank_tag;
+
+void say(const std::string& msg) {
+  if (g_main_rank) std::cerr << "kgpose_train: " << msg << "\n";
+}
+void say_error(const std::string& msg) { std::cerr << "kgpose_train" << g_rank_tag << ": error: " << msg << "\n"; }
+
+// A stream that drops everything (CLI11's help and parse errors on ranks other than 0).
+struct NullBuf : std::streambuf {
+  int overflow(int c) override { return c; }
+};
+
+// Set-up errors are usually the same on every rank (one config, one command line): rank 0 prints its own,
+// another rank only an error rank 0 did not have. Returns whether any rank failed (every rank calls it).
+bool any_rank_failed(const Distributed& dist, const std::string& error) {
+  const bool failed = !error.empty();
+  if (!dist.any(failed)) return false;
+  char root_failed = dist.is_main() && failed;
+  dist.broadcast_bytes(&root_failed, 1);
+  if (failed && (dist.is_main() || !root_failed)) say_error(error);
+  if (dist.is_main() && !failed) say_error("another process failed to set up (its message follows or is above)");
+  return true;
+}
 
 std::string percent(double v) {
   char buf[32];
@@ -36,12 +66,15 @@ std::string percent(double v) {
   return buf;
 }
 
-std::string timestamp() {
+// The run-name timestamp, taken on rank 0 and shared, so that every rank names the same directory.
+std::string timestamp(const Distributed& dist) {
   const std::time_t now = std::time(nullptr);
   std::tm tm{};
   localtime_r(&now, &tm);
-  char buf[32];
+  char buf[32] = {};
   std::strftime(buf, sizeof(buf), "%Y%m%d-%H%M%S", &tm);
+  dist.broadcast_bytes(buf, sizeof(buf));
+  buf[sizeof(buf) - 1] = 0;
   return buf;
 }
 
@@ -63,12 +96,13 @@ struct Plan {
 };
 
 // Resolves --run-dir / --resume into the run directory and the checkpoint to continue from.
-Plan resolve(const std::string& config, const std::string& run_dir, const std::optional<std::string>& resume) {
+Plan resolve(const std::string& config, const std::string& run_dir, const std::optional<std::string>& resume,
+             const std::string& stamp) {
   Plan p;
   const std::string stem = config.empty() ? "run" : fs::path(config).stem().string();
   if (!resume) {
     if (config.empty()) throw UsageError("--config FILE is required (or --resume to continue a run)");
-    p.run_dir = run_dir.empty() ? fs::path("runs") / (stem + "-" + timestamp()) : fs::path(run_dir);
+    p.run_dir = run_dir.empty() ? fs::path("runs") / (stem + "-" + stamp) : fs::path(run_dir);
     if (find_latest_checkpoint(p.run_dir))
       throw UsageError("run directory " + p.run_dir.string() +
                        " already holds checkpoints: continue it with --resume auto, or choose another --run-dir");
@@ -130,6 +164,22 @@ ValidationResult validate(nn::kgpose::KGposeNet& net, const Config& cfg) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // First: MPI may remove its own arguments from argv. Without MPI (or started directly) a group of one.
+  std::optional<Distributed> group;
+  try {
+    group.emplace(argc, argv);
+  } catch (const Error& e) {
+    std::cerr << "kgpose_train: error: " << e.what() << "\n";
+    return 1;
+  }
+  const Distributed& dist = *group;
+  g_main_rank = dist.is_main();
+  if (dist.world_size() > 1) g_rank_tag = " [rank " + std::to_string(dist.rank()) + "]";
+  NullBuf null_buf;
+  std::ostream null_out(&null_buf);
+  std::ostream& cli_out = dist.is_main() ? std::cout : null_out;
+  std::ostream& cli_err = dist.is_main() ? std::cerr : null_out;
+
   CLI::App app{"kgpose_train: train KGpose from a YAML config (see configs/*.yaml)."};
   std::string config, run_dir;
   std::vector<std::string> sets;
@@ -147,17 +197,18 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
-    return app.exit(e);
+    return app.exit(e, cli_out, cli_err);
   } catch (const CLI::ParseError& e) {
-    app.exit(e);
+    app.exit(e, cli_out, cli_err);
     return 2;
   }
   if (resume && resume->empty()) resume = "auto";
 
   Plan plan;
   Config cfg;
+  std::string setup_error;
   try {
-    plan = resolve(config, run_dir, resume);
+    plan = resolve(config, run_dir, resume, timestamp(dist));
     // A resumed run without --config continues with the config saved in its run directory.
     const fs::path cfg_file = !config.empty() ? fs::path(config) : plan.run_dir / "config.yaml";
     cfg = load_config(cfg_file, sets);
@@ -165,19 +216,33 @@ int main(int argc, char** argv) {
       throw UsageError("data.root = '" + cfg.data.root + "' (from " + cfg_file.string() +
                        "): no such directory; generate one with kgpose_synth or set --set data.root=DIR");
   } catch (const Error& e) {
-    say(std::string("error: ") + e.what());
-    return 2;
+    setup_error = e.what();
   }
+  // Every rank resolved the same command line; if any failed (a file missing on one machine), all stop here.
+  if (any_rank_failed(dist, setup_error)) return 2;
 
   try {
     TrainerOptions opt;
     opt.resume = plan.checkpoint;
     opt.validate = validate;
+    opt.dist = &dist;
     if (!quiet) opt.progress = &std::cerr;
+    std::optional<Trainer> trainer;
+    std::string config_error;
+    try {
+      trainer.emplace(cfg, plan.run_dir, opt);  // checks train.batch_size against the world size
+    } catch (const Error& e) {
+      config_error = e.what();
+    }
+    if (any_rank_failed(dist, config_error)) return 2;
     say("run directory " + plan.run_dir.string() +
         (plan.checkpoint.empty() ? "" : ", resuming from " + plan.checkpoint.string()));
-    Trainer trainer(cfg, plan.run_dir, opt);
-    const TrainResult r = trainer.run();
+    if (dist.world_size() > 1)
+      say("data parallel: " + dist.description() + "; global batch " + std::to_string(cfg.train.batch_size) +
+          " = " + std::to_string(dist.world_size()) + " x " +
+          std::to_string(cfg.train.batch_size / dist.world_size()) + ", BatchNorm " +
+          (cfg.train.sync_bn ? "synchronised" : "per process"));
+    const TrainResult r = trainer->run();
     say(std::string(train_status_name(r.status)) + ": " + r.message);
     if (r.last_validation)
       say("last validation on '" + cfg.eval.split + "': ADD-S AUC " + percent(r.last_validation->adds_auc) +
@@ -186,11 +251,10 @@ int main(int argc, char** argv) {
       say("best validation ADD-S AUC " + percent(r.best_adds_auc) + " (" +
           (plan.run_dir / "checkpoints" / "best").string() + ")");
     return train_exit_code(r.status);
-  } catch (const Error& e) {
-    say(std::string("error: ") + e.what());
-    return 1;
   } catch (const std::exception& e) {
-    say(std::string("error: ") + e.what());
+    say_error(e.what());
+    // The other ranks may be waiting in a collective for this one: end the whole job.
+    if (dist.world_size() > 1) dist.abort(1);
     return 1;
   }
 }

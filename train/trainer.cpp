@@ -1,5 +1,6 @@
 // The training loop (see trainer.h). One step: dropout reseed -> batch_to_tensors -> forward -> losses ->
-// non-finite check -> backward -> (after_backward hook) -> AdamW step -> one-cycle step -> logs -> checkpoints.
+// (data-parallel: loss all-reduce) -> non-finite check -> backward -> (gradient all-reduce, after_backward hook)
+// -> AdamW step -> one-cycle step -> (stop agreement) -> logs -> checkpoints.
 #include "train/trainer.h"
 
 #include <chrono>
@@ -8,7 +9,9 @@
 #include <ctime>
 #include <fstream>
 #include <limits>
+#include <optional>
 #include <sstream>
+#include <vector>
 
 #include "core/atomic_file.h"
 #include "core/check.h"
@@ -19,6 +22,8 @@
 #include "nn/dropout.h"
 #include "train/batch_tensors.h"
 #include "train/checkpoint.h"
+#include "train/distributed.h"
+#include "train/distributed_grad.h"
 #include "train/metrics_log.h"
 #include "train/net_factory.h"
 #include "train/optim_setup.h"
@@ -35,26 +40,30 @@ volatile std::sig_atomic_t g_stop = 0;
 extern "C" void on_sigint(int) { g_stop = 1; }
 
 // Installs on_sigint with SA_RESETHAND (a second Ctrl-C gets the default action and kills the process; the
-// checkpoint writes are atomic, so that is safe) and restores the previous handler on destruction.
+// checkpoint writes are atomic, so that is safe) and restores the previous handler on destruction. With
+// `usr1` (data-parallel runs) SIGUSR1 requests a stop too: Open MPI's mpirun turns Ctrl-C into killing the
+// job but forwards SIGUSR1 to every rank, so `kill -USR1 <mpirun pid>` stops all ranks with a checkpoint.
 class SigintScope {
  public:
-  explicit SigintScope(bool on) : on_(on) {
+  SigintScope(bool on, bool usr1) : on_(on), usr1_(on && usr1) {
     if (!on_) return;
     struct sigaction sa {};
     sa.sa_handler = on_sigint;
     sigemptyset(&sa.sa_mask);
     sa.sa_flags = SA_RESETHAND;
     sigaction(SIGINT, &sa, &old_);
+    if (usr1_) sigaction(SIGUSR1, &sa, &old_usr1_);
   }
   ~SigintScope() {
     if (on_) sigaction(SIGINT, &old_, nullptr);
+    if (usr1_) sigaction(SIGUSR1, &old_usr1_, nullptr);
   }
   SigintScope(const SigintScope&) = delete;
   SigintScope& operator=(const SigintScope&) = delete;
 
  private:
-  bool on_;
-  struct sigaction old_ {};
+  bool on_, usr1_;
+  struct sigaction old_ {}, old_usr1_ {};
 };
 
 // Restores the compute thread count that was set before the run (deterministic mode changes it).
@@ -83,7 +92,7 @@ std::vector<std::pair<std::string, Generator*>> dropout_streams(const nn::Module
 
 data::LoaderOptions loader_options(const Config& cfg, uint64_t seed, int rank, int world_size) {
   data::LoaderOptions lo;
-  lo.batch_size = cfg.train.batch_size;
+  lo.batch_size = cfg.train.batch_size / world_size;  // train.batch_size is the global batch
   // The loader always builds batches on background threads; data.num_workers = 0 means one.
   lo.num_workers = static_cast<int>(std::max<int64_t>(1, cfg.data.num_workers));
   lo.shuffle = true;
@@ -124,6 +133,76 @@ void truncate_metrics(const fs::path& path, int64_t step) {
   write_text_atomically(path, kept);
 }
 
+// ---- data parallel (world_size > 1) ----
+
+// The loss terms of the global batch from every rank's terms of its share (one all-reduce; see trainer.h):
+// seg is a mean over points (equal counts per rank), kp / geom / t are sums over samples, rot is a mean over
+// the objects of the whole batch. A non-finite term on any rank makes the global one non-finite.
+struct GlobalLosses {
+  std::map<std::string, double> values;
+  std::string first_non_finite;  // "" when all are finite
+  int64_t bad_ranks = 0;         // ranks with a non-finite local term
+  int64_t objects = 0;           // object instances of the global batch (rot's denominator)
+};
+
+GlobalLosses reduce_losses(const Distributed& dist, const LossTerms& terms, int64_t objects, const LossWeights& w) {
+  const std::map<std::string, double> local = terms.values();
+  std::vector<double> v = {local.at("seg"),
+                           local.at("kp"),
+                           local.at("geom"),
+                           local.at("t"),
+                           objects > 0 ? local.at("rot") * static_cast<double>(objects) : 0.0,
+                           static_cast<double>(objects),
+                           terms.first_non_finite().empty() ? 0.0 : 1.0};
+  v = dist.all_reduce_sum(std::move(v));
+  GlobalLosses g;
+  g.objects = std::llround(v[5]);
+  g.bad_ranks = std::llround(v[6]);
+  const double seg = v[0] / dist.world_size(), kp = v[1], geom = v[2], t = v[3];
+  const double rot = g.objects > 0 ? v[4] / v[5] : 0.0;
+  g.values = {{"seg", seg}, {"kp", kp}, {"geom", geom}, {"t", t}, {"rot", rot},
+              {"total", w.alpha * seg + w.beta * kp + w.gamma * geom + w.delta * (rot + w.mu * t)}};
+  for (const char* k : {"seg", "kp", "geom", "t", "rot", "total"})
+    if (!std::isfinite(g.values.at(k))) {
+      g.first_non_finite = k;
+      break;
+    }
+  if (g.bad_ranks > 0 && g.first_non_finite.empty()) g.first_non_finite = "total";
+  return g;
+}
+
+// This rank's loss to back-propagate: the average over ranks of these surrogates is the global-batch total
+// alpha seg + beta kp + gamma geom + delta (rot + mu t), so GradientReducer's mean gives its gradient.
+Tensor surrogate_loss(const LossTerms& t, const LossWeights& w, int world_size, int64_t objects,
+                      int64_t global_objects) {
+  const double W = world_size;
+  const double rot_w = global_objects > 0 ? W * static_cast<double>(objects) / static_cast<double>(global_objects) : 0.0;
+  return add(add(add(mul(t.seg, w.alpha), mul(t.kp, W * w.beta)), mul(t.geom, W * w.gamma)),
+             mul(add(mul(t.rot, rot_w), mul(t.t, W * w.mu)), w.delta));
+}
+
+uint64_t fnv1a(const std::string& s) {
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : s) h = (h ^ c) * 1099511628211ull;
+  return h;
+}
+
+// Every rank must train the same config from the same checkpoint: rank 0's (config hash, resumed step) go
+// out and every rank compares; a mismatch throws on every rank.
+void check_ranks_agree(const Distributed& dist, const Config& cfg, int64_t resumed_step) {
+  uint64_t mine[2] = {fnv1a(config_to_yaml(cfg)), static_cast<uint64_t>(resumed_step)};
+  uint64_t root[2] = {mine[0], mine[1]};
+  dist.broadcast_bytes(root, sizeof(root));
+  const bool cfg_differs = dist.any(root[0] != mine[0]);
+  const bool step_differs = dist.any(root[1] != mine[1]);
+  KG_CHECK(!cfg_differs, "data-parallel run: the config differs between the processes (rank ", dist.rank(),
+           "'s merged config is ", root[0] == mine[0] ? "the same as" : "not", " rank 0's); every machine needs "
+           "the same config file, --set options and build");
+  KG_CHECK(!step_differs, "data-parallel run: the processes resume from different checkpoints (rank 0 at step ",
+           static_cast<int64_t>(root[1]), ", rank ", dist.rank(), " at step ", resumed_step,
+           "); the run directory must be the same (shared) on every machine");
+}
+
 nlohmann::json validation_json(const ValidationResult& v) {
   return {{"adds_auc", v.adds_auc},
           {"addsym_auc", v.addsym_auc},
@@ -162,8 +241,17 @@ Trainer::Trainer(Config cfg, fs::path run_dir, TrainerOptions opt)
     : cfg_(std::move(cfg)), run_dir_(std::move(run_dir)), opt_(std::move(opt)) {
   validate_config(cfg_);
   KG_CHECK(!run_dir_.empty(), "Trainer: empty run directory");
+  if (opt_.dist) {
+    opt_.rank = opt_.dist->rank();
+    opt_.world_size = opt_.dist->world_size();
+  }
   KG_CHECK(opt_.world_size >= 1 && opt_.rank >= 0 && opt_.rank < opt_.world_size, "Trainer: rank ", opt_.rank,
            " outside [0, world_size = ", opt_.world_size, ")");
+  KG_CHECK(opt_.world_size == 1 || opt_.dist, "Trainer: world_size ", opt_.world_size,
+           " needs TrainerOptions::dist (the process group)");
+  KG_CHECK(cfg_.train.batch_size % opt_.world_size == 0, "train.batch_size = ", cfg_.train.batch_size,
+           " is the global batch of all ", opt_.world_size, " processes and must be divisible by ",
+           opt_.world_size, " (each process takes train.batch_size / ", opt_.world_size, " frames)");
 }
 
 Trainer::~Trainer() = default;
@@ -172,14 +260,26 @@ TrainResult Trainer::run() {
   const TrainConfig& t = cfg_.train;
   const uint64_t seed = static_cast<uint64_t>(t.seed);
   const bool main_rank = opt_.rank == 0;
+  // The process group when there is more than one process; every data-parallel step below is under `if (dist)`
+  // so that a one-process run stays bit-identical.
+  const Distributed* dist = opt_.world_size > 1 ? opt_.dist : nullptr;
   ThreadScope threads(t.deterministic ? 1 : static_cast<int>(t.num_threads));
   clear_stop_request();
-  SigintScope sigint(opt_.handle_sigint);
+  SigintScope sigint(opt_.handle_sigint, dist != nullptr);
+  std::optional<SyncBatchNormScope> sync_bn;
+  if (dist) sync_bn.emplace(*dist, t.sync_bn);
   const double t_start = now_seconds();
 
   std::optional<Checkpoint> ck;
   if (!opt_.resume.empty()) ck = load_checkpoint(opt_.resume);
   const nlohmann::json extra = ck ? ck->state.extra : nlohmann::json::object();
+  if (ck) {
+    const int64_t ck_world = extra.value("world_size", int64_t(1));  // older checkpoints: one process
+    KG_CHECK(ck_world == opt_.world_size, "resume from ", opt_.resume.string(), ": the checkpoint was written by ",
+             ck_world, " process(es) (world_size ", ck_world, "), this run has ", opt_.world_size,
+             "; resume with the same number of processes (mpirun -np ", ck_world, ")");
+  }
+  if (dist) check_ranks_agree(*dist, cfg_, ck ? ck->state.step : -1);
 
   // Data. The data seed is taken from the checkpoint so that a resumed run keeps its streams.
   auto ds = std::make_shared<const data::YcbVideoDataset>(dataset_options(cfg_, cfg_.data.train_split, true));
@@ -229,6 +329,11 @@ TrainResult Trainer::run() {
     best_step = extra.value("best_step", int64_t(-1));
     res.last_checkpoint = opt_.resume;
   }
+  std::unique_ptr<GradientReducer> reducer;
+  if (dist) {
+    dist->broadcast_module(*net_);  // every rank starts from rank 0's weights and buffers
+    reducer = std::make_unique<GradientReducer>(*dist, params);
+  }
   if (opt_.after_build) opt_.after_build(*net_);
 
   // Outputs (rank 0 only).
@@ -263,7 +368,8 @@ TrainResult Trainer::run() {
     c.state.config_yaml = config_to_yaml(cfg_);
     c.state.extra = {{"data_seed", data_seed},          {"batch_in_epoch", next_batch},
                      {"steps_per_epoch", steps_per_epoch}, {"total_steps", total_steps},
-                     {"best_adds_auc", best},           {"best_step", best_step}};
+                     {"best_adds_auc", best},           {"best_step", best_step},
+                     {"world_size", opt_.world_size}};
     res.last_checkpoint = ckpts->save(c);
   };
   auto finish = [&](TrainStatus s, std::string msg) {
@@ -294,20 +400,34 @@ TrainResult Trainer::run() {
       const double t0 = now_seconds();
       ++batch_in_epoch;
       if (opt_.before_step) opt_.before_step(step + 1, *net_);
-      for (size_t j = 0; j < dropouts.size(); ++j)
-        *dropouts[j].second = Generator::derive(seed, {kDropoutStream, static_cast<uint64_t>(step + 1), j});
+      for (size_t j = 0; j < dropouts.size(); ++j) {
+        const uint64_t s1 = static_cast<uint64_t>(step + 1);
+        *dropouts[j].second = opt_.rank == 0 ? Generator::derive(seed, {kDropoutStream, s1, j})
+                                             : Generator::derive(seed, {kDropoutStream, s1, j,
+                                                                        static_cast<uint64_t>(opt_.rank)});
+      }
 
       const BatchTensors bt = batch_to_tensors(*batch);
       os.optimizer->zero_grad();
       const nn::kgpose::KGposeOutputs out = net_->forward(bt.inputs);
-      const LossTerms terms = compute_losses(make_loss_inputs(out, bt.targets, table, cfg_.data.symmetric_ids), w);
+      LossTerms terms;
+      int64_t objects = 0;  // object instances of this rank's share (the rotation loss averages over them)
+      {
+        const LossInputs li = make_loss_inputs(out, bt.targets, table, cfg_.data.symmetric_ids);
+        objects = li.R_pred.defined() ? li.R_pred.size(0) : 0;
+        terms = compute_losses(li, w);
+      }
+      std::optional<GlobalLosses> global;
+      if (dist) global = reduce_losses(*dist, terms, objects, w);
       const double t1 = now_seconds();
-      const std::string bad = terms.first_non_finite();
+      const std::string bad = global ? global->first_non_finite : terms.first_non_finite();
       if (!bad.empty()) {
-        const double v = terms.values().at(bad);
+        const double v = global ? global->values.at(bad) : terms.values().at(bad);
         std::ostringstream m;
         m << "non-finite loss at step " << step + 1 << " (epoch " << epoch << ", batch " << batch_in_epoch
-          << "): term '" << bad << "' = " << v << "; training stopped without saving; ";
+          << "): term '" << bad << "' = " << v;
+        if (global) m << " (non-finite on " << global->bad_ranks << " of " << opt_.world_size << " processes)";
+        m << "; training stopped without saving; ";
         if (res.last_checkpoint.empty())
           m << "no checkpoint had been written yet";
         else
@@ -315,7 +435,12 @@ TrainResult Trainer::run() {
         if (metrics) metrics->write({{"type", "error"}, {"step", step + 1}, {"epoch", epoch}, {"message", m.str()}});
         return finish(TrainStatus::non_finite, m.str());
       }
-      terms.total.backward();
+      if (dist) {
+        surrogate_loss(terms, w, opt_.world_size, objects, global->objects).backward();
+        reducer->all_reduce_mean();
+      } else {
+        terms.total.backward();
+      }
       if (opt_.after_backward) opt_.after_backward(params);
       const double t2 = now_seconds();
       const double lr = os.optimizer->groups().front().lr;  // the lr this update used
@@ -327,7 +452,7 @@ TrainResult Trainer::run() {
       const nlohmann::json timing = {{"data", t0 - t_wait}, {"forward", t1 - t0}, {"backward", t2 - t1},
                                      {"optimizer", t3 - t2}};
       interval_samples += batch->size * opt_.world_size;
-      res.last_losses = terms.values();
+      res.last_losses = global ? global->values : terms.values();
 
       if (main_rank && step % t.log_every == 0) {
         const double now = now_seconds();
@@ -358,7 +483,17 @@ TrainResult Trainer::run() {
       }
       if (opt_.after_step) opt_.after_step(step, res.last_losses);
 
-      if (stop_requested()) {
+      // Stop conditions that can differ between ranks (a signal, the wall clock) are agreed, so that every
+      // rank leaves after the same step.
+      bool stop_now = stop_requested();
+      bool out_of_time = t.max_minutes > 0 && now_seconds() - t_start >= t.max_minutes * 60.0;
+      if (dist) {
+        double flags[2] = {stop_now ? 1.0 : 0.0, out_of_time ? 1.0 : 0.0};
+        dist->all_reduce_max(flags, 2);
+        stop_now = flags[0] > 0;
+        out_of_time = flags[1] > 0;
+      }
+      if (stop_now) {
         save(epoch, batch_in_epoch);
         return finish(TrainStatus::interrupted, "interrupted at " + where() + "; checkpoint " +
                                                     res.last_checkpoint.string() + " (resume with --resume auto)");
@@ -368,7 +503,7 @@ TrainResult Trainer::run() {
         return finish(TrainStatus::stopped, "train.max_steps = " + std::to_string(t.max_steps) + " reached at " +
                                                 where() + "; checkpoint " + res.last_checkpoint.string());
       }
-      if (t.max_minutes > 0 && now_seconds() - t_start >= t.max_minutes * 60.0) {
+      if (out_of_time) {
         save(epoch, batch_in_epoch);
         return finish(TrainStatus::stopped, "train.max_minutes = " + fmt(t.max_minutes) +
                                                 " reached at " + where() + "; checkpoint " +
@@ -384,7 +519,8 @@ TrainResult Trainer::run() {
     const bool last_epoch = epoch + 1 == t.epochs;
     const int64_t every = cfg_.eval.every_epochs;
     bool improved = false;
-    if (opt_.validate && (last_epoch || (every > 0 && (epoch + 1) % every == 0))) {
+    // Rank 0 alone validates (BatchNorm in eval mode: no collective inside); the others wait below.
+    if (opt_.validate && main_rank && (last_epoch || (every > 0 && (epoch + 1) % every == 0))) {
       const ValidationResult v = opt_.validate(*net_, cfg_);
       res.last_validation = v;
       if (v.adds_auc > best) {
@@ -405,7 +541,12 @@ TrainResult Trainer::run() {
     }
     save(epoch + 1, 0);
     if (improved && main_rank) ckpts->mark_best(res.last_checkpoint);
-    if (stop_requested()) {
+    bool stop_now = stop_requested();
+    if (dist) {
+      dist->idle_barrier();  // the other ranks sleep while rank 0 validates and writes
+      stop_now = dist->any(stop_now);
+    }
+    if (stop_now) {
       ++epoch;
       return finish(TrainStatus::interrupted, "interrupted at the end of epoch " + std::to_string(epoch - 1) +
                                                   "; checkpoint " + res.last_checkpoint.string());

@@ -16,9 +16,29 @@
 //               sample's point sampling / augmentation (Generator::derive(data_seed, {epoch, slot, attempt}))
 //   dropout     before step s, dropout module j gets Generator::derive(seed, {kDropoutStream, s, j}), so a step's
 //               masks depend only on (seed, s, j) and a resumed run draws the same masks
+//               (rank r > 0 of a data-parallel run: derive(seed, {kDropoutStream, s, j, r}), so ranks differ)
 // The checkpoint stores the data seed, the epoch and the number of batches of that epoch already consumed
 // (state.extra) and the dropout streams (state.rngs); resuming restarts the epoch's loader and skips the
 // consumed batches, so in deterministic mode a resumed run repeats the uninterrupted one bit for bit.
+//
+// Data-parallel training (TrainerOptions::dist with world_size W > 1, e.g. `mpirun -np W kgpose_train`):
+// - train.batch_size is the GLOBAL batch; each rank takes batch_size / W (not divisible: kg::Error naming the
+//   key). The loader shards every epoch's permutation (the same on every rank) so that global step k sees the
+//   frames (and per-sample randomness) of step k of a one-process run with the same batch.
+// - rank 0's weights are broadcast after building/restoring; gradients are averaged with GradientReducer
+//   after backward (core/autograd has no per-parameter hook, so the buckets go after backward, not during);
+//   BatchNorm is synchronised over the ranks when train.sync_bn (SyncBatchNormScope for the run).
+// - Each rank back-propagates a local surrogate of the global loss whose average over ranks is exactly the
+//   one-process loss of the global batch (seg is a mean over points; kp, geom and t are sums over samples,
+//   scaled by W; rot is a mean over objects, weighted by this rank's share of them). The logged terms are the
+//   global-batch values (one all-reduce per step), i.e. what a one-process run would log.
+// - Stops (Ctrl-C / SIGINT or SIGUSR1 on any rank, train.max_minutes, a non-finite loss on any rank) are
+//   agreed with all-reduces, so every rank stops after the same step. Only rank 0 prints the progress bar,
+//   writes config.yaml, metrics.jsonl, TensorBoard and checkpoints, and validates (the others wait in
+//   Distributed::idle_barrier; evaluation runs BatchNorm in eval mode, so it calls no collective).
+// - The checkpoint records world_size; resuming it with another number of processes is an error naming both.
+//   Every rank reads the same checkpoint directory (shared storage or the same path on every machine).
+// With W = 1 (or dist == nullptr) none of this runs and results are bit-identical to a run without MPI.
 #pragma once
 
 #include <cstdint>
@@ -35,6 +55,8 @@
 #include "train/optimizer.h"
 
 namespace kg::train {
+
+class Distributed;
 
 /// What validation reports to the trainer (percent, the "ALL" rows of eval::EvalSummary).
 struct ValidationResult {
@@ -78,12 +100,16 @@ struct TrainerOptions {
   int progress_tty = -1;             // ProgressBar's tty argument
   /// Installs a SIGINT handler for the duration of run() (the first Ctrl-C requests a stop, a second one kills).
   bool handle_sigint = true;
-  /// Data shard of this process (the MPI trainer); only rank 0 writes logs and checkpoints.
+  /// The process group of a data-parallel run (see the file comment); must outlive run(). When set, rank and
+  /// world_size are taken from it. nullptr: one process.
+  const Distributed* dist = nullptr;
+  /// Data shard of this process, set from `dist`; only rank 0 writes logs and checkpoints. world_size > 1
+  /// needs `dist` (the ranks must agree on stops and reduce gradients).
   int rank = 0, world_size = 1;
-  /// Called once the network is built (and restored when resuming), before the first step (e.g. the MPI
-  /// trainer's weight broadcast).
+  /// Called once the network is built (and restored when resuming), before the first step (with `dist`:
+  /// after rank 0's weights were broadcast).
   std::function<void(nn::kgpose::KGposeNet& net)> after_build;
-  /// Called after backward and before the optimiser step (e.g. the MPI trainer's gradient all-reduce).
+  /// Called after backward and before the optimiser step (with `dist`: after the gradient all-reduce).
   std::function<void(const std::vector<NamedParameter>& params)> after_backward;
   /// Test hooks: step = the 1-based global index of the step about to run / just finished.
   std::function<void(int64_t step, nn::kgpose::KGposeNet& net)> before_step;
@@ -97,7 +123,8 @@ void clear_stop_request();
 
 class Trainer {
  public:
-  /// Validates cfg. Nothing is read or written before run().
+  /// Validates cfg (and that train.batch_size is divisible by the world size). Nothing is read or written
+  /// before run().
   Trainer(Config cfg, std::filesystem::path run_dir, TrainerOptions opt = {});
   ~Trainer();
   Trainer(const Trainer&) = delete;
@@ -105,7 +132,9 @@ class Trainer {
 
   /// Trains until the epochs are done, a limit is reached, a stop is requested or a loss goes non-finite
   /// (see TrainStatus). Throws kg::Error on bad data, a config that does not fit the dataset, or a checkpoint
-  /// that does not fit the config (naming the file / key).
+  /// that does not fit the config or the world size (naming the file / key). With `dist`, every rank must
+  /// call it; an error on one rank only leaves the others blocked in a collective, so the caller must end
+  /// the job then (kgpose_train calls Distributed::abort).
   TrainResult run();
 
   const Config& config() const { return cfg_; }

@@ -10,6 +10,7 @@
 #include "core/check.h"
 #include "core/ops.h"
 #include "core/parallel.h"
+#include "nn/batch_norm.h"
 #include "nn/linear.h"
 
 namespace kg::nn::kgpose {
@@ -40,6 +41,14 @@ Tensor edge_conv_forward(const Tensor& x, const Tensor& idx, const EdgeConvTenso
   // θ·x_i + φ·x_i at the centres, minus θ·x_j at the neighbours, BN, Mish and the max over j in one op that
   // never materialises the (B, O, M, K) edges (the composite's several 50 MB tensors at the paper's size).
   const Tensor centre = add(tx.slice(2, 0, M), px);  // (B, O, M)
+  // Synchronised BatchNorm (a stat reducer is installed by data-parallel training): the fused op takes its
+  // batch statistics from this process alone, so take the composite path, whose BatchNorm is reduced.
+  if (training && batch_norm_stat_reducer()) {
+    const Tensor e = sub(centre.unsqueeze(3), gather_neighbors(tx, idx));  // (B, O, M, K)
+    return max(mish(batch_norm_with_hook(e, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, true, momentum)),
+               3)
+        .values;
+  }
   return edge_bn_mish_max(centre, tx, idx, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training,
                           momentum);
 }

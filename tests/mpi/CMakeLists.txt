@@ -6,7 +6,8 @@ find_package(MPI REQUIRED COMPONENTS CXX)
 file(GLOB srcs CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp")
 add_executable(kg_mpi_tests ${srcs} mpi_test_main.cpp)
 target_include_directories(kg_mpi_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-target_link_libraries(kg_mpi_tests PRIVATE kg_train MPI::MPI_CXX GTest::gtest)
+# kg_synth: the trainer tests generate the tiny synthetic dataset (tests/tiny_synth_dataset.h).
+target_link_libraries(kg_mpi_tests PRIVATE kg_train kg_synth MPI::MPI_CXX GTest::gtest)
 target_compile_definitions(kg_mpi_tests PRIVATE
   KG_SOURCE_DIR="${PROJECT_SOURCE_DIR}" KG_FIXTURE_DIR="${PROJECT_SOURCE_DIR}/tests/fixtures"
   KG_BIN_DIR="${CMAKE_BINARY_DIR}/bin")

@@ -33,6 +33,14 @@ TEST(Config, DefaultsArePaperSetting) {
   EXPECT_NO_THROW(validate_config(c));
 }
 
+TEST(Config, SyncBatchNormKey) {
+  EXPECT_TRUE(Config().train.sync_bn);  // data-parallel runs synchronise BatchNorm unless told otherwise
+  EXPECT_FALSE(parse_config("train:\n  sync_bn: false\n", "x.yaml").train.sync_bn);
+  EXPECT_FALSE(parse_config("", "x.yaml", {"train.sync_bn=false"}).train.sync_bn);
+  EXPECT_ERROR_HAS(parse_config("train:\n  sync_bn: 2\n", "x.yaml"), "x.yaml:2: train.sync_bn: expected true or false");
+  EXPECT_NE(config_to_yaml(Config()).find("sync_bn: true"), std::string::npos);
+}
+
 TEST(Config, ParsesPartialFileOverDefaults) {
   Config c = parse_config("train:\n  lr: 0.002\n  cycle_momentum: false\ndata:\n  symmetric_ids: [1, 2]\n"
                           "  root: /tmp/ds\n",

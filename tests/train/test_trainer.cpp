@@ -9,6 +9,7 @@
 #include "core/ops.h"
 #include "test_trainer_util.h"
 #include "train/checkpoint.h"
+#include "train/distributed.h"
 #include "train/net_factory.h"
 #include "train/trainer.h"
 
@@ -149,6 +150,52 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
   const auto val = read_metrics(dir.path / "run", "val");
   ASSERT_EQ(val.size(), 2u);
   EXPECT_EQ(val[1]["adds_auc"].get<double>(), 20.0);
+}
+
+/// The program's process group (one process here; MPI can be initialised once per process, so this shares
+/// the group with test_distributed.cpp when both run in one process: the later one leaves MPI to the first).
+Distributed& one_process_group() {
+  static Distributed dist;
+  return dist;
+}
+
+TEST(Trainer, GroupOfOneProcessIsBitIdenticalAndRecordsTheWorldSize) {
+  TempDir dir("trainer_group1");
+  const Config cfg = tiny_config({"train.max_steps=2", "train.checkpoint_every=0"});
+  ASSERT_EQ(one_process_group().world_size(), 1);
+  TrainerOptions o;
+  o.dist = &one_process_group();
+  const TrainResult a = Trainer(cfg, dir.path / "plain").run();
+  const TrainResult b = Trainer(cfg, dir.path / "group", o).run();
+  ASSERT_EQ(a.step, 2) << a.message;
+  ASSERT_EQ(b.step, 2) << b.message;
+  EXPECT_EQ(a.last_losses, b.last_losses);
+  const Checkpoint ca = load_checkpoint(a.last_checkpoint), cb = load_checkpoint(b.last_checkpoint);
+  EXPECT_TRUE(same_tensors(ca.model, cb.model));
+  EXPECT_TRUE(same_tensors(ca.optimizer, cb.optimizer));
+  EXPECT_EQ(ca.state.extra.at("world_size").get<int64_t>(), 1);
+
+  // The same checkpoint as if written by 2 processes cannot be resumed by one.
+  Checkpoint c2 = cb;
+  c2.state.extra["world_size"] = 2;
+  const fs::path ck2 = dir.path / "two" / "checkpoints" / "step-000000002";
+  fs::create_directories(ck2.parent_path());
+  save_checkpoint(ck2, c2);
+  TrainerOptions r;
+  r.resume = ck2;
+  const std::string msg = kg::test::error_message(
+      [&] { Trainer(tiny_config({"train.max_steps=3"}), dir.path / "two", r).run(); });
+  EXPECT_NE(msg.find("written by 2 process(es)"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("this run has 1"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("mpirun -np 2"), std::string::npos) << msg;
+}
+
+TEST(Trainer, SeveralRanksNeedAProcessGroup) {
+  TrainerOptions o;
+  o.rank = 0;
+  o.world_size = 2;
+  const std::string msg = kg::test::error_message([&] { Trainer(tiny_config(), "/nonexistent/run", o); });
+  EXPECT_NE(msg.find("needs TrainerOptions::dist"), std::string::npos) << msg;
 }
 
 TEST(TrainMain, ConfigErrorsNameTheKeyAndExit2) {
