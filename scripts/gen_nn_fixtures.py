@@ -31,6 +31,9 @@ import torchvision
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from convert_torchvision_resnet34 import convert, save_safetensors  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "reference"))
+# FFB6D's PSP module and decoder stage, stated once for the fixtures and the KGpose reference.
+from kgpose_torch_model import PspModule, PspUpsample  # noqa: E402
 
 torch.set_num_threads(2)
 
@@ -74,37 +77,14 @@ def ffb6d_strides(m):
         layer[0].downsample[0].stride = (1, 1)
 
 
-class PSPModule(nn.Module):  # re-statement of FFB6D models/cnn/pspnet.py
-    def __init__(self, features, out_features, sizes=(1, 2, 3, 6)):
-        super().__init__()
-        self.stages = nn.ModuleList([nn.Sequential(nn.AdaptiveAvgPool2d((s, s)),
-                                                   nn.Conv2d(features, features, 1, bias=False)) for s in sizes])
-        self.bottleneck = nn.Conv2d(features * (len(sizes) + 1), out_features, kernel_size=1)
-
-    def forward(self, feats):
-        h, w = feats.size(2), feats.size(3)
-        priors = [F.interpolate(s(feats), size=(h, w), mode="bilinear", align_corners=False) for s in self.stages]
-        return F.relu(self.bottleneck(torch.cat(priors + [feats], 1)))
-
-
-class PSPUpsample(nn.Module):
-    def __init__(self, cin, cout):
-        super().__init__()
-        self.conv = nn.Sequential(nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True),
-                                  nn.Conv2d(cin, cout, 3, padding=1), nn.BatchNorm2d(cout), nn.PReLU())
-
-    def forward(self, x):
-        return self.conv(x)
-
-
 class RgbBranchRef(nn.Module):
     def __init__(self, feats, m):
         super().__init__()
         c = lambda n: int(round(n * m))  # noqa: E731
         self.feats = feats
-        self.psp = PSPModule(c(512), c(1024))
+        self.psp = PspModule(c(512), c(1024))
         self.drop_1 = nn.Dropout2d(0.3)
-        self.up_1, self.up_2, self.up_3 = PSPUpsample(c(1024), c(256)), PSPUpsample(c(256), c(64)), PSPUpsample(c(64), c(64))
+        self.up_1, self.up_2, self.up_3 = PspUpsample(c(1024), c(256)), PspUpsample(c(256), c(64)), PspUpsample(c(64), c(64))
         self.drop_2 = nn.Dropout2d(0.15)
         self.final = nn.Sequential(nn.Conv2d(c(64), c(64), 1), nn.LogSoftmax(dim=1))
 

@@ -71,12 +71,12 @@ data::DatasetOptions dataset_options(const Config& cfg, const std::string& split
 Tensor model_keypoints_tensor(const data::YcbVideoDataset& ds, int64_t num_classes, int64_t num_keypoints) {
   Tensor kps = zeros({num_classes, num_keypoints, 3});
   float* p = kps.data<float>();
-  const std::filesystem::path kp_dir =
-      ds.options().keypoint_dir.empty() ? ds.options().root / "keypoints" : ds.options().keypoint_dir;
+  // The dataset's own file locations (ModelPaths defaults keypoint_dir to ROOT/keypoints); classes without a
+  // keypoint file (a dataset with a subset of the classes) keep zeros.
+  data::ModelPaths paths;
+  paths.root = ds.options().root;
+  paths.keypoint_dir = ds.options().keypoint_dir;
   for (int64_t c = 1; c < num_classes && c <= 21; ++c) {
-    data::ModelPaths paths;
-    paths.root = ds.options().root;
-    paths.keypoint_dir = kp_dir;
     if (!std::filesystem::exists(paths.keypoints(static_cast<int>(c)))) continue;
     const data::Points3 k = data::read_xyz_file(paths.keypoints(static_cast<int>(c)), static_cast<int>(num_keypoints));
     for (int64_t i = 0; i < num_keypoints; ++i)

@@ -67,6 +67,8 @@ void KGposeConfig::validate() const {
   check_positive(num_keypoints, "num_keypoints");
   check_positive(image_height, "image_height");
   check_positive(image_width, "image_width");
+  KG_CHECK(image_height % 8 == 0 && image_width % 8 == 0, "KGposeConfig: image_height and image_width must be ",
+           "multiples of 8 (the RGB branch's output stride), got ", image_height, "x", image_width);
   KG_CHECK(rgb_width_mult > 0 && rgb_width_mult * 64 >= 1, "KGposeConfig: rgb_width_mult must give at least one ",
            "channel (> 1/64), got ", rgb_width_mult);
   KG_CHECK(rgb_drop_1 >= 0 && rgb_drop_1 <= 1 && rgb_drop_2 >= 0 && rgb_drop_2 <= 1,
@@ -304,8 +306,6 @@ KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
 
   // ---- Last stage (no fusion, as FFB6D): full-resolution RGB and point features at all N points. ----
   const Tensor rgb_full = cnn->up_stage(3, rgb);  // (B, C, H', W')
-  KG_CHECK(rgb_full.size(2) * rgb_full.size(3) >= H * W, "KGposeNet: the RGB decoder output ",
-           shape_str(rgb_full.shape()), " is smaller than the input ", H, "x", W);
   KG_CHECK(rgb_full.size(2) == H && rgb_full.size(3) == W, "KGposeNet: image size ", H, "x", W,
            " must be a multiple of 8 (the RGB decoder returns ", rgb_full.size(2), "x", rgb_full.size(3), ")");
   const Tensor pt_full = rndla->up_stage(3, pt_enc0, pt, in.randla.interp_idx[0]);  // (B, 64, N)

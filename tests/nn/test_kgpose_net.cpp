@@ -33,14 +33,31 @@ Tensor test_model_keypoints(const KGposeConfig& c, Generator& gen) {
   return randn({c.num_classes, c.num_keypoints, 3}, gen, 0.0, 0.05);
 }
 
+/// A network of config `cfg` built from Generator(seed), with random model keypoints from the same stream,
+/// in eval mode when `eval`; `gen` continues the stream for the inputs.
+struct NetUnderTest {
+  KGposeConfig c;
+  Generator gen;
+  KGposeNet net;
+  NetUnderTest(const KGposeConfig& cfg, uint64_t seed, bool eval = false) : c(cfg), gen(seed), net(c, gen) {
+    net.set_model_keypoints(test_model_keypoints(c, gen));
+    if (eval) net.eval();
+  }
+  KGposeInputs inputs(int64_t B) { return test::random_kgpose_inputs(c, B, gen); }
+  /// Inference forward (no labels, no autograd) of one random frame.
+  KGposeOutputs infer_one() {
+    KGposeInputs in = inputs(1);
+    in.labels = Tensor();
+    NoGradGuard ng;
+    return net.forward(in);
+  }
+};
+
 TEST(KGposeNet, ForwardShapesTinyTraining) {
-  const KGposeConfig c = test::tiny_kgpose_config();
-  Generator gen(1);
-  KGposeNet net(c, gen);
-  net.set_model_keypoints(test_model_keypoints(c, gen));
-  const KGposeInputs in = test::random_kgpose_inputs(c, 2, gen);
-  const KGposeOutputs out = net.forward(in);
-  expect_output_shapes(out, c, 2);
+  NetUnderTest t(test::tiny_kgpose_config(), 1);
+  const KGposeInputs in = t.inputs(2);
+  const KGposeOutputs out = t.net.forward(in);
+  expect_output_shapes(out, t.c, 2);
   // Ground-truth labels drive the pose branch in training.
   EXPECT_TRUE(test::all_close(out.pose_labels.to(DType::f64), in.labels.to(DType::f64), 0, 0));
   // kp = p − offset.
@@ -50,30 +67,17 @@ TEST(KGposeNet, ForwardShapesTinyTraining) {
 }
 
 TEST(KGposeNet, ForwardShapesSmallPresetInference) {
-  const KGposeConfig c = KGposeConfig::small();
-  Generator gen(2);
-  KGposeNet net(c, gen);
-  net.set_model_keypoints(test_model_keypoints(c, gen));
-  net.eval();
-  KGposeInputs in = test::random_kgpose_inputs(c, 1, gen);
-  in.labels = Tensor();
-  NoGradGuard ng;
-  const KGposeOutputs out = net.forward(in);
-  expect_output_shapes(out, c, 1);
+  NetUnderTest t(KGposeConfig::small(), 2, true);
+  const KGposeOutputs out = t.infer_one();
+  expect_output_shapes(out, t.c, 1);
   // Predicted labels = argmax of the segmentation logits.
   EXPECT_TRUE(test::all_close(out.pose_labels.to(DType::f64), argmax(out.seg_logits, 1).to(DType::f64), 0, 0));
 }
 
 TEST(KGposeNet, ForwardShapesPaperPresetInference) {
-  const KGposeConfig c = KGposeConfig::paper();
-  Generator gen(3);
-  KGposeNet net(c, gen);
-  net.set_model_keypoints(test_model_keypoints(c, gen));
-  net.eval();
-  KGposeInputs in = test::random_kgpose_inputs(c, 1, gen);
-  in.labels = Tensor();
-  NoGradGuard ng;
-  const KGposeOutputs out = net.forward(in);
+  NetUnderTest t(KGposeConfig::paper(), 3, true);
+  const KGposeOutputs out = t.infer_one();
+  const KGposeConfig& c = t.c;
   expect_output_shapes(out, c, 1);
   EXPECT_EQ(c.num_points, 12800);
   EXPECT_EQ(c.image_height, 480);
@@ -81,12 +85,10 @@ TEST(KGposeNet, ForwardShapesPaperPresetInference) {
 }
 
 TEST(KGposeNet, PoseBranchGradientReachesKeypointHead) {
-  const KGposeConfig c = test::tiny_kgpose_config();
-  Generator gen(4);
-  KGposeNet net(c, gen);
-  net.set_model_keypoints(test_model_keypoints(c, gen));
-  const KGposeInputs in = test::random_kgpose_inputs(c, 2, gen);
-  const KGposeOutputs out = net.forward(in);
+  NetUnderTest t(test::tiny_kgpose_config(), 4);
+  KGposeNet& net = t.net;
+  Generator& gen = t.gen;
+  const KGposeOutputs out = net.forward(t.inputs(2));
   // A loss on the pose candidates only (no keypoint or segmentation term).
   const Tensor wR = randn(out.R.shape(), gen), wt = randn(out.t.shape(), gen);
   const Tensor loss = add(sum(mul(out.R, wR)), sum(mul(out.t, wt)));
@@ -105,12 +107,10 @@ TEST(KGposeNet, PoseBranchGradientReachesKeypointHead) {
 }
 
 TEST(KGposeNet, PredictReturnsOrthonormalPosesPerPredictedClass) {
-  const KGposeConfig c = test::tiny_kgpose_config();
-  Generator gen(5);
-  KGposeNet net(c, gen);
-  net.set_model_keypoints(test_model_keypoints(c, gen));
-  net.eval();
-  const KGposeInputs in = test::random_kgpose_inputs(c, 2, gen);
+  NetUnderTest t(test::tiny_kgpose_config(), 5, true);
+  const KGposeConfig& c = t.c;
+  KGposeNet& net = t.net;
+  const KGposeInputs in = t.inputs(2);
   const auto det = net.predict(in);
   ASSERT_EQ(det.size(), 2u);
   KGposeInputs no_labels = in;
@@ -171,10 +171,10 @@ TEST(KGposeNet, ModelKeypointsAreABufferOfTheStateDict) {
 }
 
 TEST(KGposeNet, BadInputsNameTheTensor) {
-  const KGposeConfig c = test::tiny_kgpose_config();
-  Generator gen(8);
-  KGposeNet net(c, gen);
-  net.set_model_keypoints(test_model_keypoints(c, gen));
+  NetUnderTest t(test::tiny_kgpose_config(), 8);
+  const KGposeConfig& c = t.c;
+  KGposeNet& net = t.net;
+  Generator& gen = t.gen;
   KGposeInputs in = test::random_kgpose_inputs(c, 1, gen);
   KGposeInputs bad = in;
   bad.r2p_up[1] = test::random_index_table(1, 7, 16, 10, gen);
@@ -197,6 +197,9 @@ TEST(KGposeConfig, ValidationNamesTheField) {
   c = KGposeConfig::small();
   c.attention_spatial_kernel = 4;
   EXPECT_NE(test::error_message([&] { c.validate(); }).find("attention_spatial_kernel"), std::string::npos);
+  c = KGposeConfig::small();
+  c.image_width = 164;
+  EXPECT_NE(test::error_message([&] { c.validate(); }).find("multiples of 8"), std::string::npos);
 }
 
 }  // namespace
