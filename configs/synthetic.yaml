@@ -3,6 +3,7 @@
 # dimension, with the intrinsics scaled alike) and 2,048 points are sampled per frame, 1/6 of the paper's 12,800.
 # The one-cycle schedule spans epochs * steps_per_epoch; max_minutes stops early with a checkpoint if the
 # machine is slower than planned (the schedule then ends unfinished, so size `epochs` to the time budget).
+# The dataset it is sized for is scripts/demo.sh's: 224 scenes x 4 frames (200 train = 800 frames, 8 val, 16 test).
 model:
   # KGposeConfig::small(): a quarter of the paper's widths.
   pretrained_resnet: ""
@@ -35,15 +36,22 @@ data:
   augment: true
   num_workers: 1
 train:
-  epochs: 30                   # 1,500 steps on the demo's 200 training frames: ~17 min at 0.65 s per step
+  epochs: 12                   # 2,400 steps on the demo's 800 training frames: ~25 min at 0.6 s per step
   batch_size: 4
   lr: 0.002
   weight_decay: 0.01
+  # Loss weights (docs/decisions.md, "Loss weights of the synthetic preset"): with the paper's alpha = 2 and
+  # gamma = 1 the segmentation gradient reaching the shared features is (by estimate) ~1000x below the keypoint-
+  # geometry one, and a network trained from scratch in 30 minutes barely learns to segment (validation ADD-S
+  # 16.7 after 1,200 steps against 56.7 with these weights). configs/ycb.yaml keeps the paper's weights.
+  alpha: 100
+  gamma: 0.1
+  delta_second: 10
   log_every: 10
   checkpoint_every: 200
   keep_last: 2
   max_minutes: 30
 eval:
   split: val
-  every_epochs: 10
-  max_frames: 64
+  every_epochs: 3
+  max_frames: 32

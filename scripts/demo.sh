@@ -6,7 +6,8 @@
 #
 # Usage: scripts/demo.sh [OUT_DIR]     (default: ./demo)
 #   DEMO_MINUTES                        training budget in minutes (default: the config's train.max_minutes)
-#   KG_DEMO_SEQUENCES / KG_DEMO_FRAMES  size of the generated dataset (default 12 sequences x 20 frames)
+#   KG_DEMO_SEQUENCES / KG_DEMO_FRAMES  size of the generated dataset (default 224 scenes x 4 frames)
+#   KG_DEMO_VAL / KG_DEMO_TEST          of those, the validation and held-out test sequences (default 8 / 16)
 #   KG_DEMO_CONFIG                      training config (default configs/synthetic.yaml)
 #   KG_BUILD_DIR                        build directory (default ./build)
 #   KG_DEMO_SKIP_INSTALL=1              skip scripts/install_deps.sh (dependencies already installed)
@@ -17,8 +18,10 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="$(mkdir -p "${1:-$here/demo}" && cd "${1:-$here/demo}" && pwd)"
 build="${KG_BUILD_DIR:-$here/build}"
 bin="$build/bin"
-seqs="${KG_DEMO_SEQUENCES:-12}"
-frames="${KG_DEMO_FRAMES:-20}"
+seqs="${KG_DEMO_SEQUENCES:-224}"
+frames="${KG_DEMO_FRAMES:-4}"
+val_seqs="${KG_DEMO_VAL:-8}"
+test_seqs="${KG_DEMO_TEST:-16}"
 config="${KG_DEMO_CONFIG:-$here/configs/synthetic.yaml}"
 
 # The frame size the config trains at (data.image_width x data.image_height, input_scale 1).
@@ -39,11 +42,12 @@ cmake -S "$here" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/n
 cmake --build "$build" -j "$(nproc)" --target kgpose_synth kgpose_train kgpose_eval kgpose_baseline
 
 root="$out/ycb_synth"
-echo "== 3/6 synthetic dataset ($root: $seqs sequences x $frames frames, ${width}x${height}, the last 2 sequences held out)"
+echo "== 3/6 synthetic dataset ($root: $seqs sequences x $frames frames, ${width}x${height}; the last $test_seqs held out, $val_seqs before them for validation)"
 if [ -f "$root/image_sets/keyframe.txt" ]; then
   echo "   (already there; delete $root to regenerate)"
 else
-  "$bin/kgpose_synth" --out "$root" --sequences "$seqs" --frames "$frames" --seed 0 --test-sequences 2 \
+  "$bin/kgpose_synth" --out "$root" --sequences "$seqs" --frames "$frames" --seed 0 --test-sequences "$test_seqs" \
+    --val-sequences "$val_seqs" \
     --width "$width" --height "$height"
 fi
 
