@@ -36,7 +36,8 @@ data:
   augment: true
   num_workers: 1
 train:
-  epochs: 12                   # 2,400 steps on the demo's 800 training frames: ~25 min at 0.6 s per step
+  epochs: 20                   # 4,000 steps on the demo's 800 training frames: 0.41 s per step; with the
+                               # validations the 30-minute cap stopped at 3,937 (quiet machine)
   batch_size: 4
   lr: 0.002
   weight_decay: 0.01
