@@ -171,17 +171,27 @@ TEST(SynthRasterizer, NearestSurfaceWinsAndNearPlaneClips) {
   EXPECT_GE(zmin, 0.04f - 1e-5f);
 }
 
-TEST(SynthScene, ClassesAppearEvenlyInChangingCompany) {
+/// A library of the built-in meshes of `classes` (at `resolution`) and 160x120 scene options drawing
+/// `objects` of them per sequence.
+struct SceneSetup {
   ObjectLibrary lib{};
   SceneOptions opt;
-  opt.width = 160;
-  opt.height = 120;
-  opt.K = default_intrinsics(160, 120);
-  for (int c : {1, 4, 6, 11, 12, 15, 18}) {
-    lib[c - 1] = std::make_shared<const TexturedMesh>(make_ycb_object(c, 32));
-    opt.classes.push_back(c);
+  SceneSetup(std::initializer_list<int> classes, int resolution, int objects) {
+    opt.width = 160;
+    opt.height = 120;
+    opt.K = default_intrinsics(160, 120);
+    for (int c : classes) {
+      lib[c - 1] = std::make_shared<const TexturedMesh>(make_ycb_object(c, resolution));
+      opt.classes.push_back(c);
+    }
+    opt.objects_per_frame = objects;
   }
-  opt.objects_per_frame = 3;
+};
+
+TEST(SynthScene, ClassesAppearEvenlyInChangingCompany) {
+  const SceneSetup setup({1, 4, 6, 11, 12, 15, 18}, 32, 3);
+  const ObjectLibrary& lib = setup.lib;
+  const SceneOptions& opt = setup.opt;
   std::map<int, int> count;
   std::set<std::pair<int, int>> pairs;
   for (int s = 0; s < 42; ++s) {
@@ -204,16 +214,9 @@ TEST(SynthScene, ClassesAppearEvenlyInChangingCompany) {
 }
 
 TEST(SynthScene, LayoutsRestOnThePlaneWithoutOverlap) {
-  ObjectLibrary lib{};
-  SceneOptions opt;
-  opt.width = 160;
-  opt.height = 120;
-  opt.K = default_intrinsics(160, 120);
-  for (int c : {2, 3, 7, 8, 9, 16, 21}) {
-    lib[c - 1] = std::make_shared<const TexturedMesh>(make_ycb_object(c, 64));
-    opt.classes.push_back(c);
-  }
-  opt.objects_per_frame = 6;
+  const SceneSetup setup({2, 3, 7, 8, 9, 16, 21}, 64, 6);
+  const ObjectLibrary& lib = setup.lib;
+  const SceneOptions& opt = setup.opt;
   for (int s = 0; s < 4; ++s) {
     const SceneLayout L = make_layout(lib, opt, 3, s);
     ASSERT_EQ(L.objects.size(), 6u);
