@@ -62,6 +62,28 @@ void pad_image(float* xp, const float* xb, const Conv2dShape& s) {
   });
 }
 
+// The same padding into row-interleaved order (H + 2 pad_h, C, W + 2 pad_w): padded row hp of channel c starts at
+// (hp * C + c) * Wp. Parallel over padded rows.
+void pad_image_rows(float* xp, const float* xb, const Conv2dShape& s) {
+  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w;
+  parallel_for(0, Hp, 1, [&](int64_t h0, int64_t h1) {
+    for (int64_t hp = h0; hp < h1; ++hp) {
+      float* dst = xp + hp * s.C * Wp;
+      const int64_t h = hp - s.pad_h;
+      if (h < 0 || h >= s.H) {
+        std::fill(dst, dst + s.C * Wp, 0.f);
+        continue;
+      }
+      for (int64_t c = 0; c < s.C; ++c) {
+        float* row = dst + c * Wp;
+        std::fill(row, row + s.pad_w, 0.f);
+        std::memcpy(row + s.pad_w, xb + (c * s.H + h) * s.W, sizeof(float) * s.W);
+        std::fill(row + s.pad_w + s.W, row + Wp, 0.f);
+      }
+    }
+  });
+}
+
 // Stride-1 convolutions whose output rows are at least about one tile wide run as a direct convolution: the
 // input is copied once into a zero-padded buffer, after which row k = (c, kh, kw) of the im2col matrix, for a tile
 // of NR consecutive outputs of one output row, is simply NR consecutive floats of that buffer at a fixed offset.
@@ -88,11 +110,11 @@ void conv2d_forward_direct(float* y, const float* x, const float* w, const float
   const size_t xp_size = static_cast<size_t>(s.C * plane + 2 * NR + Wp);
   float* xp = workspace(WorkspaceSlot::conv_col, xp_size);
   float* pa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(opad * ckk));
-  std::vector<int64_t> off(static_cast<size_t>(ckk));
+  std::vector<int64_t> off(static_cast<size_t>(ckk + 64), 0);  // padded: the kernel reads ahead (isa_fill.h)
   for (int64_t c = 0; c < s.C; ++c)
     for (int64_t kh = 0; kh < s.KH; ++kh)
       for (int64_t kw = 0; kw < s.KW; ++kw)
-        off[static_cast<size_t>((c * s.KH + kh) * s.KW + kw)] = c * plane + kh * s.dil_h * Wp + kw * s.dil_w;
+        off[static_cast<size_t>((c * s.KH + kh) * s.KW + kw)] = (kh * s.dil_h * s.C + c) * Wp + kw * s.dil_w;
   std::vector<float> bias_pad;
   if (bias) {
     bias_pad.assign(static_cast<size_t>(opad), 0.f);
@@ -105,13 +127,13 @@ void conv2d_forward_direct(float* y, const float* x, const float* w, const float
   for (int64_t b = 0; b < s.B; ++b) {
     const float* xb = x + b * s.C * s.H * s.W;
     float* yb = y + b * s.O * pixels;
-    pad_image(xp, xb, s);
+    pad_image_rows(xp, xb, s);
     parallel_for(0, tiles, 1, [&](int64_t t0, int64_t t1) {
       alignas(64) float tmp[32 * 64];
       for (int64_t t = t0; t < t1; ++t) {
         const int64_t oh = t / tiles_w, ow0 = (t - oh * tiles_w) * NR;
         const int64_t nr = std::min<int64_t>(NR, OW - ow0);
-        const float* base = xp + oh * Wp + ow0;
+        const float* base = xp + oh * s.C * Wp + ow0;
         float* ct = yb + oh * OW + ow0;
         if (nr == NR) {
           for (int64_t pc = 0; pc < ckk; pc += kc_block) {
@@ -208,11 +230,23 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
   const int64_t fpad_h = s.dil_h * (s.KH - 1) - s.pad_h, fpad_w = s.dil_w * (s.KW - 1) - s.pad_w;
   if (s.stride_h == 1 && s.stride_w == 1 && fpad_h >= 0 && fpad_w >= 0) {
     // Stride 1: gx = conv(gy, w') with w'[c][o][kh][kw] = w[o][c][KH-1-kh][KW-1-kw] and padding d(K-1) - p.
-    // The flipped weight lives in a std::vector: conv2d_forward uses the conv_w workspace itself.
-    std::vector<float> wf(static_cast<size_t>(s.C * s.O * KK));
-    for (int64_t o = 0; o < s.O; ++o)
-      for (int64_t c = 0; c < s.C; ++c)
-        for (int64_t t = 0; t < KK; ++t) wf[(c * s.O + o) * KK + (KK - 1 - t)] = w[(o * s.C + c) * KK + t];
+    // The flipped weight has its own workspace slot (conv2d_forward uses conv_w itself): no allocation, no
+    // zeroing, no fresh pages per call (9.4 MB at 512 -> 512 3x3).
+    float* wf = workspace(WorkspaceSlot::conv_wflip, static_cast<size_t>(s.C * s.O * KK));
+    // Blocks of 16 input channels: contiguous reads, 16 sequential write streams (the plain loop order
+    // touched a new cache line and page per write at O = 512).
+    // Parallel over the blocks (disjoint rows of wf); it was 15% of a 512 -> 512 15x20 backward on one thread.
+    parallel_for(0, (s.C + 15) / 16, 1, [&](int64_t b0, int64_t b1) {
+      for (int64_t c0 = b0 * 16; c0 < std::min(s.C, b1 * 16); c0 += 16) {
+        const int64_t c1 = std::min(s.C, c0 + 16);
+        for (int64_t o = 0; o < s.O; ++o)
+          for (int64_t c = c0; c < c1; ++c) {
+            const float* src = w + (o * s.C + c) * KK;
+            float* dst = wf + (c * s.O + o) * KK;
+            for (int64_t t = 0; t < KK; ++t) dst[KK - 1 - t] = src[t];
+          }
+      }
+    });
     Conv2dShape f;
     f.B = s.B;
     f.C = s.O;
@@ -226,7 +260,7 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
     f.dil_h = s.dil_h;
     f.dil_w = s.dil_w;
     KG_CHECK(f.OH() == s.H && f.OW() == s.W, "conv2d_backward_input: internal size mismatch");
-    conv2d_forward(gx, gy, wf.data(), nullptr, f, isa);
+    conv2d_forward(gx, gy, wf, nullptr, f, isa);
     return;
   }
   // General stride: col(ckk, n) = w^T gy over chunks of output pixels, then col2im (parallel over channels,

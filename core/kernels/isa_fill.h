@@ -19,6 +19,7 @@ using GemmUkernelFn = void (*)(int64_t kc, const float* a, const float* b, float
 /// Indirect micro-kernel for direct convolution: like GemmUkernelFn, but row p of B is read straight from
 /// memory at b + b_off[p] (NR floats, unaligned, no packing). When `bias` is not null the tile starts from
 /// bias[i] in row i and overwrites C; otherwise C is overwritten when !accumulate and added to when accumulate.
+/// b_off must stay readable for 16 entries past kc (kernels may read ahead for prefetching; values unused).
 using GemmIndirectUkernelFn = void (*)(int64_t kc, const float* a, const float* b, const int64_t* b_off, float* c,
                                        int64_t ldc, const float* bias, bool accumulate);
 

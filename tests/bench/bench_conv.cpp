@@ -94,17 +94,26 @@ void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass) {
 #define KG_CONV_BENCH(name, shape)                                                                     \
   BENCHMARK_CAPTURE(bm_conv_pass, name##_fwd, shape, 0)->Unit(benchmark::kMillisecond)->UseRealTime(); \
   BENCHMARK_CAPTURE(bm_conv_pass, name##_fwdbwd, shape, 1)->Unit(benchmark::kMillisecond)->UseRealTime()
+// The two backward passes alone.
+#define KG_CONV_BENCH_BWD(name, shape)                                                                     \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_bwd_input_only, shape, 2)->Unit(benchmark::kMillisecond)->UseRealTime(); \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_bwd_weight_only, shape, 3)->Unit(benchmark::kMillisecond)->UseRealTime()
 
 KG_CONV_BENCH(target_64x240x320_3x3, make(64, 240, 320, 64, 3, 1, 1, 1));
-BENCHMARK_CAPTURE(bm_conv_pass, target_bwd_input_only, make(64, 240, 320, 64, 3, 1, 1, 1), 2)
-    ->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(bm_conv_pass, target_bwd_weight_only, make(64, 240, 320, 64, 3, 1, 1, 1), 3)
-    ->Unit(benchmark::kMillisecond)->UseRealTime();
+KG_CONV_BENCH_BWD(target, make(64, 240, 320, 64, 3, 1, 1, 1));
 KG_CONV_BENCH(conv1_3x480x640_7x7s2, make(3, 480, 640, 64, 7, 2, 3, 1));
 KG_CONV_BENCH(layer1_64x120x160_3x3, make(64, 120, 160, 64, 3, 1, 1, 1));
 KG_CONV_BENCH(layer2_128x60x80_3x3, make(128, 60, 80, 128, 3, 1, 1, 1));
 KG_CONV_BENCH(layer3_256x60x80_3x3d2, make(256, 60, 80, 256, 3, 1, 2, 2));
 KG_CONV_BENCH(layer4_512x60x80_3x3d4, make(512, 60, 80, 512, 3, 1, 4, 4));
+// The largest convolutions of the RGB branch at a 120x160 input (the 242 ms fwd+bwd target): layer1 at
+// 30x40, layer3/layer4 at 15x20, the decoder's up_1 (1024->256 at 30x40) and up_3 (64->64 at 120x160).
+KG_CONV_BENCH(small_layer1_64x30x40_3x3, make(64, 30, 40, 64, 3, 1, 1, 1));
+KG_CONV_BENCH(small_layer3_256x15x20_3x3, make(256, 15, 20, 256, 3, 1, 1, 1));
+KG_CONV_BENCH(small_layer4_512x15x20_3x3, make(512, 15, 20, 512, 3, 1, 1, 1));
+KG_CONV_BENCH_BWD(small_layer4, make(512, 15, 20, 512, 3, 1, 1, 1));
+KG_CONV_BENCH(small_up1_1024x30x40_3x3, make(1024, 30, 40, 256, 3, 1, 1, 1));
+KG_CONV_BENCH(small_up3_64x120x160_3x3, make(64, 120, 160, 64, 3, 1, 1, 1));
 
 }  // namespace
 
