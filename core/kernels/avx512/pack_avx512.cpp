@@ -88,7 +88,11 @@ void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, c
         if (contiguous && tc == 16) {
           const float* base = x + rb[p];
           __m512 v[16];
-          for (int i = 0; i < 16; ++i) v[i] = _mm512_loadu_ps(base + off[t + i]);
+          for (int i = 0; i < 16; ++i) {
+            // 4 blocks ahead along the row: 28.2-28.7 vs 29.9-30.5 ms for 64->64 3x3 at 240x320, 2 threads.
+            _mm_prefetch(reinterpret_cast<const char*>(base + off[t + i] + 64), _MM_HINT_T0);
+            v[i] = _mm512_loadu_ps(base + off[t + i]);
+          }
           transpose16(v);
           for (int q = 0; q < 16; ++q) _mm512_storeu_ps(d + (p + q) * nr + t, v[q]);
           continue;
