@@ -72,6 +72,7 @@ train:
   delta_first: 0.01
   delta_second: 1.0
   delta_switch: 0.5
+  rot_candidates: 1            # the paper: the rotation loss trains the selected candidate only
   seed: 0
   deterministic: false
   num_threads: 0

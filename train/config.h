@@ -93,6 +93,7 @@ struct TrainConfig {
   double delta_first = 0.01;       // delta before delta_switch * epochs
   double delta_second = 1.0;       // delta after
   double delta_switch = 0.5;       // fraction of the epochs after which delta_second applies
+  int64_t rot_candidates = 1;      // rotation candidates per object in the rotation loss (1: the paper's selected one)
   int64_t seed = 0;
   bool deterministic = false;      // single-threaded, bit-reproducible mode
   int64_t num_threads = 0;         // 0: all cores

@@ -67,7 +67,8 @@ ModelPointTable model_point_table(const data::YcbVideoDataset& ds, int64_t num_c
 }
 
 LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const BatchTargets& tg, const ModelPointTable& table,
-                            const std::vector<int64_t>& symmetric_ids) {
+                            const std::vector<int64_t>& symmetric_ids, int64_t rot_candidates) {
+  KG_CHECK(rot_candidates >= 1, "pose loss: rot_candidates must be >= 1, got ", rot_candidates);
   KG_CHECK(out.R.defined() && out.R.dim() == 4, "pose loss: outputs.R must be (B, N, 3, 3)");
   const DType dt = out.R.dtype();
   const int64_t B = out.R.size(0), N = out.R.size(1);
@@ -103,10 +104,24 @@ LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const BatchTar
       const int64_t* row = lp + b * N;
       if (std::find(row, row + N, c) == row + N) continue;  // the object got no sampled point
       const nn::kgpose::ObjectPose pose = nn::kgpose::select_object_pose(out.R, out.t, labels, b, c);
-      R_sel.push_back(pose.R);
-      R_gt.push_back(RTs.select(0, b).select(0, i).slice(1, 0, 3));
-      pts.push_back(table.points(c).to(dt));
-      obj_cls.push_back(c);
+      const Tensor gt = RTs.select(0, b).select(0, i).slice(1, 0, 3);
+      const Tensor model = table.points(c).to(dt);
+      auto add_row = [&](const Tensor& R) {
+        R_sel.push_back(R);
+        R_gt.push_back(gt);
+        pts.push_back(model);
+        obj_cls.push_back(c);
+      };
+      add_row(pose.R);
+      if (rot_candidates > 1) {
+        std::vector<int64_t> others;
+        for (int64_t n = 0; n < N; ++n)
+          if (row[n] == c && n != pose.rotation_index) others.push_back(n);
+        const int64_t extra = std::min<int64_t>(rot_candidates - 1, static_cast<int64_t>(others.size()));
+        const Tensor Rb = out.R.select(0, b);
+        for (int64_t j = 0; j < extra; ++j)
+          add_row(Rb.select(0, others[static_cast<size_t>(j * static_cast<int64_t>(others.size()) / extra)]));
+      }
     }
   }
   const int64_t O = static_cast<int64_t>(obj_cls.size());
@@ -125,7 +140,8 @@ LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const BatchTar
 
 LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const BatchTargets& targets, const ModelPointTable& table,
                       const Config& cfg, int64_t epoch) {
-  return compute_losses(make_loss_inputs(out, targets, table, cfg.data.symmetric_ids), loss_weights(cfg.train, epoch));
+  return compute_losses(make_loss_inputs(out, targets, table, cfg.data.symmetric_ids, cfg.train.rot_candidates),
+                        loss_weights(cfg.train, epoch));
 }
 
 }  // namespace kg::train

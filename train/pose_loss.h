@@ -55,8 +55,13 @@ ModelPointTable model_point_table(const data::YcbVideoDataset& ds, int64_t num_c
 /// (the object was not sampled). t_target = targets.point_t, the keypoint targets are targets.kp_offsets.
 /// Targets are converted to the outputs' dtype. Throws kg::Error when a class met has no model points in
 /// `table` (naming the class) or the shapes of outputs and targets disagree.
+/// rot_candidates > 1 (train.rot_candidates; not in the paper) adds, after each object's selected row, up to
+/// rot_candidates - 1 more rows with the same ground truth: the rotations of the object's labelled points at
+/// evenly spaced positions of its point list (other than the selected point), so the rotation loss (a mean
+/// over rows) trains more than one candidate per object and step.
 LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const BatchTargets& targets,
-                            const ModelPointTable& table, const std::vector<int64_t>& symmetric_ids);
+                            const ModelPointTable& table, const std::vector<int64_t>& symmetric_ids,
+                            int64_t rot_candidates = 1);
 
 /// make_loss_inputs + compute_losses with loss_weights(cfg.train, epoch) (the delta schedule by epoch).
 LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const BatchTargets& targets, const ModelPointTable& table,

@@ -413,7 +413,8 @@ TrainResult Trainer::run() {
       LossTerms terms;
       int64_t objects = 0;  // object instances of this rank's share (the rotation loss averages over them)
       {
-        const LossInputs li = make_loss_inputs(out, bt.targets, table, cfg_.data.symmetric_ids);
+        const LossInputs li =
+            make_loss_inputs(out, bt.targets, table, cfg_.data.symmetric_ids, cfg_.train.rot_candidates);
         objects = li.R_pred.defined() ? li.R_pred.size(0) : 0;
         terms = compute_losses(li, w);
       }

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <set>
+#include <tuple>
 
 #include "core/ops.h"
 #include "core/random.h"
@@ -162,6 +163,44 @@ TEST(PoseLoss, GradientReachesOnlyTheChosenCandidates) {
     else
       EXPECT_EQ(s, 0.0) << "candidate " << p << " was not chosen but got a gradient";
   }
+}
+
+// train.rot_candidates = 3: each object's selected row, then up to 2 more of its points (evenly spaced over the
+// points other than the selected one), all with the object's ground truth; the gradient reaches exactly those.
+TEST(PoseLoss, ExtraRotationCandidatesAddRowsAndGradients) {
+  Fixture f;
+  const BatchTargets tg = f.targets();
+  const auto out = f.outputs(tg, 0.02);
+  const LossInputs in = make_loss_inputs(out, tg, f.table, {2}, 3);
+  // Class 1 has 3 points (1 + 2 rows), class 2 has 2 (1 + 1), class 3 has 2 (1 + 1).
+  ASSERT_EQ(in.R_pred.shape(), (Shape{7, 3, 3}));
+  EXPECT_EQ(in.symmetric, (std::vector<bool>{false, false, false, true, true, false, false}));
+  std::set<int64_t> expected;
+  int64_t row = 0;
+  for (auto [b, c, slot] : {std::tuple<int64_t, int64_t, int64_t>{0, 1, 0}, {0, 2, 1}, {1, 3, 0}}) {
+    const auto pose = nn::kgpose::select_object_pose(out.R, out.t, tg.labels, b, c);
+    std::vector<int64_t> points = {pose.rotation_index};
+    for (int64_t n = 0; n < N; ++n)
+      if (f.labels[b * N + n] == c && n != pose.rotation_index) points.push_back(n);
+    for (int64_t n : points) {
+      expected.insert(b * N + n);
+      EXPECT_TRUE(test::all_close(in.R_pred.select(0, row), out.R.select(0, b).select(0, n), 0, 0)) << "row " << row;
+      EXPECT_TRUE(test::all_close(in.R_gt.select(0, row), tg.RTs.select(0, b).select(0, slot).slice(1, 0, 3), 0, 0));
+      ++row;
+    }
+  }
+  EXPECT_EQ(row, 7);
+  rotation_loss(in.R_pred, in.R_gt, in.model_points, in.symmetric).backward();
+  const std::vector<float> gv = out.R.grad().to_vector<float>();
+  for (int64_t p = 0; p < B * N; ++p) {
+    double s = 0;
+    for (int k = 0; k < 9; ++k) s += std::fabs(gv[p * 9 + k]);
+    EXPECT_EQ(s > 0.0, expected.count(p) > 0) << "candidate " << p;
+  }
+  // The default is the paper's one row per object.
+  EXPECT_EQ(make_loss_inputs(out, tg, f.table, {2}).R_pred.size(0), 3);
+  EXPECT_NE(test::error_message([&] { make_loss_inputs(out, tg, f.table, {2}, 0); }).find("rot_candidates"),
+            std::string::npos);
 }
 
 TEST(PoseLoss, DeltaScheduleWeighsThePoseTerms) {
