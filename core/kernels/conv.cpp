@@ -84,6 +84,18 @@ void pad_image_rows(float* xp, const float* xb, const Conv2dShape& s) {
   });
 }
 
+// Offset of depth row k = (c, kh, kw) from a tile's base, in a padded copy whose channels are c_stride floats
+// apart and whose padded rows are row_stride floats apart: c * c_stride + kh * dh * row_stride + kw * dw.
+// Padded with 64 zero entries, because the indirect micro-kernels read ahead (isa_fill.h).
+std::vector<int64_t> depth_offsets(const Conv2dShape& s, int64_t c_stride, int64_t row_stride) {
+  std::vector<int64_t> off(static_cast<size_t>(s.C * s.KH * s.KW + 64), 0);
+  for (int64_t c = 0; c < s.C; ++c)
+    for (int64_t kh = 0; kh < s.KH; ++kh)
+      for (int64_t kw = 0; kw < s.KW; ++kw)
+        off[static_cast<size_t>((c * s.KH + kh) * s.KW + kw)] = c * c_stride + kh * s.dil_h * row_stride + kw * s.dil_w;
+  return off;
+}
+
 // Stride-1 convolutions whose output rows are at least about one tile wide run as a direct convolution: the
 // input is copied once into a zero-padded buffer, after which row k = (c, kh, kw) of the im2col matrix, for a tile
 // of NR consecutive outputs of one output row, is simply NR consecutive floats of that buffer at a fixed offset.
@@ -93,6 +105,16 @@ void pad_image_rows(float* xp, const float* xb, const Conv2dShape& s) {
 // 384 -> 45-46 ms, 576 -> 46-54 ms.
 constexpr int64_t kDirectKc = 384;
 
+// Sizes shared by the two paths that read B in place (direct and grid).
+struct InPlaceGeom {
+  int MR, NR;
+  int64_t OH, OW, pixels, ckk, Wp, plane, opad, kc_block;
+  InPlaceGeom(const Conv2dShape& s, const GemmUkernel& uk)
+      : MR(uk.mr), NR(uk.nr), OH(s.OH()), OW(s.OW()), pixels(OH * OW), ckk(s.C * s.KH * s.KW),
+        Wp(s.W + 2 * s.pad_w), plane((s.H + 2 * s.pad_h) * Wp), opad((s.O + MR - 1) / MR * MR),
+        kc_block(std::min<int64_t>(kDirectKc, ckk)) {}
+};
+
 bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
   if (s.stride_h != 1 || s.stride_w != 1 || !uk.fn_indirect) return false;
   const int64_t ow = s.OW(), tiles = (ow + uk.nr - 1) / uk.nr;
@@ -101,20 +123,16 @@ bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
 
 void conv2d_forward_direct(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
                            const GemmUkernel& uk) {
-  const int MR = uk.mr, NR = uk.nr;
-  const int64_t OH = s.OH(), OW = s.OW(), pixels = OH * OW, KK = s.KH * s.KW, ckk = s.C * KK;
-  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
-  const int64_t opad = (s.O + MR - 1) / MR * MR, kc_block = std::min<int64_t>(kDirectKc, ckk);
+  const InPlaceGeom g(s, uk);
+  const int MR = g.MR, NR = g.NR;
+  const int64_t OH = g.OH, OW = g.OW, pixels = g.pixels, ckk = g.ckk, Wp = g.Wp, plane = g.plane, opad = g.opad,
+                kc_block = g.kc_block;
   const int64_t tiles_w = (OW + NR - 1) / NR, tiles = OH * tiles_w;
   // Slack past the end: the last tile of a row may read up to NR floats beyond its row.
   const size_t xp_size = static_cast<size_t>(s.C * plane + 2 * NR + Wp);
   float* xp = workspace(WorkspaceSlot::conv_col, xp_size);
   float* pa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(opad * ckk));
-  std::vector<int64_t> off(static_cast<size_t>(ckk + 64), 0);  // padded: the kernel reads ahead (isa_fill.h)
-  for (int64_t c = 0; c < s.C; ++c)
-    for (int64_t kh = 0; kh < s.KH; ++kh)
-      for (int64_t kw = 0; kw < s.KW; ++kw)
-        off[static_cast<size_t>((c * s.KH + kh) * s.KW + kw)] = (kh * s.dil_h * s.C + c) * Wp + kw * s.dil_w;
+  const std::vector<int64_t> off = depth_offsets(s, Wp, s.C * Wp);
   std::vector<float> bias_pad;
   if (bias) {
     bias_pad.assign(static_cast<size_t>(opad), 0.f);
@@ -174,6 +192,86 @@ void conv2d_forward_direct(float* y, const float* x, const float* w, const float
   }
 }
 
+// Stride-1 convolutions whose output rows are too narrow for row tiles (15x20, 30x40 in the RGB branch at
+// 120x160) run on the padded grid instead: in the channel-major padded copy, output (oh, ow) of depth row
+// (c, kh, kw) is xp[c*plane + kh*dh*Wp + kw*dw + v] with v = oh*Wp + ow for every ow < Wp, so tiles of NR
+// consecutive v span output rows and read B in place like the direct path; columns ow >= OW are computed and
+// dropped (Wp - OW = 2 pad columns of 22 at 15x20), and no im2col panel is packed. The loop keeps one
+// channel block's accumulators (MR x OH*Wp, in L1/L2) and its A panel (L1) while the tiles stream B from L2, so
+// the padded image must be small (kGridMaxImageBytes). Threads split the channel blocks (and runs of tiles when
+// there are few blocks). Measured (2 threads, forward): 64->64 3x3 at 30x40 0.52-0.54 -> 0.41-0.42 ms, 256->256
+// 3x3 at 15x20 2.02-2.12 -> 1.66-1.70 ms, 1024->256 3x3 at 30x40 (a 5.5 MB image) 21.0-23.0 -> 18.9-20.1 ms;
+// 1x1 convolutions (no im2col to save; 2560->1024 at 15x20: 6.4 -> 6.7 ms) keep the implicit GEMM.
+constexpr int64_t kGridMaxImageBytes = int64_t{8} << 20;
+
+bool use_grid(const Conv2dShape& s, const GemmUkernel& uk) {
+  if (s.stride_h != 1 || s.stride_w != 1 || !uk.fn_indirect || s.KH * s.KW == 1) return false;
+  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w;
+  return s.C * Hp * Wp * 4 <= kGridMaxImageBytes;
+}
+
+void conv2d_forward_grid(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
+                         const GemmUkernel& uk) {
+  const InPlaceGeom g(s, uk);
+  const int MR = g.MR, NR = g.NR;
+  const int64_t OH = g.OH, OW = g.OW, pixels = g.pixels, ckk = g.ckk, Wp = g.Wp, plane = g.plane, opad = g.opad,
+                kc_block = g.kc_block;
+  const int64_t tiles = (OH * Wp + NR - 1) / NR, vpad = tiles * NR, blocks = opad / MR;
+  // Work items: (channel block, run of tiles); runs only when there are few channel blocks (O = 64: 5 blocks),
+  // so that each thread gets several items.
+  const int64_t chunks = std::min<int64_t>(tiles, std::max<int64_t>(1, (4 * num_threads() + blocks - 1) / blocks));
+  const int64_t chunk_tiles = (tiles + chunks - 1) / chunks;
+  // Slack: the last tile reads up to NR - 1 grid positions past OH*Wp plus (KW-1)*dw of the last plane.
+  const size_t xp_size = static_cast<size_t>(s.C * plane + 2 * NR + Wp);
+  float* xp = workspace(WorkspaceSlot::conv_col, xp_size);
+  float* acc = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(opad * vpad));
+  const std::vector<int64_t> off = depth_offsets(s, plane, Wp);
+  std::vector<float> bias_pad(static_cast<size_t>(opad), 0.f);
+  if (bias) std::copy(bias, bias + s.O, bias_pad.begin());
+  std::fill(xp + s.C * plane, xp + xp_size, 0.f);
+  for (int64_t b = 0; b < s.B; ++b) {
+    pad_image(xp, x + b * s.C * s.H * s.W, s);
+    float* yb = y + b * s.O * pixels;
+    parallel_for(0, blocks * chunks, 1, [&](int64_t q0, int64_t q1) {
+      alignas(64) float tmp[32 * 64];
+      // The A panel of one (channel block, depth block), packed right before its tiles use it: packing all
+      // weights up front wrote them out of the caches and read them back (512->512 3x3: 9.4 MB, 16% of a call).
+      float* ap = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(MR * kc_block));
+      for (int64_t q = q0; q < q1; ++q) {
+        const int64_t blk = q / chunks, t_begin = q % chunks * chunk_tiles;
+        const int64_t t_end = std::min(tiles, t_begin + chunk_tiles);
+        const int64_t ir = blk * MR, rows = std::min<int64_t>(MR, s.O - ir);
+        float* cb = acc + ir * vpad;
+        for (int64_t pc = 0; pc < ckk; pc += kc_block) {
+          const int64_t kc = std::min(kc_block, ckk - pc);
+          uk.pack_a(ap, w, ckk, false, ir, rows, pc, kc, MR);
+          const float* bi = pc == 0 ? bias_pad.data() + ir : nullptr;
+          for (int64_t t = t_begin; t < t_end; ++t) {
+            const float* base = xp + t * NR;
+            float* ct = cb + t * NR;
+            if (rows == MR) {
+              uk.fn_indirect(kc, ap, base, off.data() + pc, ct, vpad, bi, pc > 0);
+            } else if (uk.fn_indirect_rows[rows]) {
+              uk.fn_indirect_rows[rows](kc, ap, base, off.data() + pc, ct, vpad, bi, pc > 0);
+            } else {
+              if (pc > 0)
+                for (int64_t i = 0; i < rows; ++i) std::memcpy(tmp + i * NR, ct + i * vpad, sizeof(float) * NR);
+              uk.fn_indirect(kc, ap, base, off.data() + pc, tmp, NR, bi, pc > 0);
+              for (int64_t i = 0; i < rows; ++i) std::memcpy(ct + i * vpad, tmp + i * NR, sizeof(float) * NR);
+            }
+          }
+        }
+      }
+    });
+    // Drop the pad columns: output row oh of channel o is grid row oh's first OW values.
+    parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
+      for (int64_t o = o0; o < o1; ++o)
+        for (int64_t oh = 0; oh < OH; ++oh)
+          std::memcpy(yb + o * pixels + oh * OW, acc + o * vpad + oh * Wp, sizeof(float) * OW);
+    });
+  }
+}
+
 }  // namespace
 
 void conv2d_check_shape(const Conv2dShape& s) {
@@ -202,6 +300,10 @@ void conv2d_forward(float* y, const float* x, const float* w, const float* bias,
   const GemmUkernel& uk = conv_ukernel(isa);
   if (use_direct(s, uk)) {
     conv2d_forward_direct(y, x, w, bias, s, uk);
+    return;
+  }
+  if (use_grid(s, uk)) {
+    conv2d_forward_grid(y, x, w, bias, s, uk);
     return;
   }
   const int64_t ckk = s.C * s.KH * s.KW, pixels = s.OH() * s.OW();

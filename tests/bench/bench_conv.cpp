@@ -107,12 +107,14 @@ KG_CONV_BENCH(layer2_128x60x80_3x3, make(128, 60, 80, 128, 3, 1, 1, 1));
 KG_CONV_BENCH(layer3_256x60x80_3x3d2, make(256, 60, 80, 256, 3, 1, 2, 2));
 KG_CONV_BENCH(layer4_512x60x80_3x3d4, make(512, 60, 80, 512, 3, 1, 4, 4));
 // The largest convolutions of the RGB branch at a 120x160 input (the 242 ms fwd+bwd target): layer1 at
-// 30x40, layer3/layer4 at 15x20, the decoder's up_1 (1024->256 at 30x40) and up_3 (64->64 at 120x160).
+// 30x40, layer3/layer4 at 15x20, the decoder's up_1 (1024->256 at 30x40) and up_3 (64->64 at 120x160), and the
+// PSP bottleneck (1x1 2560->1024 at 15x20).
 KG_CONV_BENCH(small_layer1_64x30x40_3x3, make(64, 30, 40, 64, 3, 1, 1, 1));
 KG_CONV_BENCH(small_layer3_256x15x20_3x3, make(256, 15, 20, 256, 3, 1, 1, 1));
 KG_CONV_BENCH(small_layer4_512x15x20_3x3, make(512, 15, 20, 512, 3, 1, 1, 1));
 KG_CONV_BENCH_BWD(small_layer4, make(512, 15, 20, 512, 3, 1, 1, 1));
 KG_CONV_BENCH(small_up1_1024x30x40_3x3, make(1024, 30, 40, 256, 3, 1, 1, 1));
+KG_CONV_BENCH(small_psp_2560x15x20_1x1, make(2560, 15, 20, 1024, 1, 1, 0, 1));
 KG_CONV_BENCH(small_up3_64x120x160_3x3, make(64, 120, 160, 64, 3, 1, 1, 1));
 
 }  // namespace

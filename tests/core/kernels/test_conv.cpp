@@ -39,6 +39,12 @@ const Conv2dShape kShapes[] = {
     shape(1, 50, 6, 64, 20, 3, 3, 1, 1, 1, 1, 1, 1),
     // O = 64 (the ResNet width): 4 full 14-row blocks plus an 8-row block computed by a row-count variant.
     shape(1, 8, 4, 64, 64, 3, 3, 1, 1, 1, 1, 1, 1),
+    // Narrow rows, small image: the padded-grid path (tiles spanning output rows), with two images, a partial
+    // channel block, and depth beyond one KC block.
+    shape(2, 7, 6, 9, 20, 3, 3, 1, 1, 1, 1, 1, 1),
+    shape(1, 50, 5, 7, 16, 3, 3, 1, 1, 1, 1, 1, 1),
+    // Narrow rows and a padded image over the grid path's 8 MiB: the implicit GEMM at stride 1.
+    shape(1, 2100, 30, 30, 3, 3, 3, 1, 1, 1, 1, 1, 1),
 };
 
 double max_err(const std::vector<float>& got, const std::vector<double>& want) {
