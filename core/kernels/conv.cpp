@@ -104,6 +104,10 @@ std::vector<int64_t> depth_offsets(const Conv2dShape& s, int64_t c_stride, int64
 // Depth block of the direct path. Measured (one thread, CPU time, 64->64 3x3 at 240x320): 192 -> 52-56 ms,
 // 384 -> 45-46 ms, 576 -> 46-54 ms.
 constexpr int64_t kDirectKc = 384;
+// Largest weight tensor the direct path takes. Measured (2 threads): 512->512 3x3 dil. 4 at 60x80 (9.4 MB of
+// weights) 89 ms direct vs 71 ms implicit GEMM, 256->256 dil. 2 (2.4 MB) 20.2 vs 18.4 ms; 128->128 (0.6 MB)
+// 5.1 ms either way.
+constexpr int64_t kDirectMaxWeightBytes = int64_t{1} << 20;
 
 // Sizes shared by the two paths that read B in place (direct and grid).
 struct InPlaceGeom {
@@ -117,6 +121,8 @@ struct InPlaceGeom {
 
 bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
   if (s.stride_h != 1 || s.stride_w != 1 || !uk.fn_indirect) return false;
+  // Each tile reads every packed weight: with more than fit in L2 the weights stream from memory once per tile.
+  if (s.O * s.C * s.KH * s.KW * 4 > kDirectMaxWeightBytes) return false;
   const int64_t ow = s.OW(), tiles = (ow + uk.nr - 1) / uk.nr;
   return tiles * uk.nr * 4 <= ow * 5;  // at most 20% of the tile columns wasted
 }
