@@ -86,9 +86,9 @@ void pad_image_rows(float* xp, const float* xb, const Conv2dShape& s) {
 
 // Offset of depth row k = (c, kh, kw) from a tile's base, in a padded copy whose channels are c_stride floats
 // apart and whose padded rows are row_stride floats apart: c * c_stride + kh * dh * row_stride + kw * dw.
-// Padded with 64 zero entries, because the indirect micro-kernels read ahead (isa_fill.h).
+// Padded with zero entries, because the indirect micro-kernels read ahead (kIndirectReadAhead, isa_fill.h).
 std::vector<int64_t> depth_offsets(const Conv2dShape& s, int64_t c_stride, int64_t row_stride) {
-  std::vector<int64_t> off(static_cast<size_t>(s.C * s.KH * s.KW + 64), 0);
+  std::vector<int64_t> off(static_cast<size_t>(s.C * s.KH * s.KW + kernels_detail::kIndirectReadAhead), 0);
   for (int64_t c = 0; c < s.C; ++c)
     for (int64_t kh = 0; kh < s.KH; ++kh)
       for (int64_t kw = 0; kw < s.KW; ++kw)
@@ -109,14 +109,23 @@ constexpr int64_t kDirectKc = 384;
 // 5.1 ms either way.
 constexpr int64_t kDirectMaxWeightBytes = int64_t{1} << 20;
 
-// Sizes shared by the two paths that read B in place (direct and grid).
+// Sizes shared by the two paths that read B in place (direct and grid), and their zero-padded input buffer.
 struct InPlaceGeom {
   int MR, NR;
   int64_t OH, OW, pixels, ckk, Wp, plane, opad, kc_block;
+  // The padded copy (C planes) plus slack: the last tile reads up to NR floats past its row (direct) or NR - 1
+  // grid positions past OH*Wp plus (KW-1)*dw of the last plane (grid).
+  size_t xp_size;
   InPlaceGeom(const Conv2dShape& s, const GemmUkernel& uk)
       : MR(uk.mr), NR(uk.nr), OH(s.OH()), OW(s.OW()), pixels(OH * OW), ckk(s.C * s.KH * s.KW),
         Wp(s.W + 2 * s.pad_w), plane((s.H + 2 * s.pad_h) * Wp), opad((s.O + MR - 1) / MR * MR),
-        kc_block(std::min<int64_t>(kDirectKc, ckk)) {}
+        kc_block(std::min<int64_t>(kDirectKc, ckk)), xp_size(static_cast<size_t>(s.C * plane + 2 * NR + Wp)) {}
+  // The padded buffer (workspace conv_col) with its slack zeroed; the C planes are the caller's to fill.
+  float* padded_buffer(const Conv2dShape& s) const {
+    float* xp = workspace(WorkspaceSlot::conv_col, xp_size);
+    std::fill(xp + s.C * plane, xp + xp_size, 0.f);
+    return xp;
+  }
 };
 
 bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
@@ -130,13 +139,9 @@ bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
 void conv2d_forward_direct(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
                            const GemmUkernel& uk) {
   const InPlaceGeom g(s, uk);
-  const int MR = g.MR, NR = g.NR;
-  const int64_t OH = g.OH, OW = g.OW, pixels = g.pixels, ckk = g.ckk, Wp = g.Wp, plane = g.plane, opad = g.opad,
-                kc_block = g.kc_block;
+  const auto& [MR, NR, OH, OW, pixels, ckk, Wp, plane, opad, kc_block, xp_size] = g;
   const int64_t tiles_w = (OW + NR - 1) / NR, tiles = OH * tiles_w;
-  // Slack past the end: the last tile of a row may read up to NR floats beyond its row.
-  const size_t xp_size = static_cast<size_t>(s.C * plane + 2 * NR + Wp);
-  float* xp = workspace(WorkspaceSlot::conv_col, xp_size);
+  float* xp = g.padded_buffer(s);
   float* pa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(opad * ckk));
   const std::vector<int64_t> off = depth_offsets(s, Wp, s.C * Wp);
   std::vector<float> bias_pad;
@@ -147,7 +152,6 @@ void conv2d_forward_direct(float* y, const float* x, const float* w, const float
   // Weights packed once per call, block by depth block: block pc holds opad x kc at pa + pc * opad.
   for (int64_t pc = 0; pc < ckk; pc += kc_block)
     uk.pack_a(pa + pc * opad, w, ckk, false, 0, s.O, pc, std::min(kc_block, ckk - pc), MR);
-  std::fill(xp + s.C * plane, xp + xp_size, 0.f);
   for (int64_t b = 0; b < s.B; ++b) {
     const float* xb = x + b * s.C * s.H * s.W;
     float* yb = y + b * s.O * pixels;
@@ -219,22 +223,17 @@ bool use_grid(const Conv2dShape& s, const GemmUkernel& uk) {
 void conv2d_forward_grid(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
                          const GemmUkernel& uk) {
   const InPlaceGeom g(s, uk);
-  const int MR = g.MR, NR = g.NR;
-  const int64_t OH = g.OH, OW = g.OW, pixels = g.pixels, ckk = g.ckk, Wp = g.Wp, plane = g.plane, opad = g.opad,
-                kc_block = g.kc_block;
+  const auto& [MR, NR, OH, OW, pixels, ckk, Wp, plane, opad, kc_block, xp_size] = g;
   const int64_t tiles = (OH * Wp + NR - 1) / NR, vpad = tiles * NR, blocks = opad / MR;
   // Work items: (channel block, run of tiles); runs only when there are few channel blocks (O = 64: 5 blocks),
   // so that each thread gets several items.
   const int64_t chunks = std::min<int64_t>(tiles, std::max<int64_t>(1, (4 * num_threads() + blocks - 1) / blocks));
   const int64_t chunk_tiles = (tiles + chunks - 1) / chunks;
-  // Slack: the last tile reads up to NR - 1 grid positions past OH*Wp plus (KW-1)*dw of the last plane.
-  const size_t xp_size = static_cast<size_t>(s.C * plane + 2 * NR + Wp);
-  float* xp = workspace(WorkspaceSlot::conv_col, xp_size);
+  float* xp = g.padded_buffer(s);
   float* acc = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(opad * vpad));
   const std::vector<int64_t> off = depth_offsets(s, plane, Wp);
   std::vector<float> bias_pad(static_cast<size_t>(opad), 0.f);
   if (bias) std::copy(bias, bias + s.O, bias_pad.begin());
-  std::fill(xp + s.C * plane, xp + xp_size, 0.f);
   for (int64_t b = 0; b < s.B; ++b) {
     pad_image(xp, x + b * s.C * s.H * s.W, s);
     float* yb = y + b * s.O * pixels;

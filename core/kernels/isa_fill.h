@@ -16,10 +16,13 @@ namespace kg::kernels_detail {
 using GemmUkernelFn = void (*)(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, float alpha,
                                float beta);
 
+/// How far ahead (in depth steps) the indirect micro-kernels read b_off to prefetch B rows.
+inline constexpr int64_t kIndirectReadAhead = 16;
+
 /// Indirect micro-kernel for direct convolution: like GemmUkernelFn, but row p of B is read straight from
 /// memory at b + b_off[p] (NR floats, unaligned, no packing). When `bias` is not null the tile starts from
 /// bias[i] in row i and overwrites C; otherwise C is overwritten when !accumulate and added to when accumulate.
-/// b_off must stay readable for 16 entries past kc (kernels may read ahead for prefetching; values unused).
+/// b_off must stay readable for kIndirectReadAhead entries past kc (kernels read ahead to prefetch; any value).
 using GemmIndirectUkernelFn = void (*)(int64_t kc, const float* a, const float* b, const int64_t* b_off, float* c,
                                        int64_t ldc, const float* bias, bool accumulate);
 

@@ -62,8 +62,6 @@ void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __
   }
 }
 
-constexpr int64_t kIndirectPrefetch = 16;
-
 template <int MR, int NV, int AS = MR>
 void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const float* __restrict b,
                                    const int64_t* __restrict b_off, float* __restrict c, int64_t ldc,
@@ -81,10 +79,10 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
   asm volatile("" : "+r"(c));
   for (int64_t p = 0; p < kc; ++p) {
     const float* bp = b + b_off[p];
-    // The B rows sit at unrelated offsets; fetch the row kIndirectPrefetch steps ahead (its 128 unaligned bytes
-    // span up to 3 lines). Callers pad b_off with kIndirectPrefetch valid offsets. Measured: 64->64 3x3 at
+    // The B rows sit at unrelated offsets; fetch the row kIndirectReadAhead steps ahead (its 128 unaligned bytes
+    // span up to 3 lines). Callers pad b_off (isa_fill.h). Measured: 64->64 3x3 at
     // 240x320, one thread, 38.0 -> 35.6 ms (distance 8, 16, 32 alike).
-    const char* pf = reinterpret_cast<const char*>(b + b_off[p + kIndirectPrefetch]);
+    const char* pf = reinterpret_cast<const char*>(b + b_off[p + kIndirectReadAhead]);
     _mm_prefetch(pf, _MM_HINT_T0);
     _mm_prefetch(pf + 64, _MM_HINT_T0);
     _mm_prefetch(pf + 127, _MM_HINT_T0);
