@@ -179,6 +179,44 @@ MetricRow metric_row(const std::vector<InstanceScore>& scores, SymmetricSet set)
 
 }  // namespace
 
+double rotation_error_deg(const Eigen::Matrix3d& gt, const Eigen::Matrix3d& pred) {
+  // trace(R̂ᵀR) = 1 + 2 cos θ, clamped against rounding.
+  const double c = std::clamp(((pred.transpose() * gt).trace() - 1.0) / 2.0, -1.0, 1.0);
+  return std::acos(c) * 180.0 / M_PI;
+}
+
+namespace {
+
+// Linear interpolation between order statistics (numpy's default); v is sorted, non-empty.
+double quantile_sorted(const std::vector<double>& v, double q) {
+  const double pos = q * static_cast<double>(v.size() - 1);
+  const size_t lo = static_cast<size_t>(pos);
+  const size_t hi = std::min(lo + 1, v.size() - 1);
+  return v[lo] + (pos - static_cast<double>(lo)) * (v[hi] - v[lo]);
+}
+
+PoseErrorStats error_stats(const std::vector<InstanceScore>& scores, SymmetricSet set) {
+  std::vector<double> t, r;
+  for (const InstanceScore& s : scores) {
+    if (!s.found || !std::isfinite(s.t_err)) continue;
+    t.push_back(s.t_err * 100.0);
+    if (!is_symmetric(s.class_id, set) && std::isfinite(s.r_err_deg)) r.push_back(s.r_err_deg);
+  }
+  PoseErrorStats e;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  e.found = static_cast<int64_t>(t.size());
+  e.asymmetric_found = static_cast<int64_t>(r.size());
+  std::sort(t.begin(), t.end());
+  std::sort(r.begin(), r.end());
+  e.median_t_cm = t.empty() ? nan : quantile_sorted(t, 0.5);
+  e.p90_t_cm = t.empty() ? nan : quantile_sorted(t, 0.9);
+  e.median_r_deg = r.empty() ? nan : quantile_sorted(r, 0.5);
+  e.p90_r_deg = r.empty() ? nan : quantile_sorted(r, 0.9);
+  return e;
+}
+
+}  // namespace
+
 EvalSummary summarize(const std::vector<InstanceScore>& scores, SymmetricSet set) {
   std::map<int, std::vector<InstanceScore>> by_class;
   for (const InstanceScore& s : scores) {
@@ -213,6 +251,7 @@ EvalSummary summarize(const std::vector<InstanceScore>& scores, SymmetricSet set
     out.mean.adds_2cm /= k;
   }
   out.all = metric_row(scores, set);
+  out.errors = error_stats(scores, set);
   return out;
 }
 

@@ -81,7 +81,14 @@ struct InstanceScore {
   bool found = false;
   double add = kMissedDistance;
   double adds = kMissedDistance;
+  // Diagnostics beside the metrics (not part of the protocol): the translation error ‖t̂ − t‖ in metres and
+  // the angle of R̂ᵀR in degrees (not symmetry-aware); infinite when missed.
+  double t_err = kMissedDistance;
+  double r_err_deg = kMissedDistance;
 };
+
+/// Angle of the relative rotation R̂ᵀR in degrees, in [0, 180].
+double rotation_error_deg(const Eigen::Matrix3d& gt, const Eigen::Matrix3d& pred);
 
 /// ADD(S) distance of an instance: ADD-S for symmetric classes, ADD otherwise.
 double addsym_distance(const InstanceScore& s, SymmetricSet set);
@@ -92,6 +99,18 @@ struct MetricRow {
   double adds_auc = 0;    // ADD-S
   double addsym_auc = 0;  // ADD(S)
   double adds_2cm = 0;    // ADD-S < 0.02 m
+};
+
+/// Where the error comes from, over the found instances: median translation error (all classes) and median
+/// rotation error (asymmetric classes of the symmetric set only: a symmetric object's angle is ambiguous).
+/// NaN when there is no such instance.
+struct PoseErrorStats {
+  int64_t found = 0;              // instances with a prediction
+  double median_t_cm = 0;         // median ‖t̂ − t‖, cm
+  double p90_t_cm = 0;            // 90th percentile of ‖t̂ − t‖, cm
+  int64_t asymmetric_found = 0;   // found instances of asymmetric classes
+  double median_r_deg = 0;        // median rotation angle error of those, degrees
+  double p90_r_deg = 0;           // 90th percentile, degrees
 };
 
 struct ClassRow {
@@ -112,6 +131,7 @@ struct EvalSummary {
   int64_t instances = 0;
   int64_t missed = 0;
   SymmetricSet symmetric = SymmetricSet::ycb;
+  PoseErrorStats errors;  // ALL instances
 };
 
 /// Builds the summary. Throws kg::Error for a class id outside 1..21.

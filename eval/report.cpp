@@ -59,6 +59,19 @@ std::string format_table(const EvalSummary& s) {
     os << "missed objects (no prediction): " << s.missed << " of " << s.instances
        << " instances, counted as failures (distance = infinity).\n";
   }
+  if (s.errors.found > 0) {
+    char line[256];
+    std::snprintf(line, sizeof(line),
+                  "pose errors of the %lld found instances: translation median %.2f cm, 90%% %.2f cm",
+                  static_cast<long long>(s.errors.found), s.errors.median_t_cm, s.errors.p90_t_cm);
+    os << line;
+    if (s.errors.asymmetric_found > 0) {
+      std::snprintf(line, sizeof(line), "; rotation (%lld asymmetric) median %.1f deg, 90%% %.1f deg",
+                    static_cast<long long>(s.errors.asymmetric_found), s.errors.median_r_deg, s.errors.p90_r_deg);
+      os << line;
+    }
+    os << "\n";
+  }
   return os.str();
 }
 
@@ -79,7 +92,16 @@ nlohmann::ordered_json report_json(const EvalSummary& s) {
                                                          : std::vector<int>{1, 13, 14, 16, 18, 19, 20, 21}},
       {"instances", s.instances},
       {"missed", s.missed}};
-  return {{"classes", classes}, {"mean", metrics_json(s.mean)}, {"all", metrics_json(s.all)}, {"protocol", protocol}};
+  // Diagnostics, not protocol metrics; null where there is no instance to take them over.
+  auto number = [](double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(); };
+  const nlohmann::ordered_json errors = {{"found", s.errors.found},
+                                         {"median_t_cm", number(s.errors.median_t_cm)},
+                                         {"p90_t_cm", number(s.errors.p90_t_cm)},
+                                         {"asymmetric_found", s.errors.asymmetric_found},
+                                         {"median_r_deg", number(s.errors.median_r_deg)},
+                                         {"p90_r_deg", number(s.errors.p90_r_deg)}};
+  return {{"classes", classes}, {"mean", metrics_json(s.mean)}, {"all", metrics_json(s.all)},
+          {"errors", errors}, {"protocol", protocol}};
 }
 
 void write_json_report(const std::filesystem::path& path, const EvalSummary& s) {

@@ -42,6 +42,10 @@ std::vector<InstanceScore> score_frames(const std::vector<FrameGt>& gt,
       if (j.pred == nullptr) continue;
       out[static_cast<size_t>(i)].add = pose_add(*j.model, *j.gt, *j.pred);
       out[static_cast<size_t>(i)].adds = pose_adds(*j.model, *j.gt, *j.pred);
+      if (j.pred->t.allFinite() && j.pred->R.allFinite()) {
+        out[static_cast<size_t>(i)].t_err = (j.pred->t - j.gt->t).norm();
+        out[static_cast<size_t>(i)].r_err_deg = rotation_error_deg(j.gt->R, j.pred->R);
+      }
     }
   });
   return out;

@@ -158,6 +158,9 @@ ValidationResult validate(nn::kgpose::KGposeNet& net, const Config& cfg) {
   v.add_auc = s.all.add_auc;
   v.adds_2cm = s.all.adds_2cm;
   v.instances = s.instances;
+  v.missed = s.missed;
+  v.median_t_cm = s.errors.median_t_cm;
+  v.median_r_deg = s.errors.median_r_deg;
   return v;
 }
 

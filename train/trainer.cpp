@@ -208,7 +208,11 @@ nlohmann::json validation_json(const ValidationResult& v) {
           {"addsym_auc", v.addsym_auc},
           {"add_auc", v.add_auc},
           {"adds_2cm", v.adds_2cm},
-          {"instances", v.instances}};
+          {"instances", v.instances},
+          {"missed", v.missed},
+          // NaN (no found instance) is written as null.
+          {"median_t_cm", v.median_t_cm},
+          {"median_r_deg", v.median_r_deg}};
 }
 
 }  // namespace

@@ -65,6 +65,9 @@ struct ValidationResult {
   double add_auc = 0;
   double adds_2cm = 0;
   int64_t instances = 0;
+  int64_t missed = 0;        // instances without a prediction of their class
+  double median_t_cm = 0;    // diagnostics of the found instances (eval::PoseErrorStats); NaN if none
+  double median_r_deg = 0;
 };
 /// Validation of the network on cfg.eval.split. Called in train mode; it must leave the network's mode as it
 /// found it (eval::predict_split does) and must not draw from the trainer's streams.

@@ -8,6 +8,7 @@
 
 #include "core/check.h"
 #include "eval/pose_metrics.h"
+#include "eval/scoring.h"
 #include "tiny_root.h"
 
 using namespace kg::eval;
@@ -189,4 +190,52 @@ TEST(PoseSummary, AddSymUsesTheChosenSymmetricSet) {
 TEST(PoseSummary, RejectsUnknownClass) {
   EXPECT_THROW(summarize({inst(22, 0.0, 0.0)}), kg::Error);
   EXPECT_THROW(summarize({inst(0, 0.0, 0.0)}), kg::Error);
+}
+
+// The diagnostics beside the metrics: a prediction 3 cm off along x and turned 10 degrees about z has t_err
+// 0.03 m and r_err 10 degrees; a missed object has infinite errors and is left out of the medians, and the
+// rotation median takes only the asymmetric classes.
+TEST(PoseErrors, TranslationAndRotationErrorsAndTheirMedians) {
+  EXPECT_NEAR(rotation_error_deg(Eigen::Matrix3d::Identity(), make_pose(1, 2, 3, M_PI / 2, {0, 0, 0}).R), 90.0,
+              1e-9);
+  EXPECT_NEAR(rotation_error_deg(make_pose(0, 1, 0, 0.3, {0, 0, 0}).R, make_pose(0, 1, 0, 0.3, {0, 0, 0}).R), 0.0,
+              1e-6);
+  EXPECT_NEAR(rotation_error_deg(Eigen::Matrix3d::Identity(), make_pose(1, 0, 0, M_PI, {0, 0, 0}).R), 180.0, 1e-6);
+
+  ModelSet models;
+  for (int c : {1, 5, 13}) models.emplace(c, ModelPoints(tiny_model(c)));
+  const Pose g1 = make_pose(0, 0, 1, 0.3, {0.05, 0.02, 0.8});
+  const Pose g2 = make_pose(1, 1, 0, 1.1, {-0.1, 0.03, 0.9});
+  const Pose g3 = make_pose(0, 1, 0, 0.4, {0.04, 0.01, 0.8});
+  std::vector<FrameGt> gt(1);
+  gt[0].frame = "0048/000001";
+  gt[0].objects = {{1, g1}, {5, g2}, {13, g3}, {1, g1}};
+  Pose p1 = g1;
+  p1.t += Eigen::Vector3d(0.03, 0, 0);
+  p1.R = g1.R * Eigen::AngleAxisd(10.0 * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  Pose p2 = g2;
+  p2.t += Eigen::Vector3d(0, 0.01, 0);
+  Pose p3 = g3;  // class 13 (symmetric): rotated 40 degrees, out of the rotation median
+  p3.t += Eigen::Vector3d(0, 0, 0.05);
+  p3.R = g3.R * Eigen::AngleAxisd(40.0 * M_PI / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  // The second class-1 object takes the same best prediction; class 7 is absent: p1 scores both class-1 rows.
+  const std::vector<std::vector<PosePrediction>> pred = {{{1, p1, 0.9}, {5, p2, 0.8}, {13, p3, 0.7}}};
+  std::vector<InstanceScore> sc = score_frames(gt, pred, models);
+  ASSERT_EQ(sc.size(), 4u);
+  EXPECT_NEAR(sc[0].t_err, 0.03, 1e-12);
+  EXPECT_NEAR(sc[0].r_err_deg, 10.0, 1e-9);
+  EXPECT_NEAR(sc[1].t_err, 0.01, 1e-12);
+  EXPECT_NEAR(sc[1].r_err_deg, 0.0, 1e-5);
+  EXPECT_NEAR(sc[2].r_err_deg, 40.0, 1e-9);
+  // Make the fourth a miss by hand (as score_frames reports one).
+  sc[3] = InstanceScore{};
+  sc[3].class_id = 1;
+  const EvalSummary sum = summarize(sc);
+  EXPECT_EQ(sum.missed, 1);
+  EXPECT_EQ(sum.errors.found, 3);
+  EXPECT_NEAR(sum.errors.median_t_cm, 3.0, 1e-9);          // {1, 3, 5} cm
+  EXPECT_NEAR(sum.errors.p90_t_cm, 3.0 + 0.8 * 2.0, 1e-9);  // linear between order statistics
+  EXPECT_EQ(sum.errors.asymmetric_found, 2);
+  EXPECT_NEAR(sum.errors.median_r_deg, 5.0, 1e-5);          // {0, 10}
+  EXPECT_TRUE(std::isnan(summarize({inst(1, kInf, kInf)}).errors.median_t_cm));
 }

@@ -54,6 +54,29 @@ TEST(Report, JsonHasTheDocumentedShape) {
   EXPECT_DOUBLE_EQ(j["all"]["adds_2cm"].get<double>(), 75.0);
   EXPECT_EQ(j["protocol"]["symmetric_set"], "ycb");
   EXPECT_EQ(j["protocol"]["missed"], 1);
+  // No translation/rotation errors were given: the diagnostics are empty (null), not zero.
+  EXPECT_EQ(j["errors"]["found"], 0);
+  EXPECT_TRUE(j["errors"]["median_t_cm"].is_null());
+}
+
+TEST(Report, TableAndJsonCarryThePoseErrorDiagnostics) {
+  std::vector<InstanceScore> sc = sample_scores();
+  const double t[] = {0.01, 0.02, 0.04};
+  const double r[] = {4.0, 8.0, 30.0};  // the third is the bowl (symmetric): not in the rotation median
+  for (int i = 0; i < 3; ++i) {
+    sc[i].t_err = t[i];
+    sc[i].r_err_deg = r[i];
+  }
+  const EvalSummary s = summarize(sc);
+  const std::string table = format_table(s);
+  EXPECT_NE(table.find("pose errors of the 3 found instances: translation median 2.00 cm, 90% 3.60 cm; rotation "
+                       "(2 asymmetric) median 6.0 deg, 90% 7.6 deg"),
+            std::string::npos)
+      << table;
+  const auto j = report_json(s);
+  EXPECT_DOUBLE_EQ(j["errors"]["median_t_cm"].get<double>(), 2.0);
+  EXPECT_EQ(j["errors"]["asymmetric_found"], 2);
+  EXPECT_DOUBLE_EQ(j["errors"]["median_r_deg"].get<double>(), 6.0);
 }
 
 TEST(Report, CsvHasClassMeanAndAllRows) {

@@ -138,6 +138,9 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
     EXPECT_TRUE(net.is_training());
     ValidationResult v;
     v.adds_auc = ++calls == 1 ? 40.0 : 20.0;  // epoch 0 is the best
+    v.missed = 3;
+    v.median_t_cm = 1.5;
+    v.median_r_deg = std::numeric_limits<double>::quiet_NaN();  // no asymmetric instance found
     return v;
   };
   const TrainResult r = Trainer(tiny_config({"train.checkpoint_every=0"}), dir.path / "run", o).run();
@@ -150,6 +153,9 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
   const auto val = read_metrics(dir.path / "run", "val");
   ASSERT_EQ(val.size(), 2u);
   EXPECT_EQ(val[1]["adds_auc"].get<double>(), 20.0);
+  EXPECT_EQ(val[1]["missed"].get<int64_t>(), 3);
+  EXPECT_EQ(val[1]["median_t_cm"].get<double>(), 1.5);
+  EXPECT_TRUE(val[1]["median_r_deg"].is_null());
 }
 
 /// The program's process group (one process here; MPI can be initialised once per process, so this shares
