@@ -105,6 +105,10 @@ fs::path resolve_split(const fs::path& root, const std::string& split) {
   if (split == "train" && try_path(root / "train_data_list.txt")) return tried.back();
   if ((split == "test" || split == "keyframe") && try_path(root / "test_data_list.txt")) return tried.back();
   if (split == "keyframe" && try_path(root / "keyframe.txt")) return tried.back();
+  // Any other plain name is a list of the dataset's own: image_sets/NAME.txt.
+  if (!split.empty() && split.find('/') == std::string::npos && fs::path(split).extension().empty() &&
+      try_path(root / "image_sets" / (split + ".txt")))
+    return tried.back();
   // The original dataset's test set is its keyframe list.
   if (split == "test" && try_path(root / "image_sets" / "keyframe.txt")) return tried.back();
   {

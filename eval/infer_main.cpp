@@ -88,6 +88,8 @@ int run(const Args& a) {
   const data::DatasetOptions opt = infer_dataset_options(m.config, images.rgb.cols, images.rgb.rows, a.color);
   nn::kgpose::PredictOptions popt;
   popt.min_points = a.min_points;
+  popt.solver = nn::kgpose::parse_pose_solver(m.config.eval.pose_solver);  // --set eval.pose_solver=...
+  popt.model_keypoints = m.net->model_keypoints();
   const InferResult r = infer_frame(*m.net, images, K, depth_scale, opt, popt, a.seed);
   since(t0);
   times["preprocess"] = r.times.preprocess;

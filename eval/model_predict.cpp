@@ -154,6 +154,7 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const train::Config& 
 
   nn::kgpose::PredictOptions popt;
   popt.min_points = opt.min_points;
+  popt.solver = nn::kgpose::parse_pose_solver(cfg.eval.pose_solver);
   const auto seed = static_cast<uint64_t>(cfg.train.seed);
   const auto B = static_cast<size_t>(opt.batch_size);
   const auto t_start = std::chrono::steady_clock::now();

@@ -119,6 +119,8 @@ std::vector<Field> fields(Config& c) {
       {"eval.max_frames", &e.max_frames, "frames evaluated; 0: the whole split"},
       {"eval.batch_size", &e.batch_size, "evaluation batch size"},
       {"eval.auc_max_threshold", &e.auc_max_threshold, "AUC range in metres"},
+      {"eval.pose_solver", &e.pose_solver,
+       "pose from the network: regression (the paper's candidate selection) or keypoints (least-squares fit)"},
   };
 }
 
@@ -374,6 +376,8 @@ void validate_config(const Config& c, const std::string& source) {
   need(c.eval.max_frames >= 0, "eval.max_frames", "expected >= 0", c.eval.max_frames);
   need(c.eval.batch_size >= 1, "eval.batch_size", "expected >= 1", c.eval.batch_size);
   need(c.eval.auc_max_threshold > 0, "eval.auc_max_threshold", "expected > 0", c.eval.auc_max_threshold);
+  need(c.eval.pose_solver == "regression" || c.eval.pose_solver == "keypoints", "eval.pose_solver",
+       "expected regression or keypoints", "'" + c.eval.pose_solver + "'");
   need(c.data.image_height % 8 == 0 && c.data.image_width % 8 == 0, "data.image_height/image_width",
        "expected multiples of 8 (the RGB branch's stride)",
        std::to_string(c.data.image_height) + "x" + std::to_string(c.data.image_width));

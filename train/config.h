@@ -110,6 +110,7 @@ struct EvalConfig {
   int64_t max_frames = 0;          // 0: the whole split
   int64_t batch_size = 1;
   double auc_max_threshold = 0.1;  // metres (the VOCap AUC range)
+  std::string pose_solver = "regression";  // regression (the paper's) | keypoints (least-squares fit)
 };
 
 struct Config {

@@ -6,6 +6,7 @@
 #include "core/autograd/grad_mode.h"
 #include "core/check.h"
 #include "core/ops.h"
+#include "nn/kgpose/keypoint_fit.h"
 #include "nn/kgpose/rotation.h"
 #include "nn/kgpose/segment_pool.h"
 
@@ -346,8 +347,18 @@ std::vector<std::vector<DetectedPose>> KGposeNet::predict(const KGposeInputs& in
   NoGradGuard ng;
   KGposeInputs in = in_given;
   in.labels = Tensor();
-  return select_detections(forward(in), opt);
+  PredictOptions o = opt;
+  if (o.solver == PoseSolver::keypoints && !o.model_keypoints.defined()) o.model_keypoints = model_keypoints_;
+  return select_detections(forward(in), o);
 }
+
+PoseSolver parse_pose_solver(const std::string& name) {
+  if (name == "regression") return PoseSolver::regression;
+  if (name == "keypoints") return PoseSolver::keypoints;
+  KG_FAIL("pose solver '", name, "': expected regression (the paper's) or keypoints (least-squares fit)");
+}
+
+const char* pose_solver_name(PoseSolver s) { return s == PoseSolver::keypoints ? "keypoints" : "regression"; }
 
 std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out,
                                                                      const PredictOptions& opt) {
@@ -364,6 +375,22 @@ std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& ou
   const Tensor R = out.R.contiguous().to(DType::f64), t = out.t.contiguous().to(DType::f64);
   const float* pp = prob.data<float>();
   const int64_t* lp = labels.data<int64_t>();
+  const bool by_keypoints = opt.solver == PoseSolver::keypoints;
+  Tensor votes, model;
+  int64_t K = 0;
+  if (by_keypoints) {
+    KG_CHECK(out.kp_votes.defined() && out.kp_votes.dim() == 4 && out.kp_votes.size(0) == B &&
+                 out.kp_votes.size(1) == N && out.kp_votes.size(3) == 3,
+             "select_detections: the keypoint solver needs kp_votes (B, N, K, 3), got ",
+             out.kp_votes.defined() ? shape_str(out.kp_votes.shape()) : std::string("none"));
+    K = out.kp_votes.size(2);
+    KG_CHECK(opt.model_keypoints.defined() && opt.model_keypoints.dim() == 3 && opt.model_keypoints.size(0) == C &&
+                 opt.model_keypoints.size(1) == K && opt.model_keypoints.size(2) == 3,
+             "select_detections: the keypoint solver needs model keypoints (", C, ", ", K, ", 3), got ",
+             opt.model_keypoints.defined() ? shape_str(opt.model_keypoints.shape()) : std::string("none"));
+    votes = out.kp_votes.contiguous().to(DType::f64);
+    model = opt.model_keypoints.contiguous().to(DType::f64);
+  }
   std::vector<std::vector<DetectedPose>> result(static_cast<size_t>(B));
   for (int64_t b = 0; b < B; ++b) {
     std::vector<int64_t> count(static_cast<size_t>(C), 0);
@@ -377,12 +404,26 @@ std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& ou
     for (int64_t cls = 1; cls < C; ++cls) {
       const int64_t cnt = count[static_cast<size_t>(cls)];
       if (cnt < std::max<int64_t>(opt.min_points, 1)) continue;
-      const ObjectPose sel = select_object_pose(R, t, labels, b, cls);
-      const Tensor Rs = sel.R.contiguous(), ts = sel.t.contiguous();
       DetectedPose d;
       d.cls = cls;
-      for (size_t k = 0; k < 9; ++k) d.R[k] = Rs.data<double>()[k];
-      for (size_t k = 0; k < 3; ++k) d.t[k] = ts.data<double>()[k];
+      if (by_keypoints) {
+        // Each keypoint's votes averaged over the segment, then the rigid fit of the model keypoints.
+        std::vector<double> mean(static_cast<size_t>(K * 3), 0.0);
+        const double* vp = votes.data<double>() + b * N * K * 3;
+        for (int64_t n = 0; n < N; ++n) {
+          if (lp[b * N + n] != cls) continue;
+          for (int64_t k = 0; k < K * 3; ++k) mean[static_cast<size_t>(k)] += vp[n * K * 3 + k];
+        }
+        for (double& v : mean) v /= static_cast<double>(cnt);
+        const RigidFit f = fit_rigid(model.data<double>() + cls * K * 3, mean.data(), K);
+        d.R = f.R;
+        d.t = f.t;
+      } else {
+        const ObjectPose sel = select_object_pose(R, t, labels, b, cls);
+        const Tensor Rs = sel.R.contiguous(), ts = sel.t.contiguous();
+        for (size_t k = 0; k < 9; ++k) d.R[k] = Rs.data<double>()[k];
+        for (size_t k = 0; k < 3; ++k) d.t[k] = ts.data<double>()[k];
+      }
       d.score = prob_sum[static_cast<size_t>(cls)] / static_cast<double>(cnt);
       d.num_points = cnt;
       result[static_cast<size_t>(b)].push_back(d);

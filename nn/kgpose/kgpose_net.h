@@ -104,13 +104,27 @@ struct DetectedPose {
   int64_t num_points = 0;        // points predicted as cls
 };
 
+/// How an object's pose is taken from the network's outputs.
+///  - regression (the paper): the rotation / translation candidates nearest to the segment's mean
+///    (select_object_pose);
+///  - keypoints (FFB6D's solver, not the paper's): each keypoint's votes averaged over the segment, then the
+///    least-squares rigid fit of the model keypoints onto them (fit_rigid).
+enum class PoseSolver { regression, keypoints };
+
+/// "regression" / "keypoints" <-> PoseSolver; parse_pose_solver throws kg::Error naming the allowed values.
+PoseSolver parse_pose_solver(const std::string& name);
+const char* pose_solver_name(PoseSolver s);
+
 struct PredictOptions {
   int64_t min_points = 1;  // a class needs at least this many predicted points to be reported
+  PoseSolver solver = PoseSolver::regression;
+  /// (C, K, 3) model keypoints, needed by PoseSolver::keypoints (KGposeNet::predict supplies its own).
+  Tensor model_keypoints;
 };
 
 /// The selection step of predict() on the outputs of a forward already made (so callers can time the network
 /// and the selection apart): one detection per class in [1, C) with at least min_points points of
-/// out.pose_labels, pose by select_object_pose, score = mean softmax probability of the class over its points.
+/// out.pose_labels, pose by opt.solver, score = mean softmax probability of the class over its points.
 /// Returns [b] = detections of sample b by class id. Throws kg::Error when the tensors are missing or not
 /// (B, C, N) / (B, N), or a label is outside [0, C).
 std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out, const PredictOptions& opt = {});

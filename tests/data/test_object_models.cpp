@@ -102,6 +102,10 @@ TEST(YcbSplit, ReadsListsAndResolvesNames) {
   }
   EXPECT_EQ(read_split_list(resolve_split(root, "keyframe")).size(), 2u);
   EXPECT_EQ(resolve_split(root, "test"), root / "image_sets" / "keyframe.txt");
+  // A list of the user's own by name, and the same by path.
+  std::ofstream(root / "image_sets" / "few.txt") << "0048/000001\n";
+  EXPECT_EQ(resolve_split(root, "few"), root / "image_sets" / "few.txt");
+  EXPECT_EQ(resolve_split(root, "image_sets/few.txt"), root / "image_sets" / "few.txt");
   const auto train = read_split_list(resolve_split(root, "train"));
   ASSERT_EQ(train.size(), 2u);
   EXPECT_TRUE(train[1].synthetic());

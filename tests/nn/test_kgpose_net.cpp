@@ -147,8 +147,25 @@ TEST(KGposeNet, PredictReturnsOrthonormalPosesPerPredictedClass) {
     }
   }
   // min_points filters out small segments.
-  const auto none = net.predict(in, PredictOptions{c.num_points + 1});
+  PredictOptions strict;
+  strict.min_points = c.num_points + 1;
+  const auto none = net.predict(in, strict);
   for (const auto& v : none) EXPECT_TRUE(v.empty());
+  // The keypoint solver takes the network's own model keypoints: the same detections, proper rotations.
+  PredictOptions by_kp;
+  by_kp.solver = PoseSolver::keypoints;
+  const auto kp = net.predict(in, by_kp);
+  ASSERT_EQ(kp.size(), det.size());
+  for (size_t b = 0; b < kp.size(); ++b) {
+    ASSERT_EQ(kp[b].size(), det[b].size());
+    for (size_t k = 0; k < kp[b].size(); ++k) {
+      EXPECT_EQ(kp[b][k].cls, det[b][k].cls);
+      const auto& r = kp[b][k].R;
+      EXPECT_NEAR(r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6]) +
+                      r[2] * (r[3] * r[7] - r[4] * r[6]),
+                  1.0, 1e-9);
+    }
+  }
 }
 
 TEST(KGposeNet, ModelKeypointsAreABufferOfTheStateDict) {

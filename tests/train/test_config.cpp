@@ -101,6 +101,9 @@ TEST(Config, ValidationNamesKeyAndRange) {
   EXPECT_ERROR_HAS(parse_config("data:\n  symmetric_ids: [13, 40]\n", "x.yaml"), "data.symmetric_ids");
   EXPECT_ERROR_HAS(parse_config("train:\n  pct_start: 1.5\n", "x.yaml"), "train.pct_start: expected in (0, 1)");
   EXPECT_ERROR_HAS(parse_config("train:\n  lr: -1\n", "x.yaml"), "train.lr: expected > 0");
+  EXPECT_ERROR_HAS(parse_config("eval:\n  pose_solver: ransac\n", "x.yaml"),
+                   "eval.pose_solver: expected regression or keypoints, got 'ransac'");
+  EXPECT_EQ(parse_config("eval:\n  pose_solver: keypoints\n", "x.yaml").eval.pose_solver, "keypoints");
 }
 
 TEST(Config, DumpRoundTripsEveryKey) {
