@@ -52,6 +52,10 @@ train:
   checkpoint_every: 200
   keep_last: 2
   max_minutes: 30
+  # Before each validation the BatchNorm running statistics are re-estimated over 32 batches (128 frames,
+  # ~8 s): RandLA-Net's (momentum 0.99, as FFB6D ports it) are otherwise those of the last batch alone, and
+  # two checkpoints 100 steps apart scored 60.9 and 71.5 held-out ADD-S (67.6 and 70.1 recalibrated).
+  precise_bn_batches: 32
 eval:
   split: val
   every_epochs: 3

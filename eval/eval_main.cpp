@@ -24,6 +24,7 @@
 #include "eval/report.h"
 #include "train/config.h"
 #include "train/net_factory.h"
+#include "train/precise_bn.h"
 
 namespace fs = std::filesystem;
 using namespace kg;
@@ -41,6 +42,7 @@ struct Args {
   int overlay_limit = 0;
   int64_t max_frames = 0;
   int64_t batch_size = 0;
+  int64_t recalibrate_bn = 0;
 };
 
 // --out: a path ending in .json is the JSON report; anything else is a folder that receives report.json,
@@ -202,6 +204,12 @@ std::vector<BopEstimate> predict_checkpoint(const Args& a, std::string& split, s
       ", " + std::to_string(m.net->num_parameters()) + " parameters) loaded in " + seconds(clock.lap()));
   if (!a.split_given) split = cfg.eval.split;
   root = cfg.data.root;
+  if (a.recalibrate_bn > 0) {
+    const train::PreciseBnResult r = train::recalibrate_batch_norm(
+        *m.net, cfg, cfg.data.train_split, a.recalibrate_bn, static_cast<uint64_t>(cfg.train.seed));
+    say("batch-norm statistics re-estimated over " + std::to_string(r.batches) + " batches (" +
+        std::to_string(r.frames) + " frames of '" + cfg.data.train_split + "') in " + seconds(clock.lap()));
+  }
   ModelPredictOptions opt;
   opt.max_frames = a.max_frames;
   opt.batch_size = a.batch_size > 0 ? a.batch_size : cfg.eval.batch_size;
@@ -323,6 +331,10 @@ int main(int argc, char** argv) {
   app.add_option("--max-frames", a.max_frames, "evaluate only the first N frames of the split (0 = all)")
       ->capture_default_str();
   app.add_option("--batch-size", a.batch_size, "frames per network call (0 = the config's eval.batch_size)");
+  app.add_option("--recalibrate-bn", a.recalibrate_bn,
+                 "with --checkpoint: re-estimate the batch-norm running statistics over N batches of the config's "
+                 "training split before predicting (precise BN; 0 = use the checkpoint's)")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--save-predictions", a.save_predictions, "BOP results CSV of the checkpoint's detections (t in mm)");
   CLI11_PARSE(app, argc, argv);
   a.split_given = app.count("--split") > 0;

@@ -102,6 +102,7 @@ struct TrainConfig {
   int64_t keep_last = 3;           // step checkpoints kept (plus `best`)
   int64_t max_steps = 0;           // stop after this many steps; 0: no limit
   double max_minutes = 0.0;        // stop (with a checkpoint) after this wall time; 0: no limit
+  int64_t precise_bn_batches = 0;  // before each validation, re-estimate BatchNorm statistics over N batches
 };
 
 struct EvalConfig {

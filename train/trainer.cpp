@@ -28,6 +28,7 @@
 #include "train/net_factory.h"
 #include "train/optim_setup.h"
 #include "train/pose_loss.h"
+#include "train/precise_bn.h"
 
 namespace kg::train {
 
@@ -526,6 +527,16 @@ TrainResult Trainer::run() {
     bool improved = false;
     // Rank 0 alone validates (BatchNorm in eval mode: no collective inside); the others wait below.
     if (opt_.validate && main_rank && (last_epoch || (every > 0 && (epoch + 1) % every == 0))) {
+      if (t.precise_bn_batches > 0) {
+        // The running statistics (RandLA-Net's are ~the last batch's: momentum 0.99) re-estimated over many
+        // batches; the validated and checkpointed network carries them (docs/decisions.md, "Precise BN").
+        const PreciseBnResult pb = recalibrate_batch_norm(
+            *net_, cfg_, cfg_.data.train_split, t.precise_bn_batches,
+            Generator::derive(seed, {kPreciseBnStream, static_cast<uint64_t>(epoch)}).next_u64());
+        if (metrics)
+          metrics->write({{"type", "precise_bn"}, {"step", step}, {"epoch", epoch}, {"batches", pb.batches},
+                          {"frames", pb.frames}, {"seconds", pb.seconds}, {"time", unix_time()}});
+      }
       const ValidationResult v = opt_.validate(*net_, cfg_);
       res.last_validation = v;
       if (v.adds_auc > best) {

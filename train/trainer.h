@@ -17,6 +17,8 @@
 //   dropout     before step s, dropout module j gets Generator::derive(seed, {kDropoutStream, s, j}), so a step's
 //               masks depend only on (seed, s, j) and a resumed run draws the same masks
 //               (rank r > 0 of a data-parallel run: derive(seed, {kDropoutStream, s, j, r}), so ranks differ)
+//   precise BN  before the validation after epoch e: Generator::derive(seed, {kPreciseBnStream, e}).next_u64()
+//               seeds recalibrate_batch_norm's choice of frames (train.precise_bn_batches > 0)
 // The checkpoint stores the data seed, the epoch and the number of batches of that epoch already consumed
 // (state.extra) and the dropout streams (state.rngs); resuming restarts the epoch's loader and skips the
 // consumed batches, so in deterministic mode a resumed run repeats the uninterrupted one bit for bit.
@@ -154,6 +156,6 @@ class Trainer {
 };
 
 /// Stream keys of Generator::derive(train.seed, {key, ...}).
-inline constexpr uint64_t kInitStream = 1, kDataStream = 2, kDropoutStream = 3;
+inline constexpr uint64_t kInitStream = 1, kDataStream = 2, kDropoutStream = 3, kPreciseBnStream = 4;
 
 }  // namespace kg::train

@@ -16,6 +16,7 @@
 #include "core/kernels/ref/elementwise.h"
 #include "core/ops.h"
 #include "core/ops/dispatch.h"
+#include "core/ops/norm.h"
 #include "core/parallel.h"
 
 namespace kg {
@@ -226,6 +227,7 @@ void check_channel(const Tensor& t, int64_t O, DType dt, const char* what) {
 Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor& idx, const Tensor& weight,
                         const Tensor& bias, const Tensor& running_mean, const Tensor& running_var, bool training,
                         double momentum, double eps) {
+  momentum = effective_batch_norm_momentum(momentum);
   KG_CHECK(feats.defined() && feats.dim() == 3, "edge_bn_mish_max: expected feats (B, O, N), got ",
            feats.defined() ? shape_str(feats.shape()) : std::string("undefined"));
   KG_CHECK(feats.dtype() == DType::f32 || feats.dtype() == DType::f64,

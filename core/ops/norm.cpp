@@ -4,6 +4,7 @@
 // for data with a large mean; rows are normalised about the mean rounded to x's dtype, corrected in double.
 #include "core/ops/norm.h"
 
+#include <atomic>
 #include <cmath>
 #include <vector>
 
@@ -95,9 +96,21 @@ struct BatchNormBackward final : autograd::Node, BnSaved {
 
 }  // namespace
 
+namespace {
+std::atomic<double> g_bn_momentum_override{-1.0};
+}  // namespace
+
+void set_batch_norm_momentum_override(double m) { g_bn_momentum_override.store(m); }
+
+double effective_batch_norm_momentum(double requested) {
+  const double m = g_bn_momentum_override.load();
+  return m >= 0 ? m : requested;
+}
+
 Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, const Tensor& running_mean,
                   const Tensor& running_var, bool training, double momentum, double eps) {
   check_bn_args("batch_norm", x, weight, bias, running_mean, running_var, eps);
+  momentum = effective_batch_norm_momentum(momentum);
   BnDims d;
   d.B = x.size(0);
   d.C = x.size(1);

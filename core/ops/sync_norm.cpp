@@ -10,6 +10,7 @@
 
 #include "core/autograd/node.h"
 #include "core/ops/dispatch.h"
+#include "core/ops/norm.h"
 #include "core/ops/norm_rows.h"
 
 namespace kg {
@@ -86,6 +87,7 @@ Tensor sync_batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias
                        const std::shared_ptr<StatReducer>& reducer) {
   KG_CHECK(reducer != nullptr, "sync_batch_norm: no StatReducer given");
   check_bn_args("sync_batch_norm", x, weight, bias, running_mean, running_var, eps);
+  momentum = effective_batch_norm_momentum(momentum);
   BnDims d;
   d.B = x.size(0);
   d.C = x.size(1);

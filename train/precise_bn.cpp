@@ -1,0 +1,87 @@
+#include "train/precise_bn.h"
+
+#include <algorithm>
+#include <chrono>
+#include <numeric>
+#include <vector>
+
+#include "core/autograd/grad_mode.h"
+#include "core/check.h"
+#include "core/ops/norm.h"
+#include "core/random.h"
+#include "data/sample.h"
+#include "data/ycb_video.h"
+#include "nn/batch_norm.h"
+#include "nn/dropout.h"
+#include "train/batch_tensors.h"
+#include "train/net_factory.h"
+
+namespace kg::train {
+
+namespace {
+
+// Dropout layers back in eval mode under a module in training mode.
+void dropout_off(nn::Module& m) {
+  for (const auto& [name, child] : m.named_children()) {
+    if (dynamic_cast<nn::Dropout*>(child.get()) || dynamic_cast<nn::Dropout2d*>(child.get()))
+      child->train(false);
+    else
+      dropout_off(*child);
+  }
+}
+
+// Batch norms in training mode, dropout off (the statistics are those inference will see, and no dropout
+// generator is drawn from); restores the override and the network's mode whatever happens.
+class RecalibrationScope {
+ public:
+  explicit RecalibrationScope(nn::Module& m) : m_(m), was_training_(m.is_training()) {
+    m_.train(true);
+    dropout_off(m_);
+  }
+  ~RecalibrationScope() {
+    set_batch_norm_momentum_override(-1.0);
+    m_.train(was_training_);
+  }
+  RecalibrationScope(const RecalibrationScope&) = delete;
+  RecalibrationScope& operator=(const RecalibrationScope&) = delete;
+
+ private:
+  nn::Module& m_;
+  bool was_training_;
+};
+
+}  // namespace
+
+PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config& cfg, const std::string& split,
+                                       int64_t batches, uint64_t seed) {
+  KG_CHECK(batches >= 1, "recalibrate_batch_norm: expected batches >= 1, got ", batches);
+  const auto t0 = std::chrono::steady_clock::now();
+  const data::YcbVideoDataset ds(dataset_options(cfg, split, false));
+  KG_CHECK(ds.size() > 0, "recalibrate_batch_norm: split '", split, "' has no frames");
+  const auto B = static_cast<size_t>(std::max<int64_t>(1, cfg.train.batch_size));
+  // A seeded permutation of the split, repeated as often as the batches need.
+  std::vector<size_t> order(ds.size());
+  std::iota(order.begin(), order.end(), size_t{0});
+  Generator gen(seed);
+  for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[gen.randint(i)]);
+
+  PreciseBnResult r;
+  RecalibrationScope scope(net);
+  NoGradGuard ng;
+  // Local statistics even inside a data-parallel run (no collectives: the trainer calls this on rank 0 only).
+  nn::BatchNormStatReducerScope local(nullptr);
+  size_t next = 0;
+  for (int64_t k = 0; k < batches; ++k) {
+    std::vector<data::Sample> samples;
+    for (size_t j = 0; j < B; ++j) samples.push_back(ds.get(order[next++ % order.size()], seed, 0));
+    const BatchTensors bt = batch_to_tensors(data::collate(std::move(samples)));
+    set_batch_norm_momentum_override(1.0 / static_cast<double>(k + 1));
+    net.forward(bt.inputs);
+    r.batches += 1;
+    r.frames += static_cast<int64_t>(B);
+  }
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return r;
+}
+
+}  // namespace kg::train
