@@ -338,4 +338,11 @@ void ProgressBar::finish() {
   dirty_ = false;
 }
 
+void ProgressBar::note(const std::string& line) {
+  if (tty_ && dirty_) out_ << "\r\x1b[K";
+  out_ << line << "\n" << std::flush;
+  dirty_ = false;
+  last_draw_ = -1e300;  // redraw the bar at the next update
+}
+
 }  // namespace kg::train

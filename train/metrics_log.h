@@ -81,6 +81,9 @@ class ProgressBar {
               double samples_per_s);
   /// Ends the in-place line (prints a newline on a terminal).
   void finish();
+  /// A line of its own between the progress lines (e.g. a validation result): on a terminal the in-place line is
+  /// cleared first and redrawn at the next update.
+  void note(const std::string& line);
   /// Seconds since an arbitrary origin; replaceable for tests.
   void set_clock(std::function<double()> clock) { clock_ = std::move(clock); }
   /// "1h02m03s" / "4m05s" / "7s".

@@ -73,7 +73,20 @@ PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config&
   size_t next = 0;
   for (int64_t k = 0; k < batches; ++k) {
     std::vector<data::Sample> samples;
-    for (size_t j = 0; j < B; ++j) samples.push_back(ds.get(order[next++ % order.size()], seed, 0));
+    // A frame the dataset cannot load (too few valid depth pixels, a broken file) is skipped, as the training
+    // loader skips it; when no frame of the split loads, the last error is reported.
+    size_t failures_in_a_row = 0;
+    while (samples.size() < B) {
+      const size_t i = order[next++ % order.size()];
+      try {
+        samples.push_back(ds.get(i, seed, 0));
+        failures_in_a_row = 0;
+      } catch (const std::exception& e) {
+        r.skipped += 1;
+        KG_CHECK(++failures_in_a_row < order.size(), "recalibrate_batch_norm: no frame of split '", split,
+                 "' could be loaded; the last error: ", e.what());
+      }
+    }
     const BatchTensors bt = batch_to_tensors(data::collate(std::move(samples)));
     set_batch_norm_momentum_override(1.0 / static_cast<double>(k + 1));
     net.forward(bt.inputs);

@@ -18,6 +18,7 @@ namespace kg::train {
 struct PreciseBnResult {
   int64_t batches = 0;  // batches the statistics were averaged over
   int64_t frames = 0;
+  int64_t skipped = 0;  // frames that could not be loaded (skipped, as the training loader does)
   double seconds = 0;
 };
 
@@ -28,7 +29,7 @@ struct PreciseBnResult {
 /// 1 / (k + 1) for batch k: afterwards every running mean / variance is the average of the per-batch statistics.
 /// Parameters are not touched; the network's train/eval mode is restored; no other randomness is drawn; batch
 /// norms use local statistics even when a data-parallel stat reducer is installed (no collectives). Throws
-/// kg::Error when batches < 1 or the split cannot be read.
+/// kg::Error when batches < 1, the split cannot be read or none of its frames loads.
 PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config& cfg, const std::string& split,
                                        int64_t batches, uint64_t seed);
 

@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <csignal>
+#include <cstdio>
 #include <cmath>
 #include <ctime>
 #include <fstream>
@@ -202,6 +203,25 @@ void check_ranks_agree(const Distributed& dist, const Config& cfg, int64_t resum
   KG_CHECK(!step_differs, "data-parallel run: the processes resume from different checkpoints (rank 0 at step ",
            static_cast<int64_t>(root[1]), ", rank ", dist.rank(), " at step ", resumed_step,
            "); the run directory must be the same (shared) on every machine");
+}
+
+// "validation at step 600 on 'val' (144 instances): ADD-S AUC 56.10, ADD(S) AUC 28.30, 10 missed; median
+// translation error 2.90 cm, rotation 99.6 deg"
+std::string validation_line(const ValidationResult& v, int64_t step, const std::string& split) {
+  auto num = [](double x, const char* fmt) {
+    if (!std::isfinite(x)) return std::string("n/a");
+    char b[32];
+    std::snprintf(b, sizeof(b), fmt, x);
+    return std::string(b);
+  };
+  char buf[320];
+  std::snprintf(buf, sizeof(buf),
+                "validation at step %lld on '%s' (%lld instances): ADD-S AUC %.2f, ADD(S) AUC %.2f, %lld missed; "
+                "median translation error %s cm, rotation %s deg",
+                static_cast<long long>(step), split.c_str(), static_cast<long long>(v.instances), v.adds_auc,
+                v.addsym_auc, static_cast<long long>(v.missed), num(v.median_t_cm, "%.2f").c_str(),
+                num(v.median_r_deg, "%.1f").c_str());
+  return buf;
 }
 
 nlohmann::json validation_json(const ValidationResult& v) {
@@ -535,10 +555,12 @@ TrainResult Trainer::run() {
             Generator::derive(seed, {kPreciseBnStream, static_cast<uint64_t>(epoch)}).next_u64());
         if (metrics)
           metrics->write({{"type", "precise_bn"}, {"step", step}, {"epoch", epoch}, {"batches", pb.batches},
-                          {"frames", pb.frames}, {"seconds", pb.seconds}, {"time", unix_time()}});
+                          {"frames", pb.frames}, {"skipped", pb.skipped}, {"seconds", pb.seconds},
+                          {"time", unix_time()}});
       }
       const ValidationResult v = opt_.validate(*net_, cfg_);
       res.last_validation = v;
+      if (bar) bar->note(validation_line(v, step, cfg_.eval.split));
       if (v.adds_auc > best) {
         best = v.adds_auc;
         best_step = step;

@@ -122,7 +122,7 @@ void gradcheck_kind(FeatureKind kind) {
   const Tensor srm = leaf64(h.sa_bn_running_mean, false), srv = leaf64(h.sa_bn_running_var, false);
   auto fn = [&](const std::vector<Tensor>& v) {
     AttentionTensors t{v[2], v[3], v[4], rm.clone(), rv.clone(), v[5], v[6], v[7], v[8], v[9], v[10], v[11],
-                       srm.clone(), srv.clone()};
+                       srm.clone(), srv.clone(), Tensor(), Tensor()};  // no num_batches_tracked counters
     const Tensor x = img ? v[0].permute({0, 3, 1, 2}) : v[0].permute({0, 2, 1});
     return attention_forward(x, v[1], kind, t, true, 0.1);
   };

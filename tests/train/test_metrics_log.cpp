@@ -130,6 +130,21 @@ TEST(ProgressBar, PlainLinesWhenNotATerminal) {
   EXPECT_NE(s.find("8.0 samples/s"), std::string::npos) << s;
 }
 
+TEST(ProgressBar, NotesGetALineOfTheirOwn) {
+  std::ostringstream plain, tty;
+  ProgressBar a(10, plain, /*tty=*/0, /*plain_every=*/1), b(10, tty, /*tty=*/1);
+  for (ProgressBar* p : {&a, &b}) {
+    p->update(1, 0, {{"total", 1.0}}, 1e-3, 5.0);
+    p->note("validation at step 1: ADD-S AUC 50.0");
+    p->update(2, 0, {{"total", 1.0}}, 1e-3, 5.0);
+  }
+  EXPECT_NE(plain.str().find("samples/s\nvalidation at step 1: ADD-S AUC 50.0\nepoch 0 step 2"), std::string::npos)
+      << plain.str();
+  // On a terminal: the in-place line is cleared, the note printed, and the bar redrawn right away.
+  EXPECT_NE(tty.str().find("\r\x1b[Kvalidation at step 1: ADD-S AUC 50.0\n\repoch 0 step 2"), std::string::npos)
+      << tty.str();
+}
+
 TEST(ProgressBar, RedrawsInPlaceOnATerminal) {
   std::ostringstream out;
   ProgressBar bar(4, out, /*tty=*/1);

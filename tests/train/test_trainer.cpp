@@ -5,6 +5,7 @@
 #include <csignal>
 #include <cmath>
 #include <limits>
+#include <sstream>
 
 #include "core/ops.h"
 #include "test_trainer_util.h"
@@ -143,9 +144,17 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
     v.median_r_deg = std::numeric_limits<double>::quiet_NaN();  // no asymmetric instance found
     return v;
   };
+  std::ostringstream log;
+  o.progress = &log;
+  o.progress_tty = 0;
   const TrainResult r = Trainer(tiny_config({"train.checkpoint_every=0"}), dir.path / "run", o).run();
   ASSERT_EQ(r.status, TrainStatus::completed) << r.message;
   EXPECT_EQ(calls, 2);
+  // Each validation is reported on its own line of the progress output.
+  EXPECT_NE(log.str().find("validation at step 2 on 'val' (0 instances): ADD-S AUC 40.00, ADD(S) AUC 0.00, 3 missed; "
+                           "median translation error 1.50 cm, rotation n/a deg"),
+            std::string::npos)
+      << log.str();
   EXPECT_EQ(r.best_adds_auc, 40.0);
   const Checkpoint best = load_checkpoint(dir.path / "run" / "checkpoints" / "best");
   EXPECT_EQ(best.state.step, 2);
