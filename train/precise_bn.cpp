@@ -2,13 +2,13 @@
 
 #include <algorithm>
 #include <chrono>
-#include <numeric>
 #include <vector>
 
 #include "core/autograd/grad_mode.h"
 #include "core/check.h"
 #include "core/ops/norm.h"
 #include "core/random.h"
+#include "core/tensor.h"
 #include "data/sample.h"
 #include "data/ycb_video.h"
 #include "nn/batch_norm.h"
@@ -60,10 +60,8 @@ PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config&
   KG_CHECK(ds.size() > 0, "recalibrate_batch_norm: split '", split, "' has no frames");
   const auto B = static_cast<size_t>(std::max<int64_t>(1, cfg.train.batch_size));
   // A seeded permutation of the split, repeated as often as the batches need.
-  std::vector<size_t> order(ds.size());
-  std::iota(order.begin(), order.end(), size_t{0});
   Generator gen(seed);
-  for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[gen.randint(i)]);
+  const std::vector<int64_t> order = randperm(static_cast<int64_t>(ds.size()), gen).to_vector<int64_t>();
 
   PreciseBnResult r;
   RecalibrationScope scope(net);
@@ -77,7 +75,7 @@ PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config&
     // loader skips it; when no frame of the split loads, the last error is reported.
     size_t failures_in_a_row = 0;
     while (samples.size() < B) {
-      const size_t i = order[next++ % order.size()];
+      const auto i = static_cast<size_t>(order[next++ % order.size()]);
       try {
         samples.push_back(ds.get(i, seed, 0));
         failures_in_a_row = 0;
