@@ -358,8 +358,6 @@ PoseSolver parse_pose_solver(const std::string& name) {
   KG_FAIL("pose solver '", name, "': expected regression (the paper's) or keypoints (least-squares fit)");
 }
 
-const char* pose_solver_name(PoseSolver s) { return s == PoseSolver::keypoints ? "keypoints" : "regression"; }
-
 std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out,
                                                                      const PredictOptions& opt) {
   NoGradGuard ng;
@@ -372,11 +370,15 @@ std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& ou
   const int64_t B = out.seg_logits.size(0), C = out.seg_logits.size(1), N = out.seg_logits.size(2);
   const Tensor prob = softmax(out.seg_logits, 1).contiguous();
   const Tensor labels = out.pose_labels.contiguous();
-  const Tensor R = out.R.contiguous().to(DType::f64), t = out.t.contiguous().to(DType::f64);
   const float* pp = prob.data<float>();
   const int64_t* lp = labels.data<int64_t>();
   const bool by_keypoints = opt.solver == PoseSolver::keypoints;
-  Tensor votes, model;
+  // The candidates in double for the regression solver; the keypoint solver reads the votes instead.
+  Tensor R, t, votes, model;
+  if (!by_keypoints) {
+    R = out.R.contiguous().to(DType::f64);
+    t = out.t.contiguous().to(DType::f64);
+  }
   int64_t K = 0;
   if (by_keypoints) {
     KG_CHECK(out.kp_votes.defined() && out.kp_votes.dim() == 4 && out.kp_votes.size(0) == B &&
@@ -395,11 +397,16 @@ std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& ou
   for (int64_t b = 0; b < B; ++b) {
     std::vector<int64_t> count(static_cast<size_t>(C), 0);
     std::vector<double> prob_sum(static_cast<size_t>(C), 0.0);
+    // Keypoint solver: every class's votes summed in the same pass, (C, K, 3).
+    std::vector<double> vote_sum(by_keypoints ? static_cast<size_t>(C * K * 3) : 0, 0.0);
+    const double* vp = by_keypoints ? votes.data<double>() + b * N * K * 3 : nullptr;
     for (int64_t n = 0; n < N; ++n) {
       const int64_t l = lp[b * N + n];
       KG_CHECK(l >= 0 && l < C, "select_detections: label ", l, " outside [0, ", C, ")");
       ++count[static_cast<size_t>(l)];
       prob_sum[static_cast<size_t>(l)] += pp[(b * C + l) * N + n];
+      if (by_keypoints)
+        for (int64_t k = 0; k < K * 3; ++k) vote_sum[static_cast<size_t>(l * K * 3 + k)] += vp[n * K * 3 + k];
     }
     for (int64_t cls = 1; cls < C; ++cls) {
       const int64_t cnt = count[static_cast<size_t>(cls)];
@@ -408,12 +415,7 @@ std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& ou
       d.cls = cls;
       if (by_keypoints) {
         // Each keypoint's votes averaged over the segment, then the rigid fit of the model keypoints.
-        std::vector<double> mean(static_cast<size_t>(K * 3), 0.0);
-        const double* vp = votes.data<double>() + b * N * K * 3;
-        for (int64_t n = 0; n < N; ++n) {
-          if (lp[b * N + n] != cls) continue;
-          for (int64_t k = 0; k < K * 3; ++k) mean[static_cast<size_t>(k)] += vp[n * K * 3 + k];
-        }
+        std::vector<double> mean(vote_sum.begin() + cls * K * 3, vote_sum.begin() + (cls + 1) * K * 3);
         for (double& v : mean) v /= static_cast<double>(cnt);
         const RigidFit f = fit_rigid(model.data<double>() + cls * K * 3, mean.data(), K);
         d.R = f.R;

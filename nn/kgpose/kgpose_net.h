@@ -111,9 +111,8 @@ struct DetectedPose {
 ///    least-squares rigid fit of the model keypoints onto them (fit_rigid).
 enum class PoseSolver { regression, keypoints };
 
-/// "regression" / "keypoints" <-> PoseSolver; parse_pose_solver throws kg::Error naming the allowed values.
+/// "regression" / "keypoints" -> PoseSolver. Throws kg::Error naming the allowed values.
 PoseSolver parse_pose_solver(const std::string& name);
-const char* pose_solver_name(PoseSolver s);
 
 struct PredictOptions {
   int64_t min_points = 1;  // a class needs at least this many predicted points to be reported

@@ -91,7 +91,6 @@ TEST(KeypointFit, Errors) {
             std::string::npos);
   EXPECT_EQ(parse_pose_solver("keypoints"), PoseSolver::keypoints);
   EXPECT_EQ(parse_pose_solver("regression"), PoseSolver::regression);
-  EXPECT_STREQ(pose_solver_name(PoseSolver::keypoints), "keypoints");
   EXPECT_NE(test::error_message([] { parse_pose_solver("ransac"); }).find("expected regression"), std::string::npos);
 }
 
