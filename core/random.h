@@ -2,7 +2,9 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
+#include <utility>
 #include <string>
 
 namespace kg {
@@ -52,5 +54,16 @@ class Generator {
   double spare_ = 0.0;
   bool has_spare_ = false;
 };
+
+/// Fisher-Yates shuffle of first..last in place, drawing gen.randint(i) for i = n, n-1, ..., 2 (the draws of
+/// randperm, so shuffling 0..n-1 gives randperm(n)). Every shuffle in kgpose goes through here.
+template <typename It>
+void shuffle(It first, It last, Generator& gen) {
+  const auto n = static_cast<uint64_t>(last - first);
+  for (uint64_t i = n; i > 1; --i) {
+    using std::swap;
+    swap(first[static_cast<std::ptrdiff_t>(i - 1)], first[static_cast<std::ptrdiff_t>(gen.randint(i))]);
+  }
+}
 
 }  // namespace kg

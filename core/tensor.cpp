@@ -153,7 +153,7 @@ Tensor randn(const Shape& shape, Generator& gen, double mean, double stddev, DTy
 Tensor randperm(int64_t n, Generator& gen) {
   Tensor t = arange(n, DType::i64);
   int64_t* p = t.data<int64_t>();
-  for (int64_t i = n - 1; i > 0; --i) std::swap(p[i], p[static_cast<int64_t>(gen.randint(static_cast<uint64_t>(i + 1)))]);
+  shuffle(p, p + n, gen);
   return t;
 }
 

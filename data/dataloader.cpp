@@ -4,6 +4,7 @@
 #include <cstdio>
 
 #include "core/check.h"
+#include "core/random.h"
 
 namespace kg::data {
 
@@ -51,7 +52,7 @@ std::vector<size_t> DataLoader::epoch_order(int64_t epoch) const {
     // Cycle through fresh permutations when the epoch is longer than the list.
     for (size_t p = 0; p < global.size(); ++p) {
       if (p % n == 0 && opt_.shuffle)
-        for (size_t i = n; i > 1; --i) std::swap(perm[i - 1], perm[gen.randint(i)]);
+        shuffle(perm.begin(), perm.end(), gen);
       global[p] = perm[p % n];
     }
   }

@@ -7,15 +7,6 @@
 
 namespace kg::data {
 
-namespace {
-// Fisher-Yates with the explicit generator (std::shuffle's distribution use is implementation-defined,
-// which would break cross-platform repeatability).
-template <typename T>
-void shuffle_with(std::vector<T>& v, Generator& gen) {
-  for (size_t i = v.size(); i > 1; --i) std::swap(v[i - 1], v[gen.randint(i)]);
-}
-}  // namespace
-
 cv::Mat depth_to_metres(const cv::Mat& depth_raw, double factor_depth) {
   KG_CHECK(depth_raw.type() == CV_16UC1, "depth_to_metres: expected CV_16UC1, got type ", depth_raw.type());
   KG_CHECK(factor_depth > 0, "depth_to_metres: factor_depth must be > 0, got ", factor_depth);
@@ -68,7 +59,7 @@ std::vector<int64_t> sample_pixels(const cv::Mat& depth_m, int64_t n_points, Gen
     // A random subset that keeps the raster order (FFB6D masks then takes nonzero()).
     std::vector<uint8_t> keep(valid.size(), 0);
     std::fill(keep.begin(), keep.begin() + n_points, 1);
-    shuffle_with(keep, gen);
+    shuffle(keep.begin(), keep.end(), gen);  // kg::shuffle: std::shuffle's draws are implementation-defined
     choose.reserve(static_cast<size_t>(n_points));
     for (size_t i = 0; i < valid.size(); ++i)
       if (keep[i]) choose.push_back(valid[i]);
@@ -76,7 +67,7 @@ std::vector<int64_t> sample_pixels(const cv::Mat& depth_m, int64_t n_points, Gen
     choose.resize(static_cast<size_t>(n_points));
     for (int64_t i = 0; i < n_points; ++i) choose[static_cast<size_t>(i)] = valid[static_cast<size_t>(i) % valid.size()];
   }
-  shuffle_with(choose, gen);
+  shuffle(choose.begin(), choose.end(), gen);
   return choose;
 }
 

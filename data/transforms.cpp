@@ -38,7 +38,7 @@ void color_jitter(cv::Mat& rgb, const AugmentOptions& opt, Generator& gen) {
   cv::Mat f;
   rgb.convertTo(f, CV_32FC3);
   std::array<int, 4> order = {0, 1, 2, 3};
-  for (size_t i = order.size(); i > 1; --i) std::swap(order[i - 1], order[gen.randint(i)]);
+  shuffle(order.begin(), order.end(), gen);
   const double b = gen.uniform(1 - opt.brightness, 1 + opt.brightness);
   const double c = gen.uniform(1 - opt.contrast, 1 + opt.contrast);
   const double s = gen.uniform(1 - opt.saturation, 1 + opt.saturation);

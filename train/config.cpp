@@ -379,8 +379,8 @@ void validate_config(const Config& c, const std::string& source) {
   need(c.eval.max_frames >= 0, "eval.max_frames", "expected >= 0", c.eval.max_frames);
   need(c.eval.batch_size >= 1, "eval.batch_size", "expected >= 1", c.eval.batch_size);
   need(c.eval.auc_max_threshold > 0, "eval.auc_max_threshold", "expected > 0", c.eval.auc_max_threshold);
-  need(c.eval.pose_solver == "regression" || c.eval.pose_solver == "keypoints", "eval.pose_solver",
-       "expected regression or keypoints", "'" + c.eval.pose_solver + "'");
+  need(nn::kgpose::find_pose_solver(c.eval.pose_solver).has_value(), "eval.pose_solver",
+       std::string("expected ") + nn::kgpose::pose_solver_choices(), "'" + c.eval.pose_solver + "'");
   need(c.data.image_height % 8 == 0 && c.data.image_width % 8 == 0, "data.image_height/image_width",
        "expected multiples of 8 (the RGB branch's stride)",
        std::to_string(c.data.image_height) + "x" + std::to_string(c.data.image_width));

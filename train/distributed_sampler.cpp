@@ -26,7 +26,7 @@ std::vector<int64_t> global_order(int64_t dataset_size, int64_t epoch, uint64_t 
   std::iota(perm.begin(), perm.end(), int64_t{0});
   if (opt.shuffle) {
     Generator gen = Generator::derive(seed, {static_cast<uint64_t>(epoch), kShardStream});
-    for (size_t i = perm.size(); i > 1; --i) std::swap(perm[i - 1], perm[gen.randint(i)]);
+    shuffle(perm.begin(), perm.end(), gen);
   }
   // Pad by wrapping around (repeatedly when the dataset is smaller than one global batch).
   const size_t total = static_cast<size_t>(per_rank) * static_cast<size_t>(world_size);

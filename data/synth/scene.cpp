@@ -218,7 +218,7 @@ SceneLayout make_layout(const ObjectLibrary& lib, const SceneOptions& opt, uint6
       round = q / nc;
       round_order = opt.classes;
       Generator gs = Generator::derive(seed, {0xc1a55, static_cast<uint64_t>(round)});
-      for (int i = nc - 1; i > 0; --i) std::swap(round_order[i], round_order[gs.randint(static_cast<uint64_t>(i) + 1)]);
+      shuffle(round_order.begin(), round_order.end(), gs);
     }
     const int c = round_order[q % nc];
     if (std::find(chosen.begin(), chosen.end(), c) == chosen.end()) chosen.push_back(c);

@@ -352,10 +352,18 @@ std::vector<std::vector<DetectedPose>> KGposeNet::predict(const KGposeInputs& in
   return select_detections(forward(in), o);
 }
 
-PoseSolver parse_pose_solver(const std::string& name) {
+std::optional<PoseSolver> find_pose_solver(const std::string& name) {
   if (name == "regression") return PoseSolver::regression;
   if (name == "keypoints") return PoseSolver::keypoints;
-  KG_FAIL("pose solver '", name, "': expected regression (the paper's) or keypoints (least-squares fit)");
+  return std::nullopt;
+}
+
+const char* pose_solver_choices() { return "regression (the paper's) or keypoints (least-squares fit)"; }
+
+PoseSolver parse_pose_solver(const std::string& name) {
+  const std::optional<PoseSolver> s = find_pose_solver(name);
+  KG_CHECK(s.has_value(), "pose solver '", name, "': expected ", pose_solver_choices());
+  return *s;
 }
 
 std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out,

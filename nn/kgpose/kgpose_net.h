@@ -12,6 +12,7 @@
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -111,7 +112,11 @@ struct DetectedPose {
 ///    least-squares rigid fit of the model keypoints onto them (fit_rigid).
 enum class PoseSolver { regression, keypoints };
 
-/// "regression" / "keypoints" -> PoseSolver. Throws kg::Error naming the allowed values.
+/// "regression" / "keypoints" -> PoseSolver, or nullopt for any other name.
+std::optional<PoseSolver> find_pose_solver(const std::string& name);
+/// The accepted names, for messages: "regression (the paper's) or keypoints (least-squares fit)".
+const char* pose_solver_choices();
+/// find_pose_solver, throwing kg::Error naming the allowed values for an unknown name.
 PoseSolver parse_pose_solver(const std::string& name);
 
 struct PredictOptions {

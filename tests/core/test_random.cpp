@@ -3,9 +3,13 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
+#include <map>
+#include <vector>
 
 #include "core/check.h"
+#include "core/tensor.h"
 
 namespace kg {
 namespace {
@@ -68,6 +72,34 @@ TEST(Random, RandintInRangeAndCoversAll) {
   }
   for (int c : counts) EXPECT_GT(c, 800);
   EXPECT_THROW(g.randint(0), Error);
+}
+
+// kg::shuffle must keep the draw order of the hand-written loops it replaced (so datasets, batch orders and
+// point samples stay as they were): swap(v[i-1], v[randint(i)]) for i = n .. 2, and randperm(n) is it on 0..n-1.
+TEST(Random, ShuffleKeepsTheFisherYatesDrawOrderOfRandperm) {
+  for (int n : {0, 1, 2, 5, 33}) {
+    std::vector<int64_t> ref(static_cast<size_t>(n)), got(static_cast<size_t>(n));
+    for (int i = 0; i < n; ++i) ref[static_cast<size_t>(i)] = got[static_cast<size_t>(i)] = i;
+    Generator a(11), b(11);
+    for (size_t i = ref.size(); i > 1; --i) std::swap(ref[i - 1], ref[a.randint(i)]);
+    shuffle(got.begin(), got.end(), b);
+    EXPECT_EQ(got, ref) << "n = " << n;
+    EXPECT_TRUE(a == b) << "n = " << n << ": a different number of draws";
+    Generator c(11);
+    EXPECT_EQ(randperm(n, c).to_vector<int64_t>(), ref) << "n = " << n;
+  }
+}
+
+TEST(Random, ShuffleDrawsEveryPermutationAboutEquallyOften) {
+  Generator g(5);
+  std::map<std::array<int, 3>, int> counts;
+  for (int t = 0; t < 6000; ++t) {
+    std::array<int, 3> v = {0, 1, 2};
+    shuffle(v.begin(), v.end(), g);
+    ++counts[v];
+  }
+  ASSERT_EQ(counts.size(), 6u);
+  for (const auto& [perm, c] : counts) EXPECT_NEAR(c, 1000, 150);
 }
 
 }  // namespace

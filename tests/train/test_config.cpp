@@ -102,7 +102,7 @@ TEST(Config, ValidationNamesKeyAndRange) {
   EXPECT_ERROR_HAS(parse_config("train:\n  pct_start: 1.5\n", "x.yaml"), "train.pct_start: expected in (0, 1)");
   EXPECT_ERROR_HAS(parse_config("train:\n  lr: -1\n", "x.yaml"), "train.lr: expected > 0");
   EXPECT_ERROR_HAS(parse_config("eval:\n  pose_solver: ransac\n", "x.yaml"),
-                   "eval.pose_solver: expected regression or keypoints, got 'ransac'");
+                   "eval.pose_solver: expected regression (the paper's) or keypoints (least-squares fit), got 'ransac'");
   EXPECT_EQ(parse_config("eval:\n  pose_solver: keypoints\n", "x.yaml").eval.pose_solver, "keypoints");
 }
 
