@@ -3,7 +3,9 @@
 # dimension, with the intrinsics scaled alike) and 2,048 points are sampled per frame, 1/6 of the paper's 12,800.
 # The one-cycle schedule spans epochs * steps_per_epoch; max_minutes stops early with a checkpoint if the
 # machine is slower than planned (the schedule then ends unfinished, so size `epochs` to the time budget).
-# The dataset it is sized for is scripts/demo.sh's: 224 scenes x 4 frames (200 train = 800 frames, 8 val, 16 test).
+# The dataset it is sized for is scripts/demo.sh's: 896 one-frame scenes (800 train, 32 val, 64 test). 800 different
+# scenes beat 200 scenes x 4 views on the same held-out test (73.7 / 41.2 against 67.2 / 36.7 ADD-S / ADD(S)), and
+# 4,000 one-frame scenes gave no more in the same 4,000 steps (73.6 / 41.3; docs/benchmarks.md, 2026-12-20).
 model:
   # KGposeConfig::small(): a quarter of the paper's widths.
   pretrained_resnet: ""
@@ -36,8 +38,8 @@ data:
   augment: true
   num_workers: 1
 train:
-  epochs: 20                   # 4,000 steps on the demo's 800 training frames: 0.41 s per step; with the
-                               # validations the 30-minute cap stopped at 3,937 (quiet machine)
+  epochs: 20                   # 4,000 steps on the demo's 800 training frames: 0.41 s per step, all 4,000
+                               # within the 30-minute cap on a quiet machine
   batch_size: 4
   lr: 0.002
   weight_decay: 0.01

@@ -6,8 +6,9 @@
 #
 # Usage: scripts/demo.sh [OUT_DIR]     (default: ./demo)
 #   DEMO_MINUTES                        training budget in minutes (default: the config's train.max_minutes)
-#   KG_DEMO_SEQUENCES / KG_DEMO_FRAMES  size of the generated dataset (default 224 scenes x 4 frames)
-#   KG_DEMO_VAL / KG_DEMO_TEST          of those, the validation and held-out test sequences (default 8 / 16)
+#   KG_DEMO_SEQUENCES / KG_DEMO_FRAMES  size of the generated dataset (default 896 scenes x 1 frame: many
+#                                       different scenes teach more than several views of a few, docs/decisions.md)
+#   KG_DEMO_VAL / KG_DEMO_TEST          of those, the validation and held-out test sequences (default 32 / 64)
 #   KG_DEMO_CONFIG                      training config (default configs/synthetic.yaml)
 #   KG_BUILD_DIR                        build directory (default ./build)
 #   KG_DEMO_SKIP_INSTALL=1              skip scripts/install_deps.sh (dependencies already installed)
@@ -18,10 +19,10 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="$(mkdir -p "${1:-$here/demo}" && cd "${1:-$here/demo}" && pwd)"
 build="${KG_BUILD_DIR:-$here/build}"
 bin="$build/bin"
-seqs="${KG_DEMO_SEQUENCES:-224}"
-frames="${KG_DEMO_FRAMES:-4}"
-val_seqs="${KG_DEMO_VAL:-8}"
-test_seqs="${KG_DEMO_TEST:-16}"
+seqs="${KG_DEMO_SEQUENCES:-896}"
+frames="${KG_DEMO_FRAMES:-1}"
+val_seqs="${KG_DEMO_VAL:-32}"
+test_seqs="${KG_DEMO_TEST:-64}"
 config="${KG_DEMO_CONFIG:-$here/configs/synthetic.yaml}"
 
 # The frame size the config trains at (data.image_width x data.image_height, input_scale 1).
