@@ -233,6 +233,7 @@ EvalSummary summarize(const std::vector<InstanceScore>& scores, SymmetricSet set
     row.instances = static_cast<int64_t>(list.size());
     row.missed = std::count_if(list.begin(), list.end(), [](const InstanceScore& s) { return !s.found; });
     row.metrics = metric_row(list, set);
+    row.errors = error_stats(list, set);
     out.instances += row.instances;
     out.missed += row.missed;
     out.classes.push_back(std::move(row));

@@ -119,6 +119,7 @@ struct ClassRow {
   int64_t instances = 0; // ground-truth instances (missed ones included)
   int64_t missed = 0;    // instances without a prediction
   MetricRow metrics;
+  PoseErrorStats errors;  // the class's found instances (rotation: NaN for a symmetric class)
 };
 
 /// Per-class rows (classes with at least one instance, by id), and the two summary rows that papers confuse:

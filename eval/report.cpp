@@ -2,6 +2,7 @@
 #include "eval/report.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <sstream>
 
@@ -19,11 +20,32 @@ std::string symmetric_ids_text(SymmetricSet set) {
   return set == SymmetricSet::ycb ? "{13,16,19,20,21}" : "{1,13,14,16,18,19,20,21}";
 }
 
-std::string row_text(const std::string& label, const std::string& count, const MetricRow& m) {
-  char buf[160];
-  std::snprintf(buf, sizeof(buf), "%-34s %8s  %7.2f  %7.2f  %9.2f\n", label.c_str(), count.c_str(), m.adds_auc,
-                m.addsym_auc, m.adds_2cm);
+// A median of PoseErrorStats for the table: "-" where there is none (no found instance, a symmetric class).
+std::string median_text(double v, int decimals) {
+  if (!std::isfinite(v)) return "-";
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.*f", decimals, v);
   return buf;
+}
+
+std::string row_text(const std::string& label, const std::string& count, const MetricRow& m,
+                     const PoseErrorStats* e) {
+  char buf[200];
+  std::snprintf(buf, sizeof(buf), "%-34s %8s  %7.2f  %7.2f  %9.2f  %6s  %6s\n", label.c_str(), count.c_str(),
+                m.adds_auc, m.addsym_auc, m.adds_2cm, e ? median_text(e->median_t_cm, 2).c_str() : "-",
+                e ? median_text(e->median_r_deg, 1).c_str() : "-");
+  return buf;
+}
+
+nlohmann::ordered_json errors_json(const PoseErrorStats& e) {
+  // Diagnostics, not protocol metrics; null where there is no instance to take them over.
+  auto number = [](double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(); };
+  return {{"found", e.found},
+          {"median_t_cm", number(e.median_t_cm)},
+          {"p90_t_cm", number(e.p90_t_cm)},
+          {"asymmetric_found", e.asymmetric_found},
+          {"median_r_deg", number(e.median_r_deg)},
+          {"p90_r_deg", number(e.p90_r_deg)}};
 }
 
 nlohmann::ordered_json metrics_json(const MetricRow& m) {
@@ -42,17 +64,21 @@ std::string format_table(const EvalSummary& s) {
   std::ostringstream os;
   os << "AUC of accuracy vs. distance threshold, 0 to 0.1 m (VOCap, YCB-Video toolbox), in %; "
      << "symmetric set: " << symmetric_set_name(s.symmetric) << " " << symmetric_ids_text(s.symmetric) << "\n";
-  char head[160];
-  std::snprintf(head, sizeof(head), "%-34s %8s  %7s  %7s  %9s\n", "object", "inst.", "ADD-S", "ADD(S)", "ADD-S<2cm");
-  os << head << std::string(74, '-') << "\n";
+  char head[200];
+  std::snprintf(head, sizeof(head), "%-34s %8s  %7s  %7s  %9s  %6s  %6s\n", "object", "inst.", "ADD-S", "ADD(S)",
+                "ADD-S<2cm", "t cm", "R deg");
+  const std::string rule(90, '-');
+  os << head << rule << "\n";
   for (const ClassRow& c : s.classes) {
     const std::string label = (is_symmetric(c.id, s.symmetric) ? "*" : " ") + c.name;
-    os << row_text(label, std::to_string(c.instances), c.metrics);
+    os << row_text(label, std::to_string(c.instances), c.metrics, &c.errors);
   }
-  os << std::string(74, '-') << "\n";
-  os << row_text("MEAN of " + std::to_string(s.classes.size()) + " classes (per-class avg)", "-", s.mean);
-  os << row_text("ALL instances pooled", std::to_string(s.instances), s.all);
+  os << rule << "\n";
+  os << row_text("MEAN of " + std::to_string(s.classes.size()) + " classes (per-class avg)", "-", s.mean, nullptr);
+  os << row_text("ALL instances pooled", std::to_string(s.instances), s.all, &s.errors);
   os << "* symmetric: ADD(S) uses ADD-S for these classes, ADD for the others.\n"
+     << "t cm / R deg: median translation error and rotation-angle error of the found instances (diagnostics, "
+     << "not protocol metrics; no rotation for symmetric classes).\n"
      << "MEAN = average of the per-class numbers above (FFB6D's \"Average of all object\"); "
      << "ALL = every instance pooled into one curve (the \"ALL\" of the PoseCNN/FFB6D tables).\n";
   if (s.missed > 0) {
@@ -80,6 +106,7 @@ nlohmann::ordered_json report_json(const EvalSummary& s) {
   for (const ClassRow& c : s.classes) {
     nlohmann::ordered_json j = {{"id", c.id}, {"name", c.name}, {"instances", c.instances}};
     j.update(metrics_json(c.metrics));
+    j["errors"] = errors_json(c.errors);
     classes.push_back(std::move(j));
   }
   nlohmann::ordered_json protocol = {
@@ -92,16 +119,8 @@ nlohmann::ordered_json report_json(const EvalSummary& s) {
                                                          : std::vector<int>{1, 13, 14, 16, 18, 19, 20, 21}},
       {"instances", s.instances},
       {"missed", s.missed}};
-  // Diagnostics, not protocol metrics; null where there is no instance to take them over.
-  auto number = [](double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(); };
-  const nlohmann::ordered_json errors = {{"found", s.errors.found},
-                                         {"median_t_cm", number(s.errors.median_t_cm)},
-                                         {"p90_t_cm", number(s.errors.p90_t_cm)},
-                                         {"asymmetric_found", s.errors.asymmetric_found},
-                                         {"median_r_deg", number(s.errors.median_r_deg)},
-                                         {"p90_r_deg", number(s.errors.p90_r_deg)}};
   return {{"classes", classes}, {"mean", metrics_json(s.mean)}, {"all", metrics_json(s.all)},
-          {"errors", errors}, {"protocol", protocol}};
+          {"errors", errors_json(s.errors)}, {"protocol", protocol}};
 }
 
 void write_json_report(const std::filesystem::path& path, const EvalSummary& s) {

@@ -77,6 +77,22 @@ TEST(Report, TableAndJsonCarryThePoseErrorDiagnostics) {
   EXPECT_DOUBLE_EQ(j["errors"]["median_t_cm"].get<double>(), 2.0);
   EXPECT_EQ(j["errors"]["asymmetric_found"], 2);
   EXPECT_DOUBLE_EQ(j["errors"]["median_r_deg"].get<double>(), 6.0);
+  // Per class: the can's two instances (1 and 2 cm, 4 and 8 deg), the bowl's translation but no rotation
+  // (symmetric), the missed clamp nothing.
+  EXPECT_DOUBLE_EQ(j["classes"][0]["errors"]["median_t_cm"].get<double>(), 1.5);
+  EXPECT_DOUBLE_EQ(j["classes"][0]["errors"]["median_r_deg"].get<double>(), 6.0);
+  EXPECT_DOUBLE_EQ(j["classes"][1]["errors"]["median_t_cm"].get<double>(), 4.0);
+  EXPECT_TRUE(j["classes"][1]["errors"]["median_r_deg"].is_null());
+  EXPECT_EQ(j["classes"][2]["errors"]["found"], 0);
+  EXPECT_TRUE(j["classes"][2]["errors"]["median_t_cm"].is_null());
+  auto row_of = [&](const std::string& name) {
+    const size_t at = table.find(name);
+    return at == std::string::npos ? std::string() : table.substr(at, table.find('\n', at) - at);
+  };
+  EXPECT_NE(row_of(" 002_master_chef_can").find("1.50     6.0"), std::string::npos) << table;
+  EXPECT_NE(row_of("*024_bowl").find("4.00       -"), std::string::npos) << table;
+  EXPECT_NE(row_of("*052_extra_large_clamp").find("     -       -"), std::string::npos) << table;
+  EXPECT_NE(row_of("ALL instances pooled").find("2.00     6.0"), std::string::npos) << table;
 }
 
 TEST(Report, CsvHasClassMeanAndAllRows) {
