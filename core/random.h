@@ -4,8 +4,8 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
-#include <utility>
 #include <string>
+#include <utility>
 
 namespace kg {
 
@@ -56,7 +56,8 @@ class Generator {
 };
 
 /// Fisher-Yates shuffle of first..last in place, drawing gen.randint(i) for i = n, n-1, ..., 2 (the draws of
-/// randperm, so shuffling 0..n-1 gives randperm(n)). Every shuffle in kgpose goes through here.
+/// randperm, so shuffling 0..n-1 gives randperm(n)). Every shuffle in kgpose goes through here: std::shuffle's
+/// use of the generator is implementation-defined, so its results would differ between standard libraries.
 template <typename It>
 void shuffle(It first, It last, Generator& gen) {
   const auto n = static_cast<uint64_t>(last - first);

@@ -59,7 +59,7 @@ std::vector<int64_t> sample_pixels(const cv::Mat& depth_m, int64_t n_points, Gen
     // A random subset that keeps the raster order (FFB6D masks then takes nonzero()).
     std::vector<uint8_t> keep(valid.size(), 0);
     std::fill(keep.begin(), keep.begin() + n_points, 1);
-    shuffle(keep.begin(), keep.end(), gen);  // kg::shuffle: std::shuffle's draws are implementation-defined
+    shuffle(keep.begin(), keep.end(), gen);
     choose.reserve(static_cast<size_t>(n_points));
     for (size_t i = 0; i < valid.size(); ++i)
       if (keep[i]) choose.push_back(valid[i]);

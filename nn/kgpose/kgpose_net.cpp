@@ -381,12 +381,8 @@ std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& ou
   const float* pp = prob.data<float>();
   const int64_t* lp = labels.data<int64_t>();
   const bool by_keypoints = opt.solver == PoseSolver::keypoints;
-  // The candidates in double for the regression solver; the keypoint solver reads the votes instead.
+  // In double: the keypoint solver's votes and model keypoints, or the regression solver's candidates.
   Tensor R, t, votes, model;
-  if (!by_keypoints) {
-    R = out.R.contiguous().to(DType::f64);
-    t = out.t.contiguous().to(DType::f64);
-  }
   int64_t K = 0;
   if (by_keypoints) {
     KG_CHECK(out.kp_votes.defined() && out.kp_votes.dim() == 4 && out.kp_votes.size(0) == B &&
@@ -400,6 +396,9 @@ std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& ou
              opt.model_keypoints.defined() ? shape_str(opt.model_keypoints.shape()) : std::string("none"));
     votes = out.kp_votes.contiguous().to(DType::f64);
     model = opt.model_keypoints.contiguous().to(DType::f64);
+  } else {
+    R = out.R.contiguous().to(DType::f64);
+    t = out.t.contiguous().to(DType::f64);
   }
   std::vector<std::vector<DetectedPose>> result(static_cast<size_t>(B));
   for (int64_t b = 0; b < B; ++b) {
