@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <numeric>
 #include <vector>
 
 #include "core/autograd/grad_mode.h"
@@ -61,7 +62,9 @@ PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config&
   const auto B = static_cast<size_t>(std::max<int64_t>(1, cfg.train.batch_size));
   // A seeded permutation of the split, repeated as often as the batches need.
   Generator gen(seed);
-  const std::vector<int64_t> order = randperm(static_cast<int64_t>(ds.size()), gen).to_vector<int64_t>();
+  std::vector<int64_t> order(ds.size());
+  std::iota(order.begin(), order.end(), int64_t{0});
+  shuffle(order.begin(), order.end(), gen);  // randperm's draws
 
   PreciseBnResult r;
   RecalibrationScope scope(net);

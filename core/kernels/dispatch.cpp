@@ -54,11 +54,17 @@ bool built_with(Isa isa) {
   }
 }
 
-Isa best_supported() {
+Isa compute_best_supported() {
   const Isa cpu = cpu_isa();
   for (int i = static_cast<int>(cpu); i > 0; --i)
     if (built_with(static_cast<Isa>(i))) return static_cast<Isa>(i);
   return Isa::scalar;
+}
+
+// Computed once: cpuid traps to the hypervisor on a VM (microseconds), and kernels_for() asks on every call.
+Isa best_supported() {
+  static const Isa best = compute_best_supported();
+  return best;
 }
 
 Isa compute_detected() {
