@@ -9,7 +9,6 @@
 #include "core/check.h"
 #include "core/ops/norm.h"
 #include "core/random.h"
-#include "core/tensor.h"
 #include "data/sample.h"
 #include "data/ycb_video.h"
 #include "nn/batch_norm.h"
