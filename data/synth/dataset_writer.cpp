@@ -84,6 +84,11 @@ void validate_options(const SynthOptions& o) {
   KG_CHECK(o.mesh_scale > 0 && std::isfinite(o.mesh_scale), "--mesh-scale: expected a positive number, got ", o.mesh_scale);
   KG_CHECK(o.mesh_dir.empty() || fs::is_directory(o.mesh_dir), "--mesh-dir: ", o.mesh_dir, " is not a folder");
   KG_CHECK(o.threads >= 0, "--threads: expected >= 0, got ", o.threads);
+  KG_CHECK(std::isfinite(o.min_distance) && o.min_distance >= 0.1, "--min-distance: expected >= 0.1 (m), got ",
+           o.min_distance);
+  KG_CHECK(std::isfinite(o.max_distance) && o.max_distance >= o.min_distance + 0.05,
+           "--max-distance: expected at least --min-distance + 0.05 (m), got ", o.max_distance, " with --min-distance ",
+           o.min_distance);
 }
 
 std::array<fs::path, 21> find_user_meshes(const fs::path& dir) {
@@ -173,6 +178,8 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
   so.K = default_intrinsics(opt.width, opt.height);
   so.classes = classes;
   so.objects_per_frame = opt.objects_per_frame;
+  so.min_distance = opt.min_distance;
+  so.max_distance = opt.max_distance;
   std::vector<SceneLayout> layouts(opt.sequences);
   run_parallel(opt.sequences, threads, [&](int s) { layouts[s] = make_layout(lib, so, opt.seed, s); });
   for (int s = 0; s < opt.sequences; ++s) fs::create_directories(opt.out / "data" / seq_name(s));

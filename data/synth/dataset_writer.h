@@ -27,6 +27,10 @@ struct SynthOptions {
   std::filesystem::path mesh_dir;   ///< user meshes: DIR/<class>.<ext>, DIR/<id>.<ext> or DIR/<class>/textured.obj
   double mesh_scale = 1.0;          ///< multiplies user mesh coordinates (0.001 for millimetres)
   int objects_per_frame = 0;        ///< 0 = random 3..6 per sequence
+  /// Camera-to-cluster distance range (m): each sequence's distance is drawn from [fit, max(fit, max_distance -
+  /// 0.05)], fit being the distance at which the object cluster fills 90 % of the view height, clamped to the
+  /// range (a cluster too wide for max_distance is then partly out of view).
+  double min_distance = 0.6, max_distance = 1.3;
   int threads = 0;                  ///< 0 = kg::num_threads()
   KeypointOptions keypoints;
   /// Called after each frame with (frames done, total); from worker threads, serialised by a mutex.

@@ -31,6 +31,11 @@ int main(int argc, char** argv) {
   app.add_option("--mesh-dir", mesh_dir, "folder of user meshes named by class: <class>.<ext>, <id>.<ext> or <class>/textured.obj");
   app.add_option("--mesh-scale", opt.mesh_scale, "factor from mesh file units to metres (0.001 for mm)")->capture_default_str();
   app.add_option("--objects-per-frame", opt.objects_per_frame, "objects per sequence (0 = random 3..6)")->capture_default_str();
+  app.add_option("--min-distance", opt.min_distance, "closest camera-to-cluster distance (m)")->capture_default_str();
+  app.add_option("--max-distance", opt.max_distance,
+                 "farthest camera-to-cluster distance (m); each sequence draws from [fit, max - 0.05], fit (clamped "
+                 "to the range) being the distance at which the objects fill the view")
+      ->capture_default_str();
   app.add_option("--threads", opt.threads, "worker threads (0 = all cores)")->capture_default_str();
   app.add_option("--kp-views", opt.keypoints.n_azimuth, "keypoint views per polar ring (FFB6D: 3)")->capture_default_str();
   app.add_flag("--quiet", quiet, "no progress output");

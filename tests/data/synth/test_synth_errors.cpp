@@ -92,6 +92,8 @@ TEST(SynthErrors, OptionValidationNamesTheFlag) {
   check([](SynthOptions& b) { b.val_sequences = b.sequences; }, "--val-sequences");
   check([](SynthOptions& b) { b.mesh_dir = "/nonexistent/meshes"; }, "--mesh-dir");
   check([](SynthOptions& b) { b.out.clear(); }, "--out");
+  check([](SynthOptions& b) { b.min_distance = 0.0; }, "--min-distance");
+  check([](SynthOptions& b) { b.max_distance = b.min_distance; }, "--max-distance");
   EXPECT_NO_THROW(validate_options(o));
 }
 

@@ -213,6 +213,22 @@ TEST(SynthScene, ClassesAppearEvenlyInChangingCompany) {
   EXPECT_EQ(pairs.size(), 21u) << "every pair of classes should share some scene";
 }
 
+TEST(SynthScene, CameraDistanceStaysInTheGivenRange) {
+  SceneSetup setup({1, 4, 6, 11, 12, 15, 18}, 32, 3);
+  for (const auto& [lo, hi] : {std::pair{0.6, 1.3}, std::pair{0.5, 0.8}}) {
+    setup.opt.min_distance = lo;
+    setup.opt.max_distance = hi;
+    double farthest = 0;
+    for (int s = 0; s < 24; ++s) {
+      const SceneLayout L = make_layout(setup.lib, setup.opt, 7, s);
+      EXPECT_GE(L.dist0, lo) << "sequence " << s;
+      EXPECT_LE(L.dist0, hi + 1e-12) << "sequence " << s;
+      farthest = std::max(farthest, L.dist0);
+    }
+    EXPECT_GT(farthest, hi - 0.25) << "the draws should spread over the range";
+  }
+}
+
 TEST(SynthScene, LayoutsRestOnThePlaneWithoutOverlap) {
   const SceneSetup setup({2, 3, 7, 8, 9, 16, 21}, 64, 6);
   const ObjectLibrary& lib = setup.lib;
