@@ -108,6 +108,8 @@ std::vector<Field> fields(Config& c) {
        "rotation candidates per object in the rotation loss: the selected one plus evenly spaced others (1: paper)"},
       {"train.precise_bn_batches", &t.precise_bn_batches,
        "before each validation re-estimate the BatchNorm running statistics over N training batches (0: off)"},
+      {"train.grad_norm_every", &t.grad_norm_every,
+       "every N steps record each weighted loss term's gradient norm per parameter group (diagnostic; 0: off)"},
       {"train.seed", &t.seed, "seed of every random stream"},
       {"train.deterministic", &t.deterministic, "single-threaded bit-reproducible mode"},
       {"train.num_threads", &t.num_threads, "compute threads; 0: all cores"},
@@ -369,6 +371,7 @@ void validate_config(const Config& c, const std::string& source) {
   need(t.delta_switch >= 0 && t.delta_switch <= 1, "train.delta_switch", "expected in [0, 1]", t.delta_switch);
   need(t.rot_candidates >= 1, "train.rot_candidates", "expected >= 1", t.rot_candidates);
   need(t.precise_bn_batches >= 0, "train.precise_bn_batches", "expected >= 0", t.precise_bn_batches);
+  need(t.grad_norm_every >= 0, "train.grad_norm_every", "expected >= 0", t.grad_norm_every);
   need(t.num_threads >= 0, "train.num_threads", "expected >= 0", t.num_threads);
   need(t.log_every >= 1, "train.log_every", "expected >= 1", t.log_every);
   need(t.checkpoint_every >= 0, "train.checkpoint_every", "expected >= 0", t.checkpoint_every);

@@ -103,6 +103,7 @@ struct TrainConfig {
   int64_t max_steps = 0;           // stop after this many steps; 0: no limit
   double max_minutes = 0.0;        // stop (with a checkpoint) after this wall time; 0: no limit
   int64_t precise_bn_batches = 0;  // before each validation, re-estimate BatchNorm statistics over N batches
+  int64_t grad_norm_every = 0;     // diagnostic: every N steps log each loss term's gradient norm per group; 0: off
 };
 
 struct EvalConfig {

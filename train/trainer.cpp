@@ -25,6 +25,7 @@
 #include "train/checkpoint.h"
 #include "train/distributed.h"
 #include "train/distributed_grad.h"
+#include "train/grad_norms.h"
 #include "train/metrics_log.h"
 #include "train/net_factory.h"
 #include "train/optim_setup.h"
@@ -445,7 +446,7 @@ TrainResult Trainer::run() {
       }
       std::optional<GlobalLosses> global;
       if (dist) global = reduce_losses(*dist, terms, objects, w);
-      const double t1 = now_seconds();
+      double t1 = now_seconds();
       const std::string bad = global ? global->first_non_finite : terms.first_non_finite();
       if (!bad.empty()) {
         const double v = global ? global->values.at(bad) : terms.values().at(bad);
@@ -460,6 +461,12 @@ TrainResult Trainer::run() {
           m << "the last good checkpoint is " << res.last_checkpoint.string();
         if (metrics) metrics->write({{"type", "error"}, {"step", step + 1}, {"epoch", epoch}, {"message", m.str()}});
         return finish(TrainStatus::non_finite, m.str());
+      }
+      if (metrics && t.grad_norm_every > 0 && (step + 1) % t.grad_norm_every == 0) {
+        // This rank's terms, each on its own; the step's timing below leaves the diagnostic out.
+        metrics->write({{"type", "grad_norms"}, {"step", step + 1}, {"epoch", epoch},
+                        {"norms", term_gradient_norms(terms, w, params)}});
+        t1 = now_seconds();
       }
       if (dist) {
         surrogate_loss(terms, w, opt_.world_size, objects, global->objects).backward();

@@ -11,6 +11,7 @@
 #include "test_trainer_util.h"
 #include "train/checkpoint.h"
 #include "train/distributed.h"
+#include "train/grad_norms.h"
 #include "train/net_factory.h"
 #include "train/trainer.h"
 
@@ -86,6 +87,59 @@ TEST(Trainer, InterruptedAndResumedEqualsUninterrupted) {
   EXPECT_TRUE(same_tensors(ca.model, cb.model));
   EXPECT_TRUE(same_tensors(ca.optimizer, cb.optimizer));
   EXPECT_EQ(ca.state.scheduler, cb.state.scheduler);
+}
+
+TEST(Trainer, GradientNormDiagnosticRecordsEachTermAndChangesNothing) {
+  TempDir dir("trainer_gradnorm");
+  const std::vector<std::string> base = {"train.max_steps=3", "train.checkpoint_every=0"};
+  auto with = [&](std::vector<std::string> more) {
+    more.insert(more.begin(), base.begin(), base.end());
+    return tiny_config(more);
+  };
+  const TrainResult plain = Trainer(with({}), dir.path / "plain").run();
+  const TrainResult diag = Trainer(with({"train.grad_norm_every=2"}), dir.path / "diag").run();
+  ASSERT_EQ(plain.step, 3) << plain.message;
+  ASSERT_EQ(diag.step, 3) << diag.message;
+  // The extra backward passes leave the training itself bit for bit as it was.
+  const auto a = read_metrics(dir.path / "plain"), b = read_metrics(dir.path / "diag");
+  ASSERT_EQ(a.size(), 3u);
+  ASSERT_EQ(b.size(), 3u);
+  for (size_t i = 0; i < 3; ++i)
+    for (const auto& [k, v] : a[i]["loss"].items())
+      EXPECT_EQ(v.get<double>(), b[i]["loss"][k].get<double>()) << "step " << i + 1 << " term " << k;
+  EXPECT_TRUE(same_tensors(load_checkpoint(plain.last_checkpoint).model, load_checkpoint(diag.last_checkpoint).model));
+  EXPECT_TRUE(read_metrics(dir.path / "plain", "grad_norms").empty());
+
+  const auto g = read_metrics(dir.path / "diag", "grad_norms");
+  ASSERT_EQ(g.size(), 1u);
+  EXPECT_EQ(g[0]["step"], 2);
+  const nlohmann::json& n = g[0]["norms"];
+  for (const char* term : {"seg", "kp", "geom"}) {
+    ASSERT_TRUE(n.contains(term)) << term;
+    for (const char* group : {"trunk", "rgb", "points", "fusion"})
+      EXPECT_GT(n[term].value(group, 0.0), 0.0) << term << " / " << group;
+    // trunk = rgb + points + fusion in quadrature.
+    const double rgb = n[term]["rgb"], pts = n[term]["points"], fus = n[term]["fusion"];
+    EXPECT_NEAR(n[term]["trunk"].get<double>(), std::sqrt(rgb * rgb + pts * pts + fus * fus),
+                1e-9 * n[term]["trunk"].get<double>());
+  }
+  // Each head gets the gradient of its own terms only.
+  EXPECT_GT(n["seg"].value("seg_head", 0.0), 0.0);
+  EXPECT_EQ(n["seg"].value("kp_head", 0.0), 0.0);
+  EXPECT_EQ(n["seg"].value("pose_branch", 0.0), 0.0);
+  EXPECT_GT(n["kp"].value("kp_head", 0.0), 0.0);
+  EXPECT_EQ(n["kp"].value("seg_head", 0.0), 0.0);
+}
+
+TEST(Trainer, ParameterGroupsOfTheDiagnostic) {
+  EXPECT_EQ(parameter_group("cnn.layer1.0.conv1.weight"), "rgb");
+  EXPECT_EQ(parameter_group("rndla.fc0.weight"), "points");
+  EXPECT_EQ(parameter_group("seg_head.0.weight"), "seg_head");
+  EXPECT_EQ(parameter_group("kp_head.2.bias"), "kp_head");
+  for (const char* p : {"kp_graph.lin.weight", "local_graph.0.theta", "rot_head.0.weight", "trans_head.1.bias"})
+    EXPECT_EQ(parameter_group(p), "pose_branch") << p;
+  EXPECT_EQ(parameter_group("ds_fusion.0.rgb_att.conv.weight"), "fusion");
+  EXPECT_EQ(parameter_group("final_bn.weight"), "fusion");
 }
 
 TEST(Trainer, NonFiniteLossStopsAndKeepsLastGoodCheckpoint) {
