@@ -24,6 +24,13 @@ using test::read_metrics;
 using test::same_tensors;
 using test::tiny_config;
 
+// The tiny config with the overrides of `base`, then those of `more`.
+Config tiny_config_plus(const std::vector<std::string>& base, const std::vector<std::string>& more) {
+  std::vector<std::string> all = base;
+  all.insert(all.end(), more.begin(), more.end());
+  return tiny_config(all);
+}
+
 TEST(Trainer, CheckpointRoundTrip) {
   TempDir dir("trainer_ck");
   const Config cfg = tiny_config({"train.max_steps=2", "train.checkpoint_every=1"});
@@ -59,10 +66,7 @@ TEST(Trainer, InterruptedAndResumedEqualsUninterrupted) {
   TempDir dir("trainer_resume");
   // 3 epochs of 2 steps; the interruption at step 3 falls inside epoch 1.
   const std::vector<std::string> base = {"train.epochs=3", "train.checkpoint_every=0"};
-  auto with = [&](std::vector<std::string> more) {
-    more.insert(more.begin(), base.begin(), base.end());
-    return tiny_config(more);
-  };
+  auto with = [&](const std::vector<std::string>& more) { return tiny_config_plus(base, more); };
   const TrainResult full = Trainer(with({"train.max_steps=6"}), dir.path / "full").run();
   ASSERT_EQ(full.step, 6) << full.message;
 
@@ -92,10 +96,7 @@ TEST(Trainer, InterruptedAndResumedEqualsUninterrupted) {
 TEST(Trainer, GradientNormDiagnosticRecordsEachTermAndChangesNothing) {
   TempDir dir("trainer_gradnorm");
   const std::vector<std::string> base = {"train.max_steps=3", "train.checkpoint_every=0"};
-  auto with = [&](std::vector<std::string> more) {
-    more.insert(more.begin(), base.begin(), base.end());
-    return tiny_config(more);
-  };
+  auto with = [&](const std::vector<std::string>& more) { return tiny_config_plus(base, more); };
   const TrainResult plain = Trainer(with({}), dir.path / "plain").run();
   const TrainResult diag = Trainer(with({"train.grad_norm_every=2"}), dir.path / "diag").run();
   ASSERT_EQ(plain.step, 3) << plain.message;
