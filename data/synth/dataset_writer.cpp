@@ -89,6 +89,9 @@ void validate_options(const SynthOptions& o) {
   KG_CHECK(std::isfinite(o.max_distance) && o.max_distance >= o.min_distance + 0.05,
            "--max-distance: expected at least --min-distance + 0.05 (m), got ", o.max_distance, " with --min-distance ",
            o.min_distance);
+  // The objects must stay within the depth sensor's range (DepthSensorModel::max_range, 3 m), cluster included.
+  KG_CHECK(o.max_distance <= 2.5, "--max-distance: expected <= 2.5 (m; the simulated depth sensor reads up to 3 m), got ",
+           o.max_distance);
 }
 
 std::array<fs::path, 21> find_user_meshes(const fs::path& dir) {

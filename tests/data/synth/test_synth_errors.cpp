@@ -94,6 +94,7 @@ TEST(SynthErrors, OptionValidationNamesTheFlag) {
   check([](SynthOptions& b) { b.out.clear(); }, "--out");
   check([](SynthOptions& b) { b.min_distance = 0.0; }, "--min-distance");
   check([](SynthOptions& b) { b.max_distance = b.min_distance; }, "--max-distance");
+  check([](SynthOptions& b) { b.max_distance = 2.6; }, "--max-distance");
   EXPECT_NO_THROW(validate_options(o));
 }
 
