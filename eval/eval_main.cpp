@@ -1,5 +1,5 @@
-// kgpose_eval: scores a checkpoint on a split (--checkpoint), BOP-format pose predictions (--predictions) or the
-// ground truth itself (--gt) against a YCB-Video-layout root with the YCB-Video protocol (ADD-S / ADD(S) AUC,
+// kgpose_eval: scores a checkpoint on a split (--checkpoint), the untrained network of a config (--untrained),
+// BOP-format pose predictions (--predictions) or the ground truth itself (--gt) against a YCB-Video-layout root with the YCB-Video protocol (ADD-S / ADD(S) AUC,
 // ADD-S < 2 cm) and writes the paper's table, JSON, CSV, curves and overlays. A checkpoint's detections are
 // written as a BOP results CSV first and scored from that file, through the same reader as --predictions, so
 // the printed table is exactly what anyone scoring the CSV gets.
@@ -25,6 +25,7 @@
 #include "train/config.h"
 #include "train/net_factory.h"
 #include "train/precise_bn.h"
+#include "train/trainer.h"
 
 namespace fs = std::filesystem;
 using namespace kg;
@@ -37,7 +38,9 @@ struct Args {
   std::string config, checkpoint, save_predictions;
   std::vector<std::string> overrides;
   bool gt = false;
+  bool untrained = false;  // score the network a training run of --config starts from
   bool split_given = false;
+  bool from_network() const { return !checkpoint.empty() || untrained; }
   int threads = 0;
   int overlay_limit = 0;
   int64_t max_frames = 0;
@@ -196,12 +199,23 @@ train::Config evaluation_config(const Args& a, const train::LoadedModel& m) {
   return cfg;
 }
 
+// --checkpoint's weights, or with --untrained the network a training run of --config starts from.
+train::LoadedModel network_to_score(const Args& a) {
+  if (!a.untrained) return train::load_model(a.checkpoint, a.overrides);
+  train::Config cfg = train::load_config(a.config, a.overrides);
+  if (!a.dataset.empty()) cfg.data.root = a.dataset;
+  return train::untrained_model(cfg);
+}
+
 std::vector<BopEstimate> predict_checkpoint(const Args& a, std::string& split, std::string& root,
                                             Stopwatch& clock) {
-  const train::LoadedModel m = train::load_model(a.checkpoint, a.overrides);
+  const train::LoadedModel m = network_to_score(a);
   const train::Config cfg = evaluation_config(a, m);
-  say("checkpoint " + a.checkpoint + " (step " + std::to_string(m.step) + ", epoch " + std::to_string(m.epoch) +
-      ", " + std::to_string(m.net->num_parameters()) + " parameters) loaded in " + seconds(clock.lap()));
+  const std::string what = a.untrained ? "untrained network of " + a.config + " (as training starts: seed " +
+                                             std::to_string(cfg.train.seed) + ")"
+                                       : "checkpoint " + a.checkpoint + " (step " + std::to_string(m.step) +
+                                             ", epoch " + std::to_string(m.epoch) + ")";
+  say(what + ", " + std::to_string(m.net->num_parameters()) + " parameters, ready in " + seconds(clock.lap()));
   if (!a.split_given) split = cfg.eval.split;
   root = cfg.data.root;
   if (a.recalibrate_bn > 0) {
@@ -233,21 +247,23 @@ std::vector<BopEstimate> predict_checkpoint(const Args& a, std::string& split, s
 }
 
 int run(Args a) {
-  const int modes = int(a.gt) + int(!a.predictions.empty()) + int(!a.checkpoint.empty());
-  KG_CHECK(modes == 1, "give exactly one of --checkpoint DIR, --predictions FILE.csv or --gt");
-  KG_CHECK(!a.checkpoint.empty() || !a.dataset.empty(), "--dataset ROOT is required with --predictions and --gt");
-  KG_CHECK(a.config.empty() || !a.checkpoint.empty(), "--config needs --checkpoint DIR (the weights to evaluate)");
-  KG_CHECK(a.save_predictions.empty() || !a.checkpoint.empty(), "--save-predictions needs --checkpoint DIR");
+  const int modes = int(a.gt) + int(!a.predictions.empty()) + int(!a.checkpoint.empty()) + int(a.untrained);
+  KG_CHECK(modes == 1, "give exactly one of --checkpoint DIR, --untrained, --predictions FILE.csv or --gt");
+  KG_CHECK(a.from_network() || !a.dataset.empty(), "--dataset ROOT is required with --predictions and --gt");
+  KG_CHECK(!a.untrained || !a.config.empty(), "--untrained needs --config FILE (the network and its seed)");
+  KG_CHECK(a.config.empty() || a.from_network(),
+           "--config needs --checkpoint DIR (the weights to evaluate) or --untrained");
+  KG_CHECK(a.save_predictions.empty() || a.from_network(), "--save-predictions needs --checkpoint DIR or --untrained");
   KG_CHECK(a.max_frames >= 0, "--max-frames must be >= 0, got ", a.max_frames);
   if (a.threads > 0) set_num_threads(a.threads);
   const bool predictions_to_folder = !a.out.empty() && fs::path(a.out).extension() != ".json";
   resolve_out(a);
-  if (a.checkpoint.empty() && predictions_to_folder) a.save_predictions.clear();
+  if (!a.from_network() && predictions_to_folder) a.save_predictions.clear();
   const SymmetricSet sym = parse_symmetric_set(a.symmetric);
   Stopwatch clock, total;
 
   std::vector<BopEstimate> rows;
-  if (!a.checkpoint.empty()) {
+  if (a.from_network()) {
     std::string split = a.split, root;
     const std::vector<BopEstimate> predicted = predict_checkpoint(a, split, root, clock);
     DatasetGt gt = read_gt(root, split, clock);
@@ -303,6 +319,7 @@ int main(int argc, char** argv) {
       "kgpose_eval: YCB-Video pose evaluation (ADD-S / ADD(S) AUC up to 0.1 m, ADD-S < 2 cm) of BOP-format "
       "predictions against a YCB-Video-layout dataset root.\n"
       "  kgpose_eval --checkpoint DIR [--config FILE] [--dataset ROOT] [--split S] [--max-frames N] [--out DIR]\n"
+      "  kgpose_eval --untrained --config FILE [--dataset ROOT] ...   (the network training starts from)\n"
       "  kgpose_eval --predictions FILE.csv --dataset ROOT [--split keyframe]\n"
       "  kgpose_eval --gt --dataset ROOT            (ground truth scored against itself: must print 100)\n"
       "BOP ids: scene_id = sequence (48 for data/0048), im_id = frame (1 for 000001), obj_id = class 1..21."};
@@ -325,6 +342,9 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--threads", a.threads, "compute threads (0 = default)");
   app.add_option("--checkpoint", a.checkpoint, "checkpoint folder to evaluate (model.safetensors + state.json)");
+  app.add_flag("--untrained", a.untrained,
+               "evaluate the network a training run of --config starts from (its seeded initialisation): the floor "
+               "a trained model is compared with");
   app.add_option("--config", a.config,
                  "YAML config for the dataset/eval settings (with --checkpoint; the network's come from the checkpoint)");
   app.add_option("--set", a.overrides, "config override key=value (repeatable; with --checkpoint)");

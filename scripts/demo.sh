@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The README's main command: install dependencies, build, generate the built-in synthetic YCB-Video-format
 # dataset, train KGpose on it (configs/synthetic.yaml, bounded by its train.max_minutes), evaluate the trained
-# checkpoint on the held-out sequences, print the per-class table beside the trivial centroid baseline and
-# write overlay images.
+# checkpoint on the held-out sequences, print the per-class table beside the untrained network and the trivial
+# centroid baseline, and write overlay images.
 #
 # Usage: scripts/demo.sh [OUT_DIR]     (default: ./demo)
 #   DEMO_MINUTES                        training budget in minutes (default: the config's train.max_minutes)
@@ -30,20 +30,20 @@ config_value() { sed -n "s/^  $1: *\([0-9.]*\).*/\1/p" "$config" | head -n 1; }
 width="$(config_value image_width)"
 height="$(config_value image_height)"
 
-echo "== 1/6 dependencies"
+echo "== 1/7 dependencies"
 if [ "${KG_DEMO_SKIP_INSTALL:-0}" = 1 ]; then
   echo "   (skipped: KG_DEMO_SKIP_INSTALL=1)"
 else
   bash "$here/scripts/install_deps.sh"
 fi
 
-echo "== 2/6 build ($build)"
+echo "== 2/7 build ($build)"
 cmake -S "$here" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
 # Only the programs the demo runs (scripts/test.sh builds and runs the tests).
 cmake --build "$build" -j "$(nproc)" --target kgpose_synth kgpose_train kgpose_eval kgpose_baseline
 
 root="$out/ycb_synth"
-echo "== 3/6 synthetic dataset ($root: $seqs sequences x $frames frames, ${width}x${height}; the last $test_seqs held out, $val_seqs before them for validation)"
+echo "== 3/7 synthetic dataset ($root: $seqs sequences x $frames frames, ${width}x${height}; the last $test_seqs held out, $val_seqs before them for validation)"
 if [ -f "$root/image_sets/keyframe.txt" ]; then
   echo "   (already there; delete $root to regenerate)"
 else
@@ -53,7 +53,7 @@ else
 fi
 
 run="$out/run"
-echo "== 4/6 training ($config -> $run)"
+echo "== 4/7 training ($config -> $run)"
 train_args=(--config "$config" --set "data.root=$root" --run-dir "$run")
 if [ -n "${DEMO_MINUTES:-}" ]; then
   train_args+=(--set "train.max_minutes=$DEMO_MINUTES")
@@ -74,12 +74,16 @@ if [ ! -f "$ckpt/state.json" ]; then
   ckpt="$(ls -d "$run"/checkpoints/step-* | sort | tail -n 1)"
 fi
 
-echo "== 5/6 baseline on the held-out keyframes (translation = centroid of the labelled depth pixels, R = identity)"
+echo "== 5/7 baseline on the held-out keyframes (translation = centroid of the labelled depth pixels, R = identity)"
 "$bin/kgpose_baseline" --dataset "$root" --split keyframe --out "$out/baseline_predictions.csv"
 "$bin/kgpose_eval" --predictions "$out/baseline_predictions.csv" --dataset "$root" --split keyframe \
   --out "$out/baseline_report.json" --csv "$out/baseline_report.csv" > "$out/baseline_table.txt"
 
-echo "== 6/6 KGpose ($ckpt) on the held-out keyframes"
+echo "== 6/7 the untrained network (the initialisation training started from) on the held-out keyframes"
+"$bin/kgpose_eval" --untrained --config "$config" --set "data.root=$root" --split keyframe \
+  --out "$out/untrained_report.json" > "$out/untrained_table.txt"
+
+echo "== 7/7 KGpose ($ckpt) on the held-out keyframes"
 "$bin/kgpose_eval" --checkpoint "$ckpt" --dataset "$root" --split keyframe \
   --out "$out/report.json" --csv "$out/report.csv" --curves "$out/curves.png" \
   --save-predictions "$out/predictions.csv" --overlays "$out/overlays" --overlay-limit 8 > "$out/model_table.txt"
@@ -87,6 +91,9 @@ echo "== 6/6 KGpose ($ckpt) on the held-out keyframes"
 echo
 echo "Baseline (centroid translation, identity rotation):"
 cat "$out/baseline_table.txt"
+echo
+echo "Untrained network (configs' seed, as training starts):"
+grep -E "ALL instances pooled|missed objects" "$out/untrained_table.txt" || cat "$out/untrained_table.txt"
 echo
 echo "KGpose, trained checkpoint $ckpt:"
 cat "$out/model_table.txt"

@@ -601,4 +601,15 @@ TrainResult Trainer::run() {
                                             " steps); checkpoint " + res.last_checkpoint.string());
 }
 
+LoadedModel untrained_model(const Config& cfg) {
+  const data::YcbVideoDataset ds(dataset_options(cfg, cfg.data.train_split, /*training=*/false));
+  Generator init = Generator::derive(static_cast<uint64_t>(cfg.train.seed), {kInitStream});
+  LoadedModel m;
+  m.config = cfg;
+  m.net = make_net(cfg, init);
+  m.net->set_model_keypoints(model_keypoints_tensor(ds, cfg.model.n_classes, cfg.model.n_keypoints));
+  m.net->eval();
+  return m;
+}
+
 }  // namespace kg::train

@@ -54,6 +54,7 @@
 
 #include "nn/kgpose/kgpose_net.h"
 #include "train/config.h"
+#include "train/net_factory.h"
 #include "train/optimizer.h"
 
 namespace kg::train {
@@ -157,5 +158,11 @@ class Trainer {
 
 /// Stream keys of Generator::derive(train.seed, {key, ...}).
 inline constexpr uint64_t kInitStream = 1, kDataStream = 2, kDropoutStream = 3, kPreciseBnStream = 4;
+
+/// The network a training run of `cfg` starts from, in eval mode: make_net seeded as the trainer seeds it
+/// (stream kInitStream of train.seed; with model.pretrained_resnet, the ImageNet backbone it names) and the model
+/// keypoints of the training split (data.root / data.train_split). What a trained model is compared with
+/// (kgpose_eval --untrained). Step and epoch are 0. Throws kg::Error naming a missing dataset file.
+LoadedModel untrained_model(const Config& cfg);
 
 }  // namespace kg::train

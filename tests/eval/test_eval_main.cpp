@@ -187,7 +187,7 @@ TEST_F(EvalMain, MissingCheckpointAndNoModeAreErrors) {
   EXPECT_NE(r.output.find(missing.string()), std::string::npos) << r.output;
   const RunResult none = run_eval("--dataset " + q(root));
   EXPECT_EQ(none.rc, 1);
-  EXPECT_NE(none.output.find("exactly one of --checkpoint DIR, --predictions"), std::string::npos) << none.output;
+  EXPECT_NE(none.output.find("exactly one of --checkpoint DIR, --untrained, --predictions"), std::string::npos) << none.output;
 }
 
 // The trainer's path: models already loaded as data::ObjectModelSet, ground truth in memory, no files written.

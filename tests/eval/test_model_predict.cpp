@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <map>
 #include <tuple>
 
@@ -18,6 +19,7 @@
 #include "eval/bop_csv.h"
 #include "eval/model_predict.h"
 #include "model_fixture.h"
+#include "train/trainer.h"
 
 using namespace kg;
 using namespace kg::eval;
@@ -216,6 +218,51 @@ TEST(EvalCheckpoint, EndToEndAndCsvRoundTrip) {
   const EvalSummary s = evaluate_frames(p.gt, p.predictions, p.models);
   EXPECT_NEAR(a["all"]["adds_auc"].get<double>(), s.all.adds_auc, 1e-6);
   EXPECT_NEAR(a["all"]["addsym_auc"].get<double>(), s.all.addsym_auc, 1e-6);
+}
+
+TEST(EvalCheckpoint, UntrainedIsTheNetworkTrainingStartsFrom) {
+  kg::test::TempDir dir("eval_untrained");
+  const train::Config cfg = mt::tiny_config();
+  const fs::path yaml = dir.path / "tiny.yaml";
+  write_text_atomically(yaml, train::config_to_yaml(cfg));
+  // The same network, saved as a checkpoint, must score the same.
+  const train::LoadedModel u = train::untrained_model(cfg);
+  EXPECT_EQ(u.step, 0);
+  train::Checkpoint ck;
+  ck.model = u.net->state_dict();
+  ck.state.config_yaml = train::config_to_yaml(cfg);
+  train::save_checkpoint(dir.path / "ck", ck);
+  const fs::path a = dir.path / "untrained.json", b = dir.path / "ck.json";
+  const mt::ProgramResult ru =
+      mt::run_program("kgpose_eval", "--untrained --config " + mt::quoted(yaml) + " --split val --out " + mt::quoted(a));
+  ASSERT_EQ(ru.rc, 0) << ru.output;
+  EXPECT_NE(ru.output.find("untrained network of"), std::string::npos) << ru.output;
+  const mt::ProgramResult rc =
+      mt::run_program("kgpose_eval", "--checkpoint " + mt::quoted(dir.path / "ck") + " --split val --out " + mt::quoted(b));
+  ASSERT_EQ(rc.rc, 0) << rc.output;
+  const auto ja = nlohmann::json::parse(read_text_file(a)), jb = nlohmann::json::parse(read_text_file(b));
+  expect_same_metrics(ja["all"], jb["all"], "all");
+  expect_same_metrics(ja["mean"], jb["mean"], "mean");
+  EXPECT_EQ(ja["protocol"]["instances"], jb["protocol"]["instances"]);
+  // A different seed is a different network.
+  const train::LoadedModel other = train::untrained_model(mt::tiny_config({"train.seed=" + std::to_string(cfg.train.seed + 1)}));
+  bool differs = false;
+  const auto om = other.net->state_dict();
+  for (const auto& [k, t] : ck.model) {
+    if (t.dtype() != kg::DType::f32 || differs) continue;
+    const kg::Tensor x = t.contiguous(), y = om.at(k).contiguous();
+    differs = std::memcmp(x.data<float>(), y.data<float>(), sizeof(float) * static_cast<size_t>(x.numel())) != 0;
+  }
+  EXPECT_TRUE(differs) << "another train.seed should initialise other weights";
+
+  const mt::ProgramResult no_cfg =
+      mt::run_program("kgpose_eval", "--untrained --dataset " + mt::quoted(mt::synth_root()));
+  EXPECT_EQ(no_cfg.rc, 1);
+  EXPECT_NE(no_cfg.output.find("--untrained needs --config"), std::string::npos) << no_cfg.output;
+  const mt::ProgramResult both = mt::run_program(
+      "kgpose_eval", "--untrained --config " + mt::quoted(yaml) + " --checkpoint " + mt::quoted(dir.path / "ck"));
+  EXPECT_EQ(both.rc, 1);
+  EXPECT_NE(both.output.find("exactly one of"), std::string::npos) << both.output;
 }
 
 TEST(EvalCheckpoint, MaxFramesConfigAndErrors) {

@@ -17,14 +17,16 @@ TEST(TrainerLearning, TinyNetworkOverfitsAFewFrames) {
   eval::ModelPredictOptions po;
   po.max_frames = cfg.eval.max_frames;
 
-  // The untrained network: the trainer's own initialisation (same seed and stream).
-  Generator init = Generator::derive(static_cast<uint64_t>(cfg.train.seed), {kInitStream});
-  auto untrained = make_net(cfg, init);
-  const data::YcbVideoDataset ds(dataset_options(cfg, cfg.data.train_split, false));
-  untrained->set_model_keypoints(model_keypoints_tensor(ds, cfg.model.n_classes, cfg.model.n_keypoints));
-  const eval::EvalSummary before = eval::evaluate_model(*untrained, cfg, cfg.eval.split, po);
+  // The untrained network: the trainer's own initialisation (same seed and stream), checked below.
+  const LoadedModel untrained = untrained_model(cfg);
+  const eval::EvalSummary before = eval::evaluate_model(*untrained.net, cfg, cfg.eval.split, po);
 
   TrainerOptions o;
+  TensorMap at_step_1;
+  o.before_step = [&](int64_t step, nn::kgpose::KGposeNet& net) {
+    if (step != 1) return;
+    for (const auto& [k, t] : net.state_dict()) at_step_1[k] = t.clone();  // the state_dict aliases the weights
+  };
   o.validate = [&](nn::kgpose::KGposeNet& net, const Config& c) {
     const eval::EvalSummary s = eval::evaluate_model(net, c, c.eval.split, po);
     ValidationResult v;
@@ -36,6 +38,8 @@ TEST(TrainerLearning, TinyNetworkOverfitsAFewFrames) {
   const TrainResult r = Trainer(cfg, dir.path / "run", o).run();
   ASSERT_EQ(r.status, TrainStatus::completed) << r.message;
   ASSERT_TRUE(r.last_validation.has_value());
+  EXPECT_TRUE(test::same_tensors(at_step_1, untrained.net->state_dict()))
+      << "untrained_model must be the network the trainer starts from";
 
   const auto recs = test::read_metrics(dir.path / "run");
   ASSERT_EQ(static_cast<int64_t>(recs.size()), r.step);
