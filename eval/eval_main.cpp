@@ -1,8 +1,8 @@
 // kgpose_eval: scores a checkpoint on a split (--checkpoint), the untrained network of a config (--untrained),
-// BOP-format pose predictions (--predictions) or the ground truth itself (--gt) against a YCB-Video-layout root with the YCB-Video protocol (ADD-S / ADD(S) AUC,
-// ADD-S < 2 cm) and writes the paper's table, JSON, CSV, curves and overlays. A checkpoint's detections are
-// written as a BOP results CSV first and scored from that file, through the same reader as --predictions, so
-// the printed table is exactly what anyone scoring the CSV gets.
+// BOP-format pose predictions (--predictions) or the ground truth itself (--gt) against a YCB-Video-layout root
+// with the YCB-Video protocol (ADD-S / ADD(S) AUC, ADD-S < 2 cm) and writes the paper's table, JSON, CSV, curves
+// and overlays. A network's detections are written as a BOP results CSV first and scored from that file, through
+// the same reader as --predictions, so the printed table is exactly what anyone scoring the CSV gets.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -49,8 +49,8 @@ struct Args {
 };
 
 // --out: a path ending in .json is the JSON report; anything else is a folder that receives report.json,
-// report.csv, curves.png and (with --checkpoint) predictions.csv. Explicit --csv / --curves / --save-predictions
-// win over the folder's defaults.
+// report.csv, curves.png and (with --checkpoint or --untrained) predictions.csv. Explicit --csv / --curves /
+// --save-predictions win over the folder's defaults.
 void resolve_out(Args& a) {
   if (a.out.empty()) return;
   const fs::path out = a.out;
@@ -207,8 +207,7 @@ train::LoadedModel network_to_score(const Args& a) {
   return train::untrained_model(cfg);
 }
 
-std::vector<BopEstimate> predict_checkpoint(const Args& a, std::string& split, std::string& root,
-                                            Stopwatch& clock) {
+std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std::string& root, Stopwatch& clock) {
   const train::LoadedModel m = network_to_score(a);
   const train::Config cfg = evaluation_config(a, m);
   const std::string what = a.untrained ? "untrained network of " + a.config + " (as training starts: seed " +
@@ -265,7 +264,7 @@ int run(Args a) {
   std::vector<BopEstimate> rows;
   if (a.from_network()) {
     std::string split = a.split, root;
-    const std::vector<BopEstimate> predicted = predict_checkpoint(a, split, root, clock);
+    const std::vector<BopEstimate> predicted = predict_network(a, split, root, clock);
     DatasetGt gt = read_gt(root, split, clock);
     if (a.max_frames > 0) gt = first_frames(gt, static_cast<size_t>(a.max_frames));
     // Scored from the file on disk (the user's --save-predictions, else a temporary one).
@@ -332,7 +331,7 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--out", a.out,
                  "JSON report (PATH.json), or a folder for report.json, report.csv, curves.png and, with "
-                 "--checkpoint, predictions.csv");
+                 "--checkpoint or --untrained, predictions.csv");
   app.add_option("--csv", a.csv, "CSV report");
   app.add_option("--curves", a.curves, "PNG of the accuracy-threshold curves (ALL)");
   app.add_option("--overlays", a.overlays, "folder for overlay PNGs of the predictions");
@@ -346,8 +345,9 @@ int main(int argc, char** argv) {
                "evaluate the network a training run of --config starts from (its seeded initialisation): the floor "
                "a trained model is compared with");
   app.add_option("--config", a.config,
-                 "YAML config for the dataset/eval settings (with --checkpoint; the network's come from the checkpoint)");
-  app.add_option("--set", a.overrides, "config override key=value (repeatable; with --checkpoint)");
+                 "YAML config: with --checkpoint the dataset/eval settings (the network's come from the checkpoint); "
+                 "with --untrained the network too");
+  app.add_option("--set", a.overrides, "config override key=value (repeatable; with --checkpoint or --untrained)");
   app.add_option("--max-frames", a.max_frames, "evaluate only the first N frames of the split (0 = all)")
       ->capture_default_str();
   app.add_option("--batch-size", a.batch_size, "frames per network call (0 = the config's eval.batch_size)");
@@ -355,7 +355,7 @@ int main(int argc, char** argv) {
                  "with --checkpoint: re-estimate the batch-norm running statistics over N batches of the config's "
                  "training split before predicting (precise BN; 0 = use the checkpoint's)")
       ->check(CLI::NonNegativeNumber);
-  app.add_option("--save-predictions", a.save_predictions, "BOP results CSV of the checkpoint's detections (t in mm)");
+  app.add_option("--save-predictions", a.save_predictions, "BOP results CSV of the network's detections (t in mm)");
   CLI11_PARSE(app, argc, argv);
   a.split_given = app.count("--split") > 0;
   try {
