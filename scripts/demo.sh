@@ -92,7 +92,7 @@ echo
 echo "Baseline (centroid translation, identity rotation):"
 cat "$out/baseline_table.txt"
 echo
-echo "Untrained network (configs' seed, as training starts):"
+echo "Untrained network (the config's seed, as training starts):"
 grep -E "ALL instances pooled|missed objects" "$out/untrained_table.txt" || cat "$out/untrained_table.txt"
 echo
 echo "KGpose, trained checkpoint $ckpt:"
