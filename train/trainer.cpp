@@ -237,6 +237,15 @@ nlohmann::json validation_json(const ValidationResult& v) {
           {"median_r_deg", v.median_r_deg}};
 }
 
+// The network a run of `cfg` starts from: make_net seeded from stream kInitStream of train.seed, with the model
+// keypoints of `ds`. The trainer and untrained_model both build it here, so the two cannot drift apart.
+std::shared_ptr<nn::kgpose::KGposeNet> initial_network(const Config& cfg, const data::YcbVideoDataset& ds) {
+  Generator init = Generator::derive(static_cast<uint64_t>(cfg.train.seed), {kInitStream});
+  auto net = make_net(cfg, init);
+  net->set_model_keypoints(model_keypoints_tensor(ds, cfg.model.n_classes, cfg.model.n_keypoints));
+  return net;
+}
+
 }  // namespace
 
 void request_stop() { g_stop = 1; }
@@ -319,9 +328,7 @@ TrainResult Trainer::run() {
   const int64_t total_steps = t.epochs * steps_per_epoch;
 
   // Network, model points, optimiser and schedule.
-  Generator init = Generator::derive(seed, {kInitStream});
-  net_ = make_net(cfg_, init);
-  net_->set_model_keypoints(model_keypoints_tensor(*ds, cfg_.model.n_classes, cfg_.model.n_keypoints));
+  net_ = initial_network(cfg_, *ds);
   net_->train();
   const auto dropouts = dropout_streams(*net_);
   const ModelPointTable table = model_point_table(*ds, cfg_.model.n_classes, cfg_.data.n_model_points, seed);
@@ -603,11 +610,9 @@ TrainResult Trainer::run() {
 
 LoadedModel untrained_model(const Config& cfg) {
   const data::YcbVideoDataset ds(dataset_options(cfg, cfg.data.train_split, /*training=*/false));
-  Generator init = Generator::derive(static_cast<uint64_t>(cfg.train.seed), {kInitStream});
   LoadedModel m;
   m.config = cfg;
-  m.net = make_net(cfg, init);
-  m.net->set_model_keypoints(model_keypoints_tensor(ds, cfg.model.n_classes, cfg.model.n_keypoints));
+  m.net = initial_network(cfg, ds);
   m.net->eval();
   return m;
 }
