@@ -3,6 +3,7 @@
 #include "core/kernels/conv.h"
 
 #include <algorithm>
+#include <cstdint>
 #include <cstring>
 #include <vector>
 
@@ -136,8 +137,8 @@ bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
   return tiles * uk.nr * 4 <= ow * 5;  // at most 20% of the tile columns wasted
 }
 
-void conv2d_forward_direct(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
-                           const GemmUkernel& uk) {
+void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmASource& wa, const float* bias,
+                           const Conv2dShape& s, const GemmUkernel& uk) {
   const InPlaceGeom g(s, uk);
   const auto& [MR, NR, OH, OW, pixels, ckk, Wp, plane, opad, kc_block, xp_size] = g;
   const int64_t tiles_w = (OW + NR - 1) / NR, tiles = OH * tiles_w;
@@ -151,7 +152,7 @@ void conv2d_forward_direct(float* y, const float* x, const float* w, const float
   }
   // Weights packed once per call, block by depth block: block pc holds opad x kc at pa + pc * opad.
   for (int64_t pc = 0; pc < ckk; pc += kc_block)
-    uk.pack_a(pa + pc * opad, w, ckk, false, 0, s.O, pc, std::min(kc_block, ckk - pc), MR);
+    wa.pack(pa + pc * opad, 0, s.O, pc, std::min(kc_block, ckk - pc), MR);
   for (int64_t b = 0; b < s.B; ++b) {
     const float* xb = x + b * s.C * s.H * s.W;
     float* yb = y + b * s.O * pixels;
@@ -220,8 +221,8 @@ bool use_grid(const Conv2dShape& s, const GemmUkernel& uk) {
   return s.C * Hp * Wp * 4 <= kGridMaxImageBytes;
 }
 
-void conv2d_forward_grid(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
-                         const GemmUkernel& uk) {
+void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASource& wa, const float* bias,
+                         const Conv2dShape& s, const GemmUkernel& uk) {
   const InPlaceGeom g(s, uk);
   const auto& [MR, NR, OH, OW, pixels, ckk, Wp, plane, opad, kc_block, xp_size] = g;
   const int64_t tiles = (OH * Wp + NR - 1) / NR, vpad = tiles * NR, blocks = opad / MR;
@@ -249,7 +250,7 @@ void conv2d_forward_grid(float* y, const float* x, const float* w, const float* 
         float* cb = acc + ir * vpad;
         for (int64_t pc = 0; pc < ckk; pc += kc_block) {
           const int64_t kc = std::min(kc_block, ckk - pc);
-          uk.pack_a(ap, w, ckk, false, ir, rows, pc, kc, MR);
+          wa.pack(ap, ir, rows, pc, kc, MR);
           const float* bi = pc == 0 ? bias_pad.data() + ir : nullptr;
           for (int64_t t = t_begin; t < t_end; ++t) {
             const float* base = xp + t * NR;
@@ -277,6 +278,61 @@ void conv2d_forward_grid(float* y, const float* x, const float* w, const float* 
   }
 }
 
+// The forward pass over a weight source: direct, grid or implicit GEMM by shape. ones_row: the source already
+// holds the bias as its last depth column (implicit GEMM only; bias is then null).
+void conv2d_forward_with(float* y, const float* x, const kernels_detail::GemmASource& wa, bool ones_row,
+                         const float* bias, const Conv2dShape& s, const GemmUkernel& uk) {
+  if (!ones_row && use_direct(s, uk)) {
+    conv2d_forward_direct(y, x, wa, bias, s, uk);
+    return;
+  }
+  if (!ones_row && use_grid(s, uk)) {
+    conv2d_forward_grid(y, x, wa, bias, s, uk);
+    return;
+  }
+  const int64_t k = s.C * s.KH * s.KW + (ones_row ? 1 : 0), pixels = s.OH() * s.OW();
+  for (int64_t b = 0; b < s.B; ++b) {
+    const kernels_detail::Im2colBSource bs(geom_of(s, x + b * s.C * s.H * s.W, ones_row), uk.pack_im2col);
+    kernels_detail::gemm_driver(uk, s.O, pixels, k, 1.f, wa, bs, 0.f, y + b * s.O * pixels, pixels, true);
+  }
+}
+
+// Backward input at stride 1 is the forward convolution of gy with A'(c, o*KK + t) = w[o][c][KK-1-t] (the
+// weights transposed and flipped). This source packs A' panels straight from w: writing a flipped copy first
+// and packing that cost 1.3-1.7 ms of a 7.1-7.8 ms 512 -> 512 3x3 backward input at 15x20 (9.4 MB out and back).
+class FlippedWeightSource final : public kernels_detail::GemmASource {
+  static constexpr int64_t kPrefetchO = 4;
+
+ public:
+  FlippedWeightSource(const float* w, int64_t rows, int64_t kk) : w_(w), rows_(rows), kk_(kk) {}
+  void pack(float* dst, int64_t i0, int64_t mc, int64_t p0, int64_t kc, int mr) const override {
+    for (int64_t r0 = 0; r0 < mc; r0 += mr) {
+      const int64_t rows = std::min<int64_t>(mr, mc - r0);
+      float* d = dst + r0 * kc;
+      int64_t o = p0 / kk_, t = p0 - o * kk_;
+      for (int64_t p = 0; p < kc; ++p) {
+        // Rows c .. c+rows-1 of depth step (o, t): kk_ floats apart in w.
+        const float* src = w_ + (o * rows_ + i0 + r0) * kk_ + (kk_ - 1 - t);
+        if (t == 0) {
+          // The next rows of w are rows_ * kk_ floats apart (18 KB at 512 channels): too far for the hardware
+          // prefetcher, so fetch the block kPrefetchO depth channels ahead now.
+          // (Integer arithmetic: past the last channel the address lies outside w; a prefetch never faults.)
+          const uintptr_t ahead = reinterpret_cast<uintptr_t>(src) + sizeof(float) * kPrefetchO * rows_ * kk_;
+          for (int64_t b = 0; b < rows * kk_ * 4; b += 64) __builtin_prefetch(reinterpret_cast<const void*>(ahead + b), 0, 3);
+        }
+        float* dp = d + p * mr;
+        for (int64_t i = 0; i < rows; ++i) dp[i] = src[i * kk_];
+        for (int64_t i = rows; i < mr; ++i) dp[i] = 0.f;
+        if (++t == kk_) t = 0, ++o;
+      }
+    }
+  }
+
+ private:
+  const float* w_;
+  int64_t rows_, kk_;  // rows of A' (the original input channels), kernel taps
+};
+
 }  // namespace
 
 void conv2d_check_shape(const Conv2dShape& s) {
@@ -303,32 +359,19 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
 void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s, Isa isa) {
   conv2d_check_shape(s);
   const GemmUkernel& uk = conv_ukernel(isa);
-  if (use_direct(s, uk)) {
-    conv2d_forward_direct(y, x, w, bias, s, uk);
-    return;
-  }
-  if (use_grid(s, uk)) {
-    conv2d_forward_grid(y, x, w, bias, s, uk);
-    return;
-  }
-  const int64_t ckk = s.C * s.KH * s.KW, pixels = s.OH() * s.OW();
-  // The bias is folded into the GEMM as one more depth step: A = [w | bias] (O x ckk+1), B gets a ones row.
-  const float* a = w;
-  int64_t k = ckk;
-  if (bias) {
-    k = ckk + 1;
+  const int64_t ckk = s.C * s.KH * s.KW;
+  if (bias && !use_direct(s, uk) && !use_grid(s, uk)) {
+    // The implicit GEMM folds the bias in as one more depth step: A = [w | bias] (O x ckk+1), B gets a ones row.
+    const int64_t k = ckk + 1;
     float* wa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(s.O * k));
     for (int64_t o = 0; o < s.O; ++o) {
       std::memcpy(wa + o * k, w + o * ckk, sizeof(float) * ckk);
       wa[o * k + ckk] = bias[o];
     }
-    a = wa;
+    conv2d_forward_with(y, x, kernels_detail::MatrixASource(wa, k, false, uk.pack_a), true, nullptr, s, uk);
+    return;
   }
-  const kernels_detail::MatrixASource as(a, k, false, uk.pack_a);
-  for (int64_t b = 0; b < s.B; ++b) {
-    const kernels_detail::Im2colBSource bs(geom_of(s, x + b * s.C * s.H * s.W, bias != nullptr), uk.pack_im2col);
-    kernels_detail::gemm_driver(uk, s.O, pixels, k, 1.f, as, bs, 0.f, y + b * s.O * pixels, pixels, true);
-  }
+  conv2d_forward_with(y, x, kernels_detail::MatrixASource(w, ckk, false, uk.pack_a), false, bias, s, uk);
 }
 
 void conv2d_backward_input(float* gx, const float* gy, const float* w, const Conv2dShape& s, Isa isa) {
@@ -337,23 +380,6 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
   const int64_t fpad_h = s.dil_h * (s.KH - 1) - s.pad_h, fpad_w = s.dil_w * (s.KW - 1) - s.pad_w;
   if (s.stride_h == 1 && s.stride_w == 1 && fpad_h >= 0 && fpad_w >= 0) {
     // Stride 1: gx = conv(gy, w') with w'[c][o][kh][kw] = w[o][c][KH-1-kh][KW-1-kw] and padding d(K-1) - p.
-    // The flipped weight has its own workspace slot (conv2d_forward uses conv_w itself): no allocation, no
-    // zeroing, no fresh pages per call (9.4 MB at 512 -> 512 3x3).
-    float* wf = workspace(WorkspaceSlot::conv_wflip, static_cast<size_t>(s.C * s.O * KK));
-    // Blocks of 16 input channels: contiguous reads, 16 sequential write streams (the plain loop order
-    // touched a new cache line and page per write at O = 512).
-    // Parallel over the blocks (disjoint rows of wf); it was 15% of a 512 -> 512 15x20 backward on one thread.
-    parallel_for(0, (s.C + 15) / 16, 1, [&](int64_t b0, int64_t b1) {
-      for (int64_t c0 = b0 * 16; c0 < std::min(s.C, b1 * 16); c0 += 16) {
-        const int64_t c1 = std::min(s.C, c0 + 16);
-        for (int64_t o = 0; o < s.O; ++o)
-          for (int64_t c = c0; c < c1; ++c) {
-            const float* src = w + (o * s.C + c) * KK;
-            float* dst = wf + (c * s.O + o) * KK;
-            for (int64_t t = 0; t < KK; ++t) dst[KK - 1 - t] = src[t];
-          }
-      }
-    });
     Conv2dShape f;
     f.B = s.B;
     f.C = s.O;
@@ -367,7 +393,8 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
     f.dil_h = s.dil_h;
     f.dil_w = s.dil_w;
     KG_CHECK(f.OH() == s.H && f.OW() == s.W, "conv2d_backward_input: internal size mismatch");
-    conv2d_forward(gx, gy, wf, nullptr, f, isa);
+    const GemmUkernel& uk = conv_ukernel(isa);
+    conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK), false, nullptr, f, uk);
     return;
   }
   // General stride: col(ckk, n) = w^T gy over chunks of output pixels, then col2im (parallel over channels,
