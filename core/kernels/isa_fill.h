@@ -51,6 +51,11 @@ using GemmPackIm2colFn = void (*)(float* dst, const Im2colGeom& g, int64_t p0, i
 using GemmPackGatherBFn = void (*)(float* dst, const float* x, const int64_t* row_base, const int32_t* col_off,
                                    int64_t p0, int64_t kc, int64_t j0, int64_t nc, int nr);
 
+/// Dot-product GEMM (AVX-512 only): c[i*ldc + j] += sum_{p < K} A[i*lda + p] * B[j*ldb + p] for i < M, j < N,
+/// i.e. C += A * B^T with both operands contiguous along the depth (no packing). For a small C over a long depth.
+using GemmDotFn = void (*)(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B,
+                           int64_t ldb, float* c, int64_t ldc);
+
 /// Largest tile height of any micro-kernel (sizes the row-variant tables below).
 constexpr int kMaxUkernelRows = 16;
 
@@ -67,6 +72,7 @@ struct GemmUkernel {
   // the same mr-wide packed A panels, so a partial last row block needs no padding rows and no staging tile.
   GemmUkernelFn fn_rows[kMaxUkernelRows + 1] = {};
   GemmIndirectUkernelFn fn_indirect_rows[kMaxUkernelRows + 1] = {};
+  GemmDotFn dot = nullptr;  // null where the ISA has none (sgemm then always packs)
 };
 
 /// Fills the three pack functions of `uk` (one per ISA; scalar in ref/pack_scalar.cpp).
@@ -77,6 +83,7 @@ void fill_pack_avx512(GemmUkernel& uk);
 // Filled by the ISA files (compiled with their flags); scalar lives in gemm.cpp.
 void fill_gemm_avx2(GemmUkernel& uk);
 void fill_gemm_avx512(GemmUkernel& uk);
+void fill_gemm_dot_avx512(GemmUkernel& uk);
 /// Alternative AVX-512 micro-kernels for benchmarking (index 0 is the default); false past the last one.
 /// Only call when isa_supported(Isa::avx512).
 bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk);

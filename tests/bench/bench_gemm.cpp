@@ -181,6 +181,42 @@ BENCHMARK(bm_blocking)
     ->ArgsProduct({{24}, {384}, {20}, {64, 128, 256}, {4096, 76800}, {576}, {0, 2}})
     ->Unit(benchmark::kMillisecond);
 
+// C = A * B^T with a small C over a long depth: the weight gradients gy * x^T of KGpose's narrow point and
+// attention layers (shapes seen in the small preset's training step). Args: M, N, K, dot path on (1) / off (0).
+void bm_sgemm_small_c(benchmark::State& state) {
+  if (!kg::isa_supported(kg::Isa::avx512)) {
+    state.SkipWithError("needs AVX-512");
+    return;
+  }
+  const int64_t M = state.range(0), N = state.range(1), K = state.range(2);
+  kg::kernels_detail::set_gemm_dot(state.range(3) != 0, 1024, 1024);
+  auto a = random_vec(M * K, 1), b = random_vec(N * K, 2);
+  std::vector<float> c(static_cast<size_t>(M * N), 0.f);
+  const auto& t = kg::kernels_for(kg::Isa::avx512);
+  t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c.data(), N);
+  double min_wall = 1e30;
+  for (auto _ : state) {
+    const auto w0 = std::chrono::steady_clock::now();
+    t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c.data(), N);
+    benchmark::ClobberMemory();
+    min_wall = std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
+  }
+  kg::kernels_detail::set_gemm_dot(true, 1024, 1024);
+  state.counters["best_wall_GFLOP/s"] = 2.0 * M * N * K / 1e9 / min_wall;
+  state.counters["threads"] = kg::num_threads();
+}
+BENCHMARK(bm_sgemm_small_c)
+    ->ArgsProduct({{4}, {4, 10}, {32768}, {0, 1}})
+    ->ArgsProduct({{8}, {8}, {32768}, {0, 1}})
+    ->ArgsProduct({{16}, {16}, {4800, 8192, 19200}, {0, 1}})
+    ->ArgsProduct({{16}, {32}, {2048, 4800}, {0, 1}})
+    ->ArgsProduct({{32}, {32}, {1024, 2048}, {0, 1}})
+    ->ArgsProduct({{16}, {144}, {1200, 19200}, {0, 1}})
+    ->ArgsProduct({{16}, {576}, {4800}, {0, 1}})
+    ->ArgsProduct({{64}, {64}, {2048, 8192}, {0, 1}})
+    ->Unit(benchmark::kMicrosecond)
+    ->UseRealTime();
+
 // Args: kc, number of B panels (1: all in L1; 8: B streams from L2), AVX-512 candidate index (0 = default).
 BENCHMARK_CAPTURE(bm_ukernel, avx512, kg::Isa::avx512)
     ->ArgsProduct({{384}, {1, 8}, {0, 1, 2, 3, 4, 5, 6}})->UseRealTime();

@@ -136,6 +136,7 @@ bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk) {
   uk.pack_b = keep.pack_b;
   uk.pack_im2col = keep.pack_im2col;
   uk.pack_gather_b = keep.pack_gather_b;
+  uk.dot = keep.dot;
   const bool same_tile = keep.mr == uk.mr && keep.nr == uk.nr;
   uk.fn_indirect = same_tile ? keep.fn_indirect : nullptr;
   for (int r = 0; r <= kMaxUkernelRows; ++r) {

@@ -8,6 +8,7 @@
 #include <limits>
 #include <vector>
 
+#include "core/kernels/gemm.h"
 #include "core/kernels/kernels.h"
 #include "core/kernels/ref/gemm.h"
 #include "core/parallel.h"
@@ -50,6 +51,17 @@ double gemm_error(Isa isa, const GemmCase& c, uint32_t seed) {
   return err;
 }
 
+// Every case within float rounding of a (K+1)-term sum scaled by |alpha| + |beta|.
+template <size_t N>
+void expect_close(Isa isa, const GemmCase (&cases)[N], uint32_t seed) {
+  for (const auto& c : cases) {
+    const double err = gemm_error(isa, c, seed++);
+    EXPECT_LE(err, 1e-5 * (c.K + 1) * (std::fabs(c.alpha) + std::fabs(c.beta)))
+        << "ta=" << c.ta << " tb=" << c.tb << " M=" << c.M << " N=" << c.N << " K=" << c.K << " alpha=" << c.alpha
+        << " beta=" << c.beta;
+  }
+}
+
 class KernelsGemm : public ::testing::TestWithParam<Isa> {
  protected:
   void SetUp() override {
@@ -75,12 +87,7 @@ TEST_P(KernelsGemm, AlphaBeta) {
   const GemmCase cases[] = {{false, false, 33, 65, 40, 0.5f, 1.f},  {true, false, 20, 70, 31, -2.f, 0.25f},
                             {false, true, 57, 33, 129, 1.f, -1.f},  {true, true, 15, 47, 9, 3.f, 2.f},
                             {false, false, 16, 32, 0, 1.f, 0.5f},   {false, false, 16, 32, 5, 0.f, 2.f}};
-  uint32_t seed = 100;
-  for (const auto& c : cases) {
-    const double err = gemm_error(GetParam(), c, seed++);
-    EXPECT_LE(err, 1e-5 * (c.K + 1) * (std::fabs(c.alpha) + std::fabs(c.beta)))
-        << "M=" << c.M << " N=" << c.N << " K=" << c.K << " alpha=" << c.alpha << " beta=" << c.beta;
-  }
+  expect_close(GetParam(), cases, 100);
 }
 
 // Larger than one cache block in every dimension, so the blocking, the thread split and edge tiles all run.
@@ -106,6 +113,34 @@ TEST_P(KernelsGemm, ThreadedEqualsSerial) {
     if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.f, c2.data(), N);
   });
   EXPECT_EQ(c1, c2);
+}
+
+// C = A * B^T with a small C and a long depth: the AVX-512 dot-product path (gemm.cpp, use_dot), with partial
+// 4 x 4 tiles, a depth tail, several 4096-long depth parts and alpha / beta; other ISAs take the packed GEMM.
+TEST_P(KernelsGemm, SmallCLongDepth) {
+  const GemmCase cases[] = {{false, true, 1, 1, 1024, 1.f, 0.f},     {false, true, 3, 5, 1500, 1.f, 0.f},
+                            {false, true, 4, 4, 4096, 0.5f, 1.f},     {false, true, 7, 9, 5000, -2.f, 0.25f},
+                            {false, true, 16, 16, 8193, 1.f, 0.f},    {false, true, 32, 32, 1024, 1.f, -1.f},
+                            {false, true, 5, 200, 1030, 1.f, 0.f},    {false, true, 2, 3, 20000, 1.f, 2.f}};
+  expect_close(GetParam(), cases, 300);
+}
+
+// The dot path's depth parts have a fixed length, so a call inside a parallel region (serial) and a threaded
+// call give the same bits; and it agrees with the packed GEMM it replaces.
+TEST_P(KernelsGemm, SmallCLongDepthThreadedEqualsSerialAndPacked) {
+  const int64_t M = 12, N = 20, K = 9000;
+  auto a = test::random_floats(M * K, -1, 1, 17), b = test::random_floats(N * K, -1, 1, 18);
+  std::vector<float> c1(M * N), c2(M * N), c3(M * N);
+  const auto& t = kernels_for(GetParam());
+  t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c1.data(), N);
+  parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
+    if (b0 == 0) t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c2.data(), N);
+  });
+  EXPECT_EQ(c1, c2);
+  kernels_detail::set_gemm_dot(false, 1024, 1024);
+  t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c3.data(), N);
+  kernels_detail::set_gemm_dot(true, 1024, 1024);
+  for (int64_t i = 0; i < M * N; ++i) EXPECT_NEAR(c1[i], c3[i], 1e-5 * K) << i;
 }
 
 INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsGemm, ::testing::ValuesIn(test::kAllIsas),
