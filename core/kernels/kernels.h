@@ -26,6 +26,8 @@ using BinaryFn = void (*)(float* y, const float* a, const float* b, int64_t n);
 using ScalarFn = void (*)(float* y, const float* a, float s, int64_t n);
 /// Backward of an activation: gx = gy * f'(.) where `s` is the saved input or output (per entry).
 using ActBackwardFn = void (*)(float* gx, const float* s, const float* gy, int64_t n);
+/// Backward of an activation with a scalar parameter: gx = gy * f'(x; s), x the saved input.
+using ScalarBackwardFn = void (*)(float* gx, const float* x, const float* gy, float s, int64_t n);
 using ReduceFn = float (*)(const float* x, int64_t n);
 
 /// Two sums of one row, in double (the normalisation row kernels below). Trivial on purpose (no member
@@ -52,6 +54,9 @@ struct KernelTable {
   ScalarFn add_scalar = nullptr, mul_scalar = nullptr;
   // y += s * a  (axpy; y may not alias a).
   ScalarFn axpy = nullptr;
+  // y = x > 0 ? x : s * x, and its backward gx = x > 0 ? gy : s * gy (x the saved input).
+  ScalarFn leaky_relu = nullptr;
+  ScalarBackwardFn leaky_relu_backward = nullptr;
   // y = f(x).
   UnaryFn neg = nullptr, exp = nullptr, log = nullptr, sqrt = nullptr, abs = nullptr, relu = nullptr,
           sigmoid = nullptr, tanh = nullptr, mish = nullptr;

@@ -154,6 +154,14 @@ void k_relu(float* y, const float* x, int64_t n) { map_unary(y, x, n, [](vf u) {
 void k_sigmoid(float* y, const float* x, int64_t n) { map_unary(y, x, n, [](vf u) { return vsigmoid(u); }); }
 void k_tanh(float* y, const float* x, int64_t n) { map_unary(y, x, n, [](vf u) { return vtanh(u); }); }
 void k_mish(float* y, const float* x, int64_t n) { map_unary(y, x, n, [](vf u) { return vmish(u); }); }
+void k_leaky_relu(float* y, const float* x, float s, int64_t n) {
+  const vf sv = vset1(s);
+  map_unary(y, x, n, [sv](vf u) { return vselect(vcmp_gt(u, vset1(0.f)), u, vmul(sv, u)); });
+}
+void k_leaky_relu_backward(float* gx, const float* x, const float* gy, float s, int64_t n) {
+  const vf sv = vset1(s);
+  map_binary(gx, x, gy, n, [sv](vf u, vf g) { return vselect(vcmp_gt(u, vset1(0.f)), g, vmul(sv, g)); });
+}
 void k_relu_backward(float* gx, const float* y, const float* gy, int64_t n) {
   map_binary(gx, y, gy, n, [](vf s, vf g) { return vselect(vcmp_gt(s, vset1(0.f)), g, vset1(0.f)); });
 }
@@ -234,6 +242,8 @@ void fill_table(KernelTable& t) {
   t.sqrt = &k_sqrt;
   t.abs = &k_abs;
   t.relu = &k_relu;
+  t.leaky_relu = &k_leaky_relu;
+  t.leaky_relu_backward = &k_leaky_relu_backward;
   t.sigmoid = &k_sigmoid;
   t.tanh = &k_tanh;
   t.mish = &k_mish;

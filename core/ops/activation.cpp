@@ -138,7 +138,7 @@ Tensor mish(const Tensor& x) {
                    &ref::mish_backward_ref<double>, false, "mish", "MishBackward");
 }
 
-// ---- leaky_relu, softplus (plain loops) ----
+// ---- leaky_relu (f32 on the kernel table), softplus (plain loops) ----
 
 namespace {
 struct LeakyReluBackward final : autograd::Node {
@@ -146,6 +146,15 @@ struct LeakyReluBackward final : autograd::Node {
   double slope = 0.01;
   std::vector<Tensor> apply(const Tensor& g) override {
     const double s = slope;
+    if (x.dtype() == DType::f32) {
+      const Tensor gc = contig(g);
+      Tensor gx = empty(x.shape(), DType::f32);
+      float* o = gx.data<float>();
+      const float *px = x.data<float>(), *pg = gc.data<float>();
+      const ScalarBackwardFn fn = kernels().leaky_relu_backward;
+      run_elementwise(gx.numel(), [&](int64_t b, int64_t e) { fn(o + b, px + b, pg + b, static_cast<float>(s), e - b); });
+      return {gx};
+    }
     return {map2(x, g, [s](auto v, auto gv) { return v > 0 ? gv : static_cast<decltype(gv)>(s) * gv; })};
   }
   void release_saved() override { x = Tensor(); }
@@ -169,8 +178,16 @@ struct SoftplusBackward final : autograd::Node {
 
 Tensor leaky_relu(const Tensor& x, double slope) {
   Tensor xc = contig(x);
-  Tensor y =
-      map1(xc, "leaky_relu", [slope](auto v) { return v > 0 ? v : static_cast<decltype(v)>(slope) * v; });
+  Tensor y;
+  if (xc.dtype() == DType::f32) {  // the SIMD table entry (the plain loop below ran scalar: 16% of RandLA-Net)
+    y = empty(xc.shape(), DType::f32);
+    float* o = y.data<float>();
+    const float* p = xc.data<float>();
+    const ScalarFn fn = kernels().leaky_relu;
+    run_elementwise(y.numel(), [&](int64_t b, int64_t e) { fn(o + b, p + b, static_cast<float>(slope), e - b); });
+  } else {
+    y = map1(xc, "leaky_relu", [slope](auto v) { return v > 0 ? v : static_cast<decltype(v)>(slope) * v; });
+  }
   autograd::record<LeakyReluBackward>(y, {x}, [&](LeakyReluBackward& n) {
     n.x = xc.detach();
     n.slope = slope;

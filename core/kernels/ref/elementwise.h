@@ -75,6 +75,13 @@ template <class T> inline T mish_scalar_ref(T x) { return x * std::tanh(softplus
 template <class T> void mish_ref(T* y, const T* x, int64_t n) { for (int64_t i = 0; i < n; ++i) y[i] = mish_scalar_ref(x[i]); }
 
 /// gx = gy * (y > 0), with y the saved relu output.
+template <class T> void leaky_relu_ref(T* y, const T* x, T s, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) y[i] = x[i] > T(0) ? x[i] : s * x[i];
+}
+/// gx = gy where x > 0, s * gy elsewhere, with x the saved input.
+template <class T> void leaky_relu_backward_ref(T* gx, const T* x, const T* gy, T s, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) gx[i] = x[i] > T(0) ? gy[i] : s * gy[i];
+}
 template <class T> void relu_backward_ref(T* gx, const T* y, const T* gy, int64_t n) {
   for (int64_t i = 0; i < n; ++i) gx[i] = y[i] > T(0) ? gy[i] : T(0);
 }

@@ -75,6 +75,10 @@ std::vector<Case> cases() {
       {"tanh", -10, 10, 0, 0, Tol{1e-6, 0}, KG_UN(tanh), KG_UN_REF(tanh)},
       {"mish", -20, 25, 0, 0, Tol{1e-6, 1e-12}, KG_UN(mish), KG_UN_REF(mish)},
       {"relu_backward", -10, 10, -10, 10, exact, KG_BIN(relu_backward), KG_BIN_REF(relu_backward)},
+      {"leaky_relu", -10, 10, 0, 0, exact, KG_SC(leaky_relu), KG_SC_REF(leaky_relu)},
+      {"leaky_relu_backward", -10, 10, -10, 10, exact,
+       [](const KernelTable& t, float* y, const float* a, const float* b, int64_t n) { t.leaky_relu_backward(y, a, b, 0.2f, n); },
+       [](float* y, const float* a, const float* b, int64_t n) { ref::leaky_relu_backward_ref<float>(y, a, b, 0.2f, n); }},
       {"sigmoid_backward", 0, 1, -10, 10, exact, KG_BIN(sigmoid_backward), KG_BIN_REF(sigmoid_backward)},
       {"tanh_backward", -1, 1, -10, 10, exact, KG_BIN(tanh_backward), KG_BIN_REF(tanh_backward)},
       // mish'(x) crosses zero near x = -1.19, hence the absolute part.
@@ -161,6 +165,19 @@ TEST_P(KernelsElementwise, SpecialValues) {
     for (int64_t i = 0; i < n; ++i)
       EXPECT_TRUE(close(got[i], want[i], u.tol, &rel))
           << u.name << "(" << x[i] << ") = " << got[i] << ", want " << want[i];
+  }
+  // leaky_relu and its backward bit for bit, -0, infinities and NaN included (gy = x).
+  {
+    std::vector<float> y(x.size()), y_ref(x.size()), gx(x.size()), gx_ref(x.size());
+    t.leaky_relu(y.data(), x.data(), 0.2f, n);
+    ref::leaky_relu_ref<float>(y_ref.data(), x.data(), 0.2f, n);
+    t.leaky_relu_backward(gx.data(), x.data(), x.data(), 0.2f, n);
+    ref::leaky_relu_backward_ref<float>(gx_ref.data(), x.data(), x.data(), 0.2f, n);
+    double rel = 0;
+    for (int64_t i = 0; i < n; ++i) {
+      EXPECT_TRUE(close(y[i], y_ref[i], {}, &rel)) << "leaky_relu(" << x[i] << ") = " << y[i];
+      EXPECT_TRUE(close(gx[i], gx_ref[i], {}, &rel)) << "leaky_relu_backward(" << x[i] << ") = " << gx[i];
+    }
   }
   // NaN propagates through maximum/minimum in either operand.
   const std::vector<float> a = {nan, 1.f, nan, 2.f}, b = {1.f, nan, nan, -0.f};
