@@ -29,6 +29,11 @@ using ActBackwardFn = void (*)(float* gx, const float* s, const float* gy, int64
 /// Backward of an activation with a scalar parameter: gx = gy * f'(x; s), x the saved input.
 using ScalarBackwardFn = void (*)(float* gx, const float* x, const float* gy, float s, int64_t n);
 using ReduceFn = float (*)(const float* x, int64_t n);
+/// Softmax (log_softmax when log) of each of `rows` contiguous rows of length d: short rows (the K = 16
+/// neighbours of attentive pooling), one row at a time in a few vectors.
+using SoftmaxRowsFn = void (*)(float* y, const float* x, int64_t rows, int64_t d, bool log);
+/// Its backward from the saved output y: gx = y * (g - sum(g * y)), or g - e^y * sum(g) for log_softmax.
+using SoftmaxRowsBackwardFn = void (*)(float* gx, const float* y, const float* g, int64_t rows, int64_t d, bool log);
 
 /// Two sums of one row, in double (the normalisation row kernels below). Trivial on purpose (no member
 /// initialisers): the ISA files return it, and must emit no inline special members the linker could share.
@@ -63,6 +68,8 @@ struct KernelTable {
   // Backward: relu/sigmoid/tanh take the saved output y; mish takes the saved input x.
   ActBackwardFn relu_backward = nullptr, sigmoid_backward = nullptr, tanh_backward = nullptr,
                 mish_backward = nullptr;
+  SoftmaxRowsFn softmax_rows = nullptr;
+  SoftmaxRowsBackwardFn softmax_rows_backward = nullptr;
   // Sums accumulate blockwise (not naively left to right) to keep float error low on long vectors.
   ReduceFn sum = nullptr, max = nullptr, min = nullptr;
 

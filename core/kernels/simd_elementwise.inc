@@ -226,6 +226,70 @@ float reduce_extreme(const float* x, int64_t n) {
 float k_max(const float* x, int64_t n) { return reduce_extreme<true>(x, n); }
 float k_min(const float* x, int64_t n) { return reduce_extreme<false>(x, n); }
 
+
+// Softmax of short contiguous rows, one row at a time in ceil(d / kW) vectors: a NaN-tracking max, then
+// exp(x - max) summed, then the scale (or the log of the sum subtracted).
+void k_softmax_rows(float* y, const float* x, int64_t rows, int64_t d, bool log) {
+  const vf ninf = vset1(-__builtin_inff()), zero = vset1(0.f);
+  for (int64_t r = 0; r < rows; ++r) {
+    const float* xr = x + r * d;
+    float* yr = y + r * d;
+    vf m = ninf;
+    vm nan = vcmp_unord(m, m);  // all false
+    int64_t i = 0;
+    for (; i + kW <= d; i += kW) {
+      const vf v = vloadu(xr + i);
+      nan = vm_or(nan, vcmp_unord(v, v));
+      m = vmax_raw(m, v);
+    }
+    if (i < d) {
+      const vf v = vselect(vtail_mask(d - i), vload_n(xr + i, d - i), ninf);
+      nan = vm_or(nan, vcmp_unord(v, v));
+      m = vmax_raw(m, v);
+    }
+    const vf mv = vset1(vany(nan) ? __builtin_nanf("") : vreduce_max(m));
+    vf s = zero;
+    for (i = 0; i + kW <= d; i += kW) {
+      const vf e = vexp(vsub(vloadu(xr + i), mv));
+      if (!log) vstoreu(yr + i, e);
+      s = vadd(s, e);
+    }
+    if (i < d) {
+      const vf e = vselect(vtail_mask(d - i), vexp(vsub(vload_n(xr + i, d - i), mv)), zero);
+      if (!log) vstore_n(yr + i, e, d - i);
+      s = vadd(s, e);
+    }
+    const float sum = vreduce_add(s);
+    if (log) {
+      const vf ls = vset1(__builtin_logf(sum));
+      for (i = 0; i + kW <= d; i += kW) vstoreu(yr + i, vsub(vsub(vloadu(xr + i), mv), ls));
+      if (i < d) vstore_n(yr + i, vsub(vsub(vload_n(xr + i, d - i), mv), ls), d - i);
+    } else {
+      const vf inv = vset1(1.f / sum);
+      for (i = 0; i + kW <= d; i += kW) vstoreu(yr + i, vmul(vloadu(yr + i), inv));
+      if (i < d) vstore_n(yr + i, vmul(vload_n(yr + i, d - i), inv), d - i);
+    }
+  }
+}
+void k_softmax_rows_backward(float* gx, const float* y, const float* g, int64_t rows, int64_t d, bool log) {
+  for (int64_t r = 0; r < rows; ++r) {
+    const float* yr = y + r * d;
+    const float* gr = g + r * d;
+    float* o = gx + r * d;
+    vf s = vset1(0.f);
+    int64_t i = 0;
+    for (; i + kW <= d; i += kW) s = log ? vadd(s, vloadu(gr + i)) : vfmadd(vloadu(gr + i), vloadu(yr + i), s);
+    if (i < d) {
+      const vf gv = vload_n(gr + i, d - i);  // masked-off lanes are zero
+      s = log ? vadd(s, gv) : vfmadd(gv, vload_n(yr + i, d - i), s);
+    }
+    const vf sv = vset1(vreduce_add(s));
+    const auto out = [&](vf gv, vf yv) { return log ? vsub(gv, vmul(vexp(yv), sv)) : vmul(vsub(gv, sv), yv); };
+    for (i = 0; i + kW <= d; i += kW) vstoreu(o + i, out(vloadu(gr + i), vloadu(yr + i)));
+    if (i < d) vstore_n(o + i, out(vload_n(gr + i, d - i), vload_n(yr + i, d - i)), d - i);
+  }
+}
+
 void fill_table(KernelTable& t) {
   t.add = &k_add;
   t.sub = &k_sub;
@@ -243,6 +307,8 @@ void fill_table(KernelTable& t) {
   t.abs = &k_abs;
   t.relu = &k_relu;
   t.leaky_relu = &k_leaky_relu;
+  t.softmax_rows = &k_softmax_rows;
+  t.softmax_rows_backward = &k_softmax_rows_backward;
   t.leaky_relu_backward = &k_leaky_relu_backward;
   t.sigmoid = &k_sigmoid;
   t.tanh = &k_tanh;

@@ -402,15 +402,23 @@ void to_rows(T* dst, const T* src, int64_t R, int64_t D) {
     for (int64_t d = 0; d < D; ++d) dst[r * D + d] = src[d * R + r];
 }
 
-/// Rows at most this long (softmax over K = 16 neighbours) are transposed in blocks of kRowBlock elements so
-/// the reductions over the row run as SIMD elementwise ops across rows instead of a horizontal reduction per
-/// row.
+/// Rows at most this long (softmax over K = 16 neighbours): f32 runs the kernel table's softmax_rows (a row
+/// in a few vectors; the transposing path below was 12% of RandLA-Net's forward + backward at 2,048 points);
+/// f64 transposes blocks of kRowBlock elements so the reductions run as elementwise ops across rows.
 constexpr int64_t kShortRow = 64;
 
 /// y = softmax or log_softmax of contiguous x over the middle dim of (outer, d, inner).
 template <class T>
 void softmax_forward(T* y, const T* x, const Layout3& l, bool log) {
   const int64_t D = l.d, I = l.inner;
+  if constexpr (std::is_same_v<T, float>) {
+    if (I == 1 && D <= kShortRow) {
+      const SoftmaxRowsFn fn = kernels().softmax_rows;
+      parallel_for(0, l.outer, std::max<int64_t>(1, 32768 / D),
+                   [&](int64_t r0, int64_t r1) { fn(y + r0 * D, x + r0 * D, r1 - r0, D, log); });
+      return;
+    }
+  }
   if (I == 1 && D <= kShortRow) {
     const int64_t R = std::max<int64_t>(16, kRowBlock / D), blocks = (l.outer + R - 1) / R;
     parallel_for(0, blocks, std::max<int64_t>(1, 32768 / (R * D)), [&](int64_t b0, int64_t b1) {
@@ -461,6 +469,14 @@ void softmax_forward(T* y, const T* x, const Layout3& l, bool log) {
 template <class T>
 void softmax_backward(T* gx, const T* y, const T* g, const Layout3& l, bool log) {
   const int64_t D = l.d, I = l.inner;
+  if constexpr (std::is_same_v<T, float>) {
+    if (I == 1 && D <= kShortRow) {
+      const SoftmaxRowsBackwardFn fn = kernels().softmax_rows_backward;
+      parallel_for(0, l.outer, std::max<int64_t>(1, 32768 / D),
+                   [&](int64_t r0, int64_t r1) { fn(gx + r0 * D, y + r0 * D, g + r0 * D, r1 - r0, D, log); });
+      return;
+    }
+  }
   if (I == 1 && D <= kShortRow) {
     const int64_t R = std::max<int64_t>(16, kRowBlock / D), blocks = (l.outer + R - 1) / R;
     parallel_for(0, blocks, std::max<int64_t>(1, 32768 / (R * D)), [&](int64_t b0, int64_t b1) {

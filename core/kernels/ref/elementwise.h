@@ -124,4 +124,36 @@ template <class T> T min_ref(const T* x, int64_t n) {
   return m;
 }
 
+
+/// Softmax / log_softmax of each of `rows` contiguous rows of length d (max-shifted; NaN anywhere in a row
+/// gives a NaN row).
+template <class T> void softmax_rows_ref(T* y, const T* x, int64_t rows, int64_t d, bool log) {
+  for (int64_t r = 0; r < rows; ++r) {
+    const T* xr = x + r * d;
+    T* yr = y + r * d;
+    T m = xr[0];
+    for (int64_t i = 1; i < d; ++i) m = (xr[i] > m || std::isnan(xr[i])) && !std::isnan(m) ? xr[i] : m;
+    T s = 0;
+    for (int64_t i = 0; i < d; ++i) s += std::exp(xr[i] - m);
+    if (log) {
+      const T ls = std::log(s);
+      for (int64_t i = 0; i < d; ++i) yr[i] = (xr[i] - m) - ls;
+    } else {
+      const T inv = T(1) / s;
+      for (int64_t i = 0; i < d; ++i) yr[i] = std::exp(xr[i] - m) * inv;
+    }
+  }
+}
+/// Backward of softmax_rows_ref from its output y (gx may alias g).
+template <class T> void softmax_rows_backward_ref(T* gx, const T* y, const T* g, int64_t rows, int64_t d, bool log) {
+  for (int64_t r = 0; r < rows; ++r) {
+    const T* yr = y + r * d;
+    const T* gr = g + r * d;
+    T* o = gx + r * d;
+    T s = 0;
+    for (int64_t i = 0; i < d; ++i) s += log ? gr[i] : gr[i] * yr[i];
+    for (int64_t i = 0; i < d; ++i) o[i] = log ? gr[i] - std::exp(yr[i]) * s : (gr[i] - s) * yr[i];
+  }
+}
+
 }  // namespace kg::ref

@@ -224,6 +224,41 @@ TEST_P(KernelsElementwise, SumIsBlocked) {
   EXPECT_EQ(kernels_for(GetParam()).sum(x.data(), n), static_cast<float>(n));
 }
 
+// softmax_rows / softmax_rows_backward of every ISA against the ref (f64 sums as the truth), over row lengths
+// around the vector width (tails), log and plain, with large offsets (the max shift), misaligned pointers, and
+// a NaN row that must stay NaN without touching its neighbours.
+TEST_P(KernelsElementwise, SoftmaxRows) {
+  const auto& t = kernels_for(GetParam());
+  uint32_t seed = 900;
+  for (int64_t d : {1, 3, 7, 8, 9, 15, 16, 17, 33, 64}) {
+    for (bool log : {false, true}) {
+      const int64_t rows = 37, n = rows * d;
+      auto x = test::random_floats(n, -30, 30, seed++), g = test::random_floats(n, -1, 1, seed++);
+      for (int64_t i = 0; i < d; ++i) x[static_cast<size_t>(5 * d + i)] += 80.f;  // exp(x) alone would overflow
+      x[static_cast<size_t>(9 * d + d / 2)] = std::numeric_limits<float>::quiet_NaN();
+      test::Misaligned mx(x), mg(g), my(std::vector<float>(n, 0.f)), mgx(std::vector<float>(n, 0.f));
+      t.softmax_rows(my.p, mx.p, rows, d, log);
+      std::vector<double> xd(x.begin(), x.end()), yd(n), gd(g.begin(), g.end()), gxd(n);
+      ref::softmax_rows_ref<double>(yd.data(), xd.data(), rows, d, log);
+      // Backward from the float output, so both sides see the same y.
+      std::vector<double> yf(my.p, my.p + n);
+      t.softmax_rows_backward(mgx.p, my.p, mg.p, rows, d, log);
+      ref::softmax_rows_backward_ref<double>(gxd.data(), yf.data(), gd.data(), rows, d, log);
+      for (int64_t i = 0; i < n; ++i) {
+        const bool nan_row = i / d == 9;
+        if (nan_row) {
+          EXPECT_TRUE(std::isnan(my.p[i])) << "d=" << d << " log=" << log << " i=" << i;
+          continue;
+        }
+        EXPECT_NEAR(my.p[i], yd[i], 2e-6 * (log ? std::fabs(yd[i]) + 1 : 1)) << "d=" << d << " log=" << log << " i=" << i;
+        EXPECT_NEAR(mgx.p[i], gxd[i], 1e-5 * (1 + std::fabs(gxd[i]))) << "backward d=" << d << " log=" << log << " i=" << i;
+      }
+      EXPECT_EQ(my.p[n], 0.f) << "softmax_rows wrote past the end, d=" << d;
+      EXPECT_EQ(mgx.p[n], 0.f) << "softmax_rows_backward wrote past the end, d=" << d;
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsElementwise, ::testing::ValuesIn(test::kAllIsas),
                          [](const auto& info) { return std::string(isa_name(info.param)); });
 
