@@ -79,6 +79,28 @@ void scan_row(RowBest<T>& b, int64_t want, int64_t i, const T* d, int64_t j0, in
   }
 }
 
+// f32: the kernel table's filter_lt lists the columns below the current worst, a chunk at a time (one
+// vector compare per 16 distances; the plain loop above compiles to SSE and was 60% of the k-NN), and
+// only those are re-tested against the (shrinking) worst and inserted. Same result as the loop: columns are
+// visited in ascending order and each insertion sees the same list.
+constexpr int64_t kScanChunk = 256;
+template <>
+void scan_row<float>(RowBest<float>& b, int64_t want, int64_t i, const float* d, int64_t j0, int64_t n) {
+  float worst = b.cnt < want ? std::numeric_limits<float>::infinity() : b.d[want - 1];
+  const FilterLtFn filter = kernels().filter_lt;
+  int32_t cand[kScanChunk];
+  for (int64_t q0 = 0; q0 < n; q0 += kScanChunk) {
+    const int64_t len = std::min(kScanChunk, n - q0), cnt = filter(cand, d + q0, len, worst);
+    for (int64_t c = 0; c < cnt; ++c) {
+      const int64_t q = q0 + cand[c], j = j0 + q;
+      if (d[q] < worst && j != i) {
+        insert(b, want, d[q], j);
+        if (b.cnt == want) worst = b.d[want - 1];
+      }
+    }
+  }
+}
+
 // The original exact rule for a row whose list could not be filled from finite distances (NaN or infinite
 // features): order every other point by (distance, index) under a total order that puts NaN last.
 template <typename T>

@@ -156,4 +156,13 @@ template <class T> void softmax_rows_backward_ref(T* gx, const T* y, const T* g,
   }
 }
 
+
+/// Positions i < n with d[i] < t, ascending (NaN never qualifies); returns the count.
+template <class T> int64_t filter_lt_ref(int32_t* idx, const T* d, int64_t n, T t) {
+  int64_t c = 0;
+  for (int64_t i = 0; i < n; ++i)
+    if (d[i] < t) idx[c++] = static_cast<int32_t>(i);
+  return c;
+}
+
 }  // namespace kg::ref

@@ -224,6 +224,26 @@ TEST_P(KernelsElementwise, SumIsBlocked) {
   EXPECT_EQ(kernels_for(GetParam()).sum(x.data(), n), static_cast<float>(n));
 }
 
+// filter_lt: the same positions as the ref, in order, at tail sizes, with NaN, infinities and ties at t.
+TEST_P(KernelsElementwise, FilterLt) {
+  const auto& t = kernels_for(GetParam());
+  uint32_t seed = 800;
+  for (int64_t n : {1, 7, 15, 16, 17, 31, 53, 256, 1000}) {
+    for (float thr : {-2.f, 0.f, 0.5f, std::numeric_limits<float>::infinity()}) {
+      auto d = test::random_floats(n, -1, 1, seed++);
+      d[0] = std::numeric_limits<float>::quiet_NaN();
+      if (n > 3) d[3] = thr;  // equal to the threshold: not below it
+      if (n > 5) d[5] = -std::numeric_limits<float>::infinity();
+      test::Misaligned md(d);
+      std::vector<int32_t> got(static_cast<size_t>(n) + 1, -1), want(static_cast<size_t>(n) + 1, -1);
+      const int64_t c = t.filter_lt(got.data(), md.p, n, thr);
+      const int64_t cr = ref::filter_lt_ref<float>(want.data(), d.data(), n, thr);
+      ASSERT_EQ(c, cr) << "n=" << n << " t=" << thr;
+      EXPECT_EQ(got, want) << "n=" << n << " t=" << thr;  // the slot past the count untouched too
+    }
+  }
+}
+
 // softmax_rows / softmax_rows_backward of every ISA against the ref (f64 sums as the truth), over row lengths
 // around the vector width (tails), log and plain, with large offsets (the max shift), misaligned pointers, and
 // a NaN row that must stay NaN without touching its neighbours.
