@@ -394,7 +394,27 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
     f.dil_w = s.dil_w;
     KG_CHECK(f.OH() == s.H && f.OW() == s.W, "conv2d_backward_input: internal size mismatch");
     const GemmUkernel& uk = conv_ukernel(isa);
-    conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK), false, nullptr, f, uk);
+    if (use_direct(f, uk) || use_grid(f, uk)) {
+      // These pack each A' panel once per call (a few times at most): straight from w.
+      conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK), false, nullptr, f, uk);
+      return;
+    }
+    // The implicit GEMM re-packs A for every column block of every thread (8 times at 512 channels, 60x80):
+    // there the flipped copy, written once in parallel and packed by the ISA's transposing pack_a, is faster.
+    float* wf = workspace(WorkspaceSlot::conv_wflip, static_cast<size_t>(s.C * s.O * KK));
+    // Blocks of 16 input channels: contiguous reads, 16 sequential write streams.
+    parallel_for(0, (s.C + 15) / 16, 1, [&](int64_t b0, int64_t b1) {
+      for (int64_t c0 = b0 * 16; c0 < std::min(s.C, b1 * 16); c0 += 16) {
+        const int64_t c1 = std::min(s.C, c0 + 16);
+        for (int64_t o = 0; o < s.O; ++o)
+          for (int64_t c = c0; c < c1; ++c) {
+            const float* src = w + (o * s.C + c) * KK;
+            float* dst = wf + (c * s.O + o) * KK;
+            for (int64_t t = 0; t < KK; ++t) dst[KK - 1 - t] = src[t];
+          }
+      }
+    });
+    conv2d_forward_with(gx, gy, kernels_detail::MatrixASource(wf, s.O * KK, false, uk.pack_a), false, nullptr, f, uk);
     return;
   }
   // General stride: col(ckk, n) = w^T gy over chunks of output pixels, then col2im (parallel over channels,

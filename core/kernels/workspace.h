@@ -7,7 +7,7 @@
 
 namespace kg::kernels_detail {
 
-enum class WorkspaceSlot { gemm_a = 0, gemm_b = 1, conv_col = 2, conv_acc = 3, conv_w = 4, count = 5 };
+enum class WorkspaceSlot { gemm_a = 0, gemm_b = 1, conv_col = 2, conv_acc = 3, conv_w = 4, conv_wflip = 5, count = 6 };
 
 /// A buffer of at least n floats for this thread and slot, valid until the next call with the same slot on
 /// this thread. Contents are unspecified.
