@@ -29,8 +29,12 @@ using ActBackwardFn = void (*)(float* gx, const float* s, const float* gy, int64
 /// Backward of an activation with a scalar parameter: gx = gy * f'(x; s), x the saved input.
 using ScalarBackwardFn = void (*)(float* gx, const float* x, const float* gy, float s, int64_t n);
 using ReduceFn = float (*)(const float* x, int64_t n);
-/// Writes the positions i < n with d[i] < t (false for NaN) to idx in ascending order; returns their count.
-using FilterLtFn = int64_t (*)(int32_t* idx, const float* d, int64_t n, float t);
+/// One row of a k-smallest scan: list_d / list_j hold cnt <= want (distance, column) pairs sorted ascending
+/// by distance (equal distances in insertion order); d[q] for q < n is the distance of column j0 + q. Every
+/// column but `skip` whose distance is below the current worst (any finite one while cnt < want; never NaN) is
+/// inserted after its equals, in ascending column order, the worst dropping out when full. Returns the count.
+using TopkScanFn = int64_t (*)(float* list_d, int32_t* list_j, int64_t cnt, int64_t want, const float* d,
+                               int64_t n, int64_t j0, int64_t skip);
 /// Softmax (log_softmax when log) of each of `rows` contiguous rows of length d: short rows (the K = 16
 /// neighbours of attentive pooling), one row at a time in a few vectors.
 using SoftmaxRowsFn = void (*)(float* y, const float* x, int64_t rows, int64_t d, bool log);
@@ -70,7 +74,7 @@ struct KernelTable {
   // Backward: relu/sigmoid/tanh take the saved output y; mish takes the saved input x.
   ActBackwardFn relu_backward = nullptr, sigmoid_backward = nullptr, tanh_backward = nullptr,
                 mish_backward = nullptr;
-  FilterLtFn filter_lt = nullptr;
+  TopkScanFn topk_scan = nullptr;
   SoftmaxRowsFn softmax_rows = nullptr;
   SoftmaxRowsBackwardFn softmax_rows_backward = nullptr;
   // Sums accumulate blockwise (not naively left to right) to keep float error low on long vectors.

@@ -227,22 +227,6 @@ float k_max(const float* x, int64_t n) { return reduce_extreme<true>(x, n); }
 float k_min(const float* x, int64_t n) { return reduce_extreme<false>(x, n); }
 
 
-// One compare per vector; set lanes (rare once a top-k list is full) are visited bit by bit.
-int64_t k_filter_lt(int32_t* idx, const float* d, int64_t n, float t) {
-  const vf tv = vset1(t);
-  int64_t c = 0, i = 0;
-  for (; i + kW <= n; i += kW) {
-    unsigned m = vm_bits(vcmp_lt(vloadu(d + i), tv));
-    while (m) {
-      idx[c++] = static_cast<int32_t>(i + __builtin_ctz(m));
-      m &= m - 1;
-    }
-  }
-  for (; i < n; ++i)
-    if (d[i] < t) idx[c++] = static_cast<int32_t>(i);
-  return c;
-}
-
 // Softmax of short contiguous rows, one row at a time in ceil(d / kW) vectors: a NaN-tracking max, then
 // exp(x - max) summed, then the scale (or the log of the sum subtracted).
 void k_softmax_rows(float* y, const float* x, int64_t rows, int64_t d, bool log) {
@@ -323,7 +307,6 @@ void fill_table(KernelTable& t) {
   t.abs = &k_abs;
   t.relu = &k_relu;
   t.leaky_relu = &k_leaky_relu;
-  t.filter_lt = &k_filter_lt;
   t.softmax_rows = &k_softmax_rows;
   t.softmax_rows_backward = &k_softmax_rows_backward;
   t.leaky_relu_backward = &k_leaky_relu_backward;

@@ -28,7 +28,7 @@ constexpr int64_t kLanes = 16;     // the scan tests this many distances at once
 template <typename T>
 struct RowBest {
   T* d;
-  int64_t* j;
+  int32_t* j;  // N < 2^31 (checked)
   int64_t cnt;
 };
 
@@ -43,7 +43,7 @@ inline void insert(RowBest<T>& b, int64_t want, T dist, int64_t idx) {
     --p;
   }
   b.d[p] = dist;
-  b.j[p] = idx;
+  b.j[p] = static_cast<int32_t>(idx);
 }
 
 // Scans one tile row of distances d (columns [j0, j0 + n)), skipping j = i.
@@ -79,26 +79,12 @@ void scan_row(RowBest<T>& b, int64_t want, int64_t i, const T* d, int64_t j0, in
   }
 }
 
-// f32: the kernel table's filter_lt lists the columns below the current worst, a chunk at a time (one
-// vector compare per 16 distances; the plain loop above compiles to SSE and was 60% of the k-NN), and
-// only those are re-tested against the (shrinking) worst and inserted. Same result as the loop: columns are
-// visited in ascending order and each insertion sees the same list.
-constexpr int64_t kScanChunk = 256;
+// f32: the kernel table's topk_scan (AVX-512: one vector compare per 16 distances against the worst, the
+// sorted list in registers; the plain loop above compiled to SSE and was 60% of the k-NN). Same rule and
+// visiting order as the loop, so the neighbours are the same.
 template <>
 void scan_row<float>(RowBest<float>& b, int64_t want, int64_t i, const float* d, int64_t j0, int64_t n) {
-  float worst = b.cnt < want ? std::numeric_limits<float>::infinity() : b.d[want - 1];
-  const FilterLtFn filter = kernels().filter_lt;
-  int32_t cand[kScanChunk];
-  for (int64_t q0 = 0; q0 < n; q0 += kScanChunk) {
-    const int64_t len = std::min(kScanChunk, n - q0), cnt = filter(cand, d + q0, len, worst);
-    for (int64_t c = 0; c < cnt; ++c) {
-      const int64_t q = q0 + cand[c], j = j0 + q;
-      if (d[q] < worst && j != i) {
-        insert(b, want, d[q], j);
-        if (b.cnt == want) worst = b.d[want - 1];
-      }
-    }
-  }
+  b.cnt = kernels().topk_scan(b.d, b.j, b.cnt, want, d, n, j0, i);
 }
 
 // The original exact rule for a row whose list could not be filled from finite distances (NaN or infinite
@@ -177,7 +163,7 @@ void knn_impl(const Tensor& x, int64_t k, int64_t chunk, const Tensor& out) {
   parallel_for(0, B * row_blocks, grain, [&](int64_t w0, int64_t w1) {
     std::vector<T> tile(static_cast<size_t>(R * cols));
     std::vector<T> bd(static_cast<size_t>(R * std::max<int64_t>(want, 1)));
-    std::vector<int64_t> bj(bd.size());
+    std::vector<int32_t> bj(bd.size());
     std::vector<RowBest<T>> best(static_cast<size_t>(R));
     for (int64_t w = w0; w < w1; ++w) {
       const int64_t b = w / row_blocks, r0 = (w % row_blocks) * R, rows = std::min(R, N - r0);
@@ -198,7 +184,7 @@ void knn_impl(const Tensor& x, int64_t k, int64_t chunk, const Tensor& out) {
         o[0] = i;
         const RowBest<T>& rb = best[static_cast<size_t>(r)];
         if (rb.cnt == want) {
-          std::memcpy(o + 1, rb.j, static_cast<size_t>(want) * sizeof(int64_t));
+          std::copy(rb.j, rb.j + want, o + 1);
         } else {
           fallback_row<T>(xb, sb, C, N, i, want, o + 1);
         }
@@ -217,6 +203,7 @@ Tensor knn_feature_graph(const Tensor& feats, int64_t k, int64_t chunk) {
   const int64_t N = feats.size(2);
   KG_CHECK(k >= 1 && k <= N, "knn_feature_graph: k must be in [1, N = ", N, "], got ", k);
   KG_CHECK(chunk >= 1, "knn_feature_graph: chunk must be >= 1, got ", chunk);
+  KG_CHECK(N < (int64_t{1} << 31), "knn_feature_graph: at most 2^31 - 1 points, got N = ", N);
   NoGradGuard no_grad;
   const Tensor x = feats.detach();
   Tensor out = empty({feats.size(0), N, k}, DType::i64);

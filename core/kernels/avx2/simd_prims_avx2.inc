@@ -31,7 +31,6 @@ inline vm vcmp_unord(vf a, vf b) { return _mm256_cmp_ps(a, b, _CMP_UNORD_Q); }
 inline vf vselect(vm m, vf a, vf b) { return _mm256_blendv_ps(b, a, m); }
 inline vm vm_or(vm a, vm b) { return _mm256_or_ps(a, b); }
 inline bool vany(vm m) { return _mm256_movemask_ps(m) != 0; }
-inline unsigned vm_bits(vm m) { return static_cast<unsigned>(_mm256_movemask_ps(m)); }  // bit t = lane t
 inline vf vpow2i(vf k) {
   const __m256i e = _mm256_add_epi32(_mm256_cvtps_epi32(k), _mm256_set1_epi32(127));
   return _mm256_castsi256_ps(_mm256_slli_epi32(e, 23));

@@ -156,13 +156,24 @@ template <class T> void softmax_rows_backward_ref(T* gx, const T* y, const T* g,
   }
 }
 
-
-/// Positions i < n with d[i] < t, ascending (NaN never qualifies); returns the count.
-template <class T> int64_t filter_lt_ref(int32_t* idx, const T* d, int64_t n, T t) {
-  int64_t c = 0;
-  for (int64_t i = 0; i < n; ++i)
-    if (d[i] < t) idx[c++] = static_cast<int32_t>(i);
-  return c;
+/// The k-smallest row scan of KernelTable::topk_scan (sorted insertion).
+template <class T> int64_t topk_scan_ref(T* ld, int32_t* lj, int64_t cnt, int64_t want, const T* d, int64_t n,
+                                         int64_t j0, int64_t skip) {
+  T worst = cnt < want ? std::numeric_limits<T>::infinity() : ld[want - 1];
+  for (int64_t q = 0; q < n; ++q) {
+    const T v = d[q];
+    if (!(v < worst) || j0 + q == skip) continue;
+    int64_t p = cnt < want ? cnt++ : want - 1;
+    while (p > 0 && ld[p - 1] > v) {
+      ld[p] = ld[p - 1];
+      lj[p] = lj[p - 1];
+      --p;
+    }
+    ld[p] = v;
+    lj[p] = static_cast<int32_t>(j0 + q);
+    if (cnt == want) worst = ld[want - 1];
+  }
+  return cnt;
 }
 
 }  // namespace kg::ref

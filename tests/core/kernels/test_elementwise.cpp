@@ -224,22 +224,33 @@ TEST_P(KernelsElementwise, SumIsBlocked) {
   EXPECT_EQ(kernels_for(GetParam()).sum(x.data(), n), static_cast<float>(n));
 }
 
-// filter_lt: the same positions as the ref, in order, at tail sizes, with NaN, infinities and ties at t.
-TEST_P(KernelsElementwise, FilterLt) {
+// topk_scan: the same sorted list (distances and columns, ties in column order) as the ref, carried over
+// several tiles of one row, for list sizes 1-16 (AVX-512: in registers) and 20 (its scalar fallback), with
+// ties, NaN, infinities and the skipped column.
+TEST_P(KernelsElementwise, TopkScan) {
   const auto& t = kernels_for(GetParam());
-  uint32_t seed = 800;
-  for (int64_t n : {1, 7, 15, 16, 17, 31, 53, 256, 1000}) {
-    for (float thr : {-2.f, 0.f, 0.5f, std::numeric_limits<float>::infinity()}) {
-      auto d = test::random_floats(n, -1, 1, seed++);
-      d[0] = std::numeric_limits<float>::quiet_NaN();
-      if (n > 3) d[3] = thr;  // equal to the threshold: not below it
-      if (n > 5) d[5] = -std::numeric_limits<float>::infinity();
-      test::Misaligned md(d);
-      std::vector<int32_t> got(static_cast<size_t>(n) + 1, -1), want(static_cast<size_t>(n) + 1, -1);
-      const int64_t c = t.filter_lt(got.data(), md.p, n, thr);
-      const int64_t cr = ref::filter_lt_ref<float>(want.data(), d.data(), n, thr);
-      ASSERT_EQ(c, cr) << "n=" << n << " t=" << thr;
-      EXPECT_EQ(got, want) << "n=" << n << " t=" << thr;  // the slot past the count untouched too
+  uint32_t seed = 700;
+  for (int64_t want : {1, 2, 5, 15, 16, 20}) {
+    for (int64_t n : {7, 16, 100, 515}) {
+      auto d = test::random_floats(n, 0, 4, seed++);
+      for (auto& v : d) v = std::round(v * 8) / 8;  // many ties
+      d[1] = std::numeric_limits<float>::quiet_NaN();
+      if (n > 20) d[20] = std::numeric_limits<float>::infinity(), d[13] = -std::numeric_limits<float>::infinity();
+      const int64_t skip = n / 3;
+      std::vector<float> ld(16 + 8, -1.f), rd(ld);
+      std::vector<int32_t> lj(ld.size(), -1), rj(ld.size(), -1);
+      int64_t cnt = 0, rcnt = 0;
+      for (int64_t j0 = 0; j0 < n; j0 += 48) {  // tiles of 48 columns, the list carried across
+        const int64_t len = std::min<int64_t>(48, n - j0);
+        cnt = t.topk_scan(ld.data(), lj.data(), cnt, want, d.data() + j0, len, j0, skip);
+        rcnt = ref::topk_scan_ref<float>(rd.data(), rj.data(), rcnt, want, d.data() + j0, len, j0, skip);
+        ASSERT_EQ(cnt, rcnt) << "want=" << want << " n=" << n << " j0=" << j0;
+      }
+      for (int64_t m = 0; m < cnt; ++m) {
+        EXPECT_EQ(lj[m], rj[m]) << "want=" << want << " n=" << n << " m=" << m;
+        EXPECT_EQ(ld[m], rd[m]) << "want=" << want << " n=" << n << " m=" << m;
+      }
+      EXPECT_EQ(ld[static_cast<size_t>(want)], -1.f) << "wrote past the list, want=" << want;  // untouched
     }
   }
 }
