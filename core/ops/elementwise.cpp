@@ -121,6 +121,36 @@ Tensor binary_forward(Bin op, const Tensor& a, const Tensor& b, const char* name
     run_elementwise(out.numel(), [&](int64_t s, int64_t e) { fn(o + s, x + s, y + s, e - s); });
     return out;
   }
+  if (a.dtype() == DType::f32) {
+    // Broadcast or strided f32: contiguous inner rows go to the SIMD table, rows against one broadcast value
+    // to add_scalar / mul_scalar (x - y as x + (-y), which IEEE defines it to be; y op x only where op
+    // commutes), the rest through the plain loop (the loop with its switch per element was 3.5% of a
+    // training step).
+    const BinaryFn fn = table_fn(op);
+    const KernelTable& k = kernels();
+    const ScalarFn by_scalar = op == Bin::add || op == Bin::sub ? k.add_scalar : op == Bin::mul ? k.mul_scalar : nullptr;
+    const bool commutes = op == Bin::add || op == Bin::mul;
+    const Shape sa = broadcast_strides(a, shape), sb = broadcast_strides(b, shape);
+    StridedLoop<3> loop(shape, {&out.strides(), &sa, &sb});
+    float* po = out.data<float>();
+    const float* pa = a.data<float>();
+    const float* pb = b.data<float>();
+    loop.run([&](const std::array<int64_t, 3>& off, const std::array<int64_t, 3>& st, int64_t len) {
+      float* o = po + off[0];
+      const float* x = pa + off[1];
+      const float* y = pb + off[2];
+      if (st[0] == 1 && st[1] == 1 && st[2] == 1) {
+        fn(o, x, y, len);
+      } else if (by_scalar && st[0] == 1 && st[1] == 1 && st[2] == 0) {
+        by_scalar(o, x, op == Bin::sub ? -*y : *y, len);
+      } else if (by_scalar && commutes && st[0] == 1 && st[1] == 0 && st[2] == 1) {
+        by_scalar(o, y, *x, len);
+      } else {
+        for (int64_t i = 0; i < len; ++i) o[i * st[0]] = apply_bin(op, x[i * st[1]], y[i * st[2]]);
+      }
+    });
+    return out;
+  }
   visit_dtype(a.dtype(), [&]<class T>() {
     if constexpr (std::is_same_v<T, bool>) {
       KG_FAIL(name, ": arithmetic on bool tensors is not supported");

@@ -2,6 +2,8 @@
 // non-contiguous input, the chosen subgradients at kinks.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <cmath>
 
 #include "core/ops.h"
@@ -41,6 +43,29 @@ TEST(OpsElementwise, TablePathMatchesStridedPath) {
   EXPECT_TRUE(all_close(mul(a, bt), mul(a, btc), 0, 0));
   EXPECT_TRUE(all_close(exp(bt), exp(btc), 1e-6, 0));
   EXPECT_TRUE(all_close(maximum(a, bt), maximum(a, btc), 0, 0));
+}
+
+// Broadcast f32 rows take the SIMD table (contiguous rows), add_scalar / mul_scalar (a row against one value)
+// or the plain loop: every op and both broadcast directions give the per-element result bit for bit.
+TEST(OpsElementwise, BroadcastRowsMatchPerElement) {
+  Generator g(9);
+  const Tensor x = randn({4, 37, 19}, g), col = randn({4, 37, 1}, g), row = randn({1, 1, 19}, g);
+  const auto expect_same = [](const Tensor& got, const Tensor& x, const Tensor& y, auto f, const char* what) {
+    const Tensor xe = x.expand(got.shape()).contiguous(), ye = y.expand(got.shape()).contiguous();
+    const auto gv = got.to_vector<float>(), xv = xe.to_vector<float>(), yv = ye.to_vector<float>();
+    for (size_t i = 0; i < gv.size(); ++i) ASSERT_EQ(gv[i], f(xv[i], yv[i])) << what << " at " << i;
+  };
+  for (const Tensor* y : {&col, &row}) {
+    expect_same(add(x, *y), x, *y, [](float u, float v) { return u + v; }, "x + y");
+    expect_same(add(*y, x), *y, x, [](float u, float v) { return u + v; }, "y + x");
+    expect_same(sub(x, *y), x, *y, [](float u, float v) { return u - v; }, "x - y");
+    expect_same(sub(*y, x), *y, x, [](float u, float v) { return u - v; }, "y - x");
+    expect_same(mul(x, *y), x, *y, [](float u, float v) { return u * v; }, "x * y");
+    expect_same(mul(*y, x), *y, x, [](float u, float v) { return u * v; }, "y * x");
+    expect_same(div(x, *y), x, *y, [](float u, float v) { return u / v; }, "x / y");
+    expect_same(div(*y, x), *y, x, [](float u, float v) { return u / v; }, "y / x");
+    expect_same(maximum(x, *y), x, *y, [](float u, float v) { return std::max(u, v); }, "max");
+  }
 }
 
 TEST(OpsElementwise, BinaryGradchecks) {
