@@ -38,17 +38,23 @@ void check_same_dtype(const Tensor& a, const Tensor& b, const char* op) {
 }
 
 /// out[i] = f(a[i], b[i]) with broadcasting; out is contiguous with the broadcast shape.
-template <class TO, class TA, class TB, class F>
-void binary_map(const Tensor& out, const Tensor& a, const Tensor& b, F f) {
+/// Calls row(o, x, y, strides, len) for every inner row of out = op(a, b) with broadcasting (out contiguous).
+template <class TO, class TA, class TB, class Row>
+void binary_rows(const Tensor& out, const Tensor& a, const Tensor& b, Row row) {
   const Shape sa = broadcast_strides(a, out.shape()), sb = broadcast_strides(b, out.shape());
   StridedLoop<3> loop(out.shape(), {&out.strides(), &sa, &sb});
   TO* po = out.data<TO>();
   const TA* pa = a.data<TA>();
   const TB* pb = b.data<TB>();
   loop.run([&](const std::array<int64_t, 3>& off, const std::array<int64_t, 3>& st, int64_t len) {
-    TO* o = po + off[0];
-    const TA* x = pa + off[1];
-    const TB* y = pb + off[2];
+    row(po + off[0], pa + off[1], pb + off[2], st, len);
+  });
+}
+
+template <class TO, class TA, class TB, class F>
+void binary_map(const Tensor& out, const Tensor& a, const Tensor& b, F f) {
+  binary_rows<TO, TA, TB>(out, a, b, [&](TO* o, const TA* x, const TB* y, const std::array<int64_t, 3>& st,
+                                         int64_t len) {
     if (st[0] == 1 && st[1] == 1 && st[2] == 1) {
       for (int64_t i = 0; i < len; ++i) o[i] = f(x[i], y[i]);
     } else if (st[0] == 1 && st[1] == 1 && st[2] == 0) {
@@ -130,15 +136,8 @@ Tensor binary_forward(Bin op, const Tensor& a, const Tensor& b, const char* name
     const KernelTable& k = kernels();
     const ScalarFn by_scalar = op == Bin::add || op == Bin::sub ? k.add_scalar : op == Bin::mul ? k.mul_scalar : nullptr;
     const bool commutes = op == Bin::add || op == Bin::mul;
-    const Shape sa = broadcast_strides(a, shape), sb = broadcast_strides(b, shape);
-    StridedLoop<3> loop(shape, {&out.strides(), &sa, &sb});
-    float* po = out.data<float>();
-    const float* pa = a.data<float>();
-    const float* pb = b.data<float>();
-    loop.run([&](const std::array<int64_t, 3>& off, const std::array<int64_t, 3>& st, int64_t len) {
-      float* o = po + off[0];
-      const float* x = pa + off[1];
-      const float* y = pb + off[2];
+    binary_rows<float, float, float>(out, a, b, [&](float* o, const float* x, const float* y,
+                                                    const std::array<int64_t, 3>& st, int64_t len) {
       if (st[0] == 1 && st[1] == 1 && st[2] == 1) {
         fn(o, x, y, len);
       } else if (by_scalar && st[0] == 1 && st[1] == 1 && st[2] == 0) {
