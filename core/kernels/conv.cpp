@@ -318,7 +318,8 @@ class FlippedWeightSource final : public kernels_detail::GemmASource {
           // prefetcher, so fetch the block kPrefetchO depth channels ahead now.
           // (Integer arithmetic: past the last channel the address lies outside w; a prefetch never faults.)
           const uintptr_t ahead = reinterpret_cast<uintptr_t>(src) + sizeof(float) * kPrefetchO * rows_ * kk_;
-          for (int64_t b = 0; b < rows * kk_ * 4; b += 64) __builtin_prefetch(reinterpret_cast<const void*>(ahead + b), 0, 3);
+          for (int64_t b = 0; b < rows * kk_ * 4; b += 64)
+            __builtin_prefetch(reinterpret_cast<const void*>(ahead + b), 0, 3);
         }
         float* dp = d + p * mr;
         for (int64_t i = 0; i < rows; ++i) dp[i] = src[i * kk_];

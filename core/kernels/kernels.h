@@ -29,8 +29,8 @@ using ActBackwardFn = void (*)(float* gx, const float* s, const float* gy, int64
 /// Backward of an activation with a scalar parameter: gx = gy * f'(x; s), x the saved input.
 using ScalarBackwardFn = void (*)(float* gx, const float* x, const float* gy, float s, int64_t n);
 using ReduceFn = float (*)(const float* x, int64_t n);
-/// One row of a k-smallest scan: list_d / list_j hold cnt <= want (distance, column) pairs sorted ascending
-/// by distance (equal distances in insertion order); d[q] for q < n is the distance of column j0 + q. Every
+/// One row of a k-smallest scan (want >= 1): list_d / list_j hold cnt <= want (distance, column) pairs sorted
+/// ascending by distance (equal distances in insertion order); d[q] for q < n is the distance of column j0 + q. Every
 /// column but `skip` whose distance is below the current worst (any finite one while cnt < want; never NaN) is
 /// inserted after its equals, in ascending column order, the worst dropping out when full. Returns the count.
 using TopkScanFn = int64_t (*)(float* list_d, int32_t* list_j, int64_t cnt, int64_t want, const float* d,

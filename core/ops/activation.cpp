@@ -152,7 +152,8 @@ struct LeakyReluBackward final : autograd::Node {
       float* o = gx.data<float>();
       const float *px = x.data<float>(), *pg = gc.data<float>();
       const ScalarBackwardFn fn = kernels().leaky_relu_backward;
-      run_elementwise(gx.numel(), [&](int64_t b, int64_t e) { fn(o + b, px + b, pg + b, static_cast<float>(s), e - b); });
+      run_elementwise(gx.numel(),
+                      [&](int64_t b, int64_t e) { fn(o + b, px + b, pg + b, static_cast<float>(s), e - b); });
       return {gx};
     }
     return {map2(x, g, [s](auto v, auto gv) { return v > 0 ? gv : static_cast<decltype(gv)>(s) * gv; })};

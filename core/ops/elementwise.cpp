@@ -134,7 +134,8 @@ Tensor binary_forward(Bin op, const Tensor& a, const Tensor& b, const char* name
     // training step).
     const BinaryFn fn = table_fn(op);
     const KernelTable& k = kernels();
-    const ScalarFn by_scalar = op == Bin::add || op == Bin::sub ? k.add_scalar : op == Bin::mul ? k.mul_scalar : nullptr;
+    const ScalarFn by_scalar =
+        op == Bin::add || op == Bin::sub ? k.add_scalar : op == Bin::mul ? k.mul_scalar : nullptr;
     const bool commutes = op == Bin::add || op == Bin::mul;
     binary_rows<float, float, float>(out, a, b, [&](float* o, const float* x, const float* y,
                                                     const std::array<int64_t, 3>& st, int64_t len) {

@@ -22,6 +22,7 @@ namespace {
 int64_t k_topk_scan(float* ld, int32_t* lj, int64_t cnt, int64_t want, const float* d, int64_t n, int64_t j0,
                     int64_t skip) {
   const float inf = __builtin_inff();
+  if (want < 1) return cnt;
   if (want > 16) {  // not the k-NN graph's case (k <= 17): the same sorted insertion, scalar
     float worst = cnt < want ? inf : ld[want - 1];
     for (int64_t q = 0; q < n; ++q) {
@@ -47,7 +48,8 @@ int64_t k_topk_scan(float* ld, int32_t* lj, int64_t cnt, int64_t want, const flo
   for (int64_t q0 = 0; q0 < n; q0 += 16) {
     const int64_t len = n - q0 < 16 ? n - q0 : 16;
     const __mmask16 lanes = static_cast<__mmask16>((1u << len) - 1u);
-    unsigned m = _mm512_mask_cmp_ps_mask(lanes, _mm512_maskz_loadu_ps(lanes, d + q0), _mm512_set1_ps(worst), _CMP_LT_OQ);
+    const __m512 dv = _mm512_maskz_loadu_ps(lanes, d + q0);
+    unsigned m = _mm512_mask_cmp_ps_mask(lanes, dv, _mm512_set1_ps(worst), _CMP_LT_OQ);
     while (m) {
       const int l = __builtin_ctz(m);
       m &= m - 1;

@@ -159,6 +159,7 @@ template <class T> void softmax_rows_backward_ref(T* gx, const T* y, const T* g,
 /// The k-smallest row scan of KernelTable::topk_scan (sorted insertion).
 template <class T> int64_t topk_scan_ref(T* ld, int32_t* lj, int64_t cnt, int64_t want, const T* d, int64_t n,
                                          int64_t j0, int64_t skip) {
+  if (want < 1) return cnt;
   T worst = cnt < want ? std::numeric_limits<T>::infinity() : ld[want - 1];
   for (int64_t q = 0; q < n; ++q) {
     const T v = d[q];

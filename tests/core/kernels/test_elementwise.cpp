@@ -77,8 +77,12 @@ std::vector<Case> cases() {
       {"relu_backward", -10, 10, -10, 10, exact, KG_BIN(relu_backward), KG_BIN_REF(relu_backward)},
       {"leaky_relu", -10, 10, 0, 0, exact, KG_SC(leaky_relu), KG_SC_REF(leaky_relu)},
       {"leaky_relu_backward", -10, 10, -10, 10, exact,
-       [](const KernelTable& t, float* y, const float* a, const float* b, int64_t n) { t.leaky_relu_backward(y, a, b, 0.2f, n); },
-       [](float* y, const float* a, const float* b, int64_t n) { ref::leaky_relu_backward_ref<float>(y, a, b, 0.2f, n); }},
+       [](const KernelTable& t, float* y, const float* a, const float* b, int64_t n) {
+         t.leaky_relu_backward(y, a, b, 0.2f, n);
+       },
+       [](float* y, const float* a, const float* b, int64_t n) {
+         ref::leaky_relu_backward_ref<float>(y, a, b, 0.2f, n);
+       }},
       {"sigmoid_backward", 0, 1, -10, 10, exact, KG_BIN(sigmoid_backward), KG_BIN_REF(sigmoid_backward)},
       {"tanh_backward", -1, 1, -10, 10, exact, KG_BIN(tanh_backward), KG_BIN_REF(tanh_backward)},
       // mish'(x) crosses zero near x = -1.19, hence the absolute part.
@@ -281,8 +285,10 @@ TEST_P(KernelsElementwise, SoftmaxRows) {
           EXPECT_TRUE(std::isnan(my.p[i])) << "d=" << d << " log=" << log << " i=" << i;
           continue;
         }
-        EXPECT_NEAR(my.p[i], yd[i], 2e-6 * (log ? std::fabs(yd[i]) + 1 : 1)) << "d=" << d << " log=" << log << " i=" << i;
-        EXPECT_NEAR(mgx.p[i], gxd[i], 1e-5 * (1 + std::fabs(gxd[i]))) << "backward d=" << d << " log=" << log << " i=" << i;
+        EXPECT_NEAR(my.p[i], yd[i], 2e-6 * (log ? std::fabs(yd[i]) + 1 : 1))
+            << "d=" << d << " log=" << log << " i=" << i;
+        EXPECT_NEAR(mgx.p[i], gxd[i], 1e-5 * (1 + std::fabs(gxd[i])))
+            << "backward d=" << d << " log=" << log << " i=" << i;
       }
       EXPECT_EQ(my.p[n], 0.f) << "softmax_rows wrote past the end, d=" << d;
       EXPECT_EQ(mgx.p[n], 0.f) << "softmax_rows_backward wrote past the end, d=" << d;
