@@ -177,7 +177,8 @@ void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopE
 // --dataset apply last.
 train::Config evaluation_config(const Args& a, const train::LoadedModel& m) {
   train::Config cfg = m.config;
-  if (!a.config.empty()) {
+  // With --untrained, m.config already is --config with its --set overrides (network_to_score read it).
+  if (!a.config.empty() && !a.untrained) {
     train::Config file = train::load_config(a.config, a.overrides);
     train::Config probe = cfg;  // the checkpoint's config with the file's model section
     probe.model = file.model;
