@@ -227,29 +227,17 @@ float k_max(const float* x, int64_t n) { return reduce_extreme<true>(x, n); }
 float k_min(const float* x, int64_t n) { return reduce_extreme<false>(x, n); }
 
 
-// Softmax of short contiguous rows, one row at a time in ceil(d / kW) vectors: a NaN-tracking max, then
+// Softmax of short contiguous rows, one row at a time in ceil(d / kW) vectors: the NaN-propagating max, then
 // exp(x - max) summed, then the scale (or the log of the sum subtracted).
 void k_softmax_rows(float* y, const float* x, int64_t rows, int64_t d, bool log) {
-  const vf ninf = vset1(-__builtin_inff()), zero = vset1(0.f);
+  const vf zero = vset1(0.f);
   for (int64_t r = 0; r < rows; ++r) {
     const float* xr = x + r * d;
     float* yr = y + r * d;
-    vf m = ninf;
-    vm nan = vcmp_unord(m, m);  // all false
+    const vf mv = vset1(reduce_extreme<true>(xr, d));  // k_max: NaN if the row has one
+    vf s = zero;
     int64_t i = 0;
     for (; i + kW <= d; i += kW) {
-      const vf v = vloadu(xr + i);
-      nan = vm_or(nan, vcmp_unord(v, v));
-      m = vmax_raw(m, v);
-    }
-    if (i < d) {
-      const vf v = vselect(vtail_mask(d - i), vload_n(xr + i, d - i), ninf);
-      nan = vm_or(nan, vcmp_unord(v, v));
-      m = vmax_raw(m, v);
-    }
-    const vf mv = vset1(vany(nan) ? __builtin_nanf("") : vreduce_max(m));
-    vf s = zero;
-    for (i = 0; i + kW <= d; i += kW) {
       const vf e = vexp(vsub(vloadu(xr + i), mv));
       if (!log) vstoreu(yr + i, e);
       s = vadd(s, e);

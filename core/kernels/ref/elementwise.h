@@ -131,8 +131,7 @@ template <class T> void softmax_rows_ref(T* y, const T* x, int64_t rows, int64_t
   for (int64_t r = 0; r < rows; ++r) {
     const T* xr = x + r * d;
     T* yr = y + r * d;
-    T m = xr[0];
-    for (int64_t i = 1; i < d; ++i) m = (xr[i] > m || std::isnan(xr[i])) && !std::isnan(m) ? xr[i] : m;
+    const T m = max_ref(xr, d);  // NaN if the row has one
     T s = 0;
     for (int64_t i = 0; i < d; ++i) s += std::exp(xr[i] - m);
     if (log) {
