@@ -15,6 +15,11 @@ namespace {
 #include "core/kernels/avx512/simd_prims_avx512.inc"
 #include "core/kernels/simd_elementwise.inc"
 
+// The scalar table's entry (the ref instantiation, compiled without ISA flags), kept by the fill below: lists of
+// more than 16 go there. (Instantiating the ref template in this file could hand AVX-512 code to the scalar
+// table through the linker; isa_fill.h.)
+TopkScanFn g_topk_scan_ref = nullptr;
+
 // topk_scan with the list (want <= 16) in registers: distances in one zmm (+inf past the count), columns in
 // one zmm of int32. An insertion shifts the lanes above the new entry up by one with a permute and a masked
 // blend, instead of a loop of moves over two arrays (the insertions were half of the feature k-NN after
@@ -22,23 +27,8 @@ namespace {
 int64_t k_topk_scan(float* ld, int32_t* lj, int64_t cnt, int64_t want, const float* d, int64_t n, int64_t j0,
                     int64_t skip) {
   const float inf = __builtin_inff();
-  if (want < 1) return cnt;
-  if (want > 16) {  // not the k-NN graph's case (k <= 17): the same sorted insertion, scalar
-    float worst = cnt < want ? inf : ld[want - 1];
-    for (int64_t q = 0; q < n; ++q) {
-      const float v = d[q];
-      if (!(v < worst) || j0 + q == skip) continue;
-      int64_t p = cnt < want ? cnt++ : want - 1;
-      for (; p > 0 && ld[p - 1] > v; --p) {
-        ld[p] = ld[p - 1];
-        lj[p] = lj[p - 1];
-      }
-      ld[p] = v;
-      lj[p] = static_cast<int32_t>(j0 + q);
-      if (cnt == want) worst = ld[want - 1];
-    }
-    return cnt;
-  }
+  // Lists over 16 are not the k-NN graph's case (k <= 17); want < 1 is the ref's no-op.
+  if (want < 1 || want > 16) return g_topk_scan_ref(ld, lj, cnt, want, d, n, j0, skip);
   const __mmask16 have = static_cast<__mmask16>((1u << cnt) - 1u), keep = static_cast<__mmask16>((1u << want) - 1u);
   __m512 D = _mm512_mask_loadu_ps(_mm512_set1_ps(inf), have, ld);
   __m512i J = _mm512_maskz_loadu_epi32(have, lj);
@@ -77,6 +67,7 @@ int64_t k_topk_scan(float* ld, int32_t* lj, int64_t cnt, int64_t want, const flo
 
 void fill_elementwise_avx512(KernelTable& t) {
   fill_table(t);
+  g_topk_scan_ref = t.topk_scan;  // the ref's, filled first (dispatch.cpp)
   t.topk_scan = &k_topk_scan;
 }
 
