@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <mutex>
-#include <vector>
 
 #include "core/check.h"
 #include "core/kernels/workspace.h"
@@ -15,9 +14,10 @@ namespace {
 
 int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
 
-// sgemm's dot-product path and its bounds (set_gemm_dot).
+// sgemm's dot-product path (set_gemm_dot_enabled) and where it applies: C = A * B^T with M * N <= kDotMaxC and
+// K >= kDotMinK (measured: docs/kernels.md, section 3).
 bool g_dot_enabled = true;
-int64_t g_dot_max_c = 1024, g_dot_min_k = 1024;
+constexpr int64_t kDotMaxC = 1024, kDotMinK = 1024;
 
 // Scalar micro-kernel, 4 x 8: small enough for the compiler to keep the tile in SSE registers.
 constexpr int kScalarMr = 4, kScalarNr = 8;
@@ -191,11 +191,7 @@ bool set_gemm_ukernel_candidate_avx512(int index) {
 #endif
 }
 
-void set_gemm_dot(bool enabled, int64_t max_c, int64_t min_k) {
-  g_dot_enabled = enabled;
-  g_dot_max_c = max_c;
-  g_dot_min_k = min_k;
-}
+void set_gemm_dot_enabled(bool enabled) { g_dot_enabled = enabled; }
 
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {
   GemmUkernel& uk = const_cast<GemmUkernel&>(gemm_ukernel(isa));
@@ -215,20 +211,23 @@ constexpr int64_t kDotPart = 4096;
 void gemm_dot(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alpha, const float* A, int64_t lda,
               const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
   const int64_t parts = (K + kDotPart - 1) / kDotPart, row_blocks = (M + 3) / 4, mn = M * N;
-  std::vector<float> acc(static_cast<size_t>(parts * mn), 0.f);
+  // The partial sums (at most parts * kDotMaxC floats) in the calling thread's packing workspace: the dot
+  // kernel packs nothing, and the threads only write their own (part, row block) rows of it.
+  float* acc = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(parts * mn));
+  std::fill(acc, acc + parts * mn, 0.f);
   parallel_for(0, parts * row_blocks, 1, [&](int64_t q0, int64_t q1) {
     for (int64_t q = q0; q < q1; ++q) {
       const int64_t part = q / row_blocks, i0 = (q % row_blocks) * 4, p0 = part * kDotPart;
       uk.dot(std::min<int64_t>(4, M - i0), N, std::min(kDotPart, K - p0), A + i0 * lda + p0, lda, B + p0, ldb,
-             acc.data() + part * mn + i0 * N, N);
+             acc + part * mn + i0 * N, N);
     }
   });
   for (int64_t part = 1; part < parts; ++part)
-    for (int64_t e = 0; e < mn; ++e) acc[static_cast<size_t>(e)] += acc[static_cast<size_t>(part * mn + e)];
+    for (int64_t e = 0; e < mn; ++e) acc[e] += acc[part * mn + e];
   for (int64_t i = 0; i < M; ++i)
     for (int64_t j = 0; j < N; ++j) {
       float& c = C[i * ldc + j];
-      const float v = alpha * acc[static_cast<size_t>(i * N + j)];
+      const float v = alpha * acc[i * N + j];
       c = beta == 0.f ? v : v + beta * c;
     }
 }
@@ -236,7 +235,7 @@ void gemm_dot(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alph
 // The dot kernel wins where C is small and the depth long: the packed GEMM's 14 x 32 tile is then mostly
 // padding and every packed element is used by few FMAs. Measured: docs/benchmarks.md (2026-12-21).
 bool use_dot(const GemmUkernel& uk, bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K) {
-  return uk.dot && g_dot_enabled && !trans_a && trans_b && M * N <= g_dot_max_c && K >= g_dot_min_k;
+  return uk.dot && g_dot_enabled && !trans_a && trans_b && M * N <= kDotMaxC && K >= kDotMinK;
 }
 
 void sgemm_with(Isa isa, bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, const float* A,

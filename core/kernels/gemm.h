@@ -94,9 +94,9 @@ const GemmUkernel& gemm_ukernel(Isa isa);
 /// Replaces the AVX-512 micro-kernel by candidate `index` of gemm_ukernel_candidate_avx512 (benchmarks only;
 /// not thread-safe with running GEMMs). Returns false if there is no such candidate or no AVX-512.
 bool set_gemm_ukernel_candidate_avx512(int index);
-/// Switches sgemm's dot-product path (C = A * B^T with M * N <= max_c and K >= min_k; AVX-512) on or off and
-/// sets its bounds (benchmarks and tests only; not thread-safe with running GEMMs).
-void set_gemm_dot(bool enabled, int64_t max_c, int64_t min_k);
+/// Switches sgemm's dot-product path (AVX-512; C = A * B^T with a small C over a long depth) on or off
+/// (benchmarks and tests only; not thread-safe with running GEMMs).
+void set_gemm_dot_enabled(bool enabled);
 /// Overrides the blocking of `isa`'s micro-kernel (benchmarks only; not thread-safe with running GEMMs).
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc);
 

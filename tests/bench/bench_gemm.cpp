@@ -189,7 +189,7 @@ void bm_sgemm_small_c(benchmark::State& state) {
     return;
   }
   const int64_t M = state.range(0), N = state.range(1), K = state.range(2);
-  kg::kernels_detail::set_gemm_dot(state.range(3) != 0, 1024, 1024);
+  kg::kernels_detail::set_gemm_dot_enabled(state.range(3) != 0);
   auto a = random_vec(M * K, 1), b = random_vec(N * K, 2);
   std::vector<float> c(static_cast<size_t>(M * N), 0.f);
   const auto& t = kg::kernels_for(kg::Isa::avx512);
@@ -201,7 +201,7 @@ void bm_sgemm_small_c(benchmark::State& state) {
     benchmark::ClobberMemory();
     min_wall = std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
   }
-  kg::kernels_detail::set_gemm_dot(true, 1024, 1024);
+  kg::kernels_detail::set_gemm_dot_enabled(true);
   state.counters["best_wall_GFLOP/s"] = 2.0 * M * N * K / 1e9 / min_wall;
   state.counters["threads"] = kg::num_threads();
 }

@@ -137,9 +137,9 @@ TEST_P(KernelsGemm, SmallCLongDepthThreadedEqualsSerialAndPacked) {
     if (b0 == 0) t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c2.data(), N);
   });
   EXPECT_EQ(c1, c2);
-  kernels_detail::set_gemm_dot(false, 1024, 1024);
+  kernels_detail::set_gemm_dot_enabled(false);
   t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c3.data(), N);
-  kernels_detail::set_gemm_dot(true, 1024, 1024);
+  kernels_detail::set_gemm_dot_enabled(true);
   for (int64_t i = 0; i < M * N; ++i) EXPECT_NEAR(c1[i], c3[i], 1e-5 * K) << i;
 }
 
