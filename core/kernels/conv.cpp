@@ -278,23 +278,41 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
   }
 }
 
-// The forward pass over a weight source: direct, grid or implicit GEMM by shape. ones_row: the source already
-// holds the bias as its last depth column (implicit GEMM only; bias is then null).
-void conv2d_forward_with(float* y, const float* x, const kernels_detail::GemmASource& wa, bool ones_row,
+// Whether the forward path of s (direct or grid) packs each weight panel once per call; the implicit GEMM
+// re-packs them for every column block of every thread.
+bool packs_weights_once(const Conv2dShape& s, const GemmUkernel& uk) { return use_direct(s, uk) || use_grid(s, uk); }
+
+// The forward pass over a weight source: direct, grid or implicit GEMM by shape. A bias on the implicit GEMM is
+// folded in as one more depth step, A = [w | bias] (O x ckk+1) against a ones row of B, built from w, the plain
+// O x ckk weight matrix the source packs (needed only then).
+void conv2d_forward_with(float* y, const float* x, const kernels_detail::GemmASource& wa, const float* w,
                          const float* bias, const Conv2dShape& s, const GemmUkernel& uk) {
-  if (!ones_row && use_direct(s, uk)) {
+  if (use_direct(s, uk)) {
     conv2d_forward_direct(y, x, wa, bias, s, uk);
     return;
   }
-  if (!ones_row && use_grid(s, uk)) {
+  if (use_grid(s, uk)) {
     conv2d_forward_grid(y, x, wa, bias, s, uk);
     return;
   }
-  const int64_t k = s.C * s.KH * s.KW + (ones_row ? 1 : 0), pixels = s.OH() * s.OW();
-  for (int64_t b = 0; b < s.B; ++b) {
-    const kernels_detail::Im2colBSource bs(geom_of(s, x + b * s.C * s.H * s.W, ones_row), uk.pack_im2col);
-    kernels_detail::gemm_driver(uk, s.O, pixels, k, 1.f, wa, bs, 0.f, y + b * s.O * pixels, pixels, true);
+  const int64_t ckk = s.C * s.KH * s.KW, pixels = s.OH() * s.OW();
+  const auto run = [&](const kernels_detail::GemmASource& a, int64_t k, bool ones_row) {
+    for (int64_t b = 0; b < s.B; ++b) {
+      const kernels_detail::Im2colBSource bs(geom_of(s, x + b * s.C * s.H * s.W, ones_row), uk.pack_im2col);
+      kernels_detail::gemm_driver(uk, s.O, pixels, k, 1.f, a, bs, 0.f, y + b * s.O * pixels, pixels, true);
+    }
+  };
+  if (!bias) {
+    run(wa, ckk, false);
+    return;
   }
+  KG_CHECK(w, "conv2d: a bias on the implicit GEMM needs the plain weight matrix");
+  float* wb = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(s.O * (ckk + 1)));
+  for (int64_t o = 0; o < s.O; ++o) {
+    std::memcpy(wb + o * (ckk + 1), w + o * ckk, sizeof(float) * ckk);
+    wb[o * (ckk + 1) + ckk] = bias[o];
+  }
+  run(kernels_detail::MatrixASource(wb, ckk + 1, false, uk.pack_a), ckk + 1, true);
 }
 
 // Backward input at stride 1 is the forward convolution of gy with A'(c, o*KK + t) = w[o][c][KK-1-t] (the
@@ -360,19 +378,7 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
 void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s, Isa isa) {
   conv2d_check_shape(s);
   const GemmUkernel& uk = conv_ukernel(isa);
-  const int64_t ckk = s.C * s.KH * s.KW;
-  if (bias && !use_direct(s, uk) && !use_grid(s, uk)) {
-    // The implicit GEMM folds the bias in as one more depth step: A = [w | bias] (O x ckk+1), B gets a ones row.
-    const int64_t k = ckk + 1;
-    float* wa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(s.O * k));
-    for (int64_t o = 0; o < s.O; ++o) {
-      std::memcpy(wa + o * k, w + o * ckk, sizeof(float) * ckk);
-      wa[o * k + ckk] = bias[o];
-    }
-    conv2d_forward_with(y, x, kernels_detail::MatrixASource(wa, k, false, uk.pack_a), true, nullptr, s, uk);
-    return;
-  }
-  conv2d_forward_with(y, x, kernels_detail::MatrixASource(w, ckk, false, uk.pack_a), false, bias, s, uk);
+  conv2d_forward_with(y, x, kernels_detail::MatrixASource(w, s.C * s.KH * s.KW, false, uk.pack_a), w, bias, s, uk);
 }
 
 void conv2d_backward_input(float* gx, const float* gy, const float* w, const Conv2dShape& s, Isa isa) {
@@ -395,9 +401,9 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
     f.dil_w = s.dil_w;
     KG_CHECK(f.OH() == s.H && f.OW() == s.W, "conv2d_backward_input: internal size mismatch");
     const GemmUkernel& uk = conv_ukernel(isa);
-    if (use_direct(f, uk) || use_grid(f, uk)) {
-      // These pack each A' panel once per call (a few times at most): straight from w.
-      conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK), false, nullptr, f, uk);
+    if (packs_weights_once(f, uk)) {
+      // Each A' panel is packed once per call (a few times at most): straight from w.
+      conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK), nullptr, nullptr, f, uk);
       return;
     }
     // The implicit GEMM re-packs A for every column block of every thread (8 times at 512 channels, 60x80):
@@ -415,7 +421,7 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
           }
       }
     });
-    conv2d_forward_with(gx, gy, kernels_detail::MatrixASource(wf, s.O * KK, false, uk.pack_a), false, nullptr, f, uk);
+    conv2d_forward_with(gx, gy, kernels_detail::MatrixASource(wf, s.O * KK, false, uk.pack_a), wf, nullptr, f, uk);
     return;
   }
   // General stride: col(ckk, n) = w^T gy over chunks of output pixels, then col2im (parallel over channels,
