@@ -3,6 +3,7 @@
 #include "core/kernels/gemm.h"
 
 #include <algorithm>
+#include <cstring>
 #include <mutex>
 
 #include "core/check.h"
@@ -107,12 +108,25 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
       b.pack(pb, pc, kc, jc, nc, NR);
       for (int64_t ic = i_begin; ic < i_end; ic += MC) {
         const int64_t mc = std::min(MC, i_end - ic);
-        a.pack(pa, ic, mc, pc, kc, MR);
+        const float* pa_blk = a.packed(ic, pc, kc);
+        const bool in_place = pa_blk != nullptr;
+        if (!in_place) {
+          a.pack(pa, ic, mc, pc, kc, MR);
+          pa_blk = pa;
+        }
         for (int64_t ir = 0; ir < mc; ir += MR) {
           const int64_t mr = std::min<int64_t>(MR, mc - ir);
-          const float* ap = pa + ir * kc;
+          const float* ap = pa_blk + ir * kc;
+          // A read in place comes from memory, not from a block just packed into L2: fetch the next micro-panel
+          // (the next MR rows, contiguous in the packed layout) into L2 a slice per call of the jr loop.
+          const bool fetch_next = in_place && ic + ir + MR < i_end;
+          const int64_t slice = (MR * kc * 4 + 63) / 64 / ((nc + NR - 1) / NR) * 64 + 64;
           for (int64_t jr = 0; jr < nc; jr += NR) {
             const int64_t nr = std::min<int64_t>(NR, nc - jr);
+            if (fetch_next) {
+              const char* next = reinterpret_cast<const char*>(ap + MR * kc) + jr / NR * slice;
+              for (int64_t q = 0; q < slice; q += 64) __builtin_prefetch(next + q, 0, 2);
+            }
             const float* bp = pb + jr * kc;
             float* c = C + (ic + ir) * ldc + jc + jr;
             if (nr == NR && (mr == MR || uk.fn_rows[mr])) {
@@ -130,6 +144,40 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
       }
     }
   }
+}
+
+// Operand A packed in full once, shared by the threads: the block of depth [p0, p0+kc) starts at buf + p0 * mpad
+// (every earlier block is KC deep) and holds round_up(M, MR) rows in MR-row panels, row i0's at + i0 * kc.
+class PackedASource final : public GemmASource {
+ public:
+  PackedASource(const float* buf, int64_t mpad) : buf_(buf), mpad_(mpad) {}
+  void pack(float* dst, int64_t i0, int64_t mc, int64_t p0, int64_t kc, int mr) const override {
+    std::memcpy(dst, packed(i0, p0, kc), sizeof(float) * static_cast<size_t>(round_up(mc, mr) * kc));
+  }
+  const float* packed(int64_t i0, int64_t p0, int64_t kc) const override { return buf_ + p0 * mpad_ + i0 * kc; }
+
+ private:
+  const float* buf_;
+  int64_t mpad_;
+};
+
+// A is packed once per NC block of columns of each thread's share; when that adds up to three or more passes
+// over an A of at least kPrepackMinA floats, packing it once up front (in parallel) is cheaper. Measured with
+// the two call by call (2 threads, min of 8-20 calls): 512->512 3x3 d4 at 60x80 forward 81.4 -> 77.7 ms,
+// backward weight 80.1 -> 76.0, 1024->256 3x3 at 120x160 forward 333 -> 308 ms, SGEMM 2048^3 60.3 -> 58.7 ms
+// (A transposed 66.0 -> 60.3); at two passes (256^3 .. 1024^3: one NC block per thread) it lost up to 12 %.
+constexpr int64_t kPrepackMinA = int64_t{64} << 10;
+bool g_prepack_enabled = true;
+
+int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool split_n) {
+  const auto blocks = [&](int64_t width) {
+    const int64_t nc = std::min<int64_t>(uk.nc, round_up(width, uk.nr));
+    return (width + nc - 1) / nc;
+  };
+  if (!split_n) return blocks(N);
+  int64_t passes = 0;
+  for (int64_t lo = 0; lo < N; lo += chunk) passes += blocks(std::min(chunk, N - lo));
+  return passes;
 }
 
 }  // namespace
@@ -151,26 +199,50 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
   }
   const int threads = threaded && !in_parallel_region() ? num_threads() : 1;
   const double work = static_cast<double>(M) * N * K;
-  if (threads <= 1 || work < 64.0 * 64 * 64) {
-    gemm_serial(uk, 0, M, 0, N, K, alpha, a, b, beta, C, ldc);
-    return;
-  }
+  const bool serial = threads <= 1 || work < 64.0 * 64 * 64;
   // Split the wider of M and N into one contiguous range per thread, aligned to the tile, so each thread
   // packs its own operand blocks and no synchronisation is needed inside the blocked loops.
-  const bool split_n = N >= M || (M + uk.mr - 1) / uk.mr < threads;
+  const bool split_n = serial || N >= M || (M + uk.mr - 1) / uk.mr < threads;
   const int64_t extent = split_n ? N : M;
   const int64_t tile = split_n ? uk.nr : uk.mr;
-  const int64_t chunk = round_up((extent + threads - 1) / threads, tile);
+  const int64_t chunk = serial ? N : round_up((extent + threads - 1) / threads, tile);
   const int64_t parts = (extent + chunk - 1) / chunk;
-  parallel_for(0, parts, 1, [&](int64_t t0, int64_t t1) {
-    for (int64_t t = t0; t < t1; ++t) {
-      const int64_t lo = t * chunk, hi = std::min(extent, lo + chunk);
-      if (split_n)
-        gemm_serial(uk, 0, M, lo, hi, K, alpha, a, b, beta, C, ldc);
-      else
-        gemm_serial(uk, lo, hi, 0, N, K, alpha, a, b, beta, C, ldc);
+  const auto run = [&](const GemmASource& src) {
+    if (serial) {
+      gemm_serial(uk, 0, M, 0, N, K, alpha, src, b, beta, C, ldc);
+      return;
     }
-  });
+    parallel_for(0, parts, 1, [&](int64_t t0, int64_t t1) {
+      for (int64_t t = t0; t < t1; ++t) {
+        const int64_t lo = t * chunk, hi = std::min(extent, lo + chunk);
+        if (split_n)
+          gemm_serial(uk, 0, M, lo, hi, K, alpha, src, b, beta, C, ldc);
+        else
+          gemm_serial(uk, lo, hi, 0, N, K, alpha, src, b, beta, C, ldc);
+      }
+    });
+  };
+  if (!g_prepack_enabled || M * K < kPrepackMinA || a.packed(0, 0, std::min<int64_t>(uk.kc, K)) ||
+      a_pack_passes(uk, N, chunk, split_n) < 3) {
+    run(a);
+    return;
+  }
+  // Pack A once, in MR-row panels of KC-deep blocks, then let every thread read it in place.
+  const int64_t KC = std::min<int64_t>(uk.kc, K), mpad = round_up(M, uk.mr);
+  const int64_t row_step = std::min<int64_t>(round_up(uk.mc, uk.mr), mpad);
+  const int64_t kblocks = (K + KC - 1) / KC, mblocks = (mpad + row_step - 1) / row_step;
+  float* buf = workspace(WorkspaceSlot::gemm_a_all, static_cast<size_t>(mpad * K));
+  const auto pack_blocks = [&](int64_t q0, int64_t q1) {
+    for (int64_t q = q0; q < q1; ++q) {
+      const int64_t pc = q / mblocks * KC, i0 = q % mblocks * row_step, kc = std::min(KC, K - pc);
+      a.pack(buf + pc * mpad + i0 * kc, i0, std::min(row_step, M - i0), pc, kc, uk.mr);
+    }
+  };
+  if (serial)
+    pack_blocks(0, kblocks * mblocks);
+  else
+    parallel_for(0, kblocks * mblocks, 1, pack_blocks);
+  run(PackedASource(buf, mpad));
 }
 
 const GemmUkernel& gemm_ukernel(Isa isa) {
@@ -192,6 +264,7 @@ bool set_gemm_ukernel_candidate_avx512(int index) {
 }
 
 void set_gemm_dot_enabled(bool enabled) { g_dot_enabled = enabled; }
+void set_gemm_prepack_enabled(bool enabled) { g_prepack_enabled = enabled; }
 
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {
   GemmUkernel& uk = const_cast<GemmUkernel&>(gemm_ukernel(isa));

@@ -21,6 +21,9 @@ class GemmASource {
  public:
   virtual ~GemmASource() = default;
   virtual void pack(float* dst, int64_t i0, int64_t mc, int64_t p0, int64_t kc, int mr) const = 0;
+  /// The packed block for rows from i0 (a multiple of mr) and depth [p0, p0+kc) if this source holds it
+  /// already packed (read in place, no copy), else nullptr.
+  virtual const float* packed(int64_t /*i0*/, int64_t /*p0*/, int64_t /*kc*/) const { return nullptr; }
 };
 /// Writes the packed B block for depth [p0, p0+kc) and columns [j0, j0+nc) of op(B) into dst.
 class GemmBSource {
@@ -97,6 +100,9 @@ bool set_gemm_ukernel_candidate_avx512(int index);
 /// Switches sgemm's dot-product path (AVX-512; C = A * B^T with a small C over a long depth) on or off
 /// (benchmarks and tests only; not thread-safe with running GEMMs).
 void set_gemm_dot_enabled(bool enabled);
+/// Switches the driver's packing of A in full before the threads start (for an A packed two or more times
+/// otherwise) on or off (benchmarks and tests only; not thread-safe with running GEMMs).
+void set_gemm_prepack_enabled(bool enabled);
 /// Overrides the blocking of `isa`'s micro-kernel (benchmarks only; not thread-safe with running GEMMs).
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc);
 

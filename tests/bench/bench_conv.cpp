@@ -106,6 +106,17 @@ KG_CONV_BENCH(layer1_64x120x160_3x3, make(64, 120, 160, 64, 3, 1, 1, 1));
 KG_CONV_BENCH(layer2_128x60x80_3x3, make(128, 60, 80, 128, 3, 1, 1, 1));
 KG_CONV_BENCH(layer3_256x60x80_3x3d2, make(256, 60, 80, 256, 3, 1, 2, 2));
 KG_CONV_BENCH(layer4_512x60x80_3x3d4, make(512, 60, 80, 512, 3, 1, 4, 4));
+KG_CONV_BENCH_BWD(layer4, make(512, 60, 80, 512, 3, 1, 4, 4));
+// The decoder and PSP bottleneck at a 480x640 input: with layer4 they are most of the branch's time (up_1 alone
+// is 90 GFLOP forward).
+KG_CONV_BENCH(up1_1024x120x160_3x3, make(1024, 120, 160, 256, 3, 1, 1, 1));
+KG_CONV_BENCH_BWD(up1, make(1024, 120, 160, 256, 3, 1, 1, 1));
+KG_CONV_BENCH(up2_256x240x320_3x3, make(256, 240, 320, 64, 3, 1, 1, 1));
+KG_CONV_BENCH_BWD(up2, make(256, 240, 320, 64, 3, 1, 1, 1));
+KG_CONV_BENCH(up3_64x480x640_3x3, make(64, 480, 640, 64, 3, 1, 1, 1));
+KG_CONV_BENCH_BWD(up3, make(64, 480, 640, 64, 3, 1, 1, 1));
+KG_CONV_BENCH(psp_2560x60x80_1x1, make(2560, 60, 80, 1024, 1, 1, 0, 1));
+KG_CONV_BENCH(final_64x480x640_1x1, make(64, 480, 640, 64, 1, 1, 0, 1));
 // The largest convolutions of the RGB branch at a 120x160 input (the 242 ms fwd+bwd target): layer1 at
 // 30x40, layer3/layer4 at 15x20, the decoder's up_1 (1024->256 at 30x40) and up_3 (64->64 at 120x160), and the
 // PSP bottleneck (1x1 2560->1024 at 15x20).

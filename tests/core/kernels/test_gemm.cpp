@@ -143,6 +143,41 @@ TEST_P(KernelsGemm, SmallCLongDepthThreadedEqualsSerialAndPacked) {
   for (int64_t i = 0; i < M * N; ++i) EXPECT_NEAR(c1[i], c3[i], 1e-5 * K) << i;
 }
 
+// Where A would be packed three or more times (once per NC block of each thread's columns), the driver packs it
+// once up front and the threads read it in place: the same products in the same order, so the same bits as
+// packing per block, threaded (split over N and over M), serial (inside a parallel region), A transposed, M not
+// a multiple of the tile and K not of the depth block; and within rounding of the f64 reference.
+TEST_P(KernelsGemm, PrepackedAEqualsPackedPerBlock) {
+  const GemmCase cases[] = {{false, false, 70, 2100, 1000, 1.f, 0.f},
+                            {true, false, 70, 2100, 1000, 0.5f, 1.f},
+                            {false, true, 2000, 2200, 40, 1.f, 0.f},
+                            {true, true, 2000, 2200, 40, -1.f, 0.25f}};
+  expect_close(GetParam(), cases, 400);
+  const auto& t = kernels_for(GetParam());
+  for (const auto& c : cases) {
+    const int64_t lda = c.ta ? c.M : c.K, ldb = c.tb ? c.K : c.N;
+    auto a = test::random_floats(c.M * c.K, -1, 1, 21), b = test::random_floats(c.K * c.N, -1, 1, 22);
+    const auto c0 = test::random_floats(c.M * c.N, -1, 1, 23);
+    auto run = [&](bool prepack, bool serial) {
+      std::vector<float> out = c0;
+      kernels_detail::set_gemm_prepack_enabled(prepack);
+      auto call = [&] {
+        t.sgemm(c.ta, c.tb, c.M, c.N, c.K, c.alpha, a.data(), lda, b.data(), ldb, c.beta, out.data(), c.N);
+      };
+      if (serial)
+        parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
+          if (b0 == 0) call();
+        });
+      else
+        call();
+      kernels_detail::set_gemm_prepack_enabled(true);
+      return out;
+    };
+    EXPECT_EQ(run(true, false), run(false, false)) << "M=" << c.M << " N=" << c.N << " K=" << c.K;
+    EXPECT_EQ(run(true, true), run(false, true)) << "serial M=" << c.M << " N=" << c.N << " K=" << c.K;
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsGemm, ::testing::ValuesIn(test::kAllIsas),
                          [](const auto& info) { return std::string(isa_name(info.param)); });
 
