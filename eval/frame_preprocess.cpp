@@ -77,7 +77,43 @@ double fit_input_scale(int width, int height, int64_t net_width, int64_t net_hei
   const double inv = configured > 0 ? 1.0 / configured : 1.0;
   KG_FAIL(what, " is ", width, "x", height, " (width x height); the model takes ", net_width, "x", net_height,
           " inputs, so expected ", std::lround(net_width * inv), "x", std::lround(net_height * inv),
-          " (its data.input_scale ", configured, ") or any larger image of the same aspect ratio");
+          " (its data.input_scale ", configured, ") or any larger image of the same aspect ratio (kgpose_infer ",
+          "--crop center cuts a frame to that aspect ratio)");
+}
+
+CropRect centre_crop_to_aspect(int width, int height, int64_t net_width, int64_t net_height) {
+  KG_CHECK(width > 0 && height > 0 && net_width > 0 && net_height > 0, "centre_crop_to_aspect: sizes must be > 0, got ",
+           width, "x", height, " and ", net_width, "x", net_height);
+  CropRect r{0, 0, width, height};
+  const auto w_for_h = static_cast<int>(std::lround(double(height) * double(net_width) / double(net_height)));
+  if (w_for_h < width) {
+    r.width = std::max(1, w_for_h);
+  } else {
+    const auto h_for_w = static_cast<int>(std::lround(double(width) * double(net_height) / double(net_width)));
+    r.height = std::max(1, std::min(height, h_for_w));
+  }
+  r.x = (width - r.width) / 2;
+  r.y = (height - r.height) / 2;
+  return r;
+}
+
+RgbdImages crop_images(const RgbdImages& images, const CropRect& r) {
+  KG_CHECK(r.x >= 0 && r.y >= 0 && r.width > 0 && r.height > 0 && r.x + r.width <= images.rgb.cols &&
+               r.y + r.height <= images.rgb.rows,
+           "crop ", r.width, "x", r.height, " at (", r.x, ", ", r.y, ") does not fit the ", images.rgb.cols, "x",
+           images.rgb.rows, " image ", images.color_path.string());
+  RgbdImages out = images;
+  const cv::Rect roi(r.x, r.y, r.width, r.height);
+  out.rgb = images.rgb(roi).clone();  // continuous copies: the preprocessing reads rows as one array
+  out.depth = images.depth(roi).clone();
+  return out;
+}
+
+Eigen::Matrix3d crop_intrinsics(const Eigen::Matrix3d& K, const CropRect& r) {
+  Eigen::Matrix3d out = K;
+  out(0, 2) -= r.x;
+  out(1, 2) -= r.y;
+  return out;
 }
 
 data::Sample preprocess_rgbd(const RgbdImages& images, const Eigen::Matrix3d& K_in, double depth_scale,

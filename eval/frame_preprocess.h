@@ -40,6 +40,21 @@ Eigen::Matrix3d parse_intrinsics(const std::string& text);
 double fit_input_scale(int width, int height, int64_t net_width, int64_t net_height, double configured,
                        const std::string& what);
 
+/// A rectangle of an image, in pixels.
+struct CropRect {
+  int x = 0, y = 0, width = 0, height = 0;
+};
+
+/// The largest centred rectangle of a width x height image with the aspect ratio of net_width x net_height
+/// (the whole image when it has that aspect ratio to the pixel): a 1280x720 frame for a 640x480 model gives
+/// x 160, width 960.
+CropRect centre_crop_to_aspect(int width, int height, int64_t net_width, int64_t net_height);
+
+/// Both images cut to r (copies; r must lie inside them, else kg::Error naming the colour file) and K with its principal point moved
+/// by (-r.x, -r.y): the same camera, so poses found in the crop are poses in the full frame.
+RgbdImages crop_images(const RgbdImages& images, const CropRect& r);
+Eigen::Matrix3d crop_intrinsics(const Eigen::Matrix3d& K, const CropRect& r);
+
 /// Preprocesses one frame with data::preprocess_frame, as YcbVideoDataset::load does (opt: the dataset options of the model's config;
 /// opt.input_scale, num_points, fill, normals, neighbours, min_valid_points are used, augmentation is not).
 /// K: intrinsics of `images` at their size; depth_scale: raw depth units per metre (YCB: 10000).

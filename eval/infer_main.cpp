@@ -27,7 +27,7 @@ using namespace kg::eval;
 namespace {
 
 struct Args {
-  std::string checkpoint, color, depth, intrinsics, meta, out, models;
+  std::string checkpoint, color, depth, intrinsics, meta, out, models, crop = "none";
   std::vector<std::string> overrides;
   double depth_scale = 10000.0;
   bool depth_scale_given = false;
@@ -85,12 +85,22 @@ int run(const Args& a) {
   const train::LoadedModel m = train::load_model(a.checkpoint, a.overrides);
   times["load_model"] = since(t0);
 
-  const data::DatasetOptions opt = infer_dataset_options(m.config, images.rgb.cols, images.rgb.rows, a.color);
+  // --crop center: the network sees the centred part of the frame with its aspect ratio, with the principal
+  // point moved alike; the camera is the same, so the poses (and the overlay on the full frame) need no change.
+  CropRect crop{0, 0, images.rgb.cols, images.rgb.rows};
+  if (a.crop == "center")
+    crop = centre_crop_to_aspect(images.rgb.cols, images.rgb.rows, m.config.data.image_width,
+                                 m.config.data.image_height);
+  const bool cropped = crop.width != images.rgb.cols || crop.height != images.rgb.rows;
+  const RgbdImages net_images = cropped ? crop_images(images, crop) : images;
+  const Eigen::Matrix3d net_K = crop_intrinsics(K, crop);
+  const data::DatasetOptions opt =
+      infer_dataset_options(m.config, net_images.rgb.cols, net_images.rgb.rows, a.color);
   nn::kgpose::PredictOptions popt;
   popt.min_points = a.min_points;
   popt.solver = nn::kgpose::parse_pose_solver(m.config.eval.pose_solver);  // --set eval.pose_solver=...
   popt.model_keypoints = m.net->model_keypoints();
-  const InferResult r = infer_frame(*m.net, images, K, depth_scale, opt, popt, a.seed);
+  const InferResult r = infer_frame(*m.net, net_images, net_K, depth_scale, opt, popt, a.seed);
   since(t0);
   times["preprocess"] = r.times.preprocess;
   times["network"] = r.times.network;
@@ -102,6 +112,7 @@ int run(const Args& a) {
   j["color"] = a.color;
   j["depth"] = a.depth;
   j["image"] = {{"width", images.rgb.cols}, {"height", images.rgb.rows}};
+  j["crop"] = {{"x", crop.x}, {"y", crop.y}, {"width", crop.width}, {"height", crop.height}};
   j["network_input"] = {{"width", m.config.data.image_width},
                         {"height", m.config.data.image_height},
                         {"scale", r.input_scale},
@@ -161,9 +172,10 @@ int main(int argc, char** argv) {
   CLI::App app{
       "kgpose_infer: 6D poses of the objects in one RGB-D frame with a trained KGpose checkpoint.\n"
       "  kgpose_infer --checkpoint DIR --color C.png --depth D.png (--intrinsics fx,fy,cx,cy | --meta M.mat)\n"
-      "               [--depth-scale 10000] [--out DIR]\n"
-      "The frame is resized to the model's input (same aspect ratio, intrinsics scaled alike). Without --out the\n"
-      "JSON goes to stdout; with --out, DIR/poses.json and DIR/overlay.png are written."};
+      "               [--depth-scale 10000] [--crop none|center] [--out DIR]\n"
+      "The frame is resized to the model's input (same aspect ratio, intrinsics scaled alike); --crop center\n"
+      "first cuts a frame of another aspect ratio (e.g. 1280x720 for a 640x480 model) to its centred part.\n"
+      "Without --out the JSON goes to stdout; with --out, DIR/poses.json and DIR/overlay.png are written."};
   Args a;
   app.add_option("--checkpoint", a.checkpoint, "checkpoint folder (model.safetensors + state.json)")->required();
   app.add_option("--color", a.color, "colour PNG (8-bit RGB)")->required();
@@ -173,6 +185,11 @@ int main(int argc, char** argv) {
   app.add_option("--depth-scale", a.depth_scale,
                  "raw depth units per metre (YCB-Video 10000, RealSense/Kinect mm PNGs 1000); default 10000, or "
                  "the meta file's factor_depth with --meta");
+  app.add_option("--crop", a.crop,
+                 "none: the frame must have the model's aspect ratio; center: cut the largest centred part of "
+                 "that aspect ratio (the poses stay in the full frame's camera, the overlay shows the full frame)")
+      ->check(CLI::IsMember({"none", "center"}))
+      ->capture_default_str();
   app.add_option("--out", a.out, "output folder for poses.json and overlay.png");
   app.add_option("--models", a.models, "dataset root whose models/<class>/points.xyz the overlay draws "
                                        "(default: the checkpoint's data.root)");

@@ -95,6 +95,40 @@ TEST(FramePreprocess, IntrinsicsAndScaleParsing) {
             std::string::npos);
 }
 
+TEST(FramePreprocess, CentreCropToTheModelsAspectRatio) {
+  auto expect_rect = [](const CropRect& r, int x, int y, int w, int h) {
+    EXPECT_EQ(r.x, x);
+    EXPECT_EQ(r.y, y);
+    EXPECT_EQ(r.width, w);
+    EXPECT_EQ(r.height, h);
+  };
+  expect_rect(centre_crop_to_aspect(1280, 720, 640, 480), 160, 0, 960, 720);  // 16:9 RealSense colour
+  expect_rect(centre_crop_to_aspect(848, 480, 640, 480), 104, 0, 640, 480);
+  expect_rect(centre_crop_to_aspect(640, 480, 640, 480), 0, 0, 640, 480);     // already 4:3: whole image
+  expect_rect(centre_crop_to_aspect(1280, 960, 640, 480), 0, 0, 1280, 960);
+  expect_rect(centre_crop_to_aspect(480, 640, 640, 480), 0, 140, 480, 360);   // portrait: rows cut
+  expect_rect(centre_crop_to_aspect(641, 480, 640, 480), 0, 0, 640, 480);     // one column too many: cut
+  // The crop then fits the model's input exactly.
+  const CropRect r = centre_crop_to_aspect(1920, 1080, 640, 480);
+  EXPECT_NO_THROW(fit_input_scale(r.width, r.height, 640, 480, 1.0, "frame"));
+  const Eigen::Matrix3d K = parse_intrinsics("600,601,650.5,361.25");
+  const Eigen::Matrix3d Kc = crop_intrinsics(K, centre_crop_to_aspect(1280, 720, 640, 480));
+  EXPECT_DOUBLE_EQ(Kc(0, 2), 490.5);
+  EXPECT_DOUBLE_EQ(Kc(1, 2), 361.25);
+  EXPECT_DOUBLE_EQ(Kc(0, 0), 600.0);
+  EXPECT_DOUBLE_EQ(Kc(1, 1), 601.0);
+  RgbdImages im;
+  im.rgb = cv::Mat(64, 120, CV_8UC3, cv::Scalar(1, 2, 3));
+  im.depth = cv::Mat(64, 120, CV_16UC1, cv::Scalar(7));
+  im.color_path = "frame.png";
+  try {
+    crop_images(im, CropRect{50, 0, 80, 64});
+    ADD_FAILURE() << "a crop past the right edge must throw";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("frame.png"), std::string::npos) << e.what();
+  }
+}
+
 TEST(DetectionSelect, EqualsPredict) {
   const mt::TinyModel& m = mt::tiny_model();
   const data::YcbVideoDataset ds(train::dataset_options(m.cfg, "val", false));
@@ -178,6 +212,45 @@ TEST_F(InferMain, WritesJsonAndOverlay) {
   ASSERT_EQ(k["detections"].size(), j["detections"].size());
   for (size_t i = 0; i < k["detections"].size(); ++i)
     EXPECT_EQ(k["detections"][i]["class_id"], j["detections"][i]["class_id"]);
+}
+
+// A frame of another aspect ratio: the model's 80x64 frame inside a 120x64 canvas of other content, with the
+// principal point 20 pixels further right. --crop center cuts exactly the frame back out, so the poses are the
+// same to the last bit as the frame's own; without --crop the error points to it.
+TEST_F(InferMain, CropCenterFindsTheSamePosesInAWiderFrame) {
+  const cv::Mat color = data::read_color_png(paths.color);
+  const cv::Mat depth = data::read_depth_png(paths.depth, {color.cols, color.rows});
+  ASSERT_EQ(color.cols, 80);
+  cv::Mat wide_c(color.rows, color.cols + 40, CV_8UC3, cv::Scalar(200, 30, 90));
+  cv::Mat wide_d(color.rows, color.cols + 40, CV_16UC1, cv::Scalar(3000));
+  color.copyTo(wide_c(cv::Rect(20, 0, color.cols, color.rows)));
+  depth.copyTo(wide_d(cv::Rect(20, 0, color.cols, color.rows)));
+  const fs::path wc = dir.path / "wide_color.png", wd = dir.path / "wide_depth.png";
+  data::write_color_png(wc, wide_c);
+  data::write_depth_png(wd, wide_d);
+  auto detections = [](const mt::ProgramResult& r) {
+    const size_t open = r.output.find('{'), close = r.output.rfind('}');
+    EXPECT_TRUE(open != std::string::npos && close != std::string::npos && open < close) << r.output;
+    return nlohmann::json::parse(r.output.substr(open, close - open + 1));
+  };
+  const mt::ProgramResult own = mt::run_program("kgpose_infer", base() + " --intrinsics 100,100,40,32");
+  ASSERT_EQ(own.rc, 0) << own.output;
+  const std::string wide_args = "--checkpoint " + mt::quoted(m.checkpoint) + " --color " + mt::quoted(wc) +
+                                " --depth " + mt::quoted(wd) + " --intrinsics 100,100,60,32";
+  const mt::ProgramResult cut = mt::run_program("kgpose_infer", wide_args + " --crop center");
+  ASSERT_EQ(cut.rc, 0) << cut.output;
+  const auto a = detections(own), b = detections(cut);
+  EXPECT_EQ(b["crop"]["x"].get<int>(), 20);
+  EXPECT_EQ(b["crop"]["width"].get<int>(), 80);
+  EXPECT_EQ(b["crop"]["height"].get<int>(), 64);
+  EXPECT_EQ(b["image"]["width"].get<int>(), 120);
+  EXPECT_EQ(b["intrinsics"]["cx"].get<double>(), 60.0);  // the full frame's
+  EXPECT_EQ(a["crop"]["width"].get<int>(), 80);
+  ASSERT_FALSE(a["detections"].empty());  // the untrained tiny model labels some points as objects
+  EXPECT_EQ(b["detections"], a["detections"]);
+  const mt::ProgramResult uncut = mt::run_program("kgpose_infer", wide_args);
+  EXPECT_EQ(uncut.rc, 1);
+  EXPECT_NE(uncut.output.find("--crop center"), std::string::npos) << uncut.output;
 }
 
 TEST_F(InferMain, BadInputsNameTheFile) {
