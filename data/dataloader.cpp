@@ -1,6 +1,11 @@
 // Worker threads build batches out of order; next() hands them out in order from a bounded reorder map.
 #include "data/dataloader.h"
 
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
 #include <cstdio>
 
 #include "core/check.h"
@@ -18,6 +23,7 @@ DataLoader::DataLoader(std::shared_ptr<const YcbVideoDataset> dataset, LoaderOpt
   KG_CHECK(opt_.batch_size >= 1, "DataLoader: batch_size must be >= 1, got ", opt_.batch_size);
   KG_CHECK(opt_.num_workers >= 1, "DataLoader: num_workers must be >= 1, got ", opt_.num_workers);
   KG_CHECK(opt_.prefetch_batches >= 1, "DataLoader: prefetch_batches must be >= 1");
+  KG_CHECK(opt_.nice >= 0 && opt_.nice <= 19, "DataLoader: nice must be in [0, 19], got ", opt_.nice);
   KG_CHECK(opt_.world_size >= 1 && opt_.rank >= 0 && opt_.rank < opt_.world_size, "DataLoader: rank ", opt_.rank,
            " outside [0, world_size = ", opt_.world_size, ")");
   if (opt_.real_ratio >= 0) {
@@ -106,6 +112,16 @@ std::optional<Batch> DataLoader::next() {
 }
 
 void DataLoader::worker() {
+  // This thread only (Linux: nice is per thread). Raising it needs no privilege; a failure leaves the priority.
+  const auto tid = static_cast<id_t>(gettid());
+  if (opt_.nice != 0) {
+    errno = 0;
+    const int cur = getpriority(PRIO_PROCESS, tid);
+    if (errno == 0) setpriority(PRIO_PROCESS, tid, std::min(19, cur + opt_.nice));
+  }
+  errno = 0;
+  const int now = getpriority(PRIO_PROCESS, tid);
+  if (errno == 0) worker_nice_.store(now);
   while (true) {
     int64_t b;
     {

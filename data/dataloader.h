@@ -3,6 +3,7 @@
 #pragma once
 
 #include <atomic>
+#include <climits>
 #include <condition_variable>
 #include <cstdint>
 #include <exception>
@@ -33,6 +34,10 @@ struct LoaderOptions {
   int rank = 0, world_size = 1;
   int max_retries = 10;       ///< substitute frames tried for a bad frame before the slot is dropped
   bool report_bad_frames = true;  ///< print each bad frame's error once to stderr
+  /// Added to each loader thread's nice value (Linux), 0..19: below the compute threads' priority the loader
+  /// fills their idle time instead of preempting one of them inside a parallel region (which stalls the
+  /// other at the region's end). 0 leaves the priority as it is.
+  int nice = 10;
 };
 
 /// Iterates batches of a dataset. Batch b of epoch e is the same for a given (seed, rank, world_size, options)
@@ -62,6 +67,8 @@ class DataLoader {
   /// Bad frames met so far (each failed load counts once) and the distinct frame ids with their messages.
   int64_t bad_frame_count() const { return bad_count_.load(); }
   std::vector<std::string> bad_frame_messages() const;
+  /// The nice value a worker thread runs at once it has started (INT_MIN before any has).
+  int worker_nice() const { return worker_nice_.load(); }
 
  private:
   void stop();
@@ -84,6 +91,7 @@ class DataLoader {
   std::exception_ptr error_;
 
   std::atomic<int64_t> bad_count_{0};
+  std::atomic<int> worker_nice_{INT_MIN};
   mutable std::mutex bad_mu_;
   std::map<std::string, std::string> bad_msgs_;
 };

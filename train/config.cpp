@@ -77,6 +77,8 @@ std::vector<Field> fields(Config& c) {
       {"data.rgb_normalization", &d.rgb_normalization, "imagenet or none"},
       {"data.symmetric_ids", &d.symmetric_ids, "classes scored with ADD-S"},
       {"data.num_workers", &d.num_workers, "data loader threads"},
+      {"data.loader_nice", &d.loader_nice,
+       "added to the loader threads' nice value, 0..19: they fill the compute threads' idle time (0: same priority)"},
       {"train.epochs", &t.epochs, "epochs"},
       {"train.batch_size", &t.batch_size, "frames per step over all processes (mpirun -np W: batch_size / W each)"},
       {"train.sync_bn", &t.sync_bn, "MPI runs: synchronise BatchNorm statistics over all processes (false: local)"},
@@ -344,6 +346,7 @@ void validate_config(const Config& c, const std::string& source) {
     need(id >= 1 && id < c.model.n_classes, "data.symmetric_ids",
          "expected class ids in [1, model.n_classes - 1 = " + std::to_string(c.model.n_classes - 1) + "]", id);
   need(c.data.num_workers >= 0, "data.num_workers", "expected >= 0", c.data.num_workers);
+  need(c.data.loader_nice >= 0 && c.data.loader_nice <= 19, "data.loader_nice", "expected 0..19", c.data.loader_nice);
   const TrainConfig& t = c.train;
   need(t.epochs >= 1, "train.epochs", "expected >= 1", t.epochs);
   need(t.batch_size >= 1, "train.batch_size", "expected >= 1", t.batch_size);

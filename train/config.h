@@ -63,6 +63,7 @@ struct DataConfig {
   std::string rgb_normalization = "imagenet";  // "imagenet" or "none" (FFB6D's raw 0-255)
   std::vector<int64_t> symmetric_ids = {13, 16, 19, 20, 21};
   int64_t num_workers = 2;
+  int64_t loader_nice = 10;  // added to the loader threads' nice value (0..19; 0: the compute threads' priority)
 };
 
 struct TrainConfig {

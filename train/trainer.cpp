@@ -98,6 +98,7 @@ data::LoaderOptions loader_options(const Config& cfg, uint64_t seed, int rank, i
   lo.batch_size = cfg.train.batch_size / world_size;  // train.batch_size is the global batch
   // The loader always builds batches on background threads; data.num_workers = 0 means one.
   lo.num_workers = static_cast<int>(std::max<int64_t>(1, cfg.data.num_workers));
+  lo.nice = static_cast<int>(cfg.data.loader_nice);
   lo.shuffle = true;
   lo.drop_last = true;
   lo.seed = seed;

@@ -1,5 +1,11 @@
 // DataLoader: seeded repeatability, independence from the worker count, shards, real/synthetic ratio and
 // bad-frame skipping.
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <climits>
 #include <fstream>
 #include <set>
 
@@ -74,6 +80,29 @@ TEST_F(DataLoaderTest, SeededLoaderRepeatsItsBatchesWhateverTheWorkerCount) {
   EXPECT_EQ(s1, s2);
   EXPECT_EQ(std::set<std::string>(s1.begin(), s1.end()).size(), 8u);
   EXPECT_NE(o1, o2);
+}
+
+// The loader threads run `nice` steps below the thread that made the loader (Linux nice is per thread and
+// new threads inherit it); 0 keeps its priority; outside [0, 19] is an error.
+TEST_F(DataLoaderTest, LoaderThreadsRunBelowTheCallersPriority) {
+  auto ds = tiny_dataset(*root_, false);
+  errno = 0;
+  const int base = getpriority(PRIO_PROCESS, static_cast<id_t>(gettid()));
+  ASSERT_EQ(errno, 0);
+  for (int nice : {7, 0}) {
+    LoaderOptions o;
+    o.batch_size = 2;
+    o.nice = nice;
+    DataLoader dl(ds, o);
+    EXPECT_EQ(dl.worker_nice(), INT_MIN);  // no worker has started before the first epoch
+    EXPECT_EQ(run_epoch(dl, 0).size(), 4u);
+    EXPECT_EQ(dl.worker_nice(), std::min(19, base + nice)) << nice;
+  }
+  errno = 0;
+  EXPECT_EQ(getpriority(PRIO_PROCESS, static_cast<id_t>(gettid())), base);  // the caller's own is unchanged
+  LoaderOptions bad;
+  bad.nice = 20;
+  EXPECT_THROW(DataLoader(ds, bad), kg::Error);
 }
 
 TEST_F(DataLoaderTest, ShardsAreDisjointAndCoverTheEpoch) {
