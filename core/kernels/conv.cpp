@@ -470,12 +470,16 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
   const GemmUkernel& uk = conv_ukernel(isa);
   const int64_t OH = s.OH(), OW = s.OW(), ckk = s.C * s.KH * s.KW, pixels = OH * OW;
   if (gbias) {
+    // Channels in parallel (each one's sum as in a serial loop, so the same bits): serial, this was 2.4 % of a
+    // 64 -> 64 3x3 backward weight at 240x320.
     const auto& kt = kernels_for(isa);
-    for (int64_t o = 0; o < s.O; ++o) {
-      float acc = 0.f;
-      for (int64_t b = 0; b < s.B; ++b) acc += kt.sum(gy + (b * s.O + o) * pixels, pixels);
-      gbias[o] = acc;
-    }
+    parallel_for(0, s.O, std::max<int64_t>(1, 32768 / std::max<int64_t>(1, s.B * pixels)), [&](int64_t o0, int64_t o1) {
+      for (int64_t o = o0; o < o1; ++o) {
+        float acc = 0.f;
+        for (int64_t b = 0; b < s.B; ++b) acc += kt.sum(gy + (b * s.O + o) * pixels, pixels);
+        gbias[o] = acc;
+      }
+    });
   }
   // gw (O x ckk) = sum_b gy_b (O x pixels) * colT_b (pixels x ckk), one GEMM per image over all pixels (the
   // driver blocks the depth). colT_b(n, k) = xp[row_base[n] + col_off[k]] on the zero-padded image xp, so the
