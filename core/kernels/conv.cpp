@@ -45,10 +45,11 @@ kernels_detail::Im2colGeom geom_of(const Conv2dShape& s, const float* x_image, b
   return g;
 }
 
-// Copies one image (C, H, W) into the zero-padded (C, H + 2 pad_h, W + 2 pad_w) buffer xp, parallel over channels.
-void pad_image(float* xp, const float* xb, const Conv2dShape& s) {
+// Copies n consecutive images (C, H, W) into the zero-padded (n, C, H + 2 pad_h, W + 2 pad_w) buffer xp,
+// parallel over their channels.
+void pad_images(float* xp, const float* xb, int64_t n, const Conv2dShape& s) {
   const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
-  parallel_for(0, s.C, 1, [&](int64_t c0, int64_t c1) {
+  parallel_for(0, n * s.C, 1, [&](int64_t c0, int64_t c1) {
     for (int64_t c = c0; c < c1; ++c) {
       float* dst = xp + c * plane;
       std::fill(dst, dst + s.pad_h * Wp, 0.f);
@@ -214,6 +215,13 @@ void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmA
 // 3x3 at 15x20 2.02-2.12 -> 1.66-1.70 ms, 1024->256 3x3 at 30x40 (a 5.5 MB image) 21.0-23.0 -> 18.9-20.1 ms;
 // 1x1 convolutions (no im2col to save; 2560->1024 at 15x20: 6.4 -> 6.7 ms) keep the implicit GEMM.
 constexpr int64_t kGridMaxImageBytes = int64_t{8} << 20;
+// Images of a batch share one grid pass, so that each A panel is packed once for all of them (a training batch
+// of 4 packed the 9.4 MB of 512->512 3x3 weights 4 times per call); their padded copies, kGridMaxGroupBytes
+// at most together, lie one after another in the buffer. Measured (2 threads, batch 4, min of 3 runs of 20-100
+// calls): 512->512 3x3 at 15x20 forward 22.8 -> 21.8 ms, backward input 24.7 -> 22.6 ms; 256->256 5.72 -> 5.47
+// and 6.29 -> 5.65 ms; 64->64 at 30x40 forward 1.35 -> 1.29 ms. 1024->256 at 30x40 (5.5 MB an image) two at a
+// time was 1-3 % slower, so the cap keeps it to one.
+constexpr int64_t kGridMaxGroupBytes = int64_t{8} << 20;
 
 bool use_grid(const Conv2dShape& s, const GemmUkernel& uk) {
   if (s.stride_h != 1 || s.stride_w != 1 || !uk.fn_indirect || s.KH * s.KW == 1) return false;
@@ -226,35 +234,38 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
   const InPlaceGeom g(s, uk);
   const auto& [MR, NR, OH, OW, pixels, ckk, Wp, plane, opad, kc_block, xp_size] = g;
   const int64_t tiles = (OH * Wp + NR - 1) / NR, vpad = tiles * NR, blocks = opad / MR;
-  // Work items: (channel block, run of tiles); runs only when there are few channel blocks (O = 64: 5 blocks),
-  // so that each thread gets several items.
-  const int64_t chunks = std::min<int64_t>(tiles, std::max<int64_t>(1, (4 * num_threads() + blocks - 1) / blocks));
-  const int64_t chunk_tiles = (tiles + chunks - 1) / chunks;
-  float* xp = g.padded_buffer(s);
-  float* acc = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(opad * vpad));
+  const int64_t img = s.C * plane, slack = static_cast<int64_t>(xp_size) - img;
+  const int64_t group = std::clamp<int64_t>(kGridMaxGroupBytes / (img * 4), 1, s.B);
+  float* xp = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(group * img + slack));
+  float* acc = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(group * opad * vpad));
   const std::vector<int64_t> off = depth_offsets(s, plane, Wp);
   std::vector<float> bias_pad(static_cast<size_t>(opad), 0.f);
   if (bias) std::copy(bias, bias + s.O, bias_pad.begin());
-  for (int64_t b = 0; b < s.B; ++b) {
-    pad_image(xp, x + b * s.C * s.H * s.W, s);
-    float* yb = y + b * s.O * pixels;
+  for (int64_t b0 = 0; b0 < s.B; b0 += group) {
+    const int64_t ng = std::min(group, s.B - b0), units = ng * tiles;  // unit u: tile u % tiles of image u / tiles
+    // Work items: (channel block, run of units); runs only when there are few channel blocks (O = 64: 5 blocks),
+    // so that each thread gets several items.
+    const int64_t chunks = std::min<int64_t>(units, std::max<int64_t>(1, (4 * num_threads() + blocks - 1) / blocks));
+    const int64_t chunk_units = (units + chunks - 1) / chunks;
+    pad_images(xp, x + b0 * s.C * s.H * s.W, ng, s);
+    std::fill(xp + ng * img, xp + ng * img + slack, 0.f);
     parallel_for(0, blocks * chunks, 1, [&](int64_t q0, int64_t q1) {
       alignas(64) float tmp[32 * 64];
       // The A panel of one (channel block, depth block), packed right before its tiles use it: packing all
       // weights up front wrote them out of the caches and read them back (512->512 3x3: 9.4 MB, 16% of a call).
       float* ap = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(MR * kc_block));
       for (int64_t q = q0; q < q1; ++q) {
-        const int64_t blk = q / chunks, t_begin = q % chunks * chunk_tiles;
-        const int64_t t_end = std::min(tiles, t_begin + chunk_tiles);
+        const int64_t blk = q / chunks, u_begin = q % chunks * chunk_units;
+        const int64_t u_end = std::min(units, u_begin + chunk_units);
         const int64_t ir = blk * MR, rows = std::min<int64_t>(MR, s.O - ir);
-        float* cb = acc + ir * vpad;
         for (int64_t pc = 0; pc < ckk; pc += kc_block) {
           const int64_t kc = std::min(kc_block, ckk - pc);
           wa.pack(ap, ir, rows, pc, kc, MR);
           const float* bi = pc == 0 ? bias_pad.data() + ir : nullptr;
-          for (int64_t t = t_begin; t < t_end; ++t) {
-            const float* base = xp + t * NR;
-            float* ct = cb + t * NR;
+          for (int64_t u = u_begin; u < u_end; ++u) {
+            const int64_t gi = u / tiles, t = u - gi * tiles;
+            const float* base = xp + gi * img + t * NR;
+            float* ct = acc + (gi * opad + ir) * vpad + t * NR;
             if (rows == MR) {
               uk.fn_indirect(kc, ap, base, off.data() + pc, ct, vpad, bi, pc > 0);
             } else if (uk.fn_indirect_rows[rows]) {
@@ -270,10 +281,13 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
       }
     });
     // Drop the pad columns: output row oh of channel o is grid row oh's first OW values.
-    parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
-      for (int64_t o = o0; o < o1; ++o)
+    float* yb = y + b0 * s.O * pixels;
+    parallel_for(0, ng * s.O, 1, [&](int64_t r0, int64_t r1) {
+      for (int64_t r = r0; r < r1; ++r) {
+        const int64_t gi = r / s.O, o = r - gi * s.O;
         for (int64_t oh = 0; oh < OH; ++oh)
-          std::memcpy(yb + o * pixels + oh * OW, acc + o * vpad + oh * Wp, sizeof(float) * OW);
+          std::memcpy(yb + r * pixels + oh * OW, acc + (gi * opad + o) * vpad + oh * Wp, sizeof(float) * OW);
+      }
     });
   }
 }
@@ -499,7 +513,7 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
             static_cast<int32_t>(c * plane + kh * s.dil_h * Wp + kw * s.dil_w);
   float* xp = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(s.C * plane));
   for (int64_t b = 0; b < s.B; ++b) {
-    pad_image(xp, x + b * s.C * s.H * s.W, s);
+    pad_images(xp, x + b * s.C * s.H * s.W, 1, s);
     const kernels_detail::MatrixASource as(gy + b * s.O * pixels, pixels, false, uk.pack_a);
     const kernels_detail::GatherBSource bs(xp, row_base.data(), col_off.data(), uk.pack_gather_b);
     kernels_detail::gemm_driver(uk, s.O, ckk, pixels, 1.f, as, bs, b == 0 ? 0.f : 1.f, gw, ckk, true);

@@ -43,6 +43,9 @@ const Conv2dShape kShapes[] = {
     // channel block, and depth beyond one KC block.
     shape(2, 7, 6, 9, 20, 3, 3, 1, 1, 1, 1, 1, 1),
     shape(1, 50, 5, 7, 16, 3, 3, 1, 1, 1, 1, 1, 1),
+    // Grid path over a batch: 3 padded images of 128 x 266 x 22 floats (3.0 MB), so a pass takes two of them
+    // (8 MiB) and then the third.
+    shape(3, 128, 264, 20, 3, 3, 3, 1, 1, 1, 1, 1, 1),
     // Narrow rows and a padded image over the grid path's 8 MiB: the implicit GEMM at stride 1.
     shape(1, 2100, 30, 30, 3, 3, 3, 1, 1, 1, 1, 1, 1),
 };
