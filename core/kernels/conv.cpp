@@ -45,10 +45,10 @@ kernels_detail::Im2colGeom geom_of(const Conv2dShape& s, const float* x_image, b
   return g;
 }
 
-// Copies n consecutive images (C, H, W) into the zero-padded (n, C, H + 2 pad_h, W + 2 pad_w) buffer xp,
-// parallel over their channels.
-void pad_images(float* xp, const float* xb, int64_t n, const Conv2dShape& s) {
-  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
+// Copies n consecutive images (C, H, W) into the zero-padded (n, C, H + 2 pad_h, Wp) buffer xp, parallel over
+// their channels: each row is pad_w zeros, the W values, then Wp - W - pad_w zeros.
+void pad_images(float* xp, const float* xb, int64_t n, const Conv2dShape& s, int64_t Wp) {
+  const int64_t Hp = s.H + 2 * s.pad_h, plane = Hp * Wp;
   parallel_for(0, n * s.C, 1, [&](int64_t c0, int64_t c1) {
     for (int64_t c = c0; c < c1; ++c) {
       float* dst = xp + c * plane;
@@ -229,12 +229,24 @@ bool use_grid(const Conv2dShape& s, const GemmUkernel& uk) {
   return s.C * Hp * Wp * 4 <= kGridMaxImageBytes;
 }
 
+// Width of the grid's rows: W + pad_w when pad_w <= (KW - 1) dw <= 2 pad_w (every "same" convolution), else
+// W + 2 pad_w. Then each row's pad_w leading zeros also pad the previous row on the right (the kernel reaches
+// at most pad_w past a row's last output, as OW >= W), and the OW <= W + pad_w outputs of a row fit in it.
+// One pad column instead of two at 15x20: 15 x 21 grid positions fill 10 tiles of 32 instead of 11.
+int64_t grid_row_width(const Conv2dShape& s) {
+  const int64_t reach = (s.KW - 1) * s.dil_w;
+  return s.pad_w <= reach && reach <= 2 * s.pad_w ? s.W + s.pad_w : s.W + 2 * s.pad_w;
+}
+
 void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASource& wa, const float* bias,
                          const Conv2dShape& s, const GemmUkernel& uk) {
   const InPlaceGeom g(s, uk);
-  const auto& [MR, NR, OH, OW, pixels, ckk, Wp, plane, opad, kc_block, xp_size] = g;
+  const int MR = g.MR, NR = g.NR;
+  const int64_t OH = g.OH, OW = g.OW, pixels = g.pixels, ckk = g.ckk, opad = g.opad, kc_block = g.kc_block;
+  const int64_t Wp = grid_row_width(s), plane = (s.H + 2 * s.pad_h) * Wp;
   const int64_t tiles = (OH * Wp + NR - 1) / NR, vpad = tiles * NR, blocks = opad / MR;
-  const int64_t img = s.C * plane, slack = static_cast<int64_t>(xp_size) - img;
+  // Reads reach (tiles * NR - 1) + the largest depth offset < C * plane + NR + (KW - 1) dw.
+  const int64_t img = s.C * plane, slack = 2 * NR + Wp + (s.KW - 1) * s.dil_w;
   const int64_t group = std::clamp<int64_t>(kGridMaxGroupBytes / (img * 4), 1, s.B);
   float* xp = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(group * img + slack));
   float* acc = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(group * opad * vpad));
@@ -247,7 +259,7 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
     // so that each thread gets several items.
     const int64_t chunks = std::min<int64_t>(units, std::max<int64_t>(1, (4 * num_threads() + blocks - 1) / blocks));
     const int64_t chunk_units = (units + chunks - 1) / chunks;
-    pad_images(xp, x + b0 * s.C * s.H * s.W, ng, s);
+    pad_images(xp, x + b0 * s.C * s.H * s.W, ng, s, Wp);
     std::fill(xp + ng * img, xp + ng * img + slack, 0.f);
     parallel_for(0, blocks * chunks, 1, [&](int64_t q0, int64_t q1) {
       alignas(64) float tmp[32 * 64];
@@ -513,7 +525,7 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
             static_cast<int32_t>(c * plane + kh * s.dil_h * Wp + kw * s.dil_w);
   float* xp = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(s.C * plane));
   for (int64_t b = 0; b < s.B; ++b) {
-    pad_images(xp, x + b * s.C * s.H * s.W, 1, s);
+    pad_images(xp, x + b * s.C * s.H * s.W, 1, s, Wp);
     const kernels_detail::MatrixASource as(gy + b * s.O * pixels, pixels, false, uk.pack_a);
     const kernels_detail::GatherBSource bs(xp, row_base.data(), col_off.data(), uk.pack_gather_b);
     kernels_detail::gemm_driver(uk, s.O, ckk, pixels, 1.f, as, bs, b == 0 ? 0.f : 1.f, gw, ckk, true);

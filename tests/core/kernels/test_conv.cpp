@@ -43,6 +43,14 @@ const Conv2dShape kShapes[] = {
     // channel block, and depth beyond one KC block.
     shape(2, 7, 6, 9, 20, 3, 3, 1, 1, 1, 1, 1, 1),
     shape(1, 50, 5, 7, 16, 3, 3, 1, 1, 1, 1, 1, 1),
+    // Grid rows one pad column wide (each row's left padding is the previous row's right padding) where the
+    // kernel reaches no further than pad_w: wider padding than "same", no vertical padding, dilation 2 with
+    // pad 2; and the two-column rows where it reaches further (pad 0, pad 1 at dilation 2).
+    shape(1, 3, 8, 11, 5, 3, 3, 1, 1, 1, 2, 1, 1),
+    shape(2, 6, 6, 12, 5, 3, 3, 1, 1, 0, 1, 1, 1),
+    shape(1, 4, 9, 14, 6, 3, 3, 1, 1, 2, 2, 2, 2),
+    shape(1, 4, 9, 10, 6, 3, 3, 1, 1, 0, 0, 1, 1),
+    shape(1, 5, 9, 13, 7, 3, 3, 1, 1, 1, 1, 2, 2),
     // Grid path over a batch: 3 padded images of 128 x 266 x 22 floats (3.0 MB), so a pass takes two of them
     // (8 MiB) and then the third.
     shape(3, 128, 264, 20, 3, 3, 3, 1, 1, 1, 1, 1, 1),
