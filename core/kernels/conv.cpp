@@ -255,38 +255,51 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
   if (bias) std::copy(bias, bias + s.O, bias_pad.begin());
   for (int64_t b0 = 0; b0 < s.B; b0 += group) {
     const int64_t ng = std::min(group, s.B - b0), units = ng * tiles;  // unit u: tile u % tiles of image u / tiles
-    // Work items: (channel block, run of units); runs only when there are few channel blocks (O = 64: 5 blocks),
-    // so that each thread gets several items.
-    const int64_t chunks = std::min<int64_t>(units, std::max<int64_t>(1, (4 * num_threads() + blocks - 1) / blocks));
-    const int64_t chunk_units = (units + chunks - 1) / chunks;
     pad_images(xp, x + b0 * s.C * s.H * s.W, ng, s, Wp);
     std::fill(xp + ng * img, xp + ng * img + slack, 0.f);
-    parallel_for(0, blocks * chunks, 1, [&](int64_t q0, int64_t q1) {
+    // Work: (channel block, unit) pairs in block-major order, each weighing its block's rows; thread t takes the
+    // pairs starting in [t, t+1) * total / nt, so a short last block (512 = 36 x 14 + 8, 256 = 18 x 14 + 4 rows)
+    // does not leave a thread idle, as whole blocks per thread did (256: 140 against 116 rows). A block split
+    // between two threads has its A panels packed by both.
+    const int64_t total = s.O * units;
+    const int nt = num_threads();
+    const auto locate = [&](int64_t w) -> std::pair<int64_t, int64_t> {  // the first pair starting at >= w
+      if (w >= total) return {blocks, 0};
+      const int64_t blk = std::min(blocks - 1, w / (MR * units));
+      const int64_t rows = std::min<int64_t>(MR, s.O - blk * MR);
+      const int64_t u = (w - blk * MR * units + rows - 1) / rows;
+      return u >= units ? std::pair<int64_t, int64_t>{blk + 1, 0} : std::pair<int64_t, int64_t>{blk, u};
+    };
+    parallel_for(0, nt, 1, [&](int64_t t0, int64_t t1) {
       alignas(64) float tmp[32 * 64];
       // The A panel of one (channel block, depth block), packed right before its tiles use it: packing all
       // weights up front wrote them out of the caches and read them back (512->512 3x3: 9.4 MB, 16% of a call).
       float* ap = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(MR * kc_block));
-      for (int64_t q = q0; q < q1; ++q) {
-        const int64_t blk = q / chunks, u_begin = q % chunks * chunk_units;
-        const int64_t u_end = std::min(units, u_begin + chunk_units);
-        const int64_t ir = blk * MR, rows = std::min<int64_t>(MR, s.O - ir);
-        for (int64_t pc = 0; pc < ckk; pc += kc_block) {
-          const int64_t kc = std::min(kc_block, ckk - pc);
-          wa.pack(ap, ir, rows, pc, kc, MR);
-          const float* bi = pc == 0 ? bias_pad.data() + ir : nullptr;
-          for (int64_t u = u_begin; u < u_end; ++u) {
-            const int64_t gi = u / tiles, t = u - gi * tiles;
-            const float* base = xp + gi * img + t * NR;
-            float* ct = acc + (gi * opad + ir) * vpad + t * NR;
-            if (rows == MR) {
-              uk.fn_indirect(kc, ap, base, off.data() + pc, ct, vpad, bi, pc > 0);
-            } else if (uk.fn_indirect_rows[rows]) {
-              uk.fn_indirect_rows[rows](kc, ap, base, off.data() + pc, ct, vpad, bi, pc > 0);
-            } else {
-              if (pc > 0)
-                for (int64_t i = 0; i < rows; ++i) std::memcpy(tmp + i * NR, ct + i * vpad, sizeof(float) * NR);
-              uk.fn_indirect(kc, ap, base, off.data() + pc, tmp, NR, bi, pc > 0);
-              for (int64_t i = 0; i < rows; ++i) std::memcpy(ct + i * vpad, tmp + i * NR, sizeof(float) * NR);
+      for (int64_t t = t0; t < t1; ++t) {
+        const auto [blk_begin, u_first] = locate(total * t / nt);
+        const auto [blk_end, u_last] = locate(total * (t + 1) / nt);
+        for (int64_t blk = blk_begin; blk <= blk_end && blk < blocks; ++blk) {
+          const int64_t u_begin = blk == blk_begin ? u_first : 0, u_end = blk == blk_end ? u_last : units;
+          if (u_begin >= u_end) continue;
+          const int64_t ir = blk * MR, rows = std::min<int64_t>(MR, s.O - ir);
+          for (int64_t pc = 0; pc < ckk; pc += kc_block) {
+            const int64_t kc = std::min(kc_block, ckk - pc);
+            wa.pack(ap, ir, rows, pc, kc, MR);
+            const float* bi = pc == 0 ? bias_pad.data() + ir : nullptr;
+            for (int64_t u = u_begin; u < u_end; ++u) {
+              const int64_t gi = u / tiles, tile = u - gi * tiles;
+              const float* base = xp + gi * img + tile * NR;
+              float* ct = acc + (gi * opad + ir) * vpad + tile * NR;
+              if (rows == MR) {
+                uk.fn_indirect(kc, ap, base, off.data() + pc, ct, vpad, bi, pc > 0);
+              } else if (uk.fn_indirect_rows[rows]) {
+                uk.fn_indirect_rows[rows](kc, ap, base, off.data() + pc, ct, vpad, bi, pc > 0);
+              } else {
+                if (pc > 0)
+                  for (int64_t i = 0; i < rows; ++i) std::memcpy(tmp + i * NR, ct + i * vpad, sizeof(float) * NR);
+                uk.fn_indirect(kc, ap, base, off.data() + pc, tmp, NR, bi, pc > 0);
+                for (int64_t i = 0; i < rows; ++i) std::memcpy(ct + i * vpad, tmp + i * NR, sizeof(float) * NR);
+              }
             }
           }
         }
