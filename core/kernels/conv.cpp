@@ -208,10 +208,10 @@ void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmA
 // 120x160) run on the padded grid instead: in the channel-major padded copy, output (oh, ow) of depth row
 // (c, kh, kw) is xp[c*plane + kh*dh*Wp + kw*dw + v] with v = oh*Wp + ow for every ow < Wp, so tiles of NR
 // consecutive v span output rows and read B in place like the direct path; columns ow >= OW are computed and
-// dropped (Wp - OW = 2 pad columns of 22 at 15x20), and no im2col panel is packed. The loop keeps one
-// channel block's accumulators (MR x OH*Wp, in L1/L2) and its A panel (L1) while the tiles stream B from L2, so
-// the padded image must be small (kGridMaxImageBytes). Threads split the channel blocks (and runs of tiles when
-// there are few blocks). Measured (2 threads, forward): 64->64 3x3 at 30x40 0.52-0.54 -> 0.41-0.42 ms, 256->256
+// dropped (Wp - OW = 1 pad column of 21 at 15x20, see grid_row_width), and no im2col panel is packed. The loop
+// keeps one channel block's accumulators (MR x OH*Wp per image, in L1/L2) and its A panel (L1) while the tiles
+// stream B from L2, so the padded image must be small (kGridMaxImageBytes). Threads take equal shares of the
+// (channel block, tile) pairs. Measured (2 threads, forward): 64->64 3x3 at 30x40 0.52-0.54 -> 0.41-0.42 ms, 256->256
 // 3x3 at 15x20 2.02-2.12 -> 1.66-1.70 ms, 1024->256 3x3 at 30x40 (a 5.5 MB image) 21.0-23.0 -> 18.9-20.1 ms;
 // 1x1 convolutions (no im2col to save; 2560->1024 at 15x20: 6.4 -> 6.7 ms) keep the implicit GEMM.
 constexpr int64_t kGridMaxImageBytes = int64_t{8} << 20;
