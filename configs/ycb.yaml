@@ -45,6 +45,7 @@ data:
   rgb_normalization: imagenet
   symmetric_ids: [13, 16, 19, 20, 21]
   num_workers: 2
+  loader_nice: 10              # loader threads below the compute threads' priority (0: the same)
 train:
   epochs: 40
   batch_size: 4
