@@ -124,8 +124,11 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
           for (int64_t jr = 0; jr < nc; jr += NR) {
             const int64_t nr = std::min<int64_t>(NR, nc - jr);
             if (fetch_next) {
-              const char* next = reinterpret_cast<const char*>(ap + MR * kc) + jr / NR * slice;
-              for (int64_t q = 0; q < slice; q += 64) __builtin_prefetch(next + q, 0, 2);
+              // Integer addresses: the last slice may reach past the buffer, which a prefetch never faults on.
+              const uintptr_t next =
+                  reinterpret_cast<uintptr_t>(ap + MR * kc) + static_cast<uintptr_t>(jr / NR * slice);
+              for (int64_t q = 0; q < slice; q += 64)
+                __builtin_prefetch(reinterpret_cast<const void*>(next + static_cast<uintptr_t>(q)), 0, 2);
             }
             const float* bp = pb + jr * kc;
             float* c = C + (ic + ir) * ldc + jc + jr;
