@@ -70,10 +70,19 @@ Tensor sum_impl(const Tensor& x, const std::vector<int64_t>& dims) {
     const T* px = xp.data<T>();
     parallel_for(0, kept, std::max<int64_t>(1, 16384 / std::max<int64_t>(red, 1)), [&](int64_t b, int64_t e) {
       for (int64_t j = b; j < e; ++j) {
+        // Four independent double sums (interleaved, combined pairwise): one chain waited out the adder's
+        // latency on every element. Rows shorter than 4 sum exactly as before.
         const T* row = px + j * red;
-        double acc = 0.0;
-        for (int64_t r = 0; r < red; ++r) acc += row[r];
-        po[j] = static_cast<T>(acc);
+        double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
+        int64_t r = 0;
+        for (; r + 4 <= red; r += 4) {
+          a0 += row[r];
+          a1 += row[r + 1];
+          a2 += row[r + 2];
+          a3 += row[r + 3];
+        }
+        for (; r < red; ++r) a0 += row[r];
+        po[j] = static_cast<T>((a0 + a1) + (a2 + a3));
       }
     });
   });
