@@ -4,13 +4,13 @@
 // into a tile that stays in L2) and scans the tile while it is hot, keeping a small sorted list of the k-1
 // best (distance, index) pairs per row. No (rows × N) matrix is stored and no row is ever sorted in full.
 #include <algorithm>
-#include <cstring>
-#include <limits>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "core/check.h"
 #include "core/kernels/kernels.h"
+#include "core/kernels/ref/elementwise.h"
 #include "core/ops.h"
 #include "core/parallel.h"
 #include "nn/kgpose/graph_embedding.h"
@@ -22,7 +22,6 @@ namespace {
 // GEMM's B operand, so more rows mean less packing (224: 8% of the time at 112 rows, halved).
 constexpr int64_t kMaxRows = 224;
 constexpr int64_t kTileCols = 512;  // columns per GEMM tile: 224 x 512 floats = 448 KiB, inside the 2 MiB L2
-constexpr int64_t kLanes = 16;     // the scan tests this many distances at once before any branch
 
 // The k-1 best neighbours of one row other than itself, ascending by (distance, index); cnt <= want.
 template <typename T>
@@ -32,59 +31,16 @@ struct RowBest {
   int64_t cnt;
 };
 
-// Inserts (dist, idx) into the sorted list. Called only when dist < the current worst (or the list is not
-// full), and with idx larger than every index already in it, so equal distances keep the lower index first.
-template <typename T>
-inline void insert(RowBest<T>& b, int64_t want, T dist, int64_t idx) {
-  int64_t p = b.cnt < want ? b.cnt++ : want - 1;
-  while (p > 0 && b.d[p - 1] > dist) {
-    b.d[p] = b.d[p - 1];
-    b.j[p] = b.j[p - 1];
-    --p;
-  }
-  b.d[p] = dist;
-  b.j[p] = static_cast<int32_t>(idx);
-}
-
-// Scans one tile row of distances d (columns [j0, j0 + n)), skipping j = i.
+// Scans one tile row of distances d (columns [j0, j0 + n)), skipping j = i, into the sorted list: the kernel
+// table's topk_scan for f32 (AVX-512: one vector compare per 16 distances against the worst, the sorted list in
+// registers; a plain loop compiled to SSE was 60% of the k-NN), its ref (the same rule and visiting order, so
+// the same neighbours) for f64.
 template <typename T>
 void scan_row(RowBest<T>& b, int64_t want, int64_t i, const T* d, int64_t j0, int64_t n) {
-  T worst = b.cnt < want ? std::numeric_limits<T>::infinity() : b.d[want - 1];
-  int64_t q = 0;
-  for (; q + kLanes <= n; q += kLanes) {
-    int hit = 0;
-    // Fixed-length, branch-free test: -O2 vectorises it, and the common case (no candidate among the 16)
-    // costs one branch.
-    for (int l = 0; l < kLanes; ++l) hit |= static_cast<int>(d[q + l] < worst);
-    if (!hit) continue;
-    // Visit only the lanes that beat the worst (usually one): no unpredictable branch per lane.
-    unsigned mask = 0;
-    for (int l = 0; l < kLanes; ++l) mask |= static_cast<unsigned>(d[q + l] < worst) << l;
-    while (mask) {
-      const int l = __builtin_ctz(mask);
-      mask &= mask - 1;
-      const int64_t j = j0 + q + l;
-      if (d[q + l] < worst && j != i) {  // worst may have dropped since the mask was taken
-        insert(b, want, d[q + l], j);
-        if (b.cnt == want) worst = b.d[want - 1];
-      }
-    }
-  }
-  for (; q < n; ++q) {
-    const int64_t j = j0 + q;
-    if (d[q] < worst && j != i) {
-      insert(b, want, d[q], j);
-      if (b.cnt == want) worst = b.d[want - 1];
-    }
-  }
-}
-
-// f32: the kernel table's topk_scan (AVX-512: one vector compare per 16 distances against the worst, the
-// sorted list in registers; the plain loop above compiled to SSE and was 60% of the k-NN). Same rule and
-// visiting order as the loop, so the neighbours are the same.
-template <>
-void scan_row<float>(RowBest<float>& b, int64_t want, int64_t i, const float* d, int64_t j0, int64_t n) {
-  b.cnt = kernels().topk_scan(b.d, b.j, b.cnt, want, d, n, j0, i);
+  if constexpr (std::is_same_v<T, float>)
+    b.cnt = kernels().topk_scan(b.d, b.j, b.cnt, want, d, n, j0, i);
+  else
+    b.cnt = ref::topk_scan_ref<T>(b.d, b.j, b.cnt, want, d, n, j0, i);
 }
 
 // The original exact rule for a row whose list could not be filled from finite distances (NaN or infinite
