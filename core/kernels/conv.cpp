@@ -111,12 +111,12 @@ constexpr int64_t kDirectKc = 384;
 // 5.1 ms either way.
 constexpr int64_t kDirectMaxWeightBytes = int64_t{1} << 20;
 
-// Sizes shared by the two paths that read B in place (direct and grid), and their zero-padded input buffer.
+// Sizes shared by the two paths that read B in place (direct and grid). Wp, plane, xp_size and padded_buffer are
+// the direct path's padded layout; the grid path lays out its rows itself (grid_row_width).
 struct InPlaceGeom {
   int MR, NR;
   int64_t OH, OW, pixels, ckk, Wp, plane, opad, kc_block;
-  // The padded copy (C planes) plus slack: the last tile reads up to NR floats past its row (direct) or NR - 1
-  // grid positions past OH*Wp plus (KW-1)*dw of the last plane (grid).
+  // The padded copy (C planes) plus slack: the last tile reads up to NR floats past its row.
   size_t xp_size;
   InPlaceGeom(const Conv2dShape& s, const GemmUkernel& uk)
       : MR(uk.mr), NR(uk.nr), OH(s.OH()), OW(s.OW()), pixels(OH * OW), ckk(s.C * s.KH * s.KW),

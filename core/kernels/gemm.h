@@ -100,8 +100,8 @@ bool set_gemm_ukernel_candidate_avx512(int index);
 /// Switches sgemm's dot-product path (AVX-512; C = A * B^T with a small C over a long depth) on or off
 /// (benchmarks and tests only; not thread-safe with running GEMMs).
 void set_gemm_dot_enabled(bool enabled);
-/// Switches the driver's packing of A in full before the threads start (for an A packed two or more times
-/// otherwise) on or off (benchmarks and tests only; not thread-safe with running GEMMs).
+/// Switches the driver's packing of A in full before the threads start (for an A it would pack three or more
+/// times otherwise) on or off (benchmarks and tests only; not thread-safe with running GEMMs).
 void set_gemm_prepack_enabled(bool enabled);
 /// Overrides the blocking of `isa`'s micro-kernel (benchmarks only; not thread-safe with running GEMMs).
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc);
