@@ -358,37 +358,17 @@ void conv2d_forward_with(float* y, const float* x, const kernels_detail::GemmASo
 // weights transposed and flipped). This source packs A' panels straight from w: writing a flipped copy first
 // and packing that cost 1.3-1.7 ms of a 7.1-7.8 ms 512 -> 512 3x3 backward input at 15x20 (9.4 MB out and back).
 class FlippedWeightSource final : public kernels_detail::GemmASource {
-  static constexpr int64_t kPrefetchO = 4;
-
  public:
-  FlippedWeightSource(const float* w, int64_t rows, int64_t kk) : w_(w), rows_(rows), kk_(kk) {}
+  FlippedWeightSource(const float* w, int64_t rows, int64_t kk, kernels_detail::GemmPackAFlippedFn fn)
+      : w_(w), rows_(rows), kk_(kk), fn_(fn) {}
   void pack(float* dst, int64_t i0, int64_t mc, int64_t p0, int64_t kc, int mr) const override {
-    for (int64_t r0 = 0; r0 < mc; r0 += mr) {
-      const int64_t rows = std::min<int64_t>(mr, mc - r0);
-      float* d = dst + r0 * kc;
-      int64_t o = p0 / kk_, t = p0 - o * kk_;
-      for (int64_t p = 0; p < kc; ++p) {
-        // Rows c .. c+rows-1 of depth step (o, t): kk_ floats apart in w.
-        const float* src = w_ + (o * rows_ + i0 + r0) * kk_ + (kk_ - 1 - t);
-        if (t == 0) {
-          // The next rows of w are rows_ * kk_ floats apart (18 KB at 512 channels): too far for the hardware
-          // prefetcher, so fetch the block kPrefetchO depth channels ahead now.
-          // (Integer arithmetic: past the last channel the address lies outside w; a prefetch never faults.)
-          const uintptr_t ahead = reinterpret_cast<uintptr_t>(src) + sizeof(float) * kPrefetchO * rows_ * kk_;
-          for (int64_t b = 0; b < rows * kk_ * 4; b += 64)
-            __builtin_prefetch(reinterpret_cast<const void*>(ahead + b), 0, 3);
-        }
-        float* dp = d + p * mr;
-        for (int64_t i = 0; i < rows; ++i) dp[i] = src[i * kk_];
-        for (int64_t i = rows; i < mr; ++i) dp[i] = 0.f;
-        if (++t == kk_) t = 0, ++o;
-      }
-    }
+    fn_(dst, w_, rows_, kk_, i0, mc, p0, kc, mr);
   }
 
  private:
   const float* w_;
   int64_t rows_, kk_;  // rows of A' (the original input channels), kernel taps
+  kernels_detail::GemmPackAFlippedFn fn_;
 };
 
 }  // namespace
@@ -442,7 +422,7 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
     const GemmUkernel& uk = conv_ukernel(isa);
     if (packs_weights_once(f, uk)) {
       // Each A' panel is packed once per call (a few times at most): straight from w.
-      conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK), nullptr, nullptr, f, uk);
+      conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK, uk.pack_a_flipped), nullptr, nullptr, f, uk);
       return;
     }
     // The implicit GEMM re-packs A for every column block of every thread (8 times at 512 channels, 60x80):

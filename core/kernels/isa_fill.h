@@ -39,6 +39,11 @@ struct Im2colGeom {
 /// Packs rows [i0, i0+mc) x depth [p0, p0+kc) of op(A) (A[i*lda+p], or A[p*lda+i] when trans) (gemm.h layout).
 using GemmPackAFn = void (*)(float* dst, const float* a, int64_t lda, bool trans, int64_t i0, int64_t mc,
                              int64_t p0, int64_t kc, int mr);
+/// Packs rows [i0, i0+mc) x depth [p0, p0+kc) of A'(c, o*kk + t) = w[(o*rows + c)*kk + kk-1-t] (gemm.h layout):
+/// the weights w (O x rows x kk) transposed and their kk taps reversed, the A operand of conv backward input run as
+/// a forward convolution.
+using GemmPackAFlippedFn = void (*)(float* dst, const float* w, int64_t rows, int64_t kk, int64_t i0, int64_t mc,
+                                    int64_t p0, int64_t kc, int mr);
 /// Packs depth [p0, p0+kc) x columns [j0, j0+nc) of op(B) (B[p*ldb+j], or B[j*ldb+p] when trans).
 using GemmPackBFn = void (*)(float* dst, const float* b, int64_t ldb, bool trans, int64_t p0, int64_t kc,
                              int64_t j0, int64_t nc, int nr);
@@ -64,6 +69,7 @@ struct GemmUkernel {
   int64_t mc = 0, kc = 0, nc = 0;  // cache blocking, mc % mr == 0 and nc % nr == 0
   GemmUkernelFn fn = nullptr;
   GemmPackAFn pack_a = nullptr;
+  GemmPackAFlippedFn pack_a_flipped = nullptr;
   GemmPackBFn pack_b = nullptr;
   GemmPackIm2colFn pack_im2col = nullptr;
   GemmIndirectUkernelFn fn_indirect = nullptr;  // same mr x nr tile as fn

@@ -153,7 +153,36 @@ void pack_gather_b_impl(float* dst, const float* x, const int64_t* row_base, con
   }
 }
 
+// The weights' rows for the next few output channels are rows * kk floats apart (18 KB at 512 channels): too far
+// for the hardware prefetcher, so they are fetched this many channels ahead.
+constexpr int64_t kFlippedPrefetchO = 4;
+// Prefetches the mr x kk block of output channel o + kFlippedPrefetchO (integer arithmetic: past the last channel
+// the address lies outside w; a prefetch never faults).
+inline void prefetch_flipped_block(const float* src, int64_t rows, int64_t kk, int64_t nrows) {
+  const uintptr_t ahead = reinterpret_cast<uintptr_t>(src) + sizeof(float) * kFlippedPrefetchO * rows * kk;
+  for (int64_t b = 0; b < nrows * kk * 4; b += 64) __builtin_prefetch(reinterpret_cast<const void*>(ahead + b), 0, 3);
+}
+
+void pack_a_flipped_impl(float* dst, const float* w, int64_t rows_total, int64_t kk, int64_t i0, int64_t mc,
+                         int64_t p0, int64_t kc, int mr) {
+  for (int64_t r0 = 0; r0 < mc; r0 += mr) {
+    const int64_t rows = mc - r0 < mr ? mc - r0 : mr;
+    float* d = dst + r0 * kc;
+    int64_t o = p0 / kk, t = p0 - o * kk;
+    for (int64_t p = 0; p < kc; ++p) {
+      // Rows c .. c+rows-1 of depth step (o, t): kk floats apart in w.
+      const float* src = w + (o * rows_total + i0 + r0) * kk + (kk - 1 - t);
+      if (t == 0) prefetch_flipped_block(src, rows_total, kk, rows);
+      float* dp = d + p * mr;
+      for (int64_t i = 0; i < rows; ++i) dp[i] = src[i * kk];
+      for (int64_t i = rows; i < mr; ++i) dp[i] = 0.f;
+      if (++t == kk) t = 0, ++o;
+    }
+  }
+}
+
 void fill_pack_fns(GemmUkernel& uk) {
+  uk.pack_a_flipped = &pack_a_flipped_impl;
   uk.pack_gather_b = &pack_gather_b_impl;
   uk.pack_a = &pack_a_impl;
   uk.pack_b = &pack_b_impl;

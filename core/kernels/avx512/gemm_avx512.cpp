@@ -133,6 +133,7 @@ bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk) {
   }
   }();
   uk.pack_a = keep.pack_a;
+  uk.pack_a_flipped = keep.pack_a_flipped;
   uk.pack_b = keep.pack_b;
   uk.pack_im2col = keep.pack_im2col;
   uk.pack_gather_b = keep.pack_gather_b;

@@ -65,6 +65,34 @@ void pack_a_avx512(float* dst, const float* a, int64_t lda, bool trans, int64_t 
   }
 }
 
+// A' of conv backward input: per output channel o, the mr x kk block of w (rows c, taps t; contiguous) is loaded
+// as rows, transposed in registers, and its columns stored in reverse tap order, instead of mr strided scalar
+// loads per depth step (the scalar version took 2.7 % of the 120x160 RGB branch's forward + backward).
+void pack_a_flipped_avx512(float* dst, const float* w, int64_t rows_total, int64_t kk, int64_t i0, int64_t mc,
+                           int64_t p0, int64_t kc, int mr) {
+  if (kk > 16 || mr > 16) {
+    pack_a_flipped_impl(dst, w, rows_total, kk, i0, mc, p0, kc, mr);
+    return;
+  }
+  const __mmask16 store_mask = vtail_mask(mr), load_mask = vtail_mask(kk);
+  for (int64_t r0 = 0; r0 < mc; r0 += mr) {
+    const int64_t rows = mc - r0 < mr ? mc - r0 : mr;
+    float* d = dst + r0 * kc;
+    // Depth steps [p, p + n) of channel o: taps [t, t + n).
+    for (int64_t p = 0; p < kc;) {
+      const int64_t o = (p0 + p) / kk, t = p0 + p - o * kk, n = kk - t < kc - p ? kk - t : kc - p;
+      const float* src = w + (o * rows_total + i0 + r0) * kk;
+      prefetch_flipped_block(src, rows_total, kk, rows);
+      __m512 r[16];
+      for (int i = 0; i < 16; ++i) r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, src + i * kk) : _mm512_setzero_ps();
+      transpose16(r);
+      // r[q] holds tap q of the rows (zero past `rows`: the panel's padding); depth step t + u takes tap kk-1-t-u.
+      for (int64_t u = 0; u < n; ++u) _mm512_mask_storeu_ps(d + (p + u) * mr, store_mask, r[kk - 1 - t - u]);
+      p += n;
+    }
+  }
+}
+
 // op(B)(p, j) = x[row_base[p] + col_off[j]] (the transposed im2col matrix of conv backward weight). Where 16
 // consecutive depth rows p are 16 consecutive floats of x (stride-1 pixels of one output row), 16 columns are
 // read as 16 contiguous runs along p and transposed in registers; elsewhere one masked gather per depth row.
@@ -110,6 +138,7 @@ void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, c
 void fill_pack_avx512(GemmUkernel& uk) {
   fill_pack_fns(uk);
   uk.pack_a = &pack_a_avx512;
+  uk.pack_a_flipped = &pack_a_flipped_avx512;
   uk.pack_gather_b = &pack_gather_b_avx512;
 }
 

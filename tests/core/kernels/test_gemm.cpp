@@ -178,6 +178,43 @@ TEST_P(KernelsGemm, PrepackedAEqualsPackedPerBlock) {
   }
 }
 
+// pack_a_flipped (conv backward input's A' = w transposed with its taps reversed) against its definition, bit
+// for bit: panels of the ISA's mr rows and of other heights, a short last panel (zero padding), depth ranges
+// starting and ending inside a channel's taps, kk = 1, 4, 9 (in registers on AVX-512) and 25 (its scalar
+// fallback).
+TEST_P(KernelsGemm, PackAFlippedMatchesDefinition) {
+  const auto& uk = kernels_detail::gemm_ukernel(GetParam());
+  const int64_t rows = 37, O = 6;
+  for (int64_t kk : {1, 4, 9, 25}) {
+    const auto w = test::random_floats(O * rows * kk, -1, 1, static_cast<uint32_t>(300 + kk));
+    for (int mr : {uk.mr, 5}) {
+      for (int64_t i0 : {int64_t{0}, int64_t{mr}}) {
+        for (int64_t mc : {int64_t{mr}, int64_t{2 * mr + 3}, rows - i0}) {
+          if (i0 + mc > rows) continue;
+          for (int64_t p0 : {int64_t{0}, kk / 2 + 1, 2 * kk + 1}) {
+            for (int64_t kc : {int64_t{1}, kk, 3 * kk + 2}) {
+              if (p0 + kc > O * kk) continue;
+              const int64_t panels = (mc + mr - 1) / mr;
+              std::vector<float> got(static_cast<size_t>(panels * mr * kc + 16), 7.f);
+              uk.pack_a_flipped(got.data(), w.data(), rows, kk, i0, mc, p0, kc, mr);
+              for (int64_t r0 = 0; r0 < panels * mr; r0 += mr)
+                for (int64_t p = 0; p < kc; ++p)
+                  for (int64_t i = 0; i < mr; ++i) {
+                    const int64_t c = i0 + r0 + i, o = (p0 + p) / kk, t = (p0 + p) % kk;
+                    const float want = r0 + i < mc ? w[static_cast<size_t>((o * rows + c) * kk + kk - 1 - t)] : 0.f;
+                    ASSERT_EQ(got[static_cast<size_t>(r0 * kc + p * mr + i)], want)
+                        << "kk=" << kk << " mr=" << mr << " i0=" << i0 << " mc=" << mc << " p0=" << p0 << " kc=" << kc
+                        << " r0=" << r0 << " p=" << p << " i=" << i;
+                  }
+              ASSERT_EQ(got[static_cast<size_t>(panels * mr * kc)], 7.f) << "wrote past the panels";
+            }
+          }
+        }
+      }
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsGemm, ::testing::ValuesIn(test::kAllIsas),
                          [](const auto& info) { return std::string(isa_name(info.param)); });
 
