@@ -2,6 +2,9 @@
 #include "data/pointcloud.h"
 
 #include <algorithm>
+#include <cstdio>
+#include <limits>
+#include <string>
 
 #include "core/check.h"
 
@@ -42,6 +45,26 @@ int64_t count_valid_depth(const cv::Mat& depth_m) {
     for (int u = 0; u < depth_m.cols; ++u) n += d[u] > 1e-6f;
   }
   return n;
+}
+
+double median_valid_depth(const cv::Mat& depth_m) {
+  std::vector<float> v;
+  v.reserve(static_cast<size_t>(depth_m.total()));
+  for (int r = 0; r < depth_m.rows; ++r) {
+    const float* d = depth_m.ptr<float>(r);
+    for (int u = 0; u < depth_m.cols; ++u)
+      if (d[u] > 1e-6f) v.push_back(d[u]);
+  }
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+
+std::string depth_scale_hint(double median_m) {
+  if (!(median_m < kPlausibleDepthMin || median_m > kPlausibleDepthMax)) return "";
+  return "if that is not the scene's distance, the depth scale is wrong (YCB-Video PNGs: 10000 raw units per metre, "
+         "the meta file's factor_depth; RealSense / Kinect millimetre PNGs: 1000)";
 }
 
 std::vector<int64_t> sample_pixels(const cv::Mat& depth_m, int64_t n_points, Generator& gen) {

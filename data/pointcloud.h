@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <Eigen/Core>
@@ -21,6 +22,17 @@ cv::Mat backproject(const cv::Mat& depth_m, const Eigen::Matrix3d& K);
 
 /// Number of pixels with depth > 1e-6 m.
 int64_t count_valid_depth(const cv::Mat& depth_m);
+
+/// Median depth in metres of the pixels with depth > 1e-6 m (the upper median), NaN when there is none. For
+/// diagnostics: a median far from the scene's distance means a wrong depth scale.
+double median_valid_depth(const cv::Mat& depth_m);
+
+/// Median depths outside [kPlausibleDepthMin, kPlausibleDepthMax] m are taken for a wrong depth scale (YCB-Video
+/// scenes lie at about 0.5-1.5 m, depth cameras see little closer than 0.2 m, hole filling drops depths beyond 3 m).
+constexpr double kPlausibleDepthMin = 0.2, kPlausibleDepthMax = 3.0;
+/// For a median valid depth outside that range: advice on the depth scale, to follow a sentence stating the
+/// median; else (and for NaN, no valid depth) "".
+std::string depth_scale_hint(double median_m);
 
 /// Chooses n_points flat pixel indices (v·W + u) among pixels with depth > 1e-6 m, FFB6D-style: a random
 /// subset when there are more valid pixels than n_points, wrap-around repetition (numpy pad 'wrap') when

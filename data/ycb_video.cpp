@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <sstream>
 
 #include <opencv2/imgproc.hpp>
 
@@ -92,8 +93,18 @@ Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix
 
   cv::Mat filled = opt.fill_holes ? fill_depth_multiscale(depth, opt.fill) : depth;
   s.filled_depth_pixels = count_valid_depth(filled);
-  KG_CHECK(s.filled_depth_pixels >= opt.min_valid_points, "depth image ", depth_name, " has only ",
-           s.filled_depth_pixels, " valid pixels, fewer than min_valid_points = ", opt.min_valid_points);
+  if (s.filled_depth_pixels < opt.min_valid_points) {
+    // Hole filling drops depths beyond fill.max_depth: a frame read at a wrong depth scale loses them all.
+    const double med = median_valid_depth(depth);
+    const std::string hint = depth_scale_hint(med);
+    std::ostringstream filling;
+    if (opt.fill_holes)
+      filling << " after hole filling (which keeps depths below " << opt.fill.max_depth << " m; before it "
+              << s.valid_depth_pixels << ")";
+    KG_CHECK(false, "depth image ", depth_name, " has only ", s.filled_depth_pixels, " valid pixels",
+             filling.str(), ", fewer than min_valid_points = ", opt.min_valid_points, "; median depth ", med, " m",
+             hint.empty() ? "" : ": ", hint);
+  }
 
   NormalOptions nopt = opt.normals;
   nopt.ring = std::max(1, static_cast<int>(std::lround(nopt.ring * opt.input_scale)));

@@ -1,6 +1,7 @@
 // kgpose_infer: runs a trained checkpoint on one RGB-D frame of the user's own camera (no ground truth) and
 // reports the 6D pose of every detected object as JSON, an overlay PNG and the time of each stage.
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -120,6 +121,11 @@ int run(const Args& a) {
   j["intrinsics"] = {{"fx", K(0, 0)}, {"fy", K(1, 1)}, {"cx", K(0, 2)}, {"cy", K(1, 2)}};
   j["depth_scale"] = depth_scale;
   j["valid_depth_pixels"] = r.valid_depth_pixels;
+  j["median_depth_m"] = std::isfinite(r.median_depth_m) ? nlohmann::ordered_json(r.median_depth_m) : nlohmann::ordered_json();
+  if (!r.depth_warning.empty()) {
+    j["warning"] = r.depth_warning;
+    std::fprintf(stderr, "kgpose_infer: warning: %s\n", r.depth_warning.c_str());
+  }
   j["units"] = "R: row-major object-to-camera rotation (x_cam = R x_obj + t); t: metres; score: mean predicted "
                "probability of the class over its points";
   j["detections"] = detections_json(r.detections);

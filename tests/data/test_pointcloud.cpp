@@ -1,4 +1,6 @@
 // Back-projection against hand-computed points, pixel sampling, IP-Basic hole filling and normals.
+#include <cmath>
+#include <limits>
 #include <map>
 #include <set>
 
@@ -38,6 +40,20 @@ TEST(Pointcloud, BackprojectionMatchesHandComputedPoints) {
   EXPECT_EQ(xyz.at<cv::Vec3f>(1, 1), cv::Vec3f(0, 0, 0));  // missing depth stays at the origin
   // factor_depth from the meta, not a hard-coded 10000.
   EXPECT_FLOAT_EQ(depth_to_metres(raw, 1000.0).at<float>(0, 0), 10.0f);
+}
+
+TEST(Pointcloud, MedianValidDepthAndTheDepthScaleHint) {
+  cv::Mat d(3, 4, CV_32FC1, cv::Scalar(0));
+  EXPECT_TRUE(std::isnan(median_valid_depth(d)));  // no valid pixel
+  d.at<float>(0, 0) = 0.9f, d.at<float>(1, 2) = 0.5f, d.at<float>(2, 3) = 2.0f;
+  EXPECT_FLOAT_EQ(median_valid_depth(d), 0.9f);  // zeros are not depths
+  d.at<float>(2, 0) = 1.5f;
+  EXPECT_FLOAT_EQ(median_valid_depth(d), 1.5f);  // the upper median of an even count
+  EXPECT_EQ(depth_scale_hint(1.2), "");
+  EXPECT_EQ(depth_scale_hint(kPlausibleDepthMin), "");
+  EXPECT_EQ(depth_scale_hint(kPlausibleDepthMax), "");
+  EXPECT_EQ(depth_scale_hint(std::numeric_limits<double>::quiet_NaN()), "");
+  for (double m : {0.12, 12.9}) EXPECT_NE(depth_scale_hint(m).find("1000"), std::string::npos) << m;
 }
 
 TEST(Pointcloud, SamplingWrapsAroundWhenFewValidPixels) {

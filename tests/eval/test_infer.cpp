@@ -253,6 +253,41 @@ TEST_F(InferMain, CropCenterFindsTheSamePosesInAWiderFrame) {
   EXPECT_NE(uncut.output.find("--crop center"), std::string::npos) << uncut.output;
 }
 
+// A depth scale 10x off: too small a scale (a YCB-Video PNG read as millimetres) puts the scene beyond hole
+// filling's 3 m, and the error says what the median depth was and which scales are usual; too large a scale
+// (millimetres read as YCB's 10000) still runs, with a warning in the JSON and on stderr. The right scale warns not.
+TEST_F(InferMain, DepthScaleMistakesAreNamed) {
+  const std::string args = base() + " --intrinsics 100,100,40,32";
+  const auto json_of = [](const mt::ProgramResult& r) {
+    const size_t open = r.output.find('{'), close = r.output.rfind('}');
+    EXPECT_TRUE(open != std::string::npos && close != std::string::npos && open < close) << r.output;
+    return nlohmann::json::parse(r.output.substr(open, close - open + 1));
+  };
+  const mt::ProgramResult ok = mt::run_program("kgpose_infer", args);
+  ASSERT_EQ(ok.rc, 0) << ok.output;
+  const auto j = json_of(ok);
+  const double median = j["median_depth_m"].get<double>();
+  EXPECT_GT(median, 0.2);
+  EXPECT_LT(median, 3.0);
+  EXPECT_FALSE(j.contains("warning"));
+  EXPECT_EQ(ok.output.find("warning"), std::string::npos) << ok.output;
+
+  const mt::ProgramResult big = mt::run_program("kgpose_infer", args + " --depth-scale 100000");
+  ASSERT_EQ(big.rc, 0) << big.output;
+  const auto b = json_of(big);
+  EXPECT_NEAR(b["median_depth_m"].get<double>(), median / 10, 1e-6);
+  ASSERT_TRUE(b.contains("warning"));
+  EXPECT_NE(b["warning"].get<std::string>().find("depth scale is wrong"), std::string::npos);
+  EXPECT_NE(big.output.find("kgpose_infer: warning: the median depth is"), std::string::npos) << big.output;
+
+  const mt::ProgramResult small = mt::run_program("kgpose_infer", args + " --depth-scale 1000");
+  EXPECT_EQ(small.rc, 1);
+  EXPECT_NE(small.output.find(paths.depth.string()), std::string::npos) << small.output;
+  EXPECT_NE(small.output.find("after hole filling"), std::string::npos) << small.output;
+  EXPECT_NE(small.output.find("median depth"), std::string::npos) << small.output;
+  EXPECT_NE(small.output.find("depth scale is wrong"), std::string::npos) << small.output;
+}
+
 TEST_F(InferMain, BadInputsNameTheFile) {
   // Missing checkpoint.
   const fs::path nock = dir.path / "missing_ck";
