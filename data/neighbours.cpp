@@ -1,4 +1,4 @@
-// nanoflann KD-tree k-NN and the per-sample table layout of FFB6D's RandLA-Net.
+// Exact k-NN (GridKnn) and the per-sample table layout of FFB6D's RandLA-Net.
 #include "data/neighbours.h"
 
 #include <algorithm>
@@ -9,44 +9,20 @@
 #include <numeric>
 #include <thread>
 
-#include <nanoflann.hpp>
-
 #include "core/check.h"
+#include "data/grid_knn.h"
 
 namespace kg::data {
 
 namespace {
 
-struct CloudView {
-  const float* p;
-  size_t n;
-  size_t kdtree_get_point_count() const { return n; }
-  float kdtree_get_pt(size_t i, size_t d) const { return p[3 * i + d]; }
-  template <class BBox>
-  bool kdtree_get_bbox(BBox&) const { return false; }
-};
-
-using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, CloudView>, CloudView, 3, uint32_t>;
-
-struct KdIndex {
-  CloudView view;
-  std::unique_ptr<Tree> tree;
-  KdIndex(const float* p, int64_t n) : view{p, static_cast<size_t>(n)} {
-    tree = std::make_unique<Tree>(3, view, nanoflann::KDTreeSingleIndexAdaptorParams(10));
-  }
-  void query_rows(const float* q, int64_t begin, int64_t end, int k, int64_t* out) const {
-    std::vector<uint32_t> ids(static_cast<size_t>(k));
-    std::vector<float> d2(static_cast<size_t>(k));
-    for (int64_t i = begin; i < end; ++i) {
-      nanoflann::KNNResultSet<float, uint32_t> rs(static_cast<uint32_t>(k));
-      rs.init(ids.data(), d2.data());
-      tree->findNeighbors(rs, q + 3 * i, nanoflann::SearchParams(32, 0.0f, true));
-      int64_t* row = out + i * k;
-      for (int j = 0; j < k; ++j) row[j] = ids[static_cast<size_t>(j)];
-    }
-  }
+// A search index with the queries split over std::threads (not OpenMP: this also runs inside the DataLoader's
+// workers).
+struct SearchIndex {
+  GridKnn grid;
+  SearchIndex(const float* p, int64_t n, int k_hint) : grid(p, n, k_hint) {}
   IndexTable query(const float* q, int64_t nq, int k, int threads) const {
-    KG_CHECK(k >= 1 && static_cast<size_t>(k) <= view.n, "knn: k = ", k, " but only ", view.n, " support points");
+    KG_CHECK(k >= 1 && k <= grid.size(), "knn: k = ", k, " but only ", grid.size(), " support points");
     IndexTable t;
     t.rows = nq;
     t.cols = k;
@@ -54,7 +30,7 @@ struct KdIndex {
     // Below a few thousand queries a thread costs more than it saves.
     const int nt = static_cast<int>(std::clamp<int64_t>(std::min<int64_t>(threads, nq / 2048), 1, 64));
     if (nt == 1) {
-      query_rows(q, 0, nq, k, t.idx.data());
+      grid.query_rows(q, 0, nq, k, t.idx.data());
       return t;
     }
     std::vector<std::thread> pool;
@@ -63,7 +39,7 @@ struct KdIndex {
     for (int w = 0; w < nt; ++w)
       pool.emplace_back([&, w] {
         try {
-          query_rows(q, nq * w / nt, nq * (w + 1) / nt, k, t.idx.data());
+          grid.query_rows(q, nq * w / nt, nq * (w + 1) / nt, k, t.idx.data());
         } catch (...) {
           std::lock_guard<std::mutex> lock(err_mu);
           err = std::current_exception();
@@ -79,7 +55,7 @@ struct KdIndex {
 
 IndexTable knn(const float* support, int64_t ns, const float* query, int64_t nq, int k, int threads) {
   KG_CHECK(k >= 1 && k <= ns, "knn: k = ", k, " but only ", ns, " support points");
-  return KdIndex(support, ns).query(query, nq, k, threads);
+  return SearchIndex(support, ns, k).query(query, nq, k, threads);
 }
 
 IndexTable knn_brute_force(const float* support, int64_t ns, const float* query, int64_t nq, int k) {
@@ -110,7 +86,7 @@ NeighbourTables build_neighbour_tables(const float* points, int64_t n, const flo
   NeighbourTables t;
   // Pixel maps per stride, and their KD-trees, built once and shared by all searches that use them.
   std::map<int, std::vector<float>> pix;
-  std::map<int, std::unique_ptr<KdIndex>> pix_tree;
+  std::map<int, std::unique_ptr<SearchIndex>> pix_tree;
   auto pixels = [&](int s) -> std::vector<float>& {
     auto it = pix.find(s);
     if (it != pix.end()) return it->second;
@@ -121,10 +97,10 @@ NeighbourTables build_neighbour_tables(const float* points, int64_t n, const flo
         std::copy_n(xyz_map + 3 * (int64_t(i * s) * W + j * s), 3, out.data() + 3 * (int64_t(i) * w + j));
     return pix[s] = std::move(out);
   };
-  auto pixel_tree = [&](int s) -> const KdIndex& {
+  auto pixel_tree = [&](int s) -> const SearchIndex& {
     auto& p = pixels(s);
     auto& tr = pix_tree[s];
-    if (!tr) tr = std::make_unique<KdIndex>(p.data(), static_cast<int64_t>(p.size() / 3));
+    if (!tr) tr = std::make_unique<SearchIndex>(p.data(), static_cast<int64_t>(p.size() / 3), opt.k);
     return *tr;
   };
   auto count = [&](const IndexTable& tab) {
@@ -133,7 +109,7 @@ NeighbourTables build_neighbour_tables(const float* points, int64_t n, const flo
   };
 
   std::vector<float> cur(points, points + 3 * n);
-  std::unique_ptr<KdIndex> cur_tree = std::make_unique<KdIndex>(cur.data(), n);
+  std::unique_ptr<SearchIndex> cur_tree = std::make_unique<SearchIndex>(cur.data(), n, opt.k);
   for (int i = 0; i < 4; ++i) {
     const int64_t ni = static_cast<int64_t>(cur.size() / 3), nsub = ni / r;
     KG_CHECK(ni >= opt.k, "neighbour tables: layer ", i, " has ", ni, " points, fewer than k = ", opt.k);
@@ -147,31 +123,31 @@ NeighbourTables build_neighbour_tables(const float* points, int64_t n, const flo
     sub.idx.assign(t.cld_nei_idx[i].idx.begin(), t.cld_nei_idx[i].idx.begin() + nsub * opt.k);
 
     std::vector<float> sub_pts(cur.begin(), cur.begin() + 3 * nsub);
-    auto sub_tree = std::make_unique<KdIndex>(sub_pts.data(), nsub);
+    auto sub_tree = std::make_unique<SearchIndex>(sub_pts.data(), nsub, 1);
     t.cld_interp_idx[i] = sub_tree->query(cur.data(), ni, 1, opt.threads);
     count(t.cld_interp_idx[i]);
 
     const int s = opt.ds_rgb_stride[static_cast<size_t>(i)];
-    const KdIndex& ptree = pixel_tree(s);
+    const SearchIndex& ptree = pixel_tree(s);
     const auto& p = pixels(s);
     t.r2p_ds_nei_idx[i] = ptree.query(sub_pts.data(), nsub, opt.k, opt.threads);
     count(t.r2p_ds_nei_idx[i]);
     t.p2r_ds_nei_idx[i] = sub_tree->query(p.data(), static_cast<int64_t>(p.size() / 3), 1, opt.threads);
     count(t.p2r_ds_nei_idx[i]);
 
-    // The sub points are the next layer's points: moving the vector keeps its buffer, so the tree stays valid.
+    // The sub points are the next layer's points, searched for k neighbours (sub_tree's cells suit one).
     cur = std::move(sub_pts);
-    cur_tree = std::move(sub_tree);
+    cur_tree = std::make_unique<SearchIndex>(cur.data(), nsub, opt.k);
   }
   for (int j = 0; j < 3; ++j) {
     const std::vector<float>& pts = t.cld_xyz[static_cast<size_t>(3 - j)];
     const int64_t np = static_cast<int64_t>(pts.size() / 3);
     const int s = opt.up_rgb_stride[static_cast<size_t>(j)];
-    const KdIndex& ptree = pixel_tree(s);
+    const SearchIndex& ptree = pixel_tree(s);
     const auto& p = pixels(s);
     t.r2p_up_nei_idx[j] = ptree.query(pts.data(), np, opt.k, opt.threads);
     count(t.r2p_up_nei_idx[j]);
-    KdIndex ct(pts.data(), np);
+    SearchIndex ct(pts.data(), np, 1);
     t.p2r_up_nei_idx[j] = ct.query(p.data(), static_cast<int64_t>(p.size() / 3), 1, opt.threads);
     count(t.p2r_up_nei_idx[j]);
   }

@@ -1,4 +1,4 @@
-// k-NN search (nanoflann KD-tree, brute-force reference) and FFB6D's multi-scale neighbour / pixel↔point
+// Exact k-NN search (data/grid_knn.h; a brute-force reference) and FFB6D's multi-scale neighbour / pixel↔point
 // tables (facts.md §2.4). Index tables are int64, row-major; not differentiable.
 #pragma once
 
@@ -17,7 +17,7 @@ struct IndexTable {
 };
 
 /// For each of the nq query points (nq, 3) the k nearest of the ns support points (ns, 3), Euclidean,
-/// nearest first (self included when a query equals a support point). KD-tree (nanoflann, leaf size 10).
+/// nearest first (self included when a query equals a support point). A GridKnn index (uniform cells).
 /// Ties between equidistant points are broken arbitrarily. Throws kg::Error when k > ns or k < 1.
 /// `threads` > 1 splits the queries over that many std::threads (not OpenMP: this also runs inside the
 /// DataLoader's workers, where the default 1 is right).

@@ -1,10 +1,12 @@
 // Data pipeline timings at the YCB shape (640×480, 12,800 points): full preprocessing per frame, the loader
-// on 1 and 2 workers, hole filling, normals, the neighbour-table workload, and nanoflann vs OpenCV's FLANN.
+// on 1 and 2 workers, hole filling, normals, the neighbour-table workload, and its two largest searches by
+// GridKnn (data::knn), nanoflann and OpenCV's FLANN.
 #include <chrono>
 #include <cstdlib>
 #include <memory>
 
 #include <benchmark/benchmark.h>
+#include <nanoflann.hpp>
 #include <opencv2/flann.hpp>
 
 #include "../data/tiny_dataset.h"
@@ -139,7 +141,7 @@ std::vector<float> stride2_pixels() {
   return xyz_pyramid_level(maps().xyz, 2);
 }
 
-void BM_KnnNanoflann(benchmark::State& st) {
+void BM_KnnGrid(benchmark::State& st) {  // data::knn: GridKnn
   auto& m = maps();
   const auto pix = stride2_pixels();
   for (auto _ : st) {
@@ -147,6 +149,39 @@ void BM_KnnNanoflann(benchmark::State& st) {
     auto b = knn(m.pts.data(), 3200, pix.data(), int64_t(pix.size() / 3), 1);
     benchmark::DoNotOptimize(a.idx.data());
     benchmark::DoNotOptimize(b.idx.data());
+  }
+}
+BENCHMARK(BM_KnnGrid)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+struct CloudView {
+  const float* p;
+  size_t n;
+  size_t kdtree_get_point_count() const { return n; }
+  float kdtree_get_pt(size_t i, size_t d) const { return p[3 * i + d]; }
+  template <class BBox>
+  bool kdtree_get_bbox(BBox&) const { return false; }
+};
+using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, CloudView>, CloudView, 3, uint32_t>;
+void nanoflann_knn(const float* s, size_t ns, const float* q, size_t nq, int k) {
+  const CloudView view{s, ns};
+  Tree tree(3, view, nanoflann::KDTreeSingleIndexAdaptorParams(10));
+  std::vector<uint32_t> ids(static_cast<size_t>(k)), out(nq * static_cast<size_t>(k));
+  std::vector<float> d(static_cast<size_t>(k));
+  for (size_t i = 0; i < nq; ++i) {
+    nanoflann::KNNResultSet<float, uint32_t> rs(static_cast<uint32_t>(k));
+    rs.init(ids.data(), d.data());
+    tree.findNeighbors(rs, q + 3 * i, nanoflann::SearchParams(32, 0.0f, true));
+    std::copy(ids.begin(), ids.end(), out.begin() + static_cast<std::ptrdiff_t>(i * static_cast<size_t>(k)));
+  }
+  benchmark::DoNotOptimize(out.data());
+}
+
+void BM_KnnNanoflann(benchmark::State& st) {  // the KD-tree data::knn used before GridKnn (leaf size 10)
+  auto& m = maps();
+  const auto pix = stride2_pixels();
+  for (auto _ : st) {
+    nanoflann_knn(pix.data(), pix.size() / 3, m.pts.data(), 3200, 16);
+    nanoflann_knn(m.pts.data(), 3200, pix.data(), pix.size() / 3, 1);
   }
 }
 BENCHMARK(BM_KnnNanoflann)->Unit(benchmark::kMillisecond)->UseRealTime();
