@@ -84,9 +84,9 @@ NeighbourTables build_neighbour_tables(const float* points, int64_t n, const flo
   KG_CHECK(r >= 2 && n / (int64_t(r) * r * r * r) >= 1, "neighbour tables: ", n, " points cannot be subsampled by ",
            r, " four times");
   NeighbourTables t;
-  // Pixel maps per stride, and their KD-trees, built once and shared by all searches that use them.
+  // Pixel maps per stride, and their search indices, built once and shared by all searches that use them.
   std::map<int, std::vector<float>> pix;
-  std::map<int, std::unique_ptr<SearchIndex>> pix_tree;
+  std::map<int, std::unique_ptr<SearchIndex>> pix_index;
   auto pixels = [&](int s) -> std::vector<float>& {
     auto it = pix.find(s);
     if (it != pix.end()) return it->second;
@@ -97,9 +97,9 @@ NeighbourTables build_neighbour_tables(const float* points, int64_t n, const flo
         std::copy_n(xyz_map + 3 * (int64_t(i * s) * W + j * s), 3, out.data() + 3 * (int64_t(i) * w + j));
     return pix[s] = std::move(out);
   };
-  auto pixel_tree = [&](int s) -> const SearchIndex& {
+  auto pixel_index = [&](int s) -> const SearchIndex& {
     auto& p = pixels(s);
-    auto& tr = pix_tree[s];
+    auto& tr = pix_index[s];
     if (!tr) tr = std::make_unique<SearchIndex>(p.data(), static_cast<int64_t>(p.size() / 3), opt.k);
     return *tr;
   };
@@ -109,13 +109,13 @@ NeighbourTables build_neighbour_tables(const float* points, int64_t n, const flo
   };
 
   std::vector<float> cur(points, points + 3 * n);
-  std::unique_ptr<SearchIndex> cur_tree = std::make_unique<SearchIndex>(cur.data(), n, opt.k);
+  std::unique_ptr<SearchIndex> cur_index = std::make_unique<SearchIndex>(cur.data(), n, opt.k);
   for (int i = 0; i < 4; ++i) {
     const int64_t ni = static_cast<int64_t>(cur.size() / 3), nsub = ni / r;
     KG_CHECK(ni >= opt.k, "neighbour tables: layer ", i, " has ", ni, " points, fewer than k = ", opt.k);
     t.cld_xyz[i] = cur;
     t.n_points[i] = ni;
-    t.cld_nei_idx[i] = cur_tree->query(cur.data(), ni, opt.k, opt.threads);
+    t.cld_nei_idx[i] = cur_index->query(cur.data(), ni, opt.k, opt.threads);
     count(t.cld_nei_idx[i]);
     IndexTable& sub = t.cld_sub_idx[i];
     sub.rows = nsub;
@@ -123,29 +123,29 @@ NeighbourTables build_neighbour_tables(const float* points, int64_t n, const flo
     sub.idx.assign(t.cld_nei_idx[i].idx.begin(), t.cld_nei_idx[i].idx.begin() + nsub * opt.k);
 
     std::vector<float> sub_pts(cur.begin(), cur.begin() + 3 * nsub);
-    auto sub_tree = std::make_unique<SearchIndex>(sub_pts.data(), nsub, 1);
-    t.cld_interp_idx[i] = sub_tree->query(cur.data(), ni, 1, opt.threads);
+    auto sub_index = std::make_unique<SearchIndex>(sub_pts.data(), nsub, 1);
+    t.cld_interp_idx[i] = sub_index->query(cur.data(), ni, 1, opt.threads);
     count(t.cld_interp_idx[i]);
 
     const int s = opt.ds_rgb_stride[static_cast<size_t>(i)];
-    const SearchIndex& ptree = pixel_tree(s);
+    const SearchIndex& pindex = pixel_index(s);
     const auto& p = pixels(s);
-    t.r2p_ds_nei_idx[i] = ptree.query(sub_pts.data(), nsub, opt.k, opt.threads);
+    t.r2p_ds_nei_idx[i] = pindex.query(sub_pts.data(), nsub, opt.k, opt.threads);
     count(t.r2p_ds_nei_idx[i]);
-    t.p2r_ds_nei_idx[i] = sub_tree->query(p.data(), static_cast<int64_t>(p.size() / 3), 1, opt.threads);
+    t.p2r_ds_nei_idx[i] = sub_index->query(p.data(), static_cast<int64_t>(p.size() / 3), 1, opt.threads);
     count(t.p2r_ds_nei_idx[i]);
 
-    // The sub points are the next layer's points, searched for k neighbours (sub_tree's cells suit one).
+    // The sub points are the next layer's points, searched for k neighbours (sub_index's cells suit one).
     cur = std::move(sub_pts);
-    cur_tree = std::make_unique<SearchIndex>(cur.data(), nsub, opt.k);
+    cur_index = std::make_unique<SearchIndex>(cur.data(), nsub, opt.k);
   }
   for (int j = 0; j < 3; ++j) {
     const std::vector<float>& pts = t.cld_xyz[static_cast<size_t>(3 - j)];
     const int64_t np = static_cast<int64_t>(pts.size() / 3);
     const int s = opt.up_rgb_stride[static_cast<size_t>(j)];
-    const SearchIndex& ptree = pixel_tree(s);
+    const SearchIndex& pindex = pixel_index(s);
     const auto& p = pixels(s);
-    t.r2p_up_nei_idx[j] = ptree.query(pts.data(), np, opt.k, opt.threads);
+    t.r2p_up_nei_idx[j] = pindex.query(pts.data(), np, opt.k, opt.threads);
     count(t.r2p_up_nei_idx[j]);
     SearchIndex ct(pts.data(), np, 1);
     t.p2r_up_nei_idx[j] = ct.query(p.data(), static_cast<int64_t>(p.size() / 3), 1, opt.threads);
