@@ -18,7 +18,7 @@ struct SynthOptions {
   int sequences = 8;                ///< data/0000 … data/NNNN
   int frames = 20;                  ///< frames per sequence, ids 000001 … 
   uint64_t seed = 0;
-  int width = 640, height = 480;    ///< K1 scaled proportionally from 640×480
+  int width = SceneDefaults::width, height = SceneDefaults::height;  ///< K1 scaled proportionally from 640×480
   std::vector<int> classes;         ///< class ids to use; empty = all 21 (or, with mesh_dir, the meshes found)
   int test_sequences = -1;          ///< last T sequences → test/keyframe lists; -1 = max(1, N/4) when N ≥ 2, else 0
   /// The V sequences before the test ones → val list (for model selection during training), kept out of train.
@@ -30,7 +30,7 @@ struct SynthOptions {
   /// Camera-to-cluster distance range (m): each sequence's distance is drawn from [fit, max(fit, max_distance -
   /// 0.05)], fit being the distance at which the object cluster fills 90 % of the view height, clamped to the
   /// range (a cluster too wide for max_distance is then partly out of view).
-  double min_distance = 0.6, max_distance = 1.3;
+  double min_distance = SceneDefaults::min_distance, max_distance = SceneDefaults::max_distance;
   int threads = 0;                  ///< 0 = kg::num_threads()
   KeypointOptions keypoints;
   /// Called after each frame with (frames done, total); from worker threads, serialised by a mutex.

@@ -40,12 +40,18 @@ struct SceneLayout {
   Eigen::Vector3d light_dir_world = Eigen::Vector3d(0.3, 0.2, 1.0);  // towards the light
 };
 
+/// Defaults shared by SceneOptions and the dataset writer's SynthOptions (dataset_writer.h).
+struct SceneDefaults {
+  static constexpr int width = 640, height = 480;            ///< YCB-Video's image size
+  static constexpr double min_distance = 0.6, max_distance = 1.3;  ///< camera-to-target distance range (m)
+};
+
 struct SceneOptions {
-  int width = 640, height = 480;
+  int width = SceneDefaults::width, height = SceneDefaults::height;
   Eigen::Matrix3d K;                 ///< camera intrinsics at width × height
   std::vector<int> classes;          ///< classes to draw from (ids, each must be in the library)
   int objects_per_frame = 0;         ///< objects per sequence; 0 = random in [3, 6] (capped by classes.size())
-  double min_distance = 0.6, max_distance = 1.3;  ///< camera-to-target distance range (m)
+  double min_distance = SceneDefaults::min_distance, max_distance = SceneDefaults::max_distance;  ///< camera-to-target distance range (m)
   DepthSensorModel sensor;
 };
 
