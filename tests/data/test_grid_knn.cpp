@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <string>
 #include <vector>
 
 #include "core/check.h"
@@ -110,6 +111,37 @@ TEST(GridKnn, HardCloudsMatchBruteForce) {
   // Only points at the origin.
   const std::vector<float> zeros(30, 0.f);
   expect_exact(GridKnn(zeros.data(), 10, 4), zeros, uniform(5, -1.f, 1.f), 4, "all at the origin");
+}
+
+// Random clouds of every size and spread, far from the origin (where a float's ulp is a good part of the spacing:
+// the stop test's rounding margins), with duplicates and origin points, against brute force.
+TEST(GridKnn, RandomCloudsMatchBruteForce) {
+  Generator g(13);
+  for (int trial = 0; trial < 60; ++trial) {
+    const int64_t n = 1 + static_cast<int64_t>(g.randint(400));
+    const double scale = std::pow(10.0, g.uniform(-3, 2)), offset = trial % 3 == 0 ? 0 : std::pow(10.0, g.uniform(0, 3));
+    const bool flat = trial % 2 == 0;  // a surface (z from x and y) or a volume
+    std::vector<float> s;
+    for (int64_t i = 0; i < n; ++i) {
+      const double x = g.uniform(-1, 1), y = g.uniform(-1, 1);
+      const double z = flat ? 0.3 * std::sin(3 * x) + 0.2 * y : g.uniform(-1, 1);
+      s.insert(s.end(), {static_cast<float>(offset + scale * x), static_cast<float>(offset + scale * y),
+                         static_cast<float>(offset + scale * z)});
+    }
+    for (int64_t i = 0; i + 5 < n; i += 5)  // duplicates and points at the origin
+      std::copy(s.begin() + 3 * i, s.begin() + 3 * i + 3, s.begin() + 3 * (i + 1));
+    if (n > 10) std::fill(s.begin() + 3 * (n / 2), s.begin() + 3 * (n / 2) + 6, 0.f);
+    std::vector<float> q(s.begin(), s.begin() + 3 * std::min<int64_t>(n, 50));
+    for (int i = 0; i < 30; ++i) {
+      const double r = i < 20 ? 1.5 : 50.0;  // near the cloud, and far outside it
+      q.insert(q.end(), {static_cast<float>(offset + scale * g.uniform(-r, r)), static_cast<float>(offset + scale * g.uniform(-r, r)),
+                         static_cast<float>(offset + scale * g.uniform(-r, r))});
+    }
+    q.insert(q.end(), {0.f, 0.f, 0.f});
+    const int k = 1 + static_cast<int>(g.randint(static_cast<uint64_t>(std::min<int64_t>(n, 20))));
+    const int k_hint = trial % 4 == 0 ? 1 : 16;
+    expect_exact(GridKnn(s.data(), n, k_hint), s, q, k, ("trial " + std::to_string(trial)).c_str());
+  }
 }
 
 TEST(GridKnn, RejectsNonFiniteInputAndBadK) {
