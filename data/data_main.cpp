@@ -49,7 +49,9 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   j["factor_depth"] = raw.meta.factor_depth;
   j["intrinsic_from_file"] = raw.meta.has_intrinsic;
   for (int r = 0; r < 3; ++r) j["K"].push_back({raw.meta.K(r, 0), raw.meta.K(r, 1), raw.meta.K(r, 2)});
+  const double median_depth = median_valid_depth(depth_to_metres(raw.depth, raw.meta.factor_depth));
   j["valid_depth_pixels"] = s.valid_depth_pixels;
+  j["median_depth_m"] = median_depth;
   j["filled_depth_pixels"] = s.filled_depth_pixels;
   j["sampled_points"] = s.num_points;
   j["distinct_sampled_pixels"] = distinct.size();
@@ -57,6 +59,11 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   j["warnings"] = nlohmann::json::array();
   if (raw.meta.factor_depth != 10000.0)
     j["warnings"].push_back("factor_depth is " + std::to_string(raw.meta.factor_depth) + ", YCB-Video uses 10000");
+  if (const std::string hint = depth_scale_hint(median_depth); !hint.empty()) {
+    char buf[64];
+    std::snprintf(buf, sizeof(buf), "the median depth is %.3g m: ", median_depth);
+    j["warnings"].push_back(buf + hint);
+  }
 
   cv::Mat canvas = raw.rgb.clone();
   const Eigen::Matrix3d& K = raw.meta.K;
@@ -115,9 +122,9 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   std::printf("frame %s  %dx%d  factor_depth %g  K %s\n", id.rel().c_str(), raw.rgb.cols, raw.rgb.rows,
               raw.meta.factor_depth, raw.meta.has_intrinsic ? "(intrinsic_matrix)" : "(K1/K2 rule)");
   for (int r = 0; r < 3; ++r) std::printf("  [%10.4f %10.4f %10.4f]\n", K(r, 0), K(r, 1), K(r, 2));
-  std::printf("valid depth pixels %lld (after filling %lld), sampled points %lld (%zu distinct pixels)\n",
+  std::printf("valid depth pixels %lld (after filling %lld), median depth %.3f m, sampled points %lld (%zu distinct pixels)\n",
               static_cast<long long>(s.valid_depth_pixels), static_cast<long long>(s.filled_depth_pixels),
-              static_cast<long long>(s.num_points), distinct.size());
+              median_depth, static_cast<long long>(s.num_points), distinct.size());
   for (const auto& o : j["objects"]) {
     std::printf("object %2d %-22s label px %6d  points %6lld  model pts on label %lld/%lld\n", o["cls"].get<int>(),
                 o["name"].get<std::string>().c_str(), o["label_pixels"].get<int>(),
