@@ -59,11 +59,8 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   j["warnings"] = nlohmann::json::array();
   if (raw.meta.factor_depth != 10000.0)
     j["warnings"].push_back("factor_depth is " + std::to_string(raw.meta.factor_depth) + ", YCB-Video uses 10000");
-  if (const std::string hint = depth_scale_hint(median_depth); !hint.empty()) {
-    char buf[64];
-    std::snprintf(buf, sizeof(buf), "the median depth is %.3g m: ", median_depth);
-    j["warnings"].push_back(buf + hint);
-  }
+  if (const std::string w = depth_scale_warning(median_depth, raw.meta.factor_depth); !w.empty())
+    j["warnings"].push_back(w);
 
   cv::Mat canvas = raw.rgb.clone();
   const Eigen::Matrix3d& K = raw.meta.K;

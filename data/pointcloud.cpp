@@ -61,10 +61,17 @@ double median_valid_depth(const cv::Mat& depth_m) {
   return *mid;
 }
 
-std::string depth_scale_hint(double median_m) {
+std::string depth_scale_warning(double median_m, double depth_scale) {
   if (!(median_m < kPlausibleDepthMin || median_m > kPlausibleDepthMax)) return "";
-  return "if that is not the scene's distance, the depth scale is wrong (YCB-Video PNGs: 10000 raw units per metre, "
-         "the meta file's factor_depth; RealSense / Kinect millimetre PNGs: 1000)";
+  char scale[64] = "";
+  if (depth_scale > 0) std::snprintf(scale, sizeof(scale), " at a depth scale of %g", depth_scale);
+  char buf[320];
+  std::snprintf(buf, sizeof(buf),
+                "the median depth is %.3g m%s: if that is not the scene's distance, the depth scale is wrong "
+                "(YCB-Video PNGs: 10000 raw units per metre, the meta file's factor_depth; RealSense / Kinect "
+                "millimetre PNGs: 1000)",
+                median_m, scale);
+  return buf;
 }
 
 std::vector<int64_t> sample_pixels(const cv::Mat& depth_m, int64_t n_points, Generator& gen) {

@@ -30,9 +30,9 @@ double median_valid_depth(const cv::Mat& depth_m);
 /// Median depths outside [kPlausibleDepthMin, kPlausibleDepthMax] m are taken for a wrong depth scale (YCB-Video
 /// scenes lie at about 0.5-1.5 m, depth cameras see little closer than 0.2 m, hole filling drops depths beyond 3 m).
 constexpr double kPlausibleDepthMin = 0.2, kPlausibleDepthMax = 3.0;
-/// For a median valid depth outside that range: advice on the depth scale, to follow a sentence stating the
-/// median; else (and for NaN, no valid depth) "".
-std::string depth_scale_hint(double median_m);
+/// For a median valid depth outside that range, a warning that states it (and the depth scale, raw units per
+/// metre, when depth_scale > 0) and names the usual scales; else (and for NaN, no valid depth) "".
+std::string depth_scale_warning(double median_m, double depth_scale);
 
 /// Chooses n_points flat pixel indices (v·W + u) among pixels with depth > 1e-6 m, FFB6D-style: a random
 /// subset when there are more valid pixels than n_points, wrap-around repetition (numpy pad 'wrap') when

@@ -96,14 +96,14 @@ Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix
   if (s.filled_depth_pixels < opt.min_valid_points) {
     // Hole filling drops depths beyond fill.max_depth: a frame read at a wrong depth scale loses them all.
     const double med = median_valid_depth(depth);
-    const std::string hint = depth_scale_hint(med);
+    const std::string warning = depth_scale_warning(med, 0);
     std::ostringstream filling;
     if (opt.fill_holes)
       filling << " after hole filling (which keeps depths below " << opt.fill.max_depth << " m; before it "
               << s.valid_depth_pixels << ")";
     KG_CHECK(false, "depth image ", depth_name, " has only ", s.filled_depth_pixels, " valid pixels",
-             filling.str(), ", fewer than min_valid_points = ", opt.min_valid_points, "; median depth ", med, " m",
-             hint.empty() ? "" : ": ", hint);
+             filling.str(), ", fewer than min_valid_points = ", opt.min_valid_points, "; ",
+             warning.empty() ? "median depth " + std::to_string(med) + " m" : warning);
   }
 
   NormalOptions nopt = opt.normals;

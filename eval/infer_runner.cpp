@@ -3,7 +3,6 @@
 
 #include <chrono>
 #include <cmath>
-#include <cstdio>
 
 #include <opencv2/imgproc.hpp>
 
@@ -62,16 +61,10 @@ InferResult infer_frame(const nn::kgpose::KGposeNet& net, const RgbdImages& imag
   r.input_scale = opt.input_scale;
   auto t0 = std::chrono::steady_clock::now();
   Generator gen = Generator::derive(seed, {0, 0});
-  // Before preprocessing, whose error for a frame without usable depth carries the same hint.
+  // Before preprocessing, whose error for a frame without usable depth carries the same warning.
   if (images.depth.type() == CV_16UC1 && depth_scale > 0) {
     r.median_depth_m = data::median_valid_depth(data::depth_to_metres(images.depth, depth_scale));
-    const std::string hint = data::depth_scale_hint(r.median_depth_m);
-    if (!hint.empty()) {
-      char buf[96];
-      std::snprintf(buf, sizeof(buf), "the median depth is %.3g m at a depth scale of %g: ", r.median_depth_m,
-                    depth_scale);
-      r.depth_warning = buf + hint;
-    }
+    r.depth_warning = data::depth_scale_warning(r.median_depth_m, depth_scale);
   }
   data::Sample s = preprocess_rgbd(images, K, depth_scale, opt, gen);
   r.valid_depth_pixels = s.valid_depth_pixels;

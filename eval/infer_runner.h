@@ -32,7 +32,7 @@ struct InferResult {
   int64_t valid_depth_pixels = 0;  // before hole filling, at the network's input size
   int64_t filled_depth_pixels = 0;
   double median_depth_m = 0;       // of the frame's valid pixels (depth / depth_scale), NaN when none
-  std::string depth_warning;       // set when that median is implausible (data::depth_scale_hint)
+  std::string depth_warning;       // set when that median is implausible (data::depth_scale_warning)
 };
 
 /// Dataset options of the model's config for a frame of width x height: the config's preprocessing with the

@@ -49,11 +49,12 @@ TEST(Pointcloud, MedianValidDepthAndTheDepthScaleHint) {
   EXPECT_FLOAT_EQ(median_valid_depth(d), 0.9f);  // zeros are not depths
   d.at<float>(2, 0) = 1.5f;
   EXPECT_FLOAT_EQ(median_valid_depth(d), 1.5f);  // the upper median of an even count
-  EXPECT_EQ(depth_scale_hint(1.2), "");
-  EXPECT_EQ(depth_scale_hint(kPlausibleDepthMin), "");
-  EXPECT_EQ(depth_scale_hint(kPlausibleDepthMax), "");
-  EXPECT_EQ(depth_scale_hint(std::numeric_limits<double>::quiet_NaN()), "");
-  for (double m : {0.12, 12.9}) EXPECT_NE(depth_scale_hint(m).find("1000"), std::string::npos) << m;
+  EXPECT_EQ(depth_scale_warning(1.2, 10000), "");
+  EXPECT_EQ(depth_scale_warning(kPlausibleDepthMin, 10000), "");
+  EXPECT_EQ(depth_scale_warning(kPlausibleDepthMax, 10000), "");
+  EXPECT_EQ(depth_scale_warning(std::numeric_limits<double>::quiet_NaN(), 10000), "");
+  for (double m : {0.12, 12.9}) EXPECT_NE(depth_scale_warning(m, 0).find("1000"), std::string::npos) << m;
+  EXPECT_NE(depth_scale_warning(12.9, 1000).find("at a depth scale of 1000"), std::string::npos);
 }
 
 TEST(Pointcloud, SamplingWrapsAroundWhenFewValidPixels) {
