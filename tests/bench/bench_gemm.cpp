@@ -1,7 +1,12 @@
 // SGEMM throughput: GFLOP/s and % of the machine's peak for square sizes and the conv-shaped 64 x 76800 x 576,
-// per ISA. Peak defaults to 455 GFLOP/s (two AVX-512 cores here); override with KG_PEAK_GFLOPS.
+// per ISA. pct_peak is against 455 GFLOP/s (the issues' figure for two AVX-512 cores); override with KG_PEAK_GFLOPS,
+// e.g. with the GFLOP/s of bm_fma_peak, which measures this machine's register-only FMA rate.
 //   kg_bench_gemm [--benchmark_filter=...]   (threads: OMP_NUM_THREADS, default all cores)
+// GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics (bm_fma_peak).
+#pragma GCC diagnostic ignored "-Wuninitialized"
 #include <benchmark/benchmark.h>
+#include <immintrin.h>
+#include <omp.h>
 
 #include <algorithm>
 #include <chrono>
@@ -176,7 +181,9 @@ BENCHMARK(bm_pack_b)->Args({576, 76800, 0})->Args({576, 4096, 0})->Args({1024, 1
 // Rates are per CPU second of the (single) benchmark thread unless threads are used.
 BENCHMARK(bm_blocking)
     ->ArgsProduct({{24}, {256, 384, 512}, {20, 64}, {1024}, {1024}, {1024}, {0}})
-    ->ArgsProduct({{24}, {384}, {20}, {1024}, {1024}, {1024}, {1, 2, 3}})
+    ->ArgsProduct({{6, 12, 48}, {384, 512}, {20}, {1024}, {1024}, {1024}, {0}})
+    ->ArgsProduct({{24}, {384}, {20}, {1024}, {1024}, {1024}, {1, 2, 3, 7}})
+    ->ArgsProduct({{24}, {384}, {20}, {2048}, {2048}, {2048}, {0, 7}})
     ->ArgsProduct({{24}, {288, 384, 577}, {10, 20, 40}, {64}, {76800}, {576}, {0, 2}})
     ->ArgsProduct({{24}, {384}, {20}, {64, 128, 256}, {4096, 76800}, {576}, {0, 2}})
     ->Unit(benchmark::kMillisecond);
@@ -217,9 +224,57 @@ BENCHMARK(bm_sgemm_small_c)
     ->Unit(benchmark::kMicrosecond)
     ->UseRealTime();
 
+// The machine's f32 FMA peak, measured: each thread runs 12 independent chains of register-only AVX-512 FMAs (no
+// loads, enough chains to cover the FMA latency on two ports), all threads in one parallel region. This is the
+// ceiling every GFLOP/s figure here is bounded by; the issues' 455 GFLOP/s is a nominal figure for another CPU.
+// Reports the rate of all threads together (wall) and the best thread's rate (its CPU time).
+__attribute__((target("avx512f"))) float fma_chains(int64_t iters) {
+  __m512 acc[12];
+  for (int i = 0; i < 12; ++i) acc[i] = _mm512_set1_ps(static_cast<float>(i));
+  const __m512 m = _mm512_set1_ps(1.0000001f), c = _mm512_set1_ps(1e-7f);
+  for (int64_t it = 0; it < iters; ++it) {
+#pragma GCC unroll 12
+    for (int i = 0; i < 12; ++i) acc[i] = _mm512_fmadd_ps(acc[i], m, c);
+  }
+  __m512 s = acc[0];
+  for (int i = 1; i < 12; ++i) s = _mm512_add_ps(s, acc[i]);
+  return _mm512_reduce_add_ps(s);
+}
+
+void bm_fma_peak(benchmark::State& state) {
+  if (!kg::isa_supported(kg::Isa::avx512)) {
+    state.SkipWithError("needs AVX-512");
+    return;
+  }
+  const int64_t iters = 20'000'000;  // 3.84 GFLOP a thread, ~25 ms at 150 GFLOP/s
+  const int threads = kg::num_threads();
+  double best_thread_rate = 0, sink = 0;
+  for (auto _ : state) {
+    std::vector<double> rate(static_cast<size_t>(threads), 0.0);
+    std::vector<float> out(static_cast<size_t>(threads), 0.f);
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num();
+      const double t0 = thread_cpu_seconds();
+      out[static_cast<size_t>(t)] = fma_chains(iters);
+      rate[static_cast<size_t>(t)] = 2.0 * 12 * 16 * iters / 1e9 / (thread_cpu_seconds() - t0);
+    }
+    for (int t = 0; t < threads; ++t) {
+      best_thread_rate = std::max(best_thread_rate, rate[static_cast<size_t>(t)]);
+      sink += out[static_cast<size_t>(t)];
+    }
+  }
+  benchmark::DoNotOptimize(sink);
+  const double flops = 2.0 * 12 * 16 * iters * threads;
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["best_thread_GFLOP/s"] = best_thread_rate;
+  state.counters["threads"] = threads;
+}
+BENCHMARK(bm_fma_peak)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+
 // Args: kc, number of B panels (1: all in L1; 8: B streams from L2), AVX-512 candidate index (0 = default).
 BENCHMARK_CAPTURE(bm_ukernel, avx512, kg::Isa::avx512)
-    ->ArgsProduct({{384}, {1, 8}, {0, 1, 2, 3, 4, 5, 6}})->UseRealTime();
+    ->ArgsProduct({{384}, {1, 8}, {0, 1, 2, 3, 4, 5, 6, 7}})->UseRealTime();
 BENCHMARK_CAPTURE(bm_ukernel, avx2, kg::Isa::avx2)->Args({256, 8, 0})->UseRealTime();
 BENCHMARK_CAPTURE(bm_sgemm, avx512_nn, kg::Isa::avx512, false, false)->Apply(shapes);
 BENCHMARK_CAPTURE(bm_sgemm, avx512_tn, kg::Isa::avx512, true, false)->Apply(shapes);

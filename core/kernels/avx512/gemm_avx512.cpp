@@ -15,7 +15,7 @@ namespace {
 
 // R rows of C (R <= MR) from A panels packed MR wide (AS = MR): the full tile is R = MR; smaller R serve the last,
 // partial row block without computing (or copying) padding rows.
-template <int MR, int NV, int AS = MR>
+template <int MR, int NV, int AS = MR, int STEPS = 2>
 void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __restrict b, float* __restrict c,
                           int64_t ldc, float alpha, float beta) {
   __m512 acc[MR][NV];
@@ -28,19 +28,29 @@ void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __
       acc[i][j] = _mm512_setzero_ps();
     }
   asm volatile("" : "+r"(c));
-  for (int64_t p = 0; p < kc; ++p) {
+  // One depth step u of the current pair: B row u, A column u.
+  const auto step = [&](int u) __attribute__((always_inline)) {
     __m512 bv[NV];
 #pragma GCC unroll 8
-    for (int j = 0; j < NV; ++j) bv[j] = _mm512_load_ps(b + j * 16);
+    for (int j = 0; j < NV; ++j) bv[j] = _mm512_load_ps(b + u * NV * 16 + j * 16);
 #pragma GCC unroll 32
     for (int i = 0; i < MR; ++i) {
-      const __m512 av = _mm512_set1_ps(a[i]);
+      const __m512 av = _mm512_set1_ps(a[u * AS + i]);
 #pragma GCC unroll 8
       for (int j = 0; j < NV; ++j) acc[i][j] = _mm512_fmadd_ps(av, bv[j], acc[i][j]);
     }
-    a += AS;
-    b += NV * 16;
+  };
+  // STEPS (1 or 2) depth steps an iteration: the loop's own pointer and counter updates take issue slots on the
+  // FMA ports; two steps took the 14 x 32 tile from ~85 % to ~90 % of the measured FMA peak (bm_ukernel against
+  // bm_fma_peak, one thread; four steps were no better than one). The sums' order is the same either way.
+  int64_t p = 0;
+  for (; p + STEPS <= kc; p += STEPS) {
+    step(0);
+    if constexpr (STEPS == 2) step(1);
+    a += STEPS * AS;
+    b += STEPS * NV * 16;
   }
+  if (p < kc) step(0);
   // Make c opaque here so that GCC recomputes the row addresses instead of keeping them live through the depth
   // loop (it spilled a B vector to the stack for that at 12 x 32).
   asm volatile("" : "+r"(c));
@@ -77,12 +87,12 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
     }
   }
   asm volatile("" : "+r"(c));
-  for (int64_t p = 0; p < kc; ++p) {
-    const float* bp = b + b_off[p];
+  const auto step = [&](int u) __attribute__((always_inline)) {
+    const float* bp = b + b_off[u];
     // The B rows sit at unrelated offsets; fetch the row kIndirectReadAhead steps ahead (its 128 unaligned bytes
     // span up to 3 lines). Callers pad b_off (isa_fill.h). Measured: 64->64 3x3 at
     // 240x320, one thread, 38.0 -> 35.6 ms (distance 8, 16, 32 alike).
-    const char* pf = reinterpret_cast<const char*>(b + b_off[p + kIndirectReadAhead]);
+    const char* pf = reinterpret_cast<const char*>(b + b_off[u + kIndirectReadAhead]);
     _mm_prefetch(pf, _MM_HINT_T0);
     _mm_prefetch(pf + 64, _MM_HINT_T0);
     _mm_prefetch(pf + 127, _MM_HINT_T0);
@@ -91,12 +101,20 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
     for (int j = 0; j < NV; ++j) bv[j] = _mm512_loadu_ps(bp + j * 16);
 #pragma GCC unroll 32
     for (int i = 0; i < MR; ++i) {
-      const __m512 av = _mm512_set1_ps(a[i]);
+      const __m512 av = _mm512_set1_ps(a[u * AS + i]);
 #pragma GCC unroll 8
       for (int j = 0; j < NV; ++j) acc[i][j] = _mm512_fmadd_ps(av, bv[j], acc[i][j]);
     }
-    a += AS;
+  };
+  // Two steps an iteration, as in sgemm_ukernel_avx512.
+  int64_t p = 0;
+  for (; p + 2 <= kc; p += 2) {
+    step(0);
+    step(1);
+    a += 2 * AS;
+    b_off += 2;
   }
+  if (p < kc) step(0);
   asm volatile("" : "+r"(c));
 #pragma GCC unroll 32
   for (int i = 0; i < MR; ++i)
@@ -129,6 +147,7 @@ bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk) {
     case 4: uk = GemmUkernel{4, 96, 4 * 84, 384, 96 * 7, &sgemm_ukernel_avx512<4, 6>}; return true;
     case 5: uk = GemmUkernel{8, 32, 8 * 42, 384, 32 * 20, &sgemm_ukernel_avx512<8, 2>}; return true;
     case 6: uk = GemmUkernel{16, 16, 16 * 21, 384, 16 * 40, &sgemm_ukernel_avx512<16, 1>}; return true;
+    case 7: uk = GemmUkernel{14, 32, 14 * 24, 384, 32 * 20, &sgemm_ukernel_avx512<14, 2, 14, 1>}; return true;
     default: return false;
   }
   }();

@@ -4,7 +4,9 @@
 // of a K-term dot product with generous headroom.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 #include <vector>
 
@@ -210,6 +212,42 @@ TEST_P(KernelsGemm, PackAFlippedMatchesDefinition) {
             }
           }
         }
+      }
+    }
+  }
+}
+
+// The AVX-512 micro-kernel runs two depth steps an iteration (plus a one-step tail for odd kc); candidate 7 is
+// the same 14 x 32 tile one step at a time. Same sums in the same order, so the results must agree bit for bit,
+// for even and odd depths, beta 0 (C ignored, NaN there) and beta 1.
+TEST(GemmUkernelAvx512, TwoStepLoopEqualsOneStep) {
+  if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
+  const kernels_detail::GemmUkernel two = kernels_detail::gemm_ukernel(Isa::avx512);
+  kernels_detail::GemmUkernel one = two;
+  ASSERT_TRUE(kernels_detail::gemm_ukernel_candidate_avx512(7, one));
+  ASSERT_EQ(one.mr, two.mr);
+  ASSERT_EQ(one.nr, two.nr);
+  ASSERT_NE(one.fn, two.fn);
+  const int64_t ldc = two.nr + 3;
+  for (int64_t kc : {1, 2, 3, 64, 383, 384}) {
+    const auto a = test::random_floats(two.mr * kc, -1, 1, static_cast<uint32_t>(kc));
+    const auto b = test::random_floats(two.nr * kc, -1, 1, static_cast<uint32_t>(kc + 1000));
+    for (float beta : {0.f, 1.f}) {
+      // The kernels read A and B as packed panels, 64-byte aligned (as the driver's workspace is).
+      float* ap = static_cast<float*>(std::aligned_alloc(64, (a.size() * 4 + 63) / 64 * 64));
+      float* bp = static_cast<float*>(std::aligned_alloc(64, (b.size() * 4 + 63) / 64 * 64));
+      std::copy(a.begin(), a.end(), ap);
+      std::copy(b.begin(), b.end(), bp);
+      auto c1 = test::random_floats(two.mr * ldc, -1, 1, 5);
+      if (beta == 0.f) std::fill(c1.begin(), c1.end(), std::numeric_limits<float>::quiet_NaN());
+      auto c2 = c1;
+      one.fn(kc, ap, bp, c1.data(), ldc, 0.5f, beta);
+      two.fn(kc, ap, bp, c2.data(), ldc, 0.5f, beta);
+      std::free(ap);
+      std::free(bp);
+      for (size_t i = 0; i < c1.size(); ++i) {
+        if (static_cast<int64_t>(i % ldc) >= two.nr) continue;  // beyond the tile: untouched by both
+        ASSERT_EQ(c1[i], c2[i]) << "kc=" << kc << " beta=" << beta << " at " << i;
       }
     }
   }
