@@ -483,6 +483,75 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
   }
 }
 
+namespace {
+
+bool g_conv_rows_enabled = true;
+
+// Backward weight of a stride-1 convolution with at most 64 output channels, on a micro-kernel that reads the
+// im2col rows in place: gw^T (ckk x O) = col (ckk x pixels) * gy^T. Row k = (c, kh, kw) of col is a stretch of
+// the zero-padded image xp (C, Hp, Wp), xp[c*plane + kh*dh*Wp + kw*dw + q], once the pixels run over the padded
+// width (q = oh*Wp + ow, ow < Wp); gy is packed transposed over the same q with zeros at ow >= OW, so those
+// columns add nothing (an infinite input there would add NaN: such an input poisons gw anyway). Nothing is
+// im2col-packed: the old path gathered every column of col once per call, costly when O is small. Threads take
+// contiguous tile ranges; every tile's sum runs over the depth in the same order, so the result does not depend
+// on the thread count.
+void conv2d_backward_weight_rows(float* gw, const float* gy, const float* x, const Conv2dShape& s,
+                                 const GemmUkernel& uk, int v) {
+  const kernels_detail::ConvRowsUkernel& rk = uk.conv_rows[v];
+  const int64_t nv = int64_t{1} << v, cols = 16 * nv, MR = rk.mr;
+  const int64_t OH = s.OH(), OW = s.OW(), pixels = OH * OW, ckk = s.C * s.KH * s.KW;
+  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp, depth = OH * Wp;
+  // The last row (c = C-1, the last tap) reads up to (KW-1)*dw floats past the C planes.
+  const int64_t slack = (s.KW - 1) * s.dil_w + 16;
+  const int64_t tiles = (ckk + MR - 1) / MR;
+  std::vector<int64_t> off(static_cast<size_t>(tiles * MR));
+  for (int64_t k = 0; k < tiles * MR; ++k) {
+    const int64_t kk = std::min(k, ckk - 1), c = kk / (s.KH * s.KW), t = kk % (s.KH * s.KW);
+    off[static_cast<size_t>(k)] = c * plane + t / s.KW * s.dil_h * Wp + t % s.KW * s.dil_w;
+  }
+  float* xp = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(s.C * plane + slack));
+  std::fill(xp + s.C * plane, xp + s.C * plane + slack, 0.f);
+  float* bp = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(cols * depth));
+  float* gwt = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(tiles * MR * cols));
+  std::fill(gwt, gwt + tiles * MR * cols, 0.f);
+  constexpr int64_t kDepthBlock = 512;  // gy^T block (<= 128 KiB) in L2, the tile's rows (<= 24 KiB) in L1
+  for (int64_t b = 0; b < s.B; ++b) {
+    pad_images(xp, x + b * s.C * s.H * s.W, 1, s, Wp);
+    const float* gyb = gy + b * s.O * pixels;
+    // gy^T in groups of 16 channels (group g at bp + g*16*depth, 16 floats a depth step), transposed in registers.
+    parallel_for(0, OH, 8, [&](int64_t h0, int64_t h1) {
+      for (int64_t h = h0; h < h1; ++h)
+        for (int64_t g = 0; g < nv; ++g) {
+          float* d = bp + g * 16 * depth + h * Wp * 16;
+          const int64_t rows = std::min<int64_t>(16, s.O - g * 16);
+          if (rows > 0)
+            uk.pack_a(d, gyb, pixels, false, g * 16, rows, h * OW, OW, 16);
+          else
+            std::fill(d, d + OW * 16, 0.f);
+          std::fill(d + OW * 16, d + Wp * 16, 0.f);
+        }
+    });
+    parallel_for(0, tiles, 1, [&](int64_t t0, int64_t t1) {
+      const float* rows[16];
+      for (int64_t pc = 0; pc < depth; pc += kDepthBlock) {
+        const int64_t kc = std::min(kDepthBlock, depth - pc);
+        for (int64_t t = t0; t < t1; ++t) {
+          for (int64_t i = 0; i < MR; ++i) rows[i] = xp + off[static_cast<size_t>(t * MR + i)] + pc;
+          rk.fn(kc, rows, bp + pc * 16, 16 * depth, gwt + t * MR * cols, cols);
+        }
+      }
+    });
+  }
+  parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
+    for (int64_t o = o0; o < o1; ++o)
+      for (int64_t k = 0; k < ckk; ++k) gw[o * ckk + k] = gwt[k * cols + o];
+  });
+}
+
+}  // namespace
+
+void set_conv_rows_enabled(bool enabled) { g_conv_rows_enabled = enabled; }
+
 void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s,
                             Isa isa) {
   conv2d_check_shape(s);
@@ -499,6 +568,11 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
         gbias[o] = acc;
       }
     });
+  }
+  const int rows_variant = s.O <= 16 ? 0 : s.O <= 32 ? 1 : 2;
+  if (s.O <= 64 && s.stride_h == 1 && s.stride_w == 1 && uk.conv_rows[rows_variant].fn && g_conv_rows_enabled) {
+    conv2d_backward_weight_rows(gw, gy, x, s, uk, rows_variant);
+    return;
   }
   // gw (O x ckk) = sum_b gy_b (O x pixels) * colT_b (pixels x ckk), one GEMM per image over all pixels (the
   // driver blocks the depth). colT_b(n, k) = xp[row_base[n] + col_off[k]] on the zero-padded image xp, so the

@@ -42,4 +42,9 @@ void conv2d_forward(float* y, const float* x, const float* w, const float* bias,
 void conv2d_backward_input(float* gx, const float* gy, const float* w, const Conv2dShape& s, Isa isa);
 void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s, Isa isa);
 
+/// Switches backward weight's in-place row path (stride 1, at most 64 output channels, ISAs with a conv_rows
+/// micro-kernel: AVX-512) on or off; off, those shapes take the GEMM over gathered im2col columns like all others
+/// (benchmarks and tests only; not thread-safe with running convolutions).
+void set_conv_rows_enabled(bool enabled);
+
 }  // namespace kg

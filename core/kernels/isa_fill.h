@@ -61,6 +61,16 @@ using GemmPackGatherBFn = void (*)(float* dst, const float* x, const int64_t* ro
 using GemmDotFn = void (*)(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B,
                            int64_t ldb, float* c, int64_t ldc);
 
+/// Conv backward weight with the image read in place (conv.cpp): for each tile row i < mr and column j < 16 * nv,
+/// c[i*ldc + j] += sum_{p < kc} rows[i][p] * b[(j / 16) * b_group + p * 16 + j % 16]: the rows are stretches of the
+/// zero-padded input (one per (channel, tap)), b holds gy transposed in groups of 16 output channels.
+using ConvRowsUkernelFn = void (*)(int64_t kc, const float* const* rows, const float* b, int64_t b_group, float* c,
+                                   int64_t ldc);
+struct ConvRowsUkernel {
+  int mr = 0;                      // tile rows
+  ConvRowsUkernelFn fn = nullptr;  // null where the ISA has none
+};
+
 /// Largest tile height of any micro-kernel (sizes the row-variant tables below).
 constexpr int kMaxUkernelRows = 16;
 
@@ -79,6 +89,8 @@ struct GemmUkernel {
   GemmUkernelFn fn_rows[kMaxUkernelRows + 1] = {};
   GemmIndirectUkernelFn fn_indirect_rows[kMaxUkernelRows + 1] = {};
   GemmDotFn dot = nullptr;  // null where the ISA has none (sgemm then always packs)
+  // Conv backward weight on rows read in place, for 16, 32 and 64 columns (nv = 1, 2, 4 groups of 16).
+  ConvRowsUkernel conv_rows[3] = {};
 };
 
 /// Fills the three pack functions of `uk` (one per ISA; scalar in ref/pack_scalar.cpp).

@@ -125,6 +125,46 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
     }
 }
 
+// Conv backward weight (conv.cpp, conv2d_backward_weight_rows): MR rows of gw^T read in place from the padded
+// image through MR pointers (one broadcast each per depth step, no im2col packing), NV groups of 16 output
+// channels of gy^T packed b_group floats apart. Two depth steps an iteration, as above.
+template <int MR, int NV>
+void conv_rows_ukernel_avx512(int64_t kc, const float* const* rows, const float* __restrict b, int64_t b_group,
+                              float* __restrict c, int64_t ldc) {
+  __m512 acc[MR][NV];
+  const float* r[MR];
+#pragma GCC unroll 16
+  for (int i = 0; i < MR; ++i) {
+    r[i] = rows[i];
+#pragma GCC unroll 4
+    for (int j = 0; j < NV; ++j) acc[i][j] = _mm512_setzero_ps();
+  }
+  const auto step = [&](int64_t p) __attribute__((always_inline)) {
+    __m512 bv[NV];
+#pragma GCC unroll 4
+    for (int j = 0; j < NV; ++j) bv[j] = _mm512_load_ps(b + j * b_group + p * 16);
+#pragma GCC unroll 16
+    for (int i = 0; i < MR; ++i) {
+      const __m512 av = _mm512_set1_ps(r[i][p]);
+#pragma GCC unroll 4
+      for (int j = 0; j < NV; ++j) acc[i][j] = _mm512_fmadd_ps(av, bv[j], acc[i][j]);
+    }
+  };
+  int64_t p = 0;
+  for (; p + 2 <= kc; p += 2) {
+    step(p);
+    step(p + 1);
+  }
+  if (p < kc) step(p);
+#pragma GCC unroll 16
+  for (int i = 0; i < MR; ++i)
+#pragma GCC unroll 4
+    for (int j = 0; j < NV; ++j) {
+      float* cp = c + i * ldc + j * 16;
+      _mm512_storeu_ps(cp, _mm512_add_ps(acc[i][j], _mm512_loadu_ps(cp)));
+    }
+}
+
 // Row-count variants of the 14 x 32 tile: entry r computes r rows from 14-wide A panels.
 template <int... R>
 void fill_rows(GemmUkernel& uk, std::integer_sequence<int, R...>) {
@@ -157,6 +197,7 @@ bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk) {
   uk.pack_im2col = keep.pack_im2col;
   uk.pack_gather_b = keep.pack_gather_b;
   uk.dot = keep.dot;
+  for (int v = 0; v < 3; ++v) uk.conv_rows[v] = keep.conv_rows[v];
   const bool same_tile = keep.mr == uk.mr && keep.nr == uk.nr;
   uk.fn_indirect = same_tile ? keep.fn_indirect : nullptr;
   for (int r = 0; r <= kMaxUkernelRows; ++r) {
@@ -176,6 +217,11 @@ void fill_gemm_avx512(GemmUkernel& uk) {
   uk.fn = &sgemm_ukernel_avx512<14, 2>;
   uk.fn_indirect = &sgemm_ukernel_indirect_avx512<14, 2>;
   fill_rows(uk, std::make_integer_sequence<int, 14>());
+  // Rows x columns by the number of output channels (a 64 x 64 / 16 x 16 / 32 x 32 3x3 backward weight, in-process
+  // against other tiles: 6 x 64 beat 9 x 32 and 8 x 48; 12 x 16 beat 18 x 16, which spills its row pointers).
+  uk.conv_rows[0] = {12, &conv_rows_ukernel_avx512<12, 1>};
+  uk.conv_rows[1] = {12, &conv_rows_ukernel_avx512<12, 2>};
+  uk.conv_rows[2] = {6, &conv_rows_ukernel_avx512<6, 4>};
 }
 
 }  // namespace kg::kernels_detail

@@ -5,11 +5,13 @@
 
 #include <cmath>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "core/check.h"
 #include "core/kernels/conv.h"
 #include "core/kernels/ref/conv.h"
+#include "core/parallel.h"
 #include "kernel_test_util.h"
 
 namespace kg {
@@ -153,6 +155,50 @@ TEST_P(KernelsConv, LargerImageAllPasses) {
 
 INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsConv, ::testing::ValuesIn(test::kAllIsas),
                          [](const auto& info) { return std::string(isa_name(info.param)); });
+
+// Backward weight's in-place row path (AVX-512: stride 1, O <= 64): the 16 / 32 / 64-column micro-kernels with
+// partial channel groups (O = 1, 17, 33, 40), tiles past the last im2col row (C*KH*KW not a multiple of the tile
+// height), shapes without junk columns (KW = 1, no horizontal padding) whose depth is odd or spans a 512-step
+// block plus an odd rest (the one-step tail counts there), dilation, wide kernels, and batches. Checked against
+// the f64 loops, against the GEMM path (switched off), and 1 thread against 2 bit for bit.
+TEST(KernelsConvRows, BackwardWeightRowPathMatchesReferenceAndGemmPath) {
+  if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
+  const Conv2dShape shapes[] = {
+      shape(1, 3, 7, 9, 5, 1, 1, 1, 1, 0, 0, 1, 1),      // 1x1, 63 pixels: odd depth, no junk columns
+      shape(2, 4, 23, 25, 16, 1, 1, 1, 1, 0, 0, 1, 1),   // 575 = 512 + 63 depth steps, two images
+      shape(1, 4, 9, 7, 17, 3, 1, 1, 1, 1, 0, 1, 1),     // 3x1, no junk, odd depth; 17 channels: 32 columns
+      shape(3, 5, 12, 17, 32, 3, 3, 1, 1, 1, 1, 1, 1),   // 3x3 same, three images
+      shape(1, 6, 11, 13, 33, 3, 3, 1, 1, 2, 2, 2, 2),   // dilation 2, 33 channels: 64 columns
+      shape(1, 3, 10, 12, 40, 5, 5, 1, 1, 2, 2, 1, 1),   // 5x5
+      shape(2, 7, 20, 31, 64, 3, 3, 1, 1, 1, 1, 1, 1),   // the ResNet width; 63 rows: a partial last tile
+      shape(1, 2, 6, 8, 1, 2, 3, 1, 1, 0, 1, 1, 1),      // one channel out, even kernel height
+  };
+  uint32_t seed = 900;
+  for (const auto& s : shapes) {
+    const auto gy = test::random_floats(s.B * s.O * s.OH() * s.OW(), -1, 1, seed++);
+    const auto x = test::random_floats(s.B * s.C * s.H * s.W, -1, 1, seed++);
+    std::vector<double> gwr(static_cast<size_t>(s.O * s.C * s.KH * s.KW)), gbr(static_cast<size_t>(s.O));
+    const auto gyd = to_double(gy), xd = to_double(x);
+    ref::conv2d_backward_weight_ref<double>(gwr.data(), gbr.data(), gyd.data(), xd.data(), s);
+    const double tol = 1e-5 * static_cast<double>(s.B * s.OH() * s.OW());
+    const auto run = [&](bool rows, int threads) {
+      set_conv_rows_enabled(rows);
+      const int saved = num_threads();
+      set_num_threads(threads);
+      std::vector<float> gw(gwr.size(), 55.f);
+      conv2d_backward_weight(gw.data(), nullptr, gy.data(), x.data(), s, Isa::avx512);
+      set_num_threads(saved);
+      set_conv_rows_enabled(true);
+      return gw;
+    };
+    const auto rows2 = run(true, 2), rows1 = run(true, 1), gemm = run(false, 2);
+    const std::string what = "C=" + std::to_string(s.C) + " O=" + std::to_string(s.O) + " K=" +
+                             std::to_string(s.KH) + "x" + std::to_string(s.KW) + " B=" + std::to_string(s.B);
+    EXPECT_LE(max_err(rows2, gwr), tol) << what;
+    EXPECT_LE(max_err(gemm, gwr), tol) << what;
+    EXPECT_EQ(rows1, rows2) << what << ": the thread count changed the bits";
+  }
+}
 
 TEST(KernelsConvShape, RejectsBadShapes) {
   EXPECT_THROW(conv2d_check_shape(shape(1, 0, 5, 5, 1, 3, 3, 1, 1, 0, 0, 1, 1)), Error);
