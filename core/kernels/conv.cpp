@@ -500,7 +500,7 @@ void conv2d_backward_weight_rows(float* gw, const float* gy, const float* x, con
   const kernels_detail::ConvRowsUkernel& rk = uk.conv_rows[v];
   const int64_t nv = int64_t{1} << v, cols = 16 * nv, MR = rk.mr;
   const int64_t OH = s.OH(), OW = s.OW(), pixels = OH * OW, ckk = s.C * s.KH * s.KW;
-  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp, depth = OH * Wp;
+  const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
   // The last row (c = C-1, the last tap) reads up to (KW-1)*dw floats past the C planes.
   const int64_t slack = (s.KW - 1) * s.dil_w + 16;
   const int64_t tiles = (ckk + MR - 1) / MR;
@@ -511,36 +511,44 @@ void conv2d_backward_weight_rows(float* gw, const float* gy, const float* x, con
   }
   float* xp = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(s.C * plane + slack));
   std::fill(xp + s.C * plane, xp + s.C * plane + slack, 0.f);
-  float* bp = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(cols * depth));
+  // gy^T is packed a chunk of whole output rows at a time (<= kChunkSteps depth steps, 8 MiB at 64 channels),
+  // not the whole image at once (79 MB at 64 channels and 480x640).
+  constexpr int64_t kChunkSteps = 32768;
+  const int64_t chunk_rows = std::max<int64_t>(1, kChunkSteps / Wp), chunk = chunk_rows * Wp;
+  float* bp = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(cols * chunk));
   float* gwt = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(tiles * MR * cols));
   std::fill(gwt, gwt + tiles * MR * cols, 0.f);
   constexpr int64_t kDepthBlock = 512;  // gy^T block (<= 128 KiB) in L2, the tile's rows (<= 24 KiB) in L1
   for (int64_t b = 0; b < s.B; ++b) {
     pad_images(xp, x + b * s.C * s.H * s.W, 1, s, Wp);
     const float* gyb = gy + b * s.O * pixels;
-    // gy^T in groups of 16 channels (group g at bp + g*16*depth, 16 floats a depth step), transposed in registers.
-    parallel_for(0, OH, 8, [&](int64_t h0, int64_t h1) {
-      for (int64_t h = h0; h < h1; ++h)
-        for (int64_t g = 0; g < nv; ++g) {
-          float* d = bp + g * 16 * depth + h * Wp * 16;
-          const int64_t rows = std::min<int64_t>(16, s.O - g * 16);
-          if (rows > 0)
-            uk.pack_a(d, gyb, pixels, false, g * 16, rows, h * OW, OW, 16);
-          else
-            std::fill(d, d + OW * 16, 0.f);
-          std::fill(d + OW * 16, d + Wp * 16, 0.f);
+    for (int64_t r0 = 0; r0 < OH; r0 += chunk_rows) {
+      const int64_t r1 = std::min(OH, r0 + chunk_rows), q0 = r0 * Wp, steps = (r1 - r0) * Wp;
+      // gy^T of output rows [r0, r1) in groups of 16 channels (group g at bp + g*16*chunk, 16 floats a depth
+      // step), transposed in registers.
+      parallel_for(r0, r1, 8, [&](int64_t h0, int64_t h1) {
+        for (int64_t h = h0; h < h1; ++h)
+          for (int64_t g = 0; g < nv; ++g) {
+            float* d = bp + g * 16 * chunk + (h - r0) * Wp * 16;
+            const int64_t rows = std::min<int64_t>(16, s.O - g * 16);
+            if (rows > 0)
+              uk.pack_a(d, gyb, pixels, false, g * 16, rows, h * OW, OW, 16);
+            else
+              std::fill(d, d + OW * 16, 0.f);
+            std::fill(d + OW * 16, d + Wp * 16, 0.f);
+          }
+      });
+      parallel_for(0, tiles, 1, [&](int64_t t0, int64_t t1) {
+        const float* rows[16];
+        for (int64_t pc = 0; pc < steps; pc += kDepthBlock) {
+          const int64_t kc = std::min(kDepthBlock, steps - pc);
+          for (int64_t t = t0; t < t1; ++t) {
+            for (int64_t i = 0; i < MR; ++i) rows[i] = xp + off[static_cast<size_t>(t * MR + i)] + q0 + pc;
+            rk.fn(kc, rows, bp + pc * 16, 16 * chunk, gwt + t * MR * cols, cols);
+          }
         }
-    });
-    parallel_for(0, tiles, 1, [&](int64_t t0, int64_t t1) {
-      const float* rows[16];
-      for (int64_t pc = 0; pc < depth; pc += kDepthBlock) {
-        const int64_t kc = std::min(kDepthBlock, depth - pc);
-        for (int64_t t = t0; t < t1; ++t) {
-          for (int64_t i = 0; i < MR; ++i) rows[i] = xp + off[static_cast<size_t>(t * MR + i)] + pc;
-          rk.fn(kc, rows, bp + pc * 16, 16 * depth, gwt + t * MR * cols, cols);
-        }
-      }
-    });
+      });
+    }
   }
   parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
     for (int64_t o = o0; o < o1; ++o)

@@ -159,7 +159,8 @@ INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsConv, ::testing::ValuesIn(test::kAllIsa
 // Backward weight's in-place row path (AVX-512: stride 1, O <= 64): the 16 / 32 / 64-column micro-kernels with
 // partial channel groups (O = 1, 17, 33, 40), tiles past the last im2col row (C*KH*KW not a multiple of the tile
 // height), shapes without junk columns (KW = 1, no horizontal padding) whose depth is odd or spans a 512-step
-// block plus an odd rest (the one-step tail counts there), dilation, wide kernels, and batches. Checked against
+// block plus an odd rest (the one-step tail counts there), dilation, wide kernels, batches, and an image whose
+// gy^T is packed in two chunks of output rows. Checked against
 // the f64 loops, against the GEMM path (switched off), and 1 thread against 2 bit for bit.
 TEST(KernelsConvRows, BackwardWeightRowPathMatchesReferenceAndGemmPath) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
@@ -172,6 +173,7 @@ TEST(KernelsConvRows, BackwardWeightRowPathMatchesReferenceAndGemmPath) {
       shape(1, 3, 10, 12, 40, 5, 5, 1, 1, 2, 2, 1, 1),   // 5x5
       shape(2, 7, 20, 31, 64, 3, 3, 1, 1, 1, 1, 1, 1),   // the ResNet width; 63 rows: a partial last tile
       shape(1, 2, 6, 8, 1, 2, 3, 1, 1, 0, 1, 1, 1),      // one channel out, even kernel height
+      shape(2, 2, 200, 180, 8, 3, 3, 1, 1, 1, 1, 1, 1),  // 36,400 depth steps: gy^T packed in two chunks
   };
   uint32_t seed = 900;
   for (const auto& s : shapes) {
