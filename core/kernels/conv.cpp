@@ -491,7 +491,8 @@ bool g_conv_rows_enabled = true;
 // im2col rows in place: gw^T (ckk x O) = col (ckk x pixels) * gy^T. Row k = (c, kh, kw) of col is a stretch of
 // the zero-padded image xp (C, Hp, Wp), xp[c*plane + kh*dh*Wp + kw*dw + q], once the pixels run over the padded
 // width (q = oh*Wp + ow, ow < Wp); gy is packed transposed over the same q with zeros at ow >= OW, so those
-// columns add nothing (an infinite input there would add NaN: such an input poisons gw anyway). Nothing is
+// columns add nothing (but 0 * inf: an infinite input can turn entries of its channel's gw that the GEMM path
+// gives as +-inf or finite into NaN; that channel's gradient is not finite either way). Nothing is
 // im2col-packed: the old path gathered every column of col once per call, costly when O is small. Threads take
 // contiguous tile ranges; every tile's sum runs over the depth in the same order, so the result does not depend
 // on the thread count.
@@ -499,6 +500,7 @@ void conv2d_backward_weight_rows(float* gw, const float* gy, const float* x, con
                                  const GemmUkernel& uk, int v) {
   const kernels_detail::ConvRowsUkernel& rk = uk.conv_rows[v];
   const int64_t nv = int64_t{1} << v, cols = 16 * nv, MR = rk.mr;
+  KG_CHECK(MR >= 1 && MR <= kernels_detail::kMaxUkernelRows, "conv2d_backward_weight: row tile of ", MR);
   const int64_t OH = s.OH(), OW = s.OW(), pixels = OH * OW, ckk = s.C * s.KH * s.KW;
   const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
   // The last row (c = C-1, the last tap) reads up to (KW-1)*dw floats past the C planes.
@@ -539,7 +541,7 @@ void conv2d_backward_weight_rows(float* gw, const float* gy, const float* x, con
           }
       });
       parallel_for(0, tiles, 1, [&](int64_t t0, int64_t t1) {
-        const float* rows[16];
+        const float* rows[kernels_detail::kMaxUkernelRows];
         for (int64_t pc = 0; pc < steps; pc += kDepthBlock) {
           const int64_t kc = std::min(kDepthBlock, steps - pc);
           for (int64_t t = t0; t < t1; ++t) {
