@@ -2,8 +2,6 @@
 // per ISA. pct_peak is against 455 GFLOP/s (the issues' figure for two AVX-512 cores); override with KG_PEAK_GFLOPS,
 // e.g. with the GFLOP/s of bm_fma_peak, which measures this machine's register-only FMA rate.
 //   kg_bench_gemm [--benchmark_filter=...]   (threads: OMP_NUM_THREADS, default all cores)
-// GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics (bm_fma_peak).
-#pragma GCC diagnostic ignored "-Wuninitialized"
 #include <benchmark/benchmark.h>
 #include <immintrin.h>
 #include <omp.h>
@@ -226,8 +224,11 @@ BENCHMARK(bm_sgemm_small_c)
 
 // The machine's f32 FMA peak, measured: each thread runs 12 independent chains of register-only AVX-512 FMAs (no
 // loads, enough chains to cover the FMA latency on two ports), all threads in one parallel region. This is the
-// ceiling every GFLOP/s figure here is bounded by; the issues' 455 GFLOP/s is a nominal figure for another CPU.
-// Reports the rate of all threads together (wall) and the best thread's rate (its CPU time).
+// ceiling every GFLOP/s figure here is bounded by (the issues' 455 GFLOP/s is a nominal figure; this VM measured
+// 407-423 at quiet moments). Reports the rate of all threads together (wall) and the best thread's (CPU time).
+// GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
 __attribute__((target("avx512f"))) float fma_chains(int64_t iters) {
   __m512 acc[12];
   for (int i = 0; i < 12; ++i) acc[i] = _mm512_set1_ps(static_cast<float>(i));
@@ -240,6 +241,7 @@ __attribute__((target("avx512f"))) float fma_chains(int64_t iters) {
   for (int i = 1; i < 12; ++i) s = _mm512_add_ps(s, acc[i]);
   return _mm512_reduce_add_ps(s);
 }
+#pragma GCC diagnostic pop
 
 void bm_fma_peak(benchmark::State& state) {
   if (!kg::isa_supported(kg::Isa::avx512)) {
