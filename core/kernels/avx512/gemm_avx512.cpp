@@ -175,36 +175,40 @@ void fill_rows(GemmUkernel& uk, std::integer_sequence<int, R...>) {
 }  // namespace
 
 bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk) {
-  // Alternatives kept for the micro-kernel benchmark (bench_gemm.cpp, bm_ukernel). Only the tile and the
-  // micro-kernel change; the caller keeps its pack functions.
-  const GemmUkernel keep = uk;
-  const bool ok = [&] {
+  // Alternatives kept for the micro-kernel benchmark (bench_gemm.cpp, bm_ukernel). Only the tile, its blocking
+  // and the micro-kernel change; everything else of `uk` is kept, its row-count and indirect variants only for
+  // the same tile.
+  struct Tile {
+    int mr, nr;
+    int64_t mc, kc, nc;
+    GemmUkernelFn fn;
+  };
+  Tile t{};
   switch (index) {
-    case 0: uk = GemmUkernel{14, 32, 14 * 24, 384, 32 * 20, &sgemm_ukernel_avx512<14, 2>}; return true;
-    case 1: uk = GemmUkernel{12, 32, 12 * 28, 384, 32 * 20, &sgemm_ukernel_avx512<12, 2>}; return true;
-    case 2: uk = GemmUkernel{8, 48, 8 * 40, 384, 48 * 14, &sgemm_ukernel_avx512<8, 3>}; return true;
-    case 3: uk = GemmUkernel{6, 64, 6 * 56, 384, 64 * 10, &sgemm_ukernel_avx512<6, 4>}; return true;
-    case 4: uk = GemmUkernel{4, 96, 4 * 84, 384, 96 * 7, &sgemm_ukernel_avx512<4, 6>}; return true;
-    case 5: uk = GemmUkernel{8, 32, 8 * 42, 384, 32 * 20, &sgemm_ukernel_avx512<8, 2>}; return true;
-    case 6: uk = GemmUkernel{16, 16, 16 * 21, 384, 16 * 40, &sgemm_ukernel_avx512<16, 1>}; return true;
-    case 7: uk = GemmUkernel{14, 32, 14 * 24, 384, 32 * 20, &sgemm_ukernel_avx512<14, 2, 14, 1>}; return true;
+    case 0: t = {14, 32, 14 * 24, 384, 32 * 20, &sgemm_ukernel_avx512<14, 2>}; break;
+    case 1: t = {12, 32, 12 * 28, 384, 32 * 20, &sgemm_ukernel_avx512<12, 2>}; break;
+    case 2: t = {8, 48, 8 * 40, 384, 48 * 14, &sgemm_ukernel_avx512<8, 3>}; break;
+    case 3: t = {6, 64, 6 * 56, 384, 64 * 10, &sgemm_ukernel_avx512<6, 4>}; break;
+    case 4: t = {4, 96, 4 * 84, 384, 96 * 7, &sgemm_ukernel_avx512<4, 6>}; break;
+    case 5: t = {8, 32, 8 * 42, 384, 32 * 20, &sgemm_ukernel_avx512<8, 2>}; break;
+    case 6: t = {16, 16, 16 * 21, 384, 16 * 40, &sgemm_ukernel_avx512<16, 1>}; break;
+    case 7: t = {14, 32, 14 * 24, 384, 32 * 20, &sgemm_ukernel_avx512<14, 2, 14, 1>}; break;
     default: return false;
   }
-  }();
-  uk.pack_a = keep.pack_a;
-  uk.pack_a_flipped = keep.pack_a_flipped;
-  uk.pack_b = keep.pack_b;
-  uk.pack_im2col = keep.pack_im2col;
-  uk.pack_gather_b = keep.pack_gather_b;
-  uk.dot = keep.dot;
-  for (int v = 0; v < 3; ++v) uk.conv_rows[v] = keep.conv_rows[v];
-  const bool same_tile = keep.mr == uk.mr && keep.nr == uk.nr;
-  uk.fn_indirect = same_tile ? keep.fn_indirect : nullptr;
-  for (int r = 0; r <= kMaxUkernelRows; ++r) {
-    uk.fn_rows[r] = same_tile ? keep.fn_rows[r] : nullptr;
-    uk.fn_indirect_rows[r] = same_tile ? keep.fn_indirect_rows[r] : nullptr;
+  if (uk.mr != t.mr || uk.nr != t.nr) {
+    uk.fn_indirect = nullptr;
+    for (int r = 0; r <= kMaxUkernelRows; ++r) {
+      uk.fn_rows[r] = nullptr;
+      uk.fn_indirect_rows[r] = nullptr;
+    }
   }
-  return ok;
+  uk.mr = t.mr;
+  uk.nr = t.nr;
+  uk.mc = t.mc;
+  uk.kc = t.kc;
+  uk.nc = t.nc;
+  uk.fn = t.fn;
+  return true;
 }
 
 void fill_gemm_avx512(GemmUkernel& uk) {
