@@ -10,6 +10,7 @@
 #include "core/check.h"
 #include "core/kernels/gemm.h"
 #include "core/kernels/kernels.h"
+#include "core/kernels/winograd.h"
 #include "core/kernels/workspace.h"
 #include "core/parallel.h"
 
@@ -397,6 +398,10 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
 void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s, Isa isa) {
   conv2d_check_shape(s);
   const GemmUkernel& uk = conv_ukernel(isa);
+  if (kernels_detail::winograd_applies(s, uk)) {
+    kernels_detail::conv2d_winograd(y, x, w, false, bias, s, uk);
+    return;
+  }
   conv2d_forward_with(y, x, kernels_detail::MatrixASource(w, s.C * s.KH * s.KW, false, uk.pack_a), w, bias, s, uk);
 }
 
@@ -420,6 +425,10 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
     f.dil_w = s.dil_w;
     KG_CHECK(f.OH() == s.H && f.OW() == s.W, "conv2d_backward_input: internal size mismatch");
     const GemmUkernel& uk = conv_ukernel(isa);
+    if (kernels_detail::winograd_applies(f, uk)) {
+      kernels_detail::conv2d_winograd(gx, gy, w, true, nullptr, f, uk);
+      return;
+    }
     if (packs_weights_once(f, uk)) {
       // Each A' panel is packed once per call (a few times at most): straight from w.
       conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK, uk.pack_a_flipped), nullptr, nullptr, f, uk);

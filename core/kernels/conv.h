@@ -46,5 +46,9 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
 /// micro-kernel: AVX-512) on or off; off, those shapes take the GEMM over gathered im2col columns like all others
 /// (benchmarks and tests only; not thread-safe with running convolutions).
 void set_conv_rows_enabled(bool enabled);
+/// Switches the Winograd F(2x2, 3x3) path of forward and backward input (3x3, stride 1, dilation 1, at least 32
+/// input and output channels, AVX-512) on or off; off, those shapes take the direct, grid or GEMM paths
+/// (benchmarks and tests only; not thread-safe with running convolutions).
+void set_conv_winograd_enabled(bool enabled);
 
 }  // namespace kg

@@ -80,6 +80,7 @@ struct UkernelRegistry {
       fill_gemm_avx512(uk[2]);
       fill_pack_avx512(uk[2]);
       fill_gemm_dot_avx512(uk[2]);
+      fill_winograd_avx512(uk[2]);
       present[2] = true;
     }
 #endif

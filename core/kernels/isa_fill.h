@@ -71,6 +71,31 @@ struct ConvRowsUkernel {
   ConvRowsUkernelFn fn = nullptr;  // null where the ISA has none
 };
 
+/// Winograd F(2x2, 3x3) geometry (winograd.cpp): images x (B, C, H, W) -> y (B, O, OH, OW) of a 3x3, stride-1
+/// convolution with padding (pad_h, pad_w), covered by TY x TX tiles of 2 x 2 outputs per image; tile t =
+/// (b*TY + ty)*TX + tx reads the 4 x 4 input patch at rows 2ty - pad_h + r, columns 2tx - pad_w + s (zero outside).
+struct WinoGeom {
+  int64_t B = 1, C = 1, H = 1, W = 1, O = 1, OH = 1, OW = 1, pad_h = 1, pad_w = 1, TY = 1, TX = 1;
+};
+/// Input transform of channels [c0, c1) and tiles [t0, t1): V_xi(c, t) = (B^T d B)_xi of the tile's patch d,
+/// written to v[xi*xi_stride + (q/32)*block_stride + c*32 + q%32] with q = t - tbase (the GEMM's packed B panels,
+/// 32 tiles wide, depth c). Lanes of other tiles are not written.
+using WinoInputFn = void (*)(const WinoGeom& g, const float* x, int64_t c0, int64_t c1, int64_t t0, int64_t t1,
+                             int64_t tbase, float* v, int64_t xi_stride, int64_t block_stride);
+/// Output transform of channels [o0, o1) and tiles [t0, t1): the 2 x 2 outputs (A^T M A) + bias[o] (bias may be
+/// null) of M_xi(o, t) = m[xi*xi_stride + o*ldm + t - tbase], written to y (B, O, OH, OW), clipped at OH, OW.
+using WinoOutputFn = void (*)(const WinoGeom& g, const float* m, int64_t xi_stride, int64_t ldm, int64_t tbase,
+                              const float* bias, int64_t o0, int64_t o1, int64_t t0, int64_t t1, float* y);
+/// Weight transform of one block of mr output channels (mr <= 16): packed[(c*9 + k)*mr + i] = tap k of the 3x3
+/// kernel (o0 + i, c), as GemmPackAFn packs the rows of a (O x 9C) matrix; writes U_xi = (G g G^T)_xi to
+/// u[xi*xi_stride + c*mr + i], the A panel of row block o0 / mr.
+using WinoWeightFn = void (*)(const float* packed, int64_t C, int mr, float* u, int64_t xi_stride);
+struct WinogradFns {
+  WinoInputFn input = nullptr;  // null where the ISA has none (convolutions then never take Winograd)
+  WinoOutputFn output = nullptr;
+  WinoWeightFn weights = nullptr;
+};
+
 /// Largest tile height of any micro-kernel (sizes the row-variant tables below).
 constexpr int kMaxUkernelRows = 16;
 
@@ -91,6 +116,8 @@ struct GemmUkernel {
   GemmDotFn dot = nullptr;  // null where the ISA has none (sgemm then always packs)
   // Conv backward weight on rows read in place, for 16, 32 and 64 columns (nv = 1, 2, 4 groups of 16).
   ConvRowsUkernel conv_rows[3] = {};
+  // Winograd F(2x2, 3x3) transforms for packed B panels 32 tiles wide (the AVX-512 14 x 32 tile).
+  WinogradFns wino;
 };
 
 /// Fills the three pack functions of `uk` (one per ISA; scalar in ref/pack_scalar.cpp).
@@ -102,6 +129,7 @@ void fill_pack_avx512(GemmUkernel& uk);
 void fill_gemm_avx2(GemmUkernel& uk);
 void fill_gemm_avx512(GemmUkernel& uk);
 void fill_gemm_dot_avx512(GemmUkernel& uk);
+void fill_winograd_avx512(GemmUkernel& uk);
 /// Alternative AVX-512 micro-kernels for benchmarking (index 0 is the default); false past the last one.
 /// Only call when isa_supported(Isa::avx512).
 bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk);

@@ -10,7 +10,9 @@
 
 #include "core/check.h"
 #include "core/kernels/conv.h"
+#include "core/kernels/gemm.h"
 #include "core/kernels/ref/conv.h"
+#include "core/kernels/winograd.h"
 #include "core/parallel.h"
 #include "kernel_test_util.h"
 
@@ -200,6 +202,87 @@ TEST(KernelsConvRows, BackwardWeightRowPathMatchesReferenceAndGemmPath) {
     EXPECT_LE(max_err(gemm, gwr), tol) << what;
     EXPECT_EQ(rows1, rows2) << what << ": the thread count changed the bits";
   }
+}
+
+// Winograd F(2x2, 3x3) (AVX-512): forward (with and without bias) and backward input against the f64 loops, for
+// both schedules and several chunk sizes, which must all give the same bits, as must 1 and 2 threads.
+TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
+  if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
+  struct Case {
+    Conv2dShape s;
+    std::vector<int64_t> chunks;  // tiles per chunk to try; 0 = the size-based choice
+  };
+  const Case cases[] = {
+      {shape(1, 32, 9, 11, 32, 3, 3, 1, 1, 1, 1, 1, 1), {32, 64}},      // odd sizes: half tiles at both edges
+      {shape(2, 40, 17, 23, 35, 3, 3, 1, 1, 1, 1, 1, 1), {32, 64, 96}},  // chunks across rows and images; O % 14
+      {shape(1, 33, 20, 70, 47, 3, 3, 1, 1, 0, 0, 1, 1), {64, 1024}},    // no padding; rows of 3 groups
+      {shape(1, 36, 21, 66, 32, 3, 3, 1, 1, 2, 2, 1, 1), {96, 1024}},    // padding 2
+      {shape(1, 400, 12, 14, 33, 3, 3, 1, 1, 1, 1, 1, 1), {32, 96}},     // depth 400: two blocks of the GEMM
+      {shape(1, 64, 40, 48, 64, 3, 3, 1, 1, 1, 1, 1, 1), {0, 64}},       // size-based: one shared chunk
+      {shape(1, 32, 96, 128, 32, 3, 3, 1, 1, 1, 1, 1, 1), {0, 4096}},    // size-based: chunks per thread
+  };
+  const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
+  uint32_t seed = 1300;
+  for (const auto& [s, chunks] : cases) {
+    const auto x = test::random_floats(s.B * s.C * s.H * s.W, -1, 1, seed++);
+    const auto w = test::random_floats(s.O * s.C * 9, -1, 1, seed++);
+    const auto bias = test::random_floats(s.O, -1, 1, seed++);
+    const auto gy = test::random_floats(s.B * s.O * s.OH() * s.OW(), -1, 1, seed++);
+    std::vector<double> yr(gy.size()), gxr(x.size());
+    const auto xd = to_double(x), wd = to_double(w), bd = to_double(bias), gyd = to_double(gy);
+    ref::conv2d_forward_ref<double>(yr.data(), xd.data(), wd.data(), bd.data(), s);
+    ref::conv2d_backward_input_ref<double>(gxr.data(), gyd.data(), wd.data(), s);
+    const std::string what = "C=" + std::to_string(s.C) + " O=" + std::to_string(s.O) + " " + std::to_string(s.H) +
+                             "x" + std::to_string(s.W) + " pad=" + std::to_string(s.pad_h) + " B=" +
+                             std::to_string(s.B);
+    std::vector<float> y_first, gx_first;
+    for (int64_t chunk : chunks)
+      for (int threads : {2, 1}) {
+        kernels_detail::set_winograd_chunk_tiles(chunk);
+        const int saved = num_threads();
+        set_num_threads(threads);
+        Conv2dShape f = s;  // the backward input's forward convolution (the test's shapes are "same" or pad 0/2)
+        std::swap(f.C, f.O), f.H = s.OH(), f.W = s.OW(), f.pad_h = 2 - s.pad_h, f.pad_w = 2 - s.pad_w;
+        EXPECT_TRUE(kernels_detail::winograd_applies(s, uk)) << what;
+        EXPECT_TRUE(kernels_detail::winograd_applies(f, uk)) << what;
+        std::vector<float> y(yr.size(), std::numeric_limits<float>::quiet_NaN()), y0(y);
+        std::vector<float> gx(gxr.size(), std::numeric_limits<float>::quiet_NaN());
+        conv2d_forward(y.data(), x.data(), w.data(), bias.data(), s, Isa::avx512);
+        conv2d_forward(y0.data(), x.data(), w.data(), nullptr, s, Isa::avx512);
+        conv2d_backward_input(gx.data(), gy.data(), w.data(), s, Isa::avx512);
+        set_num_threads(saved);
+        kernels_detail::set_winograd_chunk_tiles(0);
+        const std::string at = what + " chunk=" + std::to_string(chunk) + " threads=" + std::to_string(threads);
+        EXPECT_LE(max_err(y, yr), 1e-5 * (9 * s.C + 1)) << at;
+        EXPECT_LE(max_err(gx, gxr), 1e-5 * 9 * s.O) << at;
+        for (size_t i = 0; i < y0.size(); ++i) y0[i] += static_cast<float>(bias[i / (s.OH() * s.OW()) % s.O]);
+        EXPECT_LE(max_err(y0, yr), 1e-5 * (9 * s.C + 1)) << at << " (no bias)";
+        if (y_first.empty()) {
+          y_first = y, gx_first = gx;
+        } else {
+          EXPECT_EQ(y, y_first) << at << ": the schedule or thread count changed the bits";
+          EXPECT_EQ(gx, gx_first) << at << ": the schedule or thread count changed the bits";
+        }
+      }
+  }
+}
+
+// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 256 tiles, padding <= 2.
+TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
+  if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
+  const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
+  EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
+  EXPECT_TRUE(kernels_detail::winograd_applies(shape(4, 32, 15, 20, 32, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // batch
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 80 tiles
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 16, 60, 80, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 16, 3, 3, 1, 1, 1, 1, 1, 1), uk));
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 2, 2, 1, 1, 1, 1), uk));
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 1, 1, 2, 2, 2, 2), uk));
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 5, 5, 1, 1, 2, 2, 1, 1), uk));
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 1, 1, 3, 3, 1, 1), uk));
+  set_conv_winograd_enabled(false);
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
+  set_conv_winograd_enabled(true);
 }
 
 TEST(KernelsConvShape, RejectsBadShapes) {

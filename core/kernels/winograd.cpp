@@ -1,0 +1,190 @@
+// Winograd F(2x2, 3x3) convolution driver (see winograd.h). Per chunk of tiles: the input transform writes V_xi
+// straight into packed B panels (32 tiles wide, depth = input channels), the ISA's micro-kernel runs the 16 GEMMs M_xi
+// = U_xi * V_xi against the transformed weights U (packed as A panels once per call), and the output transform turns
+// each tile's 16 values of M into its 2 x 2 outputs. Many chunks: each thread takes whole chunks, with V and M in its
+// own L2-sized buffers. Few (small images): the chunk's three phases each run in parallel (channels, then (xi, row
+// block) pairs, then output channels). Either way every output is computed by the same operations in the same order, so
+// the result does not depend on the thread count or the schedule.
+#include "core/kernels/winograd.h"
+
+#include <algorithm>
+#include <cstdint>
+#include <cstring>
+
+#include "core/check.h"
+#include "core/kernels/workspace.h"
+#include "core/parallel.h"
+
+namespace kg::kernels_detail {
+namespace {
+
+bool g_winograd_enabled = true;
+int64_t g_chunk_tiles = 0;
+
+constexpr int kXi = 16;     // transformed values per tile
+constexpr int kPanel = 32;  // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
+// Depth block of the GEMMs: an MR x kKc A sub-panel stays in L1 while the chunk's B panels stream from L2.
+constexpr int64_t kKc = 384;
+// The chunked schedule (threads take whole chunks, each re-reading all of U): only while U fits in L2 next to one
+// thread's V and M of a chunk (kChunkBytes).
+constexpr int64_t kChunkedMaxWeightBytes = int64_t{512} << 10;
+constexpr int64_t kChunkBytes = int64_t{1} << 20;
+// The phase-parallel schedule (threads share a chunk; U is streamed once per chunk): each V_xi of the chunk, which one
+// thread's GEMMs of that xi re-read for every row block, at most 1.5 MiB (L2 is 2 MiB); at most kSharedMaxBytes of V
+// and M.
+constexpr int64_t kSharedVxiBytes = int64_t{3} << 19;
+constexpr int64_t kSharedMaxBytes = int64_t{32} << 20;
+// Fewest input and output channels for which the GEMMs outweigh the transforms (measured: docs/kernels.md).
+constexpr int64_t kMinChannels = 32;
+// Fewest tiles (over the batch): with fewer the GEMMs are too narrow and the padding of the last panel and of an odd
+// output height weighs too much (measured: docs/kernels.md).
+constexpr int64_t kMinTiles = 256;
+
+int64_t round_up(int64_t v, int64_t m) { return (v + m - 1) / m * m; }
+
+// U_xi(o, c) = (G g G^T)_xi of g = the 3x3 kernel of (o, c) into A panels: up[((xi * nob + o / MR) * C + c) * MR + o %
+// MR], rows o >= O zero. Each row block is first packed as rows of the (O x 9C) matrix w (or its flipped transpose) by
+// the ISA's transposing packers, which puts the 3x3 kernels of MR output channels in adjacent lanes.
+void transform_weights(float* up, const float* w, bool flipped, const Conv2dShape& s, const GemmUkernel& uk,
+                       int64_t nob) {
+  const int64_t C = s.C, O = s.O, MR = uk.mr, depth = 9 * C;
+  parallel_for(0, nob, 1, [&](int64_t b0, int64_t b1) {
+    float* packed = workspace(WorkspaceSlot::conv_wflip, static_cast<size_t>(MR * depth));
+    for (int64_t blk = b0; blk < b1; ++blk) {
+      const int64_t o0 = blk * MR, rows = std::min(MR, O - o0);
+      if (flipped)
+        uk.pack_a_flipped(packed, w, O, 9, o0, rows, 0, depth, uk.mr);
+      else
+        uk.pack_a(packed, w, depth, false, o0, rows, 0, depth, uk.mr);
+      uk.wino.weights(packed, C, uk.mr, up + blk * C * MR, nob * C * MR);
+    }
+  });
+}
+
+struct Plan {
+  WinoGeom g;
+  int MR = 0;
+  int64_t nob = 0, opad = 0, tiles = 0;
+  int64_t chunk = 0, panels = 0;                     // tiles per chunk, panels of 32 tiles per chunk
+  int64_t v_xi = 0, v_block = 0, m_xi = 0, ldm = 0;  // strides of V and M
+  size_t v_size = 0, m_size = 0;
+};
+
+// GEMM items [i0, i1) of a chunk with np panels: item = (xi, row block); M_xi rows of the block over all panels.
+void chunk_gemm(const Plan& p, const GemmUkernel& uk, const float* up, const float* v, float* m, int64_t np, int64_t i0,
+                int64_t i1) {
+  const int64_t C = p.g.C;
+  for (int64_t item = i0; item < i1; ++item) {
+    const int64_t xi = item / p.nob, blk = item - xi * p.nob;
+    const float* a = up + (xi * p.nob + blk) * C * p.MR;
+    float* mrow = m + xi * p.m_xi + blk * p.MR * p.ldm;
+    for (int64_t pc = 0; pc < C; pc += kKc) {
+      const int64_t kc = std::min(kKc, C - pc);
+      for (int64_t j = 0; j < np; ++j)
+        uk.fn(kc, a + pc * p.MR, v + xi * p.v_xi + j * p.v_block + pc * kPanel, mrow + j * kPanel, p.ldm, 1.f,
+              pc == 0 ? 0.f : 1.f);
+    }
+  }
+}
+
+// Lanes of the chunk's last panel past its tiles: zero, so the GEMM's unused columns hold no denormals.
+void zero_tail(const Plan& p, float* v, int64_t n) {
+  if (n % kPanel == 0) return;
+  const int64_t j = n / kPanel, lane = n % kPanel;
+  for (int xi = 0; xi < kXi; ++xi)
+    for (int64_t c = 0; c < p.g.C; ++c) {
+      float* dst = v + xi * p.v_xi + j * p.v_block + c * kPanel;
+      std::fill(dst + lane, dst + kPanel, 0.f);
+    }
+}
+
+}  // namespace
+
+void set_winograd_chunk_tiles(int64_t tiles) { g_chunk_tiles = tiles; }
+
+bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk) {
+  return g_winograd_enabled && uk.wino.input && uk.wino.output && uk.wino.weights && uk.mr <= 16 && uk.nr == kPanel &&
+         s.KH == 3 && s.KW == 3 && s.stride_h == 1 && s.stride_w == 1 && s.dil_h == 1 && s.dil_w == 1 && s.pad_h <= 2 &&
+         s.pad_w <= 2 && s.C >= kMinChannels && s.O >= kMinChannels &&
+         (g_chunk_tiles > 0 || s.B * ((s.OH() + 1) / 2) * ((s.OW() + 1) / 2) >= kMinTiles);
+}
+
+void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, const float* bias, const Conv2dShape& s,
+                     const GemmUkernel& uk) {
+  KG_CHECK(winograd_applies(s, uk), "conv2d_winograd: shape or ISA not supported");
+  Plan p;
+  p.g.B = s.B;
+  p.g.C = s.C;
+  p.g.H = s.H;
+  p.g.W = s.W;
+  p.g.O = s.O;
+  p.g.OH = s.OH();
+  p.g.OW = s.OW();
+  p.g.pad_h = s.pad_h;
+  p.g.pad_w = s.pad_w;
+  p.g.TY = (p.g.OH + 1) / 2;
+  p.g.TX = (p.g.OW + 1) / 2;
+  p.MR = uk.mr;
+  p.nob = (s.O + p.MR - 1) / p.MR;
+  p.opad = p.nob * p.MR;
+  p.tiles = s.B * p.g.TY * p.g.TX;
+  const int nt = num_threads();
+  const int64_t per_tile_bytes = kXi * (s.C + p.opad) * 4, u_bytes = kXi * p.opad * s.C * 4;
+  const int64_t small_chunk = std::max<int64_t>(kPanel, kChunkBytes / per_tile_bytes / kPanel * kPanel);
+  bool chunked = u_bytes <= kChunkedMaxWeightBytes && (p.tiles + small_chunk - 1) / small_chunk >= 4 * nt;
+  int64_t chunk = small_chunk;
+  if (g_chunk_tiles > 0) {
+    chunked = p.tiles > g_chunk_tiles;
+    chunk = g_chunk_tiles;
+  } else if (!chunked) {
+    chunk = std::max<int64_t>(kPanel, std::min(kSharedVxiBytes / (4 * s.C), kSharedMaxBytes / per_tile_bytes));
+    // As few chunks as that allows, of equal size (U is streamed once per chunk).
+    const int64_t n = (p.tiles + chunk - 1) / chunk;
+    chunk = round_up((p.tiles + n - 1) / n, kPanel);
+  }
+  p.chunk = std::min(chunk, round_up(p.tiles, kPanel));
+  p.panels = p.chunk / kPanel;
+  p.v_block = s.C * kPanel;
+  p.v_xi = p.panels * p.v_block;
+  p.ldm = p.chunk;
+  p.m_xi = p.opad * p.ldm;
+  p.v_size = static_cast<size_t>(kXi * p.v_xi);
+  p.m_size = static_cast<size_t>(kXi * p.m_xi);
+
+  float* up = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(kXi * p.opad * s.C));
+  transform_weights(up, w, flipped, s, uk, p.nob);
+  const int64_t nchunks = (p.tiles + p.chunk - 1) / p.chunk;
+  const auto tiles_of = [&](int64_t k) { return std::min(p.chunk, p.tiles - k * p.chunk); };
+  if (chunked) {
+    parallel_for(0, nchunks, 1, [&](int64_t k0, int64_t k1) {
+      float* v = workspace(WorkspaceSlot::conv_col, p.v_size);
+      float* m = workspace(WorkspaceSlot::conv_acc, p.m_size);
+      for (int64_t k = k0; k < k1; ++k) {
+        const int64_t t0 = k * p.chunk, n = tiles_of(k), np = (n + kPanel - 1) / kPanel;
+        uk.wino.input(p.g, x, 0, s.C, t0, t0 + n, t0, v, p.v_xi, p.v_block);
+        zero_tail(p, v, n);
+        chunk_gemm(p, uk, up, v, m, np, 0, kXi * p.nob);
+        uk.wino.output(p.g, m, p.m_xi, p.ldm, t0, bias, 0, s.O, t0, t0 + n, y);
+      }
+    });
+    return;
+  }
+  float* v = workspace(WorkspaceSlot::conv_col, p.v_size);
+  float* m = workspace(WorkspaceSlot::conv_acc, p.m_size);
+  for (int64_t k = 0; k < nchunks; ++k) {
+    const int64_t t0 = k * p.chunk, n = tiles_of(k), np = (n + kPanel - 1) / kPanel;
+    parallel_for(0, s.C, 1,
+                 [&](int64_t c0, int64_t c1) { uk.wino.input(p.g, x, c0, c1, t0, t0 + n, t0, v, p.v_xi, p.v_block); });
+    zero_tail(p, v, n);
+    parallel_for(0, kXi * p.nob, 1, [&](int64_t i0, int64_t i1) { chunk_gemm(p, uk, up, v, m, np, i0, i1); });
+    parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
+      uk.wino.output(p.g, m, p.m_xi, p.ldm, t0, bias, o0, o1, t0, t0 + n, y);
+    });
+  }
+}
+
+}  // namespace kg::kernels_detail
+
+namespace kg {
+void set_conv_winograd_enabled(bool enabled) { kernels_detail::g_winograd_enabled = enabled; }
+}  // namespace kg

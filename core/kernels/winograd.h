@@ -1,0 +1,29 @@
+// Winograd F(2x2, 3x3) convolution for 3x3, stride-1, undilated convolutions (internal to core/kernels; the algorithm
+// is in docs/kernels.md). Y = A^T [(G g G^T) . (B^T d B)] A per 2 x 2 output tile: 16 multiplies per tile and channel
+// pair instead of 36, as 16 GEMMs M_xi (O x tiles) = U_xi (O x C) * V_xi (C x tiles) on the ISA's micro-kernel,
+// between an input and an output transform (isa_fill.h, AVX-512 only).
+#pragma once
+
+#include <cstdint>
+
+#include "core/kernels/conv.h"
+#include "core/kernels/isa_fill.h"
+
+namespace kg::kernels_detail {
+
+/// Whether conv2d of s on uk takes Winograd: 3x3, stride 1, dilation 1, padding <= 2, at least 32 input and output
+/// channels and 256 tiles over the batch, the ISA's transforms present, and not switched off
+/// (set_conv_winograd_enabled).
+bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk);
+
+/// y = conv(x, w) + bias over s (winograd_applies(s, uk) must hold). When `flipped`, the weights are those of conv
+/// backward input: g(o, c) = w[c][o] rotated by 180 degrees, w of shape (s.C, s.O, 3, 3).
+void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, const float* bias, const Conv2dShape& s,
+                     const GemmUkernel& uk);
+
+/// Tiles per chunk (a multiple of 32; 0 = chosen by size), for tests of the chunked and the phase-parallel
+/// schedules; while it is set, Winograd also takes shapes with fewer tiles than it would (not thread-safe with
+/// running convolutions).
+void set_winograd_chunk_tiles(int64_t tiles);
+
+}  // namespace kg::kernels_detail
