@@ -588,6 +588,10 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
       }
     });
   }
+  if (kernels_detail::winograd_backward_weight_applies(s, uk)) {
+    kernels_detail::conv2d_winograd_backward_weight(gw, gy, x, s, uk);
+    return;
+  }
   const int rows_variant = s.O <= 16 ? 0 : s.O <= 32 ? 1 : 2;
   if (s.O <= 64 && s.stride_h == 1 && s.stride_w == 1 && uk.conv_rows[rows_variant].fn && g_conv_rows_enabled) {
     conv2d_backward_weight_rows(gw, gy, x, s, uk, rows_variant);

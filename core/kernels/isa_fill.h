@@ -78,10 +78,11 @@ struct WinoGeom {
   int64_t B = 1, C = 1, H = 1, W = 1, O = 1, OH = 1, OW = 1, pad_h = 1, pad_w = 1, TY = 1, TX = 1;
 };
 /// Input transform of channels [c0, c1) and tiles [t0, t1): V_xi(c, t) = (B^T d B)_xi of the tile's patch d,
-/// written to v[xi*xi_stride + (q/32)*block_stride + c*32 + q%32] with q = t - tbase (the GEMM's packed B panels,
-/// 32 tiles wide, depth c). Lanes of other tiles are not written.
+/// written to v[xi*xi_stride + (q/32)*block_stride + c*c_stride + q%32] with q = t - tbase: the GEMM's packed B
+/// panels, 32 tiles wide, depth c (c_stride 32, block_stride 32 C), or plain rows over the tiles (c_stride = the
+/// row length, block_stride 32). Lanes of other tiles are not written.
 using WinoInputFn = void (*)(const WinoGeom& g, const float* x, int64_t c0, int64_t c1, int64_t t0, int64_t t1,
-                             int64_t tbase, float* v, int64_t xi_stride, int64_t block_stride);
+                             int64_t tbase, float* v, int64_t c_stride, int64_t xi_stride, int64_t block_stride);
 /// Output transform of channels [o0, o1) and tiles [t0, t1): the 2 x 2 outputs (A^T M A) + bias[o] (bias may be
 /// null) of M_xi(o, t) = m[xi*xi_stride + o*ldm + t - tbase], written to y (B, O, OH, OW), clipped at OH, OW.
 using WinoOutputFn = void (*)(const WinoGeom& g, const float* m, int64_t xi_stride, int64_t ldm, int64_t tbase,
@@ -90,10 +91,16 @@ using WinoOutputFn = void (*)(const WinoGeom& g, const float* m, int64_t xi_stri
 /// kernel (o0 + i, c), as GemmPackAFn packs the rows of a (O x 9C) matrix; writes U_xi = (G g G^T)_xi to
 /// u[xi*xi_stride + c*mr + i], the A panel of row block o0 / mr.
 using WinoWeightFn = void (*)(const float* packed, int64_t C, int mr, float* u, int64_t xi_stride);
+/// Gradient transform (the output transform's adjoint) of output channels [o0, o1) and tiles [t0, t1): GY_xi(o, t) =
+/// (A Y A^T)_xi of the tile's 2 x 2 values Y of gy (B, O, OH, OW) (zero past OH, OW), written to
+/// out[xi*xi_stride + o*o_stride + t - tbase].
+using WinoGradFn = void (*)(const WinoGeom& g, const float* gy, int64_t o0, int64_t o1, int64_t t0, int64_t t1,
+                            int64_t tbase, float* out, int64_t o_stride, int64_t xi_stride);
 struct WinogradFns {
   WinoInputFn input = nullptr;  // null where the ISA has none (convolutions then never take Winograd)
   WinoOutputFn output = nullptr;
   WinoWeightFn weights = nullptr;
+  WinoGradFn grad = nullptr;
 };
 
 /// Largest tile height of any micro-kernel (sizes the row-variant tables below).

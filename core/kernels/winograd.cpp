@@ -12,6 +12,7 @@
 #include <cstring>
 
 #include "core/check.h"
+#include "core/kernels/gemm.h"
 #include "core/kernels/workspace.h"
 #include "core/parallel.h"
 
@@ -39,6 +40,16 @@ constexpr int64_t kMinChannels = 32;
 // Fewest tiles (over the batch): with fewer the GEMMs are too narrow and the padding of the last panel and of an odd
 // output height weighs too much (measured: docs/kernels.md).
 constexpr int64_t kMinTiles = 256;
+// Backward weight, shared chunks: V and GY of one chunk of tiles (the GEMMs' depth), in L3.
+constexpr int64_t kGradChunkBytes = int64_t{16} << 20;
+// Backward weight in slices of the tiles (one thread each, with a W of its own; for small W): V and GY of one
+// chunk in L2, up to kGradMaxSlices slices.
+constexpr int64_t kGradSliceChunkBytes = int64_t{1} << 20;
+constexpr int64_t kGradSliceMaxWeightBytes = int64_t{1} << 20;
+constexpr int64_t kGradMaxSlices = 8;
+// Fewest channels each way for the backward weight: below, packing V and GY (transposed: the GEMMs run over the
+// tiles) and the transforms cost about as much as the GEMMs save (measured: docs/kernels.md).
+constexpr int64_t kGradMinChannels = 128;
 
 int64_t round_up(int64_t v, int64_t m) { return (v + m - 1) / m * m; }
 
@@ -58,6 +69,37 @@ void transform_weights(float* up, const float* w, bool flipped, const Conv2dShap
         uk.pack_a(packed, w, depth, false, o0, rows, 0, depth, uk.mr);
       uk.wino.weights(packed, C, uk.mr, up + blk * C * MR, nob * C * MR);
     }
+  });
+}
+
+WinoGeom geom_of(const Conv2dShape& s) {
+  WinoGeom g;
+  g.B = s.B, g.C = s.C, g.H = s.H, g.W = s.W, g.O = s.O, g.OH = s.OH(), g.OW = s.OW();
+  g.pad_h = s.pad_h, g.pad_w = s.pad_w, g.TY = (g.OH + 1) / 2, g.TX = (g.OW + 1) / 2;
+  return g;
+}
+
+// gw(o, c) = G^T W(o, c) G of the 4 x 4 values W_xi(o, c) = w[xi*xi_stride + o*C + c], G^T = [1 1/2 1/2 0; 0 1/2
+// -1/2 0; 0 1/2 1/2 1]: the adjoint of the weight transform.
+void untransform_weight_grad(float* gw, const float* w, int64_t xi_stride, const Conv2dShape& s) {
+  parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
+    for (int64_t o = o0; o < o1; ++o)
+      for (int64_t c = 0; c < s.C; ++c) {
+        float u[kXi];
+        for (int xi = 0; xi < kXi; ++xi) u[xi] = w[xi * xi_stride + o * s.C + c];
+        float r[3][4];  // G^T U
+        for (int j = 0; j < 4; ++j) {
+          r[0][j] = u[j] + 0.5f * (u[4 + j] + u[8 + j]);
+          r[1][j] = 0.5f * (u[4 + j] - u[8 + j]);
+          r[2][j] = 0.5f * (u[4 + j] + u[8 + j]) + u[12 + j];
+        }
+        float* dst = gw + (o * s.C + c) * 9;
+        for (int k = 0; k < 3; ++k) {  // (G^T U) G
+          dst[k * 3 + 0] = r[k][0] + 0.5f * (r[k][1] + r[k][2]);
+          dst[k * 3 + 1] = 0.5f * (r[k][1] - r[k][2]);
+          dst[k * 3 + 2] = 0.5f * (r[k][1] + r[k][2]) + r[k][3];
+        }
+      }
   });
 }
 
@@ -103,9 +145,9 @@ void zero_tail(const Plan& p, float* v, int64_t n) {
 void set_winograd_chunk_tiles(int64_t tiles) { g_chunk_tiles = tiles; }
 
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk) {
-  return g_winograd_enabled && uk.wino.input && uk.wino.output && uk.wino.weights && uk.mr <= 16 && uk.nr == kPanel &&
-         s.KH == 3 && s.KW == 3 && s.stride_h == 1 && s.stride_w == 1 && s.dil_h == 1 && s.dil_w == 1 && s.pad_h <= 2 &&
-         s.pad_w <= 2 && s.C >= kMinChannels && s.O >= kMinChannels &&
+  return g_winograd_enabled && uk.wino.input && uk.wino.output && uk.wino.weights && uk.wino.grad && uk.mr <= 16 &&
+         uk.nr == kPanel && s.KH == 3 && s.KW == 3 && s.stride_h == 1 && s.stride_w == 1 && s.dil_h == 1 &&
+         s.dil_w == 1 && s.pad_h <= 2 && s.pad_w <= 2 && s.C >= kMinChannels && s.O >= kMinChannels &&
          (g_chunk_tiles > 0 || s.B * ((s.OH() + 1) / 2) * ((s.OW() + 1) / 2) >= kMinTiles);
 }
 
@@ -113,17 +155,7 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
                      const GemmUkernel& uk) {
   KG_CHECK(winograd_applies(s, uk), "conv2d_winograd: shape or ISA not supported");
   Plan p;
-  p.g.B = s.B;
-  p.g.C = s.C;
-  p.g.H = s.H;
-  p.g.W = s.W;
-  p.g.O = s.O;
-  p.g.OH = s.OH();
-  p.g.OW = s.OW();
-  p.g.pad_h = s.pad_h;
-  p.g.pad_w = s.pad_w;
-  p.g.TY = (p.g.OH + 1) / 2;
-  p.g.TX = (p.g.OW + 1) / 2;
+  p.g = geom_of(s);
   p.MR = uk.mr;
   p.nob = (s.O + p.MR - 1) / p.MR;
   p.opad = p.nob * p.MR;
@@ -161,7 +193,7 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
       float* m = workspace(WorkspaceSlot::conv_acc, p.m_size);
       for (int64_t k = k0; k < k1; ++k) {
         const int64_t t0 = k * p.chunk, n = tiles_of(k), np = (n + kPanel - 1) / kPanel;
-        uk.wino.input(p.g, x, 0, s.C, t0, t0 + n, t0, v, p.v_xi, p.v_block);
+        uk.wino.input(p.g, x, 0, s.C, t0, t0 + n, t0, v, kPanel, p.v_xi, p.v_block);
         zero_tail(p, v, n);
         chunk_gemm(p, uk, up, v, m, np, 0, kXi * p.nob);
         uk.wino.output(p.g, m, p.m_xi, p.ldm, t0, bias, 0, s.O, t0, t0 + n, y);
@@ -173,14 +205,85 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
   float* m = workspace(WorkspaceSlot::conv_acc, p.m_size);
   for (int64_t k = 0; k < nchunks; ++k) {
     const int64_t t0 = k * p.chunk, n = tiles_of(k), np = (n + kPanel - 1) / kPanel;
-    parallel_for(0, s.C, 1,
-                 [&](int64_t c0, int64_t c1) { uk.wino.input(p.g, x, c0, c1, t0, t0 + n, t0, v, p.v_xi, p.v_block); });
+    parallel_for(0, s.C, 1, [&](int64_t c0, int64_t c1) {
+      uk.wino.input(p.g, x, c0, c1, t0, t0 + n, t0, v, kPanel, p.v_xi, p.v_block);
+    });
     zero_tail(p, v, n);
     parallel_for(0, kXi * p.nob, 1, [&](int64_t i0, int64_t i1) { chunk_gemm(p, uk, up, v, m, np, i0, i1); });
     parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
       uk.wino.output(p.g, m, p.m_xi, p.ldm, t0, bias, o0, o1, t0, t0 + n, y);
     });
   }
+}
+
+bool winograd_backward_weight_applies(const Conv2dShape& s, const GemmUkernel& uk) {
+  return winograd_applies(s, uk) && (g_chunk_tiles > 0 || std::min(s.C, s.O) >= kGradMinChannels);
+}
+
+void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x, const Conv2dShape& s,
+                                     const GemmUkernel& uk) {
+  KG_CHECK(winograd_backward_weight_applies(s, uk), "conv2d_winograd_backward_weight: shape or ISA not supported");
+  const WinoGeom g = geom_of(s);
+  const int64_t tiles = s.B * g.TY * g.TX, w_size = kXi * s.O * s.C;
+  // W_xi (O x C) += GY_xi (O x n) * V_xi^T over chunks of n tiles (the GEMMs' depth), V and GY in plain rows of
+  // ld floats over the chunk's tiles. Chunk sizes and slices depend on the shape alone, so the sums' order (chunk
+  // after chunk, each in the GEMM's depth order, then the slices in order) does too.
+  const auto accumulate = [&](float* v, float* gt, int64_t ld, int64_t t0, int64_t n, float* wt, bool first,
+                              bool parallel) {
+    const auto transforms = [&](int64_t k0, int64_t k1) {  // input channels, then output channels
+      if (k0 < s.C) uk.wino.input(g, x, k0, std::min(k1, s.C), t0, t0 + n, t0, v, ld, s.C * ld, 32);
+      if (k1 > s.C) uk.wino.grad(g, gy, std::max(k0, s.C) - s.C, k1 - s.C, t0, t0 + n, t0, gt, ld, s.O * ld);
+    };
+    const auto gemms = [&](int64_t x0, int64_t x1) {
+      for (int64_t xi = x0; xi < x1; ++xi) {
+        const MatrixASource a(gt + xi * s.O * ld, ld, false, uk.pack_a);
+        const MatrixBSource b(v + xi * s.C * ld, ld, true, uk.pack_b);
+        gemm_driver(uk, s.O, s.C, n, 1.f, a, b, first ? 0.f : 1.f, wt + xi * s.O * s.C, s.C, false);
+      }
+    };
+    if (parallel) {
+      parallel_for(0, s.C + s.O, 1, transforms);
+      parallel_for(0, kXi, 1, gemms);
+    } else {
+      transforms(0, s.C + s.O);
+      gemms(0, kXi);
+    }
+  };
+  float* wt = nullptr;
+  const int64_t slice_chunk = g_chunk_tiles > 0
+                                  ? g_chunk_tiles
+                                  : std::max<int64_t>(64, kGradSliceChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16);
+  const int64_t slices = std::min<int64_t>(kGradMaxSlices, tiles / (4 * slice_chunk));
+  if (w_size * 4 <= kGradSliceMaxWeightBytes && slices >= 2) {
+    // Slices of the tiles, one thread each, every chunk in that thread's L2: per-slice sums W_k, added in order.
+    const int64_t per_slice = (tiles + slices - 1) / slices;
+    float* wk = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(slices * w_size));
+    parallel_for(0, slices, 1, [&](int64_t k0, int64_t k1) {
+      float* v = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(kXi * s.C * slice_chunk));
+      float* gt = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(kXi * s.O * slice_chunk));
+      for (int64_t k = k0; k < k1; ++k) {
+        const int64_t end = std::min(tiles, (k + 1) * per_slice);
+        for (int64_t t0 = k * per_slice; t0 < end; t0 += slice_chunk)
+          accumulate(v, gt, slice_chunk, t0, std::min(slice_chunk, end - t0), wk + k * w_size, t0 == k * per_slice,
+                     false);
+      }
+    });
+    run_elementwise(w_size, [&](int64_t i0, int64_t i1) {
+      for (int64_t k = 1; k < slices; ++k)
+        for (int64_t i = i0; i < i1; ++i) wk[i] += wk[k * w_size + i];
+    });
+    wt = wk;
+  } else {
+    // Shared chunks: both transforms split over the channels, then the 16 GEMMs over the threads.
+    int64_t chunk = g_chunk_tiles > 0 ? g_chunk_tiles : kGradChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16;
+    chunk = std::min(std::max<int64_t>(chunk, 64), round_up(tiles, 16));
+    float* v = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(kXi * s.C * chunk));
+    float* gt = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(kXi * s.O * chunk));
+    wt = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(w_size));
+    for (int64_t t0 = 0; t0 < tiles; t0 += chunk)
+      accumulate(v, gt, chunk, t0, std::min(chunk, tiles - t0), wt, t0 == 0, true);
+  }
+  untransform_weight_grad(gw, wt, s.O * s.C, s);
 }
 
 }  // namespace kg::kernels_detail

@@ -21,9 +21,17 @@ bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk);
 void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, const float* bias, const Conv2dShape& s,
                      const GemmUkernel& uk);
 
+/// Whether conv2d backward weight of s takes Winograd: winograd_applies and at least 128 channels each way.
+bool winograd_backward_weight_applies(const Conv2dShape& s, const GemmUkernel& uk);
+
+/// gw = d loss / d w (O, C, 3, 3) of the convolution s (winograd_backward_weight_applies must hold), overwritten:
+/// gw(o, c) = G^T [sum over tiles of (A Y A^T) . (B^T d B)] G, as 16 GEMMs over the tiles.
+void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x, const Conv2dShape& s,
+                                     const GemmUkernel& uk);
+
 /// Tiles per chunk (a multiple of 32; 0 = chosen by size), for tests of the chunked and the phase-parallel
-/// schedules; while it is set, Winograd also takes shapes with fewer tiles than it would (not thread-safe with
-/// running convolutions).
+/// schedules (backward weight: its chunks, in slices or shared); while it is set, Winograd also takes shapes with
+/// fewer tiles or channels than it would (not thread-safe with running convolutions).
 void set_winograd_chunk_tiles(int64_t tiles);
 
 }  // namespace kg::kernels_detail

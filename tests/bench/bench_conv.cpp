@@ -56,7 +56,9 @@ kg::Conv2dShape make(int64_t C, int64_t H, int64_t W, int64_t O, int64_t K, int6
 }
 
 // pass: 0 forward, 1 forward + both backward, 2 backward input only, 3 backward weight (+bias) only.
-void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass) {
+// winograd false: the shapes Winograd takes run on the direct / grid / GEMM paths instead.
+void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass, bool winograd = true) {
+  kg::set_conv_winograd_enabled(winograd);
   auto x = random_vec(s.B * s.C * s.H * s.W, 1), w = random_vec(s.O * s.C * s.KH * s.KW, 2);
   auto bias = random_vec(s.O, 3), gy = random_vec(s.B * s.O * s.OH() * s.OW(), 4);
   std::vector<float> y(gy.size()), gx(x.size()), gw(w.size()), gb(s.O);
@@ -89,6 +91,7 @@ void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass) {
   state.counters["maxrss_MB"] = max_rss_mb();
   state.counters["threads"] = kg::num_threads();
   state.SetLabel(kg::isa_name(kg::detected_isa()));
+  kg::set_conv_winograd_enabled(true);
 }
 
 #define KG_CONV_BENCH(name, shape)                                                                     \
@@ -99,8 +102,18 @@ void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass) {
   BENCHMARK_CAPTURE(bm_conv_pass, name##_bwd_input_only, shape, 2)->Unit(benchmark::kMillisecond)->UseRealTime(); \
   BENCHMARK_CAPTURE(bm_conv_pass, name##_bwd_weight_only, shape, 3)->Unit(benchmark::kMillisecond)->UseRealTime()
 
+// The same passes with Winograd switched off (the direct / grid paths), for comparison.
+#define KG_CONV_BENCH_NO_WINOGRAD(name, shape)                                                                     \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_fwd_no_winograd, shape, 0, false)                                        \
+      ->Unit(benchmark::kMillisecond)                                                                              \
+      ->UseRealTime();                                                                                             \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_fwdbwd_no_winograd, shape, 1, false)                                     \
+      ->Unit(benchmark::kMillisecond)                                                                              \
+      ->UseRealTime()
+
 KG_CONV_BENCH(target_64x240x320_3x3, make(64, 240, 320, 64, 3, 1, 1, 1));
 KG_CONV_BENCH_BWD(target, make(64, 240, 320, 64, 3, 1, 1, 1));
+KG_CONV_BENCH_NO_WINOGRAD(target_64x240x320_3x3, make(64, 240, 320, 64, 3, 1, 1, 1));
 KG_CONV_BENCH(conv1_3x480x640_7x7s2, make(3, 480, 640, 64, 7, 2, 3, 1));
 KG_CONV_BENCH(layer1_64x120x160_3x3, make(64, 120, 160, 64, 3, 1, 1, 1));
 KG_CONV_BENCH(layer2_128x60x80_3x3, make(128, 60, 80, 128, 3, 1, 1, 1));

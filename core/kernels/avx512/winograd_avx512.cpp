@@ -46,11 +46,11 @@ inline void for_row_segments(const WinoGeom& g, int64_t t0, int64_t t1, int64_t 
 // One group of up to 16 tiles (one tile row, consecutive columns) over channels [c0, c1): rows[r] is row r of the
 // patches in channel c0 (channels `plane` floats apart), ix their first column. kMasked: lm gives each load's
 // lanes (borders; a row outside the image has none); else all four rows are inside and every load is whole.
-// kSplit: the tiles straddle two panels, stored as head and tail.
+// kSplit: the tiles straddle two panels, stored as head and tail. Channel c's values go c_stride floats apart.
 template <bool kMasked, bool kSplit>
 inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 (&lm)[4][4], int64_t plane, int64_t c0,
-                        int64_t c1, float* vq, int64_t xi_stride, int64_t block_stride, __mmask16 head,
-                        __mmask16 tail) {
+                        int64_t c1, float* vq, int64_t c_stride, int64_t xi_stride, int64_t block_stride,
+                        __mmask16 head, __mmask16 tail) {
   const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
   const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
   for (int64_t c = c0; c < c1; ++c) {
@@ -86,7 +86,7 @@ inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 
       u[2][s] = _mm512_sub_ps(d[2][s], d[1][s]);
       u[3][s] = _mm512_sub_ps(d[1][s], d[3][s]);
     }
-    float* vc = vq + c * 32;
+    float* vc = vq + c * c_stride;
 #pragma GCC unroll 4
     for (int i = 0; i < 4; ++i) {
       const __m512 o4[4] = {_mm512_sub_ps(u[i][0], u[i][2]), _mm512_add_ps(u[i][1], u[i][2]),
@@ -108,7 +108,7 @@ inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 
 constexpr int64_t kChannelBlock = 8;
 
 void wino_input_avx512(const WinoGeom& g, const float* x, int64_t c_begin, int64_t c_end, int64_t t0, int64_t t1,
-                       int64_t tbase, float* v, int64_t xi_stride, int64_t block_stride) {
+                       int64_t tbase, float* v, int64_t c_stride, int64_t xi_stride, int64_t block_stride) {
   const int64_t plane = g.H * g.W, C = g.C, H = g.H, W = g.W, pad_h = g.pad_h, pad_w = g.pad_w;
   for (int64_t c0 = c_begin; c0 < c_end; c0 += kChannelBlock) {
     const int64_t c1 = std::min(c_end, c0 + kChannelBlock);
@@ -137,11 +137,11 @@ void wino_input_avx512(const WinoGeom& g, const float* x, int64_t c_begin, int64
         const __mmask16 tail = static_cast<__mmask16>(all & ~head);
         float* vq = v + (q >> 5) * block_stride + lane;
         if (tail)
-          input_group<true, true>(rows, ix, lm, plane, c0, c1, vq, xi_stride, block_stride, head, tail);
+          input_group<true, true>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head, tail);
         else if (whole)
-          input_group<false, false>(rows, ix, lm, plane, c0, c1, vq, xi_stride, block_stride, head, tail);
+          input_group<false, false>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head, tail);
         else
-          input_group<true, false>(rows, ix, lm, plane, c0, c1, vq, xi_stride, block_stride, head, tail);
+          input_group<true, false>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head, tail);
       }
     });
   }
@@ -192,6 +192,58 @@ void wino_output_avx512(const WinoGeom& g, const float* m, int64_t xi_stride, in
   }
 }
 
+// The adjoint of the output transform, for the weight gradient: GY_xi(o, t) = (A Y A^T)_xi of the tile's 2 x 2
+// output gradients Y (zero past OH, OW), A = [1 0; 1 1; 1 -1; 0 -1], to out[xi*xi_stride + o*o_stride + t - tbase].
+void wino_grad_avx512(const WinoGeom& g, const float* gy, int64_t o_begin, int64_t o_end, int64_t t0, int64_t t1,
+                      int64_t tbase, float* out, int64_t o_stride, int64_t xi_stride) {
+  const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+  const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
+  const int64_t O = g.O, OH = g.OH, OW = g.OW;  // by value, as in wino_input_avx512
+  for (int64_t o0 = o_begin; o0 < o_end; o0 += kChannelBlock) {
+    const int64_t o1 = std::min(o_end, o0 + kChannelBlock);
+    for_row_segments(g, t0, t1, tbase, [=](int64_t b, int64_t ty, int64_t tx0, int64_t tx1, int64_t q0) {
+      const int64_t oy = 2 * ty;
+      const bool second_row = oy + 1 < OH;
+      for (int64_t tx = tx0; tx < tx1; tx += 16) {
+        const int64_t n = std::min<int64_t>(16, tx1 - tx), q = q0 + (tx - tx0);
+        const int64_t ox = 2 * tx, cols = std::min<int64_t>(2 * n, OW - ox);
+        const __mmask16 mlo = first_lanes(cols), mhi = first_lanes(cols - 16), mask = first_lanes(n);
+        for (int64_t o = o0; o < o1; ++o) {
+          const float* src = gy + ((b * O + o) * OH + oy) * OW + ox;
+          __m512 y[2][2];  // [row][column parity]
+#pragma GCC unroll 2
+          for (int r = 0; r < 2; ++r) {
+            if (r == 1 && !second_row) {
+              y[1][0] = y[1][1] = _mm512_setzero_ps();
+              break;
+            }
+            const __m512 lo = _mm512_maskz_loadu_ps(mlo, src + r * OW);
+            const __m512 hi = _mm512_maskz_loadu_ps(mhi, src + r * OW + 16);
+            y[r][0] = _mm512_permutex2var_ps(lo, even, hi);
+            y[r][1] = _mm512_permutex2var_ps(lo, odd, hi);
+          }
+          __m512 a[4][2];  // A Y
+#pragma GCC unroll 2
+          for (int j = 0; j < 2; ++j) {
+            a[0][j] = y[0][j];
+            a[1][j] = _mm512_add_ps(y[0][j], y[1][j]);
+            a[2][j] = _mm512_sub_ps(y[0][j], y[1][j]);
+            a[3][j] = _mm512_sub_ps(_mm512_setzero_ps(), y[1][j]);
+          }
+          float* dst = out + o * o_stride + q;
+#pragma GCC unroll 4
+          for (int i = 0; i < 4; ++i) {  // (A Y) A^T
+            _mm512_mask_storeu_ps(dst + (i * 4 + 0) * xi_stride, mask, a[i][0]);
+            _mm512_mask_storeu_ps(dst + (i * 4 + 1) * xi_stride, mask, _mm512_add_ps(a[i][0], a[i][1]));
+            _mm512_mask_storeu_ps(dst + (i * 4 + 2) * xi_stride, mask, _mm512_sub_ps(a[i][0], a[i][1]));
+            _mm512_mask_storeu_ps(dst + (i * 4 + 3) * xi_stride, mask, _mm512_sub_ps(_mm512_setzero_ps(), a[i][1]));
+          }
+        }
+      }
+    });
+  }
+}
+
 void wino_weights_avx512(const float* packed, int64_t C, int mr, float* u, int64_t xi_stride) {
   const __mmask16 rows = first_lanes(mr);
   for (int64_t c = 0; c < C; ++c) {
@@ -223,6 +275,7 @@ void fill_winograd_avx512(GemmUkernel& uk) {
   uk.wino.input = &wino_input_avx512;
   uk.wino.output = &wino_output_avx512;
   uk.wino.weights = &wino_weights_avx512;
+  uk.wino.grad = &wino_grad_avx512;
 }
 
 }  // namespace kg::kernels_detail

@@ -205,7 +205,8 @@ TEST(KernelsConvRows, BackwardWeightRowPathMatchesReferenceAndGemmPath) {
 }
 
 // Winograd F(2x2, 3x3) (AVX-512): forward (with and without bias) and backward input against the f64 loops, for
-// both schedules and several chunk sizes, which must all give the same bits, as must 1 and 2 threads.
+// both schedules and several chunk sizes, which must all give the same bits, as must 1 and 2 threads; backward
+// weight likewise, whose bits may change with the chunk size (the tiles are its depth) but not with the threads.
 TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
   struct Case {
@@ -219,7 +220,8 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
       {shape(1, 36, 21, 66, 32, 3, 3, 1, 1, 2, 2, 1, 1), {96, 1024}},    // padding 2
       {shape(1, 400, 12, 14, 33, 3, 3, 1, 1, 1, 1, 1, 1), {32, 96}},     // depth 400: two blocks of the GEMM
       {shape(1, 64, 40, 48, 64, 3, 3, 1, 1, 1, 1, 1, 1), {0, 64}},       // size-based: one shared chunk
-      {shape(1, 32, 96, 128, 32, 3, 3, 1, 1, 1, 1, 1, 1), {0, 4096}},    // size-based: chunks per thread
+      {shape(1, 32, 96, 128, 32, 3, 3, 1, 1, 1, 1, 1, 1), {0, 4096, 64}},  // size-based: chunks per thread;
+                                                                           // backward weight in 8 slices at 64
   };
   const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
   uint32_t seed = 1300;
@@ -228,14 +230,15 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
     const auto w = test::random_floats(s.O * s.C * 9, -1, 1, seed++);
     const auto bias = test::random_floats(s.O, -1, 1, seed++);
     const auto gy = test::random_floats(s.B * s.O * s.OH() * s.OW(), -1, 1, seed++);
-    std::vector<double> yr(gy.size()), gxr(x.size());
+    std::vector<double> yr(gy.size()), gxr(x.size()), gwr(w.size()), gbr(static_cast<size_t>(s.O));
     const auto xd = to_double(x), wd = to_double(w), bd = to_double(bias), gyd = to_double(gy);
     ref::conv2d_forward_ref<double>(yr.data(), xd.data(), wd.data(), bd.data(), s);
     ref::conv2d_backward_input_ref<double>(gxr.data(), gyd.data(), wd.data(), s);
+    ref::conv2d_backward_weight_ref<double>(gwr.data(), gbr.data(), gyd.data(), xd.data(), s);
     const std::string what = "C=" + std::to_string(s.C) + " O=" + std::to_string(s.O) + " " + std::to_string(s.H) +
                              "x" + std::to_string(s.W) + " pad=" + std::to_string(s.pad_h) + " B=" +
                              std::to_string(s.B);
-    std::vector<float> y_first, gx_first;
+    std::vector<float> y_first, gx_first, gw_two_threads;
     for (int64_t chunk : chunks)
       for (int threads : {2, 1}) {
         kernels_detail::set_winograd_chunk_tiles(chunk);
@@ -245,11 +248,14 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
         std::swap(f.C, f.O), f.H = s.OH(), f.W = s.OW(), f.pad_h = 2 - s.pad_h, f.pad_w = 2 - s.pad_w;
         EXPECT_TRUE(kernels_detail::winograd_applies(s, uk)) << what;
         EXPECT_TRUE(kernels_detail::winograd_applies(f, uk)) << what;
+        EXPECT_EQ(kernels_detail::winograd_backward_weight_applies(s, uk), chunk > 0) << what;
         std::vector<float> y(yr.size(), std::numeric_limits<float>::quiet_NaN()), y0(y);
         std::vector<float> gx(gxr.size(), std::numeric_limits<float>::quiet_NaN());
         conv2d_forward(y.data(), x.data(), w.data(), bias.data(), s, Isa::avx512);
         conv2d_forward(y0.data(), x.data(), w.data(), nullptr, s, Isa::avx512);
         conv2d_backward_input(gx.data(), gy.data(), w.data(), s, Isa::avx512);
+        std::vector<float> gw(gwr.size(), std::numeric_limits<float>::quiet_NaN());
+        conv2d_backward_weight(gw.data(), nullptr, gy.data(), x.data(), s, Isa::avx512);
         set_num_threads(saved);
         kernels_detail::set_winograd_chunk_tiles(0);
         const std::string at = what + " chunk=" + std::to_string(chunk) + " threads=" + std::to_string(threads);
@@ -257,6 +263,11 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
         EXPECT_LE(max_err(gx, gxr), 1e-5 * 9 * s.O) << at;
         for (size_t i = 0; i < y0.size(); ++i) y0[i] += static_cast<float>(bias[i / (s.OH() * s.OW()) % s.O]);
         EXPECT_LE(max_err(y0, yr), 1e-5 * (9 * s.C + 1)) << at << " (no bias)";
+        EXPECT_LE(max_err(gw, gwr), 1e-5 * s.B * s.OH() * s.OW()) << at << " (backward weight)";
+        if (threads == 2)
+          gw_two_threads = gw;
+        else
+          EXPECT_EQ(gw, gw_two_threads) << at << ": the thread count changed the backward weight's bits";
         if (y_first.empty()) {
           y_first = y, gx_first = gx;
         } else {
@@ -267,7 +278,8 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
   }
 }
 
-// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 256 tiles, padding <= 2.
+// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 256 tiles, padding <= 2;
+// backward weight also >= 128 channels each way.
 TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
   const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
@@ -280,6 +292,8 @@ TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 1, 1, 2, 2, 2, 2), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 5, 5, 1, 1, 2, 2, 1, 1), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 1, 1, 3, 3, 1, 1), uk));
+  EXPECT_FALSE(kernels_detail::winograd_backward_weight_applies(shape(1, 64, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
+  EXPECT_TRUE(kernels_detail::winograd_backward_weight_applies(shape(1, 128, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   set_conv_winograd_enabled(false);
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   set_conv_winograd_enabled(true);
