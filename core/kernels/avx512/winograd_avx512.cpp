@@ -147,49 +147,67 @@ void wino_input_avx512(const WinoGeom& g, const float* x, int64_t c_begin, int64
   }
 }
 
-// Output channels in blocks of kChannelBlock outermost, as in wino_input_avx512 (for the pages of y).
+// One group of up to 16 tiles of one tile row and one channel, on the output side.
+struct OutGroup {
+  int64_t b, o;
+  int64_t at;          // the group's first output in the (b, o) plane of y (or gy)
+  bool second_row;     // whether the tiles' second output row is inside OH
+  int64_t q;           // the first tile's index relative to tbase
+  __mmask16 mask;      // lanes of the group's tiles
+  __mmask16 mlo, mhi;  // lanes of its 32 output columns inside OW
+};
+
+// The output side's loop: channels [o_begin, o_end) in blocks of kChannelBlock outermost (as in wino_input_avx512,
+// for the pages of y), then tile-row segments of [t0, t1), then groups of up to 16 tiles, then the block's
+// channels, calling fn(OutGroup).
+template <class Fn>
+inline void for_output_groups(const WinoGeom& g, int64_t o_begin, int64_t o_end, int64_t t0, int64_t t1, int64_t tbase,
+                              Fn&& fn) {
+  const int64_t OH = g.OH, OW = g.OW;
+  for (int64_t o0 = o_begin; o0 < o_end; o0 += kChannelBlock) {
+    const int64_t o1 = std::min(o_end, o0 + kChannelBlock);
+    for_row_segments(g, t0, t1, tbase, [=, &fn](int64_t b, int64_t ty, int64_t tx0, int64_t tx1, int64_t q0) {
+      const int64_t oy = 2 * ty;
+      const bool second_row = oy + 1 < OH;
+      for (int64_t tx = tx0; tx < tx1; tx += 16) {
+        const int64_t n = std::min<int64_t>(16, tx1 - tx), q = q0 + (tx - tx0);
+        const int64_t ox = 2 * tx, cols = std::min<int64_t>(2 * n, OW - ox);
+        const __mmask16 mask = first_lanes(n), mlo = first_lanes(cols), mhi = first_lanes(cols - 16);
+        for (int64_t o = o0; o < o1; ++o) fn(OutGroup{b, o, oy * OW + ox, second_row, q, mask, mlo, mhi});
+      }
+    });
+  }
+}
+
 void wino_output_avx512(const WinoGeom& g, const float* m, int64_t xi_stride, int64_t ldm, int64_t tbase,
                         const float* bias, int64_t o_begin, int64_t o_end, int64_t t0, int64_t t1, float* y) {
   // Interleave a (even columns) and b (odd columns): lanes 0..15 and 16..31 of the output row.
   const __m512i lo_idx = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
   const __m512i hi_idx = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
-  const int64_t O = g.O, OH = g.OH, OW = g.OW;  // by value, as in wino_input_avx512
-  for (int64_t o0 = o_begin; o0 < o_end; o0 += kChannelBlock) {
-    const int64_t o1 = std::min(o_end, o0 + kChannelBlock);
-    for_row_segments(g, t0, t1, tbase, [=](int64_t b, int64_t ty, int64_t tx0, int64_t tx1, int64_t q0) {
-      const int64_t oy = 2 * ty;
-      const bool second_row = oy + 1 < OH;
-      for (int64_t tx = tx0; tx < tx1; tx += 16) {
-        const int64_t n = std::min<int64_t>(16, tx1 - tx), q = q0 + (tx - tx0);
-        const __mmask16 mask = first_lanes(n);
-        const int64_t ox = 2 * tx, cols = std::min<int64_t>(2 * n, OW - ox);
-        const __mmask16 mlo = first_lanes(cols), mhi = first_lanes(cols - 16);
-        for (int64_t o = o0; o < o1; ++o) {
-          const __m512 vb = _mm512_set1_ps(bias ? bias[o] : 0.f);
-          const float* mo = m + o * ldm + q;
-          __m512 mm[16];
+  const int64_t O = g.O, OW = g.OW, plane = g.OH * g.OW;  // by value, as in wino_input_avx512
+  for_output_groups(g, o_begin, o_end, t0, t1, tbase, [=](const OutGroup& u) {
+    const __m512 vb = _mm512_set1_ps(bias ? bias[u.o] : 0.f);
+    const float* mo = m + u.o * ldm + u.q;
+    __m512 mm[16];
 #pragma GCC unroll 16
-          for (int xi = 0; xi < 16; ++xi) mm[xi] = _mm512_maskz_loadu_ps(mask, mo + xi * xi_stride);
-          // A^T M A, A^T = [1 1 1 0; 0 1 -1 -1]: first down the columns, then along the rows.
-          __m512 s[2][4];
+    for (int xi = 0; xi < 16; ++xi) mm[xi] = _mm512_maskz_loadu_ps(u.mask, mo + xi * xi_stride);
+    // A^T M A, A^T = [1 1 1 0; 0 1 -1 -1]: first down the columns, then along the rows.
+    __m512 s[2][4];
 #pragma GCC unroll 4
-          for (int j = 0; j < 4; ++j) {
-            s[0][j] = _mm512_add_ps(_mm512_add_ps(mm[j], mm[4 + j]), mm[8 + j]);
-            s[1][j] = _mm512_sub_ps(_mm512_sub_ps(mm[4 + j], mm[8 + j]), mm[12 + j]);
-          }
-          float* dst = y + ((b * O + o) * OH + oy) * OW + ox;
+    for (int j = 0; j < 4; ++j) {
+      s[0][j] = _mm512_add_ps(_mm512_add_ps(mm[j], mm[4 + j]), mm[8 + j]);
+      s[1][j] = _mm512_sub_ps(_mm512_sub_ps(mm[4 + j], mm[8 + j]), mm[12 + j]);
+    }
+    float* dst = y + (u.b * O + u.o) * plane + u.at;
 #pragma GCC unroll 2
-          for (int r = 0; r < 2; ++r) {
-            if (r == 1 && !second_row) break;
-            const __m512 e = _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(s[r][0], s[r][1]), s[r][2]), vb);
-            const __m512 f = _mm512_add_ps(_mm512_sub_ps(_mm512_sub_ps(s[r][1], s[r][2]), s[r][3]), vb);
-            _mm512_mask_storeu_ps(dst + r * OW, mlo, _mm512_permutex2var_ps(e, lo_idx, f));
-            if (mhi) _mm512_mask_storeu_ps(dst + r * OW + 16, mhi, _mm512_permutex2var_ps(e, hi_idx, f));
-          }
-        }
-      }
-    });
-  }
+    for (int r = 0; r < 2; ++r) {
+      if (r == 1 && !u.second_row) break;
+      const __m512 e = _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(s[r][0], s[r][1]), s[r][2]), vb);
+      const __m512 f = _mm512_add_ps(_mm512_sub_ps(_mm512_sub_ps(s[r][1], s[r][2]), s[r][3]), vb);
+      _mm512_mask_storeu_ps(dst + r * OW, u.mlo, _mm512_permutex2var_ps(e, lo_idx, f));
+      if (u.mhi) _mm512_mask_storeu_ps(dst + r * OW + 16, u.mhi, _mm512_permutex2var_ps(e, hi_idx, f));
+    }
+  });
 }
 
 // The adjoint of the output transform, for the weight gradient: GY_xi(o, t) = (A Y A^T)_xi of the tile's 2 x 2
@@ -198,50 +216,38 @@ void wino_grad_avx512(const WinoGeom& g, const float* gy, int64_t o_begin, int64
                       int64_t tbase, float* out, int64_t o_stride, int64_t xi_stride) {
   const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
   const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
-  const int64_t O = g.O, OH = g.OH, OW = g.OW;  // by value, as in wino_input_avx512
-  for (int64_t o0 = o_begin; o0 < o_end; o0 += kChannelBlock) {
-    const int64_t o1 = std::min(o_end, o0 + kChannelBlock);
-    for_row_segments(g, t0, t1, tbase, [=](int64_t b, int64_t ty, int64_t tx0, int64_t tx1, int64_t q0) {
-      const int64_t oy = 2 * ty;
-      const bool second_row = oy + 1 < OH;
-      for (int64_t tx = tx0; tx < tx1; tx += 16) {
-        const int64_t n = std::min<int64_t>(16, tx1 - tx), q = q0 + (tx - tx0);
-        const int64_t ox = 2 * tx, cols = std::min<int64_t>(2 * n, OW - ox);
-        const __mmask16 mlo = first_lanes(cols), mhi = first_lanes(cols - 16), mask = first_lanes(n);
-        for (int64_t o = o0; o < o1; ++o) {
-          const float* src = gy + ((b * O + o) * OH + oy) * OW + ox;
-          __m512 y[2][2];  // [row][column parity]
+  const int64_t O = g.O, OW = g.OW, plane = g.OH * g.OW;  // by value, as in wino_input_avx512
+  for_output_groups(g, o_begin, o_end, t0, t1, tbase, [=](const OutGroup& u) {
+    const float* src = gy + (u.b * O + u.o) * plane + u.at;
+    __m512 y[2][2];  // [row][column parity]
 #pragma GCC unroll 2
-          for (int r = 0; r < 2; ++r) {
-            if (r == 1 && !second_row) {
-              y[1][0] = y[1][1] = _mm512_setzero_ps();
-              break;
-            }
-            const __m512 lo = _mm512_maskz_loadu_ps(mlo, src + r * OW);
-            const __m512 hi = _mm512_maskz_loadu_ps(mhi, src + r * OW + 16);
-            y[r][0] = _mm512_permutex2var_ps(lo, even, hi);
-            y[r][1] = _mm512_permutex2var_ps(lo, odd, hi);
-          }
-          __m512 a[4][2];  // A Y
-#pragma GCC unroll 2
-          for (int j = 0; j < 2; ++j) {
-            a[0][j] = y[0][j];
-            a[1][j] = _mm512_add_ps(y[0][j], y[1][j]);
-            a[2][j] = _mm512_sub_ps(y[0][j], y[1][j]);
-            a[3][j] = _mm512_sub_ps(_mm512_setzero_ps(), y[1][j]);
-          }
-          float* dst = out + o * o_stride + q;
-#pragma GCC unroll 4
-          for (int i = 0; i < 4; ++i) {  // (A Y) A^T
-            _mm512_mask_storeu_ps(dst + (i * 4 + 0) * xi_stride, mask, a[i][0]);
-            _mm512_mask_storeu_ps(dst + (i * 4 + 1) * xi_stride, mask, _mm512_add_ps(a[i][0], a[i][1]));
-            _mm512_mask_storeu_ps(dst + (i * 4 + 2) * xi_stride, mask, _mm512_sub_ps(a[i][0], a[i][1]));
-            _mm512_mask_storeu_ps(dst + (i * 4 + 3) * xi_stride, mask, _mm512_sub_ps(_mm512_setzero_ps(), a[i][1]));
-          }
-        }
+    for (int r = 0; r < 2; ++r) {
+      if (r == 1 && !u.second_row) {
+        y[1][0] = y[1][1] = _mm512_setzero_ps();
+        break;
       }
-    });
-  }
+      const __m512 lo = _mm512_maskz_loadu_ps(u.mlo, src + r * OW);
+      const __m512 hi = _mm512_maskz_loadu_ps(u.mhi, src + r * OW + 16);
+      y[r][0] = _mm512_permutex2var_ps(lo, even, hi);
+      y[r][1] = _mm512_permutex2var_ps(lo, odd, hi);
+    }
+    __m512 a[4][2];  // A Y
+#pragma GCC unroll 2
+    for (int j = 0; j < 2; ++j) {
+      a[0][j] = y[0][j];
+      a[1][j] = _mm512_add_ps(y[0][j], y[1][j]);
+      a[2][j] = _mm512_sub_ps(y[0][j], y[1][j]);
+      a[3][j] = _mm512_sub_ps(_mm512_setzero_ps(), y[1][j]);
+    }
+    float* dst = out + u.o * o_stride + u.q;
+#pragma GCC unroll 4
+    for (int i = 0; i < 4; ++i) {  // (A Y) A^T
+      _mm512_mask_storeu_ps(dst + (i * 4 + 0) * xi_stride, u.mask, a[i][0]);
+      _mm512_mask_storeu_ps(dst + (i * 4 + 1) * xi_stride, u.mask, _mm512_add_ps(a[i][0], a[i][1]));
+      _mm512_mask_storeu_ps(dst + (i * 4 + 2) * xi_stride, u.mask, _mm512_sub_ps(a[i][0], a[i][1]));
+      _mm512_mask_storeu_ps(dst + (i * 4 + 3) * xi_stride, u.mask, _mm512_sub_ps(_mm512_setzero_ps(), a[i][1]));
+    }
+  });
 }
 
 void wino_weights_avx512(const float* packed, int64_t C, int mr, float* u, int64_t xi_stride) {
