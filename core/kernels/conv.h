@@ -46,9 +46,13 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
 /// micro-kernel: AVX-512) on or off; off, those shapes take the GEMM over gathered im2col columns like all others
 /// (benchmarks and tests only; not thread-safe with running convolutions).
 void set_conv_rows_enabled(bool enabled);
-/// Switches the Winograd F(2x2, 3x3) path of forward and backward input (3x3, stride 1, dilation 1, at least 32
-/// input and output channels, AVX-512) on or off; off, those shapes take the direct, grid or GEMM paths
-/// (benchmarks and tests only; not thread-safe with running convolutions).
+/// Switches the Winograd F(2x2, 3x3) path (forward and backward input: 3x3, stride 1, dilation 1, at least 32
+/// input and output channels and 256 tiles of 2x2 outputs; backward weight also at least 128 channels each way;
+/// AVX-512) on or off; off, those shapes take the direct, grid or GEMM paths
+/// (benchmarks and tests only; not thread-safe with running convolutions). The environment variable
+/// KG_CONV_WINOGRAD=0 switches it off for the whole process (read once, at start-up).
 void set_conv_winograd_enabled(bool enabled);
+/// Whether the Winograd path is switched on (set_conv_winograd_enabled, KG_CONV_WINOGRAD).
+bool conv_winograd_enabled();
 
 }  // namespace kg

@@ -9,6 +9,8 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 
 #include "core/check.h"
@@ -19,7 +21,16 @@
 namespace kg::kernels_detail {
 namespace {
 
-bool g_winograd_enabled = true;
+// KG_CONV_WINOGRAD=0 switches Winograd off for the process (e.g. to compare with the direct paths' rounding).
+bool winograd_from_env() {
+  const char* env = std::getenv("KG_CONV_WINOGRAD");
+  if (!env || !*env || std::strcmp(env, "1") == 0) return true;
+  if (std::strcmp(env, "0") == 0) return false;
+  std::fprintf(stderr, "kgpose: ignoring KG_CONV_WINOGRAD=%s (expected 0 or 1); Winograd stays on\n", env);
+  return true;
+}
+
+bool g_winograd_enabled = winograd_from_env();
 int64_t g_chunk_tiles = 0;
 
 constexpr int kXi = 16;     // transformed values per tile
@@ -290,4 +301,5 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
 
 namespace kg {
 void set_conv_winograd_enabled(bool enabled) { kernels_detail::g_winograd_enabled = enabled; }
+bool conv_winograd_enabled() { return kernels_detail::g_winograd_enabled; }
 }  // namespace kg

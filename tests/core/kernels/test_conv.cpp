@@ -3,7 +3,13 @@
 // Tolerance: max abs error <= 1e-5 * (terms summed) with inputs in [-1, 1] (float rounding of the sums).
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <array>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <limits>
 #include <string>
 #include <vector>
@@ -224,6 +230,8 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
                                                                            // backward weight in 8 slices at 64
   };
   const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
+  const bool was_enabled = conv_winograd_enabled();  // KG_CONV_WINOGRAD may have switched it off
+  set_conv_winograd_enabled(true);
   uint32_t seed = 1300;
   for (const auto& [s, chunks] : cases) {
     const auto x = test::random_floats(s.B * s.C * s.H * s.W, -1, 1, seed++);
@@ -276,6 +284,7 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
         }
       }
   }
+  set_conv_winograd_enabled(was_enabled);
 }
 
 // Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 256 tiles, padding <= 2;
@@ -283,6 +292,8 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
 TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
   const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
+  const bool was_enabled = conv_winograd_enabled();
+  set_conv_winograd_enabled(true);
   EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   EXPECT_TRUE(kernels_detail::winograd_applies(shape(4, 32, 15, 20, 32, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // batch
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 80 tiles
@@ -296,7 +307,37 @@ TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   EXPECT_TRUE(kernels_detail::winograd_backward_weight_applies(shape(1, 128, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   set_conv_winograd_enabled(false);
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
-  set_conv_winograd_enabled(true);
+  set_conv_winograd_enabled(was_enabled);
+}
+
+// KG_CONV_WINOGRAD: this process's switch follows it (unset: on); child processes of this binary check 0 and a
+// bad value (which warns and keeps Winograd on).
+TEST(KernelsConvWinograd, FollowsEnvironment) {
+  const char* env = std::getenv("KG_CONV_WINOGRAD");
+  EXPECT_EQ(conv_winograd_enabled(), !(env && std::strcmp(env, "0") == 0));
+  std::printf("conv_winograd=%s\n", conv_winograd_enabled() ? "on" : "off");
+}
+
+TEST(KernelsConvWinograd, EnvironmentInChildProcess) {
+  char self[4096] = {};
+  const ssize_t len = readlink("/proc/self/exe", self, sizeof(self) - 1);
+  ASSERT_GT(len, 0);
+  const auto run = [&](const std::string& value) {
+    const std::string cmd = "KG_CONV_WINOGRAD=" + value + " '" + std::string(self, static_cast<size_t>(len)) +
+                            "' --gtest_filter=KernelsConvWinograd.FollowsEnvironment 2>&1";
+    std::string out;
+    if (FILE* p = popen(cmd.c_str(), "r")) {
+      std::array<char, 512> buf{};
+      while (fgets(buf.data(), static_cast<int>(buf.size()), p)) out += buf.data();
+      EXPECT_EQ(pclose(p), 0) << out;
+    }
+    return out;
+  };
+  EXPECT_NE(run("0").find("conv_winograd=off"), std::string::npos);
+  EXPECT_NE(run("1").find("conv_winograd=on"), std::string::npos);
+  const std::string bad = run("maybe");
+  EXPECT_NE(bad.find("conv_winograd=on"), std::string::npos) << bad;
+  EXPECT_NE(bad.find("ignoring KG_CONV_WINOGRAD=maybe"), std::string::npos) << bad;
 }
 
 TEST(KernelsConvShape, RejectsBadShapes) {
