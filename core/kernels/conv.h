@@ -7,6 +7,7 @@
 // input is, for stride 1, the forward convolution of gy with the flipped, transposed weight; for stride > 1 a
 // chunked col = w^T * gy followed by col2im. Backward weight is one GEMM per image, gw += gy_b * colT_b, whose B
 // panels are gathered (AVX-512: loaded along pixels and transposed in registers) from the padded image.
+// Large 3x3 stride-1 layers take Winograd F(2x2, 3x3) instead, in all three passes (winograd.h; AVX-512).
 // All entries are threaded internally (parallel_for) and use cached per-thread workspaces (no fresh pages per call).
 #pragma once
 
