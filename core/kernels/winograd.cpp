@@ -35,6 +35,7 @@ int64_t g_chunk_tiles = 0;
 
 constexpr int kXi = 16;     // transformed values per tile
 constexpr int kPanel = 32;  // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
+constexpr int64_t kXiPad = 32;  // floats between consecutive V_xi and M_xi beyond their sizes (64-byte aligned)
 // Depth block of the GEMMs: an MR x kKc A sub-panel stays in L1 while the chunk's B panels stream from L2.
 constexpr int64_t kKc = 384;
 // The chunked schedule (threads take whole chunks, each re-reading all of U): only while U fits in L2 next to one
@@ -188,9 +189,12 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
   p.chunk = std::min(chunk, round_up(p.tiles, kPanel));
   p.panels = p.chunk / kPanel;
   p.v_block = s.C * kPanel;
-  p.v_xi = p.panels * p.v_block;
+  // One cache line pair between consecutive V_xi (and M_xi): at 64 channels and 96 tiles they were exactly
+  // 24 KiB apart, so the input transform's 16 stores per tile group all fell into one L1 set (an in-cache
+  // transform benchmark: 5.1 -> 3.6 ns per tile and channel).
+  p.v_xi = p.panels * p.v_block + kXiPad;
   p.ldm = p.chunk;
-  p.m_xi = p.opad * p.ldm;
+  p.m_xi = p.opad * p.ldm + kXiPad;
   p.v_size = static_cast<size_t>(kXi * p.v_xi);
   p.m_size = static_cast<size_t>(kXi * p.m_xi);
 
