@@ -33,8 +33,8 @@ bool winograd_from_env() {
 bool g_winograd_enabled = winograd_from_env();
 int64_t g_chunk_tiles = 0;
 
-constexpr int kXi = 16;     // transformed values per tile
-constexpr int kPanel = 32;  // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
+constexpr int kXi = 16;         // transformed values per tile
+constexpr int kPanel = 32;      // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
 constexpr int64_t kXiPad = 32;  // floats between consecutive V_xi and M_xi beyond their sizes (64-byte aligned)
 // Depth block of the GEMMs: an MR x kKc A sub-panel stays in L1 while the chunk's B panels stream from L2.
 constexpr int64_t kKc = 384;

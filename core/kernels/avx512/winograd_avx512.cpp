@@ -47,6 +47,10 @@ inline void for_row_segments(const WinoGeom& g, int64_t t0, int64_t t1, int64_t 
 // patches in channel c0 (channels `plane` floats apart), ix their first column. kMasked: lm gives each load's
 // lanes (borders; a row outside the image has none); else all four rows are inside and every load is whole.
 // kSplit: the tiles straddle two panels, stored as head and tail. Channel c's values go c_stride floats apart.
+// Channels ahead whose patch rows the input transform prefetches: the rows of one tile group are a few lines in
+// each of 4 rows per plane, too short for the hardware prefetcher. In-process alternation (60 calls each, 64->64
+// at 240x320 forward, 2 threads): none 23.4 / 23.0 ms, 2 ahead 20.7 / 21.0, 3 ahead 19.3 / 21.8.
+constexpr int64_t kPrefetchAhead = 3;
 template <bool kMasked, bool kSplit>
 inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 (&lm)[4][4], int64_t plane, int64_t c0,
                         int64_t c1, float* vq, int64_t c_stride, int64_t xi_stride, int64_t block_stride,
@@ -55,6 +59,15 @@ inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 
   const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
   for (int64_t c = c0; c < c1; ++c) {
     const int64_t off = (c - c0) * plane;
+    // The 34 floats of each patch row kPrefetchAhead channels on (integer addresses: past the last channel they
+    // point nowhere, which a prefetch never faults on).
+    for (int r = 0; r < 4; ++r) {
+      const uintptr_t at =
+          reinterpret_cast<uintptr_t>(rows[r]) + static_cast<uintptr_t>((off + kPrefetchAhead * plane + ix) * 4);
+      _mm_prefetch(reinterpret_cast<const char*>(at), _MM_HINT_T0);
+      _mm_prefetch(reinterpret_cast<const char*>(at + 64), _MM_HINT_T0);
+      _mm_prefetch(reinterpret_cast<const char*>(at + 135), _MM_HINT_T0);
+    }
     // d[r][s] = patch element (r, s) of the 16 tiles.
     __m512 d[4][4];
 #pragma GCC unroll 4
