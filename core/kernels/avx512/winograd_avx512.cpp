@@ -51,6 +51,9 @@ inline void for_row_segments(const WinoGeom& g, int64_t t0, int64_t t1, int64_t 
 // each of 4 rows per plane, too short for the hardware prefetcher. In-process alternation (60 calls each, 64->64
 // at 240x320 forward, 2 threads): none 23.4 / 23.0 ms, 2 ahead 20.7 / 21.0, 3 ahead 19.3 / 21.8.
 constexpr int64_t kPrefetchAhead = 3;
+// Output channels ahead whose two output rows the output transform prefetches for writing (same alternation:
+// none 18.0 / 18.7 ms, 1 ahead 16.2 / 17.5, 2 ahead 17.0 / 16.7, 4 ahead 16.1 / 16.0, 8 ahead 15.5 / 16.5).
+constexpr int64_t kOutPrefetchAhead = 4;
 template <bool kMasked, bool kSplit>
 inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 (&lm)[4][4], int64_t plane, int64_t c0,
                         int64_t c1, float* vq, int64_t c_stride, int64_t xi_stride, int64_t block_stride,
@@ -212,6 +215,12 @@ void wino_output_avx512(const WinoGeom& g, const float* m, int64_t xi_stride, in
       s[1][j] = _mm512_sub_ps(_mm512_sub_ps(mm[4 + j], mm[8 + j]), mm[12 + j]);
     }
     float* dst = y + (u.b * O + u.o) * plane + u.at;
+    // Both output rows of the group kOutPrefetchAhead channels on, for writing (integer addresses, as above).
+    const uintptr_t ahead = reinterpret_cast<uintptr_t>(dst) + static_cast<uintptr_t>(kOutPrefetchAhead * plane * 4);
+    for (int r = 0; r < 2; ++r) {
+      _mm_prefetch(reinterpret_cast<const char*>(ahead + r * OW * 4), _MM_HINT_ET0);
+      _mm_prefetch(reinterpret_cast<const char*>(ahead + r * OW * 4 + 127), _MM_HINT_ET0);
+    }
 #pragma GCC unroll 2
     for (int r = 0; r < 2; ++r) {
       if (r == 1 && !u.second_row) break;
