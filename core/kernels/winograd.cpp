@@ -52,6 +52,11 @@ constexpr int64_t kMinChannels = 32;
 // Fewest tiles (over the batch): with fewer the GEMMs are too narrow and the padding of the last panel and of an odd
 // output height weighs too much (measured: docs/kernels.md).
 constexpr int64_t kMinTiles = 256;
+// Least work, tiles x C x O: below, the fixed costs (the weight transform, three or four parallel regions) outweigh
+// the GEMMs' saving. In-process, 2 threads: 32->32 at 30x40 (307 K) 0.106 -> 0.145 ms and at 15x20 batch 4
+// (328 K) 0.123 -> 0.148 ms lost; 64->64 at 30x40 (1.2 M) 0.47 -> 0.39 ms and at 15x20 batch 4 (1.3 M)
+// 0.45 -> 0.35 ms won.
+constexpr int64_t kMinWork = int64_t{1} << 20;
 // Backward weight, shared chunks: V and GY of one chunk of tiles (the GEMMs' depth), in L3.
 constexpr int64_t kGradChunkBytes = int64_t{16} << 20;
 // Backward weight in slices of the tiles (one thread each, with a W of its own; for small W): V and GY of one
@@ -157,10 +162,11 @@ void zero_tail(const Plan& p, float* v, int64_t n) {
 void set_winograd_chunk_tiles(int64_t tiles) { g_chunk_tiles = tiles; }
 
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk) {
+  const int64_t tiles = s.B * ((s.OH() + 1) / 2) * ((s.OW() + 1) / 2);
   return g_winograd_enabled && uk.wino.input && uk.wino.output && uk.wino.weights && uk.wino.grad && uk.mr <= 16 &&
          uk.nr == kPanel && s.KH == 3 && s.KW == 3 && s.stride_h == 1 && s.stride_w == 1 && s.dil_h == 1 &&
          s.dil_w == 1 && s.pad_h <= 2 && s.pad_w <= 2 && s.C >= kMinChannels && s.O >= kMinChannels &&
-         (g_chunk_tiles > 0 || s.B * ((s.OH() + 1) / 2) * ((s.OW() + 1) / 2) >= kMinTiles);
+         (g_chunk_tiles > 0 || (tiles >= kMinTiles && tiles * s.C * s.O >= kMinWork));
 }
 
 void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, const float* bias, const Conv2dShape& s,

@@ -287,7 +287,8 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
   set_conv_winograd_enabled(was_enabled);
 }
 
-// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 256 tiles, padding <= 2;
+// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 256 tiles and 2^20 tiles x C
+// x O, padding <= 2;
 // backward weight also >= 128 channels each way.
 TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
@@ -295,7 +296,8 @@ TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   const bool was_enabled = conv_winograd_enabled();
   set_conv_winograd_enabled(true);
   EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
-  EXPECT_TRUE(kernels_detail::winograd_applies(shape(4, 32, 15, 20, 32, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // batch
+  EXPECT_TRUE(kernels_detail::winograd_applies(shape(4, 64, 15, 20, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // batch
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(4, 32, 15, 20, 32, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 328 K
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 80 tiles
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 16, 60, 80, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 16, 3, 3, 1, 1, 1, 1, 1, 1), uk));
