@@ -50,8 +50,10 @@ constexpr int64_t kSharedMaxBytes = int64_t{32} << 20;
 // Fewest input and output channels for which the GEMMs outweigh the transforms (measured: docs/kernels.md).
 constexpr int64_t kMinChannels = 32;
 // Fewest tiles (over the batch): with fewer the GEMMs are too narrow and the padding of the last panel and of an odd
-// output height weighs too much (measured: docs/kernels.md).
-constexpr int64_t kMinTiles = 256;
+// output height weighs too much. In-process, 2 threads: 512->512 at 8x10 (20 tiles) forward 3.5 -> 4.8 ms, at
+// 10x14 (35 tiles) 4.5 -> 5.9 ms lost; at 15x20 (80 tiles) 11.1 -> 8.2 ms (5.04 -> 4.67 in a faster minute) won,
+// 256->256 2.62 -> 1.74 ms, 128->128 0.57 -> 0.45 ms.
+constexpr int64_t kMinTiles = 64;
 // Least work, tiles x C x O: below, the fixed costs (the weight transform, three or four parallel regions) outweigh
 // the GEMMs' saving. In-process, 2 threads: 32->32 at 30x40 (307 K) 0.106 -> 0.145 ms and at 15x20 batch 4
 // (328 K) 0.123 -> 0.148 ms lost; 64->64 at 30x40 (1.2 M) 0.47 -> 0.39 ms and at 15x20 batch 4 (1.3 M)
@@ -64,9 +66,11 @@ constexpr int64_t kGradChunkBytes = int64_t{16} << 20;
 constexpr int64_t kGradSliceChunkBytes = int64_t{1} << 20;
 constexpr int64_t kGradSliceMaxWeightBytes = int64_t{1} << 20;
 constexpr int64_t kGradMaxSlices = 8;
-// Fewest channels each way for the backward weight: below, packing V and GY (transposed: the GEMMs run over the
-// tiles) and the transforms cost about as much as the GEMMs save (measured: docs/kernels.md).
+// Fewest channels each way and tiles for the backward weight: below, packing V and GY (transposed: the GEMMs run
+// over the tiles) and the transforms cost about as much as the GEMMs save (measured: docs/kernels.md; at 15x20,
+// 80 tiles, 512->512 9.6 -> 9.8 ms, 256->256 2.32 -> 2.44 ms).
 constexpr int64_t kGradMinChannels = 128;
+constexpr int64_t kGradMinTiles = 256;
 
 int64_t round_up(int64_t v, int64_t m) { return (v + m - 1) / m * m; }
 
@@ -238,7 +242,9 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
 }
 
 bool winograd_backward_weight_applies(const Conv2dShape& s, const GemmUkernel& uk) {
-  return winograd_applies(s, uk) && (g_chunk_tiles > 0 || std::min(s.C, s.O) >= kGradMinChannels);
+  const int64_t tiles = s.B * ((s.OH() + 1) / 2) * ((s.OW() + 1) / 2);
+  return winograd_applies(s, uk) &&
+         (g_chunk_tiles > 0 || (std::min(s.C, s.O) >= kGradMinChannels && tiles >= kGradMinTiles));
 }
 
 void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x, const Conv2dShape& s,

@@ -12,7 +12,7 @@
 namespace kg::kernels_detail {
 
 /// Whether conv2d of s on uk takes Winograd: 3x3, stride 1, dilation 1, padding <= 2, at least 32 input and output
-/// channels, 256 tiles over the batch and 2^20 tiles x C x O, the ISA's transforms present, and not switched off
+/// channels, 64 tiles over the batch and 2^20 tiles x C x O, the ISA's transforms present, and not switched off
 /// (set_conv_winograd_enabled).
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk);
 
@@ -21,7 +21,8 @@ bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk);
 void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, const float* bias, const Conv2dShape& s,
                      const GemmUkernel& uk);
 
-/// Whether conv2d backward weight of s takes Winograd: winograd_applies and at least 128 channels each way.
+/// Whether conv2d backward weight of s takes Winograd: winograd_applies, at least 128 channels each way and 256
+/// tiles.
 bool winograd_backward_weight_applies(const Conv2dShape& s, const GemmUkernel& uk);
 
 /// gw = d loss / d w (O, C, 3, 3) of the convolution s (winograd_backward_weight_applies must hold), overwritten:
