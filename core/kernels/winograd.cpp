@@ -35,7 +35,7 @@ int64_t g_chunk_tiles = 0;
 
 constexpr int kXi = 16;         // transformed values per tile
 constexpr int kPanel = 32;      // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
-constexpr int64_t kXiPad = 32;  // floats between consecutive V_xi and M_xi beyond their sizes (64-byte aligned)
+constexpr int64_t kXiPad = 32;  // floats between consecutive U_xi, V_xi and M_xi beyond their sizes (64-byte aligned)
 // Depth block of the GEMMs: an MR x kKc A sub-panel stays in L1 while the chunk's B panels stream from L2.
 constexpr int64_t kKc = 384;
 // The chunked schedule (threads take whole chunks, each re-reading all of U): only while U fits in L2 next to one
@@ -74,6 +74,11 @@ constexpr int64_t kGradMinTiles = 256;
 
 int64_t round_up(int64_t v, int64_t m) { return (v + m - 1) / m * m; }
 
+// Floats between consecutive U_xi: their size plus kXiPad (at 512 channels they were exactly 1 MiB apart, so the
+// weight transform's 16 stores per channel all fell into one L1 set; in-process, 512->512 at 15x20 forward 4.70 ->
+// 4.19 ms and 6.11 -> 5.69 ms with the pad).
+int64_t u_xi_stride(int64_t nob, int64_t C, int64_t MR) { return nob * C * MR + kXiPad; }
+
 // U_xi(o, c) = (G g G^T)_xi of g = the 3x3 kernel of (o, c) into A panels: up[((xi * nob + o / MR) * C + c) * MR + o %
 // MR], rows o >= O zero. Each row block is first packed as rows of the (O x 9C) matrix w (or its flipped transpose) by
 // the ISA's transposing packers, which puts the 3x3 kernels of MR output channels in adjacent lanes.
@@ -88,7 +93,7 @@ void transform_weights(float* up, const float* w, bool flipped, const Conv2dShap
         uk.pack_a_flipped(packed, w, O, 9, o0, rows, 0, depth, uk.mr);
       else
         uk.pack_a(packed, w, depth, false, o0, rows, 0, depth, uk.mr);
-      uk.wino.weights(packed, C, uk.mr, up + blk * C * MR, nob * C * MR);
+      uk.wino.weights(packed, C, uk.mr, up + blk * C * MR, u_xi_stride(nob, C, MR));
     }
   });
 }
@@ -139,7 +144,7 @@ void chunk_gemm(const Plan& p, const GemmUkernel& uk, const float* up, const flo
   const int64_t C = p.g.C;
   for (int64_t item = i0; item < i1; ++item) {
     const int64_t xi = item / p.nob, blk = item - xi * p.nob;
-    const float* a = up + (xi * p.nob + blk) * C * p.MR;
+    const float* a = up + xi * u_xi_stride(p.nob, C, p.MR) + blk * C * p.MR;
     float* mrow = m + xi * p.m_xi + blk * p.MR * p.ldm;
     for (int64_t pc = 0; pc < C; pc += kKc) {
       const int64_t kc = std::min(kKc, C - pc);
@@ -208,7 +213,7 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
   p.v_size = static_cast<size_t>(kXi * p.v_xi);
   p.m_size = static_cast<size_t>(kXi * p.m_xi);
 
-  float* up = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(kXi * p.opad * s.C));
+  float* up = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(kXi * u_xi_stride(p.nob, s.C, p.MR)));
   transform_weights(up, w, flipped, s, uk, p.nob);
   const int64_t nchunks = (p.tiles + p.chunk - 1) / p.chunk;
   const auto tiles_of = [&](int64_t k) { return std::min(p.chunk, p.tiles - k * p.chunk); };
