@@ -106,25 +106,33 @@ WinoGeom geom_of(const Conv2dShape& s) {
 }
 
 // gw(o, c) = G^T W(o, c) G of the 4 x 4 values W_xi(o, c) = w[xi*xi_stride + o*C + c], G^T = [1 1/2 1/2 0; 0 1/2
-// -1/2 0; 0 1/2 1/2 1]: the adjoint of the weight transform.
+// -1/2 0; 0 1/2 1/2 1]: the adjoint of the weight transform. Blocks of 16 channels: 16 contiguous loads per xi,
+// and the block's 16 x 9 results are one contiguous stretch of gw (element by element over 16 planes 1 MiB
+// apart, this was 39 % of a 512->512 15x20 backward weight).
 void untransform_weight_grad(float* gw, const float* w, int64_t xi_stride, const Conv2dShape& s) {
+  constexpr int64_t kBlock = 16;
   parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
     for (int64_t o = o0; o < o1; ++o)
-      for (int64_t c = 0; c < s.C; ++c) {
-        float u[kXi];
-        for (int xi = 0; xi < kXi; ++xi) u[xi] = w[xi * xi_stride + o * s.C + c];
-        float r[3][4];  // G^T U
-        for (int j = 0; j < 4; ++j) {
-          r[0][j] = u[j] + 0.5f * (u[4 + j] + u[8 + j]);
-          r[1][j] = 0.5f * (u[4 + j] - u[8 + j]);
-          r[2][j] = 0.5f * (u[4 + j] + u[8 + j]) + u[12 + j];
+      for (int64_t c0 = 0; c0 < s.C; c0 += kBlock) {
+        const int64_t n = std::min(kBlock, s.C - c0);
+        float u[kXi][kBlock], out[9][kBlock];
+        for (int xi = 0; xi < kXi; ++xi) std::memcpy(u[xi], w + xi * xi_stride + o * s.C + c0, sizeof(float) * n);
+        for (int64_t l = 0; l < n; ++l) {
+          float r[3][4];  // G^T U
+          for (int j = 0; j < 4; ++j) {
+            r[0][j] = u[j][l] + 0.5f * (u[4 + j][l] + u[8 + j][l]);
+            r[1][j] = 0.5f * (u[4 + j][l] - u[8 + j][l]);
+            r[2][j] = 0.5f * (u[4 + j][l] + u[8 + j][l]) + u[12 + j][l];
+          }
+          for (int k = 0; k < 3; ++k) {  // (G^T U) G
+            out[k * 3 + 0][l] = r[k][0] + 0.5f * (r[k][1] + r[k][2]);
+            out[k * 3 + 1][l] = 0.5f * (r[k][1] - r[k][2]);
+            out[k * 3 + 2][l] = 0.5f * (r[k][1] + r[k][2]) + r[k][3];
+          }
         }
-        float* dst = gw + (o * s.C + c) * 9;
-        for (int k = 0; k < 3; ++k) {  // (G^T U) G
-          dst[k * 3 + 0] = r[k][0] + 0.5f * (r[k][1] + r[k][2]);
-          dst[k * 3 + 1] = 0.5f * (r[k][1] - r[k][2]);
-          dst[k * 3 + 2] = 0.5f * (r[k][1] + r[k][2]) + r[k][3];
-        }
+        float* dst = gw + (o * s.C + c0) * 9;
+        for (int64_t l = 0; l < n; ++l)
+          for (int k = 0; k < 9; ++k) dst[l * 9 + k] = out[k][l];
       }
   });
 }
@@ -256,7 +264,8 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
                                      const GemmUkernel& uk) {
   KG_CHECK(winograd_backward_weight_applies(s, uk), "conv2d_winograd_backward_weight: shape or ISA not supported");
   const WinoGeom g = geom_of(s);
-  const int64_t tiles = s.B * g.TY * g.TX, w_size = kXi * s.O * s.C;
+  // W_xi planes kXiPad floats further apart than their size (at 512 channels 1 MiB apart: one L1 set).
+  const int64_t tiles = s.B * g.TY * g.TX, w_xi = s.O * s.C + kXiPad, w_size = kXi * w_xi;
   // W_xi (O x C) += GY_xi (O x n) * V_xi^T over chunks of n tiles (the GEMMs' depth), V and GY in plain rows of
   // ld floats over the chunk's tiles. Chunk sizes and slices depend on the shape alone, so the sums' order (chunk
   // after chunk, each in the GEMM's depth order, then the slices in order) does too.
@@ -270,7 +279,7 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
       for (int64_t xi = x0; xi < x1; ++xi) {
         const MatrixASource a(gt + xi * s.O * ld, ld, false, uk.pack_a);
         const MatrixBSource b(v + xi * s.C * ld, ld, true, uk.pack_b);
-        gemm_driver(uk, s.O, s.C, n, 1.f, a, b, first ? 0.f : 1.f, wt + xi * s.O * s.C, s.C, false);
+        gemm_driver(uk, s.O, s.C, n, 1.f, a, b, first ? 0.f : 1.f, wt + xi * w_xi, s.C, false);
       }
     };
     if (parallel) {
@@ -315,7 +324,7 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
     for (int64_t t0 = 0; t0 < tiles; t0 += chunk)
       accumulate(v, gt, chunk, t0, std::min(chunk, tiles - t0), wt, t0 == 0, true);
   }
-  untransform_weight_grad(gw, wt, s.O * s.C, s);
+  untransform_weight_grad(gw, wt, w_xi, s);
 }
 
 }  // namespace kg::kernels_detail
