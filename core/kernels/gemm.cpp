@@ -13,8 +13,6 @@
 namespace kg::kernels_detail {
 namespace {
 
-int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
-
 // sgemm's dot-product path (set_gemm_dot_enabled) and where it applies: C = A * B^T with M * N <= kDotMaxC and
 // K >= kDotMinK (measured: docs/kernels.md, section 3).
 bool g_dot_enabled = true;

@@ -16,6 +16,9 @@
 
 namespace kg::kernels_detail {
 
+/// x rounded up to a multiple of m (x >= 0, m >= 1).
+inline int64_t round_up(int64_t x, int64_t m) { return (x + m - 1) / m * m; }
+
 /// Writes the packed A block for rows [i0, i0+mc) and depth [p0, p0+kc) of op(A) into dst.
 class GemmASource {
  public:

@@ -72,8 +72,6 @@ constexpr int64_t kGradMaxSlices = 8;
 constexpr int64_t kGradMinChannels = 128;
 constexpr int64_t kGradMinTiles = 256;
 
-int64_t round_up(int64_t v, int64_t m) { return (v + m - 1) / m * m; }
-
 // Floats between consecutive U_xi: their size plus kXiPad (at 512 channels they were exactly 1 MiB apart, so the
 // weight transform's 16 stores per channel all fell into one L1 set; in-process, 512->512 at 15x20 forward 4.70 ->
 // 4.19 ms and 6.11 -> 5.69 ms with the pad).
@@ -104,6 +102,7 @@ WinoGeom geom_of(const Conv2dShape& s) {
   g.pad_h = s.pad_h, g.pad_w = s.pad_w, g.TY = (g.OH + 1) / 2, g.TX = (g.OW + 1) / 2;
   return g;
 }
+int64_t tile_count(const WinoGeom& g) { return g.B * g.TY * g.TX; }
 
 // gw(o, c) = G^T W(o, c) G of the 4 x 4 values W_xi(o, c) = w[xi*xi_stride + o*C + c], G^T = [1 1/2 1/2 0; 0 1/2
 // -1/2 0; 0 1/2 1/2 1]: the adjoint of the weight transform. Blocks of 16 channels: 16 contiguous loads per xi,
@@ -179,7 +178,7 @@ void zero_tail(const Plan& p, float* v, int64_t n) {
 void set_winograd_chunk_tiles(int64_t tiles) { g_chunk_tiles = tiles; }
 
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk) {
-  const int64_t tiles = s.B * ((s.OH() + 1) / 2) * ((s.OW() + 1) / 2);
+  const int64_t tiles = tile_count(geom_of(s));
   return g_winograd_enabled && uk.wino.input && uk.wino.output && uk.wino.weights && uk.wino.grad && uk.mr <= 16 &&
          uk.nr == kPanel && s.KH == 3 && s.KW == 3 && s.stride_h == 1 && s.stride_w == 1 && s.dil_h == 1 &&
          s.dil_w == 1 && s.pad_h <= 2 && s.pad_w <= 2 && s.C >= kMinChannels && s.O >= kMinChannels &&
@@ -194,7 +193,7 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
   p.MR = uk.mr;
   p.nob = (s.O + p.MR - 1) / p.MR;
   p.opad = p.nob * p.MR;
-  p.tiles = s.B * p.g.TY * p.g.TX;
+  p.tiles = tile_count(p.g);
   const int nt = num_threads();
   const int64_t per_tile_bytes = kXi * (s.C + p.opad) * 4, u_bytes = kXi * p.opad * s.C * 4;
   const int64_t small_chunk = std::max<int64_t>(kPanel, kChunkBytes / per_tile_bytes / kPanel * kPanel);
@@ -255,7 +254,7 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
 }
 
 bool winograd_backward_weight_applies(const Conv2dShape& s, const GemmUkernel& uk) {
-  const int64_t tiles = s.B * ((s.OH() + 1) / 2) * ((s.OW() + 1) / 2);
+  const int64_t tiles = tile_count(geom_of(s));
   return winograd_applies(s, uk) &&
          (g_chunk_tiles > 0 || (std::min(s.C, s.O) >= kGradMinChannels && tiles >= kGradMinTiles));
 }
@@ -265,14 +264,14 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
   KG_CHECK(winograd_backward_weight_applies(s, uk), "conv2d_winograd_backward_weight: shape or ISA not supported");
   const WinoGeom g = geom_of(s);
   // W_xi planes kXiPad floats further apart than their size (at 512 channels 1 MiB apart: one L1 set).
-  const int64_t tiles = s.B * g.TY * g.TX, w_xi = s.O * s.C + kXiPad, w_size = kXi * w_xi;
+  const int64_t tiles = tile_count(g), w_xi = s.O * s.C + kXiPad, w_size = kXi * w_xi;
   // W_xi (O x C) += GY_xi (O x n) * V_xi^T over chunks of n tiles (the GEMMs' depth), V and GY in plain rows of
   // ld floats over the chunk's tiles. Chunk sizes and slices depend on the shape alone, so the sums' order (chunk
   // after chunk, each in the GEMM's depth order, then the slices in order) does too.
   const auto accumulate = [&](float* v, float* gt, int64_t ld, int64_t t0, int64_t n, float* wt, bool first,
                               bool parallel) {
     const auto transforms = [&](int64_t k0, int64_t k1) {  // input channels, then output channels
-      if (k0 < s.C) uk.wino.input(g, x, k0, std::min(k1, s.C), t0, t0 + n, t0, v, ld, s.C * ld, 32);
+      if (k0 < s.C) uk.wino.input(g, x, k0, std::min(k1, s.C), t0, t0 + n, t0, v, ld, s.C * ld, kPanel);
       if (k1 > s.C) uk.wino.grad(g, gy, std::max(k0, s.C) - s.C, k1 - s.C, t0, t0 + n, t0, gt, ld, s.O * ld);
     };
     const auto gemms = [&](int64_t x0, int64_t x1) {
