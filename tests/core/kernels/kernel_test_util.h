@@ -2,9 +2,13 @@
 #pragma once
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
+#include <array>
 #include <cstdint>
+#include <cstdio>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "core/kernels/kernels.h"
@@ -41,5 +45,23 @@ struct Misaligned {
     std::copy(v.begin(), v.end(), p);
   }
 };
+
+/// Runs this test binary again as `env_assignment` (e.g. "KG_ISA=scalar") ... --gtest_filter=filter, returning its
+/// output (stdout and stderr) and setting *status to pclose's status (-1 if it could not be started).
+inline std::string run_self(const std::string& env_assignment, const std::string& filter, int* status) {
+  *status = -1;
+  char self[4096] = {};
+  const ssize_t len = readlink("/proc/self/exe", self, sizeof(self) - 1);
+  if (len <= 0) return "";
+  const std::string cmd = env_assignment + " '" + std::string(self, static_cast<size_t>(len)) +
+                          "' --gtest_filter=" + filter + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return "";
+  std::string out;
+  std::array<char, 512> buf{};
+  while (fgets(buf.data(), static_cast<int>(buf.size()), p)) out += buf.data();
+  *status = pclose(p);
+  return out;
+}
 
 }  // namespace kg::test

@@ -3,9 +3,6 @@
 // Tolerance: max abs error <= 1e-5 * (terms summed) with inputs in [-1, 1] (float rounding of the sums).
 #include <gtest/gtest.h>
 
-#include <unistd.h>
-
-#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -323,18 +320,11 @@ TEST(KernelsConvWinograd, FollowsEnvironment) {
 }
 
 TEST(KernelsConvWinograd, EnvironmentInChildProcess) {
-  char self[4096] = {};
-  const ssize_t len = readlink("/proc/self/exe", self, sizeof(self) - 1);
-  ASSERT_GT(len, 0);
-  const auto run = [&](const std::string& value) {
-    const std::string cmd = "KG_CONV_WINOGRAD=" + value + " '" + std::string(self, static_cast<size_t>(len)) +
-                            "' --gtest_filter=KernelsConvWinograd.FollowsEnvironment 2>&1";
-    std::string out;
-    if (FILE* p = popen(cmd.c_str(), "r")) {
-      std::array<char, 512> buf{};
-      while (fgets(buf.data(), static_cast<int>(buf.size()), p)) out += buf.data();
-      EXPECT_EQ(pclose(p), 0) << out;
-    }
+  const auto run = [](const std::string& value) {
+    int status = -1;
+    const std::string out =
+        test::run_self("KG_CONV_WINOGRAD=" + value, "KernelsConvWinograd.FollowsEnvironment", &status);
+    EXPECT_EQ(status, 0) << out;
     return out;
   };
   EXPECT_NE(run("0").find("conv_winograd=off"), std::string::npos);

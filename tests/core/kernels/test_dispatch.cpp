@@ -1,9 +1,6 @@
 // ISA detection, the KG_ISA override (checked in this process and in child processes of this test binary),
 // and completeness of every table this CPU supports.
 #include <gtest/gtest.h>
-#include <unistd.h>
-
-#include <array>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -76,18 +73,7 @@ TEST(KernelsDispatch, DetectedIsaFollowsEnvironment) {
 }
 
 std::string run_child(const std::string& env_value, int* status) {
-  char self[4096] = {};
-  const ssize_t len = readlink("/proc/self/exe", self, sizeof(self) - 1);
-  if (len <= 0) return "";
-  const std::string cmd = "KG_ISA=" + env_value + " '" + std::string(self, static_cast<size_t>(len)) +
-                          "' --gtest_filter=KernelsDispatch.DetectedIsaFollowsEnvironment 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return "";
-  std::string out;
-  std::array<char, 512> buf{};
-  while (fgets(buf.data(), static_cast<int>(buf.size()), p)) out += buf.data();
-  *status = pclose(p);
-  return out;
+  return test::run_self("KG_ISA=" + env_value, "KernelsDispatch.DetectedIsaFollowsEnvironment", status);
 }
 
 TEST(KernelsDispatch, EnvOverrideInChildProcess) {
