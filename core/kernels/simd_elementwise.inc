@@ -5,7 +5,7 @@
 // The including file defines: vf (float vector), vm (lane mask), kW (lanes), and the primitives
 //   vset1 vloadu vstoreu vload_n vstore_n vadd vsub vmul vdiv vfmadd(a,b,c)=a*b+c vmax_raw(a,b)=(a>b?a:b)
 //   vmin_raw(a,b)=(a<b?a:b) vsqrt vabs vneg vround vcmp_lt vcmp_gt vcmp_unord vselect(m,a,b)=(m?a:b) vm_or vany
-//   vpow2i(n) = 2^n for integral n in [-126, 127], vfrexp(x, &m) -> exponent e with x = m * 2^e, m in [0.5, 1)
+//   vscale2(p, k) = p * 2^k rounded once (integral k in [-252, 252], p in [0.5, 2]), vfrexp(x, &m) -> exponent e with x = m * 2^e, m in [0.5, 1)
 //   (x normal, positive), vtail_mask(n) (first n lanes), vreduce_add vreduce_max vreduce_min.
 // Approximations (Cephes-style polynomials; max relative errors vs the ref measured in
 // tests/core/kernels/test_elementwise.cpp): exp, log, tanh, sigmoid, mish and mish_backward.
@@ -23,11 +23,12 @@ void map_binary(float* y, const float* a, const float* b, int64_t n, F f) {
   if (i < n) vstore_n(y + i, f(vload_n(a + i, n - i), vload_n(b + i, n - i)), n - i);
 }
 
-// exp: x = k ln2 + r, |r| <= ln2/2, exp(r) by a degree-7 Taylor-like polynomial (Cephes expf), 2^k applied in two
-// halves so results down to the denormal range (x >= -103.97) come out right. x > 88.72 -> inf, NaN -> NaN.
+// exp: x = k ln2 + r, |r| <= ln2/2, exp(r) by a degree-7 Taylor-like polynomial (Cephes expf), times 2^k by
+// vscale2 (one rounding, so results down to the denormal range come out right). The clamp keeps NaN (its
+// operand order) and is wide enough that no select is needed: x >= 88.7229 overflows to inf, x <= -103.98
+// rounds to 0, as exp does.
 inline vf vexp(vf x) {
-  const vf hi = vset1(88.72283905206835f), lo = vset1(-103.972084f);
-  const vf xc = vmin_raw(vmax_raw(x, lo), hi);
+  const vf xc = vmin_raw(vset1(89.f), vmax_raw(vset1(-110.f), x));
   const vf k = vround(vmul(xc, vset1(1.44269504088896341f)));
   vf r = vfmadd(k, vset1(-0.693359375f), xc);
   r = vfmadd(k, vset1(2.12194440e-4f), r);
@@ -38,12 +39,7 @@ inline vf vexp(vf x) {
   p = vfmadd(p, r, vset1(1.6666665459E-1f));
   p = vfmadd(p, r, vset1(5.0000001201E-1f));
   p = vfmadd(p, vmul(r, r), vadd(r, vset1(1.f)));
-  const vf k1 = vround(vmul(k, vset1(0.5f)));  // k = k1 + k2, both within the normal exponent range
-  const vf k2 = vsub(k, k1);
-  vf res = vmul(vmul(p, vpow2i(k1)), vpow2i(k2));
-  res = vselect(vcmp_gt(x, hi), vset1(__builtin_inff()), res);
-  res = vselect(vcmp_lt(x, lo), vset1(0.f), res);
-  return vselect(vcmp_unord(x, x), x, res);
+  return vscale2(p, k);
 }
 
 // log: x = m 2^e with m in [sqrt(1/2), sqrt(2)), log(1+f) by Cephes logf's polynomial. Denormals are scaled
@@ -104,12 +100,11 @@ inline vf vsigmoid(vf x) {
 }
 
 // mish(x) = x tanh(log(1 + e^x)) = x w / (w + 2) with w = n (n + 2), n = e^x: no cancellation anywhere.
-// For x > 20, tanh(softplus(x)) rounds to 1 in float.
+// For x > 20, w / (w + 2) rounds to 1 in float, so n = e^min(x, 20) gives x itself there (and keeps NaN and inf).
 inline vf vmish(vf x) {
   const vf n = vexp(vmin_raw(x, vset1(20.f)));
   const vf w = vmul(n, vadd(n, vset1(2.f)));
-  const vf y = vmul(x, vdiv(w, vadd(w, vset1(2.f))));
-  return vselect(vcmp_gt(x, vset1(20.f)), x, y);
+  return vmul(x, vdiv(w, vadd(w, vset1(2.f))));
 }
 // mish'(x) = t + x sigmoid(x) (1 - t^2), t = w / (w + 2), 1 - t^2 = 4 (w + 1) / (w + 2)^2.
 inline vf vmish_grad(vf x) {

@@ -28,10 +28,8 @@ inline vm vcmp_unord(vf a, vf b) { return _mm512_cmp_ps_mask(a, b, _CMP_UNORD_Q)
 inline vf vselect(vm m, vf a, vf b) { return _mm512_mask_blend_ps(m, b, a); }
 inline vm vm_or(vm a, vm b) { return static_cast<vm>(a | b); }
 inline bool vany(vm m) { return m != 0; }
-inline vf vpow2i(vf k) {
-  const __m512i e = _mm512_add_epi32(_mm512_cvtps_epi32(k), _mm512_set1_epi32(127));
-  return _mm512_castsi512_ps(_mm512_slli_epi32(e, 23));
-}
+// p * 2^k for integral k, rounded once: overflow gives inf, underflow denormals or zero (vscalefps).
+inline vf vscale2(vf p, vf k) { return _mm512_scalef_ps(p, k); }
 inline vf vfrexp(vf x, vf* m) {
   const __m512i bits = _mm512_castps_si512(x);
   *m = _mm512_castsi512_ps(
