@@ -52,8 +52,10 @@ constexpr int64_t kMinChannels = 32;
 // Fewest tiles (over the batch): with fewer the GEMMs are too narrow and the padding of the last panel and of an odd
 // output height weighs too much. In-process, 2 threads: 512->512 at 8x10 (20 tiles) forward 3.5 -> 4.8 ms, at
 // 10x14 (35 tiles) 4.5 -> 5.9 ms lost; at 15x20 (80 tiles) 11.1 -> 8.2 ms (5.04 -> 4.67 in a faster minute) won,
-// 256->256 2.62 -> 1.74 ms, 128->128 0.57 -> 0.45 ms.
-constexpr int64_t kMinTiles = 64;
+// 256->256 2.62 -> 1.74 ms, 128->128 0.57 -> 0.45 ms (an Intel Xeon, 2 MiB L2). On the issues' Zen 5 (1 MiB L2, faster
+// direct paths) 15x20 loses: the RGB branch at 120x160, forward + backward, 3 alternating pairs of kg_bench_nn runs,
+// 267 / 273 / 234 ms with 64 against 259 / 257 / 224 ms with 96 (which sends its 80-tile layers to the direct paths).
+constexpr int64_t kMinTiles = 96;
 // Least work, tiles x C x O: below, the fixed costs (the weight transform, three or four parallel regions) outweigh
 // the GEMMs' saving. In-process, 2 threads: 32->32 at 30x40 (307 K) 0.106 -> 0.145 ms and at 15x20 batch 4
 // (328 K) 0.123 -> 0.148 ms lost; 64->64 at 30x40 (1.2 M) 0.47 -> 0.39 ms and at 15x20 batch 4 (1.3 M)

@@ -284,7 +284,7 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
   set_conv_winograd_enabled(was_enabled);
 }
 
-// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 64 tiles and 2^20 tiles x C
+// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 96 tiles and 2^20 tiles x C
 // x O, padding <= 2; backward weight also >= 128 channels each way and >= 256 tiles.
 TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
@@ -294,7 +294,9 @@ TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   EXPECT_TRUE(kernels_detail::winograd_applies(shape(4, 64, 15, 20, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // batch
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(4, 32, 15, 20, 32, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 328 K
-  EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 80 tiles
+  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 80 tiles
+  EXPECT_TRUE(kernels_detail::winograd_applies(shape(2, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 160
+  EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 256, 23, 32, 256, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 192
   EXPECT_FALSE(
       kernels_detail::winograd_backward_weight_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 512, 10, 14, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 35 tiles
