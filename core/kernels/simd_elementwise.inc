@@ -5,8 +5,9 @@
 // The including file defines: vf (float vector), vm (lane mask), kW (lanes), and the primitives
 //   vset1 vloadu vstoreu vload_n vstore_n vadd vsub vmul vdiv vfmadd(a,b,c)=a*b+c vmax_raw(a,b)=(a>b?a:b)
 //   vmin_raw(a,b)=(a<b?a:b) vsqrt vabs vneg vround vcmp_lt vcmp_gt vcmp_unord vselect(m,a,b)=(m?a:b) vm_or vany
-//   vscale2(p, k) = p * 2^k rounded once (integral k in [-252, 252], p in [0.5, 2]), vfrexp(x, &m) -> exponent e with x = m * 2^e, m in [0.5, 1)
-//   (x normal, positive), vtail_mask(n) (first n lanes), vreduce_add vreduce_max vreduce_min.
+//   vscale2(p, k) = p * 2^k rounded once (integral k in [-252, 252], p in [0.5, 2]), vfrexp(x, &m) -> exponent e
+//   with x = m * 2^e, m in [0.5, 1) (x normal, positive), vtail_mask(n) (first n lanes), vreduce_add vreduce_max
+//   vreduce_min.
 // Approximations (Cephes-style polynomials; max relative errors vs the ref measured in
 // tests/core/kernels/test_elementwise.cpp): exp, log, tanh, sigmoid, mish and mish_backward.
 

@@ -31,15 +31,16 @@ inline vm vcmp_unord(vf a, vf b) { return _mm256_cmp_ps(a, b, _CMP_UNORD_Q); }
 inline vf vselect(vm m, vf a, vf b) { return _mm256_blendv_ps(b, a, m); }
 inline vm vm_or(vm a, vm b) { return _mm256_or_ps(a, b); }
 inline bool vany(vm m) { return _mm256_movemask_ps(m) != 0; }
-// p * 2^k for integral k in [-252, 252] and p in [0.5, 2], rounded once: 2^k applied in two halves, each a
-// normal power of two, so the first product is exact; overflow gives inf, underflow denormals or zero.
+// 2^n for integral n in [-126, 127].
 inline vf vpow2i(vf k) {
   const __m256i e = _mm256_add_epi32(_mm256_cvtps_epi32(k), _mm256_set1_epi32(127));
   return _mm256_castsi256_ps(_mm256_slli_epi32(e, 23));
 }
+// p * 2^k for integral k in [-252, 252] and p in [0.5, 2], rounded once: 2^k applied in two halves, each a
+// normal power of two, so the first product is exact; overflow gives inf, underflow denormals or zero.
 inline vf vscale2(vf p, vf k) {
-  const vf k1 = _mm256_round_ps(_mm256_mul_ps(k, _mm256_set1_ps(0.5f)), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-  return _mm256_mul_ps(_mm256_mul_ps(p, vpow2i(k1)), vpow2i(_mm256_sub_ps(k, k1)));
+  const vf k1 = vround(vmul(k, vset1(0.5f)));
+  return vmul(vmul(p, vpow2i(k1)), vpow2i(vsub(k, k1)));
 }
 inline vf vfrexp(vf x, vf* m) {
   const __m256i bits = _mm256_castps_si256(x);
