@@ -4,6 +4,7 @@
 // (max relative error, measured values printed as "max_rel" lines and recorded in docs/kernels.md).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <functional>
@@ -192,6 +193,34 @@ TEST_P(KernelsElementwise, SpecialValues) {
   t.minimum(y.data(), a.data(), b.data(), 4);
   EXPECT_TRUE(std::isnan(y[0]) && std::isnan(y[1]) && std::isnan(y[2]));
   EXPECT_TRUE(y[3] == 0.f && std::signbit(y[3]));
+}
+
+// Every float near exp's overflow (88.72) and through its denormal range down past the underflow to 0 (-103.97):
+// inf where std::exp overflows, zero where it rounds to zero, the relative tolerance on normal results and one
+// denormal step (1.4e-45) absolute below them (so only the last float before either edge may round the other way);
+// NaN and the infinities at both ends.
+TEST_P(KernelsElementwise, ExpEdgesOfTheRange) {
+  const auto& t = kernels_for(GetParam());
+  std::vector<float> x;
+  for (float f = 88.f; f <= 89.5f; f = std::nextafter(f, 100.f)) x.push_back(f);
+  for (float f = -106.f; f <= -86.f; f = std::nextafter(f, 0.f)) x.push_back(f);
+  const float inf = std::numeric_limits<float>::infinity();
+  for (float f : {inf, -inf, std::numeric_limits<float>::quiet_NaN(), 1e30f, -1e30f}) x.push_back(f);
+  std::vector<float> got(x.size()), want(x.size());
+  t.exp(got.data(), x.data(), static_cast<int64_t>(x.size()));
+  ref::exp_ref<float>(want.data(), x.data(), static_cast<int64_t>(x.size()));
+  double rel = 0;
+  int64_t bad = 0;
+  for (size_t i = 0; i < x.size(); ++i) {
+    const float g = got[i], w = want[i];
+    bool ok;
+    if (std::isinf(g) || std::isinf(w))  // +inf: the finite one, if any, within the tolerance of FLT_MAX
+      ok = g == w || std::min(g, w) >= std::numeric_limits<float>::max() * (1 - 4e-7);
+    else
+      ok = close(g, w, {4e-7, 1.5e-45}, &rel);
+    if (!ok && bad++ < 5) ADD_FAILURE() << "exp(" << x[i] << ") = " << got[i] << ", want " << want[i];
+  }
+  EXPECT_EQ(bad, 0) << "of " << x.size() << " inputs";
 }
 
 TEST_P(KernelsElementwise, Reductions) {
