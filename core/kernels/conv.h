@@ -48,7 +48,7 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
 /// (benchmarks and tests only; not thread-safe with running convolutions).
 void set_conv_rows_enabled(bool enabled);
 /// Switches the Winograd F(2x2, 3x3) path (forward and backward input: 3x3, stride 1, dilation 1, at least 32
-/// input and output channels, 64 tiles of 2x2 outputs and 2^20 tiles x C x O; backward weight also at least 128
+/// input and output channels, 96 tiles of 2x2 outputs and 2^20 tiles x C x O; backward weight also at least 128
 /// channels each way and 256 tiles; AVX-512) on or off; off, those shapes take the direct, grid or GEMM paths
 /// (benchmarks and tests only; not thread-safe with running convolutions). The environment variable
 /// KG_CONV_WINOGRAD=0 switches it off for the whole process (read once, at start-up).

@@ -43,8 +43,8 @@ constexpr int64_t kKc = 384;
 constexpr int64_t kChunkedMaxWeightBytes = int64_t{512} << 10;
 constexpr int64_t kChunkBytes = int64_t{1} << 20;
 // The phase-parallel schedule (threads share a chunk; U is streamed once per chunk): each V_xi of the chunk, which one
-// thread's GEMMs of that xi re-read for every row block, at most 1.5 MiB (L2 is 2 MiB); at most kSharedMaxBytes of V
-// and M.
+// thread's GEMMs of that xi re-read for every row block, at most 1.5 MiB (sized for the Intel VM's 2 MiB L2; on the
+// issues' Zen 5, 1 MiB L2, 768 KiB measured no better: docs/benchmarks.md); at most kSharedMaxBytes of V and M.
 constexpr int64_t kSharedVxiBytes = int64_t{3} << 19;
 constexpr int64_t kSharedMaxBytes = int64_t{32} << 20;
 // Fewest input and output channels for which the GEMMs outweigh the transforms (measured: docs/kernels.md).

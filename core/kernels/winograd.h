@@ -12,7 +12,7 @@
 namespace kg::kernels_detail {
 
 /// Whether conv2d of s on uk takes Winograd: 3x3, stride 1, dilation 1, padding <= 2, at least 32 input and output
-/// channels, 64 tiles over the batch and 2^20 tiles x C x O, the ISA's transforms present, and not switched off
+/// channels, 96 tiles over the batch and 2^20 tiles x C x O, the ISA's transforms present, and not switched off
 /// (set_conv_winograd_enabled).
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk);
 
