@@ -17,17 +17,22 @@ namespace {
 // In-register transpose of 16 rows of 16 floats: on return r[q] holds column q (lane i = old r[i][q]).
 __attribute__((always_inline)) inline void transpose16(__m512 r[16]) {
   __m512 t[16], u[16];
+  // Every loop here and over r[] in the callers is unrolled in full: rolled, GCC -O2 keeps the arrays on the stack
+  // (pack_a at lda 1024 ran at 4.3 elements/ns rolled, 8.1 unrolled; /tmp harness, one thread).
+#pragma GCC unroll 16
   for (int i = 0; i < 16; i += 2) {
     t[i] = _mm512_unpacklo_ps(r[i], r[i + 1]);
     t[i + 1] = _mm512_unpackhi_ps(r[i], r[i + 1]);
   }
   // Per 128-bit lane L, u[g + k] holds column 4L + k of rows g..g+3.
+#pragma GCC unroll 16
   for (int g = 0; g < 16; g += 4) {
     u[g + 0] = _mm512_shuffle_ps(t[g + 0], t[g + 2], _MM_SHUFFLE(1, 0, 1, 0));
     u[g + 1] = _mm512_shuffle_ps(t[g + 0], t[g + 2], _MM_SHUFFLE(3, 2, 3, 2));
     u[g + 2] = _mm512_shuffle_ps(t[g + 1], t[g + 3], _MM_SHUFFLE(1, 0, 1, 0));
     u[g + 3] = _mm512_shuffle_ps(t[g + 1], t[g + 3], _MM_SHUFFLE(3, 2, 3, 2));
   }
+#pragma GCC unroll 16
   for (int k = 0; k < 4; ++k) {
     const __m512 v_lo = _mm512_shuffle_f32x4(u[k], u[4 + k], _MM_SHUFFLE(2, 0, 2, 0));
     const __m512 v_hi = _mm512_shuffle_f32x4(u[k], u[4 + k], _MM_SHUFFLE(3, 1, 3, 1));
@@ -40,28 +45,51 @@ __attribute__((always_inline)) inline void transpose16(__m512 r[16]) {
   }
 }
 
-// Row-major A (not transposed) into mr-wide panels: 16 depth steps of up to 16 rows are loaded as rows and
-// transposed in registers, instead of one strided gather per depth step (about 3x faster at lda = 1024-76800).
+// One mr-wide panel of row-major A (rows from src, depth [0, kc)): 16 depth steps of up to 16 rows are loaded as
+// rows and transposed in registers, instead of one strided gather per depth step (about 3x faster at lda =
+// 1024-76800). MR > 0: a full panel of that many rows, a constant, so that the loops unroll with the 16 rows in
+// registers (4.2 -> 8 elements/ns for the 14-row panels at lda 1024, one thread); MR == 0: `rows` <= mr rows.
+template <int MR>
+void pack_a_panel(float* d, const float* src, int64_t lda, int64_t kc, int mr, int64_t rows) {
+  const int m = MR > 0 ? MR : mr;
+  const __mmask16 store_mask = vtail_mask(m);
+  for (int64_t p = 0; p < kc; p += 16) {
+    const int64_t cnt = kc - p < 16 ? kc - p : 16;
+    const __mmask16 load_mask = vtail_mask(cnt);
+    __m512 r[16];
+#pragma GCC unroll 16
+    for (int i = 0; i < 16; ++i) {
+      if constexpr (MR > 0)
+        r[i] = i < MR ? _mm512_maskz_loadu_ps(load_mask, src + i * lda + p) : _mm512_setzero_ps();
+      else
+        r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, src + i * lda + p) : _mm512_setzero_ps();
+    }
+    transpose16(r);
+    // Rows past `rows` are zero, so each store also writes the panel's zero padding.
+    if (cnt == 16) {
+#pragma GCC unroll 16
+      for (int q = 0; q < 16; ++q) _mm512_mask_storeu_ps(d + (p + q) * m, store_mask, r[q]);
+    } else {
+      for (int64_t q = 0; q < cnt; ++q) _mm512_mask_storeu_ps(d + (p + q) * m, store_mask, r[q]);
+    }
+  }
+}
+
+// Row-major A (not transposed) into mr-wide panels, a panel at a time (the full 14-row panels of the AVX-512
+// tile on the unrolled path).
 void pack_a_avx512(float* dst, const float* a, int64_t lda, bool trans, int64_t i0, int64_t mc, int64_t p0,
                    int64_t kc, int mr) {
   if (trans || mr > 16) {
     pack_a_impl(dst, a, lda, trans, i0, mc, p0, kc, mr);
     return;
   }
-  const __mmask16 store_mask = vtail_mask(mr);
   for (int64_t r0 = 0; r0 < mc; r0 += mr) {
     const int64_t rows = mc - r0 < mr ? mc - r0 : mr;
-    float* d = dst + r0 * kc;
-    for (int64_t p = 0; p < kc; p += 16) {
-      const int64_t cnt = kc - p < 16 ? kc - p : 16;
-      const __mmask16 load_mask = vtail_mask(cnt);
-      __m512 r[16];
-      for (int i = 0; i < 16; ++i)
-        r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, a + (i0 + r0 + i) * lda + p0 + p) : _mm512_setzero_ps();
-      transpose16(r);
-      // Rows past `rows` are zero, so each store also writes the panel's zero padding.
-      for (int64_t q = 0; q < cnt; ++q) _mm512_mask_storeu_ps(d + (p + q) * mr, store_mask, r[q]);
-    }
+    const float* src = a + (i0 + r0) * lda + p0;
+    if (mr == 14 && rows == 14)
+      pack_a_panel<14>(dst + r0 * kc, src, lda, kc, mr, rows);
+    else
+      pack_a_panel<0>(dst + r0 * kc, src, lda, kc, mr, rows);
   }
 }
 
@@ -84,7 +112,9 @@ void pack_a_flipped_avx512(float* dst, const float* w, int64_t rows_total, int64
       const float* src = w + (o * rows_total + i0 + r0) * kk;
       prefetch_flipped_block(src, rows_total, kk, rows);
       __m512 r[16];
-      for (int i = 0; i < 16; ++i) r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, src + i * kk) : _mm512_setzero_ps();
+#pragma GCC unroll 16
+      for (int i = 0; i < 16; ++i)
+        r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, src + i * kk) : _mm512_setzero_ps();
       transpose16(r);
       // r[q] holds tap q of the rows (zero past `rows`: the panel's padding); depth step t + u takes tap kk-1-t-u.
       for (int64_t u = 0; u < n; ++u) _mm512_mask_storeu_ps(d + (p + u) * mr, store_mask, r[kk - 1 - t - u]);
@@ -116,12 +146,14 @@ void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, c
         if (contiguous && tc == 16) {
           const float* base = x + rb[p];
           __m512 v[16];
+#pragma GCC unroll 16
           for (int i = 0; i < 16; ++i) {
             // 4 blocks ahead along the row: 28.2-28.7 vs 29.9-30.5 ms for 64->64 3x3 at 240x320, 2 threads.
             _mm_prefetch(reinterpret_cast<const char*>(base + off[t + i] + 64), _MM_HINT_T0);
             v[i] = _mm512_loadu_ps(base + off[t + i]);
           }
           transpose16(v);
+#pragma GCC unroll 16
           for (int q = 0; q < 16; ++q) _mm512_storeu_ps(d + (p + q) * nr + t, v[q]);
           continue;
         }
