@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "core/allocator.h"
 #include "core/kernels/gemm.h"
 #include "core/kernels/kernels.h"
 #include "core/parallel.h"
@@ -41,14 +42,41 @@ std::vector<float> random_vec(int64_t n, unsigned seed) {
   return v;
 }
 
-void bm_sgemm(benchmark::State& state, kg::Isa isa, bool ta, bool tb) {
+// n floats in tensor storage (kg::allocate: 64-byte aligned, 2 MiB aligned with huge pages from 2 MiB), as the
+// operands of kgpose's own GEMMs are; or, with `plain`, in a std::vector (16-byte aligned here).
+class Operand {
+ public:
+  Operand(int64_t n, unsigned seed, bool plain) : bytes_(sizeof(float) * static_cast<size_t>(n)) {
+    const std::vector<float> v = seed ? random_vec(n, seed) : std::vector<float>(static_cast<size_t>(n), 0.f);
+    if (plain) {
+      vec_ = v;
+      p_ = vec_.data();
+    } else {
+      p_ = static_cast<float*>(kg::allocate(bytes_));
+      std::copy(v.begin(), v.end(), p_);
+    }
+  }
+  ~Operand() {
+    if (vec_.empty()) kg::deallocate(p_, bytes_);
+  }
+  Operand(const Operand&) = delete;
+  Operand& operator=(const Operand&) = delete;
+  float* data() const { return p_; }
+
+ private:
+  size_t bytes_;
+  std::vector<float> vec_;
+  float* p_ = nullptr;
+};
+
+// Operands in tensor storage unless `plain` (std::vector, as this benchmark had them until 2026-12-21).
+void bm_sgemm(benchmark::State& state, kg::Isa isa, bool ta, bool tb, bool plain = false) {
   if (!kg::isa_supported(isa)) {
     state.SkipWithError("ISA not supported");
     return;
   }
   const int64_t M = state.range(0), N = state.range(1), K = state.range(2);
-  auto a = random_vec(M * K, 1), b = random_vec(K * N, 2);
-  std::vector<float> c(static_cast<size_t>(M * N), 0.f);
+  const Operand a(M * K, 1, plain), b(K * N, 2, plain), c(M * N, 0, plain);
   const auto& t = kg::kernels_for(isa);
   const int64_t lda = ta ? M : K, ldb = tb ? K : N;
   t.sgemm(ta, tb, M, N, K, 1.f, a.data(), lda, b.data(), ldb, 0.f, c.data(), N);  // warm workspaces
@@ -279,6 +307,8 @@ BENCHMARK_CAPTURE(bm_ukernel, avx512, kg::Isa::avx512)
     ->ArgsProduct({{384}, {1, 8}, {0, 1, 2, 3, 4, 5, 6, 7}})->UseRealTime();
 BENCHMARK_CAPTURE(bm_ukernel, avx2, kg::Isa::avx2)->Args({256, 8, 0})->UseRealTime();
 BENCHMARK_CAPTURE(bm_sgemm, avx512_nn, kg::Isa::avx512, false, false)->Apply(shapes);
+BENCHMARK_CAPTURE(bm_sgemm, avx512_nn_plain, kg::Isa::avx512, false, false, true)
+    ->Args({1024, 1024, 1024})->Args({2048, 2048, 2048})->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(bm_sgemm, avx512_tn, kg::Isa::avx512, true, false)->Apply(shapes);
 BENCHMARK_CAPTURE(bm_sgemm, avx512_nt, kg::Isa::avx512, false, true)->Apply(shapes);
 BENCHMARK_CAPTURE(bm_sgemm, avx2_nn, kg::Isa::avx2, false, false)->Apply(shapes);
