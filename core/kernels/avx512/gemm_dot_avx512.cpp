@@ -21,12 +21,15 @@ namespace {
 // pairs of lanes twice (shuffle_ps); after the last level lane 4q + e holds the sum of a[4e + q].
 __attribute__((always_inline)) inline __m512 reduce16(const __m512 a[16]) {
   __m512 s[8], t[4], u[2];
+#pragma GCC unroll 8
   for (int i = 0; i < 8; ++i)
     s[i] = _mm512_add_ps(_mm512_shuffle_f32x4(a[2 * i], a[2 * i + 1], 0x44),
                          _mm512_shuffle_f32x4(a[2 * i], a[2 * i + 1], 0xEE));
+#pragma GCC unroll 4
   for (int j = 0; j < 4; ++j)
     t[j] = _mm512_add_ps(_mm512_shuffle_f32x4(s[2 * j], s[2 * j + 1], 0x88),
                          _mm512_shuffle_f32x4(s[2 * j], s[2 * j + 1], 0xDD));
+#pragma GCC unroll 2
   for (int m = 0; m < 2; ++m)
     u[m] = _mm512_add_ps(_mm512_shuffle_ps(t[2 * m], t[2 * m + 1], _MM_SHUFFLE(2, 0, 2, 0)),
                          _mm512_shuffle_ps(t[2 * m], t[2 * m + 1], _MM_SHUFFLE(3, 1, 3, 1)));
@@ -39,6 +42,7 @@ __attribute__((always_inline)) inline __m512 reduce16(const __m512 a[16]) {
 __attribute__((always_inline)) inline void tile4x4(const float* const a[4], const float* const b[4], int64_t len,
                                                    float* c, int64_t ldc, int rows, int cols) {
   __m512 acc[16];
+#pragma GCC unroll 16
   for (int i = 0; i < 16; ++i) acc[i] = _mm512_setzero_ps();
   const auto step = [&](int64_t p, __mmask16 m) {
     const __m512 a0 = _mm512_maskz_loadu_ps(m, a[0] + p), a1 = _mm512_maskz_loadu_ps(m, a[1] + p);
