@@ -45,51 +45,76 @@ __attribute__((always_inline)) inline void transpose16(__m512 r[16]) {
   }
 }
 
-// One mr-wide panel of row-major A (rows from src, depth [0, kc)): 16 depth steps of up to 16 rows are loaded as
-// rows and transposed in registers, instead of one strided gather per depth step (about 3x faster at lda =
-// 1024-76800). MR > 0: a full panel of that many rows, a constant, so that the loops unroll with the 16 rows in
-// registers (4.2 -> 8 elements/ns for the 14-row panels at lda 1024, one thread); MR == 0: `rows` <= mr rows.
-template <int MR>
-void pack_a_panel(float* d, const float* src, int64_t lda, int64_t kc, int mr, int64_t rows) {
-  const int m = MR > 0 ? MR : mr;
-  const __mmask16 store_mask = vtail_mask(m);
+// Up to 16 rows (src, src + ld, ...; `rows` of them real, the rest zero) at depth [0, kc) into a packed panel
+// whose depth steps are `stride` floats apart: 16 depth steps of the 16 rows are loaded as rows and transposed in
+// registers, instead of one strided gather per depth step (about 3x faster at ld = 1024-76800); each store is
+// masked to the panel's first lanes (store_mask) and also writes its zero padding. ROWS > 0: rows == ROWS, a
+// constant, so that the loads unroll without branches and the 16 rows stay in registers (4.2 -> 8 elements/ns
+// for the 14-row A panels at lda 1024, one thread).
+template <int ROWS>
+void pack_rows16(float* d, const float* src, int64_t ld, int64_t kc, int64_t stride, __mmask16 store_mask,
+                 int64_t rows) {
   for (int64_t p = 0; p < kc; p += 16) {
     const int64_t cnt = kc - p < 16 ? kc - p : 16;
     const __mmask16 load_mask = vtail_mask(cnt);
     __m512 r[16];
 #pragma GCC unroll 16
     for (int i = 0; i < 16; ++i) {
-      if constexpr (MR > 0)
-        r[i] = i < MR ? _mm512_maskz_loadu_ps(load_mask, src + i * lda + p) : _mm512_setzero_ps();
+      if constexpr (ROWS > 0)
+        r[i] = i < ROWS ? _mm512_maskz_loadu_ps(load_mask, src + i * ld + p) : _mm512_setzero_ps();
       else
-        r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, src + i * lda + p) : _mm512_setzero_ps();
+        r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, src + i * ld + p) : _mm512_setzero_ps();
     }
     transpose16(r);
-    // Rows past `rows` are zero, so each store also writes the panel's zero padding.
     if (cnt == 16) {
 #pragma GCC unroll 16
-      for (int q = 0; q < 16; ++q) _mm512_mask_storeu_ps(d + (p + q) * m, store_mask, r[q]);
+      for (int q = 0; q < 16; ++q) _mm512_mask_storeu_ps(d + (p + q) * stride, store_mask, r[q]);
     } else {
-      for (int64_t q = 0; q < cnt; ++q) _mm512_mask_storeu_ps(d + (p + q) * m, store_mask, r[q]);
+      for (int64_t q = 0; q < cnt; ++q) _mm512_mask_storeu_ps(d + (p + q) * stride, store_mask, r[q]);
     }
   }
 }
 
 // Row-major A (not transposed) into mr-wide panels, a panel at a time (the full 14-row panels of the AVX-512
-// tile on the unrolled path).
+// tile on the constant-size path).
 void pack_a_avx512(float* dst, const float* a, int64_t lda, bool trans, int64_t i0, int64_t mc, int64_t p0,
                    int64_t kc, int mr) {
   if (trans || mr > 16) {
     pack_a_impl(dst, a, lda, trans, i0, mc, p0, kc, mr);
     return;
   }
+  const __mmask16 store_mask = vtail_mask(mr);
   for (int64_t r0 = 0; r0 < mc; r0 += mr) {
     const int64_t rows = mc - r0 < mr ? mc - r0 : mr;
     const float* src = a + (i0 + r0) * lda + p0;
     if (mr == 14 && rows == 14)
-      pack_a_panel<14>(dst + r0 * kc, src, lda, kc, mr, rows);
+      pack_rows16<14>(dst + r0 * kc, src, lda, kc, mr, store_mask, rows);
     else
-      pack_a_panel<0>(dst + r0 * kc, src, lda, kc, mr, rows);
+      pack_rows16<0>(dst + r0 * kc, src, lda, kc, mr, store_mask, rows);
+  }
+}
+
+// B packed for sgemm: transposed B (the N x K weights of a linear layer, x W^T) 16 columns (rows of B) at a time
+// through pack_rows16 instead of one strided gather per depth step in pack_b_impl; plain B as pack_b_impl.
+// Measured (kg_bench_gemm avx512_nt, three alternating runs): 64x76800x576 190-197 -> 239-262 GFLOP/s, 1024^3
+// 333-344 -> 367-373, 256^3 307-328 -> 351-357.
+void pack_b_avx512(float* dst, const float* b, int64_t ldb, bool trans, int64_t p0, int64_t kc, int64_t j0,
+                   int64_t nc, int nr) {
+  if (!trans || nr % 16 != 0) {
+    pack_b_impl(dst, b, ldb, trans, p0, kc, j0, nc, nr);
+    return;
+  }
+  for (int64_t r0 = 0; r0 < nc; r0 += nr) {
+    const int64_t cols = nc - r0 < nr ? nc - r0 : nr;
+    for (int64_t g = 0; g < nr; g += 16) {
+      const int64_t gc = cols - g <= 0 ? 0 : (cols - g < 16 ? cols - g : 16);
+      float* d = dst + r0 * kc + g;
+      const float* src = b + (j0 + r0 + (gc > 0 ? g : 0)) * ldb + p0;
+      if (gc == 16)
+        pack_rows16<16>(d, src, ldb, kc, nr, 0xFFFF, gc);
+      else
+        pack_rows16<0>(d, src, ldb, kc, nr, 0xFFFF, gc);
+    }
   }
 }
 
@@ -170,6 +195,7 @@ void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, c
 void fill_pack_avx512(GemmUkernel& uk) {
   fill_pack_fns(uk);
   uk.pack_a = &pack_a_avx512;
+  uk.pack_b = &pack_b_avx512;
   uk.pack_a_flipped = &pack_a_flipped_avx512;
   uk.pack_gather_b = &pack_gather_b_avx512;
 }
