@@ -3,8 +3,12 @@
 #include "core/kernels/gemm.h"
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cstring>
 #include <mutex>
+#include <thread>
+#include <vector>
 
 #include "core/check.h"
 #include "core/kernels/workspace.h"
@@ -89,22 +93,131 @@ UkernelRegistry& registry() {
   return r;
 }
 
-// One thread's share: rows [i_begin, i_end) x columns [j_begin, j_end) of C, all of K.
+// One MR-row panel of C (rows c, mr <= MR of them real) over the packed B block pb (nc columns, depth kc) from
+// the packed A micro-panel ap: the jr loop of the blocked loops. fetch_next: the next micro-panel of an A read in
+// place (ap + MR * kc) is fetched into L2 a slice per micro-kernel call (it comes from memory, not from a block
+// just packed into L2).
+void gemm_panel(const GemmUkernel& uk, int64_t mr, const float* ap, const float* pb, int64_t nc, int64_t kc,
+                float alpha, float beta, float* c, int64_t ldc, bool fetch_next) {
+  const int MR = uk.mr, NR = uk.nr;
+  alignas(64) float tmp[32 * 64];  // edge tile; every micro-kernel has mr * nr <= 2048
+  const int64_t slice = (MR * kc * 4 + 63) / 64 / ((nc + NR - 1) / NR) * 64 + 64;
+  for (int64_t jr = 0; jr < nc; jr += NR) {
+    const int64_t nr = std::min<int64_t>(NR, nc - jr);
+    if (fetch_next) {
+      // Integer addresses: the last slice may reach past the buffer, which a prefetch never faults on.
+      const uintptr_t next = reinterpret_cast<uintptr_t>(ap + MR * kc) + static_cast<uintptr_t>(jr / NR * slice);
+      for (int64_t q = 0; q < slice; q += 64)
+        __builtin_prefetch(reinterpret_cast<const void*>(next + static_cast<uintptr_t>(q)), 0, 2);
+    }
+    const float* bp = pb + jr * kc;
+    float* cp = c + jr;
+    if (nr == NR && (mr == MR || uk.fn_rows[mr])) {
+      (mr == MR ? uk.fn : uk.fn_rows[mr])(kc, ap, bp, cp, ldc, alpha, beta);
+      continue;
+    }
+    uk.fn(kc, ap, bp, tmp, NR, 1.f, 0.f);
+    for (int64_t i = 0; i < mr; ++i)
+      for (int64_t j = 0; j < nr; ++j) {
+        float& ci = cp[i * ldc + j];
+        ci = beta == 0.f ? alpha * tmp[i * NR + j] : alpha * tmp[i * NR + j] + beta * ci;
+      }
+  }
+}
+
+// Sharing the end of a threaded call. Each thread's range ends with one (jc, pc) block; the thread publishes it
+// here and computes its MR-row panels claimed one at a time from the top, while a thread that has finished its
+// own range claims them from the bottom, packing its own A panels and reading the owner's packed B block (which
+// the owner leaves untouched until the parallel region ends). Every C element still gets the same products in
+// the same depth order: results are bit-identical to the serial ones, whoever computes a panel. On this VM the
+// two threads of a split call finished 2-12 % of the call apart with equal work (a harness of the driver's
+// loops): that wait is what this recovers.
+struct alignas(64) GemmTail {
+  std::atomic<uint64_t> range{0};  // front << 32 | back, in panels from i_begin; empty when front >= back
+  std::atomic<bool> published{false}, finished{false};
+  const float* pb = nullptr;  // the block, valid once published
+  int64_t i_begin = 0, i_end = 0, jc = 0, nc = 0, pc = 0, kc = 0;
+  float beta = 0.f;
+};
+
+bool claim_panel(std::atomic<uint64_t>& range, bool front, int64_t& panel) {
+  uint64_t v = range.load(std::memory_order_acquire);
+  for (;;) {
+    const uint64_t f = v >> 32, b = v & 0xffffffffu;
+    if (f >= b) return false;
+    const uint64_t next = front ? (f + 1) << 32 | b : f << 32 | (b - 1);
+    if (range.compare_exchange_weak(v, next, std::memory_order_acq_rel, std::memory_order_acquire)) {
+      panel = static_cast<int64_t>(front ? f : b - 1);
+      return true;
+    }
+  }
+}
+
+// Tests only: the owners wait this long before claiming their own last panels, and the panels helpers took.
+int g_tail_owner_delay_us = 0;
+std::atomic<int64_t> g_tail_panels_helped{0};
+
+// Computes the panels of `t` this thread claims (from the top when it owns them). pa: this thread's A panel
+// buffer (at least MR * kc floats).
+void run_tail(const GemmUkernel& uk, GemmTail& t, bool owner, float alpha, const GemmASource& a, float* C,
+              int64_t ldc, float* pa) {
+  const int MR = uk.mr;
+  if (owner && g_tail_owner_delay_us > 0)
+    std::this_thread::sleep_for(std::chrono::microseconds(g_tail_owner_delay_us));
+  int64_t q;
+  while (claim_panel(t.range, owner, q)) {
+    if (!owner) g_tail_panels_helped.fetch_add(1, std::memory_order_relaxed);
+    const int64_t i0 = t.i_begin + q * MR, mr = std::min<int64_t>(MR, t.i_end - i0);
+    const float* ap = a.packed(i0, t.pc, t.kc);
+    if (!ap) {
+      a.pack(pa, i0, mr, t.pc, t.kc, MR);
+      ap = pa;
+    }
+    gemm_panel(uk, mr, ap, t.pb, t.nc, t.kc, alpha, t.beta, C + i0 * ldc + t.jc, ldc, false);
+  }
+}
+
+// Helps with another thread's published last block until none of its panels is left.
+void help_tail(const GemmUkernel& uk, GemmTail& t, float alpha, const GemmASource& a, float* C, int64_t ldc) {
+  while (!t.published.load(std::memory_order_acquire)) {
+    if (t.finished.load(std::memory_order_acquire)) return;
+    __builtin_ia32_pause();
+  }
+  float* pa = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(uk.mr * t.kc));
+  run_tail(uk, t, false, alpha, a, C, ldc, pa);
+}
+
+// One thread's share: rows [i_begin, i_end) x columns [j_begin, j_end) of C, all of K. With `tail`, its last
+// (jc, pc) block is published there and shared panel by panel (GemmTail).
 void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t j_begin, int64_t j_end, int64_t K,
-                 float alpha, const GemmASource& a, const GemmBSource& b, float beta, float* C, int64_t ldc) {
+                 float alpha, const GemmASource& a, const GemmBSource& b, float beta, float* C, int64_t ldc,
+                 GemmTail* tail = nullptr) {
   const int MR = uk.mr, NR = uk.nr;
   const int64_t KC = std::min<int64_t>(uk.kc, K);
   const int64_t MC = std::min<int64_t>(uk.mc, round_up(i_end - i_begin, MR));
   const int64_t NC = std::min<int64_t>(uk.nc, round_up(j_end - j_begin, NR));
   float* pa = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(MC * KC));
   float* pb = workspace(WorkspaceSlot::gemm_b, static_cast<size_t>(NC * KC));
-  alignas(64) float tmp[32 * 64];  // edge tile; every micro-kernel has mr * nr <= 2048
   for (int64_t jc = j_begin; jc < j_end; jc += NC) {
     const int64_t nc = std::min(NC, j_end - jc);
     for (int64_t pc = 0; pc < K; pc += KC) {
       const int64_t kc = std::min(KC, K - pc);
       const float beta_eff = pc == 0 ? beta : 1.f;
       b.pack(pb, pc, kc, jc, nc, NR);
+      if (tail && jc + nc >= j_end && pc + kc >= K) {
+        tail->pb = pb;
+        tail->i_begin = i_begin;
+        tail->i_end = i_end;
+        tail->jc = jc;
+        tail->nc = nc;
+        tail->pc = pc;
+        tail->kc = kc;
+        tail->beta = beta_eff;
+        tail->range.store(static_cast<uint64_t>((i_end - i_begin + MR - 1) / MR), std::memory_order_relaxed);
+        tail->published.store(true, std::memory_order_release);
+        run_tail(uk, *tail, true, alpha, a, C, ldc, pa);
+        break;
+      }
       for (int64_t ic = i_begin; ic < i_end; ic += MC) {
         const int64_t mc = std::min(MC, i_end - ic);
         const float* pa_blk = a.packed(ic, pc, kc);
@@ -113,39 +226,13 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
           a.pack(pa, ic, mc, pc, kc, MR);
           pa_blk = pa;
         }
-        for (int64_t ir = 0; ir < mc; ir += MR) {
-          const int64_t mr = std::min<int64_t>(MR, mc - ir);
-          const float* ap = pa_blk + ir * kc;
-          // A read in place comes from memory, not from a block just packed into L2: fetch the next micro-panel
-          // (the next MR rows, contiguous in the packed layout) into L2 a slice per call of the jr loop.
-          const bool fetch_next = in_place && ic + ir + MR < i_end;
-          const int64_t slice = (MR * kc * 4 + 63) / 64 / ((nc + NR - 1) / NR) * 64 + 64;
-          for (int64_t jr = 0; jr < nc; jr += NR) {
-            const int64_t nr = std::min<int64_t>(NR, nc - jr);
-            if (fetch_next) {
-              // Integer addresses: the last slice may reach past the buffer, which a prefetch never faults on.
-              const uintptr_t next =
-                  reinterpret_cast<uintptr_t>(ap + MR * kc) + static_cast<uintptr_t>(jr / NR * slice);
-              for (int64_t q = 0; q < slice; q += 64)
-                __builtin_prefetch(reinterpret_cast<const void*>(next + static_cast<uintptr_t>(q)), 0, 2);
-            }
-            const float* bp = pb + jr * kc;
-            float* c = C + (ic + ir) * ldc + jc + jr;
-            if (nr == NR && (mr == MR || uk.fn_rows[mr])) {
-              (mr == MR ? uk.fn : uk.fn_rows[mr])(kc, ap, bp, c, ldc, alpha, beta_eff);
-              continue;
-            }
-            uk.fn(kc, ap, bp, tmp, NR, 1.f, 0.f);
-            for (int64_t i = 0; i < mr; ++i)
-              for (int64_t j = 0; j < nr; ++j) {
-                float& ci = c[i * ldc + j];
-                ci = beta_eff == 0.f ? alpha * tmp[i * NR + j] : alpha * tmp[i * NR + j] + beta_eff * ci;
-              }
-          }
-        }
+        for (int64_t ir = 0; ir < mc; ir += MR)
+          gemm_panel(uk, std::min<int64_t>(MR, mc - ir), pa_blk + ir * kc, pb, nc, kc, alpha, beta_eff,
+                     C + (ic + ir) * ldc + jc, ldc, in_place && ic + ir + MR < i_end);
       }
     }
   }
+  if (tail) tail->finished.store(true, std::memory_order_release);
 }
 
 // Operand A packed in full once, shared by the threads: the block of depth [p0, p0+kc) starts at buf + p0 * mpad
@@ -170,6 +257,8 @@ class PackedASource final : public GemmASource {
 // (A transposed 66.0 -> 60.3); at two passes (256^3 .. 1024^3: one NC block per thread) it lost up to 12 %.
 constexpr int64_t kPrepackMinA = int64_t{64} << 10;
 bool g_prepack_enabled = true;
+// The threads' sharing of their last blocks (GemmTail); a switch for benchmarks and tests.
+bool g_tail_sharing = true;
 
 int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool split_n) {
   const auto blocks = [&](int64_t width) {
@@ -214,14 +303,20 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
       gemm_serial(uk, 0, M, 0, N, K, alpha, src, b, beta, C, ldc);
       return;
     }
+    std::vector<GemmTail> tails(static_cast<size_t>(parts));
     parallel_for(0, parts, 1, [&](int64_t t0, int64_t t1) {
       for (int64_t t = t0; t < t1; ++t) {
         const int64_t lo = t * chunk, hi = std::min(extent, lo + chunk);
+        GemmTail* tail = g_tail_sharing ? &tails[static_cast<size_t>(t)] : nullptr;
         if (split_n)
-          gemm_serial(uk, 0, M, lo, hi, K, alpha, src, b, beta, C, ldc);
+          gemm_serial(uk, 0, M, lo, hi, K, alpha, src, b, beta, C, ldc, tail);
         else
-          gemm_serial(uk, lo, hi, 0, N, K, alpha, src, b, beta, C, ldc);
+          gemm_serial(uk, lo, hi, 0, N, K, alpha, src, b, beta, C, ldc, tail);
       }
+      // Then help the others finish (their last blocks, from the bottom).
+      if (g_tail_sharing)
+        for (int64_t k = 1; k < parts; ++k)
+          help_tail(uk, tails[static_cast<size_t>((t1 - 1 + k) % parts)], alpha, src, C, ldc);
     });
   };
   if (!g_prepack_enabled || M * K < kPrepackMinA || a.packed(0, 0, std::min<int64_t>(uk.kc, K)) ||
@@ -267,6 +362,9 @@ bool set_gemm_ukernel_candidate_avx512(int index) {
 
 void set_gemm_dot_enabled(bool enabled) { g_dot_enabled = enabled; }
 void set_gemm_prepack_enabled(bool enabled) { g_prepack_enabled = enabled; }
+void set_gemm_tail_sharing(bool enabled) { g_tail_sharing = enabled; }
+void set_gemm_tail_owner_delay_us(int us) { g_tail_owner_delay_us = us; }
+int64_t gemm_tail_panels_helped() { return g_tail_panels_helped.load(std::memory_order_relaxed); }
 
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {
   GemmUkernel& uk = const_cast<GemmUkernel&>(gemm_ukernel(isa));

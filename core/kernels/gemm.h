@@ -106,6 +106,14 @@ void set_gemm_dot_enabled(bool enabled);
 /// Switches the driver's packing of A in full before the threads start (for an A it would pack three or more
 /// times otherwise) on or off (benchmarks and tests only; not thread-safe with running GEMMs).
 void set_gemm_prepack_enabled(bool enabled);
+/// Switches the threads' sharing of the last block of each one's range (a thread that has finished computes
+/// MR-row panels of the others' last blocks) on or off (benchmarks and tests only; not thread-safe with running
+/// GEMMs). Results are bit-identical either way.
+void set_gemm_tail_sharing(bool enabled);
+/// Tests only: the threads wait `us` microseconds before computing their own last panels (so that the others
+/// take some), and the number of panels computed by threads other than their owner so far.
+void set_gemm_tail_owner_delay_us(int us);
+int64_t gemm_tail_panels_helped();
 /// Overrides the blocking of `isa`'s micro-kernel (benchmarks only; not thread-safe with running GEMMs).
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc);
 

@@ -180,6 +180,42 @@ TEST_P(KernelsGemm, PrepackedAEqualsPackedPerBlock) {
   }
 }
 
+// The threads share the last block of each one's range panel by panel (gemm.cpp, GemmTail): the same products in
+// the same order whoever computes a panel, so the same bits as without sharing and as serial. Split over N and
+// over M, A packed up front (read in place), transposes, edges of every tile, 2-4 threads; the owners made to
+// wait so that the other threads take panels (and at least one must have).
+TEST_P(KernelsGemm, TailSharingIsBitIdentical) {
+  const GemmCase cases[] = {{false, false, 300, 1000, 500, 1.f, 0.f},   {false, false, 2000, 40, 300, 0.5f, 1.f},
+                            {true, false, 70, 2100, 1000, 1.f, 0.f},    {false, true, 257, 700, 391, -1.f, 0.25f},
+                            {true, true, 1000, 130, 77, 2.f, -1.f}};
+  const auto& t = kernels_for(GetParam());
+  const int threads_before = num_threads();
+  const int64_t helped_before = kernels_detail::gemm_tail_panels_helped();
+  for (const auto& c : cases) {
+    const int64_t lda = c.ta ? c.M : c.K, ldb = c.tb ? c.K : c.N;
+    auto a = test::random_floats(c.M * c.K, -1, 1, 31), b = test::random_floats(c.K * c.N, -1, 1, 32);
+    const auto c0 = test::random_floats(c.M * c.N, -1, 1, 33);
+    auto run = [&](int threads, bool sharing, int delay_us) {
+      std::vector<float> out = c0;
+      set_num_threads(threads);
+      kernels_detail::set_gemm_tail_sharing(sharing);
+      kernels_detail::set_gemm_tail_owner_delay_us(delay_us);
+      t.sgemm(c.ta, c.tb, c.M, c.N, c.K, c.alpha, a.data(), lda, b.data(), ldb, c.beta, out.data(), c.N);
+      kernels_detail::set_gemm_tail_owner_delay_us(0);
+      kernels_detail::set_gemm_tail_sharing(true);
+      set_num_threads(threads_before);
+      return out;
+    };
+    const auto serial = run(1, false, 0);
+    for (int threads : {2, 3, 4}) {
+      EXPECT_EQ(run(threads, false, 0), serial) << threads << " threads, M=" << c.M << " N=" << c.N;
+      EXPECT_EQ(run(threads, true, 0), serial) << threads << " threads, M=" << c.M << " N=" << c.N;
+      EXPECT_EQ(run(threads, true, 3000), serial) << threads << " threads, delayed, M=" << c.M << " N=" << c.N;
+    }
+  }
+  EXPECT_GT(kernels_detail::gemm_tail_panels_helped(), helped_before);
+}
+
 // pack_a_flipped (conv backward input's A' = w transposed with its taps reversed) against its definition, bit
 // for bit: panels of the ISA's mr rows and of other heights, a short last panel (zero padding), depth ranges
 // starting and ending inside a channel's taps, kk = 1, 4, 9 (in registers on AVX-512) and 25 (its scalar
