@@ -198,24 +198,27 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
   const int64_t NC = std::min<int64_t>(uk.nc, round_up(j_end - j_begin, NR));
   float* pa = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(MC * KC));
   float* pb = workspace(WorkspaceSlot::gemm_b, static_cast<size_t>(NC * KC));
+  // Shared only when the last block is not the whole range: where it is, a helper would read all of the owner's
+  // B block for a panel or two (256^3 on 2 threads, one block each: 331-361 -> 301 GFLOP/s when shared).
+  GemmTail* share = (j_end - j_begin + NC - 1) / NC * ((K + KC - 1) / KC) >= 2 ? tail : nullptr;
   for (int64_t jc = j_begin; jc < j_end; jc += NC) {
     const int64_t nc = std::min(NC, j_end - jc);
     for (int64_t pc = 0; pc < K; pc += KC) {
       const int64_t kc = std::min(KC, K - pc);
       const float beta_eff = pc == 0 ? beta : 1.f;
       b.pack(pb, pc, kc, jc, nc, NR);
-      if (tail && jc + nc >= j_end && pc + kc >= K) {
-        tail->pb = pb;
-        tail->i_begin = i_begin;
-        tail->i_end = i_end;
-        tail->jc = jc;
-        tail->nc = nc;
-        tail->pc = pc;
-        tail->kc = kc;
-        tail->beta = beta_eff;
-        tail->range.store(static_cast<uint64_t>((i_end - i_begin + MR - 1) / MR), std::memory_order_relaxed);
-        tail->published.store(true, std::memory_order_release);
-        run_tail(uk, *tail, true, alpha, a, C, ldc, pa);
+      if (share && jc + nc >= j_end && pc + kc >= K) {
+        share->pb = pb;
+        share->i_begin = i_begin;
+        share->i_end = i_end;
+        share->jc = jc;
+        share->nc = nc;
+        share->pc = pc;
+        share->kc = kc;
+        share->beta = beta_eff;
+        share->range.store(static_cast<uint64_t>((i_end - i_begin + MR - 1) / MR), std::memory_order_relaxed);
+        share->published.store(true, std::memory_order_release);
+        run_tail(uk, *share, true, alpha, a, C, ldc, pa);
         break;
       }
       for (int64_t ic = i_begin; ic < i_end; ic += MC) {

@@ -183,11 +183,12 @@ TEST_P(KernelsGemm, PrepackedAEqualsPackedPerBlock) {
 // The threads share the last block of each one's range panel by panel (gemm.cpp, GemmTail): the same products in
 // the same order whoever computes a panel, so the same bits as without sharing and as serial. Split over N and
 // over M, A packed up front (read in place), transposes, edges of every tile, 2-4 threads; the owners made to
-// wait so that the other threads take panels (and at least one must have).
+// wait so that the other threads take panels (and at least one must have). Ranges of one block are not shared.
 TEST_P(KernelsGemm, TailSharingIsBitIdentical) {
-  const GemmCase cases[] = {{false, false, 300, 1000, 500, 1.f, 0.f},   {false, false, 2000, 40, 300, 0.5f, 1.f},
+  // Each range must hold two or more blocks to be shared (K > KC = 384 here, or N > NC).
+  const GemmCase cases[] = {{false, false, 300, 1000, 500, 1.f, 0.f},   {false, false, 2000, 40, 800, 0.5f, 1.f},
                             {true, false, 70, 2100, 1000, 1.f, 0.f},    {false, true, 257, 700, 391, -1.f, 0.25f},
-                            {true, true, 1000, 130, 77, 2.f, -1.f}};
+                            {true, true, 1000, 130, 400, 2.f, -1.f}};
   const auto& t = kernels_for(GetParam());
   const int threads_before = num_threads();
   const int64_t helped_before = kernels_detail::gemm_tail_panels_helped();
