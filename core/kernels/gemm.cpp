@@ -179,9 +179,13 @@ void run_tail(const GemmUkernel& uk, GemmTail& t, bool owner, float alpha, const
 
 // Helps with another thread's published last block until none of its panels is left.
 void help_tail(const GemmUkernel& uk, GemmTail& t, float alpha, const GemmASource& a, float* C, int64_t ldc) {
-  while (!t.published.load(std::memory_order_acquire)) {
+  // Spin a little, then yield: with more threads than cores (e.g. under mpirun) the owner may need this core.
+  for (int spins = 0; !t.published.load(std::memory_order_acquire); ++spins) {
     if (t.finished.load(std::memory_order_acquire)) return;
-    __builtin_ia32_pause();
+    if (spins < 4096)
+      __builtin_ia32_pause();
+    else
+      std::this_thread::yield();
   }
   float* pa = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(uk.mr * t.kc));
   run_tail(uk, t, false, alpha, a, C, ldc, pa);
