@@ -205,6 +205,13 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
   // Shared only when the last block is not the whole range: where it is, a helper would read all of the owner's
   // B block for a panel or two (256^3 on 2 threads, one block each: 331-361 -> 301 GFLOP/s when shared).
   GemmTail* share = (j_end - j_begin + NC - 1) / NC * ((K + KC - 1) / KC) >= 2 ? tail : nullptr;
+  // Finished on every way out, an exception included, so that no helper waits for a block never published.
+  struct Finish {
+    GemmTail* t;
+    ~Finish() {
+      if (t) t->finished.store(true, std::memory_order_release);
+    }
+  } finish{tail};
   for (int64_t jc = j_begin; jc < j_end; jc += NC) {
     const int64_t nc = std::min(NC, j_end - jc);
     for (int64_t pc = 0; pc < K; pc += KC) {
@@ -239,7 +246,6 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
       }
     }
   }
-  if (tail) tail->finished.store(true, std::memory_order_release);
 }
 
 // Operand A packed in full once, shared by the threads: the block of depth [p0, p0+kc) starts at buf + p0 * mpad
@@ -312,6 +318,16 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
     }
     std::vector<GemmTail> tails(static_cast<size_t>(parts));
     parallel_for(0, parts, 1, [&](int64_t t0, int64_t t1) {
+      // This chunk's parts are finished however it ends: if one throws, the later ones never start, and a
+      // helper must not wait for them (parallel_for rethrows the exception on the calling thread).
+      struct FinishAll {
+        std::vector<GemmTail>& tails;
+        int64_t t0, t1;
+        ~FinishAll() {
+          for (int64_t t = t0; t < t1; ++t)
+            tails[static_cast<size_t>(t)].finished.store(true, std::memory_order_release);
+        }
+      } finish_all{tails, t0, t1};
       for (int64_t t = t0; t < t1; ++t) {
         const int64_t lo = t * chunk, hi = std::min(extent, lo + chunk);
         GemmTail* tail = g_tail_sharing ? &tails[static_cast<size_t>(t)] : nullptr;

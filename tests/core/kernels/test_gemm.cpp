@@ -8,6 +8,8 @@
 #include <cmath>
 #include <cstdlib>
 #include <limits>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "core/kernels/gemm.h"
@@ -215,6 +217,36 @@ TEST_P(KernelsGemm, TailSharingIsBitIdentical) {
     }
   }
   EXPECT_GT(kernels_detail::gemm_tail_panels_helped(), helped_before);
+}
+
+// An exception in one thread's range (here its A packing, before its last block is published) comes back to the
+// caller, and no other thread waits for that block: the call ends.
+TEST_P(KernelsGemm, ExceptionInOneThreadIsRethrown) {
+  const auto& uk = kernels_detail::gemm_ukernel(GetParam());
+  struct FailingRows final : kernels_detail::GemmASource {
+    const kernels_detail::GemmASource& inner;
+    int64_t first_bad_row;
+    FailingRows(const kernels_detail::GemmASource& in, int64_t bad) : inner(in), first_bad_row(bad) {}
+    void pack(float* dst, int64_t i0, int64_t mc, int64_t p0, int64_t kc, int mr) const override {
+      if (i0 + mc > first_bad_row) throw std::runtime_error("FailingRows: row block from " + std::to_string(i0));
+      inner.pack(dst, i0, mc, p0, kc, mr);
+    }
+  };
+  // Split over M (N narrow), three depth blocks a range: the second half of the rows fails at its first block.
+  const int64_t M = 2000, N = 40, K = 800;
+  auto a = test::random_floats(M * K, -1, 1, 41), b = test::random_floats(K * N, -1, 1, 42);
+  std::vector<float> c(static_cast<size_t>(M * N), 0.f);
+  const kernels_detail::MatrixASource as(a.data(), K, false, uk.pack_a);
+  const kernels_detail::MatrixBSource bs(b.data(), N, false, uk.pack_b);
+  const FailingRows failing(as, M / 2 + 100);
+  const int threads_before = num_threads();
+  for (int threads : {2, 3, 4}) {
+    set_num_threads(threads);
+    EXPECT_THROW(kernels_detail::gemm_driver(uk, M, N, K, 1.f, failing, bs, 0.f, c.data(), N, true),
+                 std::runtime_error)
+        << threads << " threads";
+  }
+  set_num_threads(threads_before);
 }
 
 // pack_a_flipped (conv backward input's A' = w transposed with its taps reversed) against its definition, bit
