@@ -192,7 +192,7 @@ void help_tail(const GemmUkernel& uk, GemmTail& t, float alpha, const GemmASourc
 }
 
 // One thread's share: rows [i_begin, i_end) x columns [j_begin, j_end) of C, all of K. With `tail`, its last
-// (jc, pc) block is published there and shared panel by panel (GemmTail).
+// (jc, pc) block is published there and shared panel by panel (GemmTail); the caller marks it finished.
 void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t j_begin, int64_t j_end, int64_t K,
                  float alpha, const GemmASource& a, const GemmBSource& b, float beta, float* C, int64_t ldc,
                  GemmTail* tail = nullptr) {
@@ -205,13 +205,6 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
   // Shared only when the last block is not the whole range: where it is, a helper would read all of the owner's
   // B block for a panel or two (256^3 on 2 threads, one block each: 331-361 -> 301 GFLOP/s when shared).
   GemmTail* share = (j_end - j_begin + NC - 1) / NC * ((K + KC - 1) / KC) >= 2 ? tail : nullptr;
-  // Finished on every way out, an exception included, so that no helper waits for a block never published.
-  struct Finish {
-    GemmTail* t;
-    ~Finish() {
-      if (t) t->finished.store(true, std::memory_order_release);
-    }
-  } finish{tail};
   for (int64_t jc = j_begin; jc < j_end; jc += NC) {
     const int64_t nc = std::min(NC, j_end - jc);
     for (int64_t pc = 0; pc < K; pc += KC) {
@@ -318,16 +311,17 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
     }
     std::vector<GemmTail> tails(static_cast<size_t>(parts));
     parallel_for(0, parts, 1, [&](int64_t t0, int64_t t1) {
-      // This chunk's parts are finished however it ends: if one throws, the later ones never start, and a
-      // helper must not wait for them (parallel_for rethrows the exception on the calling thread).
-      struct FinishAll {
+      // Each part is marked finished as soon as it is done, and the rest of this chunk's when one throws (the later
+      // ones then never start), so that no helper waits for a block never published (parallel_for rethrows the
+      // exception on the calling thread).
+      struct Finisher {
         std::vector<GemmTail>& tails;
-        int64_t t0, t1;
-        ~FinishAll() {
-          for (int64_t t = t0; t < t1; ++t)
-            tails[static_cast<size_t>(t)].finished.store(true, std::memory_order_release);
+        int64_t next, end;
+        void upto(int64_t t) {
+          for (; next < t; ++next) tails[static_cast<size_t>(next)].finished.store(true, std::memory_order_release);
         }
-      } finish_all{tails, t0, t1};
+        ~Finisher() { upto(end); }
+      } finisher{tails, t0, t1};
       for (int64_t t = t0; t < t1; ++t) {
         const int64_t lo = t * chunk, hi = std::min(extent, lo + chunk);
         GemmTail* tail = g_tail_sharing ? &tails[static_cast<size_t>(t)] : nullptr;
@@ -335,6 +329,7 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
           gemm_serial(uk, 0, M, lo, hi, K, alpha, src, b, beta, C, ldc, tail);
         else
           gemm_serial(uk, lo, hi, 0, N, K, alpha, src, b, beta, C, ldc, tail);
+        finisher.upto(t + 1);
       }
       // Then help the others finish (their last blocks, from the bottom).
       if (g_tail_sharing)
