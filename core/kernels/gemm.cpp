@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cstring>
 #include <mutex>
+#include <numeric>
 #include <thread>
 #include <vector>
 
@@ -277,6 +278,36 @@ int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool spli
   return passes;
 }
 
+// Whether the threads split N (each packs all of A and its share of B; the usual choice where N >= M) or M
+// (each packs its rows of A once per NC block, and all of B). A split over N gives each thread a range of the
+// columns of every row of C, which costs where
+// - rows of C are not a multiple of 64 bytes apart (or C is not 64-byte aligned): the threads' ranges then meet
+//   inside a cache line in some rows, and both threads write that line;
+// - rows are a multiple of a large power of two apart (4 KiB at 1024 floats): a thread's part of every row then
+//   falls into the same fraction of the L2's sets (with rows S bytes apart and W bytes of each, all sets iff
+//   W >= gcd(S, kL2SetPeriod)), and its C tiles crowd the packed B block out of them.
+// There M is split instead, if it has at least kMinPanelsToSplitM panels a thread and N < 2M (beyond, each
+// thread's packing of all of B costs more). Measured, 2 threads, best of 8-40 calls of each split forced
+// (docs/benchmarks.md, sixteenth session): 1024^3 384-400 GFLOP/s split over N, 406-416 over M, and 411-418 over
+// N with C's rows padded by 16-256 floats (padding A or B: no change); 1024 x N x 1024 with rows 32 bytes off
+// lines (N = 1000, 1016, 1032, 1048) 378-395 over N, 397-412 over M, with rows on lines (N = 960-1072
+// otherwise) alike either way; 480 x 512 x 19200 A^T B +9 %. Split over N is kept where it was as fast or faster:
+// 640 x 800 x 1024 and 768 x 1152 x 1024 (rows on lines, sets covered) 1-4 % faster than over M, 512 x 2048 x 2048
+// and 448 x 2048 x 1024 (N >= 2M) 4-5 %, 128^2 x 12800 and 256^3 (few panels) 5-20 %.
+constexpr int64_t kL2SetPeriod = int64_t{64} << 10;  // bytes: this machine's 1 MiB, 16-way L2
+constexpr int64_t kMinPanelsToSplitM = 16;           // MR-row panels a thread, at least
+bool split_over_n(const GemmUkernel& uk, int64_t M, int64_t N, const float* C, int64_t ldc, int threads) {
+  const int64_t panels = (M + uk.mr - 1) / uk.mr;
+  if (panels < threads) return true;
+  if (N < M) return false;
+  if (N >= 2 * M || panels < kMinPanelsToSplitM * threads) return true;
+  const int64_t row_bytes = ldc * static_cast<int64_t>(sizeof(float));
+  const int64_t range_bytes = round_up((N + threads - 1) / threads, uk.nr) * static_cast<int64_t>(sizeof(float));
+  const bool shared_lines = row_bytes % 64 != 0 || reinterpret_cast<uintptr_t>(C) % 64 != 0;
+  const bool set_aliasing = range_bytes < std::gcd(row_bytes, kL2SetPeriod);
+  return !shared_lines && !set_aliasing;
+}
+
 }  // namespace
 
 void MatrixASource::pack(float* dst, int64_t i0, int64_t mc, int64_t p0, int64_t kc, int mr) const {
@@ -297,9 +328,9 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
   const int threads = threaded && !in_parallel_region() ? num_threads() : 1;
   const double work = static_cast<double>(M) * N * K;
   const bool serial = threads <= 1 || work < 64.0 * 64 * 64;
-  // Split the wider of M and N into one contiguous range per thread, aligned to the tile, so each thread
-  // packs its own operand blocks and no synchronisation is needed inside the blocked loops.
-  const bool split_n = serial || N >= M || (M + uk.mr - 1) / uk.mr < threads;
+  // Split M or N (split_over_n) into one contiguous range per thread, aligned to the tile, so each thread packs
+  // its own operand blocks and no synchronisation is needed inside the blocked loops.
+  const bool split_n = serial || split_over_n(uk, M, N, C, ldc, threads);
   const int64_t extent = split_n ? N : M;
   const int64_t tile = split_n ? uk.nr : uk.mr;
   const int64_t chunk = serial ? N : round_up((extent + threads - 1) / threads, tile);
@@ -383,6 +414,10 @@ void set_gemm_prepack_enabled(bool enabled) { g_prepack_enabled = enabled; }
 void set_gemm_tail_sharing(bool enabled) { g_tail_sharing = enabled; }
 void set_gemm_tail_owner_delay_us(int us) { g_tail_owner_delay_us = us; }
 int64_t gemm_tail_panels_helped() { return g_tail_panels_helped.load(std::memory_order_relaxed); }
+
+bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, const float* C, int64_t ldc, int threads) {
+  return split_over_n(gemm_ukernel(isa), M, N, C, ldc, threads);
+}
 
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {
   GemmUkernel& uk = const_cast<GemmUkernel&>(gemm_ukernel(isa));

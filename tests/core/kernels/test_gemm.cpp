@@ -322,6 +322,43 @@ TEST(GemmUkernelAvx512, TwoStepLoopEqualsOneStep) {
   }
 }
 
+// The driver splits N among the threads unless their column ranges would conflict in C (gemm.cpp,
+// split_over_n): rows not a multiple of 64 bytes apart (or C off a line) make the ranges meet inside cache lines,
+// rows a large power of two apart put every range into the same part of the L2's sets. Then it splits M, if M has
+// at least 16 panels a thread and N < 2M. Either split gives the same bits as the serial product.
+TEST_P(KernelsGemm, SplitsMWhereColumnRangesWouldConflict) {
+  const Isa isa = GetParam();
+  const int64_t mr = kernels_detail::gemm_ukernel(isa).mr, M = 40 * mr;  // 40 panels; M % 16 == 0 for 4, 6, 14
+  alignas(64) static float c_line[32];                                   // only its address is used
+  const float* c = c_line;
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, M, M, c, M, 2));           // rows on lines, sets covered
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, c, M + 2, 2));      // rows 8 bytes off lines
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, c + 1, M, 2));      // C off a line
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, c, 1024, 2));       // rows 4 KiB apart
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M + 30, c, 4096, 2));  // 16 KiB apart
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, M, 2 * M, c, 1024, 2));    // N >= 2M: B would cost more
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 31 * mr, M, c, 1024, 2));  // 15.5 panels a thread
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M - 1, c, M - 1, 2));  // N < M: always M
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 1, 1000, c, 1000, 2));     // one panel
+
+  // Three transpose pairs within rounding of the reference (ldc = N + 2 in gemm_error: split over M),
+  // and the threaded product (rows 4 KiB apart: split over M) equal to the serial one.
+  const GemmCase cases[] = {{false, false, M, M + 20, 300, 1.f, 0.f},
+                            {true, true, M, M + 20, 450, 0.5f, 1.f},
+                            {true, false, M, M, 200, 1.f, 0.f}};
+  expect_close(isa, cases, 500);
+  const int64_t N = M + 20, K = 500, ldc = 1024;
+  auto a = test::random_floats(M * K, -1, 1, 41), b = test::random_floats(K * N, -1, 1, 42);
+  const auto c0 = test::random_floats(M * ldc, -1, 1, 43);
+  std::vector<float> threaded = c0, serial = c0;
+  const auto& t = kernels_for(isa);
+  t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.5f, threaded.data(), ldc);
+  parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
+    if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.5f, serial.data(), ldc);
+  });
+  EXPECT_EQ(threaded, serial);
+}
+
 INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsGemm, ::testing::ValuesIn(test::kAllIsas),
                          [](const auto& info) { return std::string(isa_name(info.param)); });
 
