@@ -287,7 +287,9 @@ int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool spli
 //   falls into the same fraction of the L2's sets (with rows S bytes apart and W bytes of each, all sets iff
 //   W >= gcd(S, kL2SetPeriod)), and its C tiles crowd the packed B block out of them.
 // There M is split instead, if it has at least kMinPanelsToSplitM panels a thread and N < 2M (beyond, each
-// thread's packing of all of B costs more). Measured, 2 threads, best of 8-40 calls of each split forced
+// thread's packing of all of B costs more) - for the set aliasing only where the split over N would pack A per
+// block (where it reads A packed once up front, 2048^3: 377-404 over N against 380-394 over M in alternating
+// kg_bench_gemm runs). Measured, 2 threads, best of 8-40 calls of each split forced
 // (docs/benchmarks.md, sixteenth session): 1024^3 384-400 GFLOP/s split over N, 406-416 over M, and 411-418 over
 // N with C's rows padded by 16-256 floats (padding A or B: no change); 1024 x N x 1024 with rows 32 bytes off
 // lines (N = 1000, 1016, 1032, 1048) 378-395 over N, 397-412 over M, with rows on lines (N = 960-1072
@@ -296,7 +298,9 @@ int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool spli
 // and 448 x 2048 x 1024 (N >= 2M) 4-5 %, 128^2 x 12800 and 256^3 (few panels) 5-20 %.
 constexpr int64_t kL2SetPeriod = int64_t{64} << 10;  // bytes: this machine's 1 MiB, 16-way L2
 constexpr int64_t kMinPanelsToSplitM = 16;           // MR-row panels a thread, at least
-bool split_over_n(const GemmUkernel& uk, int64_t M, int64_t N, const float* C, int64_t ldc, int threads) {
+// a_once_if_split_n: a split over N would read A packed once (given so, or packed up front: gemm_driver).
+bool split_over_n(const GemmUkernel& uk, int64_t M, int64_t N, const float* C, int64_t ldc, int threads,
+                  bool a_once_if_split_n) {
   const int64_t panels = (M + uk.mr - 1) / uk.mr;
   if (panels < threads) return true;
   if (N < M) return false;
@@ -305,7 +309,13 @@ bool split_over_n(const GemmUkernel& uk, int64_t M, int64_t N, const float* C, i
   const int64_t range_bytes = round_up((N + threads - 1) / threads, uk.nr) * static_cast<int64_t>(sizeof(float));
   const bool shared_lines = row_bytes % 64 != 0 || reinterpret_cast<uintptr_t>(C) % 64 != 0;
   const bool set_aliasing = range_bytes < std::gcd(row_bytes, kL2SetPeriod);
-  return !shared_lines && !set_aliasing;
+  return !shared_lines && !(set_aliasing && !a_once_if_split_n);
+}
+
+// Whether the driver packs A once up front for a split over N (split_n) or M into `chunk`-wide ranges.
+bool prepacks_a(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, bool a_given_packed, bool split_n,
+                int64_t chunk) {
+  return g_prepack_enabled && !a_given_packed && M * K >= kPrepackMinA && a_pack_passes(uk, N, chunk, split_n) >= 3;
 }
 
 }  // namespace
@@ -330,7 +340,10 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
   const bool serial = threads <= 1 || work < 64.0 * 64 * 64;
   // Split M or N (split_over_n) into one contiguous range per thread, aligned to the tile, so each thread packs
   // its own operand blocks and no synchronisation is needed inside the blocked loops.
-  const bool split_n = serial || split_over_n(uk, M, N, C, ldc, threads);
+  const bool a_given_packed = a.packed(0, 0, std::min<int64_t>(uk.kc, K)) != nullptr;
+  const int64_t chunk_n = round_up((N + threads - 1) / threads, uk.nr);
+  const bool split_n = serial || split_over_n(uk, M, N, C, ldc, threads,
+                                              a_given_packed || prepacks_a(uk, M, N, K, false, true, chunk_n));
   const int64_t extent = split_n ? N : M;
   const int64_t tile = split_n ? uk.nr : uk.mr;
   const int64_t chunk = serial ? N : round_up((extent + threads - 1) / threads, tile);
@@ -368,8 +381,7 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
           help_tail(uk, tails[static_cast<size_t>((t1 - 1 + k) % parts)], alpha, src, C, ldc);
     });
   };
-  if (!g_prepack_enabled || M * K < kPrepackMinA || a.packed(0, 0, std::min<int64_t>(uk.kc, K)) ||
-      a_pack_passes(uk, N, chunk, split_n) < 3) {
+  if (!prepacks_a(uk, M, N, K, a_given_packed, split_n, chunk)) {
     run(a);
     return;
   }
@@ -415,8 +427,10 @@ void set_gemm_tail_sharing(bool enabled) { g_tail_sharing = enabled; }
 void set_gemm_tail_owner_delay_us(int us) { g_tail_owner_delay_us = us; }
 int64_t gemm_tail_panels_helped() { return g_tail_panels_helped.load(std::memory_order_relaxed); }
 
-bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, const float* C, int64_t ldc, int threads) {
-  return split_over_n(gemm_ukernel(isa), M, N, C, ldc, threads);
+bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
+  const GemmUkernel& uk = gemm_ukernel(isa);
+  const int64_t chunk_n = round_up((N + threads - 1) / threads, uk.nr);
+  return split_over_n(uk, M, N, C, ldc, threads, prepacks_a(uk, M, N, K, false, true, chunk_n));
 }
 
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {

@@ -114,9 +114,9 @@ void set_gemm_tail_sharing(bool enabled);
 /// take some), and the number of panels computed by threads other than their owner so far.
 void set_gemm_tail_owner_delay_us(int us);
 int64_t gemm_tail_panels_helped();
-/// Whether a threaded product of M rows and N columns into C (rows ldc floats apart) on `threads` threads splits
-/// N among them (true) or M (false): the driver's choice, for tests.
-bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, const float* C, int64_t ldc, int threads);
+/// Whether a threaded product of M rows, N columns and depth K into C (rows ldc floats apart) on `threads`
+/// threads splits N among them (true) or M (false): the driver's choice for a plain A, for tests.
+bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads);
 /// Overrides the blocking of `isa`'s micro-kernel (benchmarks only; not thread-safe with running GEMMs).
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc);
 

@@ -331,15 +331,21 @@ TEST_P(KernelsGemm, SplitsMWhereColumnRangesWouldConflict) {
   const int64_t mr = kernels_detail::gemm_ukernel(isa).mr, M = 40 * mr;  // 40 panels; M % 16 == 0 for 4, 6, 14
   alignas(64) static float c_line[32];                                   // only its address is used
   const float* c = c_line;
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, M, M, c, M, 2));           // rows on lines, sets covered
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, c, M + 2, 2));      // rows 8 bytes off lines
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, c + 1, M, 2));      // C off a line
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, c, 1024, 2));       // rows 4 KiB apart
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M + 30, c, 4096, 2));  // 16 KiB apart
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, M, 2 * M, c, 1024, 2));    // N >= 2M: B would cost more
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 31 * mr, M, c, 1024, 2));  // 15.5 panels a thread
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M - 1, c, M - 1, 2));  // N < M: always M
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 1, 1000, c, 1000, 2));     // one panel
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, M, 2));           // rows on lines, sets covered
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, M + 2, 2));      // rows 8 bytes off lines
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, 64, c + 1, M, 2));      // C off a line
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, 1024, 2));       // rows 4 KiB apart
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M + 30, 64, c, 4096, 2));  // 16 KiB apart
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, M, 2 * M, 64, c, 1024, 2));    // N >= 2M: B would cost more
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 31 * mr, M, 64, c, 1024, 2));  // 15.5 panels a thread
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M - 1, 64, c, M - 1, 2));  // N < M: always M
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 1, 1000, 64, c, 1000, 2));     // one panel
+  // Where the split over N packs A once up front (two NC blocks a thread, so four passes), set aliasing alone
+  // keeps it; lines shared still do not.
+  const int64_t nc = kernels_detail::gemm_ukernel(isa).nc;
+  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 256, c, 4096, 2));
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 256, c, 4097, 2));
+  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 16, c, 4096, 2));  // A too small to prepack
 
   // Three transpose pairs within rounding of the reference (ldc = N + 2 in gemm_error: split over M),
   // and the threaded product (rows 4 KiB apart: split over M) equal to the serial one.
