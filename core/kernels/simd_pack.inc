@@ -31,15 +31,32 @@ inline void gather_n(float* d, const float* s, int64_t stride, int64_t n) {
 
 void pack_a_impl(float* dst, const float* a, int64_t lda, bool trans, int64_t i0, int64_t mc, int64_t p0, int64_t kc,
                  int mr) {
+  if (trans) {
+    // op(A) = A^T: depth step p is row p0 + p of A. Walk each such row once (contiguous, the next rows requested
+    // ahead), cutting it into the mr-wide panels, as pack_b_impl does for plain B. Panel by panel, each of the kc
+    // rows was a new line lda floats on, and the lines came again for the next panel once evicted (at lda 1024
+    // they share L1 and L2 sets). pack_a of an n x n A^T, one thread, all blocks, best of 20-40 passes: n = 1024
+    // 5.2-5.7 -> 7.9-9.4 elements/ns, 2048 4.7-5.1 -> 7.7-8.9, 1000 7.2-8.0 -> 8.6-9.8, 512 6.5-7.9 -> 10.0-10.6,
+    // 64 (hot) 10.0-10.5 -> 8.5-9.5; without the row prefetch 5.4-8.9.
+    for (int64_t p = 0; p < kc; ++p) {
+      const float* src = a + (p0 + p) * lda + i0;
+      if (p + kPrefetchRows < kc)
+        for (int64_t j = 0; j < mc; j += 16) __builtin_prefetch(src + kPrefetchRows * lda + j, 0, 3);
+      for (int64_t r = 0; r < mc; r += mr) {
+        const int64_t rows = mc - r < mr ? mc - r : mr;
+        float* dp = dst + r * kc + p * mr;
+        copy_n(dp, src + r, rows);
+        if (rows < mr) fill_n(dp + rows, 0.f, mr - rows);
+      }
+    }
+    return;
+  }
   for (int64_t r = 0; r < mc; r += mr) {
     const int64_t rows = mc - r < mr ? mc - r : mr;
     float* d = dst + r * kc;
     for (int64_t p = 0; p < kc; ++p) {
       float* dp = d + p * mr;
-      if (trans)
-        copy_n(dp, a + (p0 + p) * lda + i0 + r, rows);
-      else
-        gather_n(dp, a + (i0 + r) * lda + p0 + p, lda, rows);
+      gather_n(dp, a + (i0 + r) * lda + p0 + p, lda, rows);
       if (rows < mr) fill_n(dp + rows, 0.f, mr - rows);
     }
   }
