@@ -296,20 +296,38 @@ int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool spli
 // otherwise) alike either way; 480 x 512 x 19200 A^T B +9 %. Split over N is kept where it was as fast or faster:
 // 640 x 800 x 1024 and 768 x 1152 x 1024 (rows on lines, sets covered) 1-4 % faster than over M, 512 x 2048 x 2048
 // and 448 x 2048 x 1024 (N >= 2M) 4-5 %, 128^2 x 12800 and 256^3 (few panels) 5-20 %.
+// Where the split over N is kept although its ranges conflict (N >= 2M, or too few panels to split M), the
+// product runs into a staging copy of C whose rows are on lines and an odd number of lines apart, if the depth
+// is at least kStageMinK (one copy of M x N, two with beta != 0, against 2 M N K flops) and the ranges are whole
+// lines (else they would share lines in the copy too). Against the code before, 2 threads, best of 8 calls,
+// three alternating passes: 512 x 1024 x 4096 (rows 4 KiB apart) 375-388 -> 395-404 GFLOP/s, 256 x 1024 x 4096
+// 379-383 -> 387-396, 128 x 1024 x 8192 340-348 -> 348-362; 512 x 1100 x 4096 (rows off lines) 386-388 -> 393-399,
+// 256 x 700 x 4096 378-379 -> 389-401; 1024^3, 2048^3, 64 x 76800 x 576 (not staged) alike.
 constexpr int64_t kL2SetPeriod = int64_t{64} << 10;  // bytes: this machine's 1 MiB, 16-way L2
 constexpr int64_t kMinPanelsToSplitM = 16;           // MR-row panels a thread, at least
-// a_once_if_split_n: a split over N would read A packed once (given so, or packed up front: gemm_driver).
-bool split_over_n(const GemmUkernel& uk, int64_t M, int64_t N, const float* C, int64_t ldc, int threads,
-                  bool a_once_if_split_n) {
-  const int64_t panels = (M + uk.mr - 1) / uk.mr;
-  if (panels < threads) return true;
-  if (N < M) return false;
-  if (N >= 2 * M || panels < kMinPanelsToSplitM * threads) return true;
+constexpr int64_t kStageMinK = 2048;
+enum class GemmSplit { n, n_staged, m };
+
+// Whether the threads' column ranges of a split over N conflict in C (both ways above); the set aliasing only
+// where the split over N would pack A per block (a_once_if_split_n: it reads A packed once, given so or packed
+// up front: gemm_driver).
+bool n_ranges_conflict(const GemmUkernel& uk, int64_t N, const float* C, int64_t ldc, int threads,
+                       bool a_once_if_split_n) {
   const int64_t row_bytes = ldc * static_cast<int64_t>(sizeof(float));
   const int64_t range_bytes = round_up((N + threads - 1) / threads, uk.nr) * static_cast<int64_t>(sizeof(float));
   const bool shared_lines = row_bytes % 64 != 0 || reinterpret_cast<uintptr_t>(C) % 64 != 0;
   const bool set_aliasing = range_bytes < std::gcd(row_bytes, kL2SetPeriod);
-  return !shared_lines && !(set_aliasing && !a_once_if_split_n);
+  return shared_lines || (set_aliasing && !a_once_if_split_n);
+}
+
+GemmSplit split_for(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads,
+                    bool a_once_if_split_n) {
+  const int64_t panels = (M + uk.mr - 1) / uk.mr;
+  if (N < M && panels >= threads) return GemmSplit::m;
+  if (!n_ranges_conflict(uk, N, C, ldc, threads, a_once_if_split_n)) return GemmSplit::n;
+  if (N < 2 * M && panels >= kMinPanelsToSplitM * threads) return GemmSplit::m;
+  const int64_t range_bytes = round_up((N + threads - 1) / threads, uk.nr) * static_cast<int64_t>(sizeof(float));
+  return K >= kStageMinK && range_bytes % 64 == 0 ? GemmSplit::n_staged : GemmSplit::n;
 }
 
 // Whether the driver packs A once up front for a split over N (split_n) or M into `chunk`-wide ranges.
@@ -327,8 +345,11 @@ void MatrixBSource::pack(float* dst, int64_t p0, int64_t kc, int64_t j0, int64_t
   fn_(dst, b_, ldb_, trans_, p0, kc, j0, nc, nr);
 }
 
-void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alpha, const GemmASource& a,
-                 const GemmBSource& b, float beta, float* C, int64_t ldc, bool threaded) {
+namespace {
+// gemm_driver; may_stage: false inside the staged call (its C needs no staging, and a tiny N could still look
+// conflicting).
+void gemm_run(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alpha, const GemmASource& a,
+              const GemmBSource& b, float beta, float* C, int64_t ldc, bool threaded, bool may_stage) {
   if (M <= 0 || N <= 0) return;
   if (K <= 0 || alpha == 0.f) {
     for (int64_t i = 0; i < M; ++i)
@@ -338,12 +359,31 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
   const int threads = threaded && !in_parallel_region() ? num_threads() : 1;
   const double work = static_cast<double>(M) * N * K;
   const bool serial = threads <= 1 || work < 64.0 * 64 * 64;
-  // Split M or N (split_over_n) into one contiguous range per thread, aligned to the tile, so each thread packs
+  // Split M or N (split_for) into one contiguous range per thread, aligned to the tile, so each thread packs
   // its own operand blocks and no synchronisation is needed inside the blocked loops.
   const bool a_given_packed = a.packed(0, 0, std::min<int64_t>(uk.kc, K)) != nullptr;
   const int64_t chunk_n = round_up((N + threads - 1) / threads, uk.nr);
-  const bool split_n = serial || split_over_n(uk, M, N, C, ldc, threads,
-                                              a_given_packed || prepacks_a(uk, M, N, K, false, true, chunk_n));
+  const GemmSplit how =
+      serial ? GemmSplit::n
+             : split_for(uk, M, N, K, C, ldc, threads, a_given_packed || prepacks_a(uk, M, N, K, false, true, chunk_n));
+  if (how == GemmSplit::n_staged && may_stage) {
+    // Rows on lines and an odd number of lines apart: no conflict in the nested call. Each row is copied whole,
+    // so the result is the same bits as computed in place.
+    int64_t ldt = round_up(N, 16);
+    if (ldt / 16 % 2 == 0) ldt += 16;
+    float* T = workspace(WorkspaceSlot::gemm_c, static_cast<size_t>(M * ldt));
+    const auto copy_rows = [&](float* dst, int64_t ldd, const float* src, int64_t lds) {
+      parallel_for(0, M, 16, [&](int64_t r0, int64_t r1) {
+        for (int64_t r = r0; r < r1; ++r)
+          std::memcpy(dst + r * ldd, src + r * lds, sizeof(float) * static_cast<size_t>(N));
+      });
+    };
+    if (beta != 0.f) copy_rows(T, ldt, C, ldc);
+    gemm_run(uk, M, N, K, alpha, a, b, beta, T, ldt, threaded, false);
+    copy_rows(C, ldc, T, ldt);
+    return;
+  }
+  const bool split_n = how != GemmSplit::m;
   const int64_t extent = split_n ? N : M;
   const int64_t tile = split_n ? uk.nr : uk.mr;
   const int64_t chunk = serial ? N : round_up((extent + threads - 1) / threads, tile);
@@ -402,6 +442,12 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
     parallel_for(0, kblocks * mblocks, 1, pack_blocks);
   run(PackedASource(buf, mpad));
 }
+}  // namespace
+
+void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alpha, const GemmASource& a,
+                 const GemmBSource& b, float beta, float* C, int64_t ldc, bool threaded) {
+  gemm_run(uk, M, N, K, alpha, a, b, beta, C, ldc, threaded, true);
+}
 
 const GemmUkernel& gemm_ukernel(Isa isa) {
   UkernelRegistry& r = registry();
@@ -427,10 +473,19 @@ void set_gemm_tail_sharing(bool enabled) { g_tail_sharing = enabled; }
 void set_gemm_tail_owner_delay_us(int us) { g_tail_owner_delay_us = us; }
 int64_t gemm_tail_panels_helped() { return g_tail_panels_helped.load(std::memory_order_relaxed); }
 
-bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
+namespace {
+GemmSplit split_of(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
   const GemmUkernel& uk = gemm_ukernel(isa);
   const int64_t chunk_n = round_up((N + threads - 1) / threads, uk.nr);
-  return split_over_n(uk, M, N, C, ldc, threads, prepacks_a(uk, M, N, K, false, true, chunk_n));
+  return split_for(uk, M, N, K, C, ldc, threads, prepacks_a(uk, M, N, K, false, true, chunk_n));
+}
+}  // namespace
+
+bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
+  return split_of(isa, M, N, K, C, ldc, threads) != GemmSplit::m;
+}
+bool gemm_stages_c(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
+  return split_of(isa, M, N, K, C, ldc, threads) == GemmSplit::n_staged;
 }
 
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {

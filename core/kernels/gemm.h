@@ -117,6 +117,8 @@ int64_t gemm_tail_panels_helped();
 /// Whether a threaded product of M rows, N columns and depth K into C (rows ldc floats apart) on `threads`
 /// threads splits N among them (true) or M (false): the driver's choice for a plain A, for tests.
 bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads);
+/// Whether such a product runs into a staging copy of C (a split over N whose ranges conflict in C; gemm.cpp).
+bool gemm_stages_c(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads);
 /// Overrides the blocking of `isa`'s micro-kernel (benchmarks only; not thread-safe with running GEMMs).
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc);
 

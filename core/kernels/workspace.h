@@ -7,7 +7,17 @@
 
 namespace kg::kernels_detail {
 
-enum class WorkspaceSlot { gemm_a = 0, gemm_b = 1, conv_col = 2, conv_acc = 3, conv_w = 4, conv_wflip = 5, gemm_a_all = 6, count = 7 };
+enum class WorkspaceSlot {
+  gemm_a = 0,
+  gemm_b = 1,
+  conv_col = 2,
+  conv_acc = 3,
+  conv_w = 4,
+  conv_wflip = 5,
+  gemm_a_all = 6,
+  gemm_c = 7,
+  count = 8
+};
 
 /// A buffer of at least n floats for this thread and slot, valid until the next call with the same slot on
 /// this thread. Contents are unspecified.

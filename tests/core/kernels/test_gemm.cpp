@@ -10,6 +10,7 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "core/kernels/gemm.h"
@@ -323,7 +324,7 @@ TEST(GemmUkernelAvx512, TwoStepLoopEqualsOneStep) {
 }
 
 // The driver splits N among the threads unless their column ranges would conflict in C (gemm.cpp,
-// split_over_n): rows not a multiple of 64 bytes apart (or C off a line) make the ranges meet inside cache lines,
+// split_for): rows not a multiple of 64 bytes apart (or C off a line) make the ranges meet inside cache lines,
 // rows a large power of two apart put every range into the same part of the L2's sets. Then it splits M, if M has
 // at least 16 panels a thread and N < 2M. Either split gives the same bits as the serial product.
 TEST_P(KernelsGemm, SplitsMWhereColumnRangesWouldConflict) {
@@ -363,6 +364,33 @@ TEST_P(KernelsGemm, SplitsMWhereColumnRangesWouldConflict) {
     if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.5f, serial.data(), ldc);
   });
   EXPECT_EQ(threaded, serial);
+}
+
+// Where the split over N stays although its ranges conflict in C (N >= 2M here) and the depth is long, the product
+// runs into a staging copy of C (gemm.cpp, split_for): the same bits as the serial product, C's padding columns
+// untouched, beta applied to the copied-in C.
+TEST_P(KernelsGemm, StagedCEqualsSerial) {
+  const Isa isa = GetParam();
+  alignas(64) static float c_line[32];
+  const int64_t M = 256, K = 2048;
+  EXPECT_TRUE(kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1024, 2));       // rows 4 KiB apart
+  EXPECT_TRUE(kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1026, 2));       // rows off lines
+  EXPECT_FALSE(kernels_detail::gemm_stages_c(isa, M, 1024, K / 2, c_line, 1024, 2));  // depth too short
+  EXPECT_FALSE(kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1040, 2));      // rows on lines, sets covered
+  const auto& t = kernels_for(isa);
+  for (const auto& [N, ldc, beta] : {std::tuple<int64_t, int64_t, float>{1024, 1024, 0.5f}, {1024, 1026, 0.f}}) {
+    ASSERT_TRUE(kernels_detail::gemm_stages_c(isa, M, N, K, c_line, ldc, 2));
+    auto a = test::random_floats(M * K, -1, 1, 51), b = test::random_floats(K * N, -1, 1, 52);
+    const auto c0 = test::random_floats(M * ldc, -1, 1, 53);
+    std::vector<float> threaded = c0, serial = c0;
+    t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, beta, threaded.data(), ldc);
+    parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
+      if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, beta, serial.data(), ldc);
+    });
+    EXPECT_EQ(threaded, serial) << "N=" << N << " ldc=" << ldc;
+    for (int64_t i = 0; i < M; ++i)
+      for (int64_t j = N; j < ldc; ++j) ASSERT_EQ(threaded[i * ldc + j], c0[i * ldc + j]) << i << "," << j;
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsGemm, ::testing::ValuesIn(test::kAllIsas),
