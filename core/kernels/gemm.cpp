@@ -308,32 +308,33 @@ constexpr int64_t kMinPanelsToSplitM = 16;           // MR-row panels a thread, 
 constexpr int64_t kStageMinK = 2048;
 enum class GemmSplit { n, n_staged, m };
 
-// Whether the threads' column ranges of a split over N conflict in C (both ways above); the set aliasing only
-// where the split over N would pack A per block (a_once_if_split_n: it reads A packed once, given so or packed
-// up front: gemm_driver).
-bool n_ranges_conflict(const GemmUkernel& uk, int64_t N, const float* C, int64_t ldc, int threads,
-                       bool a_once_if_split_n) {
+// Whether the driver packs A once up front for a split over N (split_n) or M into `chunk`-wide ranges.
+bool prepacks_a(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, bool a_given_packed, bool split_n,
+                int64_t chunk) {
+  return g_prepack_enabled && !a_given_packed && M * K >= kPrepackMinA && a_pack_passes(uk, N, chunk, split_n) >= 3;
+}
+
+// Whether the threads' column ranges (range_bytes of each row) of a split over N conflict in C (both ways above);
+// the set aliasing only where the split over N would pack A per block (a_once_if_split_n: it reads A packed
+// once, given so or packed up front).
+bool n_ranges_conflict(int64_t range_bytes, const float* C, int64_t ldc, bool a_once_if_split_n) {
   const int64_t row_bytes = ldc * static_cast<int64_t>(sizeof(float));
-  const int64_t range_bytes = round_up((N + threads - 1) / threads, uk.nr) * static_cast<int64_t>(sizeof(float));
   const bool shared_lines = row_bytes % 64 != 0 || reinterpret_cast<uintptr_t>(C) % 64 != 0;
   const bool set_aliasing = range_bytes < std::gcd(row_bytes, kL2SetPeriod);
   return shared_lines || (set_aliasing && !a_once_if_split_n);
 }
 
+// The split of a threaded product (a_given_packed: A's source hands out packed blocks).
 GemmSplit split_for(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads,
-                    bool a_once_if_split_n) {
+                    bool a_given_packed) {
   const int64_t panels = (M + uk.mr - 1) / uk.mr;
   if (N < M && panels >= threads) return GemmSplit::m;
-  if (!n_ranges_conflict(uk, N, C, ldc, threads, a_once_if_split_n)) return GemmSplit::n;
+  const int64_t chunk_n = round_up((N + threads - 1) / threads, uk.nr);
+  const int64_t range_bytes = chunk_n * static_cast<int64_t>(sizeof(float));
+  const bool a_once = a_given_packed || prepacks_a(uk, M, N, K, false, true, chunk_n);
+  if (!n_ranges_conflict(range_bytes, C, ldc, a_once)) return GemmSplit::n;
   if (N < 2 * M && panels >= kMinPanelsToSplitM * threads) return GemmSplit::m;
-  const int64_t range_bytes = round_up((N + threads - 1) / threads, uk.nr) * static_cast<int64_t>(sizeof(float));
   return K >= kStageMinK && range_bytes % 64 == 0 ? GemmSplit::n_staged : GemmSplit::n;
-}
-
-// Whether the driver packs A once up front for a split over N (split_n) or M into `chunk`-wide ranges.
-bool prepacks_a(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, bool a_given_packed, bool split_n,
-                int64_t chunk) {
-  return g_prepack_enabled && !a_given_packed && M * K >= kPrepackMinA && a_pack_passes(uk, N, chunk, split_n) >= 3;
 }
 
 }  // namespace
@@ -362,10 +363,7 @@ void gemm_run(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alph
   // Split M or N (split_for) into one contiguous range per thread, aligned to the tile, so each thread packs
   // its own operand blocks and no synchronisation is needed inside the blocked loops.
   const bool a_given_packed = a.packed(0, 0, std::min<int64_t>(uk.kc, K)) != nullptr;
-  const int64_t chunk_n = round_up((N + threads - 1) / threads, uk.nr);
-  const GemmSplit how =
-      serial ? GemmSplit::n
-             : split_for(uk, M, N, K, C, ldc, threads, a_given_packed || prepacks_a(uk, M, N, K, false, true, chunk_n));
+  const GemmSplit how = serial ? GemmSplit::n : split_for(uk, M, N, K, C, ldc, threads, a_given_packed);
   if (how == GemmSplit::n_staged && may_stage) {
     // Rows on lines and an odd number of lines apart: no conflict in the nested call. Each row is copied whole,
     // so the result is the same bits as computed in place.
@@ -473,19 +471,11 @@ void set_gemm_tail_sharing(bool enabled) { g_tail_sharing = enabled; }
 void set_gemm_tail_owner_delay_us(int us) { g_tail_owner_delay_us = us; }
 int64_t gemm_tail_panels_helped() { return g_tail_panels_helped.load(std::memory_order_relaxed); }
 
-namespace {
-GemmSplit split_of(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
-  const GemmUkernel& uk = gemm_ukernel(isa);
-  const int64_t chunk_n = round_up((N + threads - 1) / threads, uk.nr);
-  return split_for(uk, M, N, K, C, ldc, threads, prepacks_a(uk, M, N, K, false, true, chunk_n));
-}
-}  // namespace
-
 bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
-  return split_of(isa, M, N, K, C, ldc, threads) != GemmSplit::m;
+  return split_for(gemm_ukernel(isa), M, N, K, C, ldc, threads, false) != GemmSplit::m;
 }
 bool gemm_stages_c(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
-  return split_of(isa, M, N, K, C, ldc, threads) == GemmSplit::n_staged;
+  return split_for(gemm_ukernel(isa), M, N, K, C, ldc, threads, false) == GemmSplit::n_staged;
 }
 
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {
