@@ -67,6 +67,25 @@ void expect_close(Isa isa, const GemmCase (&cases)[N], uint32_t seed) {
   }
 }
 
+// C = A * B + beta * C0 (plain A, M x K, and B, K x N; C's rows ldc floats apart), computed by a threaded call and
+// by a serial one (made inside a parallel region), from the same random C0.
+struct ThreadedAndSerial {
+  std::vector<float> c0, threaded, serial;
+};
+ThreadedAndSerial threaded_and_serial(Isa isa, int64_t M, int64_t N, int64_t K, float beta, int64_t ldc,
+                                      uint32_t seed) {
+  const auto a = test::random_floats(M * K, -1, 1, seed), b = test::random_floats(K * N, -1, 1, seed + 1);
+  ThreadedAndSerial r;
+  r.c0 = test::random_floats(M * ldc, -1, 1, seed + 2);
+  r.threaded = r.serial = r.c0;
+  const auto& t = kernels_for(isa);
+  t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, beta, r.threaded.data(), ldc);
+  parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
+    if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, beta, r.serial.data(), ldc);
+  });
+  return r;
+}
+
 class KernelsGemm : public ::testing::TestWithParam<Isa> {
  protected:
   void SetUp() override {
@@ -109,15 +128,8 @@ TEST_P(KernelsGemm, LargerThanBlocks) {
 // Serial inside a parallel region gives the same numbers as the threaded call (split is along M or N only,
 // never K, so results are bitwise identical).
 TEST_P(KernelsGemm, ThreadedEqualsSerial) {
-  const int64_t M = 150, N = 300, K = 200;
-  auto a = test::random_floats(M * K, -1, 1, 7), b = test::random_floats(K * N, -1, 1, 8);
-  std::vector<float> c1(M * N), c2(M * N);
-  const auto& t = kernels_for(GetParam());
-  t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.f, c1.data(), N);
-  parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
-    if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.f, c2.data(), N);
-  });
-  EXPECT_EQ(c1, c2);
+  const auto r = threaded_and_serial(GetParam(), 150, 300, 200, 0.f, 300, 7);
+  EXPECT_EQ(r.threaded, r.serial);
 }
 
 // C = A * B^T with a small C and a long depth: the AVX-512 dot-product path (gemm.cpp, use_dot), with partial
@@ -354,16 +366,8 @@ TEST_P(KernelsGemm, SplitsMWhereColumnRangesWouldConflict) {
                             {true, true, M, M + 20, 450, 0.5f, 1.f},
                             {true, false, M, M, 200, 1.f, 0.f}};
   expect_close(isa, cases, 500);
-  const int64_t N = M + 20, K = 500, ldc = 1024;
-  auto a = test::random_floats(M * K, -1, 1, 41), b = test::random_floats(K * N, -1, 1, 42);
-  const auto c0 = test::random_floats(M * ldc, -1, 1, 43);
-  std::vector<float> threaded = c0, serial = c0;
-  const auto& t = kernels_for(isa);
-  t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.5f, threaded.data(), ldc);
-  parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
-    if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, 0.5f, serial.data(), ldc);
-  });
-  EXPECT_EQ(threaded, serial);
+  const auto r = threaded_and_serial(isa, M, M + 20, 500, 0.5f, 1024, 41);
+  EXPECT_EQ(r.threaded, r.serial);
 }
 
 // Where the split over N stays although its ranges conflict in C (N >= 2M here) and the depth is long, the product
@@ -377,19 +381,12 @@ TEST_P(KernelsGemm, StagedCEqualsSerial) {
   EXPECT_TRUE(kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1026, 2));       // rows off lines
   EXPECT_FALSE(kernels_detail::gemm_stages_c(isa, M, 1024, K / 2, c_line, 1024, 2));  // depth too short
   EXPECT_FALSE(kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1040, 2));      // rows on lines, sets covered
-  const auto& t = kernels_for(isa);
   for (const auto& [N, ldc, beta] : {std::tuple<int64_t, int64_t, float>{1024, 1024, 0.5f}, {1024, 1026, 0.f}}) {
     ASSERT_TRUE(kernels_detail::gemm_stages_c(isa, M, N, K, c_line, ldc, 2));
-    auto a = test::random_floats(M * K, -1, 1, 51), b = test::random_floats(K * N, -1, 1, 52);
-    const auto c0 = test::random_floats(M * ldc, -1, 1, 53);
-    std::vector<float> threaded = c0, serial = c0;
-    t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, beta, threaded.data(), ldc);
-    parallel_for(0, 2, 1, [&](int64_t b0, int64_t) {
-      if (b0 == 0) t.sgemm(false, false, M, N, K, 1.f, a.data(), K, b.data(), N, beta, serial.data(), ldc);
-    });
-    EXPECT_EQ(threaded, serial) << "N=" << N << " ldc=" << ldc;
+    const auto r = threaded_and_serial(isa, M, N, K, beta, ldc, 51);
+    EXPECT_EQ(r.threaded, r.serial) << "N=" << N << " ldc=" << ldc;
     for (int64_t i = 0; i < M; ++i)
-      for (int64_t j = N; j < ldc; ++j) ASSERT_EQ(threaded[i * ldc + j], c0[i * ldc + j]) << i << "," << j;
+      for (int64_t j = N; j < ldc; ++j) ASSERT_EQ(r.threaded[i * ldc + j], r.c0[i * ldc + j]) << i << "," << j;
   }
 }
 
