@@ -141,6 +141,41 @@ Inliers segment_inliers(const Tensor& xyz, const Tensor& labels, int64_t C, doub
   return {from_vector<int64_t>(out, {B, N}), from_vector<int64_t>(src, {B, N})};
 }
 
+// The distinct labels of each sample in order of first occurrence: rep (B, S) the first point of each (padded
+// with the sample's first), slot (B, N) the position of each point's label in that list.
+struct Groups {
+  Tensor rep, slot;
+};
+Groups label_groups(const Tensor& labels) {
+  const Tensor lab_c = labels.contiguous();
+  const int64_t B = labels.size(0), N = labels.size(1);
+  const int64_t* lab = lab_c.data<int64_t>();
+  std::vector<std::vector<int64_t>> reps(static_cast<size_t>(B));
+  std::vector<int64_t> slot(static_cast<size_t>(B * N));
+  size_t S = 1;
+  for (int64_t b = 0; b < B; ++b) {
+    std::vector<int64_t> seen;  // labels in order of first occurrence
+    for (int64_t n = 0; n < N; ++n) {
+      const int64_t l = lab[b * N + n];
+      size_t k = 0;
+      while (k < seen.size() && seen[k] != l) ++k;
+      if (k == seen.size()) {
+        seen.push_back(l);
+        reps[static_cast<size_t>(b)].push_back(n);
+      }
+      slot[static_cast<size_t>(b * N + n)] = static_cast<int64_t>(k);
+    }
+    S = std::max(S, reps[static_cast<size_t>(b)].size());
+  }
+  std::vector<int64_t> rep(static_cast<size_t>(B) * S, 0);
+  for (int64_t b = 0; b < B; ++b)
+    for (size_t k = 0; k < S; ++k) {
+      const std::vector<int64_t>& r = reps[static_cast<size_t>(b)];
+      rep[static_cast<size_t>(b) * S + k] = k < r.size() ? r[k] : (r.empty() ? 0 : r[0]);
+    }
+  return {from_vector<int64_t>(rep, {B, static_cast<int64_t>(S)}), from_vector<int64_t>(slot, {B, N})};
+}
+
 }  // namespace
 
 ObjectPoseEncoder::ObjectPoseEncoder(const Options& opt, Generator& gen) : opt_(opt) {
@@ -148,7 +183,7 @@ ObjectPoseEncoder::ObjectPoseEncoder(const Options& opt, Generator& gen) : opt_(
   KG_CHECK(opt.num_classes >= 2, "ObjectPoseEncoder: num_classes must be >= 2, got ", opt.num_classes);
   for (int64_t w : opt.widths) KG_CHECK(w >= 1, "ObjectPoseEncoder: every width must be >= 1, got ", w);
   for (int64_t w : opt.hidden) KG_CHECK(w >= 1, "ObjectPoseEncoder: every hidden width must be >= 1, got ", w);
-  point_mlp = register_module("point_mlp", mlp(kObjectEncoderInputs, opt.widths, 0, gen));
+  point_mlp = register_module("point_mlp", mlp(opt.normals ? 9 : 6, opt.widths, 0, gen));
   head = register_module("head", mlp(opt.widths.back() + opt.num_classes, opt.hidden, opt.translation ? 9 : 6, gen));
 }
 
@@ -168,7 +203,7 @@ ObjectPoseEncoder::Output ObjectPoseEncoder::forward(const Tensor& points, const
     NoGradGuard ng;  // the inputs are constants
     const Tensor p = points.narrow(2, 0, kObjectEncoderInputs).to(DType::f32).permute({0, 2, 1}).contiguous();
     const Tensor xyz = p.narrow(1, 0, 3);                                   // (B, 3, N)
-    if (opt_.outlier_factor > 0) {
+    if (opt_.outlier_factor > 0 && !is_training()) {
       const Inliers in = segment_inliers(xyz.contiguous(), labels, C, opt_.outlier_factor);
       inlier_labels = in.labels;
       source = in.source;
@@ -181,7 +216,8 @@ ObjectPoseEncoder::Output ObjectPoseEncoder::forward(const Tensor& points, const
       normals = rotate_columns(normals, A);
       At = from_vector<float>(A, {points.size(0), points.size(1), 3, 3}).transpose(2, 3);
     }
-    input = cat({mul(offsets, 10.0), sub(p.narrow(1, 3, 3), 0.5), normals}, 1);
+    input = opt_.normals ? cat({mul(offsets, 10.0), sub(p.narrow(1, 3, 3), 0.5), normals}, 1)
+                         : cat({mul(offsets, 10.0), sub(p.narrow(1, 3, 3), 0.5)}, 1);
     cls = one_hot(labels, C, DType::f32).permute({0, 2, 1}).contiguous();  // (B, C, N)
   }
   const Tensor h = point_mlp->forward(input);  // (B, W, N)
@@ -196,7 +232,11 @@ ObjectPoseEncoder::Output ObjectPoseEncoder::forward(const Tensor& points, const
                           .permute({0, 2, 1})
                           .reshape(At.shape());
   }
-  const Tensor o = head->forward(cat({pooled, cls}, 1));
+  // Every point of a segment (and every background point) has the same pooled feature and class, so the head
+  // runs once per segment, on a representative point of it, and its output is gathered back to the points.
+  const Groups g = label_groups(labels);
+  const Tensor o = gather_points(head->forward(cat({gather_points(pooled, g.rep), gather_points(cls, g.rep)}, 1)),
+                                 g.slot);
   Output out;
   out.R = rotations_from_head(o.narrow(1, 0, 6));  // (B, N, 3, 3), of the (turned) input
   // Turned back: R = A^T R', as the sum over k of A^T[i][k] R'[k][j].

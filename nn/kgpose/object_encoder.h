@@ -17,8 +17,9 @@
 
 namespace kg::nn::kgpose {
 
-/// Input channels per point: xyz minus the segment's mean xyz, times 10 (decimetres: unit-scale for objects of
-/// 5-30 cm), rgb - 0.5 and the normal.
+/// Columns the encoder reads per point (KGposeInputs::points): xyz, rgb, normal. Its input channels are xyz minus
+/// the segment's mean xyz, times 10 (decimetres: unit-scale for objects of 5-30 cm), rgb - 0.5 and, with
+/// Options::normals, the normal.
 constexpr int64_t kObjectEncoderInputs = 9;
 
 class ObjectPoseEncoder : public Module {
@@ -34,10 +35,14 @@ class ObjectPoseEncoder : public Module {
     /// geometry that makes every object seen at new in-plane angles. The angle is a hash of the segment's mean
     /// point, so it needs no RNG state (the points are resampled each epoch, and with them the angle).
     bool inplane_augment = false;
-    /// > 0: a segment's points farther than this many times the median distance from its coordinate-wise
-    /// median point are left out of its encoding and its mean (points of other objects or the table that the
-    /// predicted segmentation labelled as this class); they still get the segment's candidate. 0: all points.
+    /// > 0, at inference (eval mode) only: a segment's points farther than this many times the median distance
+    /// from its coordinate-wise median point are left out of its encoding and its mean (points of other objects
+    /// or the table that the predicted segmentation labelled as this class); they still get the segment's
+    /// candidate. Training segments are the true ones. 0: all points.
     double outlier_factor = 0;
+    /// The normals as input channels. Off, the encoder learnt faster on the synthetic frames (their normals,
+    /// from noisy 160x120 depth, are mostly noise at an object's scale; docs/benchmarks.md).
+    bool normals = true;
   };
   struct Output {
     Tensor R;  // (B, N, 3, 3): the rotation candidate of every point (one per segment)

@@ -114,7 +114,7 @@ TEST(ObjectPoseEncoder, OneCandidatePerSegmentAndTheAugmentationTurnsBack) {
 }
 
 // A point of another object labelled as class 1 (0.4 m away): left out of the segment's mean with an outlier
-// factor, and still given the segment's candidate.
+// factor at inference, and still given the segment's candidate.
 TEST(ObjectPoseEncoder, OutliersLeaveTheSegmentMeanAndShareItsCandidate) {
   Frame f;
   std::vector<float> pts = f.points.to_vector<float>();
@@ -132,6 +132,11 @@ TEST(ObjectPoseEncoder, OutliersLeaveTheSegmentMeanAndShareItsCandidate) {
       const double want = factor > 0 ? f.centre[1][k] : with_outlier;
       for (int64_t n : {0, 1, 2, 6}) EXPECT_NEAR(t[n * 3 + k], want, 1e-5) << "factor " << factor << ", point " << n;
     }
+    // In training (the true segments) every point counts.
+    enc->train();
+    const std::vector<float> tt = enc->forward(f.points, labels).t.contiguous().to_vector<float>();
+    for (int k = 0; k < 3; ++k)
+      EXPECT_NEAR(tt[k], (f.centre[1][k] * 3 + pts[6 * 9 + k]) / 4, 1e-5) << "factor " << factor;
   }
 }
 
