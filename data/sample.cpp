@@ -33,7 +33,8 @@ Batch collate(std::vector<Sample>&& samples) {
   Sample& d = b.data;
   d.height = f.height, d.width = f.width, d.num_points = f.num_points, d.factor_depth = f.factor_depth;
   // Record the first sample's sizes now: the loop below clears each sample (including f) once appended.
-  std::vector<size_t> sz = {f.rgb.size(), f.rgb_labels.size(), f.points.size(), f.choose.size(), f.labels.size()};
+  std::vector<size_t> sz = {f.rgb.size(),    f.rgb_labels.size(),   f.points.size(), f.choose.size(),
+                            f.labels.size(), f.dense_points.size(), f.dense_nearest.size()};
   const NeighbourTables ft_shape = [&] {
     NeighbourTables t;
     for (int i = 0; i < 4; ++i) {
@@ -63,6 +64,8 @@ Batch collate(std::vector<Sample>&& samples) {
     append(d.points, s.points, sz[2], s.id, "points");
     append(d.choose, s.choose, sz[3], s.id, "choose");
     append(d.labels, s.labels, sz[4], s.id, "labels");
+    append(d.dense_points, s.dense_points, sz[5], s.id, "dense_points");
+    append(d.dense_nearest, s.dense_nearest, sz[6], s.id, "dense_nearest");
     d.valid_depth_pixels += s.valid_depth_pixels;
     d.filled_depth_pixels += s.filled_depth_pixels;
     NeighbourTables& t = d.tables;

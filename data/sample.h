@@ -30,6 +30,12 @@ struct Sample {
   std::vector<float> points;       ///< (N, 9): x y z (m), r g b (/255), nx ny nz
   std::vector<int64_t> choose;     ///< (N) flat pixel index v·W + u of each point
   std::vector<int64_t> labels;     ///< (N) class id of each point (0 = background)
+  /// With DatasetOptions::dense_pixels only, else empty: every pixel with measured depth as a point, (H·W, 9)
+  /// as `points` but with the xyz of the measured depth, not the hole-filled (and blurred) one (zeros
+  /// elsewhere), and the nearest of the N sampled points of each such pixel, (H·W), −1 elsewhere. A sampled
+  /// point's own measured pixel has that point (its pixel is choose[n]).
+  std::vector<float> dense_points;
+  std::vector<int64_t> dense_nearest;
   NeighbourTables tables;          ///< see neighbours.h
   PoseTargets targets;             ///< see targets.h
 };

@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/check.h"
+#include "data/grid_knn.h"
 #include "data/pointcloud.h"
 #include "data/ycb_classes.h"
 
@@ -62,6 +63,51 @@ Sample YcbVideoDataset::get(size_t i, uint64_t seed, uint64_t epoch) const {
   Generator gen = Generator::derive(seed, {epoch, static_cast<uint64_t>(i)});
   return load(frame(i), gen, opt_.augment);
 }
+
+namespace {
+
+// The (9) point row of pixel (v, u): xyz (m), rgb / 255, normal.
+void point_row(float* o, const cv::Mat& xyz, const cv::Mat& rgb, const cv::Mat& normals, int v, int u) {
+  const cv::Vec3f x = xyz.at<cv::Vec3f>(v, u);
+  const cv::Vec3b col = rgb.at<cv::Vec3b>(v, u);
+  const cv::Vec3f n = normals.at<cv::Vec3f>(v, u);
+  for (int k = 0; k < 3; ++k) {
+    o[k] = x[k];
+    o[3 + k] = col[k] / 255.0f;
+    o[6 + k] = n[k];
+  }
+}
+
+// Sample::dense_points / dense_nearest of the pixels with measured depth (depth_m before hole filling) from the
+// xyz map of the measured depth (the filling's blur moves an object's edge pixels towards what is behind it),
+// the colour and normal maps and the sampled points (N, 3).
+void add_dense_pixels(Sample& s, const cv::Mat& depth_m, const cv::Mat& xyz, const cv::Mat& rgb,
+                      const cv::Mat& normals, const std::vector<float>& pts3) {
+  const int W = rgb.cols;
+  const int64_t HW = static_cast<int64_t>(rgb.rows) * W;
+  s.dense_points.assign(static_cast<size_t>(HW * 9), 0.f);
+  s.dense_nearest.assign(static_cast<size_t>(HW), -1);
+  std::vector<int64_t> valid;
+  std::vector<float> q;
+  for (int64_t pix = 0; pix < HW; ++pix) {
+    const int v = static_cast<int>(pix / W), u = static_cast<int>(pix % W);
+    if (depth_m.at<float>(v, u) <= 1e-8f || xyz.at<cv::Vec3f>(v, u)[2] <= 1e-8f) continue;
+    float* o = s.dense_points.data() + 9 * pix;
+    point_row(o, xyz, rgb, normals, v, u);
+    q.insert(q.end(), o, o + 3);
+    valid.push_back(pix);
+  }
+  const GridKnn knn(pts3.data(), s.num_points, 1);
+  std::vector<int64_t> nearest(valid.size());
+  knn.query_rows(q.data(), 0, static_cast<int64_t>(valid.size()), 1, nearest.data());
+  for (size_t i = 0; i < valid.size(); ++i) s.dense_nearest[static_cast<size_t>(valid[i])] = nearest[i];
+  for (int64_t n = 0; n < s.num_points; ++n) {
+    const size_t pix = static_cast<size_t>(s.choose[static_cast<size_t>(n)]);
+    if (s.dense_nearest[pix] >= 0) s.dense_nearest[pix] = n;  // a measured pixel: its own point
+  }
+}
+
+}  // namespace
 
 Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix3d K, const DatasetOptions& opt,
                         Generator& gen, const std::string& depth_name) {
@@ -120,16 +166,9 @@ Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix
   for (size_t p = 0; p < N; ++p) {
     const int64_t c = s.choose[p];
     const int v = static_cast<int>(c / W), u = static_cast<int>(c % W);
-    const cv::Vec3f x = xyz.at<cv::Vec3f>(v, u);
-    const cv::Vec3b col = rgb.at<cv::Vec3b>(v, u);
-    const cv::Vec3f n = normals.at<cv::Vec3f>(v, u);
     float* o = s.points.data() + 9 * p;
-    for (int k = 0; k < 3; ++k) {
-      o[k] = x[k];
-      o[3 + k] = col[k] / 255.0f;
-      o[6 + k] = n[k];
-      pts3[3 * p + static_cast<size_t>(k)] = x[k];
-    }
+    point_row(o, xyz, rgb, normals, v, u);
+    std::copy(o, o + 3, pts3.data() + 3 * p);
     s.labels[p] = label.empty() ? 0 : label.at<uint8_t>(v, u);
   }
 
@@ -146,6 +185,7 @@ Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix
     }
   }
 
+  if (opt.dense_pixels) add_dense_pixels(s, depth, backproject(depth, K), rgb, normals, pts3);
   if (opt.build_tables) {
     KG_CHECK(xyz.isContinuous(), "internal: xyz map not continuous");
     s.tables = build_neighbour_tables(pts3.data(), opt.num_points, xyz.ptr<float>(), rgb.rows, W, opt.neighbours);

@@ -53,6 +53,9 @@ struct DatasetOptions {
   DepthFillOptions fill;
   NormalOptions normals;                    ///< ring is scaled by input_scale (at least 1)
   bool build_tables = true;
+  /// Also every pixel as a point and its nearest sampled point (Sample::dense_points, dense_nearest): the
+  /// object encoder's input at inference with model.object_dense.
+  bool dense_pixels = false;
   NeighbourOptions neighbours;
   bool augment = false;                     ///< training augmentation (transforms.h)
   AugmentOptions aug;

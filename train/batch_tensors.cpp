@@ -55,6 +55,11 @@ BatchTensors batch_to_tensors(const data::Batch& batch) {
     in.p2r_up[j] = table_of(t.p2r_up_nei_idx[j], B, "p2r_up_nei_idx" + s);
   }
 
+  if (!d.dense_points.empty()) {
+    in.dense_points = tensor_of(d.dense_points, {B, H * W, 9}, "dense_points");
+    in.dense_nearest = tensor_of(d.dense_nearest, {B, H * W}, "dense_nearest");
+  }
+
   BatchTargets& g = out.targets;
   const data::PoseTargets& pt = d.targets;
   g.labels = tensor_of(d.labels, {B, N}, "labels");

@@ -75,6 +75,11 @@ std::vector<Field> fields(Config& c) {
       {"model.object_outlier_factor", &m.object_outlier_factor,
        "with model.object_encoder: a segment's points farther than this many median distances from its median "
        "point are left out of its encoding and mean (0: none)"},
+      {"model.object_normals", &m.object_normals,
+       "with model.object_encoder: the point normals among its input channels (besides xyz and rgb)"},
+      {"model.object_dense", &m.object_dense,
+       "with model.object_encoder: at inference the encoder reads every pixel with depth of a predicted segment "
+       "(each pixel labelled as its nearest sampled point), not only the sampled points"},
       {"data.kind", &d.kind, "ycb or synthetic"},
       {"data.root", &d.root, "dataset root"},
       {"data.train_split", &d.train_split, "training split / list name"},
@@ -120,6 +125,14 @@ std::vector<Field> fields(Config& c) {
       {"train.delta_switch", &t.delta_switch, "fraction of the epochs using delta_first"},
       {"train.object_encoder_lr", &t.object_encoder_lr,
        "peak lr of the model.object_encoder parameters (their own optimiser groups); 0: train.lr"},
+      {"train.object_crops", &t.object_crops,
+       "with model.object_encoder: per step, this many ground-truth object crops of the training split (every "
+       "valid pixel under an instance's mask) also train the encoder (0: none)"},
+      {"train.object_crop_points", &t.object_crop_points, "points sampled from each object crop"},
+      {"train.object_crop_weight", &t.object_crop_weight, "weight of the object crops' pose loss (rot + mu t)"},
+      {"train.object_crop_pretrain_steps", &t.object_crop_pretrain_steps,
+       "with train.object_crops: steps of the object encoder alone on crops (its own AdamW, constant lr "
+       "train.object_encoder_lr) before the network's first step of a new run (0: none)"},
       {"train.rot_candidates", &t.rot_candidates,
        "rotation candidates per object in the rotation loss: the selected one plus evenly spaced others (1: paper)"},
       {"train.precise_bn_batches", &t.precise_bn_batches,
@@ -387,6 +400,16 @@ void validate_config(const Config& c, const std::string& source) {
     need(v >= 0, key, "expected >= 0", v);
   need(t.delta_switch >= 0 && t.delta_switch <= 1, "train.delta_switch", "expected in [0, 1]", t.delta_switch);
   need(t.rot_candidates >= 1, "train.rot_candidates", "expected >= 1", t.rot_candidates);
+  need(t.object_crops >= 0, "train.object_crops", "expected >= 0", t.object_crops);
+  need(t.object_crop_points >= 1, "train.object_crop_points", "expected >= 1", t.object_crop_points);
+  need(t.object_crop_weight >= 0, "train.object_crop_weight", "expected >= 0", t.object_crop_weight);
+  need(t.object_crop_pretrain_steps >= 0, "train.object_crop_pretrain_steps", "expected >= 0",
+       t.object_crop_pretrain_steps);
+  need(t.object_crop_pretrain_steps == 0 || t.object_crops > 0, "train.object_crop_pretrain_steps",
+       "needs train.object_crops > 0 (the crops per step), got object_crop_pretrain_steps",
+       t.object_crop_pretrain_steps);
+  need(t.object_crops == 0 || !c.model.object_encoder.empty(), "train.object_crops",
+       "needs model.object_encoder (the crops train it), got object_crops", t.object_crops);
   need(t.precise_bn_batches >= 0, "train.precise_bn_batches", "expected >= 0", t.precise_bn_batches);
   need(t.grad_norm_every >= 0, "train.grad_norm_every", "expected >= 0", t.grad_norm_every);
   need(t.num_threads >= 0, "train.num_threads", "expected >= 0", t.num_threads);

@@ -50,6 +50,8 @@ struct ModelConfig {
   bool object_translation = false;      // with object_encoder: its translation (segment mean + offset)
   bool object_inplane_augment = false;  // with object_encoder: turn each segment about its camera ray in training
   double object_outlier_factor = 0;     // with object_encoder: leave out points this many median distances away
+  bool object_dense = false;            // with object_encoder: at inference, every pixel of a segment
+  bool object_normals = true;           // with object_encoder: the normals among its input channels
 };
 
 struct DataConfig {
@@ -100,6 +102,10 @@ struct TrainConfig {
   double delta_switch = 0.5;       // fraction of the epochs after which delta_second applies
   int64_t rot_candidates = 1;      // rotation candidates per object in the rotation loss (1: the paper's selected one)
   double object_encoder_lr = 0;    // peak lr of model.object_encoder's parameters; 0: lr
+  int64_t object_crops = 0;        // with model.object_encoder: ground-truth object crops per step (0: none)
+  int64_t object_crop_points = 128;  // points of each crop
+  double object_crop_weight = 1.0;   // weight of the crops' pose loss (rot + mu t)
+  int64_t object_crop_pretrain_steps = 0;  // encoder-only crop steps before the network's first step
   int64_t seed = 0;
   bool deterministic = false;      // single-threaded, bit-reproducible mode
   int64_t num_threads = 0;         // 0: all cores

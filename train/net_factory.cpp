@@ -50,6 +50,8 @@ nn::kgpose::KGposeConfig net_config(const Config& cfg) {
   n.object_translation = m.object_translation;
   n.object_inplane_augment = m.object_inplane_augment;
   n.object_outlier_factor = m.object_outlier_factor;
+  n.object_dense = m.object_dense;
+  n.object_normals = m.object_normals;
   return n;
 }
 
@@ -69,6 +71,7 @@ data::DatasetOptions dataset_options(const Config& cfg, const std::string& split
   o.neighbours.k = static_cast<int>(cfg.model.randla_k);
   o.neighbours.sub_ratio = static_cast<int>(cfg.model.randla_sub_ratio);
   o.augment = training && d.augment;
+  o.dense_pixels = !training && !cfg.model.object_encoder.empty() && cfg.model.object_dense;
   return o;
 }
 

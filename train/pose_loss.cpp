@@ -144,4 +144,25 @@ LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const BatchTargets& 
                         loss_weights(cfg.train, epoch));
 }
 
+Tensor object_crop_loss(const nn::kgpose::ObjectPoseEncoder& encoder, const data::CropBatch& crops,
+                        const ModelPointTable& table, const std::vector<int64_t>& symmetric_ids, double mu,
+                        std::map<std::string, double>& terms) {
+  const int64_t K = crops.K, M = crops.M;
+  const nn::kgpose::ObjectPoseEncoder::Output out =
+      encoder.forward(from_vector<float>(crops.points, {K, M, 9}), from_vector<int64_t>(crops.labels, {K, M}));
+  // Every point of a crop has its segment's output; the first point's stands for the crop.
+  const Tensor R = out.R.narrow(1, 0, 1).reshape({K, 3, 3});
+  std::vector<Tensor> model_points;
+  for (int64_t c : crops.cls) model_points.push_back(table.points(c));
+  const Tensor cls = from_vector<int64_t>(crops.cls, {K});
+  const Tensor rot = rotation_loss(R, from_vector<float>(crops.R, {K, 3, 3}), stack(model_points, 0),
+                                   symmetric_flags(cls, symmetric_ids));
+  terms["crop_rot"] = rot.item();
+  if (!out.t.defined()) return rot;
+  const Tensor t = out.t.narrow(1, 0, 1).reshape({K, 3});
+  const Tensor trans = div(sum(abs(sub(t, from_vector<float>(crops.t, {K, 3})))), static_cast<double>(K));
+  terms["crop_t"] = trans.item();
+  return add(rot, mul(trans, mu));
+}
+
 }  // namespace kg::train

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "core/tensor.h"
+#include "data/object_crops.h"
 #include "data/object_models.h"
 #include "data/ycb_video.h"
 #include "nn/kgpose/kgpose_net.h"
@@ -66,5 +67,14 @@ LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const BatchTar
 /// make_loss_inputs + compute_losses with loss_weights(cfg.train, epoch) (the delta schedule by epoch).
 LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const BatchTargets& targets, const ModelPointTable& table,
                       const Config& cfg, int64_t epoch);
+
+/// The pose loss of ground-truth object crops (train.object_crops): the object encoder on the crops (each a
+/// sample of one segment), ADD (ADD-S for symmetric_ids) of its rotation on table's model points, plus, when the
+/// encoder gives a translation, mu times the mean L1 (summed over x, y, z) of its translation error.
+/// terms gets "crop_rot" and, with the translation, "crop_t". Throws kg::Error when a crop's class has no
+/// model points in table.
+Tensor object_crop_loss(const nn::kgpose::ObjectPoseEncoder& encoder, const data::CropBatch& crops,
+                        const ModelPointTable& table, const std::vector<int64_t>& symmetric_ids, double mu,
+                        std::map<std::string, double>& terms);
 
 }  // namespace kg::train

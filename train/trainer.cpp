@@ -9,6 +9,7 @@
 #include <cmath>
 #include <ctime>
 #include <fstream>
+#include <iostream>
 #include <limits>
 #include <optional>
 #include <sstream>
@@ -23,6 +24,7 @@
 #include "nn/dropout.h"
 #include "train/batch_tensors.h"
 #include "train/checkpoint.h"
+#include "train/crop_pretrain.h"
 #include "train/distributed.h"
 #include "train/distributed_grad.h"
 #include "train/grad_norms.h"
@@ -219,11 +221,13 @@ std::string validation_line(const ValidationResult& v, int64_t step, const std::
   char buf[400];
   std::snprintf(buf, sizeof(buf),
                 "validation at step %lld on '%s' (%lld instances): ADD-S AUC %.2f, ADD(S) AUC %.2f, %lld missed; "
-                "median translation error %s cm, rotation %s deg; pred yaw spread %s of true %s deg",
+                "median translation error %s cm, rotation %s deg; pred yaw spread %s of true %s deg%s",
                 static_cast<long long>(step), split.c_str(), static_cast<long long>(v.instances), v.adds_auc,
                 v.addsym_auc, static_cast<long long>(v.missed), num(v.median_t_cm, "%.2f").c_str(),
                 num(v.median_r_deg, "%.1f").c_str(), num(v.pred_yaw_spread_deg, "%.1f").c_str(),
-                num(v.true_yaw_spread_deg, "%.1f").c_str());
+                num(v.true_yaw_spread_deg, "%.1f").c_str(),
+                std::isfinite(v.crop_r_deg) ? ("; encoder on ground-truth crops " + num(v.crop_r_deg, "%.1f") + " deg").c_str()
+                                            : "");
   return buf;
 }
 
@@ -241,6 +245,7 @@ nlohmann::json validation_json(const ValidationResult& v) {
           {"true_yaw_spread_deg", v.true_yaw_spread_deg},
           {"median_yaw_err_deg", v.median_yaw_err_deg},
           {"median_r_shape_deg", v.median_r_shape_deg},
+          {"crop_r_deg", v.crop_r_deg},
           {"kp_offset_cm", v.kp_offset_cm},
           {"classes", v.classes}};
 }
@@ -340,6 +345,18 @@ TrainResult Trainer::run() {
   net_->train();
   const auto dropouts = dropout_streams(*net_);
   const ModelPointTable table = model_point_table(*ds, cfg_.model.n_classes, cfg_.data.n_model_points, seed);
+  // Ground-truth object crops of the training split for the object encoder's side stream (train.object_crops).
+  std::vector<data::ObjectCrop> crops;
+  if (t.object_crops > 0) {
+    const double c0 = now_seconds();
+    crops = data::extract_object_crops(*ds, {}, Generator::derive(seed, {kCropStream}).next_u64());
+    int64_t crop_points = 0;
+    for (const data::ObjectCrop& c : crops) crop_points += c.size();
+    if (main_rank)
+      std::cout << "object crops: " << crops.size() << " instances of " << ds->size() << " training frames, "
+                << crop_points / std::max<int64_t>(1, static_cast<int64_t>(crops.size()))
+                << " points each on average (" << now_seconds() - c0 << " s)" << std::endl;
+  }
   const std::vector<NamedParameter> params = net_->named_parameters();
   OptimizerSetup os = make_optimizer_setup(t, params, total_steps);
 
@@ -370,6 +387,27 @@ TrainResult Trainer::run() {
     best_step = extra.value("best_step", int64_t(-1));
     res.last_checkpoint = opt_.resume;
   }
+  // The validation split's crops: the encoder's own rotation error, apart from segmentation, at each validation.
+  std::vector<data::ObjectCrop> val_crops;
+  if (net_->object_encoder && main_rank && opt_.validate) {
+    const data::YcbVideoDataset vds(dataset_options(cfg_, cfg_.eval.split, false));
+    val_crops = data::extract_object_crops(vds, {}, Generator::derive(seed, {kCropStream, 1}).next_u64());
+  }
+  // Stage one of the crop stream, in a new run only (a checkpoint has it in its weights). Rank 0 alone: the
+  // broadcast below gives the other ranks its weights.
+  std::vector<CropPretrainRecord> pretrain;
+  if (!ck && main_rank && t.object_crop_pretrain_steps > 0) {
+    pretrain = pretrain_object_encoder(
+        *net_->object_encoder, crops, table, cfg_, Generator::derive(seed, {kCropStream, 0}).next_u64(), 500,
+        [&](const CropPretrainRecord& r) {
+          std::cout << "object encoder on crops: step " << r.step << "/" << t.object_crop_pretrain_steps
+                    << " rot " << r.rot << " t " << r.t << " (" << r.seconds << " s)";
+          if (!val_crops.empty() && (r.step % 2000 == 0 || r.step == t.object_crop_pretrain_steps))
+            std::cout << "; on the validation crops "
+                      << crop_rotation_error(*net_->object_encoder, val_crops, cfg_.data.symmetric_ids) << " deg";
+          std::cout << std::endl;
+        });
+  }
   std::unique_ptr<GradientReducer> reducer;
   if (dist) {
     dist->broadcast_module(*net_);  // every rank starts from rank 0's weights and buffers
@@ -389,6 +427,10 @@ TrainResult Trainer::run() {
     if (ck) truncate_metrics(run_dir_ / "metrics.jsonl", step);
     metrics = std::make_unique<JsonlWriter>(run_dir_ / "metrics.jsonl");
     tb = std::make_unique<TensorBoardWriter>(run_dir_ / "tb");
+    for (const CropPretrainRecord& r : pretrain)
+      // "step" 0: before the network's first step (a resume keeps the records of steps up to its own).
+      metrics->write({{"type", "crop_pretrain"}, {"step", 0}, {"crop_step", r.step},
+                      {"loss", {{"crop_rot", r.rot}, {"crop_t", r.t}}}, {"seconds", r.seconds}});
   }
   const int64_t max_steps = t.max_steps > 0 ? t.max_steps : std::numeric_limits<int64_t>::max();
   const int64_t shown_total = std::min(total_steps, max_steps);
@@ -459,12 +501,28 @@ TrainResult Trainer::run() {
         objects = li.R_pred.defined() ? li.R_pred.size(0) : 0;
         terms = compute_losses(li, w);
       }
+      std::map<std::string, double> crop_terms;
+      Tensor crop_total;  // object_crop_weight times the crops' pose loss, undefined without crops
+      if (!crops.empty()) {
+        // Each rank its own crops: the gradients are averaged over the ranks with the rest.
+        Generator cg = Generator::derive(seed, {kCropStream, static_cast<uint64_t>(step + 1),
+                                                static_cast<uint64_t>(opt_.rank)});
+        const data::CropBatch cb = data::sample_object_crops(crops, t.object_crops, t.object_crop_points, cg);
+        const Tensor crop = object_crop_loss(*net_->object_encoder, cb, table, cfg_.data.symmetric_ids, w.mu,
+                                             crop_terms);
+        crop_total = mul(crop, t.object_crop_weight);
+        terms.total = add(terms.total, crop_total);
+      }
       std::optional<GlobalLosses> global;
       if (dist) global = reduce_losses(*dist, terms, objects, w);
       double t1 = now_seconds();
-      const std::string bad = global ? global->first_non_finite : terms.first_non_finite();
+      std::string bad = global ? global->first_non_finite : terms.first_non_finite();
+      for (const auto& [k, v] : crop_terms)
+        if (bad.empty() && !std::isfinite(v)) bad = k;
       if (!bad.empty()) {
-        const double v = global ? global->values.at(bad) : terms.values().at(bad);
+        const double v = crop_terms.count(bad) ? crop_terms.at(bad)
+                         : global                ? global->values.at(bad)
+                                                 : terms.values().at(bad);
         std::ostringstream m;
         m << "non-finite loss at step " << step + 1 << " (epoch " << epoch << ", batch " << batch_in_epoch
           << "): term '" << bad << "' = " << v;
@@ -484,7 +542,9 @@ TrainResult Trainer::run() {
         t1 = now_seconds();
       }
       if (dist) {
-        surrogate_loss(terms, w, opt_.world_size, objects, global->objects).backward();
+        Tensor surrogate = surrogate_loss(terms, w, opt_.world_size, objects, global->objects);
+        if (crop_total.defined()) surrogate = add(surrogate, crop_total);
+        surrogate.backward();
         reducer->all_reduce_mean();
       } else {
         terms.total.backward();
@@ -501,6 +561,7 @@ TrainResult Trainer::run() {
                                      {"optimizer", t3 - t2}};
       interval_samples += batch->size * opt_.world_size;
       res.last_losses = global ? global->values : terms.values();
+      for (const auto& [k, v] : crop_terms) res.last_losses[k] = v;
 
       if (main_rank && step % t.log_every == 0) {
         const double now = now_seconds();
@@ -580,7 +641,8 @@ TrainResult Trainer::run() {
                           {"frames", pb.frames}, {"skipped", pb.skipped}, {"seconds", pb.seconds},
                           {"time", unix_time()}});
       }
-      const ValidationResult v = opt_.validate(*net_, cfg_);
+      ValidationResult v = opt_.validate(*net_, cfg_);
+      if (!val_crops.empty()) v.crop_r_deg = crop_rotation_error(*net_->object_encoder, val_crops, cfg_.data.symmetric_ids);
       res.last_validation = v;
       if (bar) bar->note(validation_line(v, step, cfg_.eval.split));
       if (v.adds_auc > best) {

@@ -81,6 +81,9 @@ struct ValidationResult {
   double median_yaw_err_deg = std::numeric_limits<double>::quiet_NaN();
   double median_r_shape_deg = std::numeric_limits<double>::quiet_NaN();  // modulo the bare shape's symmetry
   double kp_offset_cm = std::numeric_limits<double>::quiet_NaN();  // mean |predicted - true keypoint offset|
+  /// With an object encoder: its median rotation error on the ground-truth crops of the asymmetric objects of
+  /// the validation split (segmentation and sampling left out; train/crop_pretrain.h). Set by the trainer.
+  double crop_r_deg = std::numeric_limits<double>::quiet_NaN();
   /// Per-class diagnostics, eval::class_diagnostics_json (written as "classes" into the record); null: none.
   nlohmann::json classes;
 };
@@ -169,7 +172,8 @@ class Trainer {
 };
 
 /// Stream keys of Generator::derive(train.seed, {key, ...}).
-inline constexpr uint64_t kInitStream = 1, kDataStream = 2, kDropoutStream = 3, kPreciseBnStream = 4;
+inline constexpr uint64_t kInitStream = 1, kDataStream = 2, kDropoutStream = 3, kPreciseBnStream = 4,
+                           kCropStream = 5;
 
 /// The network a training run of `cfg` starts from, in eval mode: make_net seeded as the trainer seeds it
 /// (stream kInitStream of train.seed; with model.pretrained_resnet, the ImageNet backbone it names) and the model

@@ -1,6 +1,7 @@
 #include "nn/kgpose/kgpose_net.h"
 
 #include <algorithm>
+#include <map>
 #include <string>
 
 #include "core/autograd/grad_mode.h"
@@ -213,6 +214,7 @@ KGposeNet::KGposeNet(const KGposeConfig& cfg_in, Generator& gen) : cfg_(cfg_in) 
     oo.translation = c.object_translation;
     oo.inplane_augment = c.object_inplane_augment;
     oo.outlier_factor = c.object_outlier_factor;
+    oo.normals = c.object_normals;
     object_encoder = register_module("object_encoder", std::make_shared<ObjectPoseEncoder>(oo, gen));
   }
 
@@ -232,6 +234,58 @@ bool KGposeNet::has_model_keypoints() const {
   NoGradGuard ng;
   return max(abs(model_keypoints_)).item() > 0;
 }
+
+namespace {
+
+// The object encoder on every pixel of each segment (KGposeInputs::dense_points, a pixel labelled as its
+// nearest sampled point), its output taken back to the sampled points at their own pixels (choose).
+ObjectPoseEncoder::Output dense_object_pose(const ObjectPoseEncoder& enc, const KGposeInputs& in,
+                                            const Tensor& labels) {
+  NoGradGuard ng;
+  const int64_t B = labels.size(0), N = labels.size(1), P = in.dense_points.size(1);
+  KG_CHECK(in.dense_nearest.defined() && in.dense_nearest.dim() == 2 && in.dense_nearest.size(0) == B &&
+               in.dense_nearest.size(1) == P && in.dense_points.size(0) == B,
+           "KGposeNet: dense_points ", shape_str(in.dense_points.shape()), " and dense_nearest ",
+           in.dense_nearest.defined() ? shape_str(in.dense_nearest.shape()) : std::string("undefined"),
+           " disagree (expected (B, P, 9) and (B, P), B = ", B, ")");
+  const Tensor lab = labels.contiguous(), near = in.dense_nearest.contiguous();
+  std::vector<int64_t> dense_labels(static_cast<size_t>(B * P), 0);
+  const int64_t* l = lab.data<int64_t>();
+  const int64_t* nn = near.data<int64_t>();
+  for (int64_t b = 0; b < B; ++b)
+    for (int64_t p = 0; p < P; ++p) {
+      const int64_t n = nn[b * P + p];
+      KG_CHECK(n < N, "KGposeNet: dense_nearest names point ", n, " of ", N);
+      if (n >= 0) dense_labels[static_cast<size_t>(b * P + p)] = l[b * N + n];
+    }
+  const ObjectPoseEncoder::Output d = enc.forward(in.dense_points, from_vector<int64_t>(dense_labels, {B, P}));
+  const ObjectPoseEncoder::Output sp = enc.forward(in.points, labels);
+  // Each sampled point takes its segment's output from a pixel of the segment (the first), or, for a segment
+  // without a measured pixel, from its own sampled-point encoding: rows of [dense ; sparse].
+  std::vector<int64_t> row(static_cast<size_t>(B * N));
+  for (int64_t b = 0; b < B; ++b) {
+    std::map<int64_t, int64_t> first;  // label -> its first pixel
+    for (int64_t p = 0; p < P; ++p) {
+      const int64_t c = dense_labels[static_cast<size_t>(b * P + p)];
+      if (c > 0) first.emplace(c, p);
+    }
+    for (int64_t n = 0; n < N; ++n) {
+      const auto it = first.find(l[b * N + n]);
+      row[static_cast<size_t>(b * N + n)] = it != first.end() ? it->second : P + n;
+    }
+  }
+  const Tensor rows = from_vector<int64_t>(row, {B, N});
+  auto pick = [&](const Tensor& dense, const Tensor& sparse, int64_t width) {
+    const Tensor both = cat({dense.reshape({B, P, width}), sparse.reshape({B, N, width})}, 1);  // (B, P + N, w)
+    return gather_points(both.permute({0, 2, 1}).contiguous(), rows).permute({0, 2, 1}).contiguous();
+  };
+  ObjectPoseEncoder::Output out;
+  out.R = pick(d.R, sp.R, 9).reshape({B, N, 3, 3});
+  if (d.t.defined()) out.t = pick(d.t, sp.t, 3);
+  return out;
+}
+
+}  // namespace
 
 KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
   const KGposeConfig& c = cfg_;
@@ -360,7 +414,10 @@ KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
     pooled = segment_pool(local, out.pose_labels, c.num_classes, c.pool_background);
   }
   ObjectPoseEncoder::Output obj;
-  if (object_encoder) obj = object_encoder->forward(in.points, out.pose_labels);
+  if (object_encoder && c.object_dense && in.dense_points.defined() && !is_training())
+    obj = dense_object_pose(*object_encoder, in, out.pose_labels);
+  else if (object_encoder)
+    obj = object_encoder->forward(in.points, out.pose_labels);
   out.R = object_encoder ? obj.R : rotations_from_head(rot_head->forward(pooled));
   out.t = obj.t.defined() ? obj.t : translation_from_residual(out.kp_center, trans_head->forward(pooled));
   return out;

@@ -70,6 +70,8 @@ struct KGposeConfig {
   bool object_translation = false;  // with object_encoder: t from it too (segment mean + offset), not trans_head
   bool object_inplane_augment = false;  // with object_encoder: its in-plane rotation augmentation in training
   double object_outlier_factor = 0;     // with object_encoder: ObjectPoseEncoder::Options::outlier_factor
+  bool object_dense = false;  // with object_encoder: at inference it reads every pixel of a segment (KGposeInputs)
+  bool object_normals = true; // with object_encoder: ObjectPoseEncoder::Options::normals
 
   static KGposeConfig paper() { return {}; }
   /// 1/4 of the widths (attention reduction 4), 120x160 images, 2,048 points, 2 graph layers with k = 8.
@@ -92,6 +94,11 @@ struct KGposeInputs {
   /// (B, N) i64 ground-truth labels; when defined, the pose branch (model keypoints, segment pooling) uses them
   /// (training); when undefined, the predicted labels (argmax of the segmentation) are used (inference).
   Tensor labels;
+  /// Optional (data::Sample::dense_points / dense_nearest): every pixel as a point (B, H·W, 9) and its nearest
+  /// sampled point (B, H·W) i64, −1 without measured depth. When defined and the network has an object encoder
+  /// with object_dense, the encoder reads each segment's pixels at inference (eval mode); a segment without a
+  /// measured pixel keeps the encoding of its sampled points.
+  Tensor dense_points, dense_nearest;
 };
 
 struct KGposeOutputs {

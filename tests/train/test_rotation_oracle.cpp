@@ -22,6 +22,7 @@
 #include "nn/kgpose/heads.h"
 #include "nn/kgpose/segment_pool.h"
 #include "nn/kgpose/object_encoder.h"
+#include "test_trainer_util.h"
 #include "test_util.h"
 #include "train/adamw.h"
 #include "train/batch_tensors.h"
@@ -46,18 +47,7 @@ struct OracleData {
 
 OracleData make_data(const fs::path& root, const std::vector<int>& classes, int sequences, int held_out,
                      int objects_per_frame, uint64_t seed) {
-  data::synth::SynthOptions o;
-  o.out = root;
-  o.sequences = sequences;
-  o.frames = 1;
-  o.seed = seed;
-  o.width = 160;
-  o.height = 120;
-  o.classes = classes;
-  o.objects_per_frame = objects_per_frame;
-  o.test_sequences = held_out;
-  o.threads = 2;
-  data::synth::generate_dataset(o);
+  test::write_one_frame_scenes(root, classes, sequences, held_out, objects_per_frame, seed);
 
   OracleData d;
   d.cfg = load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml",
@@ -119,7 +109,7 @@ Tensor answer_features(const BatchTargets& tg) {
 }
 
 TEST(RotationOracle, AnswerGivenTheRotationLossCollapses) {
-  test::TempDir dir("rot_oracle_answer");
+  kg::test::TempDir dir("rot_oracle_answer");
   const OracleData d = make_data(dir.path / "root", {2, 11, 15, 17}, 40, 8, 2, 5);
   ASSERT_EQ(d.train.size(), 8u);
   Generator gen(3);
@@ -174,7 +164,7 @@ double held_out_error(const nn::kgpose::ObjectPoseEncoder& enc, const OracleData
 // One class (the drill, whose shape shows its orientation), one object a frame, ground-truth segments: the
 // object-level encoder must learn the orientation of frames it has not seen.
 TEST(RotationOracle, ObjectEncoderLearnsOrientationOfHeldOutFrames) {
-  test::TempDir dir("rot_oracle_encoder");
+  kg::test::TempDir dir("rot_oracle_encoder");
   const OracleData d = make_data(dir.path / "root", {15}, 176, 16, 1, 9);
   ASSERT_EQ(d.train.size(), 40u);
   Generator gen(4);
@@ -237,7 +227,7 @@ struct PoseBranch : nn::Module {
 };
 
 TEST(RotationOracle, PaperPoseBranchOnTrueKeypointVotes) {
-  test::TempDir dir("rot_oracle_branch");
+  kg::test::TempDir dir("rot_oracle_branch");
   const OracleData d = make_data(dir.path / "root", {2, 11, 15, 17}, 104, 8, 2, 13);
   const data::YcbVideoDataset ds(dataset_options(d.cfg, "train", false));
   const Tensor model_kps = model_keypoints_tensor(ds, d.cfg.model.n_classes, d.cfg.model.n_keypoints);

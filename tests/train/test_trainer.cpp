@@ -31,6 +31,32 @@ Config tiny_config_plus(const std::vector<std::string>& base, const std::vector<
   return tiny_config(all);
 }
 
+// An uninterrupted run of `steps` steps in dir/full, and a run stopped after `stop` steps and resumed to `steps`
+// in dir/split; configs from with({"train.max_steps=..."}). Returns the full run's and the resumed run's results.
+template <typename With>
+std::pair<TrainResult, TrainResult> full_and_resumed(const With& with, const fs::path& dir, int64_t stop,
+                                                     int64_t steps) {
+  const std::string total = "train.max_steps=" + std::to_string(steps);
+  const TrainResult full = Trainer(with({total}), dir / "full").run();
+  const TrainResult first = Trainer(with({"train.max_steps=" + std::to_string(stop)}), dir / "split").run();
+  EXPECT_EQ(first.status, TrainStatus::stopped) << first.message;
+  EXPECT_EQ(first.step, stop);
+  TrainerOptions o;
+  o.resume = first.last_checkpoint;
+  return {full, Trainer(with({total}), dir / "split", o).run()};
+}
+
+// Train records of two runs: the same steps, lr and every loss term, bit for bit.
+void expect_same_records(const std::vector<nlohmann::json>& a, const std::vector<nlohmann::json>& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i]["step"], b[i]["step"]);
+    EXPECT_EQ(a[i]["lr"].get<double>(), b[i]["lr"].get<double>()) << "step " << i + 1;
+    for (const auto& [k, v] : a[i]["loss"].items())
+      EXPECT_EQ(v.get<double>(), b[i]["loss"][k].get<double>()) << "step " << i + 1 << " term " << k;
+  }
+}
+
 TEST(Trainer, CheckpointRoundTrip) {
   TempDir dir("trainer_ck");
   const Config cfg = tiny_config({"train.max_steps=2", "train.checkpoint_every=1"});
@@ -67,30 +93,44 @@ TEST(Trainer, InterruptedAndResumedEqualsUninterrupted) {
   // 3 epochs of 2 steps; the interruption at step 3 falls inside epoch 1.
   const std::vector<std::string> base = {"train.epochs=3", "train.checkpoint_every=0"};
   auto with = [&](const std::vector<std::string>& more) { return tiny_config_plus(base, more); };
-  const TrainResult full = Trainer(with({"train.max_steps=6"}), dir.path / "full").run();
+  const auto [full, second] = full_and_resumed(with, dir.path, 3, 6);
   ASSERT_EQ(full.step, 6) << full.message;
-
-  const TrainResult first = Trainer(with({"train.max_steps=3"}), dir.path / "split").run();
-  ASSERT_EQ(first.status, TrainStatus::stopped) << first.message;
-  ASSERT_EQ(first.step, 3);
-  TrainerOptions o;
-  o.resume = first.last_checkpoint;
-  const TrainResult second = Trainer(with({"train.max_steps=6"}), dir.path / "split", o).run();
   ASSERT_EQ(second.step, 6) << second.message;
 
   const auto a = read_metrics(dir.path / "full"), b = read_metrics(dir.path / "split");
   ASSERT_EQ(a.size(), 6u);
   ASSERT_EQ(b.size(), 6u);
-  for (size_t i = 0; i < 6; ++i) {
-    EXPECT_EQ(a[i]["step"], b[i]["step"]);
-    EXPECT_EQ(a[i]["lr"].get<double>(), b[i]["lr"].get<double>()) << "step " << i + 1;
-    for (const auto& [k, v] : a[i]["loss"].items())
-      EXPECT_EQ(v.get<double>(), b[i]["loss"][k].get<double>()) << "step " << i + 1 << " term " << k;
-  }
+  expect_same_records(a, b);
   const Checkpoint ca = load_checkpoint(full.last_checkpoint), cb = load_checkpoint(second.last_checkpoint);
   EXPECT_TRUE(same_tensors(ca.model, cb.model));
   EXPECT_TRUE(same_tensors(ca.optimizer, cb.optimizer));
   EXPECT_EQ(ca.state.scheduler, cb.state.scheduler);
+}
+
+// The object encoder's crop stream (train.object_crops, its pretraining) keeps the resume exact: the crops of a
+// step come from the step's own stream, and a resumed run does not pretrain again.
+TEST(Trainer, InterruptedAndResumedWithObjectCropsEqualsUninterrupted) {
+  TempDir dir("trainer_resume_crops");
+  const std::vector<std::string> base = {"train.epochs=3", "train.checkpoint_every=0", "model.object_encoder=[8,8]",
+                                         "model.object_translation=true", "train.object_crops=4",
+                                         "train.object_crop_points=16", "train.object_crop_pretrain_steps=3"};
+  auto with = [&](const std::vector<std::string>& more) { return tiny_config_plus(base, more); };
+  const auto [full, second] = full_and_resumed(with, dir.path, 3, 4);
+  ASSERT_EQ(full.step, 4) << full.message;
+  ASSERT_EQ(second.step, 4) << second.message;
+
+  const auto a = read_metrics(dir.path / "full"), b = read_metrics(dir.path / "split");
+  ASSERT_EQ(a.size(), 4u);
+  ASSERT_EQ(b.size(), 4u);
+  for (size_t i = 0; i < 4; ++i) {
+    ASSERT_TRUE(a[i]["loss"].contains("crop_rot")) << a[i].dump();
+    ASSERT_TRUE(a[i]["loss"].contains("crop_t")) << a[i].dump();
+  }
+  expect_same_records(a, b);
+  EXPECT_TRUE(same_tensors(load_checkpoint(full.last_checkpoint).model, load_checkpoint(second.last_checkpoint).model));
+  // One pretraining record (the 3 steps), written by the first run of each directory only.
+  EXPECT_EQ(read_metrics(dir.path / "full", "crop_pretrain").size(), 1u);
+  EXPECT_EQ(read_metrics(dir.path / "split", "crop_pretrain").size(), 1u);
 }
 
 TEST(Trainer, GradientNormDiagnosticRecordsEachTermAndChangesNothing) {

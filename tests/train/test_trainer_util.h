@@ -25,6 +25,24 @@
 
 namespace kg::train::test {
 
+/// A dataset of one-frame scenes at the demo's size (160x120) of the given classes, the last `held_out`
+/// sequences held out (the keyframe split): the orientation tests' data.
+inline void write_one_frame_scenes(const std::filesystem::path& root, const std::vector<int>& classes, int sequences,
+                                   int held_out, int objects_per_frame, uint64_t seed) {
+  data::synth::SynthOptions o;
+  o.out = root;
+  o.sequences = sequences;
+  o.frames = 1;
+  o.seed = seed;
+  o.width = 160;
+  o.height = 120;
+  o.classes = classes;
+  o.objects_per_frame = objects_per_frame;
+  o.test_sequences = held_out;
+  o.threads = 2;
+  data::synth::generate_dataset(o);
+}
+
 /// tests/tiny_synth_dataset.h's dataset (seed 3): train has 4 frames (2 steps per epoch at batch 2).
 inline const std::filesystem::path& tiny_dataset() {
   static kg::test::TempDir dir("trainer_ds");
