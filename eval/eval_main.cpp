@@ -262,6 +262,8 @@ int run(Args a) {
   KG_CHECK(a.config.empty() || a.from_network(),
            "--config needs --checkpoint DIR (the weights to evaluate) or --untrained");
   KG_CHECK(a.save_predictions.empty() || a.from_network(), "--save-predictions needs --checkpoint DIR or --untrained");
+  KG_CHECK(!a.gt_segments || a.from_network(),
+           "--gt-segments needs --checkpoint DIR or --untrained (it changes the network's input, not a predictions file)");
   KG_CHECK(a.max_frames >= 0, "--max-frames must be >= 0, got ", a.max_frames);
   if (a.threads > 0) set_num_threads(a.threads);
   const bool predictions_to_folder = !a.out.empty() && fs::path(a.out).extension() != ".json";

@@ -188,6 +188,10 @@ TEST_F(EvalMain, MissingCheckpointAndNoModeAreErrors) {
   const RunResult none = run_eval("--dataset " + q(root));
   EXPECT_EQ(none.rc, 1);
   EXPECT_NE(none.output.find("exactly one of --checkpoint DIR, --untrained, --predictions"), std::string::npos) << none.output;
+  // The oracle changes the network's input: with a predictions file it would be silently ignored.
+  const RunResult oracle = run_eval("--gt --gt-segments --dataset " + q(root));
+  EXPECT_EQ(oracle.rc, 1);
+  EXPECT_NE(oracle.output.find("--gt-segments needs --checkpoint DIR"), std::string::npos) << oracle.output;
 }
 
 // The trainer's path: models already loaded as data::ObjectModelSet, ground truth in memory, no files written.
