@@ -22,8 +22,17 @@ model:
   graph_layers: 2
   graph_k: 8
   graph_out: 32
-  rot_hidden: [32, 32]
+  rot_hidden: [256, 128]
   trans_hidden: [32, 32]
+  # The object-level pose encoder (docs/decisions.md "Object-level pose encoder", "Object crops"), not the
+  # paper's keypoint-graph branch: it gives R and t from each segment's own points; at inference it reads every
+  # pixel with measured depth of a predicted segment (object_dense) and leaves out its outlying points
+  # (object_outlier_factor); the normals are left out of its input (noise at 160x120).
+  object_encoder: [64, 128, 256]
+  object_translation: true
+  object_dense: true
+  object_normals: false
+  object_outlier_factor: 2        # inference: a predicted segment's points far from its median point left out
 data:
   kind: synthetic
   root: data/synthetic
@@ -38,8 +47,8 @@ data:
   augment: true
   num_workers: 1
 train:
-  epochs: 20                   # 4,000 steps on the demo's 800 training frames: 0.41 s per step, all 4,000
-                               # within the 30-minute cap on a quiet machine
+  epochs: 15                   # 3,000 steps on the demo's 800 training frames (0.45 s per step with the
+                               # crops) after the ~5-minute crop stage: within the 30-minute cap
   batch_size: 4
   lr: 0.002
   weight_decay: 0.01
@@ -49,7 +58,16 @@ train:
   # 16.7 after 1,200 steps against 56.7 with these weights). configs/ycb.yaml keeps the paper's weights.
   alpha: 100
   gamma: 0.1
-  delta_second: 10
+  # With the object encoder delta stays constant (the paper's switch is a step burst under Adam) and the encoder
+  # has its own lr. Its side stream: 32 ground-truth object crops of the training frames a step, and, before the
+  # network's first step, 8,000 steps of the encoder alone on crops (~4.5 minutes of the 30; the stage stops
+  # early at a fifth of train.max_minutes, so DEMO_MINUTES=5 leaves the network 4 minutes).
+  delta_first: 1
+  delta_second: 1
+  object_encoder_lr: 0.001
+  object_crops: 32
+  object_crop_points: 128
+  object_crop_pretrain_steps: 8000
   log_every: 10
   checkpoint_every: 200
   keep_last: 2
