@@ -60,7 +60,11 @@ void write_text_atomically(const fs::path& target, const std::string& text) {
 }
 
 std::string read_text_file(const fs::path& path) {
-  KG_CHECK(fs::exists(path), "missing file ", path);
+  std::error_code ec;
+  const fs::file_status st = fs::status(path, ec);
+  KG_CHECK(st.type() != fs::file_type::not_found, "missing file ", path);
+  KG_CHECK(!ec, "cannot access ", path, ": ", ec.message());
+  KG_CHECK(st.type() != fs::file_type::directory, path, " is a directory, expected a file");
   std::ifstream in(path, std::ios::binary);
   KG_CHECK(in, "cannot open ", path, " for reading");
   std::ostringstream ss;

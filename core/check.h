@@ -1,4 +1,4 @@
-// KG_CHECK and kg::Error: the one way kgpose reports bad input or misuse (an exception with file:line).
+// KG_CHECK and kg::Error: the one way kgpose reports bad input or misuse (an exception naming what was wrong).
 #pragma once
 
 #include <sstream>
@@ -8,7 +8,8 @@
 namespace kg {
 
 /// Every error kgpose throws on bad input or misuse. what() names the thing that was wrong (file, key,
-/// shape) and what was expected; the source location is appended for bug reports.
+/// shape) and what was expected; with the environment variable KG_DEBUG_ERRORS set (not "0") the source
+/// location is appended for bug reports.
 class Error : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
@@ -32,7 +33,8 @@ std::string str(const Args&... args) {
 
 }  // namespace kg
 
-/// KG_CHECK(cond, parts...): throws kg::Error("parts... (at file:line)") when cond is false.
+/// KG_CHECK(cond, parts...): throws kg::Error("parts...") when cond is false (" (at file:line)" appended with
+/// KG_DEBUG_ERRORS).
 #define KG_CHECK(cond, ...)                                                          \
   do {                                                                               \
     if (!(cond)) ::kg::detail::throw_error(__FILE__, __LINE__, ::kg::str(__VA_ARGS__)); \

@@ -4,20 +4,38 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <exception>
 #include <mutex>
 
 #include "core/check.h"
+#include "core/thread_limit.h"
 
 namespace kg {
 namespace {
 thread_local bool tl_in_parallel = false;
 }
 
-int num_threads() { return omp_get_max_threads(); }
+void check_thread_count(int64_t n, const std::string& what) {
+  KG_CHECK(n >= 0 && n <= kMaxThreads, what, " = ", n, ": expected 0..", kMaxThreads,
+           " threads (0: the default)");
+}
+
+// OMP_NUM_THREADS (or omp_set_num_threads elsewhere) beyond kMaxThreads is clamped, with one warning.
+int num_threads() {
+  const int n = omp_get_max_threads();
+  if (n <= kMaxThreads) return n;
+  static std::once_flag warned;
+  std::call_once(warned, [n] {
+    std::fprintf(stderr,
+                 "kgpose: warning: %d compute threads requested (OMP_NUM_THREADS?); using at most %d\n", n,
+                 kMaxThreads);
+  });
+  return kMaxThreads;
+}
 
 void set_num_threads(int n) {
-  KG_CHECK(n >= 1, "set_num_threads: expected n >= 1, got ", n);
+  KG_CHECK(n >= 1 && n <= kMaxThreads, "set_num_threads: expected n in 1..", kMaxThreads, ", got ", n);
   omp_set_num_threads(n);
 }
 

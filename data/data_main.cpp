@@ -36,6 +36,7 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   opt.num_points = n_points;
   opt.build_tables = false;
   opt.image_size = {0, 0};
+  opt.check_model_units = false;  // reported below as a warning (the projection leaves the mask)
   YcbVideoDataset ds(opt);
   const RawFrame raw = read_raw_frame(root, id, {0, 0});
   kg::Generator gen(0);

@@ -8,6 +8,7 @@
 
 #include "core/check.h"
 #include "data/atomic_file.h"
+#include "data/ycb_classes.h"
 
 namespace kg::data {
 
@@ -41,7 +42,14 @@ std::unique_ptr<OIIO::ImageInput> open_checked(const fs::path& path, const char*
     const std::string err = one_line(OIIO::geterror());
     KG_FAIL("cannot read ", what, " image ", path, ": ", err.empty() ? "unknown format" : err);
   }
+  // OIIO picks a reader by content when the extension's fails: a JPEG named .png would decode.
+  const std::string format = in->format_name();
+  KG_CHECK(format == "png", what, " image ", path, " is not a PNG file (it holds ", format, " data)");
   const auto& spec = in->spec();
+  KG_CHECK(spec.width >= 1 && spec.height >= 1 && spec.width <= kMaxImageSide &&
+               spec.height <= kMaxImageSide && int64_t(spec.width) * spec.height <= kMaxImagePixels,
+           what, " image ", path, " declares ", spec.width, "x", spec.height, " pixels, beyond the limit of ",
+           kMaxImageSide, " per side and ", kMaxImagePixels, " in all (not decoded)");
   if (expect.width > 0 && expect.height > 0)
     KG_CHECK(spec.width == expect.width && spec.height == expect.height, what, " image ", path, " is ", spec.width,
              "x", spec.height, ", expected ", expect.width, "x", expect.height);
@@ -107,7 +115,28 @@ cv::Mat read_label_png(const fs::path& path, ImageSize expect) {
            bits_name(spec.format), " with ", spec.nchannels, " channel(s), expected 8-bit single-channel");
   cv::Mat l(spec.height, spec.width, CV_8UC1);
   read_pixels(*in, path, "label", 1, OIIO::TypeDesc::UINT8, l);
+  check_label_ids(l, path);
   return l;
+}
+
+void check_label_ids(const cv::Mat& label, const fs::path& path) {
+  KG_CHECK(label.type() == CV_8UC1, "label image ", path, ": expected 8-bit single-channel ids");
+  double max_label = 0;
+  cv::minMaxLoc(label, nullptr, &max_label);
+  KG_CHECK(max_label <= kNumYcbObjects, "label image ", path, " holds class id ", max_label, ", expected 0..",
+           kNumYcbObjects);
+}
+
+ImageSize read_png_size(const fs::path& path, const char* what) {
+  auto in = open_checked(path, what, {});
+  return {in->spec().width, in->spec().height};
+}
+
+void check_frame_sizes(const fs::path& color, const fs::path& depth) {
+  const ImageSize c = read_png_size(color, "colour"), d = read_png_size(depth, "depth");
+  KG_CHECK(c.width == d.width && c.height == d.height, "colour image ", color, " is ", c.width, "x", c.height,
+           " but the depth image ", depth, " of the same frame is ", d.width, "x", d.height,
+           ": the two must have one size");
 }
 
 void write_color_png(const fs::path& path, const cv::Mat& rgb) {

@@ -6,6 +6,7 @@
 // cv::imread only returns an empty Mat and silently converts bit depth/channels.
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 
 #include <opencv2/core/mat.hpp>
@@ -18,6 +19,15 @@ struct ImageSize {
   int height = 0;
 };
 
+/// Largest image the readers accept: a side of at most kMaxImageSide and at most kMaxImagePixels pixels,
+/// checked from the file's header before anything is decoded (a small PNG can declare a huge image).
+inline constexpr int kMaxImageSide = 16384;
+inline constexpr int64_t kMaxImagePixels = int64_t(1) << 26;  // 67 M pixels (8192 x 8192)
+
+/// Every reader below first checks, from the header only, that the file exists, holds PNG data (not, say, a
+/// JPEG renamed .png) and is within the size limit above; errors name the file and its role (colour, depth,
+/// label).
+
 /// Colour image: CV_8UC3 in **RGB** channel order (not OpenCV's BGR), row-major H×W.
 /// Accepts 8-bit RGB or RGBA files (alpha dropped) and 8-bit grey (replicated to 3 channels).
 /// Throws kg::Error naming the file when it is missing, unreadable/truncated, not 8-bit, has another channel
@@ -29,8 +39,19 @@ cv::Mat read_color_png(const std::filesystem::path& path, ImageSize expect = {})
 cv::Mat read_depth_png(const std::filesystem::path& path, ImageSize expect = {});
 
 /// Label image: CV_8UC1, 0 = background, 1..21 = class id. Throws kg::Error naming the file when it is
-/// missing, unreadable, not single-channel 8-bit, or differs from `expect` in size.
+/// missing, unreadable, not single-channel 8-bit, differs from `expect` in size, or holds a class id above 21
+/// (check_label_ids; every reader of label images shares it).
 cv::Mat read_label_png(const std::filesystem::path& path, ImageSize expect = {});
+
+/// Throws kg::Error naming `path` when `label` (CV_8UC1) holds an id outside 0..21 (the YCB-Video classes).
+void check_label_ids(const cv::Mat& label, const std::filesystem::path& path);
+
+/// The size in a PNG's header (nothing decoded), after the checks above. `what` names the role ("colour").
+ImageSize read_png_size(const std::filesystem::path& path, const char* what);
+
+/// Throws kg::Error naming both files unless the colour and depth PNGs of one frame declare one size (headers
+/// only), so that a wrong colour image is not reported as a wrong depth image.
+void check_frame_sizes(const std::filesystem::path& color, const std::filesystem::path& depth);
 
 /// Writers (atomic: temp file + rename). color: CV_8UC3 RGB; depth: CV_16UC1; label: CV_8UC1.
 /// Throw kg::Error naming the file on a wrong Mat type or a write failure.

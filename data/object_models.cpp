@@ -29,9 +29,16 @@ Points3 read_xyz_file(const fs::path& path, int expect_rows) {
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     std::istringstream ls(line);
     double x, y, z;
+    const std::string shown =
+        line.size() <= 80 ? line
+                          : line.substr(0, 60) + "... (" + std::to_string(line.size()) + " characters)";
     KG_CHECK(static_cast<bool>(ls >> x >> y >> z), path.string(), ":", lineno, ": expected 3 numbers \"x y z\", got \"",
-             line, "\"");
+             shown, "\"");
     KG_CHECK(std::isfinite(x) && std::isfinite(y) && std::isfinite(z), path.string(), ":", lineno, ": non-finite coordinate");
+    KG_CHECK(std::abs(x) <= kMaxModelCoordinate && std::abs(y) <= kMaxModelCoordinate &&
+                 std::abs(z) <= kMaxModelCoordinate,
+             path.string(), ":", lineno, ": coordinate beyond ", kMaxModelCoordinate, " m in \"", shown,
+             "\" (expected metres in the object frame)");
     v.insert(v.end(), {x, y, z});
   }
   const auto rows = static_cast<Eigen::Index>(v.size() / 3);
@@ -41,6 +48,14 @@ Points3 read_xyz_file(const fs::path& path, int expect_rows) {
   for (Eigen::Index i = 0; i < rows; ++i)
     for (int c = 0; c < 3; ++c) pts(i, c) = v[static_cast<size_t>(3 * i + c)];
   return pts;
+}
+
+void check_model_extent(const Points3& points, const std::string& file) {
+  if (points.rows() == 0) return;
+  const double extent = (points.colwise().maxCoeff() - points.colwise().minCoeff()).norm();
+  KG_CHECK(extent <= kMaxModelExtent, "object model ", file, " spans ", extent,
+           " (bounding-box diagonal), more than ", kMaxModelExtent,
+           " m: the points must be in metres (in millimetres or centimetres?)");
 }
 
 void write_xyz_file(const fs::path& path, const Points3& pts) {

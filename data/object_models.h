@@ -14,11 +14,21 @@ namespace kg::data {
 /// (M, 3) points in metres, object frame, one per row.
 using Points3 = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
 
-/// Reads an ASCII "x y z" per line file (`models/<class>/points.xyz`, `{class}_8_kps.txt`, `{class}_corners.txt`).
-/// Blank lines are skipped; extra columns are ignored. Throws kg::Error naming the file (and line) when it is
-/// missing, a line has fewer than 3 numbers or a non-finite value, or it holds no point, or (when
-/// expect_rows > 0) the number of rows differs.
+/// Reads an ASCII "x y z" per line file (`models/<class>/points.xyz`, `{class}_8_kps.txt`,
+/// `{class}_corners.txt`). Blank lines are skipped; extra columns are ignored. Throws kg::Error naming the
+/// file (and line) when it is missing, a line has fewer than 3 numbers, a non-finite value or a coordinate
+/// beyond kMaxModelCoordinate, or it holds no point, or (when expect_rows > 0) the number of rows differs.
 Points3 read_xyz_file(const std::filesystem::path& path, int expect_rows = 0);
+
+/// Largest |coordinate| read_xyz_file accepts, metres (a stray 1e30 is garbage in any unit).
+inline constexpr double kMaxModelCoordinate = 1000.0;
+/// Largest extent (diagonal of the bounding box) of an object model, metres: YCB objects span 5-35 cm, so a
+/// model beyond it is in millimetres or centimetres (and every ADD would be off by that factor).
+inline constexpr double kMaxModelExtent = 2.0;
+
+/// Throws kg::Error naming `file` when the points span more than kMaxModelExtent (the unit check of training
+/// and evaluation; `kgpose_data inspect` reports the same mistake as a warning).
+void check_model_extent(const Points3& points, const std::string& file);
 
 /// Writes points as "x y z" lines (atomic).
 void write_xyz_file(const std::filesystem::path& path, const Points3& pts);

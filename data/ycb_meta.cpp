@@ -9,6 +9,7 @@
 #include <mutex>
 #include <string>
 
+#include <Eigen/LU>
 #include <matio.h>
 
 #include "core/check.h"
@@ -170,6 +171,30 @@ int ycb_sequence_id_of(const fs::path& frame_file) {
   for (char c : dir)
     if (c < '0' || c > '9') return -1;
   return std::stoi(dir);
+}
+
+namespace {
+
+// A ground-truth pose must be a rotation (orthonormal, det +1) and a translation within sensor range: a
+// scaled R (R x 5) or millimetre translations would be scored without complaint otherwise.
+void check_pose(const fs::path& path, const Pose34& P, size_t i, int cls) {
+  const Eigen::Matrix3d R = P.leftCols<3>();
+  const Eigen::Vector3d t = P.col(3);
+  KG_CHECK(P.allFinite(), path, ": pose ", i, " (class ", cls, ") holds a non-finite value");
+  const double dev = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  KG_CHECK(dev <= kMaxRotationError && R.determinant() > 0, path, ": pose ", i, " (class ", cls,
+           ") is not a rotation: |R^T R - I| reaches ", dev, ", det R = ", R.determinant(),
+           " (expected an orthonormal R with det +1, within ", kMaxRotationError,
+           "; a scaled or mirrored matrix?)");
+  KG_CHECK(t.norm() <= kMaxTranslation, path, ": pose ", i, " (class ", cls, ") puts the object ", t.norm(),
+           " m from the camera, more than ", kMaxTranslation, " m (expected metres; millimetres?)");
+}
+
+}  // namespace
+
+void check_meta_poses(const YcbMeta& meta, const fs::path& path) {
+  for (size_t i = 0; i < meta.poses.size(); ++i)
+    check_pose(path, meta.poses[i], i, i < meta.cls_indexes.size() ? meta.cls_indexes[i] : 0);
 }
 
 YcbMeta read_ycb_meta(const fs::path& path) {

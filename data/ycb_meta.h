@@ -49,6 +49,14 @@ int ycb_sequence_id_of(const std::filesystem::path& frame_file);
 /// classes differ, or a value is not finite.
 YcbMeta read_ycb_meta(const std::filesystem::path& path);
 
+/// The ground-truth check of training and evaluation (read_raw_frame, eval::load_dataset_gt): throws
+/// kg::Error naming `path`, the pose and its class when a pose's R is not a rotation (|R^T R - I| >
+/// kMaxRotationError or det R <= 0) or its t lies farther than kMaxTranslation from the camera (metres;
+/// millimetres are the usual mistake). read_ycb_meta itself reads any numbers.
+void check_meta_poses(const YcbMeta& meta, const std::filesystem::path& path);
+inline constexpr double kMaxRotationError = 1e-3;
+inline constexpr double kMaxTranslation = 20.0;
+
 /// Storage class used for cls_indexes when writing (the real files' class is not documented; double is what
 /// MATLAB writes by default).
 enum class MetaClsType { f64, u8, i32 };

@@ -52,21 +52,29 @@ FrameId parse_frame_id(const std::string& text) {
   for (std::string p; std::getline(ss, p, '/');) parts.push_back(p);
   FrameId id;
   auto bad = [&]() {
-    KG_FAIL("bad frame id \"", text, "\": expected SSSS/FFFFFF, data/SSSS/FFFFFF or data_syn/FFFFFF");
+    KG_FAIL("bad frame id \"", text.size() > 80 ? text.substr(0, 60) + "..." : text,
+            "\": expected SSSS/FFFFFF, data/SSSS/FFFFFF or data_syn/FFFFFF");
+  };
+  // At most 9 digits each (std::stoi would throw a bare "stoi" beyond int's range).
+  auto number = [&](const std::string& digits) {
+    if (digits.size() > 9) {
+      KG_FAIL("bad frame id \"", text.size() > 80 ? text.substr(0, 60) + "..." : text, "\": the number ",
+              digits, " has ", digits.size(), " digits, at most 9 (expected SSSS/FFFFFF)");
+    }
+    return std::stoi(digits);
   };
   if (parts.size() == 2 && parts[0] == "data_syn" && all_digits(parts[1])) {
     id.sequence = -1;
-    id.frame = std::stoi(parts[1]);
+    id.frame = number(parts[1]);
   } else if (parts.size() == 2 && all_digits(parts[0]) && all_digits(parts[1])) {
-    id.sequence = std::stoi(parts[0]);
-    id.frame = std::stoi(parts[1]);
+    id.sequence = number(parts[0]);
+    id.frame = number(parts[1]);
   } else if (parts.size() == 3 && parts[0] == "data" && all_digits(parts[1]) && all_digits(parts[2])) {
-    id.sequence = std::stoi(parts[1]);
-    id.frame = std::stoi(parts[2]);
+    id.sequence = number(parts[1]);
+    id.frame = number(parts[2]);
   } else {
     bad();
   }
-  if (parts.back().size() > 9) bad();
   return id;
 }
 
@@ -77,6 +85,8 @@ std::vector<FrameId> read_split_list(const fs::path& path) {
   int lineno = 0;
   for (std::string line; std::getline(in, line);) {
     ++lineno;
+    // A UTF-8 byte-order mark (an editor's or a spreadsheet's) before the first id.
+    if (lineno == 1 && line.rfind("\xEF\xBB\xBF", 0) == 0) line = line.substr(3);
     if (trim(line).empty()) continue;
     try {
       ids.push_back(parse_frame_id(line));

@@ -20,15 +20,14 @@ RawFrame read_raw_frame(const fs::path& root, const FrameId& id, ImageSize expec
   RawFrame f;
   f.id = id;
   f.paths = frame_paths(root, id);
+  // Without an expected size, the depth image's header decides which of the two is named when they differ.
+  if (expect.width <= 0 || expect.height <= 0) check_frame_sizes(f.paths.color, f.paths.depth);
   f.rgb = read_color_png(f.paths.color, expect);
   const ImageSize sz{f.rgb.cols, f.rgb.rows};
   f.depth = read_depth_png(f.paths.depth, sz);
-  f.label = read_label_png(f.paths.label, sz);
-  double max_label = 0;
-  cv::minMaxLoc(f.label, nullptr, &max_label);
-  KG_CHECK(max_label <= kNumYcbObjects, "label image ", f.paths.label, " holds class id ", max_label,
-           ", expected 0..", kNumYcbObjects);
+  f.label = read_label_png(f.paths.label, sz);  // checks the class ids (0..21)
   f.meta = read_ycb_meta(f.paths.meta);
+  check_meta_poses(f.meta, f.paths.meta);
   return f;
 }
 
@@ -55,7 +54,11 @@ const ObjectModel& YcbVideoDataset::model(int cls) const {
   KG_CHECK(cls >= 1 && cls <= kNumYcbObjects, "class id ", cls, " out of range 1..", kNumYcbObjects);
   std::lock_guard<std::mutex> lock(model_mutex_);
   auto& slot = models_[static_cast<size_t>(cls - 1)];
-  if (!slot) slot = std::make_shared<const ObjectModel>(load_object_model(model_paths_, cls));
+  if (!slot) {
+    auto m = std::make_shared<const ObjectModel>(load_object_model(model_paths_, cls));
+    if (opt_.check_model_units) check_model_extent(m->points, model_paths_.points(cls).string());
+    slot = std::move(m);
+  }
   return *slot;
 }
 

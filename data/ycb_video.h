@@ -61,6 +61,9 @@ struct DatasetOptions {
   AugmentOptions aug;
   /// Real frames used for the background paste of synthetic frames; default: the real frames of the list.
   std::vector<FrameId> background_frames;
+  /// model() checks each object model's extent (check_model_extent: points in metres); `kgpose_data inspect`
+  /// turns it off to report the mistake as a warning.
+  bool check_model_units = true;
 };
 
 /// The preprocessing of one frame after reading (and augmentation): resize by opt.input_scale (colour INTER_AREA,

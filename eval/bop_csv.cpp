@@ -24,6 +24,13 @@ std::string_view trim(std::string_view s) {
   return s;
 }
 
+// User text quoted in an error, cut to a readable length (a 6 MB line must not give a 6 MB message).
+std::string clip(std::string_view s) {
+  constexpr size_t kShown = 60;
+  if (s.size() <= kShown + 20) return std::string(s);
+  return std::string(s.substr(0, kShown)) + "... (" + std::to_string(s.size()) + " characters)";
+}
+
 std::vector<std::string_view> split(std::string_view s, char sep) {
   std::vector<std::string_view> out;
   size_t start = 0;
@@ -63,8 +70,9 @@ double parse_double(std::string_view s, const Where& w, std::string_view field) 
   double x = 0;
   const auto [ptr, ec] = std::from_chars(v.data(), v.data() + v.size(), x);
   KG_CHECK(!v.empty() && ec == std::errc() && ptr == v.data() + v.size(), w.source, ":", w.line, ": field ",
-           field, ": '", s, "' is not a number");
-  KG_CHECK(std::isfinite(x), w.source, ":", w.line, ": field ", field, ": '", s, "' is not a finite number");
+           field, ": '", clip(s), "' is not a number");
+  KG_CHECK(std::isfinite(x), w.source, ":", w.line, ": field ", field, ": '", clip(s),
+           "' is not a finite number");
   return x;
 }
 
@@ -73,14 +81,14 @@ int parse_id(std::string_view s, const Where& w, std::string_view field) {
   int x = 0;
   const auto [ptr, ec] = std::from_chars(v.data(), v.data() + v.size(), x);
   KG_CHECK(!v.empty() && ec == std::errc() && ptr == v.data() + v.size() && x >= 0, w.source, ":", w.line,
-           ": field ", field, ": '", s, "' is not a non-negative integer");
+           ": field ", field, ": '", clip(s), "' is not a non-negative integer");
   return x;
 }
 
 void parse_vector(std::string_view s, const Where& w, std::string_view field, size_t n, double* out) {
   const std::vector<std::string_view> parts = split_spaces(trim(s));
   KG_CHECK(parts.size() == n, w.source, ":", w.line, ": field ", field, ": expected ", n,
-           " space-separated numbers, got ", parts.size(), " ('", trim(s), "')");
+           " space-separated numbers, got ", parts.size(), " ('", clip(trim(s)), "')");
   for (size_t i = 0; i < n; ++i) out[i] = parse_double(parts[i], w, field);
 }
 
@@ -112,6 +120,8 @@ std::vector<BopEstimate> parse_bop_csv(std::string_view text, std::string_view s
   std::map<std::pair<int, int>, std::pair<int, double>> image_time;
   int line_no = 0;
   size_t pos = 0;
+  // A UTF-8 byte-order mark (spreadsheet exports) is not part of the first column's name.
+  if (text.substr(0, 3) == "\xEF\xBB\xBF") pos = 3;
   while (pos <= text.size()) {
     size_t end = text.find('\n', pos);
     if (end == std::string_view::npos) end = text.size();
@@ -128,7 +138,7 @@ std::vector<BopEstimate> parse_bop_csv(std::string_view text, std::string_view s
       const std::vector<std::string_view> f = split(line, ',');
       KG_CHECK(f.size() == 7, source, ":1: header has ", f.size(), " columns, expected 7: ", kHeader);
       for (size_t i = 0; i < 7; ++i) {
-        KG_CHECK(trim(f[i]) == kColumns[i], source, ":1: header column ", i + 1, " is '", trim(f[i]),
+        KG_CHECK(trim(f[i]) == kColumns[i], source, ":1: header column ", i + 1, " is '", clip(trim(f[i])),
                  "', expected '", kColumns[i], "' (", kHeader, ")");
       }
       continue;

@@ -35,6 +35,7 @@ DatasetGt load_dataset_gt(const fs::path& root, const std::string& split,
     KG_CHECK(inserted, "split list ", out.split_file, " names frame ", id.short_name(), " twice");
     const fs::path meta_path = data::frame_paths(root, id).meta;
     const data::YcbMeta meta = data::read_ycb_meta(meta_path);
+    data::check_meta_poses(meta, meta_path);  // a scaled R or millimetres would be scored without complaint
     FrameGt& g = out.gt[i];
     g.frame = id.short_name();
     for (size_t k = 0; k < meta.cls_indexes.size(); ++k) {
@@ -58,7 +59,9 @@ ModelSet load_model_set(const fs::path& root, const std::vector<int>& class_ids)
   ModelSet set;
   for (int id : class_ids) {
     const fs::path file = paths.points(id);
-    set.emplace(id, ModelPoints(data::read_xyz_file(file), file.string()));
+    const data::Points3 pts = data::read_xyz_file(file);
+    data::check_model_extent(pts, file.string());  // millimetres would score every instance 0
+    set.emplace(id, ModelPoints(pts, file.string()));
   }
   return set;
 }

@@ -18,6 +18,7 @@
 
 #include "core/check.h"
 #include "core/parallel.h"
+#include "core/thread_limit.h"
 #include "data/image_io.h"
 #include "eval/bop_predictions.h"
 #include "eval/model_predict.h"
@@ -48,6 +49,7 @@ struct Args {
   int64_t batch_size = 0;
   int64_t recalibrate_bn = 0;
   bool gt_segments = false;
+  bool allow_empty = false;  // --predictions with no row: score it (every instance missed) instead of an error
 };
 
 // --out: a path ending in .json is the JSON report; anything else is a folder that receives report.json,
@@ -265,6 +267,10 @@ int run(Args a) {
   KG_CHECK(!a.gt_segments || a.from_network(),
            "--gt-segments needs --checkpoint DIR or --untrained (it changes the network's input, not a predictions file)");
   KG_CHECK(a.max_frames >= 0, "--max-frames must be >= 0, got ", a.max_frames);
+  KG_CHECK(a.recalibrate_bn <= train::kMaxPreciseBnBatches, "--recalibrate-bn ", a.recalibrate_bn,
+           ": at most ", train::kMaxPreciseBnBatches,
+           " batches (the statistics settle within a few hundred)");
+  check_thread_count(a.threads, "--threads");
   if (a.threads > 0) set_num_threads(a.threads);
   const bool predictions_to_folder = !a.out.empty() && fs::path(a.out).extension() != ".json";
   resolve_out(a);
@@ -316,9 +322,13 @@ int run(Args a) {
     say("--gt: ground truth written as BOP CSV and read back: " + std::to_string(rows.size()) + " rows");
   } else {
     rows = read_bop_csv(a.predictions, opt);
+    KG_CHECK(!rows.empty() || a.allow_empty, a.predictions,
+             " holds no prediction row (empty, or a header only): every instance would score 0; pass "
+             "--allow-empty "
+             "to score it anyway");
     say("read " + std::to_string(rows.size()) + " rows from " + a.predictions + " in " + seconds(clock.lap()));
   }
-  score_and_report(a, gt, rows, sym, {}, clock);
+  score_and_report(a, gt, rows, sym, {}, {}, {}, clock);
   say("total " + seconds(total.lap()));
   return 0;
 }
@@ -370,6 +380,8 @@ int main(int argc, char** argv) {
   app.add_flag("--gt-segments", a.gt_segments,
                "with --checkpoint: an oracle diagnostic, the pose branch on the ground-truth labels of the sampled "
                "points instead of the predicted segmentation (scores the pose heads apart from the segmentation)");
+  app.add_flag("--allow-empty", a.allow_empty,
+               "with --predictions: score a CSV without any row (every instance missed) instead of an error");
   app.add_option("--save-predictions", a.save_predictions, "BOP results CSV of the network's detections (t in mm)");
   CLI11_PARSE(app, argc, argv);
   a.split_given = app.count("--split") > 0;

@@ -25,6 +25,7 @@ RgbdImages read_rgbd_images(const fs::path& color, const fs::path& depth) {
   RgbdImages im;
   im.color_path = color;
   im.depth_path = depth;
+  data::check_frame_sizes(color, depth);  // headers only: a wrong size names both files
   im.rgb = data::read_color_png(color);
   // read_depth_png names the file and says "16-bit single-channel" when the type is wrong, and compares
   // the size with the colour image's.

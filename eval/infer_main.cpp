@@ -15,6 +15,7 @@
 #include "core/atomic_file.h"
 #include "core/check.h"
 #include "core/parallel.h"
+#include "core/thread_limit.h"
 #include "data/image_io.h"
 #include "data/ycb_meta.h"
 #include "eval/dataset_gt.h"
@@ -33,7 +34,7 @@ struct Args {
   double depth_scale = 10000.0;
   bool depth_scale_given = false;
   int64_t min_points = 1;
-  uint64_t seed = 0;
+  int64_t seed = 0;
   int threads = 0;
 };
 
@@ -64,6 +65,13 @@ ModelSet overlay_models(const std::string& root, const std::vector<nn::kgpose::D
 int run(const Args& a) {
   KG_CHECK(a.intrinsics.empty() != a.meta.empty(),
            "give exactly one of --intrinsics fx,fy,cx,cy or --meta FILE-meta.mat (the colour camera's intrinsics)");
+  check_thread_count(a.threads, "--threads");
+  KG_CHECK(a.min_points >= 1, "--min-points must be >= 1 (the points a class needs to be reported), got ",
+           a.min_points);
+  KG_CHECK(a.seed >= 0, "--seed must be >= 0, got ", a.seed);
+  KG_CHECK(a.models.empty() || fs::is_directory(fs::path(a.models) / "models"), "--models ", a.models,
+           ": no folder ", (fs::path(a.models) / "models").string(),
+           " (expected a dataset root with models/<class>/points.xyz)");
   if (a.threads > 0) set_num_threads(a.threads);
   auto total0 = std::chrono::steady_clock::now();
   auto t0 = total0;
@@ -82,6 +90,12 @@ int run(const Args& a) {
            depth_scale);
   // The user's files first: a wrong path or type fails before the (slow) model load.
   const RgbdImages images = read_rgbd_images(a.color, a.depth);
+  // A principal point outside the image is a typo or intrinsics of another camera / resolution.
+  KG_CHECK(K(0, 2) >= 0 && K(0, 2) <= images.rgb.cols && K(1, 2) >= 0 && K(1, 2) <= images.rgb.rows,
+           "principal point (cx, cy) = (", K(0, 2), ", ", K(1, 2), ") of ",
+           a.meta.empty() ? "--intrinsics" : a.meta, " lies outside the ", images.rgb.cols, "x",
+           images.rgb.rows, " colour image ", a.color,
+           " (expected 0 <= cx <= width, 0 <= cy <= height, in pixels of the given images)");
   times["read"] = since(t0);
   const train::LoadedModel m = train::load_model(a.checkpoint, a.overrides);
   times["load_model"] = since(t0);
@@ -101,7 +115,8 @@ int run(const Args& a) {
   popt.min_points = a.min_points;
   popt.solver = nn::kgpose::parse_pose_solver(m.config.eval.pose_solver);  // --set eval.pose_solver=...
   popt.model_keypoints = m.net->model_keypoints();
-  const InferResult r = infer_frame(*m.net, net_images, net_K, depth_scale, opt, popt, a.seed);
+  const InferResult r =
+      infer_frame(*m.net, net_images, net_K, depth_scale, opt, popt, static_cast<uint64_t>(a.seed));
   since(t0);
   times["preprocess"] = r.times.preprocess;
   times["network"] = r.times.network;

@@ -6,7 +6,9 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <cstdio>
+#include <limits>
 
 #include "core/atomic_file.h"
 #include "core/check.h"
@@ -69,10 +71,78 @@ json state_to_json(const TrainingState& s, uintmax_t model_bytes, uintmax_t opti
           {"files", {{kModelFile, model_bytes}, {kOptimFile, optim_bytes}}}};
 }
 
-// Parses and checks state.json; returns it with the file sizes it records.
-json read_state(const fs::path& dir) {
+// The largest step (and epoch) a checkpoint may record: step folders have 9 digits.
+constexpr int64_t kMaxStep = 999999999;
+
+// j[key] as an integer in [lo, hi]; `what` names state.json's field in errors.
+int64_t int_field(const fs::path& dir, const json& j, const std::string& what, int64_t lo, int64_t hi) {
+  KG_CHECK(j.is_number_integer(), "checkpoint ", dir, ": ", kStateFile, ": '", what,
+           "' must be an integer, got ", j.dump());
+  bool in_range = false;
+  if (j.is_number_unsigned()) {  // non-negative: may not fit an int64_t
+    const uint64_t u = j.get<uint64_t>();
+    in_range = hi >= 0 && u <= static_cast<uint64_t>(hi) && static_cast<int64_t>(u) >= lo;
+  } else {
+    in_range = j.get<int64_t>() >= lo && j.get<int64_t>() <= hi;
+  }
+  KG_CHECK(in_range, "checkpoint ", dir, ": ", kStateFile, ": '", what, "' = ", j.dump(),
+           " is out of range (expected ", lo, "..", hi, ")");
+  return j.get<int64_t>();
+}
+
+// Types and ranges of every field a trainer reads back (a hand-edited or damaged state.json must not run
+// extra steps, write step folders with negative numbers, or stop at once with exit code 0).
+void check_state_fields(const fs::path& dir, const json& j) {
+  for (const char* key : {"step", "epoch"})
+    KG_CHECK(j.contains(key), "checkpoint ", dir, ": ", kStateFile, " lacks '", key, "'");
+  const int64_t step = int_field(dir, j["step"], "step", 0, kMaxStep);
+  int_field(dir, j["epoch"], "epoch", 0, kMaxStep);
+  const int64_t named = step_of(dir.filename().string());
+  KG_CHECK(named < 0 || named == step, "checkpoint ", dir, ": ", kStateFile, " records step ", step,
+           " but the folder is named for step ", named);
+  auto need_type = [&](const char* key, bool ok, const char* expected) {
+    KG_CHECK(ok, "checkpoint ", dir, ": ", kStateFile, ": '", key, "' must be ", expected, ", got ",
+             j[key].dump());
+  };
+  if (j.contains("scheduler")) need_type("scheduler", j["scheduler"].is_null() || j["scheduler"].is_object(),
+                                         "an object or null");
+  for (const char* key : {"config_yaml", "kgpose_version"})
+    if (j.contains(key)) need_type(key, j[key].is_string(), "a string");
+  if (!j.contains("extra")) return;
+  need_type("extra", j["extra"].is_object(), "an object");
+  const json& x = j["extra"];
+  auto opt_int = [&](const char* key, int64_t lo, int64_t hi) -> std::optional<int64_t> {
+    if (!x.contains(key)) return std::nullopt;
+    return int_field(dir, x[key], std::string("extra.") + key, lo, hi);
+  };
+  const auto per_epoch = opt_int("steps_per_epoch", 1, kMaxStep);
+  const auto batch = opt_int("batch_in_epoch", 0, kMaxStep);
+  KG_CHECK(!per_epoch || !batch || *batch <= *per_epoch, "checkpoint ", dir, ": ", kStateFile,
+           ": 'extra.batch_in_epoch' = ", *batch, " exceeds 'extra.steps_per_epoch' = ", *per_epoch);
+  opt_int("total_steps", 0, std::numeric_limits<int64_t>::max());
+  opt_int("best_step", -1, step);
+  opt_int("world_size", 1, 1 << 20);
+  if (x.contains("data_seed"))
+    KG_CHECK(x["data_seed"].is_number_unsigned(), "checkpoint ", dir, ": ", kStateFile,
+             ": 'extra.data_seed' must be a non-negative integer, got ", x["data_seed"].dump());
+  if (x.contains("best_adds_auc"))
+    KG_CHECK(x["best_adds_auc"].is_number() && std::isfinite(x["best_adds_auc"].get<double>()) &&
+                 x["best_adds_auc"].get<double>() <= 100,
+             "checkpoint ", dir, ": ", kStateFile,
+             ": 'extra.best_adds_auc' must be a number <= 100 (-1: none), got ", x["best_adds_auc"].dump());
+}
+
+json read_state_unguarded(const fs::path& dir) {
   KG_CHECK(fs::is_directory(dir), "checkpoint ", dir, " does not exist or is not a directory");
   const fs::path sp = dir / kStateFile;
+  if (!fs::exists(sp) && fs::is_directory(dir / "checkpoints")) {
+    // A run directory where a checkpoint was expected (kgpose_eval --checkpoint RUN, kgpose_infer).
+    std::optional<fs::path> latest = find_latest_checkpoint(dir);
+    KG_FAIL(dir, " is a run directory, not a checkpoint: ",
+            latest ? "its latest checkpoint is " + latest->string() + "; give that folder (or " +
+                         (dir / "checkpoints" / "best").string() + ")"
+                   : "it holds no complete checkpoint under " + (dir / "checkpoints").string());
+  }
   KG_CHECK(fs::exists(sp), "checkpoint ", dir, " is incomplete: ", kStateFile,
            " is missing (an interrupted write? state.json is written last)");
   json j;
@@ -85,9 +155,7 @@ json read_state(const fs::path& dir) {
            " is not a kgpose checkpoint state (format != ", kFormat, ")");
   KG_CHECK(j.value("format_version", 0) == kFormatVersion, "checkpoint ", dir, ": format_version ",
            j.value("format_version", 0), " is not supported (expected ", kFormatVersion, ")");
-  for (const char* key : {"step", "epoch"})
-    KG_CHECK(j.contains(key) && j[key].is_number_integer(), "checkpoint ", dir, ": ", kStateFile, " lacks '", key,
-             "'");
+  check_state_fields(dir, j);
   KG_CHECK(j.contains("files") && j["files"].is_object(), "checkpoint ", dir, ": ", kStateFile, " lacks 'files'");
   for (const char* f : {kModelFile, kOptimFile}) {
     const fs::path p = dir / f;
@@ -111,6 +179,16 @@ json read_state(const fs::path& dir) {
     }
   }
   return j;
+}
+
+// Parses and checks state.json; returns it with the file sizes it records. File-system errors (a symlink
+// loop, an over-long name, no permission) become kg::Error naming the path.
+json read_state(const fs::path& dir) {
+  try {
+    return read_state_unguarded(dir);
+  } catch (const fs::filesystem_error& e) {
+    KG_FAIL("checkpoint ", dir, ": cannot access ", e.path1(), ": ", e.code().message());
+  }
 }
 
 }  // namespace
@@ -180,6 +258,15 @@ Checkpoint load_checkpoint(const fs::path& dir) {
 }
 
 std::optional<fs::path> find_latest_checkpoint(const fs::path& run_dir, std::string* skipped) {
+  std::vector<SkippedCheckpoint> list;
+  std::optional<fs::path> found = find_latest_checkpoint(run_dir, &list);
+  if (skipped)
+    for (const SkippedCheckpoint& s : list) *skipped += s.reason + "\n";
+  return found;
+}
+
+std::optional<fs::path> find_latest_checkpoint(const fs::path& run_dir,
+                                               std::vector<SkippedCheckpoint>* skipped) {
   const fs::path cdir = run_dir / "checkpoints";
   if (!fs::is_directory(cdir)) return std::nullopt;
   std::vector<std::pair<int64_t, fs::path>> found;
@@ -193,10 +280,37 @@ std::optional<fs::path> find_latest_checkpoint(const fs::path& run_dir, std::str
       verify_checkpoint(it->second);
       return it->second;
     } catch (const Error& e) {
-      if (skipped) *skipped += std::string(e.what()) + "\n";
+      if (skipped) skipped->push_back({it->second, e.what()});
     }
   }
   return std::nullopt;
+}
+
+fs::path set_aside_damaged_checkpoint(const fs::path& dir) {
+  const fs::path base = dir.has_filename() ? dir : dir.parent_path();
+  fs::path to = base.string() + ".damaged";
+  for (int n = 2; fs::exists(fs::symlink_status(to)); ++n)
+    to = base.string() + ".damaged-" + std::to_string(n);
+  std::error_code ec;
+  fs::rename(base, to, ec);
+  KG_CHECK(!ec, "cannot move the damaged checkpoint ", base, " aside to ", to, ": ", ec.message());
+  return to;
+}
+
+void check_finite_tensors(const TensorMap& tensors, const std::string& file) {
+  for (const auto& [name, t] : tensors) {
+    if (!is_floating(t.dtype())) continue;
+    const std::vector<double> v = t.contiguous().to_vector<double>();
+    int64_t bad = 0, first = -1;
+    for (size_t i = 0; i < v.size(); ++i)
+      if (!std::isfinite(v[i])) {
+        if (first < 0) first = static_cast<int64_t>(i);
+        ++bad;
+      }
+    KG_CHECK(bad == 0, file, ": tensor '", name, "' ", shape_str(t.shape()), " holds ", bad,
+             " non-finite value(s) (NaN or infinity; the first at flat index ", first, ", ",
+             v[static_cast<size_t>(first)], "): the weights are damaged or come from a diverged run");
+  }
 }
 
 CheckpointManager::CheckpointManager(fs::path run_dir, int64_t keep_last)
@@ -211,6 +325,8 @@ CheckpointManager::CheckpointManager(fs::path run_dir, int64_t keep_last)
 }
 
 fs::path CheckpointManager::dir_for_step(int64_t step) const {
+  KG_CHECK(step >= 0 && step <= kMaxStep, "checkpoint step ", step, " is out of range (expected 0..",
+           kMaxStep, ")");
   char buf[32];
   std::snprintf(buf, sizeof buf, "%s%09lld", kStepPrefix, static_cast<long long>(step));
   return ckpt_dir_ / buf;

@@ -18,6 +18,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -53,7 +54,11 @@ void save_checkpoint(const std::filesystem::path& dir, const Checkpoint& ck);
 
 /// Reads a checkpoint directory. Throws kg::Error naming the directory when it is missing, incomplete
 /// (no state.json, a missing file or one whose size differs from state.json's record), or corrupt
-/// (bad JSON, bad safetensors, an RNG state that does not parse).
+/// (bad JSON, bad safetensors, an RNG state that does not parse, a field of state.json of the wrong type or
+/// out of range: step in [0, 999999999] and equal to a step-<N> folder's N, epoch in [0, step], the trainer's
+/// extra fields batch_in_epoch, steps_per_epoch, total_steps, best_step, world_size, data_seed,
+/// best_adds_auc). A run directory given instead of a checkpoint is named as such, with its latest
+/// checkpoint.
 Checkpoint load_checkpoint(const std::filesystem::path& dir);
 
 /// The checks of load_checkpoint() without reading the tensors (cheap). Throws as load_checkpoint().
@@ -64,12 +69,32 @@ void verify_checkpoint(const std::filesystem::path& dir);
 std::optional<std::filesystem::path> find_latest_checkpoint(const std::filesystem::path& run_dir,
                                                             std::string* skipped = nullptr);
 
+/// A step checkpoint that find_latest_checkpoint passed over, and why (verify_checkpoint's message).
+struct SkippedCheckpoint {
+  std::filesystem::path dir;
+  std::string reason;
+};
+/// find_latest_checkpoint, listing in *skipped (newest first) every damaged step checkpoint newer than the
+/// one returned (all of them when none is returned).
+std::optional<std::filesystem::path> find_latest_checkpoint(const std::filesystem::path& run_dir,
+                                                            std::vector<SkippedCheckpoint>* skipped);
+
+/// Renames a damaged checkpoint directory to <dir>.damaged (<dir>.damaged-2, ... when taken), out of the way
+/// of the step checkpoint a resumed run writes under the same name and of keep_last pruning (which never
+/// touches it). Returns the new path. Throws kg::Error naming both paths when the rename fails.
+std::filesystem::path set_aside_damaged_checkpoint(const std::filesystem::path& dir);
+
+/// Throws kg::Error naming `file` and the tensor when a floating-point tensor of `tensors` holds a NaN or an
+/// infinity (a damaged or diverged checkpoint), with the count and the first bad index.
+void check_finite_tensors(const TensorMap& tensors, const std::string& file);
+
 /// Names, writes and prunes the checkpoints of one run directory.
 class CheckpointManager {
  public:
   /// Creates <run_dir>/checkpoints and removes leftovers of interrupted writes there. keep_last >= 1.
   CheckpointManager(std::filesystem::path run_dir, int64_t keep_last);
 
+  /// <run>/checkpoints/step-<9-digit step>; throws kg::Error for a step outside [0, 999999999].
   std::filesystem::path dir_for_step(int64_t step) const;
   std::filesystem::path best_dir() const { return ckpt_dir_ / "best"; }
 

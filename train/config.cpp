@@ -14,6 +14,7 @@
 
 #include "core/atomic_file.h"
 #include "core/check.h"
+#include "core/thread_limit.h"
 
 namespace kg::train {
 
@@ -193,7 +194,10 @@ std::string where(const std::string& source, const YAML::Node& n) {
 std::string describe(const YAML::Node& n) {
   switch (n.Type()) {
     case YAML::NodeType::Null: return "nothing (null)";
-    case YAML::NodeType::Scalar: return "'" + n.Scalar() + "'";
+    case YAML::NodeType::Scalar:  // a huge value is cut: the message must stay readable
+      return n.Scalar().size() <= 80 ? "'" + n.Scalar() + "'"
+                                     : "'" + n.Scalar().substr(0, 60) + "...' (" +
+                                           std::to_string(n.Scalar().size()) + " characters)";
     case YAML::NodeType::Sequence: return "a list";
     case YAML::NodeType::Map: return "a mapping";
     default: return "an undefined value";
@@ -209,7 +213,8 @@ bool parse_int(const std::string& s, int64_t* out) {
 }
 
 bool parse_double(const std::string& s, double* out) {
-  if (s.empty() || std::isspace(static_cast<unsigned char>(s[0]))) return false;
+  // Decimal only: strtod alone would also read hexadecimal ("0x10" = 16), "inf" and "nan".
+  if (s.empty() || s.find_first_not_of("0123456789+-.eE") != std::string::npos) return false;
   char* end = nullptr;
   *out = std::strtod(s.c_str(), &end);
   return end == s.c_str() + s.size() && std::isfinite(*out);
@@ -360,11 +365,17 @@ void validate_config(const Config& c, const std::string& source) {
   need(c.model.randla_sub_ratio >= 2, "model.randla_sub_ratio", "expected >= 2", c.model.randla_sub_ratio);
   need(c.data.kind == "ycb" || c.data.kind == "synthetic", "data.kind", "expected ycb or synthetic",
        "'" + c.data.kind + "'");
-  need(c.data.image_height >= 8, "data.image_height", "expected >= 8", c.data.image_height);
-  need(c.data.image_width >= 8, "data.image_width", "expected >= 8", c.data.image_width);
+  need(c.data.image_height >= 8 && c.data.image_height <= 8192, "data.image_height", "expected 8..8192",
+       c.data.image_height);
+  need(c.data.image_width >= 8 && c.data.image_width <= 8192, "data.image_width", "expected 8..8192",
+       c.data.image_width);
   need(c.data.input_scale > 0 && c.data.input_scale <= 4, "data.input_scale", "expected in (0, 4]",
        c.data.input_scale);
-  need(c.data.n_points >= 1, "data.n_points", "expected >= 1", c.data.n_points);
+  // At most one point per pixel: also bounds the buffers of a frame before anything allocates them.
+  need(c.data.n_points >= 1 && c.data.n_points <= c.data.image_height * c.data.image_width, "data.n_points",
+       "expected 1..data.image_height x data.image_width = " +
+           std::to_string(c.data.image_height * c.data.image_width) + " (one point per pixel at most)",
+       c.data.n_points);
   need(c.data.n_model_points >= 1, "data.n_model_points", "expected >= 1", c.data.n_model_points);
   need(c.data.real_ratio >= 0 && c.data.real_ratio <= 1, "data.real_ratio", "expected in [0, 1]", c.data.real_ratio);
   need(c.data.rgb_normalization == "imagenet" || c.data.rgb_normalization == "none", "data.rgb_normalization",
@@ -372,7 +383,8 @@ void validate_config(const Config& c, const std::string& source) {
   for (int64_t id : c.data.symmetric_ids)
     need(id >= 1 && id < c.model.n_classes, "data.symmetric_ids",
          "expected class ids in [1, model.n_classes - 1 = " + std::to_string(c.model.n_classes - 1) + "]", id);
-  need(c.data.num_workers >= 0, "data.num_workers", "expected >= 0", c.data.num_workers);
+  need(c.data.num_workers >= 0 && c.data.num_workers <= kMaxThreads, "data.num_workers",
+       "expected 0.." + std::to_string(kMaxThreads), c.data.num_workers);
   need(c.data.loader_nice >= 0 && c.data.loader_nice <= 19, "data.loader_nice", "expected 0..19", c.data.loader_nice);
   const TrainConfig& t = c.train;
   need(t.epochs >= 1, "train.epochs", "expected >= 1", t.epochs);

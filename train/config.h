@@ -72,6 +72,10 @@ struct DataConfig {
   int64_t loader_nice = 10;  // added to the loader threads' nice value (0..19; 0: the compute threads' priority)
 };
 
+/// Upper bound of train.precise_bn_batches and kgpose_eval --recalibrate-bn: the running statistics settle
+/// within a few hundred batches; more only costs hours.
+inline constexpr int64_t kMaxPreciseBnBatches = 10000;
+
 struct TrainConfig {
   int64_t epochs = 40;
   int64_t batch_size = 4;          // the GLOBAL batch: under mpirun -np W every process takes batch_size / W

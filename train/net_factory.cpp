@@ -98,6 +98,7 @@ std::shared_ptr<nn::kgpose::KGposeNet> make_net(const Config& cfg, Generator& ge
 
 LoadedModel load_model(const std::filesystem::path& dir, const std::vector<std::string>& overrides) {
   const Checkpoint ck = load_checkpoint(dir);
+  check_finite_tensors(ck.model, (dir / "model.safetensors").string());
   LoadedModel out;
   out.config = parse_config(ck.state.config_yaml, (dir / "state.json").string() + " (config)", overrides);
   // The weights come from the checkpoint: do not read the ImageNet backbone file again.

@@ -1,6 +1,7 @@
 // kgpose_train: trains KGpose from a YAML config (train/trainer.h), with dotted --set overrides, a run directory
-// and exact resume. Exit codes: 0 finished or stopped at a limit, 130 interrupted by Ctrl-C (checkpoint saved),
-// 3 non-finite loss (last good checkpoint kept), 2 usage or config error, 1 any other error.
+// and exact resume. Exit codes: 0 finished or stopped at a limit, 130 interrupted by Ctrl-C (checkpoint saved;
+// 143 for SIGTERM, 129 for SIGHUP), 3 non-finite loss (last good checkpoint kept), 2 usage or config error (also
+// a run directory in use by another kgpose_train), 1 any other error.
 //
 // Under `mpirun -np W` it trains data-parallel (train/trainer.h): every process runs this main; the command
 // line, config and run directory are resolved on every rank and the ranks agree on failures before training
@@ -23,6 +24,7 @@
 #include "train/checkpoint.h"
 #include "train/config.h"
 #include "train/distributed.h"
+#include "train/run_lock.h"
 #include "train/trainer.h"
 
 namespace fs = std::filesystem;
@@ -94,7 +96,16 @@ std::optional<fs::path> newest_run(const std::string& stem) {
 
 struct Plan {
   fs::path run_dir, checkpoint;  // checkpoint empty: a fresh run
+  // Damaged step checkpoints newer than `checkpoint` (`--resume auto` or a run directory): reported, and moved
+  // aside once this process holds the run directory's lock, so that the resumed run never overwrites them.
+  std::vector<SkippedCheckpoint> skipped;
 };
+
+// A file-system error (a symlink loop, an over-long name, no permission) as a user-facing message.
+std::string describe(const fs::filesystem_error& e) {
+  std::string where = e.path1().empty() ? std::string() : " " + e.path1().string();
+  return "cannot access" + where + ": " + e.code().message();
+}
 
 // Resolves --run-dir / --resume into the run directory and the checkpoint to continue from.
 Plan resolve(const std::string& config, const std::string& run_dir, const std::optional<std::string>& resume,
@@ -118,11 +129,13 @@ Plan resolve(const std::string& config, const std::string& run_dir, const std::o
       if (!r) throw UsageError("--resume auto: no run directory runs/" + stem + "-* with a checkpoint");
       p.run_dir = *r;
     }
-    std::string skipped;
-    auto ck = find_latest_checkpoint(p.run_dir, &skipped);
-    if (!ck)
+    auto ck = find_latest_checkpoint(p.run_dir, &p.skipped);
+    if (!ck) {
+      std::string why;
+      for (const SkippedCheckpoint& s : p.skipped) why += "\n  skipped: " + s.reason;
       throw UsageError("--resume auto: no complete checkpoint under " + (p.run_dir / "checkpoints").string() +
-                       (skipped.empty() ? "" : " (" + skipped + ")"));
+                       why);
+    }
     p.checkpoint = *ck;
     return p;
   }
@@ -138,8 +151,13 @@ Plan resolve(const std::string& config, const std::string& run_dir, const std::o
       throw UsageError("--resume " + dir.string() + ": not inside <run>/checkpoints/; give --run-dir DIR");
   } else if (fs::is_directory(dir / "checkpoints")) {
     p.run_dir = run_dir.empty() ? dir : fs::path(run_dir);
-    auto ck = find_latest_checkpoint(dir);
-    if (!ck) throw UsageError("--resume " + dir.string() + ": no complete checkpoint under " + (dir / "checkpoints").string());
+    auto ck = find_latest_checkpoint(dir, &p.skipped);
+    if (!ck) {
+      std::string why;
+      for (const SkippedCheckpoint& s : p.skipped) why += "\n  skipped: " + s.reason;
+      throw UsageError("--resume " + dir.string() + ": no complete checkpoint under " +
+                       (dir / "checkpoints").string() + why);
+    }
     p.checkpoint = *ck;
   } else {
     throw UsageError("--resume " + dir.string() + ": neither a checkpoint directory (state.json) nor a run directory");
@@ -202,8 +220,9 @@ int main(int argc, char** argv) {
       ->expected(0, 1)
       ->default_str("auto");
   app.add_flag("--quiet", quiet, "no progress bar");
-  app.footer("Exit codes: 0 done or stopped at train.max_steps / max_minutes, 130 interrupted (Ctrl-C; a checkpoint "
-             "is saved), 3 non-finite loss, 2 usage or config error, 1 other error.");
+  app.footer("Exit codes: 0 done or stopped at train.max_steps / max_minutes, 130 interrupted (Ctrl-C; a "
+             "checkpoint is saved; 143 SIGTERM, 129 SIGHUP, likewise), 3 non-finite loss, 2 usage or config error "
+             "(or the run directory is in use), 1 other error.");
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -216,6 +235,7 @@ int main(int argc, char** argv) {
 
   Plan plan;
   Config cfg;
+  std::optional<RunDirLock> lock;  // rank 0: held until exit
   std::string setup_error;
   try {
     plan = resolve(config, run_dir, resume, timestamp(dist));
@@ -225,7 +245,19 @@ int main(int argc, char** argv) {
     if (cfg.data.root.empty() || !fs::is_directory(cfg.data.root))
       throw UsageError("data.root = '" + cfg.data.root + "' (from " + cfg_file.string() +
                        "): no such directory; generate one with kgpose_synth or set --set data.root=DIR");
+    // One writer per run directory (train/run_lock.h); then the damaged checkpoints go out of its way.
+    if (dist.is_main()) {
+      lock.emplace(plan.run_dir);
+      for (const SkippedCheckpoint& s : plan.skipped) {
+        const fs::path to = set_aside_damaged_checkpoint(s.dir);
+        say("skipped damaged checkpoint " + s.dir.string() + " (moved to " + to.string() + "): " + s.reason);
+      }
+    }
   } catch (const Error& e) {
+    setup_error = e.what();
+  } catch (const fs::filesystem_error& e) {
+    setup_error = describe(e);
+  } catch (const std::exception& e) {
     setup_error = e.what();
   }
   // Every rank resolved the same command line; if any failed (a file missing on one machine), all stop here.
@@ -260,7 +292,11 @@ int main(int argc, char** argv) {
     if (r.best_adds_auc >= 0)
       say("best validation ADD-S AUC " + percent(r.best_adds_auc) + " (" +
           (plan.run_dir / "checkpoints" / "best").string() + ")");
-    return train_exit_code(r.status);
+    return train_exit_code(r.status, r.stop_signal);
+  } catch (const fs::filesystem_error& e) {
+    say_error(describe(e));
+    if (dist.world_size() > 1) dist.abort(1);
+    return 1;
   } catch (const std::exception& e) {
     say_error(e.what());
     // The other ranks may be waiting in a collective for this one: end the whole job.

@@ -3,6 +3,7 @@
 // -> AdamW step -> one-cycle step -> (stop agreement) -> logs -> checkpoints.
 #include "train/trainer.h"
 
+#include <array>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
@@ -41,13 +42,20 @@ namespace fs = std::filesystem;
 namespace {
 
 volatile std::sig_atomic_t g_stop = 0;
+volatile std::sig_atomic_t g_stop_signal = 0;  // the signal that set g_stop, 0 for request_stop()
 
-extern "C" void on_sigint(int) { g_stop = 1; }
+extern "C" void on_sigint(int sig) {
+  if (!g_stop) g_stop_signal = sig;
+  g_stop = 1;
+}
 
-// Installs on_sigint with SA_RESETHAND (a second Ctrl-C gets the default action and kills the process; the
-// checkpoint writes are atomic, so that is safe) and restores the previous handler on destruction. With
-// `usr1` (data-parallel runs) SIGUSR1 requests a stop too: Open MPI's mpirun turns Ctrl-C into killing the
-// job but forwards SIGUSR1 to every rank, so `kill -USR1 <mpirun pid>` stops all ranks with a checkpoint.
+// Installs on_sigint for SIGINT, SIGTERM and SIGHUP with SA_RESETHAND (a second signal of the same kind gets the
+// default action and kills the process; the checkpoint writes are atomic, so that is safe) and restores the
+// previous handlers on destruction. SIGTERM is what a batch scheduler or `kill` sends before SIGKILL, SIGHUP what
+// a closed terminal sends: both save like Ctrl-C (unless the process started with them ignored, as under nohup).
+// With `usr1` (data-parallel runs) SIGUSR1 requests a stop too:
+// Open MPI's mpirun turns Ctrl-C into killing the job but forwards SIGUSR1 to every rank, so
+// `kill -USR1 <mpirun pid>` stops all ranks with a checkpoint.
 class SigintScope {
  public:
   SigintScope(bool on, bool usr1) : on_(on), usr1_(on && usr1) {
@@ -56,19 +64,29 @@ class SigintScope {
     sa.sa_handler = on_sigint;
     sigemptyset(&sa.sa_mask);
     sa.sa_flags = SA_RESETHAND;
-    sigaction(SIGINT, &sa, &old_);
+    for (size_t i = 0; i < kSignals.size(); ++i) {
+      sigaction(kSignals[i], nullptr, &old_[i]);
+      // An ignored SIGTERM / SIGHUP stays ignored (`nohup kgpose_train ...` must survive the terminal closing).
+      installed_[i] = kSignals[i] == SIGINT || old_[i].sa_handler != SIG_IGN;
+      if (installed_[i]) sigaction(kSignals[i], &sa, nullptr);
+    }
     if (usr1_) sigaction(SIGUSR1, &sa, &old_usr1_);
   }
   ~SigintScope() {
-    if (on_) sigaction(SIGINT, &old_, nullptr);
+    if (on_)
+      for (size_t i = 0; i < kSignals.size(); ++i)
+        if (installed_[i]) sigaction(kSignals[i], &old_[i], nullptr);
     if (usr1_) sigaction(SIGUSR1, &old_usr1_, nullptr);
   }
   SigintScope(const SigintScope&) = delete;
   SigintScope& operator=(const SigintScope&) = delete;
 
  private:
+  static constexpr std::array<int, 3> kSignals = {SIGINT, SIGTERM, SIGHUP};
   bool on_, usr1_;
-  struct sigaction old_ {}, old_usr1_ {};
+  std::array<struct sigaction, 3> old_ {};
+  std::array<bool, 3> installed_ {};
+  struct sigaction old_usr1_ {};
 };
 
 // Restores the compute thread count that was set before the run (deterministic mode changes it).
@@ -263,7 +281,11 @@ std::shared_ptr<nn::kgpose::KGposeNet> initial_network(const Config& cfg, const 
 
 void request_stop() { g_stop = 1; }
 bool stop_requested() { return g_stop != 0; }
-void clear_stop_request() { g_stop = 0; }
+void clear_stop_request() {
+  g_stop = 0;
+  g_stop_signal = 0;
+}
+int stop_signal() { return g_stop ? static_cast<int>(g_stop_signal) : 0; }
 
 const char* train_status_name(TrainStatus s) {
   switch (s) {
@@ -283,6 +305,11 @@ int train_exit_code(TrainStatus s) {
     case TrainStatus::non_finite: return 3;
   }
   return 1;
+}
+
+int train_exit_code(TrainStatus s, int signal) {
+  if (s == TrainStatus::interrupted && signal > 0) return 128 + signal;
+  return train_exit_code(s);
 }
 
 Trainer::Trainer(Config cfg, fs::path run_dir, TrainerOptions opt)
@@ -369,6 +396,7 @@ TrainResult Trainer::run() {
              ": the checkpoint was written with ", extra.value("steps_per_epoch", int64_t(0)),
              " steps per epoch, the training split now gives ", steps_per_epoch,
              " (data.root, data.train_split or train.batch_size changed)");
+    check_finite_tensors(ck->model, (opt_.resume / "model.safetensors").string());
     net_->load_state_dict(ck->model, true, (opt_.resume / "model.safetensors").string());
     os.optimizer->load_state(ck->optimizer, ck->optimizer_meta);
     if (os.schedule) {
@@ -462,7 +490,22 @@ TrainResult Trainer::run() {
     res.epoch = epoch;
     res.message = std::move(msg);
     res.best_adds_auc = best;
+    if (s == TrainStatus::interrupted) res.stop_signal = stop_signal();
     return res;
+  };
+  // A run that cannot read its data stops: an epoch without a single batch, or more than half of the training
+  // frames unreadable (the loader substitutes a bad frame, which hides a broken dataset otherwise).
+  auto check_data_readable = [&](int64_t epoch_steps, int64_t expected_steps) {
+    const std::vector<std::string> bad = loader.bad_frame_messages();
+    const size_t frames = ds->size();
+    if ((epoch_steps > 0 || expected_steps <= 0) && bad.size() * 2 <= frames) return;
+    std::string examples;
+    for (size_t i = 0; i < bad.size() && i < 3; ++i) examples += "\n  " + bad[i];
+    KG_FAIL(bad.size(), " of the ", frames, " frames of the training split '", cfg_.data.train_split, "' of ",
+            cfg_.data.root, " failed to load (", loader.bad_frame_count(), " failed loads; epoch ", epoch,
+            " gave ", epoch_steps, " of ", expected_steps,
+            " steps): training stopped, no checkpoint written for this epoch. ",
+            bad.empty() ? std::string("") : "First errors:" + examples);
   };
   auto where = [&] { return "step " + std::to_string(step) + " (epoch " + std::to_string(epoch) + ")"; };
 
@@ -478,6 +521,7 @@ TrainResult Trainer::run() {
     for (int64_t k = 0; k < batch_in_epoch; ++k)  // batches the checkpoint had consumed (deterministic order)
       KG_CHECK(loader.next().has_value(), "resume: epoch ", epoch, " has fewer than ", batch_in_epoch, " batches");
     const LossWeights w = loss_weights(t, epoch);
+    const int64_t epoch_first_step = step, epoch_expected_steps = steps_per_epoch - batch_in_epoch;
     double t_wait = now_seconds();
     while (auto batch = loader.next()) {
       const double t0 = now_seconds();
@@ -623,6 +667,7 @@ TrainResult Trainer::run() {
       t_wait = now_seconds();
     }
 
+    check_data_readable(step - epoch_first_step, epoch_expected_steps);
     // End of the epoch: validation (it decides `best`), then the epoch checkpoint.
     batch_in_epoch = 0;
     const bool last_epoch = epoch + 1 == t.epochs;

@@ -101,6 +101,9 @@ const char* train_status_name(TrainStatus s);
 /// kgpose_train's exit code: 0 for completed / stopped, 130 for interrupted (128 + SIGINT, the shell
 /// convention), 3 for non_finite. (2 is a config/usage error, 1 any other error; see train_main.cpp.)
 int train_exit_code(TrainStatus s);
+/// The same, with interrupted mapped to 128 + `signal` (the signal that stopped the run: 143 for SIGTERM, 129 for
+/// SIGHUP); signal <= 0 (a stop requested by request_stop()) gives 130.
+int train_exit_code(TrainStatus s, int signal);
 
 struct TrainResult {
   TrainStatus status = TrainStatus::completed;
@@ -111,6 +114,7 @@ struct TrainResult {
   std::map<std::string, double> last_losses;   // loss terms of the last finished step
   std::optional<ValidationResult> last_validation;
   double best_adds_auc = -1;                   // < 0: no validation yet
+  int stop_signal = 0;  // interrupted: the signal that requested the stop (SIGINT, SIGTERM, ...); 0: request_stop()
 };
 
 struct TrainerOptions {
@@ -119,7 +123,10 @@ struct TrainerOptions {
   ValidationFn validate;  // empty: no validation, no `best` checkpoint
   std::ostream* progress = nullptr;  // progress bar destination; nullptr: none
   int progress_tty = -1;             // ProgressBar's tty argument
-  /// Installs a SIGINT handler for the duration of run() (the first Ctrl-C requests a stop, a second one kills).
+  /// Installs a handler of SIGINT, SIGTERM and SIGHUP for the duration of run(): the first of them requests a
+  /// stop with a checkpoint at the end of the current step (a batch scheduler sends SIGTERM before it kills a
+  /// job; closing the terminal sends SIGHUP), a second one kills. A SIGTERM or SIGHUP the process started with
+  /// ignored (nohup) stays ignored.
   bool handle_sigint = true;
   /// The process group of a data-parallel run (see the file comment); must outlive run(). When set, rank and
   /// world_size are taken from it. nullptr: one process.
@@ -141,6 +148,9 @@ struct TrainerOptions {
 void request_stop();
 bool stop_requested();
 void clear_stop_request();
+/// The signal whose handler requested the current stop (SIGINT, SIGTERM, SIGHUP, SIGUSR1), 0 when the stop came
+/// from request_stop() or none was requested.
+int stop_signal();
 
 class Trainer {
  public:

@@ -1,4 +1,5 @@
 // kgpose_keypoints: SIFT-FPS keypoints, box corners and centre for one mesh or for every model of a dataset root.
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -56,6 +57,8 @@ int main(int argc, char** argv) {
     KG_CHECK(mesh.empty() != root.empty(), "give exactly one of --mesh FILE or --root ROOT");
     KG_CHECK(kopt.num_keypoints >= 1 && kopt.num_keypoints <= 64, "--num: expected 1..64, got ", kopt.num_keypoints);
     KG_CHECK(kopt.n_polar >= 1 && kopt.n_azimuth >= 1, "--views-polar/--views-azimuth: expected >= 1");
+    KG_CHECK(kopt.min_detections >= 0, "--min-detections: expected >= 0, got ", kopt.min_detections);
+    KG_CHECK(scale > 0 && std::isfinite(scale), "--scale: expected a factor > 0 (0.001 for mm), got ", scale);
     if (!mesh.empty()) {
       const fs::path p(mesh);
       if (name.empty()) name = p.filename() == "textured.obj" ? p.parent_path().filename().string() : p.stem().string();
