@@ -3,7 +3,9 @@
 
 #include <cmath>
 #include <limits>
+#include <optional>
 
+#include "core/autograd/grad_mode.h"
 #include "core/ops.h"
 #include "train/config.h"
 
@@ -201,10 +203,20 @@ LossWeights loss_weights(const TrainConfig& t, int64_t epoch) {
 LossTerms compute_losses(const LossInputs& in, const LossWeights& w) {
   LossTerms r;
   r.seg = focal_loss(in.seg_logits, in.labels, w.focal_gamma, w.focal_detach_weight);
-  r.kp = keypoint_offset_loss(in.kp_offsets_pred, in.kp_offsets_target, in.labels);
-  r.geom = keypoint_geometry_loss(in.kp_offsets_pred, in.kp_offsets_target, in.labels);
-  r.t = translation_loss(in.t_pred, in.t_target, in.labels);
-  r.rot = rotation_loss(in.R_pred, in.R_gt, in.model_points, in.symmetric);
+  {
+    // A term of weight 0 is still computed for the log, without a graph: its backward would only add zeros
+    // (the keypoint-geometry loss's and the pose branch's are the costliest).
+    std::optional<NoGradGuard> off;
+    if (w.beta == 0) off.emplace();
+    r.kp = keypoint_offset_loss(in.kp_offsets_pred, in.kp_offsets_target, in.labels);
+    off.reset();
+    if (w.gamma == 0) off.emplace();
+    r.geom = keypoint_geometry_loss(in.kp_offsets_pred, in.kp_offsets_target, in.labels);
+    off.reset();
+    if (w.delta == 0) off.emplace();  // likewise the pose term (rot + mu t)
+    r.t = translation_loss(in.t_pred, in.t_target, in.labels);
+    r.rot = rotation_loss(in.R_pred, in.R_gt, in.model_points, in.symmetric);
+  }
   r.total = add(add(add(mul(r.seg, w.alpha), mul(r.kp, w.beta)), mul(r.geom, w.gamma)),
                 mul(add(r.rot, mul(r.t, w.mu)), w.delta));
   return r;

@@ -221,6 +221,42 @@ TEST(Losses, CombinedTotalUsesWeights) {
   EXPECT_EQ(compute_losses(in, w).first_non_finite(), "t");
 }
 
+TEST(Losses, ATermOfWeightZeroIsLoggedButHasNoGraph) {
+  Generator g(13);
+  LossInputs in;
+  in.seg_logits = randn({1, 3, 4}, g, 0, 1, DType::f64).set_requires_grad(true);
+  in.labels = i64({0, 1, 2, 1}, {1, 4});
+  in.kp_offsets_pred = randn({1, 2, 4, 3}, g, 0, 1, DType::f64).set_requires_grad(true);
+  in.kp_offsets_target = randn({1, 2, 4, 3}, g, 0, 1, DType::f64);
+  in.t_pred = randn({1, 4, 3}, g, 0, 1, DType::f64).set_requires_grad(true);
+  in.t_target = randn({1, 4, 3}, g, 0, 1, DType::f64);
+  in.R_pred = randn({1, 3, 3}, g, 0, 1, DType::f64).set_requires_grad(true);
+  in.R_gt = randn({1, 3, 3}, g, 0, 1, DType::f64);
+  in.model_points = randn({1, 5, 3}, g, 0, 1, DType::f64);
+  in.symmetric = {false};
+  LossWeights w;
+  const LossTerms on = compute_losses(in, w);
+  EXPECT_TRUE(on.kp.requires_grad() && on.geom.requires_grad());
+  w.beta = 0;
+  w.gamma = 0;
+  const LossTerms off = compute_losses(in, w);
+  EXPECT_FALSE(off.kp.requires_grad());
+  EXPECT_FALSE(off.geom.requires_grad());
+  EXPECT_DOUBLE_EQ(off.kp.item(), on.kp.item());    // the same value for the log
+  EXPECT_DOUBLE_EQ(off.geom.item(), on.geom.item());
+  EXPECT_TRUE(off.total.requires_grad());
+  off.total.backward();
+  EXPECT_FALSE(in.kp_offsets_pred.grad().defined());  // nothing reached the offsets
+  EXPECT_TRUE(in.seg_logits.grad().defined());
+  EXPECT_TRUE(in.R_pred.grad().defined());  // delta > 0
+  // With delta = 0 the pose term too.
+  w.delta = 0;
+  const LossTerms no_pose = compute_losses(in, w);
+  EXPECT_FALSE(no_pose.rot.requires_grad() || no_pose.t.requires_grad());
+  EXPECT_DOUBLE_EQ(no_pose.rot.item(), on.rot.item());
+  EXPECT_NEAR(no_pose.total.item(), w.alpha * on.seg.item(), 1e-12);
+}
+
 TEST(Losses, F32Path) {
   Generator g(12);
   const Tensor logits = randn({1, 3, 8}, g);
