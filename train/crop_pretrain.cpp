@@ -58,10 +58,17 @@ std::vector<CropPretrainRecord> pretrain_object_encoder(const nn::kgpose::Object
   return out;
 }
 
-double crop_rotation_error(const nn::kgpose::ObjectPoseEncoder& encoder, const std::vector<data::ObjectCrop>& crops,
+double crop_rotation_error(nn::kgpose::ObjectPoseEncoder& encoder, const std::vector<data::ObjectCrop>& crops,
                            const std::vector<int64_t>& symmetric_ids) {
-  const bool was_training = encoder.is_training();
-  const_cast<nn::kgpose::ObjectPoseEncoder&>(encoder).eval();
+  // Eval mode for the measurement, the caller's mode back afterwards (also when it throws).
+  struct ModeRestore {
+    nn::kgpose::ObjectPoseEncoder& e;
+    bool was_training;
+    ~ModeRestore() {
+      if (was_training) e.train();
+    }
+  } restore{encoder, encoder.is_training()};
+  encoder.eval();
   std::vector<double> angles;
   {
     NoGradGuard ng;
@@ -77,7 +84,6 @@ double crop_rotation_error(const nn::kgpose::ObjectPoseEncoder& encoder, const s
       angles.push_back(std::acos(std::clamp((trace - 1.0) / 2.0, -1.0, 1.0)) * 180.0 / M_PI);
     }
   }
-  if (was_training) const_cast<nn::kgpose::ObjectPoseEncoder&>(encoder).train();
   if (angles.empty()) return std::numeric_limits<double>::quiet_NaN();
   std::nth_element(angles.begin(), angles.begin() + static_cast<std::ptrdiff_t>(angles.size() / 2), angles.end());
   return angles[angles.size() / 2];

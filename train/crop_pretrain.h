@@ -15,8 +15,9 @@
 
 namespace kg::train {
 
-/// The share of train.max_minutes the crop stage may take.
-inline constexpr double kCropPretrainTimeShare = 0.2;
+/// The share of train.max_minutes the crop stage may take at most (a guard for a slow machine: the stage is
+/// sized by train.object_crop_pretrain_steps).
+inline constexpr double kCropPretrainTimeShare = 0.5;
 
 /// Loss of the crop stream over a window of steps.
 struct CropPretrainRecord {
@@ -26,11 +27,11 @@ struct CropPretrainRecord {
 };
 
 /// Runs cfg.train.object_crop_pretrain_steps steps (fewer when train.max_minutes > 0 and the stage reaches
-/// kCropPretrainTimeShare of it: a short time budget keeps most of its time for the network) of cfg.train.object_crops crops (object_crop_points points
-/// each) drawn from Generator::derive(seed, {step}) on `encoder` (in training mode), lr object_encoder_lr
-/// (train.lr when 0), weight decay train.weight_decay, the loss of object_crop_loss with train.mu. Returns one
-/// record per `every` steps (and one for the last), each also passed to on_record when set. Throws kg::Error on empty crops or a non-finite loss
-/// (naming the step).
+/// kCropPretrainTimeShare of it: a short time budget keeps time for the network) of cfg.train.object_crops
+/// crops (object_crop_points points each) drawn from Generator::derive(seed, {step}) on `encoder` (in training
+/// mode), lr object_encoder_lr (train.lr when 0), weight decay train.weight_decay, the loss of object_crop_loss
+/// with train.mu. Returns one record per `every` steps (and one for the last), each also passed to on_record
+/// when set. Throws kg::Error on empty crops or a non-finite loss (naming the step).
 std::vector<CropPretrainRecord> pretrain_object_encoder(const nn::kgpose::ObjectPoseEncoder& encoder,
                                                         const std::vector<data::ObjectCrop>& crops,
                                                         const ModelPointTable& table, const Config& cfg,
@@ -40,7 +41,7 @@ std::vector<CropPretrainRecord> pretrain_object_encoder(const nn::kgpose::Object
 /// The median angle (degrees) between the encoder's rotation and the truth over the crops whose class is not in
 /// symmetric_ids, each crop encoded whole (all its points) in eval mode; NaN when there is none. The mode of
 /// the encoder is restored.
-double crop_rotation_error(const nn::kgpose::ObjectPoseEncoder& encoder, const std::vector<data::ObjectCrop>& crops,
+double crop_rotation_error(nn::kgpose::ObjectPoseEncoder& encoder, const std::vector<data::ObjectCrop>& crops,
                            const std::vector<int64_t>& symmetric_ids);
 
 }  // namespace kg::train
