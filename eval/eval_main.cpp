@@ -131,10 +131,11 @@ DatasetGt read_gt(const std::string& root, const std::string& split, Stopwatch& 
 }
 
 // Everything after the rows are read: grouping, scoring, the table and the report files. Shared by --gt,
-// --predictions and --checkpoint, so all three print and write the same layout. kp_offsets: the network's
-// keypoint-offset errors (empty when scoring a CSV).
+// --predictions and --checkpoint, so all three print and write the same layout. kp_offsets, segmentation: the
+// network's keypoint-offset errors and point segmentation (empty when scoring a CSV).
 void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopEstimate>& rows, SymmetricSet sym,
-                      const std::map<int, KeypointOffsetStats>& kp_offsets, Stopwatch& clock) {
+                      const std::map<int, KeypointOffsetStats>& kp_offsets, const SegmentationStats& segmentation,
+                      const SegmentationStats& pixel_segmentation, Stopwatch& clock) {
   const std::vector<int> classes = gt_class_ids(gt);
   const ModelSet models = load_model_set(gt.root, classes);
   say("model points of " + std::to_string(classes.size()) + " classes + k-d trees in " + seconds(clock.lap()));
@@ -159,6 +160,7 @@ void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopE
   const std::vector<InstanceScore> scores = score_frames(gt.gt, grouped.per_frame, models);
   EvalSummary summary = summarize(scores, sym);
   add_keypoint_offsets(summary, kp_offsets);
+  add_segmentation(summary, segmentation, pixel_segmentation);
   say("scored " + std::to_string(scores.size()) + " instances (ADD, ADD-S) on " + std::to_string(num_threads()) +
       " threads in " + seconds(clock.lap()));
   std::cout << format_table(summary) << std::flush;
@@ -215,7 +217,9 @@ train::LoadedModel network_to_score(const Args& a) {
 }
 
 std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std::string& root,
-                                         std::map<int, KeypointOffsetStats>& kp_offsets, Stopwatch& clock) {
+                                         std::map<int, KeypointOffsetStats>& kp_offsets,
+                                         SegmentationStats& segmentation, SegmentationStats& pixel_segmentation,
+                                         Stopwatch& clock) {
   const train::LoadedModel m = network_to_score(a);
   const train::Config cfg = evaluation_config(a, m);
   const std::string what = a.untrained ? "untrained network of " + a.config + " (as training starts: seed " +
@@ -253,6 +257,8 @@ std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std:
     say(std::to_string(p.nonfinite_dropped) + " detections had a non-finite pose and were left out (misses)");
   }
   kp_offsets = p.kp_offsets;
+  segmentation = p.segmentation;
+  pixel_segmentation = p.pixel_segmentation;
   return to_bop_rows(p);
 }
 
@@ -282,7 +288,9 @@ int run(Args a) {
   if (a.from_network()) {
     std::string split = a.split, root;
     std::map<int, KeypointOffsetStats> kp_offsets;
-    const std::vector<BopEstimate> predicted = predict_network(a, split, root, kp_offsets, clock);
+    SegmentationStats segmentation, pixel_segmentation;
+    const std::vector<BopEstimate> predicted =
+        predict_network(a, split, root, kp_offsets, segmentation, pixel_segmentation, clock);
     DatasetGt gt = read_gt(root, split, clock);
     if (a.max_frames > 0) gt = first_frames(gt, static_cast<size_t>(a.max_frames));
     // Scored from the file on disk (the user's --save-predictions, else a temporary one).
@@ -301,7 +309,7 @@ int run(Args a) {
     } else {
       fs::remove(csv);
     }
-    score_and_report(a, gt, rows, sym, kp_offsets, clock);
+    score_and_report(a, gt, rows, sym, kp_offsets, segmentation, pixel_segmentation, clock);
     say("total " + seconds(total.lap()));
     return 0;
   }

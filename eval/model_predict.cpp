@@ -15,6 +15,7 @@
 
 #include "core/autograd/grad_mode.h"
 #include "core/check.h"
+#include "core/ops.h"
 #include "core/shape.h"
 #include "data/sample.h"
 #include "data/ycb_meta.h"
@@ -109,6 +110,9 @@ double predict_batch(const nn::kgpose::KGposeNet& net, LoadedBatch&& lb, const n
   KG_CHECK(det.size() == lb.frames.size(), "select_detections returned ", det.size(),
            " detection lists for a batch of ", lb.frames.size());
   accumulate_keypoint_offsets(outputs.kp_offsets, bt.targets.kp_offsets, bt.targets.labels, out.kp_offsets);
+  accumulate_segmentation(outputs.seg_logits, bt.targets.labels, out.segmentation);
+  if (outputs.pixel_seg_logits.defined() && bt.targets.pixel_labels.defined())
+    accumulate_segmentation(outputs.pixel_seg_logits, bt.targets.pixel_labels, out.pixel_segmentation);
   for (size_t k = 0; k < lb.frames.size(); ++k) {
     const size_t i = lb.frames[k];
     out.seconds[i] = dt / static_cast<double>(lb.frames.size());
@@ -127,6 +131,24 @@ double predict_batch(const nn::kgpose::KGposeNet& net, LoadedBatch&& lb, const n
 }
 
 }  // namespace
+
+void accumulate_segmentation(const Tensor& seg_logits, const Tensor& labels, SegmentationStats& seg) {
+  KG_CHECK(seg_logits.defined() && labels.defined() && seg_logits.dim() == 3 && labels.dim() == 2 &&
+               labels.size(0) == seg_logits.size(0) && labels.size(1) == seg_logits.size(2),
+           "accumulate_segmentation: expected logits (B, C, N) and labels (B, N), got ",
+           seg_logits.defined() ? shape_str(seg_logits.shape()) : std::string("none"), " and ",
+           labels.defined() ? shape_str(labels.shape()) : std::string("none"));
+  const int64_t C = seg_logits.size(1);
+  if (seg.empty()) {
+    seg.num_classes = C;
+    seg.confusion.assign(static_cast<size_t>(C * C), 0);
+  }
+  KG_CHECK(seg.num_classes == C, "accumulate_segmentation: ", C, " classes in the logits, ", seg.num_classes,
+           " in the accumulation");
+  const std::vector<int64_t> pred = argmax(seg_logits, 1).to_vector<int64_t>();
+  const std::vector<int64_t> truth = labels.to(DType::i64).to_vector<int64_t>();
+  for (size_t i = 0; i < truth.size(); ++i) seg.add(truth[i], pred[i]);
+}
 
 void accumulate_keypoint_offsets(const Tensor& pred, const Tensor& truth, const Tensor& labels,
                                  std::map<int, KeypointOffsetStats>& by_class) {
@@ -265,6 +287,7 @@ EvalSummary evaluate_model(nn::kgpose::KGposeNet& net, const train::Config& cfg,
   const SplitPredictions p = predict_split(net, cfg, split, opt);
   EvalSummary s = evaluate_frames(p.gt, p.predictions, p.models, set);
   add_keypoint_offsets(s, p.kp_offsets);
+  add_segmentation(s, p.segmentation, p.pixel_segmentation);
   return s;
 }
 

@@ -40,6 +40,10 @@ struct SplitPredictions {
   /// The network's keypoint offsets against the targets over the points of each ground-truth class
   /// (accumulate_keypoint_offsets; frames that failed to preprocess are not in it).
   std::map<int, KeypointOffsetStats> kp_offsets;
+  /// The network's point segmentation (argmax of its logits) against the sampled points' true labels.
+  SegmentationStats segmentation;
+  /// With model.pixel_seg_head: its segmentation of every pixel against the label image.
+  SegmentationStats pixel_segmentation;
 };
 
 /// Puts net in eval mode (restoring its previous mode on return), runs it without autograd on `split` of the
@@ -54,6 +58,11 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const train::Config& 
 /// Throws kg::Error naming the shapes when they do not fit together.
 void accumulate_keypoint_offsets(const Tensor& pred, const Tensor& truth, const Tensor& labels,
                                  std::map<int, KeypointOffsetStats>& by_class);
+
+/// Adds every point of a batch to `seg`: true label (labels, (B, N) i64) against the argmax over classes of
+/// seg_logits (B, C, N); sets seg.num_classes = C when seg is empty. Throws kg::Error naming the shapes when
+/// they do not fit together.
+void accumulate_segmentation(const Tensor& seg_logits, const Tensor& labels, SegmentationStats& seg);
 
 /// A detection in the scoring layout (metres). Throws kg::Error when R or t is not finite.
 PosePrediction to_pose_prediction(const nn::kgpose::DetectedPose& d);

@@ -357,4 +357,99 @@ void add_keypoint_offsets(EvalSummary& s, const std::map<int, KeypointOffsetStat
   for (const auto& [id, k] : by_class) s.kp_offsets.merge(k);
 }
 
+int64_t SegmentationStats::points() const {
+  int64_t n = 0;
+  for (int64_t v : confusion) n += v;
+  return n;
+}
+
+void SegmentationStats::add(int64_t truth, int64_t predicted) {
+  KG_CHECK(num_classes > 0 && static_cast<int64_t>(confusion.size()) == num_classes * num_classes,
+           "SegmentationStats: num_classes ", num_classes, " and a confusion matrix of ", confusion.size(),
+           " entries do not fit");
+  KG_CHECK(truth >= 0 && truth < num_classes && predicted >= 0 && predicted < num_classes,
+           "SegmentationStats: labels (", truth, ", ", predicted, ") outside [0, ", num_classes, ")");
+  ++confusion[static_cast<size_t>(truth * num_classes + predicted)];
+}
+
+void SegmentationStats::merge(const SegmentationStats& other) {
+  if (other.empty()) return;
+  if (empty()) {
+    *this = other;
+    return;
+  }
+  KG_CHECK(num_classes == other.num_classes, "SegmentationStats::merge: ", num_classes, " and ",
+           other.num_classes, " classes");
+  for (size_t i = 0; i < confusion.size(); ++i) confusion[i] += other.confusion[i];
+}
+
+namespace {
+
+double percent(int64_t num, int64_t den) {
+  return den > 0 ? 100.0 * static_cast<double>(num) / static_cast<double>(den)
+                 : std::numeric_limits<double>::quiet_NaN();
+}
+
+}  // namespace
+
+double SegmentationStats::accuracy_pct() const {
+  int64_t right = 0;
+  for (int64_t c = 0; c < num_classes; ++c) right += confusion[static_cast<size_t>(c * num_classes + c)];
+  return percent(right, points());
+}
+
+int64_t SegmentationStats::truth_points(int64_t c) const {
+  int64_t n = 0;
+  if (c >= 0 && c < num_classes)
+    for (int64_t k = 0; k < num_classes; ++k) n += confusion[static_cast<size_t>(c * num_classes + k)];
+  return n;
+}
+
+int64_t SegmentationStats::predicted_points(int64_t c) const {
+  int64_t n = 0;
+  if (c >= 0 && c < num_classes)
+    for (int64_t k = 0; k < num_classes; ++k) n += confusion[static_cast<size_t>(k * num_classes + c)];
+  return n;
+}
+
+double SegmentationStats::iou_pct(int64_t c) const {
+  if (c < 0 || c >= num_classes) return std::numeric_limits<double>::quiet_NaN();
+  const int64_t both = confusion[static_cast<size_t>(c * num_classes + c)];
+  return percent(both, truth_points(c) + predicted_points(c) - both);
+}
+
+double SegmentationStats::recall_pct(int64_t c) const {
+  if (c < 0 || c >= num_classes) return std::numeric_limits<double>::quiet_NaN();
+  return percent(confusion[static_cast<size_t>(c * num_classes + c)], truth_points(c));
+}
+
+double SegmentationStats::precision_pct(int64_t c) const {
+  if (c < 0 || c >= num_classes) return std::numeric_limits<double>::quiet_NaN();
+  return percent(confusion[static_cast<size_t>(c * num_classes + c)], predicted_points(c));
+}
+
+double SegmentationStats::mean_iou_pct() const {
+  double sum = 0;
+  int64_t n = 0;
+  for (int64_t c = 1; c < num_classes; ++c) {
+    if (truth_points(c) == 0) continue;
+    sum += iou_pct(c);
+    ++n;
+  }
+  return n > 0 ? sum / static_cast<double>(n) : std::numeric_limits<double>::quiet_NaN();
+}
+
+void add_segmentation(EvalSummary& s, const SegmentationStats& seg, const SegmentationStats& pixels) {
+  s.segmentation = seg;
+  s.pixel_segmentation = pixels;
+  for (ClassRow& row : s.classes) {
+    row.segmentation = {};
+    if (seg.empty() || row.id >= seg.num_classes) continue;
+    row.segmentation.points = seg.truth_points(row.id);
+    row.segmentation.iou_pct = seg.iou_pct(row.id);
+    row.segmentation.recall_pct = seg.recall_pct(row.id);
+    row.segmentation.precision_pct = seg.precision_pct(row.id);
+  }
+}
+
 }  // namespace kg::eval

@@ -156,6 +156,36 @@ struct KeypointOffsetStats {
   void merge(const KeypointOffsetStats& other);
 };
 
+/// The network's segmentation of the sampled points against their ground-truth labels: a confusion matrix of
+/// point counts, confusion[truth * num_classes + predicted] (class 0 = background). Only a network evaluation
+/// has it (eval/model_predict.h); empty otherwise. Percentages are NaN where their denominator is 0.
+struct SegmentationStats {
+  int64_t num_classes = 0;
+  std::vector<int64_t> confusion;
+  bool empty() const { return points() == 0; }
+  int64_t points() const;
+  /// Adds one point; throws kg::Error when a label is outside [0, num_classes).
+  void add(int64_t truth, int64_t predicted);
+  /// Adds another accumulation (same num_classes, or this one empty); throws kg::Error otherwise.
+  void merge(const SegmentationStats& other);
+  int64_t truth_points(int64_t c) const;      // points whose true label is c (0 outside the classes)
+  int64_t predicted_points(int64_t c) const;  // points predicted as c
+  double accuracy_pct() const;        // points labelled with their true class
+  double iou_pct(int64_t c) const;    // |truth c ∩ predicted c| / |truth c ∪ predicted c|
+  double recall_pct(int64_t c) const; // of the points of class c, those predicted c
+  double precision_pct(int64_t c) const;
+  /// Mean IoU over the object classes (1..C-1) that have a ground-truth point.
+  double mean_iou_pct() const;
+};
+
+/// One class's row of a SegmentationStats (NaN without a network evaluation).
+struct SegmentationRow {
+  int64_t points = 0;  // sampled points whose true label is the class
+  double iou_pct = std::numeric_limits<double>::quiet_NaN();
+  double recall_pct = std::numeric_limits<double>::quiet_NaN();
+  double precision_pct = std::numeric_limits<double>::quiet_NaN();
+};
+
 struct ClassRow {
   int id = 0;            // 1..21
   std::string name;      // "002_master_chef_can"
@@ -165,6 +195,7 @@ struct ClassRow {
   PoseErrorStats errors;  // the class's found instances (rotation: NaN for a symmetric class)
   OrientationStats orientation;
   KeypointOffsetStats kp_offsets;  // empty unless set by add_keypoint_offsets
+  SegmentationRow segmentation;    // unset unless set by add_segmentation
 };
 
 /// Per-class rows (classes with at least one instance, by id), and the two summary rows that papers confuse:
@@ -180,6 +211,8 @@ struct EvalSummary {
   PoseErrorStats errors;  // ALL instances
   OrientationStats orientation;    // ALL (see OrientationStats for the means over classes)
   KeypointOffsetStats kp_offsets;  // every class's points pooled
+  SegmentationStats segmentation;  // every sampled point of the evaluated frames
+  SegmentationStats pixel_segmentation;  // every pixel, by the pixel head (model.pixel_seg_head), else empty
 };
 
 /// Builds the summary. Throws kg::Error for a class id outside 1..21.
@@ -188,5 +221,9 @@ EvalSummary summarize(const std::vector<InstanceScore>& scores, SymmetricSet set
 /// Sets the rows' kp_offsets from per-class accumulations (by class id; classes without a row are pooled into
 /// ALL only) and the pooled ALL.
 void add_keypoint_offsets(EvalSummary& s, const std::map<int, KeypointOffsetStats>& by_class);
+
+/// Sets s.segmentation and each class row's SegmentationRow from a network evaluation's confusion matrix of
+/// the sampled points, and s.pixel_segmentation (that of the pixel head over all pixels, empty without one).
+void add_segmentation(EvalSummary& s, const SegmentationStats& seg, const SegmentationStats& pixels = {});
 
 }  // namespace kg::eval

@@ -44,14 +44,14 @@ nlohmann::ordered_json number(double v) {
 }
 
 std::string orientation_row(const std::string& label, const OrientationStats& o, const KeypointOffsetStats& k,
-                            const std::string& symmetry) {
+                            double seg_iou_pct, const std::string& symmetry) {
   const std::string tail = symmetry.empty() ? "" : "  " + symmetry;
   char buf[256];
-  std::snprintf(buf, sizeof(buf), "%-34s %7s  %7s  %7s  %6s  %7s  %9s%s\n", label.c_str(),
+  std::snprintf(buf, sizeof(buf), "%-34s %7s  %7s  %7s  %6s  %7s  %9s  %7s%s\n", label.c_str(),
                 number_text(o.pred_yaw_spread_deg, 1).c_str(), number_text(o.true_yaw_spread_deg, 1).c_str(),
                 number_text(o.median_yaw_err_deg, 1).c_str(), number_text(o.median_r_full_deg, 1).c_str(),
                 number_text(o.median_r_shape_deg, 1).c_str(), number_text(k.mean_over_keypoints_cm(), 2).c_str(),
-                tail.c_str());
+                number_text(seg_iou_pct, 1).c_str(), tail.c_str());
   return buf;
 }
 
@@ -60,26 +60,37 @@ std::string orientation_row(const std::string& label, const OrientationStats& o,
 std::string orientation_table(const EvalSummary& s) {
   std::ostringstream os;
   char head[256];
-  std::snprintf(head, sizeof(head), "%-34s %7s  %7s  %7s  %6s  %7s  %9s  %s\n", "object", "yaw sd", "true sd",
-                "yaw err", "R full", "R shape", "kp off cm", "bare-shape symmetry");
-  const std::string rule(110, '-');
+  std::snprintf(head, sizeof(head), "%-34s %7s  %7s  %7s  %6s  %7s  %9s  %7s  %s\n", "object", "yaw sd",
+                "true sd", "yaw err", "R full", "R shape", "kp off cm", "seg IoU", "bare-shape symmetry");
+  const std::string rule(119, '-');
   os << "\norientation diagnostics of the found instances (degrees) and keypoint offset errors (not protocol "
      << "metrics):\n" << head << rule << "\n";
   for (const ClassRow& c : s.classes) {
     const std::string label = (is_symmetric(c.id, s.symmetric) ? "*" : " ") + c.name;
-    os << orientation_row(label, c.orientation, c.kp_offsets, shape_symmetry(c.id).description);
+    os << orientation_row(label, c.orientation, c.kp_offsets, c.segmentation.iou_pct,
+                          shape_symmetry(c.id).description);
   }
   os << rule << "\n"
      << orientation_row("ALL (yaw sd: mean of " + std::to_string(s.orientation.yaw_classes) + " classes)",
-                        s.orientation, s.kp_offsets, "")
+                        s.orientation, s.kp_offsets, s.segmentation.mean_iou_pct(), "")
      << "yaw sd / true sd: circular standard deviation of the predicted / true yaw about the true z axis (the "
      << "table normal); a model stuck at one rotation has yaw sd far below true sd. yaw err: median |predicted - "
      << "true| yaw.\n"
      << "R full / R shape: median rotation error, full and modulo the bare shape's symmetry. kp off cm: mean "
      << "|predicted - true keypoint offset| over the keypoints and the class's labelled points (network "
-     << "evaluations only).\n"
+     << "evaluations only). seg IoU: % intersection over union of the class's sampled points and those the "
+     << "network labels as it (ALL: the mean over the classes).\n"
      << "ALL: the spreads are averaged over the classes whose shape fixes the yaw (not the cans and the bowl), "
      << "the medians pool the instances.\n";
+  auto segmentation_line = [&](const std::string& what, const SegmentationStats& g) {
+    if (g.empty()) return;
+    os << what << ": " << number_text(g.accuracy_pct(), 1) << " % labelled right, mean IoU of the object classes "
+       << number_text(g.mean_iou_pct(), 1) << " %, background IoU " << number_text(g.iou_pct(0), 1) << " %\n";
+  };
+  segmentation_line("segmentation of the " + std::to_string(s.segmentation.points()) + " sampled points",
+                    s.segmentation);
+  segmentation_line("pixel head's segmentation of all " + std::to_string(s.pixel_segmentation.points()) + " pixels",
+                    s.pixel_segmentation);
   return os.str();
 }
 
@@ -114,12 +125,31 @@ nlohmann::ordered_json kp_offsets_json(const KeypointOffsetStats& k) {
   return {{"points", k.points}, {"mean_cm", k.mean_over_keypoints_cm()}, {"per_keypoint_cm", k.mean_cm()}};
 }
 
-// A class's orientation and keypoint-offset diagnostics, with the class's shape symmetry.
+// null when the evaluation had no network outputs (BOP CSV input).
+nlohmann::ordered_json segmentation_json(const SegmentationRow& r) {
+  if (r.points == 0 && !std::isfinite(r.precision_pct)) return nullptr;
+  return {{"points", r.points},
+          {"iou_pct", number(r.iou_pct)},
+          {"recall_pct", number(r.recall_pct)},
+          {"precision_pct", number(r.precision_pct)}};
+}
+
+nlohmann::ordered_json segmentation_json(const SegmentationStats& g) {
+  if (g.empty()) return nullptr;
+  return {{"points", g.points()},
+          {"accuracy_pct", number(g.accuracy_pct())},
+          {"mean_iou_pct", number(g.mean_iou_pct())},
+          {"background_iou_pct", number(g.iou_pct(0))}};
+}
+
+// A class's orientation, keypoint-offset and segmentation diagnostics, with the class's shape symmetry.
 nlohmann::ordered_json class_diagnostics(const ClassRow& c) {
   nlohmann::ordered_json o = {{"shape_symmetry", shape_symmetry(c.id).description},
                               {"shape_fixes_yaw", shape_fixes_yaw(c.id)}};
   o.update(orientation_json(c.orientation));
-  return {{"orientation", o}, {"kp_offsets", kp_offsets_json(c.kp_offsets)}};
+  return {{"orientation", o},
+          {"kp_offsets", kp_offsets_json(c.kp_offsets)},
+          {"segmentation", segmentation_json(c.segmentation)}};
 }
 
 nlohmann::ordered_json class_head(const ClassRow& c) {
@@ -201,7 +231,9 @@ nlohmann::ordered_json report_json(const EvalSummary& s) {
       {"missed", s.missed}};
   return {{"classes", classes}, {"mean", metrics_json(s.mean)}, {"all", metrics_json(s.all)},
           {"errors", errors_json(s.errors)}, {"orientation", pooled_orientation_json(s.orientation)},
-          {"kp_offsets", kp_offsets_json(s.kp_offsets)}, {"protocol", protocol}};
+          {"kp_offsets", kp_offsets_json(s.kp_offsets)}, {"segmentation", segmentation_json(s.segmentation)},
+          {"pixel_segmentation", segmentation_json(s.pixel_segmentation)},
+          {"protocol", protocol}};
 }
 
 nlohmann::ordered_json class_diagnostics_json(const EvalSummary& s) {

@@ -76,6 +76,7 @@ BatchTensors batch_to_tensors(const data::Batch& batch) {
   g.RTs = tensor_of(pt.RTs, {B, I, 3, 4}, "RTs");
   g.cls_ids = tensor_of(pt.cls_ids, {B, I}, "cls_ids");
   g.inst_idx = tensor_of(pt.inst_idx, {B, N}, "inst_idx");
+  if (!d.rgb_labels.empty()) g.pixel_labels = tensor_of(d.rgb_labels, {B, H * W}, "rgb_labels");
   return out;
 }
 

@@ -17,6 +17,7 @@ struct BatchTargets {
   Tensor RTs;          // (B, I, 3, 4) f32: object -> camera [R|t] per instance slot
   Tensor cls_ids;      // (B, I) i64: class of each slot, 0 in padding
   Tensor inst_idx;     // (B, N) i64: instance slot of each point, −1 for background
+  Tensor pixel_labels; // (B, H·W) i64: class id of every pixel (the label image), undefined without one
 };
 
 struct BatchTensors {

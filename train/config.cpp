@@ -81,6 +81,9 @@ std::vector<Field> fields(Config& c) {
       {"model.object_dense", &m.object_dense,
        "with model.object_encoder: at inference the encoder reads every pixel with depth of a predicted segment "
        "(each pixel labelled as its nearest sampled point), not only the sampled points"},
+      {"model.pixel_seg_head", &m.pixel_seg_head,
+       "a segmentation head on the RGB branch's full-resolution features, trained on every pixel's label "
+       "(train.pixel_seg_weight) beside the point segmentation (not the paper's)"},
       {"data.kind", &d.kind, "ycb or synthetic"},
       {"data.root", &d.root, "dataset root"},
       {"data.train_split", &d.train_split, "training split / list name"},
@@ -134,6 +137,8 @@ std::vector<Field> fields(Config& c) {
       {"train.object_crop_pretrain_steps", &t.object_crop_pretrain_steps,
        "with train.object_crops: steps of the object encoder alone on crops (its own AdamW, constant lr "
        "train.object_encoder_lr) before the network's first step of a new run (0: none)"},
+      {"train.pixel_seg_weight", &t.pixel_seg_weight,
+       "with model.pixel_seg_head: weight of its focal loss, averaged over all pixels of the batch"},
       {"train.rot_candidates", &t.rot_candidates,
        "rotation candidates per object in the rotation loss: the selected one plus evenly spaced others (1: paper)"},
       {"train.precise_bn_batches", &t.precise_bn_batches,
@@ -422,9 +427,13 @@ void validate_config(const Config& c, const std::string& source) {
        t.object_crop_pretrain_steps);
   need(t.object_crops == 0 || !c.model.object_encoder.empty(), "train.object_crops",
        "needs model.object_encoder (the crops train it), got object_crops", t.object_crops);
-  need(t.precise_bn_batches >= 0, "train.precise_bn_batches", "expected >= 0", t.precise_bn_batches);
+  need(t.pixel_seg_weight >= 0, "train.pixel_seg_weight", "expected >= 0", t.pixel_seg_weight);
+  need(t.precise_bn_batches >= 0 && t.precise_bn_batches <= kMaxPreciseBnBatches, "train.precise_bn_batches",
+       "expected 0.." + std::to_string(kMaxPreciseBnBatches), t.precise_bn_batches);
   need(t.grad_norm_every >= 0, "train.grad_norm_every", "expected >= 0", t.grad_norm_every);
-  need(t.num_threads >= 0, "train.num_threads", "expected >= 0", t.num_threads);
+  need(t.seed >= 0, "train.seed", "expected >= 0", t.seed);
+  need(t.num_threads >= 0 && t.num_threads <= kMaxThreads, "train.num_threads",
+       "expected 0.." + std::to_string(kMaxThreads) + " (0: all cores)", t.num_threads);
   need(t.log_every >= 1, "train.log_every", "expected >= 1", t.log_every);
   need(t.checkpoint_every >= 0, "train.checkpoint_every", "expected >= 0", t.checkpoint_every);
   need(t.keep_last >= 1, "train.keep_last", "expected >= 1", t.keep_last);

@@ -52,6 +52,7 @@ struct ModelConfig {
   double object_outlier_factor = 0;     // with object_encoder: leave out points this many median distances away
   bool object_dense = false;            // with object_encoder: at inference, every pixel of a segment
   bool object_normals = true;           // with object_encoder: the normals among its input channels
+  bool pixel_seg_head = false;          // a segmentation head on every pixel of the RGB branch (auxiliary loss)
 };
 
 struct DataConfig {
@@ -110,6 +111,7 @@ struct TrainConfig {
   int64_t object_crop_points = 128;  // points of each crop
   double object_crop_weight = 1.0;   // weight of the crops' pose loss (rot + mu t)
   int64_t object_crop_pretrain_steps = 0;  // encoder-only crop steps before the network's first step
+  double pixel_seg_weight = 1.0;   // with model.pixel_seg_head: weight of its focal loss over all pixels
   int64_t seed = 0;
   bool deterministic = false;      // single-threaded, bit-reproducible mode
   int64_t num_threads = 0;         // 0: all cores

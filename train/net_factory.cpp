@@ -52,6 +52,7 @@ nn::kgpose::KGposeConfig net_config(const Config& cfg) {
   n.object_outlier_factor = m.object_outlier_factor;
   n.object_dense = m.object_dense;
   n.object_normals = m.object_normals;
+  n.pixel_seg_head = m.pixel_seg_head;
   return n;
 }
 

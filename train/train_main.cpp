@@ -185,6 +185,8 @@ ValidationResult validate(nn::kgpose::KGposeNet& net, const Config& cfg) {
   v.median_yaw_err_deg = s.orientation.median_yaw_err_deg;
   v.median_r_shape_deg = s.orientation.median_r_shape_deg;
   v.kp_offset_cm = s.kp_offsets.mean_over_keypoints_cm();
+  v.seg_accuracy_pct = s.segmentation.accuracy_pct();
+  v.seg_miou_pct = s.segmentation.mean_iou_pct();
   v.classes = eval::class_diagnostics_json(s);
   return v;
 }

@@ -169,28 +169,54 @@ struct GlobalLosses {
   int64_t objects = 0;           // object instances of the global batch (rot's denominator)
 };
 
-GlobalLosses reduce_losses(const Distributed& dist, const LossTerms& terms, int64_t objects, const LossWeights& w) {
+// The loss terms beside the paper's (the object crops' pose loss, the pixel segmentation): each rank's own,
+// each weighted into `total`, which is added to the paper's total; `values` holds them unweighted for the log.
+struct ExtraLosses {
+  std::map<std::string, double> values;
+  Tensor total;  // undefined when there is none
+  double total_value = 0;
+  void add_weighted(const Tensor& weighted) {
+    total = total.defined() ? add(total, weighted) : weighted;
+    total_value = total.item();
+  }
+  std::string first_non_finite() const {
+    for (const auto& [k, v] : values)
+      if (!std::isfinite(v)) return k;
+    return std::isfinite(total_value) ? "" : "extra";
+  }
+};
+
+GlobalLosses reduce_losses(const Distributed& dist, const LossTerms& terms, int64_t objects, const LossWeights& w,
+                           const ExtraLosses& extra) {
   const std::map<std::string, double> local = terms.values();
+  const bool bad = !terms.first_non_finite().empty() || !extra.first_non_finite().empty();
   std::vector<double> v = {local.at("seg"),
                            local.at("kp"),
                            local.at("geom"),
                            local.at("t"),
                            objects > 0 ? local.at("rot") * static_cast<double>(objects) : 0.0,
                            static_cast<double>(objects),
-                           terms.first_non_finite().empty() ? 0.0 : 1.0};
+                           bad ? 1.0 : 0.0,
+                           extra.total_value};
+  for (const auto& [k, x] : extra.values) v.push_back(x);  // the same keys on every rank (one config)
   v = dist.all_reduce_sum(std::move(v));
   GlobalLosses g;
+  const double W = dist.world_size();
   g.objects = std::llround(v[5]);
   g.bad_ranks = std::llround(v[6]);
-  const double seg = v[0] / dist.world_size(), kp = v[1], geom = v[2], t = v[3];
+  const double seg = v[0] / W, kp = v[1], geom = v[2], t = v[3];
   const double rot = g.objects > 0 ? v[4] / v[5] : 0.0;
   g.values = {{"seg", seg}, {"kp", kp}, {"geom", geom}, {"t", t}, {"rot", rot},
-              {"total", w.alpha * seg + w.beta * kp + w.gamma * geom + w.delta * (rot + w.mu * t)}};
+              {"total", w.alpha * seg + w.beta * kp + w.gamma * geom + w.delta * (rot + w.mu * t) + v[7] / W}};
+  size_t i = 8;
+  for (const auto& [k, x] : extra.values) g.values[k] = v[i++] / W;  // each rank's mean: their average
   for (const char* k : {"seg", "kp", "geom", "t", "rot", "total"})
     if (!std::isfinite(g.values.at(k))) {
       g.first_non_finite = k;
       break;
     }
+  for (const auto& [k, x] : extra.values)
+    if (g.first_non_finite.empty() && !std::isfinite(g.values.at(k))) g.first_non_finite = k;
   if (g.bad_ranks > 0 && g.first_non_finite.empty()) g.first_non_finite = "total";
   return g;
 }
@@ -239,9 +265,11 @@ std::string validation_line(const ValidationResult& v, int64_t step, const std::
   char buf[400];
   std::snprintf(buf, sizeof(buf),
                 "validation at step %lld on '%s' (%lld instances): ADD-S AUC %.2f, ADD(S) AUC %.2f, %lld missed; "
-                "median translation error %s cm, rotation %s deg; pred yaw spread %s of true %s deg%s",
+                "segmentation mIoU %s %%; median translation error %s cm, rotation %s deg; pred yaw spread %s of "
+                "true %s deg%s",
                 static_cast<long long>(step), split.c_str(), static_cast<long long>(v.instances), v.adds_auc,
-                v.addsym_auc, static_cast<long long>(v.missed), num(v.median_t_cm, "%.2f").c_str(),
+                v.addsym_auc, static_cast<long long>(v.missed), num(v.seg_miou_pct, "%.1f").c_str(),
+                num(v.median_t_cm, "%.2f").c_str(),
                 num(v.median_r_deg, "%.1f").c_str(), num(v.pred_yaw_spread_deg, "%.1f").c_str(),
                 num(v.true_yaw_spread_deg, "%.1f").c_str(),
                 std::isfinite(v.crop_r_deg) ? ("; encoder on ground-truth crops " + num(v.crop_r_deg, "%.1f") + " deg").c_str()
@@ -265,6 +293,8 @@ nlohmann::json validation_json(const ValidationResult& v) {
           {"median_r_shape_deg", v.median_r_shape_deg},
           {"crop_r_deg", v.crop_r_deg},
           {"kp_offset_cm", v.kp_offset_cm},
+          {"seg_accuracy_pct", v.seg_accuracy_pct},
+          {"seg_miou_pct", v.seg_miou_pct},
           {"classes", v.classes}};
 }
 
@@ -545,28 +575,34 @@ TrainResult Trainer::run() {
         objects = li.R_pred.defined() ? li.R_pred.size(0) : 0;
         terms = compute_losses(li, w);
       }
-      std::map<std::string, double> crop_terms;
-      Tensor crop_total;  // object_crop_weight times the crops' pose loss, undefined without crops
+      ExtraLosses extra;
       if (!crops.empty()) {
         // Each rank its own crops: the gradients are averaged over the ranks with the rest.
         Generator cg = Generator::derive(seed, {kCropStream, static_cast<uint64_t>(step + 1),
                                                 static_cast<uint64_t>(opt_.rank)});
         const data::CropBatch cb = data::sample_object_crops(crops, t.object_crops, t.object_crop_points, cg);
         const Tensor crop = object_crop_loss(*net_->object_encoder, cb, table, cfg_.data.symmetric_ids, w.mu,
-                                             crop_terms);
-        crop_total = mul(crop, t.object_crop_weight);
-        terms.total = add(terms.total, crop_total);
+                                             extra.values);
+        extra.add_weighted(mul(crop, t.object_crop_weight));
       }
+      if (out.pixel_seg_logits.defined()) {
+        KG_CHECK(bt.targets.pixel_labels.defined(), "model.pixel_seg_head: the batch has no label image");
+        const Tensor px = focal_loss(out.pixel_seg_logits, bt.targets.pixel_labels, w.focal_gamma,
+                                     w.focal_detach_weight);
+        extra.values["pixel_seg"] = px.item();
+        extra.add_weighted(mul(px, t.pixel_seg_weight));
+      }
+      if (extra.total.defined()) terms.total = add(terms.total, extra.total);
       std::optional<GlobalLosses> global;
-      if (dist) global = reduce_losses(*dist, terms, objects, w);
+      if (dist) global = reduce_losses(*dist, terms, objects, w, extra);
       double t1 = now_seconds();
       std::string bad = global ? global->first_non_finite : terms.first_non_finite();
-      for (const auto& [k, v] : crop_terms)
-        if (bad.empty() && !std::isfinite(v)) bad = k;
+      if (bad.empty() && !global) bad = extra.first_non_finite();
       if (!bad.empty()) {
-        const double v = crop_terms.count(bad) ? crop_terms.at(bad)
-                         : global                ? global->values.at(bad)
-                                                 : terms.values().at(bad);
+        const double v = global                     ? global->values.at(bad)
+                         : extra.values.count(bad) ? extra.values.at(bad)
+                         : bad == "extra"          ? extra.total_value
+                                                   : terms.values().at(bad);
         std::ostringstream m;
         m << "non-finite loss at step " << step + 1 << " (epoch " << epoch << ", batch " << batch_in_epoch
           << "): term '" << bad << "' = " << v;
@@ -587,7 +623,7 @@ TrainResult Trainer::run() {
       }
       if (dist) {
         Tensor surrogate = surrogate_loss(terms, w, opt_.world_size, objects, global->objects);
-        if (crop_total.defined()) surrogate = add(surrogate, crop_total);
+        if (extra.total.defined()) surrogate = add(surrogate, extra.total);
         surrogate.backward();
         reducer->all_reduce_mean();
       } else {
@@ -605,7 +641,8 @@ TrainResult Trainer::run() {
                                      {"optimizer", t3 - t2}};
       interval_samples += batch->size * opt_.world_size;
       res.last_losses = global ? global->values : terms.values();
-      for (const auto& [k, v] : crop_terms) res.last_losses[k] = v;
+      if (!global)
+        for (const auto& [k, v] : extra.values) res.last_losses[k] = v;
 
       if (main_rank && step % t.log_every == 0) {
         const double now = now_seconds();

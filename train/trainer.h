@@ -81,6 +81,8 @@ struct ValidationResult {
   double median_yaw_err_deg = std::numeric_limits<double>::quiet_NaN();
   double median_r_shape_deg = std::numeric_limits<double>::quiet_NaN();  // modulo the bare shape's symmetry
   double kp_offset_cm = std::numeric_limits<double>::quiet_NaN();  // mean |predicted - true keypoint offset|
+  double seg_accuracy_pct = std::numeric_limits<double>::quiet_NaN();  // sampled points labelled right
+  double seg_miou_pct = std::numeric_limits<double>::quiet_NaN();      // mean IoU of the object classes
   /// With an object encoder: its median rotation error on the ground-truth crops of the asymmetric objects of
   /// the validation split (segmentation and sampling left out; train/crop_pretrain.h). Set by the trainer.
   double crop_r_deg = std::numeric_limits<double>::quiet_NaN();

@@ -217,6 +217,8 @@ KGposeNet::KGposeNet(const KGposeConfig& cfg_in, Generator& gen) : cfg_(cfg_in) 
     oo.normals = c.object_normals;
     object_encoder = register_module("object_encoder", std::make_shared<ObjectPoseEncoder>(oo, gen));
   }
+  if (c.pixel_seg_head)
+    pixel_seg_head = register_module("pixel_seg_head", head(rgb_up[3], c.seg_hidden, c.num_classes));
 
   model_keypoints_ = register_buffer("model_keypoints", zeros({c.num_classes, c.num_keypoints, 3}));
 }
@@ -258,11 +260,11 @@ ObjectPoseEncoder::Output dense_object_pose(const ObjectPoseEncoder& enc, const 
       KG_CHECK(n < N, "KGposeNet: dense_nearest names point ", n, " of ", N);
       if (n >= 0) dense_labels[static_cast<size_t>(b * P + p)] = l[b * N + n];
     }
-  const ObjectPoseEncoder::Output d = enc.forward(in.dense_points, from_vector<int64_t>(dense_labels, {B, P}));
-  const ObjectPoseEncoder::Output sp = enc.forward(in.points, labels);
   // Each sampled point takes its segment's output from a pixel of the segment (the first), or, for a segment
-  // without a measured pixel, from its own sampled-point encoding: rows of [dense ; sparse].
+  // without a measured pixel, from its own sampled-point encoding: rows of [dense ; sparse]. The sparse pass
+  // runs only when some segment needs it.
   std::vector<int64_t> row(static_cast<size_t>(B * N));
+  bool need_sparse = false;
   for (int64_t b = 0; b < B; ++b) {
     std::map<int64_t, int64_t> first;  // label -> its first pixel
     for (int64_t p = 0; p < P; ++p) {
@@ -272,16 +274,24 @@ ObjectPoseEncoder::Output dense_object_pose(const ObjectPoseEncoder& enc, const 
     for (int64_t n = 0; n < N; ++n) {
       const auto it = first.find(l[b * N + n]);
       row[static_cast<size_t>(b * N + n)] = it != first.end() ? it->second : P + n;
+      need_sparse = need_sparse || (it == first.end() && l[b * N + n] > 0);
     }
   }
+  const ObjectPoseEncoder::Output d = enc.forward(in.dense_points, from_vector<int64_t>(dense_labels, {B, P}));
+  ObjectPoseEncoder::Output sp;
+  if (need_sparse) sp = enc.forward(in.points, labels);
   const Tensor rows = from_vector<int64_t>(row, {B, N});
-  auto pick = [&](const Tensor& dense, const Tensor& sparse, int64_t width) {
-    const Tensor both = cat({dense.reshape({B, P, width}), sparse.reshape({B, N, width})}, 1);  // (B, P + N, w)
+  // Without the sparse pass a background point (row P + n; it forms no segment) gets the identity and t = 0.
+  auto pick = [&](const Tensor& dense, const Tensor& sparse, const std::vector<float>& fill) {
+    const int64_t width = static_cast<int64_t>(fill.size());
+    const Tensor lower = sparse.defined() ? sparse.reshape({B, N, width})
+                                          : from_vector<float>(fill, {1, 1, width}).expand({B, N, width});
+    const Tensor both = cat({dense.reshape({B, P, width}), lower.to(dense.dtype())}, 1);  // (B, P + N, w)
     return gather_points(both.permute({0, 2, 1}).contiguous(), rows).permute({0, 2, 1}).contiguous();
   };
   ObjectPoseEncoder::Output out;
-  out.R = pick(d.R, sp.R, 9).reshape({B, N, 3, 3});
-  if (d.t.defined()) out.t = pick(d.t, sp.t, 3);
+  out.R = pick(d.R, sp.R, {1, 0, 0, 0, 1, 0, 0, 0, 1}).reshape({B, N, 3, 3});
+  if (d.t.defined()) out.t = pick(d.t, sp.t, {0, 0, 0});
   return out;
 }
 
@@ -393,6 +403,7 @@ KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
   KGposeOutputs out;
   out.rgbd = rgbd;
   out.seg_logits = seg_head->forward(rgbd);
+  if (pixel_seg_head) out.pixel_seg_logits = pixel_seg_head->forward(rgb_full.reshape({B, rgb_full.size(1), H * W}));
   const Tensor offsets = keypoint_offsets_from_head(kp_head->forward(rgbd), c.num_keypoints);  // (B, N, K, 3)
   out.kp_offsets = offsets.permute({0, 2, 1, 3});
   const Tensor xyz = in.points.narrow(2, 0, 3);  // (B, N, 3), constant

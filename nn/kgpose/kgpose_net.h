@@ -72,6 +72,10 @@ struct KGposeConfig {
   double object_outlier_factor = 0;     // with object_encoder: ObjectPoseEncoder::Options::outlier_factor
   bool object_dense = false;  // with object_encoder: at inference it reads every pixel of a segment (KGposeInputs)
   bool object_normals = true; // with object_encoder: ObjectPoseEncoder::Options::normals
+  // Not the paper's: a segmentation head on the RGB branch's full-resolution feature map (every pixel, hidden
+  // widths seg_hidden), an auxiliary loss that gives the RGB features the labels of all H·W pixels, not only
+  // of the N sampled points. KGposeOutputs::pixel_seg_logits; the point segmentation is unchanged.
+  bool pixel_seg_head = false;
 
   static KGposeConfig paper() { return {}; }
   /// 1/4 of the widths (attention reduction 4), 120x160 images, 2,048 points, 2 graph layers with k = 8.
@@ -110,6 +114,7 @@ struct KGposeOutputs {
   Tensor t;            // (B, N, 3): translation candidate of every point (m)
   Tensor pose_labels;  // (B, N) i64: the labels the pose branch used (ground truth or predicted)
   Tensor rgbd;         // (B, final_rgbd_channels, N): the final RGB-D feature
+  Tensor pixel_seg_logits;  // (B, num_classes, H·W) with pixel_seg_head, else undefined
 };
 
 /// One detected object of one sample.
@@ -187,6 +192,7 @@ class KGposeNet : public Module {
   std::shared_ptr<LocalGraphEmbedding> local_graph;  // "local_graph."
   std::shared_ptr<PointHead> rot_head, trans_head;   // "rot_head." (null with object_encoder), "trans_head."
   std::shared_ptr<ObjectPoseEncoder> object_encoder;  // "object_encoder." (null unless configured)
+  std::shared_ptr<PointHead> pixel_seg_head;         // "pixel_seg_head." (null unless configured)
 
  private:
   KGposeConfig cfg_;

@@ -200,6 +200,12 @@ TEST(EvalCheckpoint, EndToEndAndCsvRoundTrip) {
   ASSERT_TRUE(a0["kp_offsets"].is_object()) << a0.dump(1);
   EXPECT_EQ(a0["kp_offsets"]["per_keypoint_cm"].size(), 8u);
   EXPECT_GT(a0["kp_offsets"]["points"].get<int64_t>(), 0);
+  // and its segmentation of the sampled points: every point counted once, percentages in range.
+  ASSERT_TRUE(a0["segmentation"].is_object()) << a0.dump(1);
+  EXPECT_GT(a0["segmentation"]["points"].get<int64_t>(), 0);
+  const double acc = a0["segmentation"]["accuracy_pct"].get<double>();
+  EXPECT_TRUE(acc >= 0 && acc <= 100) << acc;
+  EXPECT_TRUE(a0["classes"][0]["segmentation"].is_object()) << a0["classes"][0].dump(1);
   EXPECT_TRUE(a0["classes"][0]["orientation"].contains("pred_yaw_spread_deg"));
   EXPECT_NE(r.output.find("orientation diagnostics"), std::string::npos) << r.output;
 
@@ -226,6 +232,7 @@ TEST(EvalCheckpoint, EndToEndAndCsvRoundTrip) {
                 b["orientation"]["median_r_shape_deg"].get<double>(), 1e-3);
   }
   EXPECT_TRUE(b["kp_offsets"].is_null());
+  EXPECT_TRUE(b["segmentation"].is_null());
   EXPECT_EQ(static_cast<size_t>(a["protocol"]["instances"].get<int64_t>()), count_objects(p.gt));
 
   // And the in-process evaluation agrees with the program's.

@@ -1,6 +1,7 @@
 // Report formats: JSON shape and values, CSV rows, table labels, curve plot, overlays.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <fstream>
 
 #include <opencv2/imgcodecs.hpp>
@@ -105,7 +106,78 @@ TEST(Report, KeypointOffsetsAndOrientationInJsonAndTable) {
   const size_t row = table.find(" 002_master_chef_can", table.find("orientation diagnostics"));
   ASSERT_NE(row, std::string::npos) << table;
   const std::string line = table.substr(row, table.find('\n', row) - row);
-  EXPECT_NE(line.find("90.0      0.0       1.50  any turn about z"), std::string::npos) << line;
+  EXPECT_NE(line.find("90.0      0.0       1.50        -  any turn about z"), std::string::npos) << line;
+}
+
+// Three classes (0 background, 1, 2), six points by hand: truth 0 0 1 1 1 2, predicted 0 1 1 1 2 2.
+SegmentationStats hand_segmentation() {
+  SegmentationStats g;
+  g.num_classes = 3;
+  g.confusion.assign(9, 0);
+  const int64_t truth[] = {0, 0, 1, 1, 1, 2}, pred[] = {0, 1, 1, 1, 2, 2};
+  for (int i = 0; i < 6; ++i) g.add(truth[i], pred[i]);
+  return g;
+}
+
+TEST(Segmentation, StatsOfAHandCountedConfusion) {
+  const SegmentationStats g = hand_segmentation();
+  EXPECT_EQ(g.points(), 6);
+  EXPECT_DOUBLE_EQ(g.accuracy_pct(), 100.0 * 4 / 6);
+  EXPECT_DOUBLE_EQ(g.iou_pct(0), 50.0);            // 1 of {truth 2, predicted 1}
+  EXPECT_DOUBLE_EQ(g.iou_pct(1), 50.0);            // 2 of {truth 3, predicted 3} = 4 points
+  EXPECT_DOUBLE_EQ(g.iou_pct(2), 50.0);            // 1 of {truth 1, predicted 2}
+  EXPECT_DOUBLE_EQ(g.recall_pct(1), 100.0 * 2 / 3);
+  EXPECT_DOUBLE_EQ(g.precision_pct(2), 50.0);
+  EXPECT_DOUBLE_EQ(g.mean_iou_pct(), 50.0);        // classes 1 and 2, not the background
+  SegmentationStats twice = g;
+  twice.merge(g);
+  EXPECT_EQ(twice.points(), 12);
+  EXPECT_DOUBLE_EQ(twice.iou_pct(1), 50.0);
+  SegmentationStats bad = g;
+  EXPECT_THROW(bad.add(3, 0), kg::Error);
+  SegmentationStats other;
+  other.num_classes = 4;
+  other.confusion.assign(16, 1);
+  EXPECT_THROW(bad.merge(other), kg::Error);
+  EXPECT_TRUE(std::isnan(SegmentationStats{}.accuracy_pct()));
+}
+
+TEST(Report, SegmentationInJsonAndTable) {
+  EvalSummary s = summarize(sample_scores());  // classes 1 (can), 13 (bowl), ...
+  SegmentationStats g;
+  g.num_classes = 22;
+  g.confusion.assign(22 * 22, 0);
+  for (int i = 0; i < 3; ++i) g.add(1, 1);
+  g.add(1, 0);  // class 1: 3 of 4 points right, IoU 75 %
+  g.add(0, 0);
+  add_segmentation(s, g);
+  const auto j = report_json(s);
+  ASSERT_TRUE(j["segmentation"].is_object()) << j.dump(1);
+  EXPECT_EQ(j["segmentation"]["points"], 5);
+  EXPECT_DOUBLE_EQ(j["segmentation"]["accuracy_pct"].get<double>(), 80.0);
+  EXPECT_DOUBLE_EQ(j["segmentation"]["mean_iou_pct"].get<double>(), 75.0);
+  EXPECT_DOUBLE_EQ(j["classes"][0]["segmentation"]["iou_pct"].get<double>(), 75.0);
+  EXPECT_DOUBLE_EQ(j["classes"][0]["segmentation"]["recall_pct"].get<double>(), 75.0);
+  EXPECT_DOUBLE_EQ(j["classes"][0]["segmentation"]["precision_pct"].get<double>(), 100.0);
+  EXPECT_TRUE(j["classes"][1]["segmentation"].is_null());  // no point of the second class
+  const std::string table = format_table(s);
+  EXPECT_NE(table.find("segmentation of the 5 sampled points: 80.0 % labelled right, mean IoU of the object "
+                       "classes 75.0 %, background IoU 50.0 %"),
+            std::string::npos)
+      << table;
+  EXPECT_TRUE(j["pixel_segmentation"].is_null());  // no pixel head
+  EXPECT_EQ(table.find("pixel head"), std::string::npos);
+  // With a pixel head its confusion over the pixels has a line and a JSON object of its own.
+  add_segmentation(s, g, hand_segmentation());
+  const auto k = report_json(s);
+  ASSERT_TRUE(k["pixel_segmentation"].is_object()) << k.dump(1);
+  EXPECT_EQ(k["pixel_segmentation"]["points"], 6);
+  EXPECT_DOUBLE_EQ(k["pixel_segmentation"]["mean_iou_pct"].get<double>(), 50.0);
+  EXPECT_NE(format_table(s).find("pixel head's segmentation of all 6 pixels: 66.7 % labelled right"),
+            std::string::npos)
+      << format_table(s);
+  // Without a network evaluation there is none.
+  EXPECT_TRUE(report_json(summarize(sample_scores()))["segmentation"].is_null());
 }
 
 TEST(Report, TableAndJsonCarryThePoseErrorDiagnostics) {

@@ -1,6 +1,7 @@
 // KGposeNet assembled: shapes at the presets, gradients end to end, inference entry, input checks.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "core/autograd/grad_mode.h"
@@ -64,6 +65,39 @@ TEST(KGposeNet, ForwardShapesTinyTraining) {
   const Tensor xyz = in.points.narrow(2, 0, 3).unsqueeze(2);
   EXPECT_TRUE(test::all_close(add(out.kp_votes, out.kp_offsets.permute({0, 2, 1, 3})), xyz.expand(out.kp_votes.shape()),
                               1e-5, 1e-6));
+}
+
+TEST(KGposeNet, PixelSegmentationHeadLabelsEveryPixelAndLeavesTheRestAlone) {
+  KGposeConfig c = test::tiny_kgpose_config();
+  NetUnderTest plain(c, 5);
+  EXPECT_FALSE(plain.net.forward(plain.inputs(2)).pixel_seg_logits.defined());
+  c.pixel_seg_head = true;
+  NetUnderTest with(c, 5);
+  const KGposeInputs in = with.inputs(2);
+  const KGposeOutputs out = with.net.forward(in);
+  expect_output_shapes(out, c, 2);
+  const int64_t H = in.rgb.size(2), W = in.rgb.size(3);
+  expect_shape(out.pixel_seg_logits, {2, c.num_classes, H * W}, "pixel_seg_logits");
+  // The head is built last: every other parameter starts as without it; its own are "pixel_seg_head.*".
+  const auto a = plain.net.named_parameters(), b = with.net.named_parameters();
+  size_t head_params = 0;
+  for (const auto& [name, p] : b) {
+    if (name.rfind("pixel_seg_head.", 0) == 0) {
+      ++head_params;
+      continue;
+    }
+    auto it = std::find_if(a.begin(), a.end(), [&](const auto& q) { return q.first == name; });
+    ASSERT_NE(it, a.end()) << name;
+    EXPECT_TRUE(test::all_close(p.to(DType::f64), it->second.to(DType::f64), 0, 0)) << name;
+  }
+  EXPECT_GT(head_params, 0u);
+  EXPECT_EQ(b.size(), a.size() + head_params);
+  // Its gradient reaches the RGB branch.
+  sum(mul(out.pixel_seg_logits, out.pixel_seg_logits)).backward();
+  bool rgb_grad = false;
+  for (const auto& [name, p] : b)
+    if (name.rfind("cnn.", 0) == 0 && p.grad().defined() && max(abs(p.grad())).item() > 0) rgb_grad = true;
+  EXPECT_TRUE(rgb_grad);
 }
 
 TEST(KGposeNet, ForwardShapesSmallPresetInference) {

@@ -210,9 +210,16 @@ TEST(DensePixels, EncoderOnThePixelsOfTheSampledPointsEqualsTheEncoderOnThePoint
   const nn::kgpose::ObjectPoseEncoder& enc = *net->object_encoder;
   const nn::kgpose::KGposeOutputs dense = net->forward(bt.inputs);
   const nn::kgpose::ObjectPoseEncoder::Output sparse = enc.forward(bt.inputs.points, dense.pose_labels);
-  // The same segments of the same points: equal up to the order of the sums.
-  EXPECT_LT(max(abs(sub(dense.R, sparse.R))).item(), 1e-5);
-  EXPECT_LT(max(abs(sub(dense.t, sparse.t))).item(), 1e-5);
+  // The same segments of the same points: equal up to the order of the sums, at every object point (every
+  // segment has pixels, so the sampled points are not encoded again: background points get the identity).
+  const int64_t N = dense.pose_labels.size(1);
+  const Tensor fg = gt(dense.pose_labels.to(DType::f32), 0.0).to(DType::f32);  // (1, N)
+  ASSERT_GT(sum(fg).item(), 0);
+  EXPECT_LT(max(abs(mul(sub(dense.R, sparse.R), fg.reshape({1, N, 1, 1})))).item(), 1e-5);
+  EXPECT_LT(max(abs(mul(sub(dense.t, sparse.t), fg.reshape({1, N, 1})))).item(), 1e-5);
+  const Tensor bg = mul(sub(fg, 1.0), -1.0);
+  const Tensor eye = from_vector<float>({1, 0, 0, 0, 1, 0, 0, 0, 1}, {1, 1, 3, 3});
+  EXPECT_LT(max(abs(mul(sub(dense.R, eye), bg.reshape({1, N, 1, 1})))).item(), 1e-7);
   // Without the dense pixels (or in training mode) the network takes the sampled points.
   bt.inputs.dense_points = Tensor();
   bt.inputs.dense_nearest = Tensor();

@@ -109,11 +109,12 @@ TEST(Trainer, InterruptedAndResumedEqualsUninterrupted) {
 
 // The object encoder's crop stream (train.object_crops, its pretraining) keeps the resume exact: the crops of a
 // step come from the step's own stream, and a resumed run does not pretrain again.
-TEST(Trainer, InterruptedAndResumedWithObjectCropsEqualsUninterrupted) {
+TEST(Trainer, InterruptedAndResumedWithObjectCropsAndPixelSegmentationEqualsUninterrupted) {
   TempDir dir("trainer_resume_crops");
   const std::vector<std::string> base = {"train.epochs=3", "train.checkpoint_every=0", "model.object_encoder=[8,8]",
                                          "model.object_translation=true", "train.object_crops=4",
-                                         "train.object_crop_points=16", "train.object_crop_pretrain_steps=3"};
+                                         "train.object_crop_points=16", "train.object_crop_pretrain_steps=3",
+                                         "model.pixel_seg_head=true", "train.pixel_seg_weight=2"};
   auto with = [&](const std::vector<std::string>& more) { return tiny_config_plus(base, more); };
   const auto [full, second] = full_and_resumed(with, dir.path, 3, 4);
   ASSERT_EQ(full.step, 4) << full.message;
@@ -125,12 +126,35 @@ TEST(Trainer, InterruptedAndResumedWithObjectCropsEqualsUninterrupted) {
   for (size_t i = 0; i < 4; ++i) {
     ASSERT_TRUE(a[i]["loss"].contains("crop_rot")) << a[i].dump();
     ASSERT_TRUE(a[i]["loss"].contains("crop_t")) << a[i].dump();
+    ASSERT_TRUE(a[i]["loss"].contains("pixel_seg")) << a[i].dump();
+    EXPECT_TRUE(std::isfinite(a[i]["loss"]["pixel_seg"].get<double>())) << a[i].dump();
   }
   expect_same_records(a, b);
   EXPECT_TRUE(same_tensors(load_checkpoint(full.last_checkpoint).model, load_checkpoint(second.last_checkpoint).model));
   // One pretraining record (the 3 steps), written by the first run of each directory only.
   EXPECT_EQ(read_metrics(dir.path / "full", "crop_pretrain").size(), 1u);
   EXPECT_EQ(read_metrics(dir.path / "split", "crop_pretrain").size(), 1u);
+}
+
+TEST(Trainer, PixelSegmentationLossFallsAndOnlyItsWeightMovesTheTotal) {
+  TempDir dir("trainer_pixel_seg");
+  const std::vector<std::string> base = {"train.epochs=6", "train.checkpoint_every=0", "model.pixel_seg_head=true"};
+  auto with = [&](const std::vector<std::string>& more) { return tiny_config_plus(base, more); };
+  const TrainResult r = Trainer(with({"train.pixel_seg_weight=50"}), dir.path / "a").run();
+  ASSERT_EQ(r.step, 12) << r.message;
+  const auto a = read_metrics(dir.path / "a");
+  ASSERT_EQ(a.size(), 12u);
+  const double first = a.front()["loss"]["pixel_seg"].get<double>(), last = a.back()["loss"]["pixel_seg"].get<double>();
+  EXPECT_LT(last, 0.85 * first) << first << " -> " << last;  // 3.13 -> 2.39 in 12 steps of the warm-up
+  // total = the paper's terms + weight · pixel_seg at the first step (same network, same batch).
+  const TrainResult r0 = Trainer(with({"train.pixel_seg_weight=0", "train.max_steps=1"}), dir.path / "b").run();
+  ASSERT_EQ(r0.step, 1) << r0.message;
+  const auto b = read_metrics(dir.path / "b");
+  ASSERT_EQ(b.size(), 1u);
+  const double total = a.front()["loss"]["total"].get<double>();
+  EXPECT_NEAR(total, b.front()["loss"]["total"].get<double>() + 50 * a.front()["loss"]["pixel_seg"].get<double>(),
+              1e-5 * std::max(1.0, std::abs(total)));
+  EXPECT_DOUBLE_EQ(a.front()["loss"]["pixel_seg"].get<double>(), b.front()["loss"]["pixel_seg"].get<double>());
 }
 
 TEST(Trainer, GradientNormDiagnosticRecordsEachTermAndChangesNothing) {
@@ -251,7 +275,7 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
   EXPECT_EQ(calls, 2);
   // Each validation is reported on its own line of the progress output.
   EXPECT_NE(log.str().find("validation at step 2 on 'val' (0 instances): ADD-S AUC 40.00, ADD(S) AUC 0.00, 3 missed; "
-                           "median translation error 1.50 cm, rotation n/a deg; pred yaw spread 3.3 of true 101.5 deg"),
+                           "segmentation mIoU n/a %; median translation error 1.50 cm, rotation n/a deg; pred yaw spread 3.3 of true 101.5 deg"),
             std::string::npos)
       << log.str();
   EXPECT_EQ(r.best_adds_auc, 40.0);
