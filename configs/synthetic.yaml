@@ -47,27 +47,28 @@ data:
   augment: true
   num_workers: 1
 train:
-  epochs: 15                   # 3,000 steps on the demo's 800 training frames (0.45 s per step with the
-                               # crops) after the ~5-minute crop stage: within the 30-minute cap
+  epochs: 18                   # 3,600 steps on the demo's 800 training frames (0.26 s per step with the
+                               # crops) after the ~9-minute crop stage: ~28 minutes in all
   batch_size: 4
   lr: 0.002
   weight_decay: 0.01
-  # Loss weights (docs/decisions.md, "Loss weights of the synthetic preset"): with the paper's alpha = 2 and
-  # gamma = 1 the segmentation gradient reaching the shared features is (by estimate) ~1000x below the keypoint-
-  # geometry one, and a network trained from scratch in 30 minutes barely learns to segment (validation ADD-S
-  # 16.7 after 1,200 steps against 56.7 with these weights). configs/ycb.yaml keeps the paper's weights.
+  # Loss weights (docs/decisions.md, "Loss weights of the synthetic preset"): the trunk learns the segmentation
+  # only (alpha; with the paper's alpha = 2 and gamma = 1 a network trained from scratch in 30 minutes barely
+  # learns to segment), the object encoder its R and t from the object crops only (beta = gamma = delta = 0: its
+  # poses need no keypoint votes, and the in-network pose loss on the sampled points disturbed it).
+  # configs/ycb.yaml keeps the paper's weights.
   alpha: 100
-  gamma: 0.1
-  # With the object encoder delta stays constant (the paper's switch is a step burst under Adam) and the encoder
-  # has its own lr. Its side stream: 32 ground-truth object crops of the training frames a step, and, before the
-  # network's first step, 8,000 steps of the encoder alone on crops (~4.5 minutes of the 30; the stage stops
-  # early at a fifth of train.max_minutes, so DEMO_MINUTES=5 leaves the network 4 minutes).
-  delta_first: 1
-  delta_second: 1
+  beta: 0
+  gamma: 0
+  delta_first: 0
+  delta_second: 0
+  # The encoder's own lr and its side stream: 32 ground-truth object crops of the training frames a step, and,
+  # before the network's first step, 20,000 steps of the encoder alone on crops (~9 minutes of the 30; the
+  # stage stops early at half of train.max_minutes, so DEMO_MINUTES=5 leaves the network 2.5 minutes).
   object_encoder_lr: 0.001
   object_crops: 32
   object_crop_points: 128
-  object_crop_pretrain_steps: 8000
+  object_crop_pretrain_steps: 20000
   log_every: 10
   checkpoint_every: 200
   keep_last: 2
