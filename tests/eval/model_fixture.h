@@ -73,9 +73,8 @@ struct ProgramResult {
   std::string output;  // stdout + stderr
 };
 
-/// Runs KG_BIN_DIR/<program> <args>, capturing stdout and stderr.
-inline ProgramResult run_program(const std::string& program, const std::string& args) {
-  const std::string cmd = std::string(KG_BIN_DIR) + "/" + program + " " + args + " 2>&1";
+/// Runs a shell command line, capturing its stdout (append 2>&1 for stderr too) and exit code.
+inline ProgramResult run_command(const std::string& cmd) {
   ProgramResult r;
   FILE* p = ::popen(cmd.c_str(), "r");
   if (p == nullptr) return r;
@@ -85,6 +84,11 @@ inline ProgramResult run_program(const std::string& program, const std::string& 
   const int status = ::pclose(p);
   r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   return r;
+}
+
+/// Runs KG_BIN_DIR/<program> <args>, capturing stdout and stderr.
+inline ProgramResult run_program(const std::string& program, const std::string& args) {
+  return run_command(std::string(KG_BIN_DIR) + "/" + program + " " + args + " 2>&1");
 }
 
 inline std::string quoted(const std::filesystem::path& p) { return "'" + p.string() + "'"; }

@@ -26,16 +26,7 @@ std::string error_of(const std::function<void()>& f) { return error_message(f); 
 
 // Runs KG_BIN_DIR/<program> with `env` settings (VAR=value ...) in its environment.
 mt::ProgramResult run_with_env(const std::string& env, const std::string& program, const std::string& args) {
-  const std::string cmd = "env " + env + " " + std::string(KG_BIN_DIR) + "/" + program + " " + args + " 2>&1";
-  mt::ProgramResult r;
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof(buf), p)) > 0) r.output.append(buf, n);
-  const int status = ::pclose(p);
-  r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  return mt::run_command("env " + env + " " + std::string(KG_BIN_DIR) + "/" + program + " " + args + " 2>&1");
 }
 
 // ---- Silent 6: one validation of label ids, shared by the baseline and the dataset reader ----
