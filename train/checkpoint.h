@@ -91,7 +91,9 @@ void check_finite_tensors(const TensorMap& tensors, const std::string& file);
 /// Names, writes and prunes the checkpoints of one run directory.
 class CheckpointManager {
  public:
-  /// Creates <run_dir>/checkpoints and removes leftovers of interrupted writes there. keep_last >= 1.
+  /// Creates <run_dir>/checkpoints and removes leftovers of interrupted writes there; when the newest complete
+  /// step checkpoint's extra.best_step names a step that best/ does not hold (a process killed inside
+  /// mark_best()) and that step's checkpoint is still there, best/ is made from it again. keep_last >= 1.
   CheckpointManager(std::filesystem::path run_dir, int64_t keep_last);
 
   /// <run>/checkpoints/step-<9-digit step>; throws kg::Error for a step outside [0, 999999999].

@@ -482,7 +482,9 @@ TrainResult Trainer::run() {
     fs::create_directories(run_dir_);
     write_text_atomically(run_dir_ / "config.yaml", config_to_yaml(cfg_));
     ckpts = std::make_unique<CheckpointManager>(run_dir_, t.keep_last);
-    if (ck) truncate_metrics(run_dir_ / "metrics.jsonl", step);
+    // A resumed run rewrites what followed its checkpoint; a new one (also after a run killed before its first
+    // checkpoint) starts the file afresh.
+    truncate_metrics(run_dir_ / "metrics.jsonl", ck ? step : -1);
     metrics = std::make_unique<JsonlWriter>(run_dir_ / "metrics.jsonl");
     tb = std::make_unique<TensorBoardWriter>(run_dir_ / "tb");
     for (const CropPretrainRecord& r : pretrain)
