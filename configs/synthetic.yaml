@@ -47,8 +47,8 @@ data:
   augment: true
   num_workers: 1
 train:
-  epochs: 18                   # 3,600 steps on the demo's 800 training frames (0.26 s per step with the
-                               # crops) after the ~9-minute crop stage: ~28 minutes in all
+  epochs: 30                   # 6,000 steps on the demo's 800 training frames (0.26 s per step beside the
+                               # crop stream): ~27 minutes in all with the validations
   batch_size: 4
   lr: 0.002
   weight_decay: 0.01
@@ -62,13 +62,18 @@ train:
   gamma: 0
   delta_first: 0
   delta_second: 0
-  # The encoder's own lr and its side stream: 32 ground-truth object crops of the training frames a step, and,
-  # before the network's first step, 20,000 steps of the encoder alone on crops (~9 minutes of the 30; the
-  # stage stops early at half of train.max_minutes, so DEMO_MINUTES=5 leaves the network 2.5 minutes).
+  # The encoder's own lr and its side stream: ground-truth object crops of the training frames, 32 a step, on a
+  # thread of their own beside the network's steps (one compute thread each on 2 cores: ~40,000 crop steps of
+  # ~36 ms in the 30 minutes; two threads on one stream scale poorly, docs/decisions.md "Object crops"); the
+  # encoder anneals with the network's schedule past its peak. Every other crop loses up to 30 % of its points
+  # from one side (object_crop_cut), as a predicted segment may: held out 83.2 / 63.2 ADD-S / ADD(S) and a
+  # median rotation error of 32 deg against 82.8 / 62.4 and 42 deg with whole crops (docs/benchmarks.md).
   object_encoder_lr: 0.001
   object_crops: 32
   object_crop_points: 128
-  object_crop_pretrain_steps: 20000
+  object_crop_cut: 0.3
+  object_crop_threads: 1
+  object_crop_pretrain_steps: 0
   log_every: 10
   checkpoint_every: 200
   keep_last: 2
@@ -79,5 +84,5 @@ train:
   precise_bn_batches: 32
 eval:
   split: val
-  every_epochs: 3
+  every_epochs: 5
   max_frames: 32

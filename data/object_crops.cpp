@@ -98,9 +98,11 @@ std::vector<ObjectCrop> extract_object_crops(const YcbVideoDataset& ds, const Ob
   return crops;
 }
 
-CropBatch sample_object_crops(const std::vector<ObjectCrop>& crops, int64_t K, int64_t M, Generator& gen) {
+CropBatch sample_object_crops(const std::vector<ObjectCrop>& crops, int64_t K, int64_t M, Generator& gen,
+                              double cut) {
   KG_CHECK(!crops.empty(), "sample_object_crops: no object crops (no instance with enough valid pixels)");
   KG_CHECK(K >= 1 && M >= 1, "sample_object_crops: K and M must be >= 1, got ", K, " and ", M);
+  KG_CHECK(cut >= 0 && cut < 1, "sample_object_crops: cut must be in [0, 1), got ", cut);
   CropBatch b;
   b.K = K, b.M = M;
   b.points.resize(static_cast<size_t>(K * M * 9));
@@ -113,9 +115,25 @@ CropBatch sample_object_crops(const std::vector<ObjectCrop>& crops, int64_t K, i
     const int64_t P = c.size();
     std::vector<int64_t> order(static_cast<size_t>(P));
     for (int64_t p = 0; p < P; ++p) order[static_cast<size_t>(p)] = p;
+    if (cut > 0 && gen.bernoulli(0.5)) {
+      // Keep the points on the near side of a line across the image plane: the ones of smallest projection
+      // onto a random direction, all but a share f in [0, cut).
+      const double angle = gen.uniform(0.0, 2.0 * M_PI), f = gen.uniform(0.0, cut);
+      const double dx = std::cos(angle), dy = std::sin(angle);
+      std::vector<std::pair<double, int64_t>> proj(static_cast<size_t>(P));
+      for (int64_t p = 0; p < P; ++p) {
+        const float* q = c.points.data() + 9 * p;
+        proj[static_cast<size_t>(p)] = {dx * q[0] + dy * q[1], p};
+      }
+      std::sort(proj.begin(), proj.end());
+      const int64_t keep = std::max<int64_t>(1, P - static_cast<int64_t>(std::floor(f * static_cast<double>(P))));
+      order.resize(static_cast<size_t>(keep));
+      for (int64_t p = 0; p < keep; ++p) order[static_cast<size_t>(p)] = proj[static_cast<size_t>(p)].second;
+    }
+    const int64_t kept = static_cast<int64_t>(order.size());
     shuffle(order.begin(), order.end(), gen);
     for (int64_t m = 0; m < M; ++m) {
-      const float* src = c.points.data() + 9 * order[static_cast<size_t>(m % P)];
+      const float* src = c.points.data() + 9 * order[static_cast<size_t>(m % kept)];
       std::copy(src, src + 9, b.points.data() + (k * M + m) * 9);
       b.labels[static_cast<size_t>(k * M + m)] = c.cls;
     }

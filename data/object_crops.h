@@ -32,7 +32,10 @@ struct ObjectCropOptions {
 std::vector<ObjectCrop> extract_object_crops(const YcbVideoDataset& ds, const ObjectCropOptions& opt, uint64_t seed);
 
 /// K crops drawn uniformly with replacement, M points each (a crop with fewer points repeats them; the
-/// max-pool of the encoder does not see a repeat).
+/// max-pool of the encoder does not see a repeat). cut > 0 (a fraction < 1): every other crop on average loses
+/// a random share in [0, cut) of its points from one side, beyond a line of random direction in the image plane
+/// (x, y of the camera frame) — an object partly missed by a predicted segment, as the encoder meets at
+/// inference. cut = 0 draws the same crops and points as before the option.
 struct CropBatch {
   int64_t K = 0, M = 0;
   std::vector<float> points;   ///< (K, M, 9)
@@ -42,6 +45,7 @@ struct CropBatch {
   std::vector<float> t;        ///< (K, 3)
 };
 /// Throws kg::Error when crops is empty or K, M < 1.
-CropBatch sample_object_crops(const std::vector<ObjectCrop>& crops, int64_t K, int64_t M, Generator& gen);
+CropBatch sample_object_crops(const std::vector<ObjectCrop>& crops, int64_t K, int64_t M, Generator& gen,
+                              double cut = 0.0);
 
 }  // namespace kg::data

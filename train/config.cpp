@@ -120,6 +120,9 @@ std::vector<Field> fields(Config& c) {
       {"train.max_momentum", &t.max_momentum, "one-cycle: highest beta1"},
       {"train.focal_gamma", &t.focal_gamma, "focal loss gamma"},
       {"train.focal_detach_weight", &t.focal_detach_weight, "FFB6D's focal variant: no gradient through (1-p)^gamma"},
+      {"train.seg_class_balance", &t.seg_class_balance,
+       "segmentation loss: weight each point by (count of its class in the batch)^-p, mean weight 1; 0 (the "
+       "paper): unweighted, 1: every class present counts alike"},
       {"train.alpha", &t.alpha, "weight of the segmentation loss"},
       {"train.beta", &t.beta, "weight of the keypoint-offset loss"},
       {"train.gamma", &t.gamma, "weight of the keypoint-geometry loss"},
@@ -133,10 +136,18 @@ std::vector<Field> fields(Config& c) {
        "with model.object_encoder: per step, this many ground-truth object crops of the training split (every "
        "valid pixel under an instance's mask) also train the encoder (0: none)"},
       {"train.object_crop_points", &t.object_crop_points, "points sampled from each object crop"},
+      {"train.object_crop_cut", &t.object_crop_cut,
+       "augmentation: every other crop loses a random share in [0, cut) of its points beyond a line across the "
+       "image plane (an object partly missed by a predicted segment); 0: whole crops"},
       {"train.object_crop_weight", &t.object_crop_weight, "weight of the object crops' pose loss (rot + mu t)"},
       {"train.object_crop_pretrain_steps", &t.object_crop_pretrain_steps,
        "with train.object_crops: steps of the object encoder alone on crops (its own AdamW, constant lr "
        "train.object_encoder_lr) before the network's first step of a new run (0: none)"},
+      {"train.object_crop_threads", &t.object_crop_threads,
+       "> 0: the crop stream runs beside the network's steps on its own thread with this many compute threads "
+       "(the network keeps the others), as many crop steps as fit, instead of train.object_crops crops inside "
+       "each network step; needs delta_first = delta_second = 0 (the encoder then learns from the crops only) and "
+       "not deterministic; under MPI the crops run inside the steps (0: inside the steps)"},
       {"train.pixel_seg_weight", &t.pixel_seg_weight,
        "with model.pixel_seg_head: weight of its focal loss, averaged over all pixels of the batch"},
       {"train.rot_candidates", &t.rot_candidates,
@@ -411,6 +422,8 @@ void validate_config(const Config& c, const std::string& source) {
   need(t.max_momentum >= t.base_momentum && t.max_momentum < 1, "train.max_momentum",
        "expected in [train.base_momentum, 1)", t.max_momentum);
   need(t.focal_gamma >= 0, "train.focal_gamma", "expected >= 0", t.focal_gamma);
+  need(t.seg_class_balance >= 0 && t.seg_class_balance <= 1, "train.seg_class_balance", "expected in [0, 1]",
+       t.seg_class_balance);
   for (auto [key, v] : {std::pair{"train.alpha", t.alpha}, {"train.beta", t.beta}, {"train.gamma", t.gamma},
                         {"train.mu", t.mu}, {"train.delta_first", t.delta_first},
                         {"train.delta_second", t.delta_second}})
@@ -419,6 +432,8 @@ void validate_config(const Config& c, const std::string& source) {
   need(t.rot_candidates >= 1, "train.rot_candidates", "expected >= 1", t.rot_candidates);
   need(t.object_crops >= 0, "train.object_crops", "expected >= 0", t.object_crops);
   need(t.object_crop_points >= 1, "train.object_crop_points", "expected >= 1", t.object_crop_points);
+  need(t.object_crop_cut >= 0 && t.object_crop_cut < 1, "train.object_crop_cut", "expected in [0, 1)",
+       t.object_crop_cut);
   need(t.object_crop_weight >= 0, "train.object_crop_weight", "expected >= 0", t.object_crop_weight);
   need(t.object_crop_pretrain_steps >= 0, "train.object_crop_pretrain_steps", "expected >= 0",
        t.object_crop_pretrain_steps);
@@ -427,6 +442,18 @@ void validate_config(const Config& c, const std::string& source) {
        t.object_crop_pretrain_steps);
   need(t.object_crops == 0 || !c.model.object_encoder.empty(), "train.object_crops",
        "needs model.object_encoder (the crops train it), got object_crops", t.object_crops);
+  need(t.object_crop_threads >= 0 && t.object_crop_threads < kMaxThreads, "train.object_crop_threads",
+       "expected 0.." + std::to_string(kMaxThreads - 1), t.object_crop_threads);
+  if (t.object_crop_threads > 0) {
+    need(t.object_crops > 0, "train.object_crop_threads",
+         "needs train.object_crops > 0 (the crops per step); object_crop_threads", t.object_crop_threads);
+    need(t.delta_first == 0 && t.delta_second == 0, "train.object_crop_threads",
+         "needs train.delta_first = train.delta_second = 0 (the network's pose loss would train the encoder the "
+         "thread trains); object_crop_threads",
+         t.object_crop_threads);
+    need(!t.deterministic, "train.object_crop_threads", "cannot run in train.deterministic mode (the crop steps "
+         "done depend on the clock); object_crop_threads", t.object_crop_threads);
+  }
   need(t.pixel_seg_weight >= 0, "train.pixel_seg_weight", "expected >= 0", t.pixel_seg_weight);
   need(t.precise_bn_batches >= 0 && t.precise_bn_batches <= kMaxPreciseBnBatches, "train.precise_bn_batches",
        "expected 0.." + std::to_string(kMaxPreciseBnBatches), t.precise_bn_batches);

@@ -98,6 +98,7 @@ struct TrainConfig {
   double max_momentum = 0.95;
   double focal_gamma = 2.0;
   bool focal_detach_weight = false;  // FFB6D's variant: no gradient through (1 - p)^gamma
+  double seg_class_balance = 0;    // focal-loss point weights (batch count of the point's class)^-p; 0: unweighted
   double alpha = 2.0;              // segmentation weight
   double beta = 1.0;               // keypoint-offset weight
   double gamma = 1.0;              // keypoint-geometry weight
@@ -109,8 +110,11 @@ struct TrainConfig {
   double object_encoder_lr = 0;    // peak lr of model.object_encoder's parameters; 0: lr
   int64_t object_crops = 0;        // with model.object_encoder: ground-truth object crops per step (0: none)
   int64_t object_crop_points = 128;  // points of each crop
+  double object_crop_cut = 0;        // every other crop loses up to this share of its points from one side
   double object_crop_weight = 1.0;   // weight of the crops' pose loss (rot + mu t)
   int64_t object_crop_pretrain_steps = 0;  // encoder-only crop steps before the network's first step
+  int64_t object_crop_threads = 0;  // > 0: the crop stream on a thread of its own (this many compute threads)
+                                    // beside the network's steps, instead of inside them
   double pixel_seg_weight = 1.0;   // with model.pixel_seg_head: weight of its focal loss over all pixels
   int64_t seed = 0;
   bool deterministic = false;      // single-threaded, bit-reproducible mode

@@ -67,12 +67,14 @@ void check_rotations(const char* op, const Tensor& R_pred, const Tensor& R_gt, c
 
 }  // namespace
 
-Tensor focal_loss(const Tensor& logits, const Tensor& labels, double gamma, bool detach_weight) {
+Tensor focal_loss(const Tensor& logits, const Tensor& labels, double gamma, bool detach_weight,
+                  double class_balance) {
   check_float("focal_loss", "logits", logits, logits.defined() ? logits.dtype() : DType::f32);
   KG_CHECK(logits.dim() == 3, "focal_loss: logits must be (B, C, N), got ", shape_str(logits.shape()));
   const int64_t B = logits.size(0), C = logits.size(1), N = logits.size(2);
   check_labels("focal_loss", labels, B, N);
   KG_CHECK(gamma >= 0, "focal_loss: gamma must be >= 0, got ", gamma);
+  KG_CHECK(class_balance >= 0, "focal_loss: class_balance must be >= 0, got ", class_balance);
   const std::vector<int64_t> lv = labels.to_vector<int64_t>();
   for (size_t i = 0; i < lv.size(); ++i)
     KG_CHECK(lv[i] >= 0 && lv[i] < C, "focal_loss: label ", lv[i], " at (", i / N, ", ", i % N, ") is outside [0, ",
@@ -81,6 +83,16 @@ Tensor focal_loss(const Tensor& logits, const Tensor& labels, double gamma, bool
   const Tensor lp = gather(logp, 1, labels.contiguous().unsqueeze(1));    // (B, 1, N)
   Tensor weight = pow(rsub(1.0, exp(lp)), gamma);
   if (detach_weight) weight = weight.detach();
+  if (class_balance > 0) {
+    std::vector<double> count(C, 0.0);
+    for (int64_t l : lv) count[l] += 1;
+    std::vector<double> wv(lv.size());
+    double total = 0;
+    for (size_t i = 0; i < lv.size(); ++i) total += wv[i] = std::pow(count[lv[i]], -class_balance);
+    const double scale = static_cast<double>(lv.size()) / total;
+    for (double& x : wv) x *= scale;
+    weight = mul(weight, from_vector<double>(wv, {B, 1, N}).to(logits.dtype()));
+  }
   return neg(mean(mul(weight, lp)));
 }
 
@@ -197,12 +209,13 @@ LossWeights loss_weights(const TrainConfig& t, int64_t epoch) {
   w.delta = loss_delta(t, epoch);
   w.focal_gamma = t.focal_gamma;
   w.focal_detach_weight = t.focal_detach_weight;
+  w.seg_class_balance = t.seg_class_balance;
   return w;
 }
 
 LossTerms compute_losses(const LossInputs& in, const LossWeights& w) {
   LossTerms r;
-  r.seg = focal_loss(in.seg_logits, in.labels, w.focal_gamma, w.focal_detach_weight);
+  r.seg = focal_loss(in.seg_logits, in.labels, w.focal_gamma, w.focal_detach_weight, w.seg_class_balance);
   {
     // A term of weight 0 is still computed for the log, without a graph: its backward would only add zeros
     // (the keypoint-geometry loss's and the pose branch's are the costliest).

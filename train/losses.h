@@ -21,8 +21,11 @@ struct TrainConfig;
 ///   mean_n  -(1 - p_n)^gamma * log p_n,  p_n = softmax(logits)[label_n] at point n.
 /// logits: (B, C, N), labels: (B, N) i64 in [0, C). detach_weight = true stops the gradient through the
 /// (1 - p)^gamma factor, as FFB6D's implementation does (`Variable(logpt.data.exp())`); the default
-/// differentiates the whole expression. Throws kg::Error on bad shapes/dtypes or a label outside [0, C).
-Tensor focal_loss(const Tensor& logits, const Tensor& labels, double gamma = 2.0, bool detach_weight = false);
+/// differentiates the whole expression. class_balance = q > 0 weights point n by c(label_n)^-q, c the count of
+/// that class over the B*N points, the weights scaled to mean 1 (q = 1: each class present in the batch weighs
+/// alike, whatever its size). Throws kg::Error on bad shapes/dtypes or a label outside [0, C).
+Tensor focal_loss(const Tensor& logits, const Tensor& labels, double gamma = 2.0, bool detach_weight = false,
+                  double class_balance = 0.0);
 
 /// L1 keypoint-offset loss: sum_b sum_k sum_{n fg} |pred - target|_1 / (n_fg(b) + 1e-3).
 /// pred, target: (B, K, N, 3) offsets (point - keypoint; permute the data's (B, N, K, 3) targets with
@@ -54,6 +57,7 @@ struct LossWeights {
   double alpha = 2.0, beta = 1.0, gamma = 1.0, mu = 2.0, delta = 0.01;
   double focal_gamma = 2.0;
   bool focal_detach_weight = false;
+  double seg_class_balance = 0.0;
 };
 /// The weights of train config `t` at a 0-based epoch (delta from loss_delta()).
 LossWeights loss_weights(const TrainConfig& t, int64_t epoch);

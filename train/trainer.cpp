@@ -466,6 +466,25 @@ TrainResult Trainer::run() {
           std::cout << std::endl;
         });
   }
+  // The concurrent crop stream (train.object_crop_threads): its own thread and compute threads from here on,
+  // the network the rest.
+  std::unique_ptr<ConcurrentCropStream> crop_stream;
+  std::optional<ThreadScope> network_threads;
+  if (t.object_crop_threads > 0 && net_->object_encoder && dist) {
+    if (main_rank)
+      std::cout << "object crops: train.object_crop_threads runs in one process only; with " << opt_.world_size
+                << " processes the crops run inside each step (" << t.object_crops << " per step and process)"
+                << std::endl;
+  } else if (t.object_crop_threads > 0 && net_->object_encoder) {
+    const int crop_threads = static_cast<int>(t.object_crop_threads);
+    crop_stream = std::make_unique<ConcurrentCropStream>(*net_->object_encoder, std::move(crops), table, cfg_,
+                                                         Generator::derive(seed, {kCropStream, 2}).next_u64(),
+                                                         crop_threads);
+    network_threads.emplace(std::max(1, num_threads() - crop_threads));
+    if (main_rank)
+      std::cout << "object crops: a stream of its own beside the network's steps (" << crop_threads << " + "
+                << num_threads() << " compute threads)" << std::endl;
+  }
   std::unique_ptr<GradientReducer> reducer;
   if (dist) {
     dist->broadcast_module(*net_);  // every rank starts from rank 0's weights and buffers
@@ -498,8 +517,19 @@ TrainResult Trainer::run() {
   if (main_rank && opt_.progress)
     bar = std::make_unique<ProgressBar>(shown_total, *opt_.progress, opt_.progress_tty, t.log_every);
 
-  auto save = [&](int64_t next_epoch, int64_t next_batch) {
+  // The network's copy of the encoder takes the concurrent stream's weights before it is validated or saved.
+  auto sync_crop_stream = [&] {
+    if (crop_stream) crop_stream->sync_into(*net_->object_encoder);
+  };
+  auto write_crop_stream_records = [&] {
+    if (!crop_stream || !metrics) return;
+    for (const CropPretrainRecord& r : crop_stream->take_records())
+      metrics->write({{"type", "crop_stream"}, {"step", step}, {"crop_step", r.step},
+                      {"loss", {{"crop_rot", r.rot}, {"crop_t", r.t}}}, {"seconds", r.seconds}});
+  };
+  auto save = [&](int64_t next_epoch, int64_t next_batch, bool sync = true) {
     if (!main_rank) return;
+    if (sync) sync_crop_stream();
     Checkpoint c;
     c.model = net_->state_dict();
     c.optimizer = os.optimizer->state_tensors();
@@ -516,6 +546,11 @@ TrainResult Trainer::run() {
     res.last_checkpoint = ckpts->save(c);
   };
   auto finish = [&](TrainStatus s, std::string msg) {
+    if (crop_stream) {
+      crop_stream->stop();  // rethrows its error; the checkpoints above have its last weights
+      write_crop_stream_records();
+      if (main_rank) msg += "; " + std::to_string(crop_stream->steps()) + " concurrent crop steps";
+    }
     if (bar) bar->finish();
     res.status = s;
     res.step = step;
@@ -578,11 +613,12 @@ TrainResult Trainer::run() {
         terms = compute_losses(li, w);
       }
       ExtraLosses extra;
-      if (!crops.empty()) {
+      if (!crops.empty() && !crop_stream) {
         // Each rank its own crops: the gradients are averaged over the ranks with the rest.
         Generator cg = Generator::derive(seed, {kCropStream, static_cast<uint64_t>(step + 1),
                                                 static_cast<uint64_t>(opt_.rank)});
-        const data::CropBatch cb = data::sample_object_crops(crops, t.object_crops, t.object_crop_points, cg);
+        const data::CropBatch cb = data::sample_object_crops(crops, t.object_crops, t.object_crop_points, cg,
+                                                                 t.object_crop_cut);
         const Tensor crop = object_crop_loss(*net_->object_encoder, cb, table, cfg_.data.symmetric_ids, w.mu,
                                              extra.values);
         extra.add_weighted(mul(crop, t.object_crop_weight));
@@ -590,7 +626,7 @@ TrainResult Trainer::run() {
       if (out.pixel_seg_logits.defined()) {
         KG_CHECK(bt.targets.pixel_labels.defined(), "model.pixel_seg_head: the batch has no label image");
         const Tensor px = focal_loss(out.pixel_seg_logits, bt.targets.pixel_labels, w.focal_gamma,
-                                     w.focal_detach_weight);
+                                     w.focal_detach_weight, w.seg_class_balance);
         extra.values["pixel_seg"] = px.item();
         extra.add_weighted(mul(px, t.pixel_seg_weight));
       }
@@ -637,6 +673,9 @@ TrainResult Trainer::run() {
       os.optimizer->step();
       os.schedule_step();
       ++step;
+      // Past the schedule's peak the concurrent crop stream anneals with it (its lr is constant before).
+      if (crop_stream && os.schedule && static_cast<double>(step) >= t.pct_start * static_cast<double>(total_steps))
+        crop_stream->set_lr_scale(os.optimizer->groups().front().lr / t.lr);
       const double t3 = now_seconds();
       // Seconds of this step: waiting for the loader, forward + losses, backward, optimiser.
       const nlohmann::json timing = {{"data", t0 - t_wait}, {"forward", t1 - t0}, {"backward", t2 - t1},
@@ -659,6 +698,7 @@ TrainResult Trainer::run() {
                         {"lr", lr}, {"samples_per_s", sps}, {"time", unix_time()}, {"loss", loss},
                         {"seconds", timing}});
         tb->add_scalars(scalars, step);
+        write_crop_stream_records();
         interval_start = now;
         interval_samples = 0;
         last_sps = sps;
@@ -713,6 +753,7 @@ TrainResult Trainer::run() {
     const int64_t every = cfg_.eval.every_epochs;
     bool improved = false;
     // Rank 0 alone validates (BatchNorm in eval mode: no collective inside); the others wait below.
+    sync_crop_stream();  // the validated weights are the saved ones (save below without a new sync)
     if (opt_.validate && main_rank && (last_epoch || (every > 0 && (epoch + 1) % every == 0))) {
       if (t.precise_bn_batches > 0) {
         // The running statistics (RandLA-Net's are ~the last batch's: momentum 0.99) re-estimated over many
@@ -737,6 +778,7 @@ TrainResult Trainer::run() {
       if (main_rank) {
         nlohmann::json rec = {{"type", "val"}, {"step", step}, {"epoch", epoch}, {"time", unix_time()}};
         rec.update(validation_json(v));
+        if (crop_stream) rec["crop_steps"] = crop_stream->steps();
         metrics->write(rec);
         tb->add_scalars({{"val/adds_auc", v.adds_auc},
                          {"val/addsym_auc", v.addsym_auc},
@@ -745,7 +787,7 @@ TrainResult Trainer::run() {
                         step);
       }
     }
-    save(epoch + 1, 0);
+    save(epoch + 1, 0, /*sync=*/false);
     if (improved && main_rank) ckpts->mark_best(res.last_checkpoint);
     bool stop_now = stop_requested();
     if (dist) {

@@ -29,6 +29,27 @@ TEST(Losses, FocalHandComputed) {
   EXPECT_NEAR(focal_loss(logits, labels, 0.0).item(), (std::log(2.0) - std::log(0.75)) / 2, 1e-12);
 }
 
+TEST(Losses, FocalClassBalanceHandComputed) {
+  // Three points: labels 0, 1, 1 (class 0 once, class 1 twice); every logit 0 over C = 2 -> p = 1/2 each,
+  // focal term f = 0.25 ln 2 at each point.
+  const Tensor logits = zeros({1, 2, 3}, DType::f64);
+  const Tensor labels = i64({0, 1, 1}, {1, 3});
+  const double f = 0.25 * std::log(2.0);
+  EXPECT_NEAR(focal_loss(logits, labels, 2.0, false, 0.0).item(), f, 1e-12);
+  // q = 1: weights 1/1, 1/2, 1/2 scaled to mean 1 (x 3/2): 1.5, 0.75, 0.75 -> the same mean of equal terms.
+  EXPECT_NEAR(focal_loss(logits, labels, 2.0, false, 1.0).item(), f, 1e-12);
+  // Unequal terms: point 0 (label 0) has p = 3/4 (logits ln 3, 0), the others p = 1/2 as before.
+  const Tensor l2 = f64({std::log(3.0), 0.0, 0.0, 0.0, 0.0, 0.0}, {1, 2, 3});
+  const double f0 = 0.0625 * -std::log(0.75);
+  EXPECT_NEAR(focal_loss(l2, labels, 2.0, false, 0.0).item(), (f0 + 2 * f) / 3, 1e-12);
+  // q = 1: each class weighs alike: (1.5 f0 + 0.75 f + 0.75 f) / 3 = (f0 + f) / 2.
+  EXPECT_NEAR(focal_loss(l2, labels, 2.0, false, 1.0).item(), (f0 + f) / 2, 1e-12);
+  // q = 0.5: weights 1, 1/sqrt 2, 1/sqrt 2 scaled to mean 1.
+  const double r = 1 / std::sqrt(2.0), sc = 3 / (1 + 2 * r);
+  EXPECT_NEAR(focal_loss(l2, labels, 2.0, false, 0.5).item(), sc * (f0 + 2 * r * f) / 3, 1e-12);
+  EXPECT_THROW(focal_loss(l2, labels, 2.0, false, -1.0), Error);
+}
+
 TEST(Losses, FocalGradcheckNonContiguous) {
   Generator g(3);
   Tensor x = leaf(randn({2, 5, 4}, g, 0, 1, DType::f64));  // (B, N, C), transposed to (B, C, N) below
@@ -37,6 +58,9 @@ TEST(Losses, FocalGradcheckNonContiguous) {
                                  {x}));
   EXPECT_TRUE(test::gradcheck_ok(
       [&](const std::vector<Tensor>& in) { return focal_loss(in[0].transpose(1, 2), labels, 1.5); }, {x}));
+  EXPECT_TRUE(test::gradcheck_ok(
+      [&](const std::vector<Tensor>& in) { return focal_loss(in[0].transpose(1, 2), labels, 2.0, false, 0.7); },
+      {x}));
 }
 
 TEST(Losses, FocalDetachedWeightGradient) {

@@ -4,13 +4,17 @@
 //  - the dense pixel table names each pixel's nearest sampled point and each sampled point's own pixel;
 //  - the encoder on the dense pixels equals the encoder on the sampled points when the pixels are those points;
 //  - the learning test: encoder-only steps on crops of one class learn the orientation of held-out frames, and
-//    the outputs of two renders of the object differ as the renders' poses do (they hardly do at initialisation).
+//    the outputs of two renders of the object differ as the renders' poses do (they hardly do at initialisation);
+//  - the concurrent crop stream (train.object_crop_threads) learns on its own thread while the caller goes on,
+//    hands its weights over between two of its steps and reports its errors.
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <map>
+#include <thread>
 #include <vector>
 
 #include <Eigen/Geometry>
@@ -28,6 +32,7 @@
 #include "train/batch_tensors.h"
 #include "train/config.h"
 #include "train/crop_pretrain.h"
+#include "train/losses.h"
 #include "train/net_factory.h"
 #include "train/pose_loss.h"
 
@@ -127,6 +132,44 @@ TEST(ObjectCrops, SampleDrawsWholeCropsAndRejectsBadCounts) {
   EXPECT_THROW(data::sample_object_crops({}, 1, 1, gen), Error);
   EXPECT_THROW(data::sample_object_crops(crops, 0, 1, gen), Error);
   EXPECT_THROW(data::sample_object_crops(crops, 1, 0, gen), Error);
+}
+
+// train.object_crop_cut: a cut crop keeps the points on one side of a line across the image plane, at least
+// (1 - cut) of them; about half the crops are cut; cut = 0 draws what the sampler drew before the option.
+TEST(ObjectCrops, SampleWithACutKeepsOneSideOfALine) {
+  std::vector<data::ObjectCrop> crops(1);
+  crops[0].cls = 5;
+  crops[0].R[0] = crops[0].R[4] = crops[0].R[8] = 1.f;
+  constexpr int P = 100;
+  for (int p = 0; p < P; ++p) {  // points on a line along x, 1 mm apart; the 4th column holds the index
+    const float row[9] = {0.001f * static_cast<float>(p), 0.f, 1.f, static_cast<float>(p), 0, 0, 0, 0, 0};
+    crops[0].points.insert(crops[0].points.end(), row, row + 9);
+  }
+  constexpr int64_t K = 200;
+  Generator gen(7);
+  const data::CropBatch b = data::sample_object_crops(crops, K, P, gen, 0.5);
+  int cut = 0, whole = 0;
+  for (int64_t k = 0; k < K; ++k) {
+    std::vector<int> seen(P, 0);
+    for (int64_t m = 0; m < P; ++m) seen[static_cast<size_t>(b.points[static_cast<size_t>((k * P + m) * 9 + 3)])] = 1;
+    int n = 0, first = P, last = -1;
+    for (int p = 0; p < P; ++p)
+      if (seen[static_cast<size_t>(p)]) ++n, first = std::min(first, p), last = std::max(last, p);
+    ASSERT_GT(n, P / 2) << "crop " << k << " lost more than the cut";
+    ASSERT_EQ(last - first + 1, n) << "crop " << k << ": the kept points are not one side of a line";
+    ASSERT_TRUE(first == 0 || last == P - 1) << "crop " << k;
+    (n == P ? whole : cut) += 1;
+  }
+  EXPECT_GT(cut, K / 4);
+  EXPECT_GT(whole, K / 4);
+  // cut = 0 is the sampler without the option, draw for draw.
+  Generator g1(3), g2(3);
+  const data::CropBatch x = data::sample_object_crops(crops, 8, 16, g1);
+  const data::CropBatch y = data::sample_object_crops(crops, 8, 16, g2, 0.0);
+  EXPECT_EQ(x.points, y.points);
+  EXPECT_EQ(g1.uniform(), g2.uniform());
+  EXPECT_THROW(data::sample_object_crops(crops, 1, 1, gen, 1.0), Error);
+  EXPECT_THROW(data::sample_object_crops(crops, 1, 1, gen, -0.1), Error);
 }
 
 TEST(DensePixels, NameTheNearestSampledPointAndEachPointsOwnPixel) {
@@ -264,6 +307,27 @@ CropScores score(const nn::kgpose::ObjectPoseEncoder& enc, const std::vector<dat
   return {median(err), median(out), median(truth), median(agree)};
 }
 
+// The frames of make_dataset() with the encoder of their config: the training split, the held-out crops, the
+// model-point table and a new network (its encoder in eval mode).
+struct EncoderOnCrops {
+  Config cfg;
+  data::YcbVideoDataset train_ds, test_ds;
+  std::vector<data::ObjectCrop> held_out;
+  ModelPointTable table;
+  std::shared_ptr<nn::kgpose::KGposeNet> net;
+  explicit EncoderOnCrops(Config c)
+      : cfg(std::move(c)),
+        train_ds(dataset_options(cfg, "train", true)),
+        test_ds(dataset_options(cfg, "keyframe", false)),
+        held_out(data::extract_object_crops(test_ds, {}, 2)),
+        table(model_point_table(train_ds, cfg.model.n_classes, 64, 3)) {
+    Generator gen(4);
+    net = make_net(cfg, gen);
+    net->object_encoder->eval();
+  }
+  nn::kgpose::ObjectPoseEncoder& encoder() { return *net->object_encoder; }
+};
+
 // The suite's learning test: one class (the drill, whose shape shows its orientation), one object a frame,
 // encoder-only steps on ground-truth crops of the training frames (train.object_crop_pretrain_steps). Judged on
 // the crops of held-out frames: the rotation error falls clearly, and the outputs for two different renders
@@ -275,20 +339,15 @@ TEST(CropPretraining, LearnsTheOrientationOfHeldOutFramesOfOneClass) {
                              "model.object_translation=true", "train.object_crops=32",
                              "train.object_crop_points=128", "train.object_crop_pretrain_steps=1500",
                              "train.object_encoder_lr=1e-3"});
-  const data::YcbVideoDataset train_ds(dataset_options(cfg, "train", true));
-  const data::YcbVideoDataset test_ds(dataset_options(cfg, "keyframe", false));
-  const std::vector<data::ObjectCrop> train = data::extract_object_crops(train_ds, {}, 1);
-  const std::vector<data::ObjectCrop> held_out = data::extract_object_crops(test_ds, {}, 2);
+  EncoderOnCrops e(cfg);
+  const std::vector<data::ObjectCrop> train = data::extract_object_crops(e.train_ds, {}, 1);
+  const std::vector<data::ObjectCrop>& held_out = e.held_out;
   ASSERT_GE(train.size(), 200u);
   ASSERT_GE(held_out.size(), 20u);
-  const ModelPointTable table = model_point_table(train_ds, cfg.model.n_classes, 64, 3);
-  Generator gen(4);
-  auto net = make_net(cfg, gen);
-  nn::kgpose::ObjectPoseEncoder& enc = *net->object_encoder;
-  enc.eval();
+  nn::kgpose::ObjectPoseEncoder& enc = e.encoder();
   const CropScores before = score(enc, held_out);
   enc.train();
-  const std::vector<CropPretrainRecord> rec = pretrain_object_encoder(enc, train, table, cfg, 5, 300);
+  const std::vector<CropPretrainRecord> rec = pretrain_object_encoder(enc, train, e.table, cfg, 5, 300);
   enc.eval();
   const CropScores after = score(enc, held_out);
   ASSERT_EQ(rec.size(), 5u);
@@ -304,6 +363,79 @@ TEST(CropPretraining, LearnsTheOrientationOfHeldOutFramesOfOneClass) {
   EXPECT_LT(rec.back().rot, 0.7 * rec.front().rot);
 }
 
+// The stream on a thread of its own: the caller's encoder is untouched until sync_into(), which gives it the
+// stream's weights of that moment; it has then learnt (held-out error falls), one record per `every` steps.
+TEST(ConcurrentCropStream, LearnsOnItsOwnThreadAndHandsOverItsWeights) {
+  kg::test::TempDir dir("crop_stream");
+  Config cfg = make_dataset(dir.path / "root", {15}, 120, 16, 1, 11,
+                            {"model.object_encoder=[32,64,128]", "model.rot_hidden=[64,64]",
+                             "model.object_translation=true", "train.object_crops=32",
+                             "train.object_crop_points=128", "train.object_encoder_lr=1e-3"});
+  EncoderOnCrops e(cfg);
+  const std::vector<data::ObjectCrop>& held_out = e.held_out;
+  ASSERT_GE(held_out.size(), 12u);
+  nn::kgpose::ObjectPoseEncoder& enc = e.encoder();
+  const TensorMap initial_copy = [&] {  // state_dict() shares the parameters' storage
+    TensorMap m;
+    for (const auto& [k, v] : enc.state_dict()) m.emplace(k, v.clone());
+    return m;
+  }();
+  const double before = score(enc, held_out).error;
+  constexpr int64_t kSteps = 1200;
+  {
+    ConcurrentCropStream stream(enc, data::extract_object_crops(e.train_ds, {}, 1), e.table, cfg, 5, 1, 200);
+    const auto start = std::chrono::steady_clock::now();
+    while (stream.steps() < kSteps) {
+      ASSERT_LT(std::chrono::steady_clock::now() - start, std::chrono::minutes(3)) << stream.steps() << " steps";
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    EXPECT_TRUE(test::same_tensors(enc.state_dict(), initial_copy)) << "the caller's encoder changed before sync_into";
+    stream.sync_into(enc);
+    const int64_t at_sync = stream.steps();
+    stream.stop();
+    EXPECT_GE(stream.steps(), at_sync);
+    const std::vector<CropPretrainRecord> rec = stream.take_records();
+    ASSERT_GE(rec.size(), static_cast<size_t>(kSteps / 200));
+    EXPECT_EQ(rec.front().step, 200);
+    EXPECT_LT(rec.back().rot, 0.8 * rec.front().rot);
+    EXPECT_TRUE(stream.take_records().empty());
+  }
+  EXPECT_FALSE(test::same_tensors(enc.state_dict(), initial_copy));
+  const double after = score(enc, held_out).error;
+  std::printf("concurrent stream, %lld+ steps: held-out median rotation error %.1f -> %.1f deg\n",
+              static_cast<long long>(kSteps), before, after);
+  EXPECT_GT(before, 80.0);
+  EXPECT_LT(after, 0.6 * before);
+}
+
+TEST(ConcurrentCropStream, ReportsTheErrorOfItsThread) {
+  kg::test::TempDir dir("crop_stream_error");
+  Config cfg = make_dataset(dir.path / "root", {15}, 8, 2, 1, 12,
+                            {"model.object_encoder=[8]", "train.object_crops=4", "train.object_crop_points=16"});
+  const data::YcbVideoDataset train_ds(dataset_options(cfg, "train", true));
+  std::vector<data::ObjectCrop> crops = data::extract_object_crops(train_ds, {}, 1);
+  ASSERT_FALSE(crops.empty());
+  for (data::ObjectCrop& c : crops) std::fill(c.points.begin(), c.points.end(), NAN);  // a non-finite loss
+  const ModelPointTable table = model_point_table(train_ds, cfg.model.n_classes, 16, 3);
+  Generator gen(4);
+  auto net = make_net(cfg, gen);
+  ConcurrentCropStream stream(*net->object_encoder, std::move(crops), table, cfg, 5, 1);
+  const auto start = std::chrono::steady_clock::now();
+  bool thrown = false;
+  while (!thrown && std::chrono::steady_clock::now() - start < std::chrono::seconds(60)) {
+    try {
+      stream.sync_into(*net->object_encoder);
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    } catch (const Error& e) {
+      thrown = true;
+      EXPECT_NE(std::string(e.what()).find("non-finite loss"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_TRUE(thrown) << "sync_into never reported the thread's error";
+  EXPECT_THROW(stream.stop(), Error);
+  EXPECT_EQ(stream.steps(), 0);
+}
+
 TEST(ObjectCropConfig, NeedsTheEncoderAndPositiveCounts) {
   const fs::path cfg = fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml";
   EXPECT_THROW(load_config(cfg, {"train.object_crops=8"}), Error);  // no model.object_encoder
@@ -313,6 +445,31 @@ TEST(ObjectCropConfig, NeedsTheEncoderAndPositiveCounts) {
   EXPECT_THROW(load_config(cfg, {"model.object_encoder=[8]", "train.object_crop_pretrain_steps=10"}), Error);
   EXPECT_NO_THROW(load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=8",
                                     "train.object_crop_pretrain_steps=10", "model.object_dense=true"}));
+  // The concurrent stream: crops, no pose loss into the encoder, not deterministic.
+  const std::vector<std::string> stream = {"model.object_encoder=[8]", "train.object_crops=8",
+                                           "train.object_crop_threads=1", "train.delta_first=0",
+                                           "train.delta_second=0", "train.deterministic=false"};
+  EXPECT_NO_THROW(load_config(cfg, stream));
+  auto with = [&](const std::string& more) {
+    std::vector<std::string> v = stream;
+    v.push_back(more);
+    return v;
+  };
+  for (const std::string& bad : {"train.object_crops=0", "train.delta_second=1", "train.deterministic=true",
+                                 "train.object_crop_threads=-1"}) {
+    try {
+      load_config(cfg, with(bad));
+      ADD_FAILURE() << bad << " was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("train.object_crop"), std::string::npos) << bad << ": " << e.what();
+    }
+  }
+  // The segmentation loss's class balance is a power in [0, 1].
+  EXPECT_THROW(load_config(cfg, {"train.seg_class_balance=1.5"}), Error);
+  EXPECT_THROW(load_config(cfg, {"train.seg_class_balance=-0.1"}), Error);
+  EXPECT_THROW(load_config(cfg, {"train.object_crop_cut=1"}), Error);
+  EXPECT_NO_THROW(load_config(cfg, {"train.object_crop_cut=0.3"}));
+  EXPECT_EQ(loss_weights(load_config(cfg, {"train.seg_class_balance=0.5"}).train, 0).seg_class_balance, 0.5);
 }
 
 }  // namespace

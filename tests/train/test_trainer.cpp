@@ -136,6 +136,42 @@ TEST(Trainer, InterruptedAndResumedWithObjectCropsAndPixelSegmentationEqualsUnin
   EXPECT_EQ(read_metrics(dir.path / "split", "crop_pretrain").size(), 1u);
 }
 
+// train.object_crop_threads: the crops train the encoder on a thread of their own, not inside the network's
+// steps; each validation and checkpoint sees the stream's weights of that moment, and the run reports its steps.
+TEST(Trainer, ConcurrentCropStreamTrainsTheEncoderBesideTheSteps) {
+  TempDir dir("trainer_crop_stream");
+  const Config cfg = tiny_config({"train.epochs=3", "train.checkpoint_every=0", "model.object_encoder=[8,8]",
+                                  "model.object_translation=true", "train.object_crops=4",
+                                  "train.object_crop_points=16", "train.object_crop_threads=1",
+                                  "train.delta_first=0", "train.delta_second=0", "train.deterministic=false"});
+  auto encoder_of = [](const TensorMap& m) {
+    TensorMap e;
+    for (const auto& [k, v] : m)
+      if (k.rfind("object_encoder.", 0) == 0) e.emplace(k, v.clone());
+    return e;
+  };
+  const TensorMap initial = encoder_of(untrained_model(cfg).net->state_dict());
+  ASSERT_FALSE(initial.empty());
+  TrainerOptions o;
+  std::vector<TensorMap> validated;
+  o.validate = [&](nn::kgpose::KGposeNet& net, const Config&) {
+    validated.push_back(encoder_of(net.state_dict()));
+    return ValidationResult{};
+  };
+  const TrainResult r = Trainer(cfg, dir.path / "run", o).run();
+  ASSERT_EQ(r.status, TrainStatus::completed) << r.message;
+  EXPECT_NE(r.message.find("concurrent crop steps"), std::string::npos) << r.message;
+  for (const auto& rec : read_metrics(dir.path / "run"))
+    EXPECT_FALSE(rec["loss"].contains("crop_rot")) << "crops inside the network's steps: " << rec.dump();
+  const auto val = read_metrics(dir.path / "run", "val");
+  ASSERT_EQ(val.size(), 3u);
+  EXPECT_GE(val.back()["crop_steps"].get<int64_t>(), val.front()["crop_steps"].get<int64_t>());
+  ASSERT_EQ(validated.size(), 3u);
+  // The encoder moved (only the stream trains it), and the last checkpoint holds what was validated last.
+  EXPECT_FALSE(same_tensors(validated.back(), initial));
+  EXPECT_TRUE(same_tensors(encoder_of(load_checkpoint(r.last_checkpoint).model), validated.back()));
+}
+
 TEST(Trainer, PixelSegmentationLossFallsAndOnlyItsWeightMovesTheTotal) {
   TempDir dir("trainer_pixel_seg");
   const std::vector<std::string> base = {"train.epochs=6", "train.checkpoint_every=0", "model.pixel_seg_head=true"};
