@@ -1,6 +1,5 @@
 // Exact k-nearest-neighbour search in a uniform grid of cells, for the neighbour tables' point clouds and
-// pixel maps (data/neighbours.cpp): faster there than a KD-tree (docs/benchmarks.md, 2026-12-21, eleventh
-// session).
+// pixel maps (data/neighbours.cpp): faster there than a KD-tree (docs/decisions.md, "Data").
 #pragma once
 
 #include <cstdint>

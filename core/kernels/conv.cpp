@@ -104,12 +104,10 @@ std::vector<int64_t> depth_offsets(const Conv2dShape& s, int64_t c_stride, int64
 // of NR consecutive outputs of one output row, is simply NR consecutive floats of that buffer at a fixed offset.
 // The indirect micro-kernel reads them in place, so the B operand is never packed (packing it cost about as
 // much as the FMAs at O = 64).
-// Depth block of the direct path. Measured (one thread, CPU time, 64->64 3x3 at 240x320): 192 -> 52-56 ms,
-// 384 -> 45-46 ms, 576 -> 46-54 ms.
+// Depth block of the direct path (docs/kernels.md, "Direct convolution thresholds").
 constexpr int64_t kDirectKc = 384;
-// Largest weight tensor the direct path takes. Measured (2 threads): 512->512 3x3 dil. 4 at 60x80 (9.4 MB of
-// weights) 89 ms direct vs 71 ms implicit GEMM, 256->256 dil. 2 (2.4 MB) 20.2 vs 18.4 ms; 128->128 (0.6 MB)
-// 5.1 ms either way.
+// Largest weight tensor the direct path takes: beyond, the implicit GEMM's packing pays (docs/kernels.md,
+// "Direct convolution thresholds").
 constexpr int64_t kDirectMaxWeightBytes = int64_t{1} << 20;
 
 // Sizes shared by the two paths that read B in place (direct and grid). Wp, plane, xp_size and padded_buffer are

@@ -288,21 +288,11 @@ int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool spli
 //   W >= gcd(S, kL2SetPeriod)), and its C tiles crowd the packed B block out of them.
 // There M is split instead, if it has at least kMinPanelsToSplitM panels a thread and N < 2M (beyond, each
 // thread's packing of all of B costs more) - for the set aliasing only where the split over N would pack A per
-// block (where it reads A packed once up front, 2048^3: 377-404 over N against 380-394 over M in alternating
-// kg_bench_gemm runs). Measured, 2 threads, best of 8-40 calls of each split forced
-// (docs/benchmarks.md, sixteenth session): 1024^3 384-400 GFLOP/s split over N, 406-416 over M, and 411-418 over
-// N with C's rows padded by 16-256 floats (padding A or B: no change); 1024 x N x 1024 with rows 32 bytes off
-// lines (N = 1000, 1016, 1032, 1048) 378-395 over N, 397-412 over M, with rows on lines (N = 960-1072
-// otherwise) alike either way; 480 x 512 x 19200 A^T B +9 %. Split over N is kept where it was as fast or faster:
-// 640 x 800 x 1024 and 768 x 1152 x 1024 (rows on lines, sets covered) 1-4 % faster than over M, 512 x 2048 x 2048
-// and 448 x 2048 x 1024 (N >= 2M) 4-5 %, 128^2 x 12800 and 256^3 (few panels) 5-20 %.
-// Where the split over N is kept although its ranges conflict (N >= 2M, or too few panels to split M), the
+// block. Where the split over N is kept although its ranges conflict (N >= 2M, or too few panels to split M), the
 // product runs into a staging copy of C whose rows are on lines and an odd number of lines apart, if the depth
 // is at least kStageMinK (one copy of M x N, two with beta != 0, against 2 M N K flops) and the ranges are whole
-// lines (else they would share lines in the copy too). Against the code before, 2 threads, best of 8 calls,
-// three alternating passes: 512 x 1024 x 4096 (rows 4 KiB apart) 375-388 -> 395-404 GFLOP/s, 256 x 1024 x 4096
-// 379-383 -> 387-396, 128 x 1024 x 8192 340-348 -> 348-362; 512 x 1100 x 4096 (rows off lines) 386-388 -> 393-399,
-// 256 x 700 x 4096 378-379 -> 389-401; 1024^3, 2048^3, 64 x 76800 x 576 (not staged) alike.
+// lines (else they would share lines in the copy too). The shapes and figures that set these rules:
+// docs/kernels.md, "Thread split of C".
 constexpr int64_t kL2SetPeriod = int64_t{64} << 10;  // bytes: this machine's 1 MiB, 16-way L2
 constexpr int64_t kMinPanelsToSplitM = 16;           // MR-row panels a thread, at least
 constexpr int64_t kStageMinK = 2048;

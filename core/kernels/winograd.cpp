@@ -50,16 +50,10 @@ constexpr int64_t kSharedMaxBytes = int64_t{32} << 20;
 // Fewest input and output channels for which the GEMMs outweigh the transforms (measured: docs/kernels.md).
 constexpr int64_t kMinChannels = 32;
 // Fewest tiles (over the batch): with fewer the GEMMs are too narrow and the padding of the last panel and of an odd
-// output height weighs too much. In-process, 2 threads: 512->512 at 8x10 (20 tiles) forward 3.5 -> 4.8 ms, at
-// 10x14 (35 tiles) 4.5 -> 5.9 ms lost; at 15x20 (80 tiles) 11.1 -> 8.2 ms (5.04 -> 4.67 in a faster minute) won,
-// 256->256 2.62 -> 1.74 ms, 128->128 0.57 -> 0.45 ms (an Intel Xeon, 2 MiB L2). On the issues' Zen 5 (1 MiB L2, faster
-// direct paths) 15x20 loses: the RGB branch at 120x160, forward + backward, 3 alternating pairs of kg_bench_nn runs,
-// 267 / 273 / 234 ms with 64 against 259 / 257 / 224 ms with 96 (which sends its 80-tile layers to the direct paths).
+// output height weighs too much (docs/kernels.md, "Winograd thresholds").
 constexpr int64_t kMinTiles = 96;
 // Least work, tiles x C x O: below, the fixed costs (the weight transform, three or four parallel regions) outweigh
-// the GEMMs' saving. In-process, 2 threads: 32->32 at 30x40 (307 K) 0.106 -> 0.145 ms and at 15x20 batch 4
-// (328 K) 0.123 -> 0.148 ms lost; 64->64 at 30x40 (1.2 M) 0.47 -> 0.39 ms and at 15x20 batch 4 (1.3 M)
-// 0.45 -> 0.35 ms won.
+// the GEMMs' saving (docs/kernels.md, "Winograd thresholds").
 constexpr int64_t kMinWork = int64_t{1} << 20;
 // Backward weight, shared chunks: V and GY of one chunk of tiles (the GEMMs' depth), in L3.
 constexpr int64_t kGradChunkBytes = int64_t{16} << 20;
@@ -69,14 +63,12 @@ constexpr int64_t kGradSliceChunkBytes = int64_t{1} << 20;
 constexpr int64_t kGradSliceMaxWeightBytes = int64_t{1} << 20;
 constexpr int64_t kGradMaxSlices = 8;
 // Fewest channels each way and tiles for the backward weight: below, packing V and GY (transposed: the GEMMs run
-// over the tiles) and the transforms cost about as much as the GEMMs save (measured: docs/kernels.md; at 15x20,
-// 80 tiles, 512->512 9.6 -> 9.8 ms, 256->256 2.32 -> 2.44 ms).
+// over the tiles) and the transforms cost about as much as the GEMMs save (docs/kernels.md, "Winograd thresholds").
 constexpr int64_t kGradMinChannels = 128;
 constexpr int64_t kGradMinTiles = 256;
 
 // Floats between consecutive U_xi: their size plus kXiPad (at 512 channels they were exactly 1 MiB apart, so the
-// weight transform's 16 stores per channel all fell into one L1 set; in-process, 512->512 at 15x20 forward 4.70 ->
-// 4.19 ms and 6.11 -> 5.69 ms with the pad).
+// weight transform's 16 stores per channel all fell into one L1 set; docs/kernels.md, "Winograd thresholds").
 int64_t u_xi_stride(int64_t nob, int64_t C, int64_t MR) { return nob * C * MR + kXiPad; }
 
 // U_xi(o, c) = (G g G^T)_xi of g = the 3x3 kernel of (o, c) into A panels: up[((xi * nob + o / MR) * C + c) * MR + o %
