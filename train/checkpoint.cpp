@@ -327,20 +327,15 @@ int64_t recorded_step(const fs::path& dir) {
 // A process killed between writing the step checkpoint that set a new best (its extra.best_step is its own step)
 // and the end of mark_best() leaves best/ missing (killed after moving the previous one aside) or holding an older
 // step, while the checkpoints record the new one; a resumed run does not validate that epoch again, so best/
-// would stay wrong for good (and with keep_last the only copy of those weights is pruned soon). The newest
-// complete step checkpoint's best_step says which step best/ must hold: when best/ does not hold it and that
-// step's checkpoint is still there, best/ is made from it again (as mark_best() would have).
-void complete_interrupted_best(CheckpointManager& mgr) {
-  const std::vector<fs::path> steps = mgr.list();
-  std::optional<json> newest;
-  for (auto it = steps.rbegin(); it != steps.rend() && !newest; ++it) {
-    try {
-      newest = read_state(*it);
-    } catch (const Error&) {
-    }
-  }
-  if (!newest || !newest->contains("extra") || !(*newest)["extra"].contains("best_step")) return;
-  const int64_t best_step = (*newest)["extra"]["best_step"].get<int64_t>();
+// would stay wrong for good (and with keep_last the only copy of those weights is pruned soon). The best_step of
+// the checkpoint a resume continues from (find_latest_checkpoint()) says which step best/ must hold: when best/
+// does not hold it and that step's checkpoint is still there, best/ is made from it again (as mark_best() would).
+void complete_interrupted_best(const fs::path& run_dir, CheckpointManager& mgr) {
+  const std::optional<fs::path> newest = find_latest_checkpoint(run_dir);  // the one a resume continues from
+  if (!newest) return;
+  const json state = read_state(*newest);
+  if (!state.contains("extra") || !state["extra"].contains("best_step")) return;
+  const int64_t best_step = state["extra"]["best_step"].get<int64_t>();
   if (best_step < 0 || recorded_step(mgr.best_dir()) == best_step) return;
   const fs::path src = mgr.dir_for_step(best_step);
   if (recorded_step(src) != best_step) return;  // pruned or damaged: nothing to restore best/ from
@@ -358,7 +353,7 @@ CheckpointManager::CheckpointManager(fs::path run_dir, int64_t keep_last)
   // Leftovers of a crash during a save: never complete, never referenced.
   for (const auto& e : fs::directory_iterator(ckpt_dir_))
     if (is_temp_name(e.path().filename().string())) fs::remove_all(e.path(), ec);
-  complete_interrupted_best(*this);
+  complete_interrupted_best(run_dir_, *this);
 }
 
 fs::path CheckpointManager::dir_for_step(int64_t step) const {

@@ -133,7 +133,9 @@ ConcurrentCropStream::ConcurrentCropStream(const nn::kgpose::ObjectPoseEncoder& 
   thread_ = std::thread([this, threads] { run(threads); });
 }
 
-ConcurrentCropStream::~ConcurrentCropStream() {
+ConcurrentCropStream::~ConcurrentCropStream() { halt(); }
+
+void ConcurrentCropStream::halt() {
   stop_ = true;
   resume_.notify_all();
   if (thread_.joinable()) thread_.join();
@@ -173,20 +175,18 @@ void ConcurrentCropStream::sync_into(nn::kgpose::ObjectPoseEncoder& target) {
     std::lock_guard<std::mutex> rl(records_mutex_);
     if (error_) std::rethrow_exception(error_);
   }
-  ++waiting_;
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    NoGradGuard ng;
-    try {
-      target.load_state_dict(encoder_->state_dict(), true, "the concurrent crop stream's encoder");  // copies
-    } catch (...) {
-      --waiting_;
-      resume_.notify_all();
-      throw;
+  // The thread waits before its next step while waiting_ > 0; resumed on every way out.
+  struct Waiting {
+    ConcurrentCropStream& s;
+    explicit Waiting(ConcurrentCropStream& st) : s(st) { ++s.waiting_; }
+    ~Waiting() {
+      --s.waiting_;
+      s.resume_.notify_all();
     }
-  }
-  --waiting_;
-  resume_.notify_all();
+  } waiting(*this);
+  std::lock_guard<std::mutex> lock(mutex_);
+  NoGradGuard ng;
+  target.load_state_dict(encoder_->state_dict(), true, "the concurrent crop stream's encoder");  // copies
 }
 
 std::vector<CropPretrainRecord> ConcurrentCropStream::take_records() {
@@ -197,9 +197,7 @@ std::vector<CropPretrainRecord> ConcurrentCropStream::take_records() {
 }
 
 void ConcurrentCropStream::stop() {
-  stop_ = true;
-  resume_.notify_all();
-  if (thread_.joinable()) thread_.join();
+  halt();
   if (error_) std::rethrow_exception(error_);
 }
 

@@ -83,6 +83,7 @@ class ConcurrentCropStream {
 
  private:
   void run(int threads);
+  void halt();  // stops and joins the thread
 
   std::unique_ptr<nn::kgpose::ObjectPoseEncoder> encoder_;
   std::vector<data::ObjectCrop> crops_;

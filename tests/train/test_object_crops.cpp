@@ -455,7 +455,7 @@ TEST(ObjectCropConfig, NeedsTheEncoderAndPositiveCounts) {
     v.push_back(more);
     return v;
   };
-  for (const std::string& bad : {"train.object_crops=0", "train.delta_second=1", "train.deterministic=true",
+  for (const char* bad : {"train.object_crops=0", "train.delta_second=1", "train.deterministic=true",
                                  "train.object_crop_threads=-1"}) {
     try {
       load_config(cfg, with(bad));
