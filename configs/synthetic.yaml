@@ -86,3 +86,8 @@ eval:
   split: val
   every_epochs: 5
   max_frames: 32
+  # Each pose refined by ICP on its segment's measured depth pixels (docs/decisions.md, "ICP refinement"; not
+  # the paper's): on the validation split 85.4 / 71.9 ADD-S / ADD(S), median R 19.5 deg without it, 89.1 / 76.2
+  # and 10.3 deg with it. configs/ycb.yaml keeps the paper's pipeline (0: off).
+  icp_iterations: 60
+  icp_max_distance: 0.03

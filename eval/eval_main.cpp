@@ -241,6 +241,11 @@ std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std:
   opt.progress = ::isatty(2) != 0;
   opt.gt_segments = a.gt_segments;
   if (a.gt_segments) say("oracle: the pose branch uses the ground-truth segments of the sampled points");
+  say("pose: " + cfg.eval.pose_solver +
+      (cfg.eval.icp_iterations > 0
+           ? ", refined by ICP on each segment's depth pixels (" + std::to_string(cfg.eval.icp_iterations) +
+                 " iterations; --set eval.icp_iterations=0 for the network's poses alone)"
+           : ", no refinement"));
   const SplitPredictions p = predict_split(*m.net, cfg, split, opt);
   double net_time = 0;
   for (double s : p.seconds) net_time += s;
@@ -255,6 +260,9 @@ std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std:
   }
   if (p.nonfinite_dropped > 0) {
     say(std::to_string(p.nonfinite_dropped) + " detections had a non-finite pose and were left out (misses)");
+  if (p.unrefined > 0)
+    say(std::to_string(p.unrefined) + " detections of classes without model points (models/<class>/points.xyz) " +
+        "were not refined by ICP");
   }
   kp_offsets = p.kp_offsets;
   segmentation = p.segmentation;

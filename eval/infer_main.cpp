@@ -20,6 +20,7 @@
 #include "data/ycb_meta.h"
 #include "eval/dataset_gt.h"
 #include "eval/infer_runner.h"
+#include "eval/model_predict.h"
 #include "train/net_factory.h"
 
 namespace fs = std::filesystem;
@@ -115,12 +116,18 @@ int run(const Args& a) {
   popt.min_points = a.min_points;
   popt.solver = nn::kgpose::parse_pose_solver(m.config.eval.pose_solver);  // --set eval.pose_solver=...
   popt.model_keypoints = m.net->model_keypoints();
-  const InferResult r =
-      infer_frame(*m.net, net_images, net_K, depth_scale, opt, popt, static_cast<uint64_t>(a.seed));
+  // --set eval.icp_iterations=N: each pose refined on its segment's depth points, with every class's model points.
+  const IcpOptions icp = icp_options(m.config);
+  const std::string model_root = a.models.empty() ? m.config.data.root : a.models;
+  ModelSet icp_models;
+  if (icp.iterations > 0) icp_models = icp_model_set(model_root, m.config.model.n_classes, icp.iterations);
+  const InferResult r = infer_frame(*m.net, net_images, net_K, depth_scale, opt, popt,
+                                    static_cast<uint64_t>(a.seed), icp, icp_models);
   since(t0);
   times["preprocess"] = r.times.preprocess;
   times["network"] = r.times.network;
   times["selection"] = r.times.selection;
+  times["refine"] = r.times.refine;
 
   nlohmann::ordered_json j;
   j["checkpoint"] = a.checkpoint;
@@ -143,12 +150,16 @@ int run(const Args& a) {
   }
   j["units"] = "R: row-major object-to-camera rotation (x_cam = R x_obj + t); t: metres; score: mean predicted "
                "probability of the class over its points";
+  j["refinement"] = icp.iterations > 0 ? "ICP on each segment's depth pixels, " + std::to_string(icp.iterations) +
+                                            " iterations (eval.icp_iterations)"
+                                      : "none (eval.icp_iterations = 0)";
+  if (icp.iterations > 0) j["unrefined_detections"] = r.unrefined;  // classes without model points
   j["detections"] = detections_json(r.detections);
 
   std::string overlay_path;
   if (!a.out.empty()) {
     fs::create_directories(a.out);
-    const std::string root = a.models.empty() ? m.config.data.root : a.models;
+    const std::string& root = model_root;
     const ModelSet models = overlay_models(root, r.detections);
     const cv::Mat img = draw_detections(images.rgb, K, r.detections, models, m.net->model_keypoints());
     overlay_path = (fs::path(a.out) / "overlay.png").string();
@@ -176,11 +187,12 @@ int run(const Args& a) {
     std::fflush(stdout);
     say("wrote " + json.string() + " and " + overlay_path);
   }
-  char buf[200];
+  char buf[256];
   std::snprintf(buf, sizeof(buf),
-                "%zu objects; preprocess %.3f s, network %.3f s, selection %.4f s (%d threads, %lldx%lld input, "
-                "%lld points)",
-                r.detections.size(), r.times.preprocess, r.times.network, r.times.selection, num_threads(),
+                "%zu objects; preprocess %.3f s, network %.3f s, selection %.4f s, refinement %.4f s (%d threads, "
+                "%lldx%lld input, %lld points)",
+                r.detections.size(), r.times.preprocess, r.times.network, r.times.selection, r.times.refine,
+                num_threads(),
                 static_cast<long long>(m.config.data.image_width), static_cast<long long>(m.config.data.image_height),
                 static_cast<long long>(m.config.data.n_points));
   say(buf);

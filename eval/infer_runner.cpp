@@ -56,7 +56,7 @@ data::DatasetOptions infer_dataset_options(const train::Config& cfg, int width, 
 
 InferResult infer_frame(const nn::kgpose::KGposeNet& net, const RgbdImages& images, const Eigen::Matrix3d& K,
                         double depth_scale, const data::DatasetOptions& opt, const nn::kgpose::PredictOptions& popt,
-                        uint64_t seed) {
+                        uint64_t seed, const IcpOptions& icp, const ModelSet& icp_models) {
   InferResult r;
   r.input_scale = opt.input_scale;
   auto t0 = std::chrono::steady_clock::now();
@@ -81,8 +81,12 @@ InferResult infer_frame(const nn::kgpose::KGposeNet& net, const RgbdImages& imag
   const nn::kgpose::KGposeOutputs out = net.forward(bt.inputs);
   r.times.network = since(t0);
   t0 = std::chrono::steady_clock::now();
-  r.detections = select_detections(out, popt).at(0);
+  std::vector<std::vector<nn::kgpose::DetectedPose>> det = select_detections(out, popt);
   r.times.selection = since(t0);
+  t0 = std::chrono::steady_clock::now();
+  r.unrefined = refine_detections(det, bt.inputs, out.pose_labels, icp_models, icp);
+  r.times.refine = since(t0);
+  r.detections = std::move(det.at(0));
   return r;
 }
 

@@ -12,6 +12,7 @@
 #include <opencv2/core/mat.hpp>
 
 #include "eval/frame_preprocess.h"
+#include "eval/icp.h"
 #include "eval/scoring.h"
 #include "nn/kgpose/kgpose_net.h"
 #include "train/config.h"
@@ -23,6 +24,7 @@ struct InferTimes {
   double preprocess = 0;  // resize, hole filling, normals, sampling, neighbour tables, tensors
   double network = 0;     // KGposeNet::forward (no autograd)
   double selection = 0;   // softmax, per-class candidate selection
+  double refine = 0;      // ICP refinement (eval.icp_iterations > 0), else 0
 };
 
 struct InferResult {
@@ -33,6 +35,7 @@ struct InferResult {
   int64_t filled_depth_pixels = 0;
   double median_depth_m = 0;       // of the frame's valid pixels (depth / depth_scale), NaN when none
   std::string depth_warning;       // set when that median is implausible (data::depth_scale_warning)
+  int64_t unrefined = 0;           // with ICP on: detections of classes without model points (kept unrefined)
 };
 
 /// Dataset options of the model's config for a frame of width x height: the config's preprocessing with the
@@ -42,10 +45,13 @@ data::DatasetOptions infer_dataset_options(const train::Config& cfg, int width, 
 
 /// Runs the whole chain on one frame. net must be in eval mode; opt from infer_dataset_options (or built alike:
 /// opt.input_scale must map the images onto the network's input size); seed drives the point sampling.
-/// Throws kg::Error naming the depth file when it has too few valid pixels, and the network's shape errors.
+/// With icp.iterations > 0 each pose is refined on its segment's depth points (refine_detections; icp_models
+/// must hold every class the network can report). Throws kg::Error naming the depth file when it has too few
+/// valid pixels, and the network's shape errors.
 InferResult infer_frame(const nn::kgpose::KGposeNet& net, const RgbdImages& images, const Eigen::Matrix3d& K,
                         double depth_scale, const data::DatasetOptions& opt,
-                        const nn::kgpose::PredictOptions& popt = {}, uint64_t seed = 0);
+                        const nn::kgpose::PredictOptions& popt = {}, uint64_t seed = 0, const IcpOptions& icp = {},
+                        const ModelSet& icp_models = {});
 
 /// {"class_id", "name", "score", "num_points", "R" (3 rows, object->camera), "t" (metres)} per detection.
 nlohmann::ordered_json detections_json(const std::vector<nn::kgpose::DetectedPose>& detections);

@@ -19,6 +19,8 @@
 #include "core/shape.h"
 #include "data/sample.h"
 #include "data/ycb_meta.h"
+#include "eval/dataset_gt.h"
+#include "eval/icp.h"
 #include "train/batch_tensors.h"
 #include "train/net_factory.h"
 
@@ -92,7 +94,7 @@ SymmetricSet symmetric_set_of(const train::Config& cfg) {
 // One batch through the network (forward + select_detections, i.e. KGposeNet::predict, keeping the outputs for
 // the keypoint-offset diagnostic) into `out`; returns the network + selection seconds.
 double predict_batch(const nn::kgpose::KGposeNet& net, LoadedBatch&& lb, const nn::kgpose::PredictOptions& popt,
-                     bool gt_segments, SplitPredictions& out) {
+                     const IcpOptions& icp, const ModelSet& icp_models, bool gt_segments, SplitPredictions& out) {
   const data::Batch batch = data::collate(std::move(lb.samples));
   train::BatchTensors bt = train::batch_to_tensors(batch);
   // Inference: the pose branch must use the predicted segmentation, never the label targets (unless the
@@ -106,6 +108,7 @@ double predict_batch(const nn::kgpose::KGposeNet& net, LoadedBatch&& lb, const n
     outputs = net.forward(bt.inputs);
     det = nn::kgpose::select_detections(outputs, popt);
   }
+  out.unrefined += refine_detections(det, bt.inputs, outputs.pose_labels, icp_models, icp);
   const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   KG_CHECK(det.size() == lb.frames.size(), "select_detections returned ", det.size(),
            " detection lists for a batch of ", lb.frames.size());
@@ -194,6 +197,24 @@ PosePrediction to_pose_prediction(const nn::kgpose::DetectedPose& d) {
   return p;
 }
 
+ModelSet icp_model_set(const std::filesystem::path& root, int64_t num_classes, int64_t iterations) {
+  data::ModelPaths paths;
+  paths.root = root;
+  std::vector<int> present;
+  for (int c = 1; c < static_cast<int>(std::min<int64_t>(num_classes, 22)); ++c)
+    if (std::filesystem::exists(paths.points(c))) present.push_back(c);
+  KG_CHECK(!present.empty(), "ICP refinement (eval.icp_iterations = ", iterations, ") needs the objects' model points: ",
+           "no ", (root / "models" / "<class>" / "points.xyz").string(), " found (a dataset root with models/)");
+  return load_model_set(root, present);
+}
+
+IcpOptions icp_options(const train::Config& cfg) {
+  IcpOptions o;
+  o.iterations = cfg.eval.icp_iterations;
+  o.max_distance = cfg.eval.icp_max_distance;
+  return o;
+}
+
 std::vector<BopEstimate> to_bop_rows(const SplitPredictions& p) {
   KG_CHECK(p.ids.size() == p.predictions.size() && p.seconds.size() == p.ids.size(),
            "to_bop_rows: ids, predictions and seconds differ in length");
@@ -248,6 +269,10 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const train::Config& 
   popt.min_points = opt.min_points;
   popt.solver = nn::kgpose::parse_pose_solver(cfg.eval.pose_solver);
   popt.model_keypoints = net.model_keypoints();  // what KGposeNet::predict passes to the keypoint solver
+  const IcpOptions icp = icp_options(cfg);
+  // Every class with a model the network can report, not only those of the ground truth.
+  const ModelSet icp_models =
+      icp.iterations > 0 ? icp_model_set(ds.options().root, cfg.model.n_classes, icp.iterations) : ModelSet();
   const auto seed = static_cast<uint64_t>(cfg.train.seed);
   const auto B = static_cast<size_t>(opt.batch_size);
   const auto t_start = std::chrono::steady_clock::now();
@@ -268,7 +293,7 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const train::Config& 
       ++out.depth_failures;
       out.depth_failure_messages.push_back(msg);
     }
-    if (!lb.samples.empty()) net_seconds += predict_batch(net, std::move(lb), popt, opt.gt_segments, out);
+    if (!lb.samples.empty()) net_seconds += predict_batch(net, std::move(lb), popt, icp, icp_models, opt.gt_segments, out);
     done = std::min(n, begin + B);
     if (opt.progress) {
       const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();

@@ -9,6 +9,7 @@
 
 #include "data/ycb_video.h"
 #include "eval/bop_csv.h"
+#include "eval/icp.h"
 #include "eval/pose_metrics.h"
 #include "eval/scoring.h"
 #include "nn/kgpose/kgpose_net.h"
@@ -37,6 +38,7 @@ struct SplitPredictions {
   int64_t depth_failures = 0;
   std::vector<std::string> depth_failure_messages;  // one per such frame, naming its depth file
   int64_t nonfinite_dropped = 0;  // detections with a non-finite R or t (left out of predictions)
+  int64_t unrefined = 0;          // with ICP on: detections of classes without model points (kept unrefined)
   /// The network's keypoint offsets against the targets over the points of each ground-truth class
   /// (accumulate_keypoint_offsets; frames that failed to preprocess are not in it).
   std::map<int, KeypointOffsetStats> kp_offsets;
@@ -66,6 +68,15 @@ void accumulate_segmentation(const Tensor& seg_logits, const Tensor& labels, Seg
 
 /// A detection in the scoring layout (metres). Throws kg::Error when R or t is not finite.
 PosePrediction to_pose_prediction(const nn::kgpose::DetectedPose& d);
+
+/// The ICP refinement the config asks for (eval.icp_iterations, eval.icp_max_distance; the rest IcpOptions'
+/// defaults).
+IcpOptions icp_options(const train::Config& cfg);
+
+/// The model points of every class in [1, num_classes) that has ROOT/models/<class>/points.xyz, for the ICP
+/// refinement (a detected class without one keeps its pose). Throws kg::Error naming the folder
+/// when there is none, or a bad points file.
+ModelSet icp_model_set(const std::filesystem::path& root, int64_t num_classes, int64_t iterations);
 
 /// The detections as BOP results rows (scene_id = sequence, im_id = frame, t in mm, time = seconds[i]).
 /// Throws kg::Error for a synthetic frame id (BOP rows need data/NNNN frames).

@@ -171,6 +171,9 @@ std::vector<Field> fields(Config& c) {
       {"eval.auc_max_threshold", &e.auc_max_threshold, "AUC range in metres"},
       {"eval.pose_solver", &e.pose_solver,
        "pose from the network: regression (the paper's candidate selection) or keypoints (least-squares fit)"},
+      {"eval.icp_iterations", &e.icp_iterations,
+       "ICP iterations refining each pose on its segment's depth points (not the paper's; 0: off)"},
+      {"eval.icp_max_distance", &e.icp_max_distance, "metres: ICP pairs farther apart are never inliers"},
   };
 }
 
@@ -470,6 +473,10 @@ void validate_config(const Config& c, const std::string& source) {
   need(c.eval.max_frames >= 0, "eval.max_frames", "expected >= 0", c.eval.max_frames);
   need(c.eval.batch_size >= 1, "eval.batch_size", "expected >= 1", c.eval.batch_size);
   need(c.eval.auc_max_threshold > 0, "eval.auc_max_threshold", "expected > 0", c.eval.auc_max_threshold);
+  need(c.eval.icp_iterations >= 0 && c.eval.icp_iterations <= 1000, "eval.icp_iterations", "expected 0..1000",
+       c.eval.icp_iterations);
+  need(c.eval.icp_max_distance >= 0.004 && c.eval.icp_max_distance <= 1.0, "eval.icp_max_distance",
+       "expected 0.004..1 (metres)", c.eval.icp_max_distance);
   need(nn::kgpose::find_pose_solver(c.eval.pose_solver).has_value(), "eval.pose_solver",
        std::string("expected ") + nn::kgpose::pose_solver_choices(), "'" + c.eval.pose_solver + "'");
   need(c.data.image_height % 8 == 0 && c.data.image_width % 8 == 0, "data.image_height/image_width",

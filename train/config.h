@@ -135,6 +135,8 @@ struct EvalConfig {
   int64_t batch_size = 1;
   double auc_max_threshold = 0.1;  // metres (the VOCap AUC range)
   std::string pose_solver = "regression";  // regression (the paper's) | keypoints (least-squares fit)
+  int64_t icp_iterations = 0;      // ICP refinement of each pose on its segment's depth points (eval/icp.h); 0: off
+  double icp_max_distance = 0.02;  // metres: ICP pairs farther apart are never inliers
 };
 
 struct Config {

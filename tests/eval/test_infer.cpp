@@ -214,6 +214,34 @@ TEST_F(InferMain, WritesJsonAndOverlay) {
     EXPECT_EQ(k["detections"][i]["class_id"], j["detections"][i]["class_id"]);
 }
 
+// --set eval.icp_iterations: the same detections, refined (and said so in the JSON, with the stage's time); a
+// dataset root without models/ is named.
+TEST_F(InferMain, IcpRefinementIsSwitchedOnByTheConfigKey) {
+  const std::string meta = " --meta " + mt::quoted(paths.meta);
+  const mt::ProgramResult plain = mt::run_program("kgpose_infer", base() + meta);
+  const mt::ProgramResult icp = mt::run_program("kgpose_infer", base() + meta + " --set eval.icp_iterations=20");
+  ASSERT_EQ(plain.rc, 0) << plain.output;
+  ASSERT_EQ(icp.rc, 0) << icp.output;
+  auto json_of = [](const std::string& out) {
+    const size_t open = out.find('{'), close = out.rfind('}');
+    return nlohmann::json::parse(out.substr(open, close - open + 1));
+  };
+  const auto a = json_of(plain.output), b = json_of(icp.output);
+  EXPECT_NE(a["refinement"].get<std::string>().find("none"), std::string::npos);
+  EXPECT_NE(b["refinement"].get<std::string>().find("20 iterations"), std::string::npos);
+  EXPECT_GE(b["times_s"]["refine"].get<double>(), 0.0);
+  ASSERT_EQ(a["detections"].size(), b["detections"].size());
+  for (size_t i = 0; i < a["detections"].size(); ++i)
+    EXPECT_EQ(a["detections"][i]["class_id"], b["detections"][i]["class_id"]);
+  EXPECT_GE(b["unrefined_detections"].get<int64_t>(), 0);
+  // A root without any model points is named (--models must hold models/).
+  fs::create_directories(dir.path / "empty" / "models");
+  const mt::ProgramResult no_models = mt::run_program(
+      "kgpose_infer", base() + meta + " --set eval.icp_iterations=20 --models " + mt::quoted(dir.path / "empty"));
+  EXPECT_NE(no_models.rc, 0);
+  EXPECT_NE(no_models.output.find("points.xyz"), std::string::npos) << no_models.output;
+}
+
 // A frame of another aspect ratio: the model's 80x64 frame inside a 120x64 canvas of other content, with the
 // principal point 20 pixels further right. --crop center cuts exactly the frame back out, so the poses are the
 // same to the last bit as the frame's own; without --crop the error points to it.

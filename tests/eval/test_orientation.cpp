@@ -20,12 +20,9 @@
 using namespace kg::eval;
 using Eigen::Matrix3d;
 using Eigen::Vector3d;
+using kg::eval::test::turn;
 
 namespace {
-
-Matrix3d turn(double deg, const Vector3d& axis) {
-  return Eigen::AngleAxisd(deg * M_PI / 180.0, axis.normalized()).toRotationMatrix();
-}
 
 // A table seen by a tilted camera: object z along the table normal, then the object's yaw about it.
 Matrix3d on_table(double yaw_deg) { return turn(110, {1, 0.2, 0}) * turn(yaw_deg, Vector3d::UnitZ()); }

@@ -38,6 +38,11 @@ inline ModelCloud tiny_model(int cls, int n = 300) {
   return m;
 }
 
+/// The rotation by `deg` degrees about `axis` (any length).
+inline Eigen::Matrix3d turn(double deg, const Eigen::Vector3d& axis) {
+  return Eigen::AngleAxisd(deg * M_PI / 180.0, axis.normalized()).toRotationMatrix();
+}
+
 inline Pose make_pose(double ax, double ay, double az, double angle, const Eigen::Vector3d& t) {
   Pose p;
   p.R = Eigen::AngleAxisd(angle, Eigen::Vector3d(ax, ay, az).normalized()).toRotationMatrix();
