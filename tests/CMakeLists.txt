@@ -16,3 +16,7 @@ endif()
 if(KG_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
+# The parsers' fuzz targets replayed over generated seeds and mutations of them (scripts/fuzz.sh --smoke).
+if(TARGET kg_fuzz_input)
+  add_test(NAME FuzzSmoke COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/fuzz.sh --smoke ${CMAKE_BINARY_DIR})
+endif()

@@ -1,0 +1,20 @@
+# Parser fuzz targets. Each fuzz_<name>.cpp becomes kg_fuzz_replay_<name> (any compiler: it runs the target
+# over files and deterministic mutations of them; the test suite's smoke run) and, with KG_FUZZ=ON (clang, see
+# scripts/fuzz.sh), kg_fuzz_<name> linked with libFuzzer.
+add_library(kg_fuzz_input STATIC fuzz_input.cpp)
+target_include_directories(kg_fuzz_input PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+file(GLOB targets CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_*.cpp)
+list(FILTER targets EXCLUDE REGEX "/fuzz_input\\.cpp$")
+foreach(t ${targets})
+  get_filename_component(stem ${t} NAME_WE)
+  string(REGEX REPLACE "^fuzz_" "" name ${stem})
+  add_executable(kg_fuzz_replay_${name} ${t} replay_main.cpp)
+  target_link_libraries(kg_fuzz_replay_${name} PRIVATE kg_fuzz_input kg_eval)
+  set_target_properties(kg_fuzz_replay_${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin/fuzz)
+  if(KG_FUZZ)
+    add_executable(kg_fuzz_${name} ${t})
+    target_link_libraries(kg_fuzz_${name} PRIVATE kg_fuzz_input kg_eval)
+    target_link_options(kg_fuzz_${name} PRIVATE -fsanitize=fuzzer)
+    set_target_properties(kg_fuzz_${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin/fuzz)
+  endif()
+endforeach()
