@@ -14,6 +14,7 @@
 
 #include "core/check.h"
 #include "core/parallel.h"
+#include "core/thread_limit.h"
 #include "core/atomic_file.h"
 #include "data/image_io.h"
 #include "data/object_models.h"
@@ -83,7 +84,7 @@ void validate_options(const SynthOptions& o) {
            o.objects_per_frame);
   KG_CHECK(o.mesh_scale > 0 && std::isfinite(o.mesh_scale), "--mesh-scale: expected a positive number, got ", o.mesh_scale);
   KG_CHECK(o.mesh_dir.empty() || fs::is_directory(o.mesh_dir), "--mesh-dir: ", o.mesh_dir, " is not a folder");
-  KG_CHECK(o.threads >= 0, "--threads: expected >= 0, got ", o.threads);
+  check_thread_count(o.threads, "--threads");
   KG_CHECK(std::isfinite(o.min_distance) && o.min_distance >= 0.1, "--min-distance: expected >= 0.1 (m), got ",
            o.min_distance);
   KG_CHECK(std::isfinite(o.max_distance) && o.max_distance >= o.min_distance + 0.05,

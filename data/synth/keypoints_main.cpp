@@ -43,7 +43,7 @@ int main(int argc, char** argv) {
   app.add_option("--num", kopt.num_keypoints, "number of keypoints")->capture_default_str();
   app.add_option("--views-polar", kopt.n_polar, "polar view rings")->capture_default_str();
   app.add_option("--views-azimuth", kopt.n_azimuth, "views per ring")->capture_default_str();
-  app.add_option("--seed", kopt.seed, "seed of the first FPS pick")->capture_default_str();
+  app.add_option("--seed", kopt.seed, "seed of the first FPS pick")->check(CLI::NonNegativeNumber)->capture_default_str();
   app.add_option("--min-detections", kopt.min_detections, "fewer pooled SIFT points -> FPS over surface points")
       ->capture_default_str();
   try {

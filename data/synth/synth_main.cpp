@@ -19,7 +19,9 @@ int main(int argc, char** argv) {
   app.add_option("--out", out, "dataset root to write (created)")->required();
   app.add_option("--sequences", opt.sequences, "number of sequences data/0000 ...")->capture_default_str();
   app.add_option("--frames", opt.frames, "frames per sequence")->capture_default_str();
-  app.add_option("--seed", opt.seed, "random seed (equal options and seed give byte-identical files)")->capture_default_str();
+  app.add_option("--seed", opt.seed, "random seed (equal options and seed give byte-identical files)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   app.add_option("--width", opt.width, "image width (K1 is scaled from 640x480)")->capture_default_str();
   app.add_option("--height", opt.height, "image height")->capture_default_str();
   app.add_option("--classes", opt.classes, "class ids 1..21 to use, comma separated (default: all, or those in --mesh-dir)")

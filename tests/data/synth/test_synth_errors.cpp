@@ -92,6 +92,7 @@ TEST(SynthErrors, OptionValidationNamesTheFlag) {
   check([](SynthOptions& b) { b.val_sequences = b.sequences; }, "--val-sequences");
   check([](SynthOptions& b) { b.mesh_dir = "/nonexistent/meshes"; }, "--mesh-dir");
   check([](SynthOptions& b) { b.out.clear(); }, "--out");
+  check([](SynthOptions& b) { b.threads = 100000; }, "--threads");
   check([](SynthOptions& b) { b.min_distance = 0.0; }, "--min-distance");
   check([](SynthOptions& b) { b.max_distance = b.min_distance; }, "--max-distance");
   check([](SynthOptions& b) { b.max_distance = 2.6; }, "--max-distance");
@@ -110,6 +111,8 @@ TEST(SynthErrors, ProgramRejectsBadFlags) {
            {"--out " + out + " --frames 2 --bogus", "bogus"},
            {"--sequences 2", "--out"},
            {"--out " + out + " --mesh-dir /nonexistent/dir", "--mesh-dir"},
+           {"--out " + out + " --seed -1", "--seed"},
+           {"--out " + out + " --threads 100000", "--threads"},
        }) {
     const auto r = run_program("kgpose_synth", c.args + " --quiet");
     EXPECT_NE(r.code, 0) << c.args;
@@ -118,6 +121,9 @@ TEST(SynthErrors, ProgramRejectsBadFlags) {
   const auto k = run_program("kgpose_keypoints", "--mesh /nonexistent/x.obj");
   EXPECT_NE(k.code, 0);
   EXPECT_NE(k.output.find("x.obj"), std::string::npos) << k.output;
+  const auto neg = run_program("kgpose_keypoints", "--mesh /nonexistent/x.obj --seed -3");
+  EXPECT_NE(neg.code, 0);
+  EXPECT_NE(neg.output.find("--seed"), std::string::npos) << neg.output;
   const auto none = run_program("kgpose_keypoints", "");
   EXPECT_NE(none.code, 0);
   EXPECT_NE(none.output.find("--mesh"), std::string::npos) << none.output;
