@@ -91,18 +91,29 @@ void write_overlays(const Args& a, const DatasetGt& gt, const GroupedPredictions
   const fs::path dir = a.overlays;
   fs::create_directories(dir);
   int written = 0;
+  std::vector<cv::Mat> tiles;
+  std::vector<std::string> names;
+  constexpr size_t kSheetFrames = 12;  // the contact sheet: the first frames written, 3 a row
   for (size_t i = 0; i < gt.frames.size(); ++i) {
     if (grouped.per_frame[i].empty()) continue;
     if (a.overlay_limit > 0 && written >= a.overlay_limit) break;
     const data::FrameId& id = gt.frames[i];
     const cv::Mat rgb = data::read_color_png(data::frame_paths(gt.root, id).color);
-    const cv::Mat img = draw_pose_overlay(rgb, gt.K[i], grouped.per_frame[i], models);
+    // The prediction beside the ground truth, at least 640 pixels wide each.
+    const cv::Mat img = draw_prediction_and_truth(rgb, gt.K[i], grouped.per_frame[i], gt.gt[i].objects, models);
     char name[64];
     std::snprintf(name, sizeof(name), "%04d_%06d.png", id.sequence, id.frame);
     data::write_color_png(dir / name, img);
+    if (tiles.size() < kSheetFrames) {
+      tiles.push_back(img);
+      names.push_back(id.short_name() + ": " + std::to_string(grouped.per_frame[i].size()) + " predicted, " +
+                      std::to_string(gt.gt[i].objects.size()) + " true");
+    }
     ++written;
   }
-  say("wrote " + std::to_string(written) + " overlay images to " + dir.string());
+  if (!tiles.empty()) data::write_color_png(dir / "contact_sheet.png", contact_sheet(tiles, names, 3, 640));
+  say("wrote " + std::to_string(written) + " overlay images (prediction | ground truth) and contact_sheet.png to " +
+      dir.string());
 }
 
 // The frames of `gt` up to max_frames (list order), for a checkpoint evaluated on a prefix of the split.

@@ -111,34 +111,35 @@ nlohmann::ordered_json detections_json(const std::vector<nn::kgpose::DetectedPos
 cv::Mat draw_detections(const cv::Mat& rgb, const Eigen::Matrix3d& K,
                         const std::vector<nn::kgpose::DetectedPose>& detections, const ModelSet& models,
                         const Tensor& kps) {
-  std::vector<PosePrediction> with_model;
+  std::vector<PosePrediction> poses;
   for (const nn::kgpose::DetectedPose& d : detections) {
-    if (models.count(static_cast<int>(d.cls)) == 0) continue;
     PosePrediction p;
     p.class_id = static_cast<int>(d.cls);
     p.pose = pose_of(d);
     p.score = d.score;
-    with_model.push_back(p);
+    poses.push_back(p);
   }
-  cv::Mat out = draw_pose_overlay(rgb, K, with_model, models);
+  // Classes with model points: box, axes, name and score on the upscaled frame (draw_pose_panel skips the rest).
+  cv::Mat out = draw_pose_panel(rgb, K, poses, models, "");
+  const Eigen::Matrix3d Ks = scale_intrinsics(K, upscale_factor(rgb.cols, 640));
   const Tensor k = kps.defined() ? kps.contiguous() : Tensor();
   for (const nn::kgpose::DetectedPose& d : detections) {
+    if (models.count(static_cast<int>(d.cls)) > 0 || !k.defined() || k.dim() != 3 || d.cls >= k.size(0)) continue;
+    // The others: their model keypoints as circles and the name at the projected origin.
     const auto col = class_colour(static_cast<int>(d.cls));
     const cv::Scalar colour(col[0], col[1], col[2]);
     const Pose p = pose_of(d);
-    if (models.count(static_cast<int>(d.cls)) == 0 && k.defined() && k.dim() == 3 && d.cls < k.size(0)) {
-      const float* kp = k.data<float>() + d.cls * k.size(1) * 3;
-      for (int64_t i = 0; i < k.size(1); ++i) {
-        const Eigen::Vector3d m(kp[3 * i], kp[3 * i + 1], kp[3 * i + 2]);
-        cv::Point px;
-        if (project(K, p.R * m + p.t, px)) cv::circle(out, px, 3, colour, 2, cv::LINE_AA);
-      }
+    const float* kp = k.data<float>() + d.cls * k.size(1) * 3;
+    for (int64_t i = 0; i < k.size(1); ++i) {
+      const Eigen::Vector3d m(kp[3 * i], kp[3 * i + 1], kp[3 * i + 2]);
+      cv::Point px;
+      if (project(Ks, p.R * m + p.t, px)) cv::circle(out, px, 5, colour, 2, cv::LINE_AA);
     }
     cv::Point c;
-    if (project(K, p.t, c)) {
+    if (project(Ks, p.t, c)) {
       const std::string name = (d.cls >= 1 && d.cls <= 21) ? std::string(data::ycb_class_name(static_cast<int>(d.cls)))
                                                            : std::to_string(d.cls);
-      cv::putText(out, name, c + cv::Point(4, -4), cv::FONT_HERSHEY_SIMPLEX, 0.4, colour, 1, cv::LINE_AA);
+      cv::putText(out, name, c + cv::Point(6, -6), cv::FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv::LINE_AA);
     }
   }
   return out;

@@ -56,9 +56,9 @@ InferResult infer_frame(const nn::kgpose::KGposeNet& net, const RgbdImages& imag
 /// {"class_id", "name", "score", "num_points", "R" (3 rows, object->camera), "t" (metres)} per detection.
 nlohmann::ordered_json detections_json(const std::vector<nn::kgpose::DetectedPose>& detections);
 
-/// The colour image with each detection drawn in its class colour: the model points when `models` has the class
-/// (draw_pose_overlay), else the class's model keypoints (kps (C, K, 3) f32 as KGposeNet::model_keypoints()) as
-/// circles; plus the class name at the projected object origin. K: intrinsics of `rgb`.
+/// The colour image upscaled to at least 640 pixels wide (draw_pose_panel) with each detection drawn in its class
+/// colour: the 3D box, axes, name and score when `models` has the class, else the class's model keypoints (kps
+/// (C, K, 3) f32 as KGposeNet::model_keypoints()) as circles and its name. K: intrinsics of `rgb`.
 cv::Mat draw_detections(const cv::Mat& rgb, const Eigen::Matrix3d& K,
                         const std::vector<nn::kgpose::DetectedPose>& detections, const ModelSet& models,
                         const Tensor& kps);

@@ -17,6 +17,7 @@
 #include "nn/kgpose/kgpose_net.h"
 #include "eval/frame_preprocess.h"
 #include "eval/infer_runner.h"
+#include "eval/overlay.h"
 #include "model_fixture.h"
 #include "train/batch_tensors.h"
 
@@ -196,7 +197,9 @@ TEST_F(InferMain, WritesJsonAndOverlay) {
   EXPECT_GT(j["times_s"]["network"].get<double>(), 0.0);
   const cv::Mat overlay = data::read_color_png(out / "overlay.png");
   const cv::Mat color = data::read_color_png(paths.color);
-  EXPECT_EQ(overlay.size(), color.size());
+  // Upscaled by an integer factor to at least 640 pixels wide (the frame is 80 wide).
+  EXPECT_EQ(overlay.cols, color.cols * upscale_factor(color.cols, 640));
+  EXPECT_EQ(overlay.rows, color.rows * upscale_factor(color.cols, 640));
   EXPECT_NE(r.output.find("network"), std::string::npos) << r.output;
 
   // The same frame with --intrinsics (the meta's K) and no --out: JSON on stdout, same detections.

@@ -177,8 +177,14 @@ TEST(EvalCheckpoint, EndToEndAndCsvRoundTrip) {
     EXPECT_TRUE(fs::exists(out / f)) << f << "\n" << r.output;
 
   size_t overlays = 0;
-  for (const auto& e : fs::directory_iterator(dir.path / "overlays")) overlays += e.path().extension() == ".png";
+  for (const auto& e : fs::directory_iterator(dir.path / "overlays")) {
+    if (e.path().extension() != ".png" || e.path().filename() == "contact_sheet.png") continue;
+    ++overlays;
+    // Prediction and ground truth side by side, each panel upscaled to at least 640 pixels (the frames: 80).
+    EXPECT_GE(kg::data::read_png_size(e.path(), "overlay").width, 2 * 640) << e.path();
+  }
   EXPECT_GT(overlays, 0u) << r.output;
+  EXPECT_TRUE(fs::exists(dir.path / "overlays" / "contact_sheet.png")) << r.output;
 
   // The CSV holds exactly the in-process detections (same seed, same points), t in mm.
   const SplitPredictions p = predict_split(*m.net, m.cfg, "val");
