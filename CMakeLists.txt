@@ -22,6 +22,7 @@ option(KG_NATIVE "Compile everything with -march=native (binaries will not move 
 option(KG_WERROR "Treat warnings as errors" OFF)
 option(KG_SANITIZE "Build with address and undefined-behaviour sanitizers" OFF)
 option(KG_FUZZ "Build the libFuzzer targets of fuzz/ (clang; scripts/fuzz.sh)" OFF)
+option(KG_PYTHON "Build the Python module kgpose (pybind11; every library then compiled position-independent)" ON)
 
 add_compile_options(-Wall -Wextra)
 if(KG_WERROR)
@@ -47,6 +48,12 @@ find_package(PkgConfig REQUIRED)
 
 include(cmake/kg_helpers.cmake)
 
+if(KG_PYTHON)
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)  # the static libraries are linked into the module's shared object
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    add_compile_options(-fno-semantic-interposition)  # keeps direct calls and inlining of global functions
+  endif()
+endif()
 add_subdirectory(core)
 add_subdirectory(nn)
 add_subdirectory(data)
@@ -54,6 +61,9 @@ add_subdirectory(train)
 add_subdirectory(eval)
 if(TARGET kg_eval)
   add_subdirectory(fuzz)
+endif()
+if(KG_PYTHON AND TARGET kg_eval)
+  add_subdirectory(python)
 endif()
 
 if(KG_BUILD_TESTS)

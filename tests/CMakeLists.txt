@@ -20,3 +20,9 @@ endif()
 if(TARGET kg_fuzz_input)
   add_test(NAME FuzzSmoke COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/fuzz.sh --smoke ${CMAKE_BINARY_DIR})
 endif()
+# The Python module under the interpreter it was built for: predict on a frame, evaluate a CSV, errors.
+if(KG_PYTHON_MODULE_BUILT)
+  add_test(NAME PythonModule COMMAND ${KG_PYTHON_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_kgpose.py
+                                     ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR})
+  set_tests_properties(PythonModule PROPERTIES TIMEOUT 600)
+endif()
