@@ -87,6 +87,9 @@ echo "== 7/7 KGpose ($ckpt) on the held-out keyframes"
 "$bin/kgpose_eval" --checkpoint "$ckpt" --dataset "$root" --split keyframe \
   --out "$out/report.json" --csv "$out/report.csv" --curves "$out/curves.png" \
   --save-predictions "$out/predictions.csv" --overlays "$out/overlays" --overlay-limit 8 > "$out/model_table.txt"
+# The network's own poses, without the config's ICP refinement (eval.icp_iterations), for comparison.
+"$bin/kgpose_eval" --checkpoint "$ckpt" --dataset "$root" --split keyframe --set eval.icp_iterations=0 \
+  --out "$out/report_no_icp.json" > "$out/model_table_no_icp.txt"
 
 echo
 echo "Baseline (centroid translation, identity rotation):"
@@ -97,6 +100,9 @@ grep -E "ALL instances pooled|missed objects" "$out/untrained_table.txt" || cat 
 echo
 echo "KGpose, trained checkpoint $ckpt:"
 cat "$out/model_table.txt"
+echo
+echo "The same checkpoint, the network's poses without ICP refinement (--set eval.icp_iterations=0):"
+grep -E "ALL instances pooled|pose errors of" "$out/model_table_no_icp.txt" || cat "$out/model_table_no_icp.txt"
 echo
 echo "Run: $run (metrics.jsonl, TensorBoard: tensorboard --logdir $run/tb)"
 echo "Report: $out/report.json, curves: $out/curves.png, overlays: $out/overlays/"
