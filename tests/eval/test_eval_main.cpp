@@ -145,7 +145,9 @@ TEST_F(EvalMain, PredictionsFileMatchesInMemoryScoring) {
       EXPECT_NEAR(j["classes"][c]["adds_2cm"].get<double>(), want.classes[c].metrics.adds_2cm, 1e-9);
     }
   }
-  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path / "ov"), fs::directory_iterator{}), 4);
+  // One overlay per frame with predictions (4) and the contact sheet.
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path / "ov"), fs::directory_iterator{}), 5);
+  EXPECT_TRUE(fs::exists(dir.path / "ov" / "contact_sheet.png"));
 }
 
 TEST_F(EvalMain, ImageNotInSplitIsAnErrorWithLine) {
