@@ -24,10 +24,9 @@
 #include "eval/model_predict.h"
 #include "eval/overlay.h"
 #include "eval/report.h"
-#include "train/config.h"
-#include "train/net_factory.h"
-#include "train/precise_bn.h"
-#include "train/trainer.h"
+#include "model/config.h"
+#include "model/net_factory.h"
+#include "model/precise_bn.h"
 
 namespace fs = std::filesystem;
 using namespace kg;
@@ -194,12 +193,12 @@ void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopE
 // The model's config for evaluation: the network settings always come from the checkpoint (the weights must
 // match them); --config supplies everything else (dataset root, splits, symmetric set, eval.*); --set and
 // --dataset apply last.
-train::Config evaluation_config(const Args& a, const train::LoadedModel& m) {
-  train::Config cfg = m.config;
+model::Config evaluation_config(const Args& a, const model::LoadedModel& m) {
+  model::Config cfg = m.config;
   // With --untrained, m.config already is --config with its --set overrides (network_to_score read it).
   if (!a.config.empty() && !a.untrained) {
-    train::Config file = train::load_config(a.config, a.overrides);
-    train::Config probe = cfg;  // the checkpoint's config with the file's model section
+    model::Config file = model::load_config(a.config, a.overrides);
+    model::Config probe = cfg;  // the checkpoint's config with the file's model section
     probe.model = file.model;
     const bool same_net = probe == cfg;
     if (!same_net || file.data.n_points != cfg.data.n_points || file.data.image_height != cfg.data.image_height ||
@@ -220,19 +219,19 @@ train::Config evaluation_config(const Args& a, const train::LoadedModel& m) {
 }
 
 // --checkpoint's weights, or with --untrained the network a training run of --config starts from.
-train::LoadedModel network_to_score(const Args& a) {
-  if (!a.untrained) return train::load_model(a.checkpoint, a.overrides);
-  train::Config cfg = train::load_config(a.config, a.overrides);
+model::LoadedModel network_to_score(const Args& a) {
+  if (!a.untrained) return model::load_model(a.checkpoint, a.overrides);
+  model::Config cfg = model::load_config(a.config, a.overrides);
   if (!a.dataset.empty()) cfg.data.root = a.dataset;
-  return train::untrained_model(cfg);
+  return model::untrained_model(cfg);
 }
 
 std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std::string& root,
                                          std::map<int, KeypointOffsetStats>& kp_offsets,
                                          SegmentationStats& segmentation, SegmentationStats& pixel_segmentation,
                                          Stopwatch& clock) {
-  const train::LoadedModel m = network_to_score(a);
-  const train::Config cfg = evaluation_config(a, m);
+  const model::LoadedModel m = network_to_score(a);
+  const model::Config cfg = evaluation_config(a, m);
   const std::string what = a.untrained ? "untrained network of " + a.config + " (as training starts: seed " +
                                              std::to_string(cfg.train.seed) + ")"
                                        : "checkpoint " + a.checkpoint + " (step " + std::to_string(m.step) +
@@ -241,7 +240,7 @@ std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std:
   if (!a.split_given) split = cfg.eval.split;
   root = cfg.data.root;
   if (a.recalibrate_bn > 0) {
-    const train::PreciseBnResult r = train::recalibrate_batch_norm(
+    const model::PreciseBnResult r = model::recalibrate_batch_norm(
         *m.net, cfg, cfg.data.train_split, a.recalibrate_bn, static_cast<uint64_t>(cfg.train.seed));
     say("batch-norm statistics re-estimated over " + std::to_string(r.batches) + " batches (" +
         std::to_string(r.frames) + " frames of '" + cfg.data.train_split + "') in " + seconds(clock.lap()));
@@ -292,8 +291,8 @@ int run(Args a) {
   KG_CHECK(!a.gt_segments || a.from_network(),
            "--gt-segments needs --checkpoint DIR or --untrained (it changes the network's input, not a predictions file)");
   KG_CHECK(a.max_frames >= 0, "--max-frames must be >= 0, got ", a.max_frames);
-  KG_CHECK(a.recalibrate_bn <= train::kMaxPreciseBnBatches, "--recalibrate-bn ", a.recalibrate_bn,
-           ": at most ", train::kMaxPreciseBnBatches,
+  KG_CHECK(a.recalibrate_bn <= model::kMaxPreciseBnBatches, "--recalibrate-bn ", a.recalibrate_bn,
+           ": at most ", model::kMaxPreciseBnBatches,
            " batches (the statistics settle within a few hundred)");
   check_thread_count(a.threads, "--threads");
   if (a.threads > 0) set_num_threads(a.threads);

@@ -8,6 +8,7 @@
 
 #include "core/check.h"
 #include "core/shape.h"
+#include "eval/detection.h"
 #include "nn/kgpose/keypoint_fit.h"
 
 namespace kg::eval {
@@ -138,18 +139,11 @@ int64_t refine_detections(std::vector<std::vector<nn::kgpose::DetectedPose>>& de
         ++without_model;
         continue;
       }
-      Pose p;
-      for (int i = 0; i < 3; ++i) {
-        for (int j = 0; j < 3; ++j) p.R(i, j) = d.R[static_cast<size_t>(3 * i + j)];
-        p.t(i) = d.t[static_cast<size_t>(i)];
-      }
+      const Pose p = pose_of(d);
       if (!p.R.allFinite() || !p.t.allFinite()) continue;  // the caller drops it
       const IcpResult r =
           refine_icp(it->second, segment_points(in, labels, static_cast<int64_t>(b), d.cls), p, opt);
-      for (int i = 0; i < 3; ++i) {
-        for (int j = 0; j < 3; ++j) d.R[static_cast<size_t>(3 * i + j)] = r.pose.R(i, j);
-        d.t[static_cast<size_t>(i)] = r.pose.t(i);
-      }
+      set_pose(d, r.pose);
     }
   }
   return without_model;

@@ -21,7 +21,7 @@
 #include "eval/dataset_gt.h"
 #include "eval/infer_runner.h"
 #include "eval/model_predict.h"
-#include "train/net_factory.h"
+#include "model/net_factory.h"
 
 namespace fs = std::filesystem;
 using namespace kg;
@@ -98,7 +98,7 @@ int run(const Args& a) {
            images.rgb.rows, " colour image ", a.color,
            " (expected 0 <= cx <= width, 0 <= cy <= height, in pixels of the given images)");
   times["read"] = since(t0);
-  const train::LoadedModel m = train::load_model(a.checkpoint, a.overrides);
+  const model::LoadedModel m = model::load_model(a.checkpoint, a.overrides);
   times["load_model"] = since(t0);
 
   // --crop center: the network sees the centred part of the frame with its aspect ratio, with the principal

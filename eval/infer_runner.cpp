@@ -12,10 +12,11 @@
 #include "data/pointcloud.h"
 #include "data/sample.h"
 #include "data/ycb_classes.h"
-#include "nn/kgpose/kgpose_net.h"
+#include "eval/detection.h"
 #include "eval/overlay.h"
-#include "train/batch_tensors.h"
-#include "train/net_factory.h"
+#include "nn/kgpose/kgpose_net.h"
+#include "model/batch_tensors.h"
+#include "model/net_factory.h"
 
 namespace kg::eval {
 
@@ -23,15 +24,6 @@ namespace {
 
 double since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-Pose pose_of(const nn::kgpose::DetectedPose& d) {
-  Pose p;
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) p.R(r, c) = d.R[static_cast<size_t>(3 * r + c)];
-    p.t(r) = d.t[static_cast<size_t>(r)];
-  }
-  return p;
 }
 
 // Pixel of a camera-frame point, or false when it is behind the camera or not finite.
@@ -44,11 +36,11 @@ bool project(const Eigen::Matrix3d& K, const Eigen::Vector3d& x, cv::Point& px) 
 
 }  // namespace
 
-data::DatasetOptions infer_dataset_options(const train::Config& cfg, int width, int height, const std::string& what) {
-  train::Config c = cfg;
+data::DatasetOptions infer_dataset_options(const model::Config& cfg, int width, int height, const std::string& what) {
+  model::Config c = cfg;
   // dataset_options insists on a root; a single frame reads nothing from it.
   if (c.data.root.empty()) c.data.root = ".";
-  data::DatasetOptions o = train::dataset_options(c, "", false);
+  data::DatasetOptions o = model::dataset_options(c, "", false);
   o.input_scale = fit_input_scale(width, height, cfg.data.image_width, cfg.data.image_height, cfg.data.input_scale, what);
   o.neighbours.threads = num_threads();
   return o;
@@ -72,7 +64,7 @@ InferResult infer_frame(const nn::kgpose::KGposeNet& net, const RgbdImages& imag
   std::vector<data::Sample> one;
   one.push_back(std::move(s));
   const data::Batch batch = data::collate(std::move(one));
-  train::BatchTensors bt = train::batch_to_tensors(batch);
+  model::BatchTensors bt = model::batch_to_tensors(batch);
   bt.inputs.labels = Tensor();  // inference: the pose branch uses the predicted segmentation
   r.times.preprocess = since(t0);
 

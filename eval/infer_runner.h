@@ -15,7 +15,7 @@
 #include "eval/icp.h"
 #include "eval/scoring.h"
 #include "nn/kgpose/kgpose_net.h"
-#include "train/config.h"
+#include "model/config.h"
 
 namespace kg::eval {
 
@@ -41,7 +41,7 @@ struct InferResult {
 /// Dataset options of the model's config for a frame of width x height: the config's preprocessing with the
 /// resize factor that fits the image onto the network input (fit_input_scale, `what` names the file in its
 /// error) and neighbour searches on all compute threads (single frame: nothing else runs in parallel).
-data::DatasetOptions infer_dataset_options(const train::Config& cfg, int width, int height, const std::string& what);
+data::DatasetOptions infer_dataset_options(const model::Config& cfg, int width, int height, const std::string& what);
 
 /// Runs the whole chain on one frame. net must be in eval mode; opt from infer_dataset_options (or built alike:
 /// opt.input_scale must map the images onto the network's input size); seed drives the point sampling.

@@ -20,9 +20,10 @@
 #include "data/sample.h"
 #include "data/ycb_meta.h"
 #include "eval/dataset_gt.h"
+#include "eval/detection.h"
 #include "eval/icp.h"
-#include "train/batch_tensors.h"
-#include "train/net_factory.h"
+#include "model/batch_tensors.h"
+#include "model/net_factory.h"
 
 namespace kg::eval {
 
@@ -82,7 +83,7 @@ FrameGt read_frame_gt(const std::filesystem::path& root, const data::FrameId& id
   return g;
 }
 
-SymmetricSet symmetric_set_of(const train::Config& cfg) {
+SymmetricSet symmetric_set_of(const model::Config& cfg) {
   std::vector<int64_t> ids = cfg.data.symmetric_ids;
   std::sort(ids.begin(), ids.end());
   if (ids == std::vector<int64_t>{13, 16, 19, 20, 21}) return SymmetricSet::ycb;
@@ -96,7 +97,7 @@ SymmetricSet symmetric_set_of(const train::Config& cfg) {
 double predict_batch(const nn::kgpose::KGposeNet& net, LoadedBatch&& lb, const nn::kgpose::PredictOptions& popt,
                      const IcpOptions& icp, const ModelSet& icp_models, bool gt_segments, SplitPredictions& out) {
   const data::Batch batch = data::collate(std::move(lb.samples));
-  train::BatchTensors bt = train::batch_to_tensors(batch);
+  model::BatchTensors bt = model::batch_to_tensors(batch);
   // Inference: the pose branch must use the predicted segmentation, never the label targets (unless the
   // ground-truth-segment oracle is asked for).
   if (!gt_segments) bt.inputs.labels = Tensor();
@@ -187,10 +188,7 @@ void accumulate_keypoint_offsets(const Tensor& pred, const Tensor& truth, const 
 PosePrediction to_pose_prediction(const nn::kgpose::DetectedPose& d) {
   PosePrediction p;
   p.class_id = static_cast<int>(d.cls);
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) p.pose.R(r, c) = d.R[static_cast<size_t>(3 * r + c)];
-    p.pose.t(r) = d.t[static_cast<size_t>(r)];
-  }
+  p.pose = pose_of(d);
   p.score = d.score;
   KG_CHECK(p.pose.R.allFinite() && p.pose.t.allFinite(), "detection of class ", d.cls,
            " has a non-finite rotation or translation");
@@ -208,7 +206,7 @@ ModelSet icp_model_set(const std::filesystem::path& root, int64_t num_classes, i
   return load_model_set(root, present);
 }
 
-IcpOptions icp_options(const train::Config& cfg) {
+IcpOptions icp_options(const model::Config& cfg) {
   IcpOptions o;
   o.iterations = cfg.eval.icp_iterations;
   o.max_distance = cfg.eval.icp_max_distance;
@@ -239,14 +237,14 @@ std::vector<BopEstimate> to_bop_rows(const SplitPredictions& p) {
   return rows;
 }
 
-SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const train::Config& cfg, const std::string& split,
+SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const model::Config& cfg, const std::string& split,
                                const ModelPredictOptions& opt) {
   KG_CHECK(opt.batch_size >= 1, "evaluation batch size must be >= 1, got ", opt.batch_size);
   KG_CHECK(opt.max_frames >= 0, "max_frames must be >= 0, got ", opt.max_frames);
   ModeRestore restore(net);
   net.eval();
 
-  const data::YcbVideoDataset ds(train::dataset_options(cfg, split, false));
+  const data::YcbVideoDataset ds(model::dataset_options(cfg, split, false));
   size_t n = ds.size();
   if (opt.max_frames > 0) n = std::min(n, static_cast<size_t>(opt.max_frames));
 
@@ -306,7 +304,7 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const train::Config& 
   return out;
 }
 
-EvalSummary evaluate_model(nn::kgpose::KGposeNet& net, const train::Config& cfg, const std::string& split,
+EvalSummary evaluate_model(nn::kgpose::KGposeNet& net, const model::Config& cfg, const std::string& split,
                            const ModelPredictOptions& opt) {
   const SymmetricSet set = symmetric_set_of(cfg);
   const SplitPredictions p = predict_split(net, cfg, split, opt);

@@ -13,7 +13,7 @@
 #include "eval/pose_metrics.h"
 #include "eval/scoring.h"
 #include "nn/kgpose/kgpose_net.h"
-#include "train/config.h"
+#include "model/config.h"
 
 namespace kg::eval {
 
@@ -51,7 +51,7 @@ struct SplitPredictions {
 /// Puts net in eval mode (restoring its previous mode on return), runs it without autograd on `split` of the
 /// config's dataset (data.root, the config's preprocessing, no augmentation) and returns the detections.
 /// Throws kg::Error naming the file of a bad frame.
-SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const train::Config& cfg, const std::string& split,
+SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const model::Config& cfg, const std::string& split,
                                const ModelPredictOptions& opt = {});
 
 /// Adds ‖predicted − true offset‖ (cm) of every keypoint at every point with a ground-truth label > 0 to that
@@ -71,7 +71,7 @@ PosePrediction to_pose_prediction(const nn::kgpose::DetectedPose& d);
 
 /// The ICP refinement the config asks for (eval.icp_iterations, eval.icp_max_distance; the rest IcpOptions'
 /// defaults).
-IcpOptions icp_options(const train::Config& cfg);
+IcpOptions icp_options(const model::Config& cfg);
 
 /// The model points of every class in [1, num_classes) that has ROOT/models/<class>/points.xyz, for the ICP
 /// refinement (a detected class without one keeps its pose). Throws kg::Error naming the folder
@@ -83,7 +83,7 @@ ModelSet icp_model_set(const std::filesystem::path& root, int64_t num_classes, i
 std::vector<BopEstimate> to_bop_rows(const SplitPredictions& p);
 
 /// predict_split + evaluate_frames (YCB symmetric set from cfg.data.symmetric_ids) + add_keypoint_offsets.
-EvalSummary evaluate_model(nn::kgpose::KGposeNet& net, const train::Config& cfg, const std::string& split,
+EvalSummary evaluate_model(nn::kgpose::KGposeNet& net, const model::Config& cfg, const std::string& split,
                            const ModelPredictOptions& opt = {});
 
 }  // namespace kg::eval

@@ -10,7 +10,7 @@
 #include "core/check.h"
 #include "core/tensor.h"
 #include "fuzz_input.h"
-#include "train/checkpoint.h"
+#include "model/checkpoint.h"
 
 namespace {
 
@@ -25,12 +25,12 @@ const Scratch& scratch() {
     r.dir = kg::fuzz::scratch_path("-checkpoints") / "step-000000010";
     std::filesystem::remove_all(r.dir.parent_path());
     std::filesystem::create_directories(r.dir.parent_path());
-    kg::train::Checkpoint ck;
+    kg::model::Checkpoint ck;
     ck.model["w"] = kg::full({2, 3}, 0.5f);
     ck.optimizer["m"] = kg::full({4}, 0.25f);
     ck.state.step = 10;
     ck.state.epoch = 1;
-    kg::train::save_checkpoint(r.dir, ck);
+    kg::model::save_checkpoint(r.dir, ck);
     std::ifstream f(r.dir / "state.json");
     std::stringstream text;
     text << f.rdbuf();
@@ -54,11 +54,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   kg::fuzz::write_bytes(s.dir / "state.json", reinterpret_cast<const uint8_t*>(text.data()), text.size());
   try {
-    kg::train::verify_checkpoint(s.dir);
+    kg::model::verify_checkpoint(s.dir);
   } catch (const kg::Error&) {
   }
   try {
-    kg::train::load_checkpoint(s.dir);
+    kg::model::load_checkpoint(s.dir);
   } catch (const kg::Error&) {
   }
   return 0;

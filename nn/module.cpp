@@ -158,7 +158,8 @@ LoadResult Module::load_state_dict(const TensorMap& dict, bool strict, const std
     }
     copies.emplace_back(t, src);
   }
-  for (const auto& [k, t] : dict) {
+  for (const auto& entry : dict) {
+    const std::string& k = entry.first;
     const bool known = std::any_of(mine.begin(), mine.end(), [&](const auto& e) { return e.first == k; });
     if (!known) res.unexpected_keys.push_back(k);
   }

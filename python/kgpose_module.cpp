@@ -26,7 +26,7 @@
 #include "eval/pose_metrics.h"
 #include "eval/report.h"
 #include "eval/scoring.h"
-#include "train/net_factory.h"
+#include "model/net_factory.h"
 
 namespace py = pybind11;
 
@@ -42,7 +42,7 @@ cv::Mat view(const py::array_t<T, py::array::c_style>& a, int type) {
 class Model {
  public:
   Model(const std::string& checkpoint, const std::vector<std::string>& overrides, const std::string& models)
-      : m_(kg::train::load_model(checkpoint, overrides)), models_root_(models.empty() ? m_.config.data.root : models) {
+      : m_(kg::model::load_model(checkpoint, overrides)), models_root_(models.empty() ? m_.config.data.root : models) {
     m_.net->eval();
     icp_ = kg::eval::icp_options(m_.config);
     if (icp_.iterations > 0)
@@ -122,10 +122,10 @@ class Model {
   }
 
   int64_t step() const { return m_.step; }
-  std::string config_yaml() const { return kg::train::config_to_yaml(m_.config); }
+  std::string config_yaml() const { return kg::model::config_to_yaml(m_.config); }
 
  private:
-  kg::train::LoadedModel m_;
+  kg::model::LoadedModel m_;
   std::string models_root_;
   kg::eval::IcpOptions icp_;
   kg::eval::ModelSet icp_models_;

@@ -2,18 +2,22 @@
 # Fuzzes the parsers (fuzz/fuzz_*.cpp) from seed corpora made with the synthetic generator.
 #   scripts/fuzz.sh [--runs N] [--targets "meta png ..."] [--build DIR]
 #       libFuzzer builds (clang 14, ASan + UBSan) in DIR (default build-fuzz), each target run for N executions
-#       (default 1000000) from its seeds; findings (crash-*, leak-*, timeout-*) are left in DIR/fuzz-out/<target>.
+#       (default 1000000) or 30 minutes, whichever comes first, from its seeds and the regression inputs of
+#       tests/fixtures/fuzz/<target>; findings (crash-*, leak-*, timeout-*) are left in DIR/fuzz-out/<target>.
+#       A huge allocation a library makes from a size in the file (libmatio) returns null as it does without
+#       ASan (allocator_may_return_null); fuzz/lsan.supp names the one library leak that is not ours.
 #   scripts/fuzz.sh --smoke BUILD_DIR [--mutations M]
 #       the replay programs of an ordinary build (BUILD_DIR/bin/fuzz) over the seeds and M (default 200)
 #       deterministic mutations of each: the test suite's smoke run, seconds per target.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-mode=fuzz runs=1000000 mutations=200 build="$here/build-fuzz"
+mode=fuzz runs=1000000 seconds=1800 mutations=200 build="$here/build-fuzz"
 targets="meta png xyz split config bop_csv safetensors state_json mesh"
 while [ $# -gt 0 ]; do
   case "$1" in
     --smoke) mode=smoke; build="${2:?--smoke needs the build folder}"; shift ;;
     --runs) runs="${2:?}"; shift ;;
+    --seconds) seconds="${2:?}"; shift ;;
     --mutations) mutations="${2:?}"; shift ;;
     --targets) targets="${2:?}"; shift ;;
     --build) build="${2:?}"; shift ;;
@@ -37,7 +41,11 @@ seeds="$(mktemp -d)"
 trap 'rm -rf "$seeds"' EXIT
 "$synth" --out "$seeds/ds" --sequences 2 --frames 1 --width 64 --height 48 --classes 1,10 --objects-per-frame 2 \
   --test-sequences 1 --threads 1 --quiet
-for t in $targets; do mkdir -p "$seeds/$t"; done
+for t in $targets; do
+  mkdir -p "$seeds/$t"
+  # Inputs that once made a target fail (tests/fixtures/fuzz/<target>): replayed by the smoke run too.
+  if [ -d "$here/tests/fixtures/fuzz/$t" ]; then cp "$here/tests/fixtures/fuzz/$t/"* "$seeds/$t/"; fi
+done
 frame="$seeds/ds/data/0000/000001"
 [ -d "$seeds/meta" ] && cp "$frame-meta.mat" "$seeds/meta/"
 if [ -d "$seeds/png" ]; then
@@ -87,9 +95,10 @@ for t in $targets; do
     out="$build/fuzz-out/$t"
     mkdir -p "$out/corpus"
     cp -n "$seeds/$t/"* "$out/corpus/" 2>/dev/null || true
-    echo "fuzz.sh: $t, $runs executions"
-    (cd "$out" && "$build/bin/fuzz/kg_fuzz_$t" -runs="$runs" -max_len=65536 -timeout=10 -rss_limit_mb=4096 \
-      -print_final_stats=1 corpus 2>&1 | tail -n 15) || status=1
+    echo "fuzz.sh: $t, $runs executions or $seconds s"
+    (cd "$out" && ASAN_OPTIONS="allocator_may_return_null=1" LSAN_OPTIONS="suppressions=$here/fuzz/lsan.supp" \
+      "$build/bin/fuzz/kg_fuzz_$t" -runs="$runs" -max_total_time="$seconds" -max_len=65536 -timeout=10 \
+      -rss_limit_mb=4096 -print_final_stats=1 corpus 2>&1 | tail -n 15) || status=1
   fi
 done
 exit $status

@@ -4,6 +4,7 @@ include(GoogleTest)
 add_subdirectory(core)
 add_subdirectory(nn)
 add_subdirectory(data)
+add_subdirectory(model)
 if(TARGET kg_train)
   add_subdirectory(train)
 endif()
@@ -16,6 +17,13 @@ endif()
 if(KG_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
+# The include order of the layers (docs/architecture.md), and that the check rejects a tree that breaks it.
+add_test(NAME LayeringCheck COMMAND ${CMAKE_COMMAND} -DROOT=${CMAKE_SOURCE_DIR} -P ${CMAKE_SOURCE_DIR}/cmake/check_layers.cmake)
+add_test(NAME LayeringCheckRejectsViolation
+         COMMAND ${CMAKE_COMMAND} -DROOT=${CMAKE_CURRENT_SOURCE_DIR}/fixtures/layering_bad
+                 -P ${CMAKE_SOURCE_DIR}/cmake/check_layers.cmake)
+set_tests_properties(LayeringCheckRejectsViolation PROPERTIES
+  PASS_REGULAR_EXPRESSION "core/bad.h: #include \"train/trainer.h\".*eval/bad.cpp: #include \"train/trainer.h\"")
 # The parsers' fuzz targets replayed over generated seeds and mutations of them (scripts/fuzz.sh --smoke).
 if(TARGET kg_fuzz_input)
   add_test(NAME FuzzSmoke COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/fuzz.sh --smoke ${CMAKE_BINARY_DIR})

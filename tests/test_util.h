@@ -13,9 +13,37 @@
 #include <vector>
 
 #include "core/autograd/gradcheck.h"
+#include "core/random.h"
 #include "core/tensor.h"
 
 namespace kg::test {
+
+/// A float64 leaf that requires grad, uniform in [lo, hi) from Generator(seed): the input of op tests and gradchecks.
+inline Tensor leaf64(const Shape& s, uint64_t seed, double lo = -2.0, double hi = 2.0) {
+  Generator g(seed);
+  return rand(s, g, lo, hi, DType::f64).set_requires_grad();
+}
+
+/// As leaf64, normal with the given mean and unit deviation.
+inline Tensor normal_leaf64(const Shape& s, uint64_t seed, double mean = 0.0) {
+  Generator g(seed);
+  return randn(s, g, mean, 1.0, DType::f64).set_requires_grad();
+}
+
+/// A float64 contiguous copy of t, detached, requiring grad when `grad`: a network tensor as a gradcheck input.
+inline Tensor as_leaf64(const Tensor& t, bool grad = true) {
+  Tensor c = t.detach().to(DType::f64).contiguous().clone();
+  if (grad) c.set_requires_grad(true);
+  return c;
+}
+
+/// An int64 index tensor of shape s, uniform in [0, bound), from Generator(seed).
+inline Tensor rand_index(const Shape& s, int64_t bound, uint64_t seed) {
+  Generator g(seed);
+  std::vector<int64_t> v(static_cast<size_t>(numel_of(s)));
+  for (int64_t& e : v) e = static_cast<int64_t>(g.randint(static_cast<uint64_t>(bound)));
+  return from_vector(v, s);
+}
 
 /// A fresh, empty folder under the system temp dir, removed with everything in it when the object dies.
 struct TempDir {

@@ -1,5 +1,4 @@
-# kg_train: losses, AdamW, one-cycle, YAML config, checkpoints, logging, trainer; kgpose_train.
-find_package(yaml-cpp REQUIRED)
+# kg_train: losses, AdamW, one-cycle, logging, the trainer (on kg_model: config, network, checkpoints); kgpose_train.
 find_package(nlohmann_json REQUIRED)
 find_package(CLI11 REQUIRED)
 kg_glob_sources(KG_TRAIN_SRCS ${CMAKE_CURRENT_SOURCE_DIR})
@@ -25,19 +24,21 @@ else()
 endif()
 if(KG_TRAIN_SRCS)
   add_library(kg_train STATIC ${KG_TRAIN_SRCS})
-  target_link_libraries(kg_train PUBLIC kg_nn kg_data yaml-cpp nlohmann_json::nlohmann_json)
-  # The version recorded in checkpoints (state.json "kgpose_version").
-  target_compile_definitions(kg_train PRIVATE KG_VERSION_STRING="${PROJECT_VERSION}")
+  target_link_libraries(kg_train PUBLIC kg_model nlohmann_json::nlohmann_json)
   if(kg_mpi)
     target_link_libraries(kg_train PUBLIC MPI::MPI_CXX)
     target_compile_definitions(kg_train PUBLIC KG_HAVE_MPI=1)
   endif()
   # The fused AdamW loop vectorises only when sqrt need not set errno (v >= 0 always, so nothing changes) and the
   # cost model may version the loop; results are identical to the scalar loop (no FMA contraction, no fast-math).
-  set_source_files_properties(adamw.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fvect-cost-model=dynamic")
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    set_source_files_properties(adamw.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fvect-cost-model=dynamic")
+  else()
+    set_source_files_properties(adamw.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno")
+  endif()
   kg_add_mains(${CMAKE_CURRENT_SOURCE_DIR} kg_train CLI11::CLI11)
 endif()
-# kgpose_train validates with the inference runner of kg_eval (which itself links kg_train).
+# kgpose_train validates with the inference runner of kg_eval (a sibling library: the program joins the two).
 if(TARGET kgpose_train)
   target_link_libraries(kgpose_train PRIVATE kg_eval)
 endif()

@@ -18,7 +18,7 @@ namespace kg::train {
 
 namespace {
 
-AdamW crop_optimizer(const nn::kgpose::ObjectPoseEncoder& encoder, const TrainConfig& t) {
+AdamW crop_optimizer(const nn::kgpose::ObjectPoseEncoder& encoder, const model::TrainConfig& t) {
   AdamWOptions ao;
   ao.lr = t.object_encoder_lr > 0 ? t.object_encoder_lr : t.lr;
   ao.weight_decay = t.weight_decay;
@@ -40,8 +40,8 @@ struct CropLossWindow {
 
 // One step of the crop stream: step s's crops (Generator::derive(seed, {s})), loss, backward, AdamW.
 void crop_step(const nn::kgpose::ObjectPoseEncoder& encoder, AdamW& opt, const std::vector<data::ObjectCrop>& crops,
-               const ModelPointTable& table, const Config& cfg, uint64_t seed, int64_t s, CropLossWindow& window) {
-  const TrainConfig& t = cfg.train;
+               const ModelPointTable& table, const model::Config& cfg, uint64_t seed, int64_t s, CropLossWindow& window) {
+  const model::TrainConfig& t = cfg.train;
   Generator gen = Generator::derive(seed, {static_cast<uint64_t>(s)});
   const data::CropBatch cb =
       data::sample_object_crops(crops, t.object_crops, t.object_crop_points, gen, t.object_crop_cut);
@@ -60,10 +60,10 @@ void crop_step(const nn::kgpose::ObjectPoseEncoder& encoder, AdamW& opt, const s
 
 std::vector<CropPretrainRecord> pretrain_object_encoder(const nn::kgpose::ObjectPoseEncoder& encoder,
                                                         const std::vector<data::ObjectCrop>& crops,
-                                                        const ModelPointTable& table, const Config& cfg,
+                                                        const ModelPointTable& table, const model::Config& cfg,
                                                         uint64_t seed, int64_t every,
                                                         const std::function<void(const CropPretrainRecord&)>& on_record) {
-  const TrainConfig& t = cfg.train;
+  const model::TrainConfig& t = cfg.train;
   KG_CHECK(!crops.empty(), "object crop pretraining: no object crops");
   KG_CHECK(every >= 1, "object crop pretraining: the record interval must be >= 1, got ", every);
   AdamW opt = crop_optimizer(encoder, t);
@@ -118,7 +118,7 @@ double crop_rotation_error(nn::kgpose::ObjectPoseEncoder& encoder, const std::ve
 
 ConcurrentCropStream::ConcurrentCropStream(const nn::kgpose::ObjectPoseEncoder& source,
                                            std::vector<data::ObjectCrop> crops, const ModelPointTable& table,
-                                           const Config& cfg, uint64_t seed, int threads, int64_t every)
+                                           const model::Config& cfg, uint64_t seed, int threads, int64_t every)
     : crops_(std::move(crops)), table_(table), cfg_(cfg), seed_(seed), every_(every) {
   KG_CHECK(!crops_.empty(), "concurrent crop stream: no object crops");
   KG_CHECK(threads >= 1, "concurrent crop stream: threads must be >= 1, got ", threads);

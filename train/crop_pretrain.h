@@ -16,7 +16,7 @@
 
 #include "data/object_crops.h"
 #include "nn/kgpose/object_encoder.h"
-#include "train/config.h"
+#include "model/config.h"
 #include "train/pose_loss.h"
 
 namespace kg::train {
@@ -40,7 +40,7 @@ struct CropPretrainRecord {
 /// when set. Throws kg::Error on empty crops or a non-finite loss (naming the step).
 std::vector<CropPretrainRecord> pretrain_object_encoder(const nn::kgpose::ObjectPoseEncoder& encoder,
                                                         const std::vector<data::ObjectCrop>& crops,
-                                                        const ModelPointTable& table, const Config& cfg,
+                                                        const ModelPointTable& table, const model::Config& cfg,
                                                         uint64_t seed, int64_t every = 500,
                                                         const std::function<void(const CropPretrainRecord&)>& on_record = {});
 
@@ -62,7 +62,7 @@ class ConcurrentCropStream {
   /// object_crop_points points, lr object_encoder_lr (train.lr when 0), from `source`'s weights. Throws
   /// kg::Error on empty crops or threads < 1.
   ConcurrentCropStream(const nn::kgpose::ObjectPoseEncoder& source, std::vector<data::ObjectCrop> crops,
-                       const ModelPointTable& table, const Config& cfg, uint64_t seed, int threads,
+                       const ModelPointTable& table, const model::Config& cfg, uint64_t seed, int threads,
                        int64_t every = 500);
   /// Stops the thread (without rethrowing its error).
   ~ConcurrentCropStream();
@@ -88,7 +88,7 @@ class ConcurrentCropStream {
   std::unique_ptr<nn::kgpose::ObjectPoseEncoder> encoder_;
   std::vector<data::ObjectCrop> crops_;
   const ModelPointTable& table_;
-  const Config& cfg_;
+  const model::Config& cfg_;
   uint64_t seed_;
   int64_t every_;
   // The thread holds mutex_ for each step and waits on resume_ while sync_into() wants it (a plain mutex

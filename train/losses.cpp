@@ -7,7 +7,7 @@
 
 #include "core/autograd/grad_mode.h"
 #include "core/ops.h"
-#include "train/config.h"
+#include "model/config.h"
 
 namespace kg::train {
 
@@ -200,13 +200,13 @@ std::vector<bool> symmetric_flags(const Tensor& cls_ids, const std::vector<int64
   return out;
 }
 
-LossWeights loss_weights(const TrainConfig& t, int64_t epoch) {
+LossWeights loss_weights(const model::TrainConfig& t, int64_t epoch) {
   LossWeights w;
   w.alpha = t.alpha;
   w.beta = t.beta;
   w.gamma = t.gamma;
   w.mu = t.mu;
-  w.delta = loss_delta(t, epoch);
+  w.delta = model::loss_delta(t, epoch);
   w.focal_gamma = t.focal_gamma;
   w.focal_detach_weight = t.focal_detach_weight;
   w.seg_class_balance = t.seg_class_balance;

@@ -13,9 +13,11 @@
 
 #include "core/tensor.h"
 
-namespace kg::train {
-
+namespace kg::model {
 struct TrainConfig;
+}
+
+namespace kg::train {
 
 /// Focal loss (Lin et al.) with no alpha, averaged over all B*N points:
 ///   mean_n  -(1 - p_n)^gamma * log p_n,  p_n = softmax(logits)[label_n] at point n.
@@ -60,7 +62,7 @@ struct LossWeights {
   double seg_class_balance = 0.0;
 };
 /// The weights of train config `t` at a 0-based epoch (delta from loss_delta()).
-LossWeights loss_weights(const TrainConfig& t, int64_t epoch);
+LossWeights loss_weights(const model::TrainConfig& t, int64_t epoch);
 
 struct LossInputs {
   Tensor seg_logits;                         // (B, C, N)

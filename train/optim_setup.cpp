@@ -7,7 +7,7 @@
 
 namespace kg::train {
 
-AdamWOptions adamw_options(const TrainConfig& t) {
+AdamWOptions adamw_options(const model::TrainConfig& t) {
   AdamWOptions o;
   o.lr = t.lr;
   o.beta1 = t.beta1;
@@ -23,7 +23,7 @@ bool in_object_encoder(const std::string& name) { return name.rfind("object_enco
 
 }  // namespace
 
-std::unique_ptr<AdamW> make_optimizer(const TrainConfig& t, const std::vector<NamedParameter>& params) {
+std::unique_ptr<AdamW> make_optimizer(const model::TrainConfig& t, const std::vector<NamedParameter>& params) {
   KG_CHECK(t.optimizer == "adamw", "train.optimizer: only adamw is implemented, got '", t.optimizer, "'");
   KG_CHECK(t.object_encoder_lr >= 0, "train.object_encoder_lr must be >= 0 (0: train.lr), got ", t.object_encoder_lr);
   if (t.object_encoder_lr <= 0)
@@ -41,7 +41,7 @@ std::unique_ptr<AdamW> make_optimizer(const TrainConfig& t, const std::vector<Na
   return std::make_unique<AdamW>(std::move(groups));
 }
 
-std::optional<OneCycleOptions> one_cycle_options(const TrainConfig& t, int64_t total_steps) {
+std::optional<OneCycleOptions> one_cycle_options(const model::TrainConfig& t, int64_t total_steps) {
   KG_CHECK(total_steps >= 1, "one-cycle schedule: total_steps must be >= 1, got ", total_steps);
   if (t.schedule == "constant") return std::nullopt;
   KG_CHECK(t.schedule == "one_cycle", "train.schedule: expected one_cycle or constant, got '", t.schedule, "'");
@@ -58,7 +58,7 @@ std::optional<OneCycleOptions> one_cycle_options(const TrainConfig& t, int64_t t
   return o;
 }
 
-OptimizerSetup make_optimizer_setup(const TrainConfig& t, const std::vector<NamedParameter>& params,
+OptimizerSetup make_optimizer_setup(const model::TrainConfig& t, const std::vector<NamedParameter>& params,
                                     int64_t total_steps) {
   OptimizerSetup s;
   s.optimizer = make_optimizer(t, params);

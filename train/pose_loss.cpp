@@ -66,7 +66,7 @@ ModelPointTable model_point_table(const data::YcbVideoDataset& ds, int64_t num_c
   return table;
 }
 
-LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const BatchTargets& tg, const ModelPointTable& table,
+LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& tg, const ModelPointTable& table,
                             const std::vector<int64_t>& symmetric_ids, int64_t rot_candidates) {
   KG_CHECK(rot_candidates >= 1, "pose loss: rot_candidates must be >= 1, got ", rot_candidates);
   KG_CHECK(out.R.defined() && out.R.dim() == 4, "pose loss: outputs.R must be (B, N, 3, 3)");
@@ -138,8 +138,8 @@ LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const BatchTar
   return in;
 }
 
-LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const BatchTargets& targets, const ModelPointTable& table,
-                      const Config& cfg, int64_t epoch) {
+LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& targets, const ModelPointTable& table,
+                      const model::Config& cfg, int64_t epoch) {
   return compute_losses(make_loss_inputs(out, targets, table, cfg.data.symmetric_ids, cfg.train.rot_candidates),
                         loss_weights(cfg.train, epoch));
 }

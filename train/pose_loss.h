@@ -12,8 +12,8 @@
 #include "data/object_models.h"
 #include "data/ycb_video.h"
 #include "nn/kgpose/kgpose_net.h"
-#include "train/batch_tensors.h"
-#include "train/config.h"
+#include "model/batch_tensors.h"
+#include "model/config.h"
 #include "train/losses.h"
 
 namespace kg::train {
@@ -60,13 +60,13 @@ ModelPointTable model_point_table(const data::YcbVideoDataset& ds, int64_t num_c
 /// rot_candidates - 1 more rows with the same ground truth: the rotations of the object's labelled points at
 /// evenly spaced positions of its point list (other than the selected point), so the rotation loss (a mean
 /// over rows) trains more than one candidate per object and step.
-LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const BatchTargets& targets,
+LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& targets,
                             const ModelPointTable& table, const std::vector<int64_t>& symmetric_ids,
                             int64_t rot_candidates = 1);
 
 /// make_loss_inputs + compute_losses with loss_weights(cfg.train, epoch) (the delta schedule by epoch).
-LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const BatchTargets& targets, const ModelPointTable& table,
-                      const Config& cfg, int64_t epoch);
+LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& targets, const ModelPointTable& table,
+                      const model::Config& cfg, int64_t epoch);
 
 /// The pose loss of ground-truth object crops (train.object_crops): the object encoder on the crops (each a
 /// sample of one segment), ADD (ADD-S for symmetric_ids) of its rotation on table's model points, plus, when the

@@ -37,7 +37,7 @@
 #include "nn/kgpose/rotation.h"
 #include "nn/kgpose/segment_pool.h"
 #include "train/adamw.h"
-#include "train/batch_tensors.h"
+#include "model/batch_tensors.h"
 #include "train/losses.h"
 #include "train/pose_loss.h"
 #include "../tests/nn/kgpose_test_inputs.h"
@@ -126,7 +126,7 @@ std::string weights_json(const train::LossWeights& w) {
 // Everything one training step needs besides the weights.
 struct Problem {
   KGposeInputs in;
-  train::BatchTargets tg;
+  model::BatchTargets tg;
   train::ModelPointTable table{1, 0};
 };
 

@@ -21,8 +21,8 @@
 #include "core/check.h"
 #include "eval/model_predict.h"
 #include "eval/report.h"
-#include "train/checkpoint.h"
-#include "train/config.h"
+#include "model/checkpoint.h"
+#include "model/config.h"
 #include "train/distributed.h"
 #include "train/run_lock.h"
 #include "train/trainer.h"
@@ -88,7 +88,7 @@ std::optional<fs::path> newest_run(const std::string& stem) {
   for (const auto& e : fs::directory_iterator("runs")) {
     const std::string name = e.path().filename().string();
     if (!e.is_directory() || name.rfind(stem + "-", 0) != 0) continue;
-    if (!find_latest_checkpoint(e.path())) continue;
+    if (!model::find_latest_checkpoint(e.path())) continue;
     if (!best || name > best->filename().string()) best = e.path();
   }
   return best;
@@ -98,7 +98,7 @@ struct Plan {
   fs::path run_dir, checkpoint;  // checkpoint empty: a fresh run
   // Damaged step checkpoints newer than `checkpoint` (`--resume auto` or a run directory): reported, and moved
   // aside once this process holds the run directory's lock, so that the resumed run never overwrites them.
-  std::vector<SkippedCheckpoint> skipped;
+  std::vector<model::SkippedCheckpoint> skipped;
 };
 
 // A file-system error (a symlink loop, an over-long name, no permission) as a user-facing message.
@@ -115,7 +115,7 @@ Plan resolve(const std::string& config, const std::string& run_dir, const std::o
   if (!resume) {
     if (config.empty()) throw UsageError("--config FILE is required (or --resume to continue a run)");
     p.run_dir = run_dir.empty() ? fs::path("runs") / (stem + "-" + stamp) : fs::path(run_dir);
-    if (find_latest_checkpoint(p.run_dir))
+    if (model::find_latest_checkpoint(p.run_dir))
       throw UsageError("run directory " + p.run_dir.string() +
                        " already holds checkpoints: continue it with --resume auto, or choose another --run-dir");
     return p;
@@ -129,10 +129,10 @@ Plan resolve(const std::string& config, const std::string& run_dir, const std::o
       if (!r) throw UsageError("--resume auto: no run directory runs/" + stem + "-* with a checkpoint");
       p.run_dir = *r;
     }
-    auto ck = find_latest_checkpoint(p.run_dir, &p.skipped);
+    auto ck = model::find_latest_checkpoint(p.run_dir, &p.skipped);
     if (!ck) {
       std::string why;
-      for (const SkippedCheckpoint& s : p.skipped) why += "\n  skipped: " + s.reason;
+      for (const model::SkippedCheckpoint& s : p.skipped) why += "\n  skipped: " + s.reason;
       throw UsageError("--resume auto: no complete checkpoint under " + (p.run_dir / "checkpoints").string() +
                        why);
     }
@@ -151,10 +151,10 @@ Plan resolve(const std::string& config, const std::string& run_dir, const std::o
       throw UsageError("--resume " + dir.string() + ": not inside <run>/checkpoints/; give --run-dir DIR");
   } else if (fs::is_directory(dir / "checkpoints")) {
     p.run_dir = run_dir.empty() ? dir : fs::path(run_dir);
-    auto ck = find_latest_checkpoint(dir, &p.skipped);
+    auto ck = model::find_latest_checkpoint(dir, &p.skipped);
     if (!ck) {
       std::string why;
-      for (const SkippedCheckpoint& s : p.skipped) why += "\n  skipped: " + s.reason;
+      for (const model::SkippedCheckpoint& s : p.skipped) why += "\n  skipped: " + s.reason;
       throw UsageError("--resume " + dir.string() + ": no complete checkpoint under " +
                        (dir / "checkpoints").string() + why);
     }
@@ -162,11 +162,11 @@ Plan resolve(const std::string& config, const std::string& run_dir, const std::o
   } else {
     throw UsageError("--resume " + dir.string() + ": neither a checkpoint directory (state.json) nor a run directory");
   }
-  verify_checkpoint(p.checkpoint);
+  model::verify_checkpoint(p.checkpoint);
   return p;
 }
 
-ValidationResult validate(nn::kgpose::KGposeNet& net, const Config& cfg) {
+ValidationResult validate(nn::kgpose::KGposeNet& net, const model::Config& cfg) {
   eval::ModelPredictOptions o;
   o.max_frames = cfg.eval.max_frames;
   o.batch_size = cfg.eval.batch_size;
@@ -236,22 +236,22 @@ int main(int argc, char** argv) {
   if (resume && resume->empty()) resume = "auto";
 
   Plan plan;
-  Config cfg;
+  model::Config cfg;
   std::optional<RunDirLock> lock;  // rank 0: held until exit
   std::string setup_error;
   try {
     plan = resolve(config, run_dir, resume, timestamp(dist));
     // A resumed run without --config continues with the config saved in its run directory.
     const fs::path cfg_file = !config.empty() ? fs::path(config) : plan.run_dir / "config.yaml";
-    cfg = load_config(cfg_file, sets);
+    cfg = model::load_config(cfg_file, sets);
     if (cfg.data.root.empty() || !fs::is_directory(cfg.data.root))
       throw UsageError("data.root = '" + cfg.data.root + "' (from " + cfg_file.string() +
                        "): no such directory; generate one with kgpose_synth or set --set data.root=DIR");
     // One writer per run directory (train/run_lock.h); then the damaged checkpoints go out of its way.
     if (dist.is_main()) {
       lock.emplace(plan.run_dir);
-      for (const SkippedCheckpoint& s : plan.skipped) {
-        const fs::path to = set_aside_damaged_checkpoint(s.dir);
+      for (const model::SkippedCheckpoint& s : plan.skipped) {
+        const fs::path to = model::set_aside_damaged_checkpoint(s.dir);
         say("skipped damaged checkpoint " + s.dir.string() + " (moved to " + to.string() + "): " + s.reason);
       }
     }

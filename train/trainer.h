@@ -9,7 +9,7 @@
 //                              step), per validation ("type": "val": validation_json of ValidationResult) and
 //                              for a non-finite stop ("type": "error")
 //   <run>/tb/                  TensorBoard scalars (train/<term>, train/lr, train/samples_per_s, val/<metric>)
-//   <run>/checkpoints/step-NNNNNNNNN/, checkpoints/best/   (train/checkpoint.h)
+//   <run>/checkpoints/step-NNNNNNNNN/, checkpoints/best/   (model/checkpoint.h)
 //
 // Random streams (all from train.seed; design.md: no hidden RNG):
 //   model init  Generator::derive(seed, {kInitStream})  -> make_net (each Dropout draws its own seed from it)
@@ -57,8 +57,8 @@
 #include <nlohmann/json.hpp>
 
 #include "nn/kgpose/kgpose_net.h"
-#include "train/config.h"
-#include "train/net_factory.h"
+#include "model/config.h"
+#include "model/net_factory.h"
 #include "train/optimizer.h"
 
 namespace kg::train {
@@ -91,7 +91,7 @@ struct ValidationResult {
 };
 /// Validation of the network on cfg.eval.split. Called in train mode; it must leave the network's mode as it
 /// found it (eval::predict_split does) and must not draw from the trainer's streams.
-using ValidationFn = std::function<ValidationResult(nn::kgpose::KGposeNet& net, const Config& cfg)>;
+using ValidationFn = std::function<ValidationResult(nn::kgpose::KGposeNet& net, const model::Config& cfg)>;
 
 enum class TrainStatus {
   completed,    // all epochs done
@@ -158,7 +158,7 @@ class Trainer {
  public:
   /// Validates cfg (and that train.batch_size is divisible by the world size). Nothing is read or written
   /// before run().
-  Trainer(Config cfg, std::filesystem::path run_dir, TrainerOptions opt = {});
+  Trainer(model::Config cfg, std::filesystem::path run_dir, TrainerOptions opt = {});
   ~Trainer();
   Trainer(const Trainer&) = delete;
   Trainer& operator=(const Trainer&) = delete;
@@ -170,27 +170,18 @@ class Trainer {
   /// the job then (kgpose_train calls Distributed::abort).
   TrainResult run();
 
-  const Config& config() const { return cfg_; }
+  const model::Config& config() const { return cfg_; }
   const std::filesystem::path& run_dir() const { return run_dir_; }
   /// The network (after run() started); for tests and hooks.
   std::shared_ptr<nn::kgpose::KGposeNet> net() const { return net_; }
 
  private:
   struct State;
-  Config cfg_;
+  model::Config cfg_;
   std::filesystem::path run_dir_;
   TrainerOptions opt_;
   std::shared_ptr<nn::kgpose::KGposeNet> net_;
 };
 
-/// Stream keys of Generator::derive(train.seed, {key, ...}).
-inline constexpr uint64_t kInitStream = 1, kDataStream = 2, kDropoutStream = 3, kPreciseBnStream = 4,
-                           kCropStream = 5;
-
-/// The network a training run of `cfg` starts from, in eval mode: make_net seeded as the trainer seeds it
-/// (stream kInitStream of train.seed; with model.pretrained_resnet, the ImageNet backbone it names) and the model
-/// keypoints of the training split (data.root / data.train_split). What a trained model is compared with
-/// (kgpose_eval --untrained). Step and epoch are 0. Throws kg::Error naming a missing dataset file.
-LoadedModel untrained_model(const Config& cfg);
 
 }  // namespace kg::train

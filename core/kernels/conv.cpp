@@ -140,7 +140,9 @@ bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
 void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmASource& wa, const float* bias,
                            const Conv2dShape& s, const GemmUkernel& uk) {
   const InPlaceGeom g(s, uk);
-  const auto& [MR, NR, OH, OW, pixels, ckk, Wp, plane, opad, kc_block, xp_size] = g;
+  // Named copies, not a structured binding: lambdas may capture these (clang before 16 cannot capture bindings).
+  const int MR = g.MR, NR = g.NR;
+  const int64_t OH = g.OH, OW = g.OW, pixels = g.pixels, ckk = g.ckk, Wp = g.Wp, opad = g.opad, kc_block = g.kc_block;
   const int64_t tiles_w = (OW + NR - 1) / NR, tiles = OH * tiles_w;
   float* xp = g.padded_buffer(s);
   float* pa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(opad * ckk));

@@ -1,4 +1,4 @@
-// gather / index_select / scatter_add along a dim, neighbour and point gathers, masked_select / masked_fill.
+// gather / index_select / scatter_add along a dim, neighbour and point gathers, masked_select / masked_fill, one_hot.
 // The dim-wise ops iterate "lines": every coordinate except `dim` fixed, `dim` innermost. Two lines never
 // address the same element of the indexed tensor, so lines run in parallel and scatter-add is race free.
 #include "core/ops/index_ops.h"
@@ -488,6 +488,31 @@ Tensor masked_fill(const Tensor& x, const Tensor& mask, double value) {
   KG_CHECK(broadcastable_to(mask.shape(), x.shape()), "masked_fill: mask of shape ", shape_str(mask.shape()),
            " does not broadcast to x of shape ", shape_str(x.shape()));
   return where(mask, scalar_tensor(value, x.dtype()), x);
+}
+
+// ---- one_hot ----
+
+Tensor one_hot(const Tensor& labels, int64_t num_classes, DType dtype) {
+  KG_CHECK(labels.dtype() == DType::i64, "one_hot: labels must be i64, got ", dtype_name(labels.dtype()));
+  Tensor lc = labels.contiguous();
+  const int64_t* pl = lc.data<int64_t>();
+  const int64_t n = lc.numel();
+  if (num_classes == -1) {
+    KG_CHECK(n > 0, "one_hot: cannot infer num_classes from an empty labels tensor; pass it");
+    num_classes = *std::max_element(pl, pl + n) + 1;
+  }
+  KG_CHECK(num_classes >= 0, "one_hot: num_classes must be >= 0 or -1, got ", num_classes);
+  for (int64_t i = 0; i < n; ++i)
+    KG_CHECK(pl[i] >= 0 && pl[i] < num_classes, "one_hot: label ", pl[i], " at flat position ", i,
+             " of labels (shape ", shape_str(labels.shape()), ") is outside [0, ", num_classes, ")");
+  Shape shape = labels.shape();
+  shape.push_back(num_classes);
+  Tensor out = zeros(shape, dtype);
+  detail::visit_dtype(dtype, [&]<class T>() {
+    T* po = out.data<T>();
+    for (int64_t i = 0; i < n; ++i) po[i * num_classes + pl[i]] = T(1);
+  });
+  return out;
 }
 
 }  // namespace kg

@@ -1,5 +1,5 @@
 // Index ops: gather / index_select / scatter_add along a dim (torch semantics), the neighbour and point
-// gathers of RandLA-Net and the graph convolutions, masked_select and masked_fill.
+// gathers of RandLA-Net and the graph convolutions, masked_select and masked_fill; one_hot.
 // Indices are i64 tensors and are never differentiable; every index value is bounds-checked and a bad one
 // throws kg::Error naming the op, the value, its position and the size of the indexed dim.
 #pragma once
@@ -45,5 +45,10 @@ Tensor masked_select(const Tensor& x, const Tensor& mask);
 /// x with `value` where mask (b8, broadcastable to x's shape) is true -> x's shape. The gradient to x is zero
 /// at the filled elements.
 Tensor masked_fill(const Tensor& x, const Tensor& mask, double value);
+
+/// labels: i64 of any shape with values in [0, num_classes) -> labels.shape + (num_classes,) of `dtype`, 1 at
+/// the label. num_classes = -1 takes max(labels) + 1 (as torch.nn.functional.one_hot). Not differentiable.
+/// Throws on a non-i64 input or a label out of range (naming the value and its position).
+Tensor one_hot(const Tensor& labels, int64_t num_classes = -1, DType dtype = DType::i64);
 
 }  // namespace kg

@@ -1,4 +1,4 @@
-// matmul / bmm / linear and the batched GEMM helper they (and the pointwise conv) share.
+// matmul / bmm / linear and the batched GEMM helper they (and the pointwise conv) share; cross (a composite).
 #include "core/ops/linalg.h"
 
 #include <algorithm>
@@ -344,6 +344,25 @@ Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias) {
     n.x_shape = x.shape();
   });
   return y;
+}
+
+// ---- cross ----
+
+Tensor cross(const Tensor& a, const Tensor& b, int64_t dim_in) {
+  KG_CHECK(a.dtype() == b.dtype(), "cross: dtypes differ (", dtype_name(a.dtype()), " vs ",
+           dtype_name(b.dtype()), ")");
+  detail::visit_float(a.dtype(), "cross", []<class T>() {});
+  const Shape shape = broadcast_shapes(a.shape(), b.shape());
+  KG_CHECK(!shape.empty(), "cross: inputs must have at least one dim");
+  const int64_t dim = normalize_dim(dim_in, static_cast<int64_t>(shape.size()), "cross");
+  KG_CHECK(shape[static_cast<size_t>(dim)] == 3, "cross: dim ", dim, " must have size 3, got a of shape ",
+           shape_str(a.shape()), " and b of shape ", shape_str(b.shape()));
+  const Tensor ae = a.expand(shape), be = b.expand(shape);
+  auto c = [&](const Tensor& t, int64_t i) { return t.narrow(dim, i, 1); };
+  return cat({sub(mul(c(ae, 1), c(be, 2)), mul(c(ae, 2), c(be, 1))),
+              sub(mul(c(ae, 2), c(be, 0)), mul(c(ae, 0), c(be, 2))),
+              sub(mul(c(ae, 0), c(be, 1)), mul(c(ae, 1), c(be, 0)))},
+             dim);
 }
 
 }  // namespace kg

@@ -1,4 +1,4 @@
-// Matrix products: matmul (torch.matmul semantics, batch dims broadcast), bmm, linear.
+// Matrix products: matmul (torch.matmul semantics, batch dims broadcast), bmm, linear; the cross product.
 // f32 runs through kernels().sgemm, f64 through ref::gemm_ref<double>. Transposed views are passed to the GEMM
 // as transpose flags (no copies); other layouts are made contiguous first. Backward is two GEMMs with
 // transposes; gradients of broadcast batch dims are summed inside the GEMM (beta = 1) where the operand is
@@ -47,4 +47,8 @@ void batched_gemm(int64_t nb, int64_t M, int64_t N, int64_t K, T alpha, const T*
                   int64_t ldc, const int64_t* off_c);
 
 }  // namespace detail
+/// Cross product of 3-vectors along dim: a, b: (..., 3, ...) broadcasting with each other -> broadcast shape.
+/// f32/f64, differentiable in both (composite of slices, mul, sub, cat). Throws when size(dim) != 3.
+Tensor cross(const Tensor& a, const Tensor& b, int64_t dim = -1);
+
 }  // namespace kg

@@ -23,7 +23,7 @@ Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, con
 
 /// Process-wide override of the running-statistics momentum of every batch norm (batch_norm, sync_batch_norm
 /// and the fused EdgeConv norm edge_bn_mish_max): m >= 0 replaces the momentum the callers pass, m < 0 (the
-/// default) removes the override. For precise-BN recalibration (train/precise_bn.h), which sets 1 / (k + 1)
+/// default) removes the override. For precise-BN recalibration (model/precise_bn.h), which sets 1 / (k + 1)
 /// for its k-th batch so that the running statistics become the plain average over its batches. Not meant
 /// for use while another thread trains a network.
 void set_batch_norm_momentum_override(double m);

@@ -1,5 +1,4 @@
-// Reductions over dims: sum and mean (core/ops/reduce.cpp); max/min with indices, var, norm, argmax
-// (core/ops/reduce_extra.cpp).
+// Reductions over dims: sum and mean; max/min with indices, var, norm, argmax (all in core/ops/reduce.cpp).
 #pragma once
 
 #include <vector>

@@ -84,7 +84,7 @@ struct KGposeConfig {
   void validate() const;
 };
 
-/// The network's inputs for a batch of B samples (train/batch_tensors.h makes them from a data::Batch).
+/// The network's inputs for a batch of B samples (model/batch_tensors.h makes them from a data::Batch).
 /// N_0 = N, N_{i+1} = N_i / randla.sub_sampling_ratio[i]; the index tables are i64 and constants.
 struct KGposeInputs {
   Tensor rgb;     // (B, 3, H, W) f32, normalised

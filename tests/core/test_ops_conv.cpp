@@ -11,12 +11,9 @@ namespace {
 
 using test::all_close;
 using test::gradcheck_ok;
+using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-Tensor leaf64(const Shape& s, uint64_t seed) {
-  Generator g(seed);
-  return randn(s, g, 0.0, 1.0, DType::f64).set_requires_grad();
-}
 
 
 struct Case {
@@ -89,12 +86,12 @@ TEST(OpsConv, HandComputedValue) {
 }
 
 TEST(OpsConv, Gradchecks) {
-  Tensor x = leaf64({2, 5, 3, 2}, 1);  // permuted to a non-contiguous (2, 3, 5, 2) below
-  Tensor w = leaf64({2, 3, 3, 2}, 2), b = leaf64({2}, 3);
+  Tensor x = normal_leaf64({2, 5, 3, 2}, 1);  // permuted to a non-contiguous (2, 3, 5, 2) below
+  Tensor w = normal_leaf64({2, 3, 3, 2}, 2), b = normal_leaf64({2}, 3);
   EXPECT_TRUE(gradcheck_ok([](V t) { return conv2d(t[0].permute({0, 2, 1, 3}), t[1], t[2], 1, 1); }, {x, w, b}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return conv2d(t[0].permute({0, 2, 1, 3}), t[1], t[2], opts(2, 1, 1, 2, 1, 2)); },
                            {x, w, b}));
-  Tensor w1 = leaf64({3, 3, 1, 1}, 4);
+  Tensor w1 = normal_leaf64({3, 3, 1, 1}, 4);
   EXPECT_TRUE(gradcheck_ok([](V t) { return conv2d(t[0].permute({0, 2, 1, 3}), t[1]); }, {x, w1}));
 }
 
@@ -108,9 +105,9 @@ TEST(OpsConv, Pointwise1d) {
   // (B, N, C) transposed: no copy, same result; 2-D weights accepted.
   Tensor xt = x.transpose(1, 2).contiguous().transpose(1, 2);
   EXPECT_TRUE(all_close(conv1d_1x1(xt, w.view({4, 6}), b), ref, 1e-5, 1e-5));
-  Tensor x64 = leaf64({2, 7, 3}, 6), w64 = leaf64({4, 3, 1}, 7), b64 = leaf64({4}, 8);
+  Tensor x64 = normal_leaf64({2, 7, 3}, 6), w64 = normal_leaf64({4, 3, 1}, 7), b64 = normal_leaf64({4}, 8);
   EXPECT_TRUE(gradcheck_ok([](V t) { return conv1d_1x1(t[0].transpose(1, 2), t[1], t[2]); }, {x64, w64, b64}));
-  Tensor w2 = leaf64({3, 4}, 9);
+  Tensor w2 = normal_leaf64({3, 4}, 9);
   EXPECT_TRUE(gradcheck_ok([](V t) { return conv1d_1x1(t[0].transpose(1, 2), t[1].transpose(0, 1)); }, {x64, w2}));
 }
 

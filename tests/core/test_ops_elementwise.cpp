@@ -16,9 +16,9 @@ using test::all_close;
 using test::gradcheck_ok;
 using Fn = std::function<Tensor(const std::vector<Tensor>&)>;
 
+// Inputs in [-1, 1) unless a test asks otherwise.
 Tensor leaf64(const Shape& s, uint64_t seed, double lo = -1.0, double hi = 1.0) {
-  Generator g(seed);
-  return rand(s, g, lo, hi, DType::f64).set_requires_grad();
+  return test::leaf64(s, seed, lo, hi);
 }
 
 TEST(OpsElementwise, BroadcastValues) {

@@ -12,19 +12,11 @@ namespace {
 
 using test::all_close;
 using test::gradcheck_ok;
+using test::leaf64;
+using test::rand_index;
 using Fn = std::function<Tensor(const std::vector<Tensor>&)>;
 
-Tensor leaf64(const Shape& s, uint64_t seed, double lo = -2.0, double hi = 2.0) {
-  Generator g(seed);
-  return rand(s, g, lo, hi, DType::f64).set_requires_grad();
-}
 
-Tensor rand_index(const Shape& s, int64_t bound, uint64_t seed) {
-  Generator g(seed);
-  std::vector<int64_t> v(static_cast<size_t>(numel_of(s)));
-  for (int64_t& e : v) e = static_cast<int64_t>(g.randint(static_cast<uint64_t>(bound)));
-  return from_vector(v, s);
-}
 
 std::string error_of(const std::function<void()>& f) {
   try {
@@ -244,6 +236,21 @@ TEST(OpsIndex, MaskedSelectAndFill) {
   EXPECT_THROW(masked_select(x, zeros({4}, DType::b8)), Error);
   EXPECT_THROW(masked_fill(x, zeros({3, 3}, DType::b8), 0.0), Error);
 }
+
+TEST(OpsIndex, OneHot) {
+  Tensor l = from_vector(std::vector<int64_t>{2, 0, 1, 2}, {2, 2});
+  Tensor o = one_hot(l, 3);
+  ASSERT_EQ(o.shape(), (Shape{2, 2, 3}));
+  EXPECT_EQ(o.dtype(), DType::i64);
+  EXPECT_EQ(o.to_vector<int64_t>(), (std::vector<int64_t>{0, 0, 1, 1, 0, 0, 0, 1, 0, 0, 0, 1}));
+  EXPECT_EQ(one_hot(l).shape(), (Shape{2, 2, 3}));  // inferred: max + 1
+  EXPECT_EQ(one_hot(l, 4, DType::f32).to_vector<float>()[2], 1.f);
+  EXPECT_THROW(one_hot(l, 2), Error);
+  EXPECT_THROW(one_hot(from_vector(std::vector<int64_t>{-1}, {1}), 3), Error);
+  EXPECT_THROW(one_hot(zeros({2}), 3), Error);
+  EXPECT_THROW(one_hot(zeros({0}, DType::i64)), Error);
+}
+
 
 }  // namespace
 }  // namespace kg

@@ -10,12 +10,9 @@ namespace {
 
 using test::all_close;
 using test::gradcheck_ok;
+using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-Tensor leaf64(const Shape& s, uint64_t seed) {
-  Generator g(seed);
-  return randn(s, g, 0.0, 1.0, DType::f64).set_requires_grad();
-}
 
 /// Naive (M, K) x (K, N) in double on the last two dims of contiguous 2-D tensors.
 Tensor naive_mm(const Tensor& a, const Tensor& b) {
@@ -88,18 +85,18 @@ TEST(OpsLinalg, BmmAndLinearValues) {
 }
 
 TEST(OpsLinalg, Gradchecks) {
-  Tensor a = leaf64({3, 4}, 1), b = leaf64({5, 4}, 2), c = leaf64({2, 1, 3, 4}, 3), d = leaf64({3, 4, 2}, 4);
-  Tensor v = leaf64({4}, 5);
+  Tensor a = normal_leaf64({3, 4}, 1), b = normal_leaf64({5, 4}, 2), c = normal_leaf64({2, 1, 3, 4}, 3), d = normal_leaf64({3, 4, 2}, 4);
+  Tensor v = normal_leaf64({4}, 5);
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[1].transpose(0, 1)); }, {a, b}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[1]); }, {c, d}));  // batch broadcast both ways
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[1]); }, {a, d}));  // 2-D a batched by b
-  Tensor v2 = leaf64({2}, 11), v6 = leaf64({6}, 12);
+  Tensor v2 = normal_leaf64({2}, 11), v6 = normal_leaf64({6}, 12);
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[1]); }, {d, v2}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0].transpose(0, 1), t[1].slice(0, 0, 6, 2)); }, {a, v6}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[0]); }, {v}));
-  Tensor e = leaf64({3, 4, 5}, 6);
+  Tensor e = normal_leaf64({3, 4, 5}, 6);
   EXPECT_TRUE(gradcheck_ok([](V t) { return bmm(t[0].transpose(1, 2), t[1]); }, {d, e}));
-  Tensor x = leaf64({4, 2, 4}, 7), w = leaf64({3, 4}, 8), bias = leaf64({3}, 9);
+  Tensor x = normal_leaf64({4, 2, 4}, 7), w = normal_leaf64({3, 4}, 8), bias = normal_leaf64({3}, 9);
   EXPECT_TRUE(gradcheck_ok([](V t) { return linear(t[0].transpose(0, 1), t[1], t[2]); }, {x, w, bias}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return linear(t[0], t[1].transpose(0, 1).contiguous().transpose(0, 1)); },
                            {x, w}));
@@ -171,6 +168,31 @@ TEST(OpsLinalg, Errors) {
   EXPECT_THROW(linear(a, ones({4, 2})), Error);
   EXPECT_THROW(linear(a, ones({4, 3}), ones({3})), Error);
 }
+
+TEST(OpsLinalg, CrossValuesAndBroadcast) {
+  Tensor e1 = from_vector({1, 0, 0}, {3}), e2 = from_vector({0, 1, 0}, {3});
+  EXPECT_EQ(cross(e1, e2).to_vector<float>(), (std::vector<float>{0, 0, 1}));
+  EXPECT_EQ(cross(e2, e1).to_vector<float>(), (std::vector<float>{0, 0, -1}));
+  Tensor a = from_vector({1, 2, 3, 4, 5, 6}, {2, 3}), b = from_vector({-1, 0.5f, 2}, {3});
+  const std::vector<float> c = cross(a, b).to_vector<float>();
+  EXPECT_EQ(c, (std::vector<float>{2 * 2 - 3 * 0.5f, 3 * -1 - 1 * 2, 1 * 0.5f - 2 * -1, 5 * 2 - 6 * 0.5f,
+                                   6 * -1 - 4 * 2, 4 * 0.5f - 5 * -1}));
+  // Along dim 0 of (3, N) equals along the last dim of the transpose.
+  Tensor p = a.transpose(0, 1);  // (3, 2)
+  EXPECT_TRUE(all_close(cross(p, b.unsqueeze(1), 0), cross(a, b).transpose(0, 1), 0, 0));
+  EXPECT_THROW(cross(zeros({2, 4}), zeros({2, 4})), Error);
+  EXPECT_THROW(cross(zeros({3}), zeros({3}, DType::f64)), Error);
+  EXPECT_THROW(cross(zeros({3}, DType::i64), zeros({3}, DType::i64)), Error);
+}
+
+TEST(OpsLinalg, CrossGradcheck) {
+  Tensor a = test::leaf64({4, 3}, 1), b = test::leaf64({3, 4}, 2);
+  EXPECT_TRUE(gradcheck_ok([](const std::vector<Tensor>& v) { return cross(v[0], v[1].transpose(0, 1), 1); },
+                           {a, b}));
+  EXPECT_TRUE(gradcheck_ok([](const std::vector<Tensor>& v) { return cross(v[0].transpose(0, 1), v[1], 0); },
+                           {a, b}));
+}
+
 
 }  // namespace
 }  // namespace kg

@@ -13,12 +13,9 @@ namespace {
 
 using test::all_close;
 using test::gradcheck_ok;
+using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-Tensor leaf64(const Shape& s, uint64_t seed, double mean = 0.0) {
-  Generator g(seed);
-  return randn(s, g, mean, 1.0, DType::f64).set_requires_grad();
-}
 
 /// Naive per-channel mean and biased variance of x (B, C, ...).
 void channel_stats(const Tensor& x, std::vector<double>* m, std::vector<double>* v) {
@@ -106,7 +103,7 @@ TEST(OpsNorm, BatchNormEvalUsesRunningStats) {
 }
 
 TEST(OpsNorm, BatchNormGradchecks) {
-  Tensor x = leaf64({3, 2, 4}, 1, 3.0), w = leaf64({2}, 2), b = leaf64({2}, 3);
+  Tensor x = normal_leaf64({3, 2, 4}, 1, 3.0), w = normal_leaf64({2}, 2), b = normal_leaf64({2}, 3);
   Tensor rm = zeros({2}, DType::f64), rv = ones({2}, DType::f64);
   // x (3, 2, 4) viewed as a non-contiguous (4, 2, 3): batch dims 4, channels 2, points 3.
   EXPECT_TRUE(gradcheck_ok([](V t) { return batch_norm(t[0].transpose(0, 2), t[1], t[2], Tensor(), Tensor(), true); },
@@ -117,12 +114,12 @@ TEST(OpsNorm, BatchNormGradchecks) {
       [](V t) { return batch_norm(t[0].transpose(0, 2), Tensor(), Tensor(), Tensor(), Tensor(), true); },
                            {x}));
   // Rows of >= 512 values take the channel-by-channel path.
-  Tensor xl = leaf64({1, 2, 520}, 6, -2.0);
+  Tensor xl = normal_leaf64({1, 2, 520}, 6, -2.0);
   EXPECT_TRUE(gradcheck_ok([](V t) { return batch_norm(t[0], t[1], Tensor(), Tensor(), Tensor(), true); },
-                           {xl, leaf64({2}, 7)}));
-  Tensor x2 = leaf64({5, 3}, 4);
+                           {xl, normal_leaf64({2}, 7)}));
+  Tensor x2 = normal_leaf64({5, 3}, 4);
   EXPECT_TRUE(gradcheck_ok([](V t) { return batch_norm(t[0], Tensor(), t[1], Tensor(), Tensor(), true); },
-                           {x2, leaf64({3}, 5)}));
+                           {x2, normal_leaf64({3}, 5)}));
 }
 
 TEST(OpsNorm, BatchNormFloat32GradsMatchFloat64) {
@@ -251,7 +248,7 @@ TEST(OpsNorm, LayerNorm) {
     Tensor expect = add(mul(div(sub(xr, m), std::sqrt(v + 1e-5)), w), b);
     EXPECT_TRUE(all_close(y.select(0, r), expect, 1e-4, 1e-5));
   }
-  Tensor x64 = leaf64({4, 3, 2}, 6), w64 = leaf64({4}, 7), b64 = leaf64({4}, 8);
+  Tensor x64 = normal_leaf64({4, 3, 2}, 6), w64 = normal_leaf64({4}, 7), b64 = normal_leaf64({4}, 8);
   EXPECT_TRUE(gradcheck_ok([](V t) { return layer_norm(t[0].transpose(0, 2), 1, t[1], t[2]); }, {x64, w64, b64}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return layer_norm(t[0].transpose(1, 2), 2, Tensor(), Tensor()); }, {x64}));
   EXPECT_THROW(layer_norm(x, 0, Tensor(), Tensor()), Error);

@@ -12,12 +12,9 @@ namespace {
 
 using test::all_close;
 using test::gradcheck_ok;
+using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-Tensor leaf64(const Shape& s, uint64_t seed) {
-  Generator g(seed);
-  return randn(s, g, 0.0, 1.0, DType::f64).set_requires_grad();
-}
 
 TEST(OpsPool, MaxPoolValuesAndIndices) {
   Tensor x = from_vector({1, 5, 2, 0,  //
@@ -91,7 +88,7 @@ TEST(OpsPool, AdaptiveBins) {
 }
 
 TEST(OpsPool, Gradchecks) {
-  Tensor x = leaf64({2, 2, 6, 5}, 1);
+  Tensor x = normal_leaf64({2, 2, 6, 5}, 1);
   EXPECT_TRUE(gradcheck_ok([](V t) { return max_pool2d(t[0].transpose(2, 3), pool2d(3, 2, 1)); }, {x}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return max_pool2d(t[0], pool2d(2, 2, 0, true)); }, {x}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return avg_pool2d(t[0].transpose(2, 3), pool2d(3, 2, 1)); }, {x}));

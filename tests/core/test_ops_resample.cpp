@@ -12,12 +12,9 @@ namespace {
 
 using test::all_close;
 using test::gradcheck_ok;
+using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-Tensor leaf64(const Shape& s, uint64_t seed) {
-  Generator g(seed);
-  return randn(s, g, 0.0, 1.0, DType::f64).set_requires_grad();
-}
 
 TEST(OpsResample, BilinearHandValues) {
   Tensor row = from_vector({0, 1}, {1, 1, 1, 2});
@@ -78,7 +75,7 @@ TEST(OpsResample, NearestLegacyRule) {
 }
 
 TEST(OpsResample, Gradchecks) {
-  Tensor x = leaf64({2, 2, 4, 3}, 1);
+  Tensor x = normal_leaf64({2, 2, 4, 3}, 1);
   for (bool ac : {false, true}) {
     EXPECT_TRUE(gradcheck_ok([ac](V t) { return upsample_bilinear2d(t[0].transpose(2, 3), 7, 5, ac); }, {x}));
     EXPECT_TRUE(gradcheck_ok([ac](V t) { return upsample_bilinear2d(t[0], 2, 2, ac); }, {x}));  // downsample

@@ -8,11 +8,8 @@ namespace kg {
 namespace {
 
 using test::gradcheck_ok;
+using test::normal_leaf64;
 
-Tensor leaf64(const Shape& s, uint64_t seed) {
-  Generator g(seed);
-  return randn(s, g, 0.0, 1.0, DType::f64).set_requires_grad();
-}
 
 TEST(OpsShape, CatStackSplitValues) {
   Tensor a = from_vector({1, 2, 3, 4}, {2, 2}), b = from_vector({5, 6}, {2, 1});
@@ -29,7 +26,7 @@ TEST(OpsShape, CatStackSplitValues) {
 }
 
 TEST(OpsShape, ViewGradchecks) {
-  Tensor x = leaf64({2, 3, 4}, 1), y = leaf64({2, 2, 4}, 2);
+  Tensor x = normal_leaf64({2, 3, 4}, 1), y = normal_leaf64({2, 2, 4}, 2);
   using V = const std::vector<Tensor>&;
   EXPECT_TRUE(gradcheck_ok([](V v) { return v[0].permute({2, 0, 1}).reshape({4, 6}); }, {x}));
   EXPECT_TRUE(gradcheck_ok([](V v) { return v[0].slice(1, 0, 3, 2).select(2, -1); }, {x}));
@@ -52,7 +49,7 @@ TEST(OpsReduce, SumMeanValues) {
 }
 
 TEST(OpsReduce, SumMeanGradchecks) {
-  Tensor x = leaf64({3, 4, 2}, 3);
+  Tensor x = normal_leaf64({3, 4, 2}, 3);
   using V = const std::vector<Tensor>&;
   EXPECT_TRUE(gradcheck_ok([](V v) { return sum(v[0], {0, 2}); }, {x}));
   EXPECT_TRUE(gradcheck_ok([](V v) { return sum(v[0].transpose(0, 1), {1}, true); }, {x}));

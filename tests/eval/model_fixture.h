@@ -16,10 +16,10 @@
 #include "data/synth/dataset_writer.h"
 #include "data/ycb_video.h"
 #include "test_util.h"
-#include "train/checkpoint.h"
+#include "model/checkpoint.h"
 #include "tiny_synth_dataset.h"
-#include "train/config.h"
-#include "train/net_factory.h"
+#include "model/config.h"
+#include "model/net_factory.h"
 
 namespace kg::eval::model_test {
 
@@ -34,15 +34,15 @@ inline const std::filesystem::path& synth_root() {
 }
 
 /// configs/tiny.yaml on synth_root().
-inline train::Config tiny_config(const std::vector<std::string>& extra = {}) {
+inline model::Config tiny_config(const std::vector<std::string>& extra = {}) {
   std::vector<std::string> sets = {"data.root=" + synth_root().string()};
   sets.insert(sets.end(), extra.begin(), extra.end());
-  return train::load_config(std::filesystem::path(KG_SOURCE_DIR) / "configs/tiny.yaml", sets);
+  return model::load_config(std::filesystem::path(KG_SOURCE_DIR) / "configs/tiny.yaml", sets);
 }
 
 /// An untrained network of tiny_config() with the dataset's model keypoints, saved once as a checkpoint.
 struct TinyModel {
-  train::Config cfg;
+  model::Config cfg;
   std::shared_ptr<nn::kgpose::KGposeNet> net;
   std::filesystem::path checkpoint;
 };
@@ -53,16 +53,16 @@ inline const TinyModel& tiny_model() {
     TinyModel t;
     t.cfg = tiny_config();
     Generator gen(5);
-    t.net = train::make_net(t.cfg, gen);
-    const data::YcbVideoDataset ds(train::dataset_options(t.cfg, "val", false));
-    t.net->set_model_keypoints(train::model_keypoints_tensor(ds, t.cfg.model.n_classes, t.cfg.model.n_keypoints));
+    t.net = model::make_net(t.cfg, gen);
+    const data::YcbVideoDataset ds(model::dataset_options(t.cfg, "val", false));
+    t.net->set_model_keypoints(model::model_keypoints_tensor(ds, t.cfg.model.n_classes, t.cfg.model.n_keypoints));
     t.net->eval();
-    train::Checkpoint ck;
+    model::Checkpoint ck;
     ck.model = t.net->state_dict();
     ck.state.step = 7;
-    ck.state.config_yaml = train::config_to_yaml(t.cfg);
+    ck.state.config_yaml = model::config_to_yaml(t.cfg);
     t.checkpoint = dir.path / "ck";
-    train::save_checkpoint(t.checkpoint, ck);
+    model::save_checkpoint(t.checkpoint, ck);
     return t;
   }();
   return m;

@@ -16,7 +16,7 @@
 #include "data/synth/dataset_writer.h"
 #include "test_util.h"
 #include "tiny_root.h"
-#include "train/config.h"
+#include "model/config.h"
 
 using namespace kg::eval;
 using Eigen::Matrix3d;
@@ -220,15 +220,15 @@ TEST(Icp, RefineDetectionsMovesTheDetectionsAndCountsThoseWithoutModel) {
 }
 
 TEST(Icp, ConfigKeysAreReadAndChecked) {
-  const kg::train::Config c = kg::train::parse_config("", "<t>", {"eval.icp_iterations=20", "eval.icp_max_distance=0.03"});
+  const kg::model::Config c = kg::model::parse_config("", "<t>", {"eval.icp_iterations=20", "eval.icp_max_distance=0.03"});
   const IcpOptions o = icp_options(c);
   EXPECT_EQ(o.iterations, 20);
   EXPECT_DOUBLE_EQ(o.max_distance, 0.03);
-  EXPECT_EQ(icp_options(kg::train::Config{}).iterations, 0) << "the paper's pipeline has no refinement";
-  EXPECT_NE(kg::test::error_message([] { kg::train::parse_config("", "<t>", {"eval.icp_iterations=-1"}); })
+  EXPECT_EQ(icp_options(kg::model::Config{}).iterations, 0) << "the paper's pipeline has no refinement";
+  EXPECT_NE(kg::test::error_message([] { kg::model::parse_config("", "<t>", {"eval.icp_iterations=-1"}); })
                 .find("eval.icp_iterations"),
             std::string::npos);
-  EXPECT_NE(kg::test::error_message([] { kg::train::parse_config("", "<t>", {"eval.icp_max_distance=0.001"}); })
+  EXPECT_NE(kg::test::error_message([] { kg::model::parse_config("", "<t>", {"eval.icp_max_distance=0.001"}); })
                 .find("eval.icp_max_distance"),
             std::string::npos);
 }

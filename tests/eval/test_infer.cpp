@@ -19,7 +19,7 @@
 #include "eval/infer_runner.h"
 #include "eval/overlay.h"
 #include "model_fixture.h"
-#include "train/batch_tensors.h"
+#include "model/batch_tensors.h"
 
 using namespace kg;
 using namespace kg::eval;
@@ -59,7 +59,7 @@ TEST(FramePreprocess, MatchesTheDatasetAtFullAndHalfScale) {
   const RgbdImages im = read_rgbd_images(paths.color, paths.depth);
   const data::YcbMeta meta = data::read_ycb_meta(paths.meta);
   for (double scale : {1.0, 0.5}) {
-    data::DatasetOptions opt = train::dataset_options(mt::tiny_config(), "val", false);
+    data::DatasetOptions opt = model::dataset_options(mt::tiny_config(), "val", false);
     opt.input_scale = scale;
     opt.image_size = {0, 0};  // the config's 1,024 points fit in 40x32 = 1,280 pixels too
     const data::YcbVideoDataset ds(opt);
@@ -132,11 +132,11 @@ TEST(FramePreprocess, CentreCropToTheModelsAspectRatio) {
 
 TEST(DetectionSelect, EqualsPredict) {
   const mt::TinyModel& m = mt::tiny_model();
-  const data::YcbVideoDataset ds(train::dataset_options(m.cfg, "val", false));
+  const data::YcbVideoDataset ds(model::dataset_options(m.cfg, "val", false));
   std::vector<data::Sample> s;
   s.push_back(ds.get(0));
   s.push_back(ds.get(1));
-  train::BatchTensors bt = train::batch_to_tensors(data::collate(std::move(s)));
+  model::BatchTensors bt = model::batch_to_tensors(data::collate(std::move(s)));
   const auto want = m.net->predict(bt.inputs);
   bt.inputs.labels = Tensor();
   nn::kgpose::KGposeOutputs out;

@@ -19,7 +19,6 @@
 #include "eval/bop_csv.h"
 #include "eval/model_predict.h"
 #include "model_fixture.h"
-#include "train/trainer.h"
 
 using namespace kg;
 using namespace kg::eval;
@@ -115,7 +114,7 @@ TEST(PredictSplit, FrameWithoutDepthCountsAsMisses) {
   const std::vector<data::FrameId> val = data::read_split_list(root / "image_sets" / "val.txt");
   const fs::path depth = data::frame_paths(root, val[0]).depth;
   data::write_depth_png(depth, cv::Mat::zeros(64, 80, CV_16UC1));
-  train::Config cfg = mt::tiny_model().cfg;
+  model::Config cfg = mt::tiny_model().cfg;
   cfg.data.root = root.string();
 
   const SplitPredictions p = predict_split(*mt::tiny_model().net, cfg, "val");
@@ -249,16 +248,16 @@ TEST(EvalCheckpoint, EndToEndAndCsvRoundTrip) {
 
 TEST(EvalCheckpoint, UntrainedIsTheNetworkTrainingStartsFrom) {
   kg::test::TempDir dir("eval_untrained");
-  const train::Config cfg = mt::tiny_config();
+  const model::Config cfg = mt::tiny_config();
   const fs::path yaml = dir.path / "tiny.yaml";
-  write_text_atomically(yaml, train::config_to_yaml(cfg));
+  write_text_atomically(yaml, model::config_to_yaml(cfg));
   // The same network, saved as a checkpoint, must score the same.
-  const train::LoadedModel u = train::untrained_model(cfg);
+  const model::LoadedModel u = model::untrained_model(cfg);
   EXPECT_EQ(u.step, 0);
-  train::Checkpoint ck;
+  model::Checkpoint ck;
   ck.model = u.net->state_dict();
-  ck.state.config_yaml = train::config_to_yaml(cfg);
-  train::save_checkpoint(dir.path / "ck", ck);
+  ck.state.config_yaml = model::config_to_yaml(cfg);
+  model::save_checkpoint(dir.path / "ck", ck);
   const fs::path a = dir.path / "untrained.json", b = dir.path / "ck.json";
   const mt::ProgramResult ru =
       mt::run_program("kgpose_eval", "--untrained --config " + mt::quoted(yaml) + " --split val --out " + mt::quoted(a));
@@ -272,7 +271,7 @@ TEST(EvalCheckpoint, UntrainedIsTheNetworkTrainingStartsFrom) {
   expect_same_metrics(ja["mean"], jb["mean"], "mean");
   EXPECT_EQ(ja["protocol"]["instances"], jb["protocol"]["instances"]);
   // A different seed is a different network.
-  const train::LoadedModel other = train::untrained_model(mt::tiny_config({"train.seed=" + std::to_string(cfg.train.seed + 1)}));
+  const model::LoadedModel other = model::untrained_model(mt::tiny_config({"train.seed=" + std::to_string(cfg.train.seed + 1)}));
   bool differs = false;
   const auto om = other.net->state_dict();
   for (const auto& [k, t] : ck.model) {

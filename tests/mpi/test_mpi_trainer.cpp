@@ -23,8 +23,8 @@
 #include "mpi_test_group.h"
 #include "test_util.h"
 #include "tiny_synth_dataset.h"
-#include "train/checkpoint.h"
-#include "train/config.h"
+#include "model/checkpoint.h"
+#include "model/config.h"
 #include "train/trainer.h"
 
 namespace kg::train {
@@ -79,12 +79,12 @@ const fs::path& tiny_dataset() {
 
 /// configs/tiny.yaml on the tiny dataset with a global batch of W (one frame per rank) and no dropout (the
 /// ranks draw their own masks, so a comparison with one process needs it off).
-Config tiny_config(const std::vector<std::string>& extra) {
+model::Config tiny_config(const std::vector<std::string>& extra) {
   const int W = mpi_group().world_size();
   std::vector<std::string> sets = {"data.root=" + tiny_dataset().string(), "train.batch_size=" + std::to_string(W),
                                    "model.rgb_drop_1=0", "model.rgb_drop_2=0", "eval.every_epochs=0"};
   sets.insert(sets.end(), extra.begin(), extra.end());
-  return load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml", sets);
+  return model::load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml", sets);
 }
 
 struct RunOutput {
@@ -95,7 +95,7 @@ struct RunOutput {
 };
 
 /// One Trainer run; `dist` nullptr: this process alone.
-RunOutput train(const Config& cfg, const fs::path& run_dir, const Distributed* dist, const fs::path& resume = {}) {
+RunOutput train(const model::Config& cfg, const fs::path& run_dir, const Distributed* dist, const fs::path& resume = {}) {
   TrainerOptions o;
   o.dist = dist;
   o.resume = resume;
@@ -149,7 +149,7 @@ std::string differences_from_rank0(const TensorMap& state) {
 TEST(MpiTrainer, OneStepEqualsOneProcessWithTheGlobalBatch) {
   const Distributed& d = mpi_group();
   SharedDir dir("mpi_trainer_parity");
-  const Config cfg = tiny_config({"train.max_steps=1"});
+  const model::Config cfg = tiny_config({"train.max_steps=1"});
   const RunOutput dp = train(cfg, dir.path / "dp", &d);
   EXPECT_EQ(dp.result.status, TrainStatus::stopped) << dp.result.message;
   EXPECT_EQ(dp.result.step, 1);
@@ -254,7 +254,7 @@ TEST(MpiTrainer, CheckpointOfARankGroupResumesUnderTheSameWorldSize) {
   const fs::path ck = broadcast_string(first.result.last_checkpoint.string());
   EXPECT_EQ(d.is_main(), !first.result.last_checkpoint.empty());
   ASSERT_TRUE(fs::exists(ck / "state.json")) << ck;
-  EXPECT_EQ(load_checkpoint(ck).state.extra.at("world_size").get<int64_t>(), d.world_size());
+  EXPECT_EQ(model::load_checkpoint(ck).state.extra.at("world_size").get<int64_t>(), d.world_size());
   const RunOutput second = train(tiny_config({"train.max_steps=2", "train.checkpoint_every=0"}), dir.path / "split", &d, ck);
   ASSERT_EQ(second.result.step, 2) << second.result.message;
   ASSERT_EQ(second.losses.size(), 1u);
@@ -280,7 +280,7 @@ TEST(MpiTrainer, ResumingWithAnotherWorldSizeFailsOnEveryRank) {
   const Distributed& d = mpi_group();
   const int W = d.world_size();
   SharedDir dir("mpi_trainer_world");
-  const Config cfg = tiny_config({"train.max_steps=1"});
+  const model::Config cfg = tiny_config({"train.max_steps=1"});
   // A W-rank checkpoint, resumed by one process (rank 0 alone; the others wait).
   const RunOutput group_run = train(cfg, dir.path / "group", &d);
   const fs::path group_ck = broadcast_string(group_run.result.last_checkpoint.string());

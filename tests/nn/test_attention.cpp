@@ -15,11 +15,7 @@
 namespace kg::nn::kgpose {
 namespace {
 
-Tensor leaf64(const Tensor& t, bool grad = true) {
-  Tensor c = t.detach().to(DType::f64).contiguous().clone();
-  if (grad) c.set_requires_grad(true);
-  return c;
-}
+using test::as_leaf64;
 
 double abs_sum(const Tensor& t) {
   double s = 0;
@@ -113,13 +109,13 @@ void gradcheck_kind(FeatureKind kind) {
   const AttentionTensors h = m.tensors();
   const bool img = kind == FeatureKind::image;
   // x stored channels-last, permuted inside fn -> a non-contiguous input to the op chain.
-  const Tensor x_cl = leaf64(img ? randn({2, 3, 4, 4}, gen) : randn({2, 5, 4}, gen));
-  const Tensor y = leaf64(img ? randn({2, 2, 3, 4}, gen) : randn({2, 2, 5}, gen));
-  std::vector<Tensor> in = {x_cl, y, leaf64(h.conv_w), leaf64(randn({4}, gen, 1.0, 0.2)), leaf64(randn({4}, gen)),
-                            leaf64(h.mlp0_w), leaf64(h.mlp0_b), leaf64(h.mlp2_w), leaf64(h.mlp2_b), leaf64(h.sa_w),
-                            leaf64(randn({1}, gen, 1.0, 0.2)), leaf64(randn({1}, gen))};
-  const Tensor rm = leaf64(h.bn_running_mean, false), rv = leaf64(h.bn_running_var, false);
-  const Tensor srm = leaf64(h.sa_bn_running_mean, false), srv = leaf64(h.sa_bn_running_var, false);
+  const Tensor x_cl = as_leaf64(img ? randn({2, 3, 4, 4}, gen) : randn({2, 5, 4}, gen));
+  const Tensor y = as_leaf64(img ? randn({2, 2, 3, 4}, gen) : randn({2, 2, 5}, gen));
+  std::vector<Tensor> in = {x_cl, y, as_leaf64(h.conv_w), as_leaf64(randn({4}, gen, 1.0, 0.2)), as_leaf64(randn({4}, gen)),
+                            as_leaf64(h.mlp0_w), as_leaf64(h.mlp0_b), as_leaf64(h.mlp2_w), as_leaf64(h.mlp2_b), as_leaf64(h.sa_w),
+                            as_leaf64(randn({1}, gen, 1.0, 0.2)), as_leaf64(randn({1}, gen))};
+  const Tensor rm = as_leaf64(h.bn_running_mean, false), rv = as_leaf64(h.bn_running_var, false);
+  const Tensor srm = as_leaf64(h.sa_bn_running_mean, false), srv = as_leaf64(h.sa_bn_running_var, false);
   auto fn = [&](const std::vector<Tensor>& v) {
     AttentionTensors t{v[2], v[3], v[4], rm.clone(), rv.clone(), v[5], v[6], v[7], v[8], v[9], v[10], v[11],
                        srm.clone(), srv.clone(), Tensor(), Tensor()};  // no num_batches_tracked counters

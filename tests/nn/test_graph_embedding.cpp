@@ -19,11 +19,7 @@
 namespace kg::nn::kgpose {
 namespace {
 
-Tensor leaf64(const Tensor& t, bool grad = true) {
-  Tensor c = t.detach().to(DType::f64).contiguous().clone();
-  if (grad) c.set_requires_grad(true);
-  return c;
-}
+using test::as_leaf64;
 
 double mish_ref(double v) { return v * std::tanh(std::log1p(std::exp(v))); }
 
@@ -147,11 +143,11 @@ TEST(KgEdgeConv, GradcheckF64) {
   Generator gen(6);
   EdgeConv ec(EdgeConv::Options{3, 2, 0.1}, gen);
   const EdgeConvTensors h = ec.tensors();
-  const Tensor x_cl = leaf64(randn({2, 7, 3}, gen));  // (B, N, C), permuted inside: non-contiguous
+  const Tensor x_cl = as_leaf64(randn({2, 7, 3}, gen));  // (B, N, C), permuted inside: non-contiguous
   const Tensor idx = knn_feature_graph(x_cl.permute({0, 2, 1}), 3);
-  const Tensor rm = leaf64(h.bn_running_mean, false), rv = leaf64(h.bn_running_var, false);
-  std::vector<Tensor> in = {x_cl, leaf64(h.theta_w), leaf64(h.phi_w), leaf64(randn({2}, gen, 1.0, 0.2)),
-                            leaf64(randn({2}, gen))};
+  const Tensor rm = as_leaf64(h.bn_running_mean, false), rv = as_leaf64(h.bn_running_var, false);
+  std::vector<Tensor> in = {x_cl, as_leaf64(h.theta_w), as_leaf64(h.phi_w), as_leaf64(randn({2}, gen, 1.0, 0.2)),
+                            as_leaf64(randn({2}, gen))};
   auto fn = [&](const std::vector<Tensor>& v) {
     return edge_conv_forward(v[0].permute({0, 2, 1}), idx, EdgeConvTensors{v[1], v[2], v[3], v[4], rm.clone(), rv.clone()},
                              true, 0.1);

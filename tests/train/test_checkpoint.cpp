@@ -12,8 +12,8 @@
 #include "core/random.h"
 #include "test_util.h"
 #include "train/adamw.h"
-#include "train/checkpoint.h"
-#include "train/config.h"
+#include "model/checkpoint.h"
+#include "model/config.h"
 #include "train/one_cycle.h"
 
 namespace kg::train {
@@ -25,7 +25,7 @@ using kg::test::TempDir;
 
 using kg::test::error_message;
 
-Checkpoint make_checkpoint(int64_t step) {
+model::Checkpoint make_checkpoint(int64_t step) {
   Generator g(42);
   Tensor w = randn({4, 3}, g), b = randn({4}, g);
   w.set_requires_grad(true);
@@ -40,7 +40,7 @@ Checkpoint make_checkpoint(int64_t step) {
     opt.step();
     sched.step();
   }
-  Checkpoint ck;
+  model::Checkpoint ck;
   ck.model = {{"fc.weight", w.detach()}, {"fc.bias", b.detach()}};
   ck.optimizer = opt.state_tensors();
   ck.optimizer_meta = opt.state_metadata();
@@ -48,17 +48,17 @@ Checkpoint make_checkpoint(int64_t step) {
   ck.state.epoch = 2;
   ck.state.scheduler = sched.state();
   ck.state.rngs = {{"train", g.to_string()}, {"loader", Generator(7).to_string()}};
-  ck.state.config_yaml = config_to_yaml(Config{});
+  ck.state.config_yaml = model::config_to_yaml(model::Config{});
   ck.state.extra = {{"best_adds_auc", 0.5}};
   return ck;
 }
 
 TEST(Checkpoint, RoundTrip) {
   TempDir tmp;
-  const Checkpoint ck = make_checkpoint(123);
+  const model::Checkpoint ck = make_checkpoint(123);
   const fs::path dir = tmp.path / "ck";
-  save_checkpoint(dir, ck);
-  const Checkpoint back = load_checkpoint(dir);
+  model::save_checkpoint(dir, ck);
+  const model::Checkpoint back = model::load_checkpoint(dir);
   ASSERT_EQ(back.model.size(), 2u);
   for (const auto& [k, t] : ck.model) EXPECT_TRUE(test::all_close(back.model.at(k), t, 0, 0)) << k;
   ASSERT_EQ(back.optimizer.size(), ck.optimizer.size());
@@ -70,8 +70,8 @@ TEST(Checkpoint, RoundTrip) {
   EXPECT_EQ(back.state.rngs, ck.state.rngs);
   EXPECT_TRUE(Generator::from_string(back.state.rngs.at("train")) == Generator::from_string(ck.state.rngs.at("train")));
   EXPECT_EQ(back.state.config_yaml, ck.state.config_yaml);
-  EXPECT_TRUE(parse_config(back.state.config_yaml, "state.json") == Config{});
-  EXPECT_EQ(back.state.kgpose_version, kgpose_version());
+  EXPECT_TRUE(model::parse_config(back.state.config_yaml, "state.json") == model::Config{});
+  EXPECT_EQ(back.state.kgpose_version, model::kgpose_version());
   EXPECT_EQ(back.state.extra["best_adds_auc"], 0.5);
   // No temporary directory is left behind.
   int entries = 0;
@@ -89,54 +89,54 @@ TEST(Checkpoint, RoundTrip) {
 TEST(Checkpoint, OverwriteReplacesWhole) {
   TempDir tmp;
   const fs::path dir = tmp.path / "ck";
-  save_checkpoint(dir, make_checkpoint(1));
-  save_checkpoint(dir, make_checkpoint(2));
-  EXPECT_EQ(load_checkpoint(dir).state.step, 2);
+  model::save_checkpoint(dir, make_checkpoint(1));
+  model::save_checkpoint(dir, make_checkpoint(2));
+  EXPECT_EQ(model::load_checkpoint(dir).state.step, 2);
 }
 
 TEST(Checkpoint, IncompleteOrCorruptIsDetected) {
   TempDir tmp;
   const fs::path dir = tmp.path / "ck";
-  save_checkpoint(dir, make_checkpoint(5));
+  model::save_checkpoint(dir, make_checkpoint(5));
   // Missing commit marker (a write interrupted before state.json).
   fs::path moved = tmp.path / "state.json.bak";
   fs::rename(dir / "state.json", moved);
-  std::string msg = error_message([&] { load_checkpoint(dir); });
+  std::string msg = error_message([&] { model::load_checkpoint(dir); });
   EXPECT_NE(msg.find("is incomplete"), std::string::npos) << msg;
   EXPECT_NE(msg.find("state.json"), std::string::npos) << msg;
   fs::rename(moved, dir / "state.json");
-  EXPECT_NO_THROW(verify_checkpoint(dir));
+  EXPECT_NO_THROW(model::verify_checkpoint(dir));
   // A truncated model file.
   fs::resize_file(dir / "model.safetensors", fs::file_size(dir / "model.safetensors") - 5);
-  msg = error_message([&] { load_checkpoint(dir); });
+  msg = error_message([&] { model::load_checkpoint(dir); });
   EXPECT_NE(msg.find("model.safetensors has"), std::string::npos) << msg;
   // A missing optimiser file.
-  save_checkpoint(dir, make_checkpoint(5));
+  model::save_checkpoint(dir, make_checkpoint(5));
   fs::remove(dir / "optimizer.safetensors");
-  msg = error_message([&] { load_checkpoint(dir); });
+  msg = error_message([&] { model::load_checkpoint(dir); });
   EXPECT_NE(msg.find("optimizer.safetensors is missing"), std::string::npos) << msg;
   // Garbage JSON and a bad RNG state.
-  save_checkpoint(dir, make_checkpoint(5));
+  model::save_checkpoint(dir, make_checkpoint(5));
   { std::ofstream(dir / "state.json") << "{ not json"; }
-  msg = error_message([&] { load_checkpoint(dir); });
+  msg = error_message([&] { model::load_checkpoint(dir); });
   EXPECT_NE(msg.find("not valid JSON"), std::string::npos) << msg;
-  save_checkpoint(dir, make_checkpoint(5));
+  model::save_checkpoint(dir, make_checkpoint(5));
   std::string st = read_text_file(dir / "state.json");
   const size_t p = st.find("\"loader\": \"");
   ASSERT_NE(p, std::string::npos);
   st.replace(p + 11, 4, "zzzz");
   { std::ofstream(dir / "state.json") << st; }
-  msg = error_message([&] { load_checkpoint(dir); });
+  msg = error_message([&] { model::load_checkpoint(dir); });
   EXPECT_NE(msg.find("RNG state 'loader'"), std::string::npos) << msg;
-  msg = error_message([&] { load_checkpoint(tmp.path / "nope"); });
+  msg = error_message([&] { model::load_checkpoint(tmp.path / "nope"); });
   EXPECT_NE(msg.find("does not exist"), std::string::npos) << msg;
 }
 
 TEST(Checkpoint, ManagerKeepsLastNFindsLatestAndBest) {
   TempDir tmp;
   const fs::path run = tmp.path / "run";
-  EXPECT_FALSE(find_latest_checkpoint(run).has_value());
-  CheckpointManager mgr(run, 2);
+  EXPECT_FALSE(model::find_latest_checkpoint(run).has_value());
+  model::CheckpointManager mgr(run, 2);
   fs::path p10 = mgr.save(make_checkpoint(10));
   mgr.mark_best(p10);
   mgr.save(make_checkpoint(20));
@@ -147,21 +147,21 @@ TEST(Checkpoint, ManagerKeepsLastNFindsLatestAndBest) {
   EXPECT_EQ(all[1].filename(), "step-000000030");
   // best survives the pruning of its source
   EXPECT_FALSE(fs::exists(p10));
-  EXPECT_EQ(load_checkpoint(mgr.best_dir()).state.step, 10);
+  EXPECT_EQ(model::load_checkpoint(mgr.best_dir()).state.step, 10);
   mgr.mark_best(p30);
-  EXPECT_EQ(load_checkpoint(mgr.best_dir()).state.step, 30);
-  EXPECT_EQ(load_checkpoint(p30).state.step, 30);  // hard links: the source is intact
-  EXPECT_EQ(*find_latest_checkpoint(run), p30);
+  EXPECT_EQ(model::load_checkpoint(mgr.best_dir()).state.step, 30);
+  EXPECT_EQ(model::load_checkpoint(p30).state.step, 30);  // hard links: the source is intact
+  EXPECT_EQ(*model::find_latest_checkpoint(run), p30);
   // A damaged newest one and a leftover temp dir are skipped.
   fs::remove(p30 / "state.json");
   fs::create_directories(run / "checkpoints" / "step-000000040.tmp-1-0");
   std::string skipped;
-  auto latest = find_latest_checkpoint(run, &skipped);
+  auto latest = model::find_latest_checkpoint(run, &skipped);
   ASSERT_TRUE(latest.has_value());
   EXPECT_EQ(latest->filename(), "step-000000020");
   EXPECT_NE(skipped.find("incomplete"), std::string::npos) << skipped;
   // A new manager cleans the temp leftovers.
-  CheckpointManager again(run, 2);
+  model::CheckpointManager again(run, 2);
   EXPECT_FALSE(fs::exists(run / "checkpoints" / "step-000000040.tmp-1-0"));
 }
 

@@ -6,7 +6,7 @@
 #include "core/ops.h"
 #include "core/random.h"
 #include "test_util.h"
-#include "train/config.h"
+#include "model/config.h"
 #include "train/losses.h"
 
 namespace kg::train {
@@ -231,7 +231,7 @@ TEST(Losses, CombinedTotalUsesWeights) {
   in.R_gt = randn({2, 3, 3}, g, 0, 1, DType::f64);
   in.model_points = randn({2, 5, 3}, g, 0, 1, DType::f64);
   in.symmetric = {false, true};
-  TrainConfig tc;
+  model::TrainConfig tc;
   const LossWeights w = loss_weights(tc, 0);
   EXPECT_EQ(w.delta, 0.01);
   const LossTerms r = compute_losses(in, w);

@@ -29,11 +29,11 @@
 #include "nn/kgpose/object_encoder.h"
 #include "test_trainer_util.h"
 #include "test_util.h"
-#include "train/batch_tensors.h"
-#include "train/config.h"
+#include "model/batch_tensors.h"
+#include "model/config.h"
 #include "train/crop_pretrain.h"
 #include "train/losses.h"
-#include "train/net_factory.h"
+#include "model/net_factory.h"
 #include "train/pose_loss.h"
 
 namespace kg::train {
@@ -42,12 +42,12 @@ namespace {
 namespace fs = std::filesystem;
 
 // A one-frame-per-sequence synthetic dataset at 160x120 and the tiny config on it.
-Config make_dataset(const fs::path& root, const std::vector<int>& classes, int sequences, int held_out,
+model::Config make_dataset(const fs::path& root, const std::vector<int>& classes, int sequences, int held_out,
                     int objects_per_frame, uint64_t seed, const std::vector<std::string>& overrides = {}) {
   test::write_one_frame_scenes(root, classes, sequences, held_out, objects_per_frame, seed);
   std::vector<std::string> ov = {"data.root=" + root.string(), "data.image_width=160", "data.image_height=120"};
   ov.insert(ov.end(), overrides.begin(), overrides.end());
-  return load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml", ov);
+  return model::load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml", ov);
 }
 
 double angle_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
@@ -70,8 +70,8 @@ double median(std::vector<double> v) {
 
 TEST(ObjectCrops, AreTheInstancesPixelsInTheCameraFrameOfTheirPose) {
   kg::test::TempDir dir("crops_extract");
-  const Config cfg = make_dataset(dir.path / "root", {10, 15}, 6, 1, 2, 5);
-  const data::YcbVideoDataset ds(dataset_options(cfg, "train", false));
+  const model::Config cfg = make_dataset(dir.path / "root", {10, 15}, 6, 1, 2, 5);
+  const data::YcbVideoDataset ds(model::dataset_options(cfg, "train", false));
   data::ObjectCropOptions co;
   co.max_points = 300;
   const std::vector<data::ObjectCrop> crops = data::extract_object_crops(ds, co, 1);
@@ -174,11 +174,11 @@ TEST(ObjectCrops, SampleWithACutKeepsOneSideOfALine) {
 
 TEST(DensePixels, NameTheNearestSampledPointAndEachPointsOwnPixel) {
   kg::test::TempDir dir("dense_pixels");
-  const Config cfg = make_dataset(dir.path / "root", {15}, 2, 1, 1, 6, {"model.object_encoder=[8]",
+  const model::Config cfg = make_dataset(dir.path / "root", {15}, 2, 1, 1, 6, {"model.object_encoder=[8]",
                                                                           "model.object_dense=true"});
-  const data::DatasetOptions opt = dataset_options(cfg, "keyframe", false);
+  const data::DatasetOptions opt = model::dataset_options(cfg, "keyframe", false);
   ASSERT_TRUE(opt.dense_pixels);
-  EXPECT_FALSE(dataset_options(cfg, "train", true).dense_pixels) << "training frames need no dense pixels";
+  EXPECT_FALSE(model::dataset_options(cfg, "train", true).dense_pixels) << "training frames need no dense pixels";
   const data::YcbVideoDataset ds(opt);
   const data::Sample s = ds.get(0);
   const int64_t HW = s.height * s.width, N = s.num_points;
@@ -225,10 +225,10 @@ TEST(DensePixels, NameTheNearestSampledPointAndEachPointsOwnPixel) {
 
 TEST(DensePixels, EncoderOnThePixelsOfTheSampledPointsEqualsTheEncoderOnThePoints) {
   kg::test::TempDir dir("dense_equal");
-  const Config cfg = make_dataset(dir.path / "root", {10, 15}, 2, 1, 2, 8,
+  const model::Config cfg = make_dataset(dir.path / "root", {10, 15}, 2, 1, 2, 8,
                                   {"model.object_encoder=[16,16]", "model.object_translation=true",
                                    "model.object_dense=true", "data.n_points=1024"});
-  const data::YcbVideoDataset ds(dataset_options(cfg, "keyframe", false));
+  const data::YcbVideoDataset ds(model::dataset_options(cfg, "keyframe", false));
   data::Sample s = ds.get(0);
   // Dense pixels that are exactly the sampled points, each pixel once: the segments then have the same points.
   const int64_t HW = s.height * s.width;
@@ -244,10 +244,10 @@ TEST(DensePixels, EncoderOnThePixelsOfTheSampledPointsEqualsTheEncoderOnThePoint
   }
   std::vector<data::Sample> one;
   one.push_back(s);
-  BatchTensors bt = batch_to_tensors(data::collate(std::move(one)));
+  model::BatchTensors bt = model::batch_to_tensors(data::collate(std::move(one)));
   ASSERT_TRUE(bt.inputs.dense_points.defined());
   Generator gen(3);
-  auto net = make_net(cfg, gen);
+  auto net = model::make_net(cfg, gen);
   net->eval();
   NoGradGuard ng;
   const nn::kgpose::ObjectPoseEncoder& enc = *net->object_encoder;
@@ -310,19 +310,19 @@ CropScores score(const nn::kgpose::ObjectPoseEncoder& enc, const std::vector<dat
 // The frames of make_dataset() with the encoder of their config: the training split, the held-out crops, the
 // model-point table and a new network (its encoder in eval mode).
 struct EncoderOnCrops {
-  Config cfg;
+  model::Config cfg;
   data::YcbVideoDataset train_ds, test_ds;
   std::vector<data::ObjectCrop> held_out;
   ModelPointTable table;
   std::shared_ptr<nn::kgpose::KGposeNet> net;
-  explicit EncoderOnCrops(Config c)
+  explicit EncoderOnCrops(model::Config c)
       : cfg(std::move(c)),
-        train_ds(dataset_options(cfg, "train", true)),
-        test_ds(dataset_options(cfg, "keyframe", false)),
+        train_ds(model::dataset_options(cfg, "train", true)),
+        test_ds(model::dataset_options(cfg, "keyframe", false)),
         held_out(data::extract_object_crops(test_ds, {}, 2)),
         table(model_point_table(train_ds, cfg.model.n_classes, 64, 3)) {
     Generator gen(4);
-    net = make_net(cfg, gen);
+    net = model::make_net(cfg, gen);
     net->object_encoder->eval();
   }
   nn::kgpose::ObjectPoseEncoder& encoder() { return *net->object_encoder; }
@@ -334,7 +334,7 @@ struct EncoderOnCrops {
 // differ as their true rotations do (sensitivity); at initialisation they hardly differ.
 TEST(CropPretraining, LearnsTheOrientationOfHeldOutFramesOfOneClass) {
   kg::test::TempDir dir("crop_pretrain");
-  Config cfg = make_dataset(dir.path / "root", {15}, 240, 24, 1, 9,
+  model::Config cfg = make_dataset(dir.path / "root", {15}, 240, 24, 1, 9,
                             {"model.object_encoder=[32,64,128]", "model.rot_hidden=[64,64]",
                              "model.object_translation=true", "train.object_crops=32",
                              "train.object_crop_points=128", "train.object_crop_pretrain_steps=1500",
@@ -367,7 +367,7 @@ TEST(CropPretraining, LearnsTheOrientationOfHeldOutFramesOfOneClass) {
 // stream's weights of that moment; it has then learnt (held-out error falls), one record per `every` steps.
 TEST(ConcurrentCropStream, LearnsOnItsOwnThreadAndHandsOverItsWeights) {
   kg::test::TempDir dir("crop_stream");
-  Config cfg = make_dataset(dir.path / "root", {15}, 120, 16, 1, 11,
+  model::Config cfg = make_dataset(dir.path / "root", {15}, 120, 16, 1, 11,
                             {"model.object_encoder=[32,64,128]", "model.rot_hidden=[64,64]",
                              "model.object_translation=true", "train.object_crops=32",
                              "train.object_crop_points=128", "train.object_encoder_lr=1e-3"});
@@ -410,15 +410,15 @@ TEST(ConcurrentCropStream, LearnsOnItsOwnThreadAndHandsOverItsWeights) {
 
 TEST(ConcurrentCropStream, ReportsTheErrorOfItsThread) {
   kg::test::TempDir dir("crop_stream_error");
-  Config cfg = make_dataset(dir.path / "root", {15}, 8, 2, 1, 12,
+  model::Config cfg = make_dataset(dir.path / "root", {15}, 8, 2, 1, 12,
                             {"model.object_encoder=[8]", "train.object_crops=4", "train.object_crop_points=16"});
-  const data::YcbVideoDataset train_ds(dataset_options(cfg, "train", true));
+  const data::YcbVideoDataset train_ds(model::dataset_options(cfg, "train", true));
   std::vector<data::ObjectCrop> crops = data::extract_object_crops(train_ds, {}, 1);
   ASSERT_FALSE(crops.empty());
   for (data::ObjectCrop& c : crops) std::fill(c.points.begin(), c.points.end(), NAN);  // a non-finite loss
   const ModelPointTable table = model_point_table(train_ds, cfg.model.n_classes, 16, 3);
   Generator gen(4);
-  auto net = make_net(cfg, gen);
+  auto net = model::make_net(cfg, gen);
   ConcurrentCropStream stream(*net->object_encoder, std::move(crops), table, cfg, 5, 1);
   const auto start = std::chrono::steady_clock::now();
   bool thrown = false;
@@ -438,18 +438,18 @@ TEST(ConcurrentCropStream, ReportsTheErrorOfItsThread) {
 
 TEST(ObjectCropConfig, NeedsTheEncoderAndPositiveCounts) {
   const fs::path cfg = fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml";
-  EXPECT_THROW(load_config(cfg, {"train.object_crops=8"}), Error);  // no model.object_encoder
-  EXPECT_THROW(load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=-1"}), Error);
-  EXPECT_THROW(load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=8", "train.object_crop_points=0"}),
+  EXPECT_THROW(model::load_config(cfg, {"train.object_crops=8"}), Error);  // no model.object_encoder
+  EXPECT_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=-1"}), Error);
+  EXPECT_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=8", "train.object_crop_points=0"}),
                Error);
-  EXPECT_THROW(load_config(cfg, {"model.object_encoder=[8]", "train.object_crop_pretrain_steps=10"}), Error);
-  EXPECT_NO_THROW(load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=8",
+  EXPECT_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crop_pretrain_steps=10"}), Error);
+  EXPECT_NO_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=8",
                                     "train.object_crop_pretrain_steps=10", "model.object_dense=true"}));
   // The concurrent stream: crops, no pose loss into the encoder, not deterministic.
   const std::vector<std::string> stream = {"model.object_encoder=[8]", "train.object_crops=8",
                                            "train.object_crop_threads=1", "train.delta_first=0",
                                            "train.delta_second=0", "train.deterministic=false"};
-  EXPECT_NO_THROW(load_config(cfg, stream));
+  EXPECT_NO_THROW(model::load_config(cfg, stream));
   auto with = [&](const std::string& more) {
     std::vector<std::string> v = stream;
     v.push_back(more);
@@ -458,18 +458,18 @@ TEST(ObjectCropConfig, NeedsTheEncoderAndPositiveCounts) {
   for (const char* bad : {"train.object_crops=0", "train.delta_second=1", "train.deterministic=true",
                                  "train.object_crop_threads=-1"}) {
     try {
-      load_config(cfg, with(bad));
+      model::load_config(cfg, with(bad));
       ADD_FAILURE() << bad << " was accepted";
     } catch (const Error& e) {
       EXPECT_NE(std::string(e.what()).find("train.object_crop"), std::string::npos) << bad << ": " << e.what();
     }
   }
   // The segmentation loss's class balance is a power in [0, 1].
-  EXPECT_THROW(load_config(cfg, {"train.seg_class_balance=1.5"}), Error);
-  EXPECT_THROW(load_config(cfg, {"train.seg_class_balance=-0.1"}), Error);
-  EXPECT_THROW(load_config(cfg, {"train.object_crop_cut=1"}), Error);
-  EXPECT_NO_THROW(load_config(cfg, {"train.object_crop_cut=0.3"}));
-  EXPECT_EQ(loss_weights(load_config(cfg, {"train.seg_class_balance=0.5"}).train, 0).seg_class_balance, 0.5);
+  EXPECT_THROW(model::load_config(cfg, {"train.seg_class_balance=1.5"}), Error);
+  EXPECT_THROW(model::load_config(cfg, {"train.seg_class_balance=-0.1"}), Error);
+  EXPECT_THROW(model::load_config(cfg, {"train.object_crop_cut=1"}), Error);
+  EXPECT_NO_THROW(model::load_config(cfg, {"train.object_crop_cut=0.3"}));
+  EXPECT_EQ(loss_weights(model::load_config(cfg, {"train.seg_class_balance=0.5"}).train, 0).seg_class_balance, 0.5);
 }
 
 }  // namespace

@@ -301,7 +301,7 @@ namespace kg::train {
 namespace {
 
 TEST(OptimSetup, FollowsTheConfig) {
-  TrainConfig t;
+  model::TrainConfig t;
   t.lr = 0.02;
   t.weight_decay = 0.1;
   Tensor w = zeros({3, 3}), b = zeros({3});
@@ -324,11 +324,11 @@ TEST(OptimSetup, FollowsTheConfig) {
   EXPECT_EQ(c.optimizer->groups()[0].params.size(), 2u);  // everything decays
   EXPECT_EQ(c.optimizer->groups()[0].lr, 0.02);
   c.schedule_step();  // no-op
-  EXPECT_THROW(one_cycle_options(TrainConfig{}, 0), Error);
+  EXPECT_THROW(one_cycle_options(model::TrainConfig{}, 0), Error);
 }
 
 TEST(OptimSetup, ObjectEncoderGroupsCycleToTheirOwnLr) {
-  TrainConfig t;
+  model::TrainConfig t;
   t.lr = 0.02;
   t.object_encoder_lr = 0.005;
   std::vector<NamedParameter> params;

@@ -56,8 +56,8 @@ struct Fixture {
     return -1;
   }
 
-  BatchTargets targets() const {
-    BatchTargets tg;
+  model::BatchTargets targets() const {
+    model::BatchTargets tg;
     tg.labels = from_vector<int64_t>(labels, {B, N});
     tg.cls_ids = from_vector<int64_t>(cls, {B, I});
     std::vector<float> RTs(B * I * 12), pR(B * N * 9, 0.f), pt(B * N * 3, 0.f);
@@ -87,7 +87,7 @@ struct Fixture {
 
   // Outputs whose every candidate equals its object's ground truth (background: identity at the origin), plus
   // `noise` on each candidate.
-  nn::kgpose::KGposeOutputs outputs(const BatchTargets& tg, double noise) const {
+  nn::kgpose::KGposeOutputs outputs(const model::BatchTargets& tg, double noise) const {
     Generator g(21);
     nn::kgpose::KGposeOutputs out;
     out.seg_logits = randn({B, C, N}, g);
@@ -110,9 +110,9 @@ struct Fixture {
 
 TEST(PoseLoss, PerfectPredictionsGiveZeroPoseLosses) {
   Fixture f;
-  const BatchTargets tg = f.targets();
+  const model::BatchTargets tg = f.targets();
   const auto out = f.outputs(tg, 0.0);
-  Config cfg;
+  model::Config cfg;
   cfg.model.n_classes = C;
   cfg.data.symmetric_ids = {2};
   const LossTerms terms = pose_losses(out, tg, f.table, cfg, 0);
@@ -126,7 +126,7 @@ TEST(PoseLoss, PerfectPredictionsGiveZeroPoseLosses) {
 
 TEST(PoseLoss, SlotsSymmetryAndTargets) {
   Fixture f;
-  const BatchTargets tg = f.targets();
+  const model::BatchTargets tg = f.targets();
   const auto out = f.outputs(tg, 0.01);
   const LossInputs in = make_loss_inputs(out, tg, f.table, {2});
   // Slots (0,0) class 1, (0,1) class 2, (1,0) class 3; (1,1) class 2 has no labelled point.
@@ -141,7 +141,7 @@ TEST(PoseLoss, SlotsSymmetryAndTargets) {
 
 TEST(PoseLoss, GradientReachesOnlyTheChosenCandidates) {
   Fixture f;
-  const BatchTargets tg = f.targets();
+  const model::BatchTargets tg = f.targets();
   const auto out = f.outputs(tg, 0.02);
   const LossInputs in = make_loss_inputs(out, tg, f.table, {2});
   const Tensor rot = rotation_loss(in.R_pred, in.R_gt, in.model_points, in.symmetric);
@@ -169,7 +169,7 @@ TEST(PoseLoss, GradientReachesOnlyTheChosenCandidates) {
 // points other than the selected one), all with the object's ground truth; the gradient reaches exactly those.
 TEST(PoseLoss, ExtraRotationCandidatesAddRowsAndGradients) {
   Fixture f;
-  const BatchTargets tg = f.targets();
+  const model::BatchTargets tg = f.targets();
   const auto out = f.outputs(tg, 0.02);
   const LossInputs in = make_loss_inputs(out, tg, f.table, {2}, 3);
   // Class 1 has 3 points (1 + 2 rows), class 2 has 2 (1 + 1), class 3 has 2 (1 + 1).
@@ -205,13 +205,13 @@ TEST(PoseLoss, ExtraRotationCandidatesAddRowsAndGradients) {
 
 TEST(PoseLoss, DeltaScheduleWeighsThePoseTerms) {
   Fixture f;
-  const BatchTargets tg = f.targets();
+  const model::BatchTargets tg = f.targets();
   const auto out = f.outputs(tg, 0.05);
-  Config cfg;
+  model::Config cfg;
   cfg.model.n_classes = C;
   cfg.train.epochs = 4;
   const LossTerms early = pose_losses(out, tg, f.table, cfg, 1), late = pose_losses(out, tg, f.table, cfg, 2);
-  const TrainConfig& t = cfg.train;
+  const model::TrainConfig& t = cfg.train;
   const double base = t.alpha * early.seg.item() + t.beta * early.kp.item() + t.gamma * early.geom.item();
   const double pose = early.rot.item() + t.mu * early.t.item();
   EXPECT_GT(pose, 0.0);
@@ -222,7 +222,7 @@ TEST(PoseLoss, DeltaScheduleWeighsThePoseTerms) {
 TEST(PoseLoss, NoObjectGivesZeroRotationLoss) {
   Fixture f;
   f.labels.assign(B * N, 0);
-  const BatchTargets tg = f.targets();
+  const model::BatchTargets tg = f.targets();
   const auto out = f.outputs(tg, 0.01);
   const LossInputs in = make_loss_inputs(out, tg, f.table, {});
   EXPECT_EQ(in.R_pred.size(0), 0);
@@ -233,7 +233,7 @@ TEST(PoseLoss, NoObjectGivesZeroRotationLoss) {
 
 TEST(PoseLoss, MissingModelPointsNameTheClass) {
   Fixture f;
-  const BatchTargets tg = f.targets();
+  const model::BatchTargets tg = f.targets();
   const auto out = f.outputs(tg, 0.01);
   ModelPointTable partial(P, 11);
   data::Points3 one(1, 3);

@@ -1,7 +1,7 @@
 // Precise BN: recalibrate_batch_norm re-estimates every running statistic from its batches alone (the previous
 // values do not matter), deterministically, without touching parameters or the mode; the trainer runs it before
 // each validation and a run interrupted and resumed with it on still equals the uninterrupted one.
-#include "train/precise_bn.h"
+#include "model/precise_bn.h"
 
 #include <gtest/gtest.h>
 
@@ -10,8 +10,8 @@
 #include "core/ops.h"
 #include "test_trainer_util.h"
 #include "test_util.h"
-#include "train/checkpoint.h"
-#include "train/net_factory.h"
+#include "model/checkpoint.h"
+#include "model/net_factory.h"
 #include "train/trainer.h"
 
 namespace kg::train {
@@ -34,16 +34,16 @@ TensorMap running_stats(const nn::Module& m) {
 }
 
 TEST(PreciseBn, ReestimatesEveryRunningStatisticFromItsBatchesAlone) {
-  const Config cfg = tiny_config();
+  const model::Config cfg = tiny_config();
   Generator gen(7);
-  auto net = make_net(cfg, gen);
+  auto net = model::make_net(cfg, gen);
   net->eval();
   const TensorMap before = running_stats(*net);
   ASSERT_GT(before.size(), 20u);
   std::vector<std::pair<std::string, Tensor>> params0;
   for (const auto& [n, p] : net->named_parameters()) params0.emplace_back(n, p.contiguous().clone());
 
-  const PreciseBnResult r = recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 3, 11);
+  const model::PreciseBnResult r = model::recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 3, 11);
   EXPECT_EQ(r.batches, 3);
   EXPECT_EQ(r.frames, 3 * cfg.train.batch_size);
   EXPECT_FALSE(net->is_training());  // mode restored
@@ -61,16 +61,16 @@ TEST(PreciseBn, ReestimatesEveryRunningStatisticFromItsBatchesAlone) {
   for (const auto& [n, t] : net->named_buffers())
     if (is_running_stat(n)) copy_(t, full(t.shape(), 3.5f));
   net->train();
-  recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 3, 11);
+  model::recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 3, 11);
   EXPECT_TRUE(net->is_training());
   {
     const TensorMap b = running_stats(*net);
     for (const auto& [n, t] : a) EXPECT_EQ(t.to_vector<float>(), b.at(n).to_vector<float>()) << n;
   }
   // Another seed draws other frames.
-  recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 1, 12);
+  model::recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 1, 12);
   EXPECT_FALSE(same_tensors(running_stats(*net), a));
-  EXPECT_NE(kg::test::error_message([&] { recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 0, 1); })
+  EXPECT_NE(kg::test::error_message([&] { model::recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 0, 1); })
                 .find("expected batches >= 1"),
             std::string::npos);
 }
@@ -80,7 +80,7 @@ TEST(PreciseBn, TrainerRecalibratesBeforeValidationAndResumesExactly) {
   TrainerOptions o;
   int calls = 0;
   TensorMap seen;  // the statistics the last validation saw
-  o.validate = [&](nn::kgpose::KGposeNet& net, const Config&) {
+  o.validate = [&](nn::kgpose::KGposeNet& net, const model::Config&) {
     ++calls;
     seen = running_stats(net);
     ValidationResult v;
@@ -100,7 +100,7 @@ TEST(PreciseBn, TrainerRecalibratesBeforeValidationAndResumesExactly) {
   ASSERT_EQ(pb.size(), 3u);
   EXPECT_EQ(pb[0]["batches"].get<int64_t>(), 2);
   // The last validation saw the statistics that the final checkpoint holds.
-  const Checkpoint ca = load_checkpoint(full.last_checkpoint);
+  const model::Checkpoint ca = model::load_checkpoint(full.last_checkpoint);
   for (const auto& [n, t] : seen) EXPECT_EQ(t.to_vector<float>(), ca.model.at(n).to_vector<float>()) << n;
 
   const TrainResult first = Trainer(with({"train.max_steps=3"}), dir.path / "split", o).run();
@@ -114,7 +114,7 @@ TEST(PreciseBn, TrainerRecalibratesBeforeValidationAndResumesExactly) {
   for (size_t i = 0; i < a.size(); ++i)
     for (const auto& [k, v] : a[i]["loss"].items())
       EXPECT_EQ(v.get<double>(), b[i]["loss"][k].get<double>()) << "step " << i + 1 << " term " << k;
-  const Checkpoint cb = load_checkpoint(second.last_checkpoint);
+  const model::Checkpoint cb = model::load_checkpoint(second.last_checkpoint);
   EXPECT_TRUE(same_tensors(ca.model, cb.model));
 }
 

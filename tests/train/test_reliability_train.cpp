@@ -17,8 +17,8 @@
 #include "core/random.h"
 #include "core/serialize.h"
 #include "test_trainer_util.h"
-#include "train/checkpoint.h"
-#include "train/net_factory.h"
+#include "model/checkpoint.h"
+#include "model/net_factory.h"
 #include "train/run_lock.h"
 #include "train/trainer.h"
 
@@ -37,13 +37,13 @@ std::string tiny_yaml() { return std::string(KG_SOURCE_DIR) + "/configs/tiny.yam
 // A small checkpoint (one weight tensor, no optimiser state) in `dir`.
 void write_small_checkpoint(const fs::path& dir, int64_t step) {
   Generator g(1);
-  Checkpoint ck;
+  model::Checkpoint ck;
   ck.model = {{"fc.weight", randn({3, 2}, g)}};
   ck.state.step = step;
   ck.state.epoch = 1;
   ck.state.extra = {
       {"batch_in_epoch", 1}, {"steps_per_epoch", 2}, {"data_seed", 7u}, {"best_adds_auc", -1.0}};
-  save_checkpoint(dir, ck);
+  model::save_checkpoint(dir, ck);
 }
 
 // Rewrites state.json of `dir` with edit(j) applied (the recorded file sizes stay valid).
@@ -93,13 +93,13 @@ TEST(ReliabilityTrain, UnreadableTrainingFramesStopWithACountAndTheReason) {
       ++broken;
     }
   ASSERT_GT(broken, 0);
-  const Config cfg = tiny_config({"data.root=" + root.string(), "eval.every_epochs=0"});
+  const model::Config cfg = tiny_config({"data.root=" + root.string(), "eval.every_epochs=0"});
   const std::string msg = error_message([&] { Trainer(cfg, dir.path / "run").run(); });
   EXPECT_NE(msg.find("4 of the 4 frames of the training split"), std::string::npos) << msg;
   EXPECT_NE(msg.find("failed to load"), std::string::npos) << msg;
   EXPECT_NE(msg.find("-color.png"), std::string::npos) << msg;  // the reason of the first failure
   // Nothing was checkpointed as if training had happened.
-  EXPECT_FALSE(find_latest_checkpoint(dir.path / "run").has_value());
+  EXPECT_FALSE(model::find_latest_checkpoint(dir.path / "run").has_value());
   EXPECT_FALSE(fs::exists(dir.path / "run" / "checkpoints" / "best"));
 }
 
@@ -128,19 +128,19 @@ TEST(ReliabilityTrainMain, ResumeAutoReportsAndSetsAsideADamagedCheckpoint) {
   const fs::path aside = run / "checkpoints" / "step-000000002.damaged";
   ASSERT_TRUE(fs::exists(aside / "model.safetensors")) << r.output;
   EXPECT_EQ(fs::file_size(aside / "model.safetensors"), full - 7);
-  EXPECT_EQ(find_latest_checkpoint(run), run / "checkpoints" / "step-000000003");
+  EXPECT_EQ(model::find_latest_checkpoint(run), run / "checkpoints" / "step-000000003");
 }
 
 TEST(ReliabilityCheckpoint, FindLatestListsTheSkippedCheckpointsWithReasons) {
   TempDir dir("rel_skip");
-  CheckpointManager mgr(dir.path / "run", 5);
+  model::CheckpointManager mgr(dir.path / "run", 5);
   write_small_checkpoint(mgr.dir_for_step(1), 1);
   write_small_checkpoint(mgr.dir_for_step(2), 2);
   write_small_checkpoint(mgr.dir_for_step(3), 3);
   std::ofstream(mgr.dir_for_step(3) / "state.json", std::ios::trunc) << "{ garbage";
   fs::remove(mgr.dir_for_step(2) / "optimizer.safetensors");
-  std::vector<SkippedCheckpoint> skipped;
-  EXPECT_EQ(find_latest_checkpoint(dir.path / "run", &skipped), mgr.dir_for_step(1));
+  std::vector<model::SkippedCheckpoint> skipped;
+  EXPECT_EQ(model::find_latest_checkpoint(dir.path / "run", &skipped), mgr.dir_for_step(1));
   ASSERT_EQ(skipped.size(), 2u);
   EXPECT_EQ(skipped[0].dir, mgr.dir_for_step(3));
   EXPECT_NE(skipped[0].reason.find("not valid JSON"), std::string::npos) << skipped[0].reason;
@@ -148,10 +148,10 @@ TEST(ReliabilityCheckpoint, FindLatestListsTheSkippedCheckpointsWithReasons) {
   EXPECT_NE(skipped[1].reason.find("optimizer.safetensors is missing"), std::string::npos)
       << skipped[1].reason;
   // Set aside twice: the second gets its own name; neither is listed or pruned as a step checkpoint.
-  EXPECT_EQ(set_aside_damaged_checkpoint(mgr.dir_for_step(3)), mgr.dir_for_step(3).string() + ".damaged");
+  EXPECT_EQ(model::set_aside_damaged_checkpoint(mgr.dir_for_step(3)), mgr.dir_for_step(3).string() + ".damaged");
   write_small_checkpoint(mgr.dir_for_step(3), 3);
   std::ofstream(mgr.dir_for_step(3) / "state.json", std::ios::trunc) << "{ garbage";
-  EXPECT_EQ(set_aside_damaged_checkpoint(mgr.dir_for_step(3)), mgr.dir_for_step(3).string() + ".damaged-2");
+  EXPECT_EQ(model::set_aside_damaged_checkpoint(mgr.dir_for_step(3)), mgr.dir_for_step(3).string() + ".damaged-2");
   EXPECT_EQ(mgr.list().size(), 2u);
 }
 
@@ -188,22 +188,22 @@ TEST(ReliabilityCheckpoint, StateFieldsOfTheWrongTypeOrRangeAreNamed) {
   };
   for (const Case& c : cases) {
     write_small_checkpoint(ck, 5);
-    EXPECT_NO_THROW(verify_checkpoint(ck));
+    EXPECT_NO_THROW(model::verify_checkpoint(ck));
     edit_state(ck, c.edit);
-    const std::string msg = error_message([&] { load_checkpoint(ck); });
+    const std::string msg = error_message([&] { model::load_checkpoint(ck); });
     EXPECT_NE(msg.find(c.expect), std::string::npos) << c.expect << "\n" << msg;
     EXPECT_NE(msg.find(ck.string()), std::string::npos) << msg;
   }
-  CheckpointManager mgr(dir.path / "run", 2);
+  model::CheckpointManager mgr(dir.path / "run", 2);
   EXPECT_NE(error_message([&] { mgr.dir_for_step(-1); }).find("out of range"), std::string::npos);
   EXPECT_NE(error_message([&] { mgr.dir_for_step(1000000000); }).find("out of range"), std::string::npos);
 }
 
 TEST(ReliabilityCheckpoint, RunDirectoryGivenAsACheckpointIsNamedWithItsLatest) {
   TempDir dir("rel_rundir");
-  CheckpointManager mgr(dir.path / "run", 2);
+  model::CheckpointManager mgr(dir.path / "run", 2);
   write_small_checkpoint(mgr.dir_for_step(4), 4);
-  const std::string msg = error_message([&] { load_checkpoint(dir.path / "run"); });
+  const std::string msg = error_message([&] { model::load_checkpoint(dir.path / "run"); });
   EXPECT_NE(msg.find("is a run directory, not a checkpoint"), std::string::npos) << msg;
   EXPECT_NE(msg.find(mgr.dir_for_step(4).string()), std::string::npos) << msg;
   EXPECT_EQ(msg.find("interrupted write"), std::string::npos) << msg;
@@ -319,7 +319,7 @@ TEST(ReliabilityTrain, NonFiniteWeightsAreRefusedNamingTheTensor) {
   const uintmax_t size = fs::file_size(model);
   save_safetensors(model, w, meta);
   ASSERT_EQ(fs::file_size(model), size);  // state.json's record still fits
-  std::string msg = error_message([&] { load_model(r.last_checkpoint); });
+  std::string msg = error_message([&] { model::load_model(r.last_checkpoint); });
   EXPECT_NE(msg.find("tensor '" + name + "'"), std::string::npos) << msg;
   EXPECT_NE(msg.find("non-finite"), std::string::npos) << msg;
   EXPECT_NE(msg.find(model.string()), std::string::npos) << msg;
@@ -344,13 +344,13 @@ TEST(ReliabilityConfig, ThreadCountsBeyondTheLimitNameTheKey) {
 
 TEST(ReliabilityConfig, ADirectoryHexNumbersNegativeSeedsAndHugeSizesAreRefused) {
   TempDir dir("rel_cfg");
-  std::string msg = error_message([&] { load_config(dir.path); });
+  std::string msg = error_message([&] { model::load_config(dir.path); });
   EXPECT_NE(msg.find("is a directory, expected a file"), std::string::npos) << msg;
   msg = error_message([] { tiny_config({"train.lr=0x10"}); });
   EXPECT_NE(msg.find("train.lr: expected a number, got '0x10'"), std::string::npos) << msg;
   const fs::path yaml = dir.path / "hex.yaml";
   std::ofstream(yaml) << "train:\n  lr: 0x10\n";
-  msg = error_message([&] { load_config(yaml); });
+  msg = error_message([&] { model::load_config(yaml); });
   EXPECT_NE(msg.find("train.lr"), std::string::npos) << msg;
   EXPECT_NO_THROW(tiny_config({"train.lr=1e-3"}));
   EXPECT_NO_THROW(tiny_config({"train.lr=+0.5"}));

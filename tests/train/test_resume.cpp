@@ -11,8 +11,8 @@
 #include "core/ops.h"
 #include "core/random.h"
 #include "train/adamw.h"
-#include "train/checkpoint.h"
-#include "train/config.h"
+#include "model/checkpoint.h"
+#include "model/config.h"
 #include "train/losses.h"
 #include "train/one_cycle.h"
 
@@ -28,7 +28,7 @@ struct TinyRun {
   std::unique_ptr<AdamW> opt;
   std::unique_ptr<OneCycleLR> sched;
   Generator data_rng{0};
-  Config cfg;
+  model::Config cfg;
 
   explicit TinyRun(uint64_t seed) {
     Generator init(seed);
@@ -83,25 +83,25 @@ struct TinyRun {
     return t.total.item();
   }
 
-  Checkpoint checkpoint(int64_t step) const {
-    Checkpoint ck;
+  model::Checkpoint checkpoint(int64_t step) const {
+    model::Checkpoint ck;
     for (const auto& [n, t] : params) ck.model[n] = t.detach();
     ck.optimizer = opt->state_tensors();
     ck.optimizer_meta = opt->state_metadata();
     ck.state.step = step;
     ck.state.scheduler = sched->state();
     ck.state.rngs["data"] = data_rng.to_string();
-    ck.state.config_yaml = config_to_yaml(cfg);
+    ck.state.config_yaml = model::config_to_yaml(cfg);
     return ck;
   }
 
-  void restore(const Checkpoint& ck) {
+  void restore(const model::Checkpoint& ck) {
     NoGradGuard ng;
     for (auto& [n, t] : params) copy_(t, ck.model.at(n));
     opt->load_state(ck.optimizer, ck.optimizer_meta);
     sched->load_state(ck.state.scheduler);
     data_rng = Generator::from_string(ck.state.rngs.at("data"));
-    cfg = parse_config(ck.state.config_yaml, "state.json");
+    cfg = model::parse_config(ck.state.config_yaml, "state.json");
   }
 };
 
@@ -114,13 +114,13 @@ TEST(Resume, InterruptedEqualsUninterruptedBitForBit) {
   {
     TinyRun b(5);
     for (int64_t s = 0; s < 5; ++s) resumed.push_back(b.step(s / 5));
-    CheckpointManager mgr(dir, 1);
+    model::CheckpointManager mgr(dir, 1);
     mgr.save(b.checkpoint(5));
   }  // the first process ends
   TinyRun c(123);  // different init and data seed: everything must come from the checkpoint
-  auto latest = find_latest_checkpoint(dir);
+  auto latest = model::find_latest_checkpoint(dir);
   ASSERT_TRUE(latest.has_value());
-  const Checkpoint ck = load_checkpoint(*latest);
+  const model::Checkpoint ck = model::load_checkpoint(*latest);
   c.restore(ck);
   for (int64_t s = ck.state.step; s < kSteps; ++s) resumed.push_back(c.step(s / 5));
   ASSERT_EQ(full.size(), resumed.size());

@@ -25,10 +25,10 @@
 #include "test_trainer_util.h"
 #include "test_util.h"
 #include "train/adamw.h"
-#include "train/batch_tensors.h"
-#include "train/config.h"
+#include "model/batch_tensors.h"
+#include "model/config.h"
 #include "train/losses.h"
-#include "train/net_factory.h"
+#include "model/net_factory.h"
 #include "train/pose_loss.h"
 
 namespace kg::train {
@@ -40,8 +40,8 @@ namespace fs = std::filesystem;
 
 // A one-frame-per-sequence synthetic dataset at 160x120 (the demo's size), its frames preprocessed once.
 struct OracleData {
-  Config cfg;
-  std::vector<BatchTensors> train, held_out;  // batches of 4 frames
+  model::Config cfg;
+  std::vector<model::BatchTensors> train, held_out;  // batches of 4 frames
   ModelPointTable table{64, 3};
 };
 
@@ -50,21 +50,21 @@ OracleData make_data(const fs::path& root, const std::vector<int>& classes, int 
   test::write_one_frame_scenes(root, classes, sequences, held_out, objects_per_frame, seed);
 
   OracleData d;
-  d.cfg = load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml",
+  d.cfg = model::load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml",
                       {"data.root=" + root.string(), "data.image_width=160", "data.image_height=120"});
   auto batches = [&](const std::string& split) {
-    const data::YcbVideoDataset ds(dataset_options(d.cfg, split, false));
-    std::vector<BatchTensors> out;
+    const data::YcbVideoDataset ds(model::dataset_options(d.cfg, split, false));
+    std::vector<model::BatchTensors> out;
     for (size_t i = 0; i + 4 <= ds.size(); i += 4) {
       std::vector<data::Sample> s;
       for (size_t j = i; j < i + 4; ++j) s.push_back(ds.get(j));
-      out.push_back(batch_to_tensors(data::collate(std::move(s))));
+      out.push_back(model::batch_to_tensors(data::collate(std::move(s))));
     }
     return out;
   };
   d.train = batches("train");
   d.held_out = batches("keyframe");
-  const data::YcbVideoDataset ds(dataset_options(d.cfg, "train", false));
+  const data::YcbVideoDataset ds(model::dataset_options(d.cfg, "train", false));
   d.table = model_point_table(ds, d.cfg.model.n_classes, 64, 3);
   return d;
 }
@@ -76,7 +76,7 @@ struct RotationStep {
   std::vector<double> angles;
 };
 
-RotationStep rotation_step(const Tensor& R, const BatchTargets& tg, const ModelPointTable& table) {
+RotationStep rotation_step(const Tensor& R, const model::BatchTargets& tg, const ModelPointTable& table) {
   nn::kgpose::KGposeOutputs out;
   out.R = R;
   out.t = zeros({R.size(0), R.size(1), 3});
@@ -103,7 +103,7 @@ double median(std::vector<double> v) {
 }
 
 // (B, N, 3, 3) per-point ground-truth rotations as (B, 9, N) features.
-Tensor answer_features(const BatchTargets& tg) {
+Tensor answer_features(const model::BatchTargets& tg) {
   const int64_t B = tg.point_R.size(0), N = tg.point_R.size(1);
   return tg.point_R.reshape({B, N, 9}).permute({0, 2, 1}).contiguous();
 }
@@ -123,7 +123,7 @@ TEST(RotationOracle, AnswerGivenTheRotationLossCollapses) {
   AdamW opt(head.named_parameters(), ao);
   std::vector<double> losses;
   for (int step = 0; step < 300; ++step) {
-    const BatchTensors& b = d.train[static_cast<size_t>(step) % d.train.size()];
+    const model::BatchTensors& b = d.train[static_cast<size_t>(step) % d.train.size()];
     const RotationStep s = rotation_step(nn::kgpose::rotations_from_head(head.forward(answer_features(b.targets))),
                                          b.targets, d.table);
     opt.zero_grad();
@@ -139,7 +139,7 @@ TEST(RotationOracle, AnswerGivenTheRotationLossCollapses) {
   // It read the answer rather than memorising the 32 training frames: held-out frames too.
   head.eval();
   std::vector<double> angles;
-  for (const BatchTensors& b : d.held_out) {
+  for (const model::BatchTensors& b : d.held_out) {
     NoGradGuard ng;
     const RotationStep s = rotation_step(nn::kgpose::rotations_from_head(head.forward(answer_features(b.targets))),
                                          b.targets, d.table);
@@ -153,7 +153,7 @@ TEST(RotationOracle, AnswerGivenTheRotationLossCollapses) {
 double held_out_error(const nn::kgpose::ObjectPoseEncoder& enc, const OracleData& d) {
   NoGradGuard ng;
   std::vector<double> angles;
-  for (const BatchTensors& b : d.held_out) {
+  for (const model::BatchTensors& b : d.held_out) {
     const Tensor R = enc.forward(b.inputs.points, b.targets.labels).R;
     const RotationStep s = rotation_step(R, b.targets, d.table);
     angles.insert(angles.end(), s.angles.begin(), s.angles.end());
@@ -180,7 +180,7 @@ TEST(RotationOracle, ObjectEncoderLearnsOrientationOfHeldOutFrames) {
   const double before = held_out_error(enc, d);
   enc.train();
   for (int step = 0; step < 1600; ++step) {
-    const BatchTensors& b = d.train[static_cast<size_t>(step) % d.train.size()];
+    const model::BatchTensors& b = d.train[static_cast<size_t>(step) % d.train.size()];
     const RotationStep s = rotation_step(enc.forward(b.inputs.points, b.targets.labels).R, b.targets, d.table);
     opt.zero_grad();
     s.loss.backward();
@@ -212,7 +212,7 @@ struct PoseBranch : nn::Module {
     ho.out = 6;
     head = register_module("head", std::make_shared<nn::kgpose::PointHead>(ho, gen));
   }
-  Tensor forward(const BatchTensors& b, const Tensor& model_kps) const {
+  Tensor forward(const model::BatchTensors& b, const Tensor& model_kps) const {
     const Tensor xyz = b.inputs.points.narrow(2, 0, 3);                                  // (B, N, 3)
     const Tensor votes = sub(xyz.unsqueeze(2), b.targets.kp_offsets.permute({0, 2, 1, 3}));  // (B, N, K, 3)
     const Tensor model = nn::kgpose::model_keypoints_per_point(model_kps, b.targets.labels);
@@ -229,8 +229,8 @@ struct PoseBranch : nn::Module {
 TEST(RotationOracle, PaperPoseBranchOnTrueKeypointVotes) {
   kg::test::TempDir dir("rot_oracle_branch");
   const OracleData d = make_data(dir.path / "root", {2, 11, 15, 17}, 104, 8, 2, 13);
-  const data::YcbVideoDataset ds(dataset_options(d.cfg, "train", false));
-  const Tensor model_kps = model_keypoints_tensor(ds, d.cfg.model.n_classes, d.cfg.model.n_keypoints);
+  const data::YcbVideoDataset ds(model::dataset_options(d.cfg, "train", false));
+  const Tensor model_kps = model::model_keypoints_tensor(ds, d.cfg.model.n_classes, d.cfg.model.n_keypoints);
   Generator gen(6);
   PoseBranch branch(d.cfg.model.n_classes, gen);
   AdamWOptions ao;
@@ -240,7 +240,7 @@ TEST(RotationOracle, PaperPoseBranchOnTrueKeypointVotes) {
     NoGradGuard ng;
     branch.eval();
     std::vector<double> angles;
-    for (const BatchTensors& b : d.held_out) {
+    for (const model::BatchTensors& b : d.held_out) {
       const RotationStep s = rotation_step(branch.forward(b, model_kps), b.targets, d.table);
       angles.insert(angles.end(), s.angles.begin(), s.angles.end());
     }
@@ -249,7 +249,7 @@ TEST(RotationOracle, PaperPoseBranchOnTrueKeypointVotes) {
   };
   const double before = held_out();
   for (int step = 0; step < 800; ++step) {
-    const BatchTensors& b = d.train[static_cast<size_t>(step) % d.train.size()];
+    const model::BatchTensors& b = d.train[static_cast<size_t>(step) % d.train.size()];
     const RotationStep s = rotation_step(branch.forward(b, model_kps), b.targets, d.table);
     opt.zero_grad();
     s.loss.backward();

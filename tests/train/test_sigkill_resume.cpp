@@ -34,7 +34,7 @@
 #include <vector>
 
 #include "test_trainer_util.h"
-#include "train/checkpoint.h"
+#include "model/checkpoint.h"
 
 extern char** environ;
 
@@ -223,10 +223,10 @@ std::string listing(const fs::path& run) {
 // Two checkpoints: the same model and optimiser tensors (bitwise), optimiser metadata and training state.
 void expect_same_checkpoint(const fs::path& got_dir, const fs::path& want_dir, const std::string& what) {
   SCOPED_TRACE(what + ": " + got_dir.string() + " vs the reference " + want_dir.string());
-  Checkpoint got, want;
+  model::Checkpoint got, want;
   try {
-    got = load_checkpoint(got_dir);
-    want = load_checkpoint(want_dir);
+    got = model::load_checkpoint(got_dir);
+    want = model::load_checkpoint(want_dir);
   } catch (const Error& e) {
     ADD_FAILURE() << e.what();
     return;
@@ -253,7 +253,7 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
   char final_name[32];
   std::snprintf(final_name, sizeof final_name, "step-%09lld", static_cast<long long>(kTotalSteps));
   const fs::path ref_final = ref / "checkpoints" / final_name;
-  ASSERT_EQ(find_latest_checkpoint(ref), ref_final) << listing(ref);
+  ASSERT_EQ(model::find_latest_checkpoint(ref), ref_final) << listing(ref);
   const bool ref_best = fs::exists(ref / "checkpoints" / "best" / "state.json");
   const double first_ck = r0.first_checkpoint > 0 ? r0.first_checkpoint : 0.3 * r0.seconds;
   const double first_write = r0.first_write > 0 && r0.first_write < first_ck ? r0.first_write : 0.9 * first_ck;
@@ -318,10 +318,10 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
       for (size_t at = out.find("skipped damaged checkpoint"); at != std::string::npos;
            at = out.find("skipped damaged checkpoint", at + 1))
         ++damaged_reported;
-      std::vector<SkippedCheckpoint> skipped;
+      std::vector<model::SkippedCheckpoint> skipped;
       std::optional<fs::path> latest;
       try {
-        latest = find_latest_checkpoint(run, &skipped);
+        latest = model::find_latest_checkpoint(run, &skipped);
       } catch (const std::exception& e) {
         ADD_FAILURE() << "find_latest_checkpoint after attempt " << k << ": " << e.what();
       }
@@ -352,7 +352,7 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
                   round, k, resume ? "--resume auto" : "fresh", plan.describe().c_str(),
                   a.killed ? "killed" : "exited", a.seconds, static_cast<long long>(step_now),
                   note.empty() ? "" : "; ", note.c_str());
-      for (const SkippedCheckpoint& s : skipped)
+      for (const model::SkippedCheckpoint& s : skipped)
         std::printf("[ sigkill ]   damaged: %s: %s\n", s.dir.string().c_str(), s.reason.c_str());
       std::fflush(stdout);
       const std::string context = "attempt " + std::to_string(k) + (resume ? " (--resume auto)" : " (fresh)") +
@@ -371,7 +371,7 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
       latest_step = step_now;
     }
     // The finished run: the reference's final checkpoint and best/, bit for bit.
-    const auto final_ck = find_latest_checkpoint(run);
+    const auto final_ck = model::find_latest_checkpoint(run);
     ASSERT_TRUE(final_ck.has_value()) << listing(run);
     EXPECT_EQ(final_ck->filename(), ref_final.filename()) << listing(run);
     expect_same_checkpoint(*final_ck, ref_final, "final checkpoint of run directory " + std::to_string(round));
@@ -422,8 +422,8 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
 // The fault the test above found, in isolation: a process killed inside CheckpointManager::mark_best() (after the
 // epoch checkpoint that recorded a new best_step) left checkpoints/best missing or at the previous best, and the
 // resumed run never wrote it again. The next CheckpointManager completes it from the recorded step.
-Checkpoint small_checkpoint(int64_t step, int64_t best_step, float value) {
-  Checkpoint ck;
+model::Checkpoint small_checkpoint(int64_t step, int64_t best_step, float value) {
+  model::Checkpoint ck;
   ck.model = {{"w", full({2, 2}, value)}};
   ck.state.step = step;
   ck.state.epoch = step / 2;
@@ -431,51 +431,51 @@ Checkpoint small_checkpoint(int64_t step, int64_t best_step, float value) {
   return ck;
 }
 
-float weight_of(const fs::path& ck) { return load_checkpoint(ck).model.at("w").to_vector<float>()[0]; }
+float weight_of(const fs::path& ck) { return model::load_checkpoint(ck).model.at("w").to_vector<float>()[0]; }
 
 TEST(SigkillResume, ABestWriteCutShortByAKillIsCompletedByTheNextManager) {
   TempDir dir("sigkill_best");
   const fs::path run = dir.path / "run";
   const fs::path best = run / "checkpoints" / "best";
-  auto reopen = [&] { CheckpointManager again(run, 2); };  // what a restarted trainer does first
+  auto reopen = [&] { model::CheckpointManager again(run, 2); };  // what a restarted trainer does first
   auto inode = [](const fs::path& p) {
     struct stat st {};
     return ::stat(p.c_str(), &st) == 0 ? st.st_ino : ino_t(0);
   };
   {
-    CheckpointManager mgr(run, 2);
+    model::CheckpointManager mgr(run, 2);
     mgr.mark_best(mgr.save(small_checkpoint(2, 2, 1)));
     mgr.save(small_checkpoint(3, 2, 2));
     mgr.save(small_checkpoint(4, 4, 3));  // a new best; killed before mark_best: best/ still holds step 2
   }
-  ASSERT_EQ(load_checkpoint(best).state.step, 2);
+  ASSERT_EQ(model::load_checkpoint(best).state.step, 2);
   reopen();
-  EXPECT_EQ(load_checkpoint(best).state.step, 4);
+  EXPECT_EQ(model::load_checkpoint(best).state.step, 4);
   EXPECT_EQ(weight_of(best), 3);
   // Killed after moving best/ aside, before renaming the new one in: no best/ at all.
   fs::rename(best, run / "checkpoints" / "best.old-1-0");
   reopen();
-  EXPECT_EQ(load_checkpoint(best).state.step, 4);
+  EXPECT_EQ(model::load_checkpoint(best).state.step, 4);
   EXPECT_FALSE(fs::exists(run / "checkpoints" / "best.old-1-0"));
   // Up to date: left alone (the same folder, not made again).
   const ino_t made = inode(best);
   {
-    CheckpointManager mgr(run, 2);
+    model::CheckpointManager mgr(run, 2);
     mgr.save(small_checkpoint(5, 4, 4));
   }
   reopen();
-  EXPECT_EQ(load_checkpoint(best).state.step, 4);
+  EXPECT_EQ(model::load_checkpoint(best).state.step, 4);
   EXPECT_EQ(inode(best), made);
   // The recorded step pruned (nothing to make best/ from) or no best yet: nothing happens, nothing throws.
   {
-    CheckpointManager mgr(run, 2);
+    model::CheckpointManager mgr(run, 2);
     mgr.save(small_checkpoint(6, 4, 5));  // prunes step 4
   }
   fs::remove_all(best);
   EXPECT_NO_THROW(reopen());
   EXPECT_FALSE(fs::exists(best));
   {
-    CheckpointManager mgr(run, 2);
+    model::CheckpointManager mgr(run, 2);
     mgr.save(small_checkpoint(7, -1, 6));
   }
   EXPECT_NO_THROW(reopen());

@@ -9,10 +9,10 @@
 
 #include "core/ops.h"
 #include "test_trainer_util.h"
-#include "train/checkpoint.h"
+#include "model/checkpoint.h"
 #include "train/distributed.h"
 #include "train/grad_norms.h"
-#include "train/net_factory.h"
+#include "model/net_factory.h"
 #include "train/trainer.h"
 
 namespace kg::train {
@@ -25,7 +25,7 @@ using test::same_tensors;
 using test::tiny_config;
 
 // The tiny config with the overrides of `base`, then those of `more`.
-Config tiny_config_plus(const std::vector<std::string>& base, const std::vector<std::string>& more) {
+model::Config tiny_config_plus(const std::vector<std::string>& base, const std::vector<std::string>& more) {
   std::vector<std::string> all = base;
   all.insert(all.end(), more.begin(), more.end());
   return tiny_config(all);
@@ -59,25 +59,25 @@ void expect_same_records(const std::vector<nlohmann::json>& a, const std::vector
 
 TEST(Trainer, CheckpointRoundTrip) {
   TempDir dir("trainer_ck");
-  const Config cfg = tiny_config({"train.max_steps=2", "train.checkpoint_every=1"});
+  const model::Config cfg = tiny_config({"train.max_steps=2", "train.checkpoint_every=1"});
   Trainer tr(cfg, dir.path / "run");
   const TrainResult r = tr.run();
   EXPECT_EQ(r.status, TrainStatus::stopped) << r.message;
   EXPECT_EQ(r.step, 2);
   ASSERT_EQ(r.last_checkpoint, dir.path / "run" / "checkpoints" / "step-000000002");
-  const Checkpoint ck = load_checkpoint(r.last_checkpoint);
+  const model::Checkpoint ck = model::load_checkpoint(r.last_checkpoint);
   EXPECT_EQ(ck.state.step, 2);
   EXPECT_EQ(ck.state.extra.at("batch_in_epoch").get<int64_t>(), 2);
   EXPECT_EQ(ck.state.extra.at("steps_per_epoch").get<int64_t>(), 2);
   EXPECT_TRUE(same_tensors(ck.model, tr.net()->state_dict()));
   EXPECT_FALSE(ck.optimizer.empty());
   EXPECT_EQ(ck.state.scheduler.at("last_step").get<int64_t>(), 2);
-  EXPECT_EQ(parse_config(ck.state.config_yaml), cfg);
-  EXPECT_EQ(load_config(dir.path / "run" / "config.yaml"), cfg);
+  EXPECT_EQ(model::parse_config(ck.state.config_yaml), cfg);
+  EXPECT_EQ(model::load_config(dir.path / "run" / "config.yaml"), cfg);
   // keep_last = 2 of the tiny config: step 1 and 2 are both kept.
   EXPECT_TRUE(fs::exists(dir.path / "run" / "checkpoints" / "step-000000001"));
   // The inference path restores the same weights.
-  const LoadedModel m = load_model(r.last_checkpoint);
+  const model::LoadedModel m = model::load_model(r.last_checkpoint);
   EXPECT_TRUE(same_tensors(m.net->state_dict(), ck.model));
   EXPECT_EQ(m.step, 2);
   // Two logged steps with every term.
@@ -101,7 +101,7 @@ TEST(Trainer, InterruptedAndResumedEqualsUninterrupted) {
   ASSERT_EQ(a.size(), 6u);
   ASSERT_EQ(b.size(), 6u);
   expect_same_records(a, b);
-  const Checkpoint ca = load_checkpoint(full.last_checkpoint), cb = load_checkpoint(second.last_checkpoint);
+  const model::Checkpoint ca = model::load_checkpoint(full.last_checkpoint), cb = model::load_checkpoint(second.last_checkpoint);
   EXPECT_TRUE(same_tensors(ca.model, cb.model));
   EXPECT_TRUE(same_tensors(ca.optimizer, cb.optimizer));
   EXPECT_EQ(ca.state.scheduler, cb.state.scheduler);
@@ -130,7 +130,7 @@ TEST(Trainer, InterruptedAndResumedWithObjectCropsAndPixelSegmentationEqualsUnin
     EXPECT_TRUE(std::isfinite(a[i]["loss"]["pixel_seg"].get<double>())) << a[i].dump();
   }
   expect_same_records(a, b);
-  EXPECT_TRUE(same_tensors(load_checkpoint(full.last_checkpoint).model, load_checkpoint(second.last_checkpoint).model));
+  EXPECT_TRUE(same_tensors(model::load_checkpoint(full.last_checkpoint).model, model::load_checkpoint(second.last_checkpoint).model));
   // One pretraining record (the 3 steps), written by the first run of each directory only.
   EXPECT_EQ(read_metrics(dir.path / "full", "crop_pretrain").size(), 1u);
   EXPECT_EQ(read_metrics(dir.path / "split", "crop_pretrain").size(), 1u);
@@ -140,7 +140,7 @@ TEST(Trainer, InterruptedAndResumedWithObjectCropsAndPixelSegmentationEqualsUnin
 // steps; each validation and checkpoint sees the stream's weights of that moment, and the run reports its steps.
 TEST(Trainer, ConcurrentCropStreamTrainsTheEncoderBesideTheSteps) {
   TempDir dir("trainer_crop_stream");
-  const Config cfg = tiny_config({"train.epochs=3", "train.checkpoint_every=0", "model.object_encoder=[8,8]",
+  const model::Config cfg = tiny_config({"train.epochs=3", "train.checkpoint_every=0", "model.object_encoder=[8,8]",
                                   "model.object_translation=true", "train.object_crops=4",
                                   "train.object_crop_points=16", "train.object_crop_threads=1",
                                   "train.delta_first=0", "train.delta_second=0", "train.deterministic=false"});
@@ -150,11 +150,11 @@ TEST(Trainer, ConcurrentCropStreamTrainsTheEncoderBesideTheSteps) {
       if (k.rfind("object_encoder.", 0) == 0) e.emplace(k, v.clone());
     return e;
   };
-  const TensorMap initial = encoder_of(untrained_model(cfg).net->state_dict());
+  const TensorMap initial = encoder_of(model::untrained_model(cfg).net->state_dict());
   ASSERT_FALSE(initial.empty());
   TrainerOptions o;
   std::vector<TensorMap> validated;
-  o.validate = [&](nn::kgpose::KGposeNet& net, const Config&) {
+  o.validate = [&](nn::kgpose::KGposeNet& net, const model::Config&) {
     validated.push_back(encoder_of(net.state_dict()));
     return ValidationResult{};
   };
@@ -169,7 +169,7 @@ TEST(Trainer, ConcurrentCropStreamTrainsTheEncoderBesideTheSteps) {
   ASSERT_EQ(validated.size(), 3u);
   // The encoder moved (only the stream trains it), and the last checkpoint holds what was validated last.
   EXPECT_FALSE(same_tensors(validated.back(), initial));
-  EXPECT_TRUE(same_tensors(encoder_of(load_checkpoint(r.last_checkpoint).model), validated.back()));
+  EXPECT_TRUE(same_tensors(encoder_of(model::load_checkpoint(r.last_checkpoint).model), validated.back()));
 }
 
 TEST(Trainer, PixelSegmentationLossFallsAndOnlyItsWeightMovesTheTotal) {
@@ -208,7 +208,7 @@ TEST(Trainer, GradientNormDiagnosticRecordsEachTermAndChangesNothing) {
   for (size_t i = 0; i < 3; ++i)
     for (const auto& [k, v] : a[i]["loss"].items())
       EXPECT_EQ(v.get<double>(), b[i]["loss"][k].get<double>()) << "step " << i + 1 << " term " << k;
-  EXPECT_TRUE(same_tensors(load_checkpoint(plain.last_checkpoint).model, load_checkpoint(diag.last_checkpoint).model));
+  EXPECT_TRUE(same_tensors(model::load_checkpoint(plain.last_checkpoint).model, model::load_checkpoint(diag.last_checkpoint).model));
   EXPECT_TRUE(read_metrics(dir.path / "plain", "grad_norms").empty());
 
   const auto g = read_metrics(dir.path / "diag", "grad_norms");
@@ -258,9 +258,9 @@ TEST(Trainer, NonFiniteLossStopsAndKeepsLastGoodCheckpoint) {
   EXPECT_NE(r.message.find("step 2"), std::string::npos) << r.message;
   EXPECT_NE(r.message.find("term '"), std::string::npos) << r.message;
   EXPECT_NE(r.message.find("step-000000001"), std::string::npos) << r.message;
-  EXPECT_EQ(find_latest_checkpoint(dir.path / "run"), dir.path / "run" / "checkpoints" / "step-000000001");
+  EXPECT_EQ(model::find_latest_checkpoint(dir.path / "run"), dir.path / "run" / "checkpoints" / "step-000000001");
   // The kept checkpoint has finite weights.
-  for (const auto& [k, t] : load_checkpoint(r.last_checkpoint).model) {
+  for (const auto& [k, t] : model::load_checkpoint(r.last_checkpoint).model) {
     if (!is_floating(t.dtype())) continue;
     for (double v : t.to_vector<double>()) ASSERT_TRUE(std::isfinite(v)) << k;
   }
@@ -278,7 +278,7 @@ TEST(Trainer, CtrlCSavesACheckpointAndReturnsInterrupted) {
   EXPECT_EQ(train_exit_code(r.status), 130);
   EXPECT_EQ(r.step, 1);
   ASSERT_TRUE(fs::exists(dir.path / "run" / "checkpoints" / "step-000000001" / "state.json"));
-  const Checkpoint ck = load_checkpoint(r.last_checkpoint);
+  const model::Checkpoint ck = model::load_checkpoint(r.last_checkpoint);
   EXPECT_EQ(ck.state.extra.at("batch_in_epoch").get<int64_t>(), 1);
   // The handler is removed again after run().
   struct sigaction now {};
@@ -290,7 +290,7 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
   TempDir dir("trainer_best");
   TrainerOptions o;
   int calls = 0;
-  o.validate = [&](nn::kgpose::KGposeNet& net, const Config&) {
+  o.validate = [&](nn::kgpose::KGposeNet& net, const model::Config&) {
     EXPECT_TRUE(net.is_training());
     ValidationResult v;
     v.adds_auc = ++calls == 1 ? 40.0 : 20.0;  // epoch 0 is the best
@@ -315,7 +315,7 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
             std::string::npos)
       << log.str();
   EXPECT_EQ(r.best_adds_auc, 40.0);
-  const Checkpoint best = load_checkpoint(dir.path / "run" / "checkpoints" / "best");
+  const model::Checkpoint best = model::load_checkpoint(dir.path / "run" / "checkpoints" / "best");
   EXPECT_EQ(best.state.step, 2);
   EXPECT_EQ(best.state.extra.at("best_step").get<int64_t>(), 2);
   const auto val = read_metrics(dir.path / "run", "val");
@@ -343,7 +343,7 @@ Distributed& one_process_group() {
 
 TEST(Trainer, GroupOfOneProcessIsBitIdenticalAndRecordsTheWorldSize) {
   TempDir dir("trainer_group1");
-  const Config cfg = tiny_config({"train.max_steps=2", "train.checkpoint_every=0"});
+  const model::Config cfg = tiny_config({"train.max_steps=2", "train.checkpoint_every=0"});
   ASSERT_EQ(one_process_group().world_size(), 1);
   TrainerOptions o;
   o.dist = &one_process_group();
@@ -352,17 +352,17 @@ TEST(Trainer, GroupOfOneProcessIsBitIdenticalAndRecordsTheWorldSize) {
   ASSERT_EQ(a.step, 2) << a.message;
   ASSERT_EQ(b.step, 2) << b.message;
   EXPECT_EQ(a.last_losses, b.last_losses);
-  const Checkpoint ca = load_checkpoint(a.last_checkpoint), cb = load_checkpoint(b.last_checkpoint);
+  const model::Checkpoint ca = model::load_checkpoint(a.last_checkpoint), cb = model::load_checkpoint(b.last_checkpoint);
   EXPECT_TRUE(same_tensors(ca.model, cb.model));
   EXPECT_TRUE(same_tensors(ca.optimizer, cb.optimizer));
   EXPECT_EQ(ca.state.extra.at("world_size").get<int64_t>(), 1);
 
   // The same checkpoint as if written by 2 processes cannot be resumed by one.
-  Checkpoint c2 = cb;
+  model::Checkpoint c2 = cb;
   c2.state.extra["world_size"] = 2;
   const fs::path ck2 = dir.path / "two" / "checkpoints" / "step-000000002";
   fs::create_directories(ck2.parent_path());
-  save_checkpoint(ck2, c2);
+  model::save_checkpoint(ck2, c2);
   TrainerOptions r;
   r.resume = ck2;
   const std::string msg = kg::test::error_message(
@@ -408,7 +408,7 @@ TEST(TrainMain, TrainsAndResumesFromTheCommandLine) {
   r = test::run_program("kgpose_train", args + " --set train.max_steps=2 --set eval.every_epochs=0 --resume");
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_NE(r.output.find("resuming from"), std::string::npos) << r.output;
-  EXPECT_EQ(find_latest_checkpoint(dir.path / "run"), dir.path / "run" / "checkpoints" / "step-000000002");
+  EXPECT_EQ(model::find_latest_checkpoint(dir.path / "run"), dir.path / "run" / "checkpoints" / "step-000000002");
   EXPECT_EQ(read_metrics(dir.path / "run").size(), 2u);
 }
 

@@ -5,7 +5,7 @@
 
 #include "eval/model_predict.h"
 #include "test_trainer_util.h"
-#include "train/net_factory.h"
+#include "model/net_factory.h"
 #include "train/trainer.h"
 
 namespace kg::train {
@@ -13,12 +13,12 @@ namespace {
 
 TEST(TrainerLearning, TinyNetworkOverfitsAFewFrames) {
   kg::test::TempDir dir("trainer_learn");
-  const Config cfg = test::tiny_config({"train.log_every=1"}, "configs/overfit.yaml");
+  const model::Config cfg = test::tiny_config({"train.log_every=1"}, "configs/overfit.yaml");
   eval::ModelPredictOptions po;
   po.max_frames = cfg.eval.max_frames;
 
   // The untrained network: the trainer's own initialisation (same seed and stream), checked below.
-  const LoadedModel untrained = untrained_model(cfg);
+  const model::LoadedModel untrained = model::untrained_model(cfg);
   const eval::EvalSummary before = eval::evaluate_model(*untrained.net, cfg, cfg.eval.split, po);
 
   TrainerOptions o;
@@ -27,7 +27,7 @@ TEST(TrainerLearning, TinyNetworkOverfitsAFewFrames) {
     if (step != 1) return;
     for (const auto& [k, t] : net.state_dict()) at_step_1[k] = t.clone();  // the state_dict aliases the weights
   };
-  o.validate = [&](nn::kgpose::KGposeNet& net, const Config& c) {
+  o.validate = [&](nn::kgpose::KGposeNet& net, const model::Config& c) {
     const eval::EvalSummary s = eval::evaluate_model(net, c, c.eval.split, po);
     ValidationResult v;
     v.adds_auc = s.all.adds_auc;

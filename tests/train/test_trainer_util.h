@@ -21,7 +21,7 @@
 #include "data/synth/dataset_writer.h"
 #include "test_util.h"
 #include "tiny_synth_dataset.h"
-#include "train/config.h"
+#include "model/config.h"
 
 namespace kg::train::test {
 
@@ -56,10 +56,10 @@ inline const std::filesystem::path& tiny_dataset() {
 }
 
 /// configs/tiny.yaml on the tiny dataset with extra overrides.
-inline Config tiny_config(const std::vector<std::string>& extra = {}, const std::string& file = "configs/tiny.yaml") {
+inline model::Config tiny_config(const std::vector<std::string>& extra = {}, const std::string& file = "configs/tiny.yaml") {
   std::vector<std::string> sets = {"data.root=" + tiny_dataset().string()};
   sets.insert(sets.end(), extra.begin(), extra.end());
-  return load_config(std::filesystem::path(KG_SOURCE_DIR) / file, sets);
+  return model::load_config(std::filesystem::path(KG_SOURCE_DIR) / file, sets);
 }
 
 /// metrics.jsonl records of a type ("train", "val", "error").

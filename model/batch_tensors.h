@@ -6,7 +6,7 @@
 #include "data/sample.h"
 #include "nn/kgpose/kgpose_net.h"
 
-namespace kg::train {
+namespace kg::model {
 
 /// Ground truth of a batch, in the layouts the losses take. I = max instance slots per sample.
 struct BatchTargets {
@@ -29,4 +29,4 @@ struct BatchTensors {
 /// size does not match the batch's B, N, H, W and table shapes.
 BatchTensors batch_to_tensors(const data::Batch& batch);
 
-}  // namespace kg::train
+}  // namespace kg::model

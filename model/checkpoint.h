@@ -24,7 +24,7 @@
 
 #include "core/serialize.h"
 
-namespace kg::train {
+namespace kg::model {
 
 /// The non-tensor part of a checkpoint (state.json).
 struct TrainingState {
@@ -113,4 +113,4 @@ class CheckpointManager {
   int64_t keep_last_;
 };
 
-}  // namespace kg::train
+}  // namespace kg::model

@@ -1,17 +1,15 @@
-// cross, dropout / dropout2d, one_hot, argsort / sort / topk. Sorting works on "lines" of the contiguous
-// input laid out as (outer, D, inner), one line per (outer, inner) pair, lines in parallel.
-#include "core/ops/misc.h"
+// argsort / sort / topk. Sorting works on "lines" of the contiguous input laid out as (outer, D, inner), one
+// line per (outer, inner) pair, lines in parallel.
+#include "core/ops/sort.h"
 
 #include <algorithm>
 #include <cmath>
 #include <numeric>
 #include <vector>
 
-#include "core/autograd/node.h"
 #include "core/ops.h"
 #include "core/ops/dispatch.h"
 #include "core/parallel.h"
-#include "core/random.h"
 
 namespace kg {
 namespace {
@@ -22,99 +20,6 @@ Tensor contig(const Tensor& t) {
 }
 
 }  // namespace
-
-// ---- cross ----
-
-Tensor cross(const Tensor& a, const Tensor& b, int64_t dim_in) {
-  KG_CHECK(a.dtype() == b.dtype(), "cross: dtypes differ (", dtype_name(a.dtype()), " vs ",
-           dtype_name(b.dtype()), ")");
-  detail::visit_float(a.dtype(), "cross", []<class T>() {});
-  const Shape shape = broadcast_shapes(a.shape(), b.shape());
-  KG_CHECK(!shape.empty(), "cross: inputs must have at least one dim");
-  const int64_t dim = normalize_dim(dim_in, static_cast<int64_t>(shape.size()), "cross");
-  KG_CHECK(shape[static_cast<size_t>(dim)] == 3, "cross: dim ", dim, " must have size 3, got a of shape ",
-           shape_str(a.shape()), " and b of shape ", shape_str(b.shape()));
-  const Tensor ae = a.expand(shape), be = b.expand(shape);
-  auto c = [&](const Tensor& t, int64_t i) { return t.narrow(dim, i, 1); };
-  return cat({sub(mul(c(ae, 1), c(be, 2)), mul(c(ae, 2), c(be, 1))),
-              sub(mul(c(ae, 2), c(be, 0)), mul(c(ae, 0), c(be, 2))),
-              sub(mul(c(ae, 0), c(be, 1)), mul(c(ae, 1), c(be, 0)))},
-             dim);
-}
-
-// ---- dropout ----
-
-namespace {
-
-struct DropoutBackward final : autograd::Node {
-  Tensor mask;  // 0 or 1/(1-p); x's shape (dropout) or (B, C, 1, ...) (dropout2d)
-  std::vector<Tensor> apply(const Tensor& g) override { return {mul(g, mask)}; }
-  void release_saved() override { mask = Tensor(); }
-  const char* name() const override { return "DropoutBackward"; }
-};
-
-Tensor dropout_with_mask_shape(const Tensor& x, double p, bool train, Generator& gen, const Shape& mask_shape,
-                               const char* op) {
-  KG_CHECK(p >= 0.0 && p <= 1.0, op, ": p must be in [0, 1], got ", p);
-  detail::visit_float(x.dtype(), op, []<class T>() {});
-  if (!train || p == 0.0) return x;
-  Tensor mask = empty(mask_shape, x.dtype());
-  const double scale = p == 1.0 ? 0.0 : 1.0 / (1.0 - p);
-  detail::visit_float(x.dtype(), op, [&]<class T>() {
-    T* pm = mask.data<T>();
-    const T s = static_cast<T>(scale);
-    for (int64_t i = 0; i < mask.numel(); ++i) pm[i] = gen.uniform() < p ? T(0) : s;
-  });
-  Tensor out;
-  {
-    NoGradGuard g;
-    out = mul(x, mask);
-  }
-  autograd::record<DropoutBackward>(out, {x}, [&](DropoutBackward& n) { n.mask = mask; });
-  return out;
-}
-
-}  // namespace
-
-Tensor dropout(const Tensor& x, double p, bool train, Generator& gen) {
-  return dropout_with_mask_shape(x, p, train, gen, x.shape(), "dropout");
-}
-
-Tensor dropout2d(const Tensor& x, double p, bool train, Generator& gen) {
-  KG_CHECK(x.dim() >= 2, "dropout2d: x must be (B, C, ...) with at least 2 dims, got shape ",
-           shape_str(x.shape()));
-  Shape ms(static_cast<size_t>(x.dim()), 1);
-  ms[0] = x.size(0);
-  ms[1] = x.size(1);
-  return dropout_with_mask_shape(x, p, train, gen, ms, "dropout2d");
-}
-
-// ---- one_hot ----
-
-Tensor one_hot(const Tensor& labels, int64_t num_classes, DType dtype) {
-  KG_CHECK(labels.dtype() == DType::i64, "one_hot: labels must be i64, got ", dtype_name(labels.dtype()));
-  Tensor lc = contig(labels);
-  const int64_t* pl = lc.data<int64_t>();
-  const int64_t n = lc.numel();
-  if (num_classes == -1) {
-    KG_CHECK(n > 0, "one_hot: cannot infer num_classes from an empty labels tensor; pass it");
-    num_classes = *std::max_element(pl, pl + n) + 1;
-  }
-  KG_CHECK(num_classes >= 0, "one_hot: num_classes must be >= 0 or -1, got ", num_classes);
-  for (int64_t i = 0; i < n; ++i)
-    KG_CHECK(pl[i] >= 0 && pl[i] < num_classes, "one_hot: label ", pl[i], " at flat position ", i,
-             " of labels (shape ", shape_str(labels.shape()), ") is outside [0, ", num_classes, ")");
-  Shape shape = labels.shape();
-  shape.push_back(num_classes);
-  Tensor out = zeros(shape, dtype);
-  detail::visit_dtype(dtype, [&]<class T>() {
-    T* po = out.data<T>();
-    for (int64_t i = 0; i < n; ++i) po[i * num_classes + pl[i]] = T(1);
-  });
-  return out;
-}
-
-// ---- sorting ----
 
 namespace {
 

@@ -14,7 +14,7 @@
 #include <string>
 #include <vector>
 
-namespace kg::train {
+namespace kg::model {
 
 struct ModelConfig {
   // Defaults: the paper's network (nn::kgpose::KGposeConfig::paper()); configs/synthetic.yaml and tiny.yaml
@@ -167,4 +167,4 @@ bool operator==(const Config& a, const Config& b);
 /// (the paper: 0.01 for the first 20 of 40 epochs, then 1.0).
 double loss_delta(const TrainConfig& t, int64_t epoch);
 
-}  // namespace kg::train
+}  // namespace kg::model

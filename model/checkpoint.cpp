@@ -1,5 +1,5 @@
 // Checkpoint directories (see checkpoint.h): temp directory + rename, verification on load, run-dir management.
-#include "train/checkpoint.h"
+#include "model/checkpoint.h"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -18,7 +18,7 @@
 #define KG_VERSION_STRING "unknown"
 #endif
 
-namespace kg::train {
+namespace kg::model {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -422,4 +422,4 @@ void CheckpointManager::mark_best(const fs::path& src) {
   if (!old.empty()) fs::remove_all(old, ec);
 }
 
-}  // namespace kg::train
+}  // namespace kg::model

@@ -8,9 +8,9 @@
 #include "core/random.h"
 #include "data/ycb_video.h"
 #include "nn/kgpose/kgpose_net.h"
-#include "train/config.h"
+#include "model/config.h"
 
-namespace kg::train {
+namespace kg::model {
 
 /// The network config of a training config (model.* keys, data.n_points / image size / n_classes).
 nn::kgpose::KGposeConfig net_config(const Config& cfg);
@@ -36,4 +36,18 @@ struct LoadedModel {
 };
 LoadedModel load_model(const std::filesystem::path& checkpoint_dir, const std::vector<std::string>& overrides = {});
 
-}  // namespace kg::train
+/// Stream keys of Generator::derive(train.seed, {key, ...}).
+inline constexpr uint64_t kInitStream = 1, kDataStream = 2, kDropoutStream = 3, kPreciseBnStream = 4,
+                           kCropStream = 5;
+
+/// The network a run of `cfg` starts from (seeded from stream kInitStream of train.seed) with the model
+/// keypoints of `ds`. The trainer and untrained_model both build it here, so the two cannot drift apart.
+std::shared_ptr<nn::kgpose::KGposeNet> initial_network(const Config& cfg, const data::YcbVideoDataset& ds);
+
+/// The network a training run of `cfg` starts from, in eval mode: make_net seeded as the trainer seeds it
+/// (stream kInitStream of train.seed; with model.pretrained_resnet, the ImageNet backbone it names) and the model
+/// keypoints of the training split (data.root / data.train_split). What a trained model is compared with
+/// (kgpose_eval --untrained). Step and epoch are 0. Throws kg::Error naming a missing dataset file.
+LoadedModel untrained_model(const Config& cfg);
+
+}  // namespace kg::model

@@ -13,12 +13,9 @@ namespace {
 
 using test::all_close;
 using test::gradcheck_ok;
+using test::leaf64;
 using Fn = std::function<Tensor(const std::vector<Tensor>&)>;
 
-Tensor leaf64(const Shape& s, uint64_t seed, double lo = -2.0, double hi = 2.0) {
-  Generator g(seed);
-  return rand(s, g, lo, hi, DType::f64).set_requires_grad();
-}
 
 TEST(OpsReduceExtra, MaxMinOverEachDimMatchNaive) {
   Generator g(1);

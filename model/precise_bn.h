@@ -11,9 +11,9 @@
 #include <string>
 
 #include "nn/kgpose/kgpose_net.h"
-#include "train/config.h"
+#include "model/config.h"
 
-namespace kg::train {
+namespace kg::model {
 
 struct PreciseBnResult {
   int64_t batches = 0;  // batches the statistics were averaged over
@@ -33,4 +33,4 @@ struct PreciseBnResult {
 PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config& cfg, const std::string& split,
                                        int64_t batches, uint64_t seed);
 
-}  // namespace kg::train
+}  // namespace kg::model

@@ -2,7 +2,7 @@
 // reads several (B, O, M, K) tensors (gather, sub, batch_norm, mish, max and their backward buffers: 50 MB
 // each at 12,800 points and 64 channels); here the edges are recomputed from centre and feats whenever
 // needed, from one feature row (N values, in L1/L2) per thread at a time.
-#include "core/ops/gather_max.h"
+#include "core/ops/edge_conv.h"
 
 #include <algorithm>
 #include <climits>

@@ -1,5 +1,5 @@
 // Config schema table, YAML reading with key-naming errors, --set overrides, validation and YAML dump.
-#include "train/config.h"
+#include "model/config.h"
 
 #include <yaml-cpp/yaml.h>
 
@@ -10,13 +10,13 @@
 #include <set>
 #include <variant>
 
-#include "train/net_factory.h"
+#include "model/net_factory.h"
 
 #include "core/atomic_file.h"
 #include "core/check.h"
 #include "core/thread_limit.h"
 
-namespace kg::train {
+namespace kg::model {
 
 namespace {
 
@@ -548,4 +548,4 @@ double loss_delta(const TrainConfig& t, int64_t epoch) {
   return static_cast<double>(epoch) < t.delta_switch * static_cast<double>(t.epochs) ? t.delta_first : t.delta_second;
 }
 
-}  // namespace kg::train
+}  // namespace kg::model

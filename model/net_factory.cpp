@@ -1,12 +1,12 @@
-#include "train/net_factory.h"
+#include "model/net_factory.h"
 
 #include <cmath>
 
 #include "core/autograd/grad_mode.h"
 #include "core/check.h"
-#include "train/checkpoint.h"
+#include "model/checkpoint.h"
 
-namespace kg::train {
+namespace kg::model {
 
 nn::kgpose::KGposeConfig net_config(const Config& cfg) {
   const ModelConfig& m = cfg.model;
@@ -120,4 +120,20 @@ LoadedModel load_model(const std::filesystem::path& dir, const std::vector<std::
   return out;
 }
 
-}  // namespace kg::train
+std::shared_ptr<nn::kgpose::KGposeNet> initial_network(const Config& cfg, const data::YcbVideoDataset& ds) {
+  Generator init = Generator::derive(static_cast<uint64_t>(cfg.train.seed), {kInitStream});
+  auto net = make_net(cfg, init);
+  net->set_model_keypoints(model_keypoints_tensor(ds, cfg.model.n_classes, cfg.model.n_keypoints));
+  return net;
+}
+
+LoadedModel untrained_model(const Config& cfg) {
+  const data::YcbVideoDataset ds(dataset_options(cfg, cfg.data.train_split, /*training=*/false));
+  LoadedModel m;
+  m.config = cfg;
+  m.net = initial_network(cfg, ds);
+  m.net->eval();
+  return m;
+}
+
+}  // namespace kg::model

@@ -14,13 +14,8 @@ namespace {
 
 using test::all_close;
 using test::gradcheck_ok;
+using test::rand_index;
 
-Tensor rand_index(const Shape& s, int64_t bound, uint64_t seed) {
-  Generator g(seed);
-  std::vector<int64_t> v(static_cast<size_t>(numel_of(s)));
-  for (int64_t& e : v) e = static_cast<int64_t>(g.randint(static_cast<uint64_t>(bound)));
-  return from_vector(v, s);
-}
 
 Tensor composite(const Tensor& c, const Tensor& t, const Tensor& idx, const Tensor& w, const Tensor& b,
                  const Tensor& rm, const Tensor& rv, bool training) {

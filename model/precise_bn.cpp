@@ -1,4 +1,4 @@
-#include "train/precise_bn.h"
+#include "model/precise_bn.h"
 
 #include <algorithm>
 #include <chrono>
@@ -13,10 +13,10 @@
 #include "data/ycb_video.h"
 #include "nn/batch_norm.h"
 #include "nn/dropout.h"
-#include "train/batch_tensors.h"
-#include "train/net_factory.h"
+#include "model/batch_tensors.h"
+#include "model/net_factory.h"
 
-namespace kg::train {
+namespace kg::model {
 
 namespace {
 
@@ -97,4 +97,4 @@ PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config&
   return r;
 }
 
-}  // namespace kg::train
+}  // namespace kg::model

@@ -1,10 +1,10 @@
-#include "train/batch_tensors.h"
+#include "model/batch_tensors.h"
 
 #include <string>
 
 #include "core/check.h"
 
-namespace kg::train {
+namespace kg::model {
 namespace {
 
 template <typename T>
@@ -80,4 +80,4 @@ BatchTensors batch_to_tensors(const data::Batch& batch) {
   return out;
 }
 
-}  // namespace kg::train
+}  // namespace kg::model

@@ -1,0 +1,1 @@
+kg_add_test_dir(kg_model_tests kg_model)
