@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <fstream>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -197,8 +198,24 @@ void check_meta_poses(const YcbMeta& meta, const fs::path& path) {
     check_pose(path, meta.poses[i], i, i < meta.cls_indexes.size() ? meta.cls_indexes[i] : 0);
 }
 
+namespace {
+
+// Whether the file starts with a MAT-file Level 5 header (versions 5 to 7.3): 128 bytes whose last two are the
+// endian mark "IM" or "MI". Checked before libmatio opens it: without one, matio falls back to the version 4
+// reader, which allocates a name of whatever length bytes 16-19 declare (a 200-byte damaged file took 1.7 GB).
+bool has_level5_header(const fs::path& path) {
+  std::ifstream f(path, std::ios::binary);
+  char head[128];
+  if (!f.read(head, sizeof head)) return false;
+  return (head[126] == 'I' && head[127] == 'M') || (head[126] == 'M' && head[127] == 'I');
+}
+
+}  // namespace
+
 YcbMeta read_ycb_meta(const fs::path& path) {
   KG_CHECK(fs::exists(path), "missing meta file ", path);
+  KG_CHECK(has_level5_header(path), path, ": not a readable MATLAB .mat file: no MAT-file Level 5 header (128 bytes "
+           "ending in the endian mark 'IM' or 'MI'); YCB-Video's -meta.mat files are MAT 5 (scipy.io.savemat's default)");
   init_matio_log();
   std::lock_guard<std::mutex> lock(matio_mutex());
   t_matio_last.clear();

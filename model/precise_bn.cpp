@@ -31,7 +31,7 @@ void dropout_off(nn::Module& m) {
 }
 
 // Batch norms in training mode, dropout off (the statistics are those inference will see, and no dropout
-// generator is drawn from); restores the override and the network's mode whatever happens.
+// generator is drawn from); restores the momentum of every batch norm and the network's mode whatever happens.
 class RecalibrationScope {
  public:
   explicit RecalibrationScope(nn::Module& m) : m_(m), was_training_(m.is_training()) {
@@ -39,7 +39,7 @@ class RecalibrationScope {
     dropout_off(m_);
   }
   ~RecalibrationScope() {
-    set_batch_norm_momentum_override(-1.0);
+    nn::set_batch_norm_momentum_override(m_, -1.0);
     m_.train(was_training_);
   }
   RecalibrationScope(const RecalibrationScope&) = delete;
@@ -69,7 +69,7 @@ PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config&
   RecalibrationScope scope(net);
   NoGradGuard ng;
   // Local statistics even inside a data-parallel run (no collectives: the trainer calls this on rank 0 only).
-  nn::BatchNormStatReducerScope local(nullptr);
+  nn::BatchNormStatReducerScope local(net, nullptr);
   size_t next = 0;
   for (int64_t k = 0; k < batches; ++k) {
     std::vector<data::Sample> samples;
@@ -88,7 +88,7 @@ PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config&
       }
     }
     const BatchTensors bt = batch_to_tensors(data::collate(std::move(samples)));
-    set_batch_norm_momentum_override(1.0 / static_cast<double>(k + 1));
+    nn::set_batch_norm_momentum_override(net, 1.0 / static_cast<double>(k + 1));
     net.forward(bt.inputs);
     r.batches += 1;
     r.frames += static_cast<int64_t>(B);

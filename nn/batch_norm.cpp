@@ -1,24 +1,56 @@
 // BatchNorm layers over the batch_norm op.
 #include "nn/batch_norm.h"
 
-#include <mutex>
+#include <functional>
 
 #include "core/ops.h"
 
 namespace kg::nn {
 namespace {
-std::mutex g_reducer_mutex;
-std::shared_ptr<StatReducer> g_reducer;  // guarded by g_reducer_mutex
-}  // namespace
 
-void set_batch_norm_stat_reducer(std::shared_ptr<StatReducer> reducer) {
-  std::lock_guard<std::mutex> lock(g_reducer_mutex);
-  g_reducer = std::move(reducer);
+// Every BatchNorm of `m` (itself and its descendants), depth first.
+void for_each_batch_norm(Module& m, const std::function<void(BatchNormBase&)>& fn) {
+  if (auto* bn = dynamic_cast<BatchNormBase*>(&m)) fn(*bn);
+  for (const auto& [name, child] : m.named_children()) for_each_batch_norm(*child, fn);
 }
 
-std::shared_ptr<StatReducer> batch_norm_stat_reducer() {
-  std::lock_guard<std::mutex> lock(g_reducer_mutex);
-  return g_reducer;
+}  // namespace
+
+Tensor BatchNormHooks::batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias,
+                                  const Tensor& running_mean, const Tensor& running_var, bool training,
+                                  double own_momentum, double eps) const {
+  const double m = momentum(own_momentum);
+  if (synchronises(training)) return sync_batch_norm(x, weight, bias, running_mean, running_var, m, eps, reducer);
+  return kg::batch_norm(x, weight, bias, running_mean, running_var, training, m, eps);
+}
+
+int64_t set_batch_norm_stat_reducer(Module& net, const std::shared_ptr<StatReducer>& reducer) {
+  int64_t n = 0;
+  for_each_batch_norm(net, [&](BatchNormBase& bn) {
+    bn.hooks().reducer = reducer;
+    ++n;
+  });
+  return n;
+}
+
+int64_t set_batch_norm_momentum_override(Module& net, double momentum) {
+  int64_t n = 0;
+  for_each_batch_norm(net, [&](BatchNormBase& bn) {
+    bn.hooks().momentum_override = momentum;
+    ++n;
+  });
+  return n;
+}
+
+BatchNormStatReducerScope::BatchNormStatReducerScope(Module& net, std::shared_ptr<StatReducer> reducer) {
+  for_each_batch_norm(net, [&](BatchNormBase& bn) {
+    prev_.emplace_back(&bn, bn.hooks().reducer);
+    bn.hooks().reducer = reducer;
+  });
+}
+
+BatchNormStatReducerScope::~BatchNormStatReducerScope() {
+  for (auto& [bn, r] : prev_) bn->hooks().reducer = std::move(r);
 }
 
 BatchNormBase::BatchNormBase(const Options& o, int64_t min_dim, int64_t max_dim, const char* name)
@@ -42,22 +74,11 @@ Tensor BatchNormBase::forward(const Tensor& x) const {
            ", got ", shape_str(x.shape()));
   const bool use_batch_stats = is_training() || !opt_.track_running_stats;
   if (is_training() && opt_.track_running_stats) num_batches_tracked.data<int64_t>()[0] += 1;
-  if (is_training()) {
-    if (std::shared_ptr<StatReducer> reducer = batch_norm_stat_reducer())
-      return sync_batch_norm(x, weight, bias, running_mean, running_var, opt_.momentum, opt_.eps, reducer);
-  }
+  const double momentum = hooks_.momentum(opt_.momentum);
+  if (hooks_.synchronises(is_training()))
+    return sync_batch_norm(x, weight, bias, running_mean, running_var, momentum, opt_.eps, hooks_.reducer);
   // running_mean/var are undefined when not tracked; batch_norm then only uses the batch statistics.
-  return batch_norm(x, weight, bias, running_mean, running_var, use_batch_stats, opt_.momentum, opt_.eps);
-}
-
-Tensor batch_norm_with_hook(const Tensor& x, const Tensor& weight, const Tensor& bias,
-                            const Tensor& running_mean, const Tensor& running_var, bool training, double momentum,
-                            double eps) {
-  if (training) {
-    if (std::shared_ptr<StatReducer> reducer = batch_norm_stat_reducer())
-      return sync_batch_norm(x, weight, bias, running_mean, running_var, momentum, eps, reducer);
-  }
-  return batch_norm(x, weight, bias, running_mean, running_var, training, momentum, eps);
+  return batch_norm(x, weight, bias, running_mean, running_var, use_batch_stats, momentum, opt_.eps);
 }
 
 }  // namespace kg::nn

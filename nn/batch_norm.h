@@ -3,11 +3,30 @@
 
 #include <cstdint>
 #include <memory>
+#include <utility>
+#include <vector>
 
 #include "core/ops/sync_norm.h"
 #include "nn/sequential.h"
 
 namespace kg::nn {
+
+class Module;
+
+/// How one batch norm runs beyond its own options, set layer by layer by a walk over a network (as PyTorch's
+/// convert_sync_batchnorm does): no process-wide state.
+struct BatchNormHooks {
+  /// Set: training mode synchronises the statistics over the reducer's process group (sync_batch_norm).
+  std::shared_ptr<StatReducer> reducer;
+  /// >= 0: replaces the layer's momentum (precise-BN recalibration sets 1 / (k + 1) for batch k).
+  double momentum_override = -1.0;
+
+  double momentum(double own) const { return momentum_override >= 0 ? momentum_override : own; }
+  bool synchronises(bool training) const { return training && reducer != nullptr; }
+  /// kg::batch_norm with the overridden momentum, or sync_batch_norm (same arguments) when synchronising.
+  Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, const Tensor& running_mean,
+                    const Tensor& running_var, bool training, double momentum = 0.1, double eps = 1e-5) const;
+};
 
 /// Shared implementation; use BatchNorm1d or BatchNorm2d.
 /// Parameters "weight" (ones) and "bias" (zeros) when affine; buffers "running_mean" (zeros), "running_var"
@@ -16,9 +35,11 @@ namespace kg::nn {
 /// running = (1 - momentum) running + momentum batch (PyTorch's convention: momentum 0.1 by default;
 /// RandLA-Net as ported by FFB6D uses 0.99), with the unbiased variance; eval mode uses the running
 /// statistics.
-/// When a process-wide stat reducer is installed (set_batch_norm_stat_reducer, done by data-parallel
-/// training with synchronised BatchNorm), training mode calls sync_batch_norm instead, so the batch
-/// statistics and the two gradient sums cover the batches of every process. Eval mode never synchronises.
+/// Each layer carries its BatchNormHooks (below): with a stat reducer set (set_batch_norm_stat_reducer over the
+/// network, done by data-parallel training with synchronised BatchNorm), training mode calls sync_batch_norm
+/// instead, so the batch statistics and the two gradient sums cover the batches of every process; eval mode
+/// never synchronises. Blocks that call the ops themselves (attention, EdgeConv) own a BatchNorm child for its
+/// tensors and pass its hooks along, so one walk over the network reaches every batch norm.
 class BatchNormBase : public UnaryModule {
  public:
   struct Options {
@@ -30,6 +51,10 @@ class BatchNormBase : public UnaryModule {
   };
   Tensor forward(const Tensor& x) const override;
   const Options& options() const { return opt_; }
+  /// The reducer and momentum override of this layer (set_batch_norm_stat_reducer,
+  /// set_batch_norm_momentum_override; none by default).
+  const BatchNormHooks& hooks() const { return hooks_; }
+  BatchNormHooks& hooks() { return hooks_; }
 
   Tensor weight, bias, running_mean, running_var, num_batches_tracked;
 
@@ -38,6 +63,7 @@ class BatchNormBase : public UnaryModule {
 
  private:
   Options opt_;
+  BatchNormHooks hooks_;
   int64_t min_dim_, max_dim_;
   const char* name_;
 };
@@ -54,34 +80,22 @@ class BatchNorm2d : public BatchNormBase {
   explicit BatchNorm2d(const Options& opt) : BatchNormBase(opt, 4, 4, "BatchNorm2d") {}
 };
 
-/// The process-wide stat reducer that makes every BatchNorm layer in training mode synchronise (nullptr,
-/// the default, keeps the plain per-process batch_norm bit for bit). Set it before training starts, from the
-/// thread that runs forward; every process must install one (collectives must match). Thread-safe.
-/// This is the one piece of process-wide state besides grad mode and the kernel table: a distributed run
-/// is a property of the process, and passing a reducer through every network constructor would touch
-/// every module that owns a BatchNorm.
-void set_batch_norm_stat_reducer(std::shared_ptr<StatReducer> reducer);
-std::shared_ptr<StatReducer> batch_norm_stat_reducer();
+/// Sets `reducer` on every batch norm of `net` (itself and its descendants); nullptr restores per-process
+/// statistics. Every process of a group must set one (collectives must match). Returns the number of layers.
+int64_t set_batch_norm_stat_reducer(Module& net, const std::shared_ptr<StatReducer>& reducer);
+/// Sets the momentum override of every batch norm of `net` (< 0 clears it). Returns the number of layers.
+int64_t set_batch_norm_momentum_override(Module& net, double momentum);
 
-/// kg::batch_norm for code that calls the op directly (attention and graph-embedding blocks): in training
-/// with a stat reducer installed it runs sync_batch_norm (same arguments), otherwise batch_norm unchanged.
-Tensor batch_norm_with_hook(const Tensor& x, const Tensor& weight, const Tensor& bias,
-                            const Tensor& running_mean, const Tensor& running_var, bool training,
-                            double momentum = 0.1, double eps = 1e-5);
-
-/// Installs `reducer` for its lifetime and restores the previous one afterwards.
+/// Sets `reducer` on every batch norm of `net` for its lifetime and restores each layer's previous reducer.
 class BatchNormStatReducerScope {
  public:
-  explicit BatchNormStatReducerScope(std::shared_ptr<StatReducer> reducer)
-      : prev_(batch_norm_stat_reducer()) {
-    set_batch_norm_stat_reducer(std::move(reducer));
-  }
-  ~BatchNormStatReducerScope() { set_batch_norm_stat_reducer(std::move(prev_)); }
+  BatchNormStatReducerScope(Module& net, std::shared_ptr<StatReducer> reducer);
+  ~BatchNormStatReducerScope();
   BatchNormStatReducerScope(const BatchNormStatReducerScope&) = delete;
   BatchNormStatReducerScope& operator=(const BatchNormStatReducerScope&) = delete;
 
  private:
-  std::shared_ptr<StatReducer> prev_;
+  std::vector<std::pair<BatchNormBase*, std::shared_ptr<StatReducer>>> prev_;
 };
 
 }  // namespace kg::nn

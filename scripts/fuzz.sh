@@ -4,8 +4,8 @@
 #       libFuzzer builds (clang 14, ASan + UBSan) in DIR (default build-fuzz), each target run for N executions
 #       (default 1000000) or 30 minutes, whichever comes first, from its seeds and the regression inputs of
 #       tests/fixtures/fuzz/<target>; findings (crash-*, leak-*, timeout-*) are left in DIR/fuzz-out/<target>.
-#       A huge allocation a library makes from a size in the file (libmatio) returns null as it does without
-#       ASan (allocator_may_return_null); fuzz/lsan.supp names the one library leak that is not ours.
+#       A single allocation above 2 GB returns null, as under a memory limit (libmatio allocates what a damaged
+#       file declares, then reports the failure); fuzz/lsan.supp names the one library leak that is not ours.
 #   scripts/fuzz.sh --smoke BUILD_DIR [--mutations M]
 #       the replay programs of an ordinary build (BUILD_DIR/bin/fuzz) over the seeds and M (default 200)
 #       deterministic mutations of each: the test suite's smoke run, seconds per target.
@@ -96,7 +96,7 @@ for t in $targets; do
     mkdir -p "$out/corpus"
     cp -n "$seeds/$t/"* "$out/corpus/" 2>/dev/null || true
     echo "fuzz.sh: $t, $runs executions or $seconds s"
-    (cd "$out" && ASAN_OPTIONS="allocator_may_return_null=1" LSAN_OPTIONS="suppressions=$here/fuzz/lsan.supp" \
+    (cd "$out" && ASAN_OPTIONS="allocator_may_return_null=1:max_allocation_size_mb=2048" LSAN_OPTIONS="suppressions=$here/fuzz/lsan.supp" \
       "$build/bin/fuzz/kg_fuzz_$t" -runs="$runs" -max_total_time="$seconds" -max_len=65536 -timeout=10 \
       -rss_limit_mb=4096 -print_final_stats=1 corpus 2>&1 | tail -n 15) || status=1
   fi

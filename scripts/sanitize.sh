@@ -17,9 +17,9 @@ bash "$here/scripts/install_deps.sh"
 cmake -S "$here" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DKG_BUILD_TESTS=ON -DKG_SANITIZE=ON \
   -DKG_BUILD_BENCH=OFF -DKG_PYTHON=OFF -DKG_WITH_MPI=OFF
 cmake --build "$build" -j "$jobs"
-# As in scripts/fuzz.sh: a huge allocation inside a library (libmatio, from a size in a damaged file) returns
-# null as it does without ASan, and fuzz/lsan.supp names the one third-party leak (OpenImageIO's PNG errors).
-export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:detect_stack_use_after_return=1:allocator_may_return_null=1"
+# As in scripts/fuzz.sh: an allocation above 2 GB returns null, as under a memory limit (libmatio allocates what a
+# damaged file declares), and fuzz/lsan.supp names the one third-party leak (OpenImageIO's PNG errors).
+export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:detect_stack_use_after_return=1:allocator_may_return_null=1:max_allocation_size_mb=2048"
 export LSAN_OPTIONS="suppressions=$here/fuzz/lsan.supp"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 # Several sanitized test programs at once on a small machine: keep each one's OpenMP threads from spinning.

@@ -1,6 +1,7 @@
 # Tests mirror the source tree; each folder's test_*.cpp files form one GoogleTest program.
 find_package(GTest REQUIRED)
 include(GoogleTest)
+add_subdirectory(kernel_candidates)
 add_subdirectory(core)
 add_subdirectory(nn)
 add_subdirectory(data)

@@ -10,11 +10,13 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "core/ops/sync_norm.h"
 #include "core/tensor.h"
+#include "nn/batch_norm.h"
 #include "nn/module.h"
 
 namespace kg::train {
@@ -89,7 +91,7 @@ class Distributed {
   bool any(bool flag) const;
 
   /// A StatReducer summing over this group, for synchronised BatchNorm (nn::set_batch_norm_stat_reducer).
-  /// It refers to this object: uninstall it before Distributed goes away (SyncBatchNormScope does).
+  /// It refers to this object: remove it from the network before Distributed goes away (SyncBatchNormScope does).
   std::shared_ptr<StatReducer> stat_reducer() const;
 
  private:
@@ -100,22 +102,20 @@ class Distributed {
   int world_size_ = 1;
 };
 
-/// Synchronised BatchNorm for its lifetime: installs dist.stat_reducer() as the process-wide BatchNorm stat
-/// reducer when `enabled` and the group has more than one process (with one process plain batch_norm is
-/// already exact and stays bit-identical), and restores the previous reducer on destruction. Construct it
-/// after Distributed, so it is destroyed first.
+/// Synchronised BatchNorm for its lifetime: sets dist.stat_reducer() on every batch norm of `net` when
+/// `enabled` and the group has more than one process (with one process plain batch_norm is already exact and
+/// stays bit-identical), and restores each layer's previous reducer on destruction. Construct it after
+/// Distributed and the network, so it is destroyed first.
 class SyncBatchNormScope {
  public:
-  SyncBatchNormScope(const Distributed& dist, bool enabled);
-  ~SyncBatchNormScope();
+  SyncBatchNormScope(const Distributed& dist, nn::Module& net, bool enabled);
   SyncBatchNormScope(const SyncBatchNormScope&) = delete;
   SyncBatchNormScope& operator=(const SyncBatchNormScope&) = delete;
-  /// Whether this scope installed a reducer.
-  bool active() const { return active_; }
+  /// Whether this scope set a reducer.
+  bool active() const { return scope_.has_value(); }
 
  private:
-  bool active_ = false;
-  std::shared_ptr<StatReducer> prev_;
+  std::optional<nn::BatchNormStatReducerScope> scope_;
 };
 
 }  // namespace kg::train

@@ -109,15 +109,8 @@ std::shared_ptr<StatReducer> Distributed::stat_reducer() const {
   return std::make_shared<GroupStatReducer>(this);
 }
 
-SyncBatchNormScope::SyncBatchNormScope(const Distributed& dist, bool enabled) {
-  if (!enabled || dist.world_size() == 1) return;
-  prev_ = nn::batch_norm_stat_reducer();
-  nn::set_batch_norm_stat_reducer(dist.stat_reducer());
-  active_ = true;
-}
-
-SyncBatchNormScope::~SyncBatchNormScope() {
-  if (active_) nn::set_batch_norm_stat_reducer(std::move(prev_));
+SyncBatchNormScope::SyncBatchNormScope(const Distributed& dist, nn::Module& net, bool enabled) {
+  if (enabled && dist.world_size() > 1) scope_.emplace(net, dist.stat_reducer());
 }
 
 }  // namespace kg::train

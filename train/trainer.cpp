@@ -845,13 +845,13 @@ TrainResult Trainer::run() {
   ThreadScope threads(t.deterministic ? 1 : static_cast<int>(t.num_threads));
   clear_stop_request();
   SigintScope sigint(opt_.handle_sigint, dist != nullptr);
-  std::optional<SyncBatchNormScope> sync_bn;
-  if (dist) sync_bn.emplace(*dist, t.sync_bn);
+  std::optional<SyncBatchNormScope> sync_bn;  // destroyed after the run's state, before net_
 
   State st(*this, dist);
   st.read_checkpoint();
   if (dist) check_ranks_agree(*dist, cfg_, st.ck ? st.ck->state.step : -1);
   st.build();
+  if (dist) sync_bn.emplace(*dist, *net_, t.sync_bn);
   st.restore();
   st.start_crop_stream();
   st.open_outputs();

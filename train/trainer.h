@@ -30,7 +30,7 @@
 //   frames (and per-sample randomness) of step k of a one-process run with the same batch.
 // - rank 0's weights are broadcast after building/restoring; gradients are averaged with GradientReducer
 //   after backward (core/autograd has no per-parameter hook, so the buckets go after backward, not during);
-//   BatchNorm is synchronised over the ranks when train.sync_bn (SyncBatchNormScope for the run).
+//   BatchNorm is synchronised over the ranks when train.sync_bn (SyncBatchNormScope on the network).
 // - Each rank back-propagates a local surrogate of the global loss whose average over ranks is exactly the
 //   one-process loss of the global batch (seg is a mean over points; kp, geom and t are sums over samples,
 //   scaled by W; rot is a mean over objects, weighted by this rank's share of them). The logged terms are the

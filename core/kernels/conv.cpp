@@ -10,6 +10,7 @@
 #include "core/check.h"
 #include "core/kernels/gemm.h"
 #include "core/kernels/kernels.h"
+#include "core/kernels/tuning.h"
 #include "core/kernels/winograd.h"
 #include "core/kernels/workspace.h"
 #include "core/parallel.h"
@@ -89,7 +90,7 @@ void pad_image_rows(float* xp, const float* xb, const Conv2dShape& s) {
 
 // Offset of depth row k = (c, kh, kw) from a tile's base, in a padded copy whose channels are c_stride floats
 // apart and whose padded rows are row_stride floats apart: c * c_stride + kh * dh * row_stride + kw * dw.
-// Padded with zero entries, because the indirect micro-kernels read ahead (kIndirectReadAhead, isa_fill.h).
+// Padded with zero entries, because the indirect micro-kernels read ahead (kIndirectReadAhead, kernel_abi.h).
 std::vector<int64_t> depth_offsets(const Conv2dShape& s, int64_t c_stride, int64_t row_stride) {
   std::vector<int64_t> off(static_cast<size_t>(s.C * s.KH * s.KW + kernels_detail::kIndirectReadAhead), 0);
   for (int64_t c = 0; c < s.C; ++c)
@@ -212,16 +213,13 @@ void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmA
 // dropped (Wp - OW = 1 pad column of 21 at 15x20, see grid_row_width), and no im2col panel is packed. The loop
 // keeps one channel block's accumulators (MR x OH*Wp per image, in L1/L2) and its A panel (L1) while the tiles
 // stream B from L2, so the padded image must be small (kGridMaxImageBytes). Threads take equal shares of the
-// (channel block, tile) pairs. Measured (2 threads, forward): 64->64 3x3 at 30x40 0.52-0.54 -> 0.41-0.42 ms, 256->256
-// 3x3 at 15x20 2.02-2.12 -> 1.66-1.70 ms, 1024->256 3x3 at 30x40 (a 5.5 MB image) 21.0-23.0 -> 18.9-20.1 ms;
-// 1x1 convolutions (no im2col to save; 2560->1024 at 15x20: 6.4 -> 6.7 ms) keep the implicit GEMM.
+// (channel block, tile) pairs. Faster than the implicit GEMM for 3x3 layers; 1x1 convolutions (no im2col to save)
+// keep the implicit GEMM (measured: docs/kernels.md, "padded grid").
 constexpr int64_t kGridMaxImageBytes = int64_t{8} << 20;
 // Images of a batch share one grid pass, so that each A panel is packed once for all of them (a training batch
 // of 4 packed the 9.4 MB of 512->512 3x3 weights 4 times per call); their padded copies, kGridMaxGroupBytes
-// at most together, lie one after another in the buffer. Measured (2 threads, batch 4, min of 3 runs of 20-100
-// calls): 512->512 3x3 at 15x20 forward 22.8 -> 21.8 ms, backward input 24.7 -> 22.6 ms; 256->256 5.72 -> 5.47
-// and 6.29 -> 5.65 ms; 64->64 at 30x40 forward 1.35 -> 1.29 ms. 1024->256 at 30x40 (5.5 MB an image) two at a
-// time was 1-3 % slower, so the cap keeps it to one.
+// at most together, lie one after another in the buffer; a 5.5 MB image was slower two at a time, so the cap keeps
+// it to one (measured: docs/kernels.md, "padded grid").
 constexpr int64_t kGridMaxGroupBytes = int64_t{8} << 20;
 
 bool use_grid(const Conv2dShape& s, const GemmUkernel& uk) {
@@ -494,8 +492,6 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
 
 namespace {
 
-bool g_conv_rows_enabled = true;
-
 // Backward weight of a stride-1 convolution with at most 64 output channels, on a micro-kernel that reads the
 // im2col rows in place: gw^T (ckk x O) = col (ckk x pixels) * gy^T. Row k = (c, kh, kw) of col is a stretch of
 // the zero-padded image xp (C, Hp, Wp), xp[c*plane + kh*dh*Wp + kw*dw + q], once the pixels run over the padded
@@ -569,8 +565,6 @@ void conv2d_backward_weight_rows(float* gw, const float* gy, const float* x, con
 
 }  // namespace
 
-void set_conv_rows_enabled(bool enabled) { g_conv_rows_enabled = enabled; }
-
 void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s,
                             Isa isa) {
   conv2d_check_shape(s);
@@ -593,7 +587,7 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
     return;
   }
   const int rows_variant = s.O <= 16 ? 0 : s.O <= 32 ? 1 : 2;
-  if (s.O <= 64 && s.stride_h == 1 && s.stride_w == 1 && uk.conv_rows[rows_variant].fn && g_conv_rows_enabled) {
+  if (s.O <= 64 && s.stride_h == 1 && s.stride_w == 1 && uk.conv_rows[rows_variant].fn && kernels_detail::kernel_tuning().conv_rows) {
     conv2d_backward_weight_rows(gw, gy, x, s, uk, rows_variant);
     return;
   }

@@ -43,17 +43,4 @@ void conv2d_forward(float* y, const float* x, const float* w, const float* bias,
 void conv2d_backward_input(float* gx, const float* gy, const float* w, const Conv2dShape& s, Isa isa);
 void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s, Isa isa);
 
-/// Switches backward weight's in-place row path (stride 1, at most 64 output channels, ISAs with a conv_rows
-/// micro-kernel: AVX-512) on or off; off, those shapes take the GEMM over gathered im2col columns like all others
-/// (benchmarks and tests only; not thread-safe with running convolutions).
-void set_conv_rows_enabled(bool enabled);
-/// Switches the Winograd F(2x2, 3x3) path (forward and backward input: 3x3, stride 1, dilation 1, at least 32
-/// input and output channels, 96 tiles of 2x2 outputs and 2^20 tiles x C x O; backward weight also at least 128
-/// channels each way and 256 tiles; AVX-512) on or off; off, those shapes take the direct, grid or GEMM paths
-/// (benchmarks and tests only; not thread-safe with running convolutions). The environment variable
-/// KG_CONV_WINOGRAD=0 switches it off for the whole process (read once, at start-up).
-void set_conv_winograd_enabled(bool enabled);
-/// Whether the Winograd path is switched on (set_conv_winograd_enabled, KG_CONV_WINOGRAD).
-bool conv_winograd_enabled();
-
 }  // namespace kg

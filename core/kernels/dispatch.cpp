@@ -1,6 +1,8 @@
-// Runtime ISA selection: cpuid + xgetbv (the OS must save the wide registers), the KG_ISA override, and the
-// three kernel tables, each filled once by the ISA files' fill functions (XNNPACK init_*_config style; no
-// static registration, which a static library could drop).
+// The one dispatch point: runtime ISA selection (cpuid + xgetbv: the OS must save the wide registers), the KG_ISA
+// override, and every kernel table — per ISA the KernelTable (elementwise, activations, reductions, row kernels,
+// sgemm) and the GEMM micro-kernel with its packing, dot, conv-row and Winograd kernels — each filled once by the
+// ISA files' fill functions (kernel_abi.h; XNNPACK init_*_config style, no static registration, which a static
+// library could drop).
 #include <cpuid.h>
 
 #include <cstdio>
@@ -10,8 +12,9 @@
 
 #include "core/check.h"
 #include "core/kernels/gemm.h"
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 #include "core/kernels/kernels.h"
+#include "core/kernels/tuning.h"
 
 namespace kg {
 namespace {
@@ -90,11 +93,14 @@ Isa compute_detected() {
 
 struct Tables {
   KernelTable t[3];
+  kernels_detail::GemmUkernel gemm[3];
   // Only ISAs this CPU runs are filled: even a fill function, compiled with ISA flags, may use wide stores.
   Tables() {
     using namespace kernels_detail;
     const int best = static_cast<int>(best_supported());
     (void)best;
+    // Elementwise, activation, reduction and row kernels: every table starts from ref and is overwritten by each
+    // ISA up to its own.
     for (int i = 0; i < 3; ++i) {
       fill_elementwise_ref(t[i]);
       fill_norm_ref(t[i]);
@@ -117,10 +123,28 @@ struct Tables {
       t[2].sgemm = &sgemm_avx512;
     }
 #endif
+    // GEMM micro-kernels, one per ISA, with the packing, dot, conv-row and Winograd kernels of that ISA.
+    fill_gemm_scalar(gemm[0]);
+    fill_pack_scalar(gemm[0]);
+#ifdef KG_HAVE_AVX2_KERNELS
+    if (best >= 1) {
+      fill_gemm_avx2(gemm[1]);
+      fill_pack_avx2(gemm[1]);
+    }
+#endif
+#ifdef KG_HAVE_AVX512_KERNELS
+    if (best >= 2) {
+      fill_gemm_avx512(gemm[2]);
+      fill_pack_avx512(gemm[2]);
+      fill_gemm_dot_avx512(gemm[2]);
+      fill_winograd_avx512(gemm[2]);
+    }
+#endif
   }
 };
-const Tables& tables() {
-  static const Tables tables;  // thread-safe initialisation (C++11 magic statics)
+// Mutable only through tuning.h (benchmarks swap GEMM tiles and blocking); the ops see it as const.
+Tables& tables() {
+  static Tables tables;  // thread-safe initialisation (C++11 magic statics)
   return tables;
 }
 
@@ -152,5 +176,17 @@ const KernelTable& kernels_for(Isa isa) {
            isa_name(best_supported()), ")");
   return tables().t[static_cast<int>(isa)];
 }
+
+namespace kernels_detail {
+
+const GemmUkernel& gemm_ukernel(Isa isa) { return mutable_gemm_ukernel(isa); }
+
+GemmUkernel& mutable_gemm_ukernel(Isa isa) {
+  KG_CHECK(isa_supported(isa), "gemm_ukernel: ISA ", isa_name(isa), " is not supported by this CPU or build (best: ",
+           isa_name(best_supported()), ")");
+  return tables().gemm[static_cast<int>(isa)];
+}
+
+}  // namespace kernels_detail
 
 }  // namespace kg

@@ -12,15 +12,15 @@
 #include <vector>
 
 #include "core/check.h"
+#include "core/kernels/tuning.h"
 #include "core/kernels/workspace.h"
 #include "core/parallel.h"
 
 namespace kg::kernels_detail {
 namespace {
 
-// sgemm's dot-product path (set_gemm_dot_enabled) and where it applies: C = A * B^T with M * N <= kDotMaxC and
+// Where sgemm's dot-product path (KernelTuning::gemm_dot) applies: C = A * B^T with M * N <= kDotMaxC and
 // K >= kDotMinK (measured: docs/kernels.md, section 3).
-bool g_dot_enabled = true;
 constexpr int64_t kDotMaxC = 1024, kDotMinK = 1024;
 
 // Scalar micro-kernel, 4 x 8: small enough for the compiler to keep the tile in SSE registers.
@@ -57,42 +57,19 @@ void sgemm_ukernel_indirect_4x8_scalar(int64_t kc, const float* a, const float* 
     for (int j = 0; j < kScalarNr; ++j) c[i * ldc + j] = accumulate ? c[i * ldc + j] + acc[i][j] : acc[i][j];
 }
 
-struct UkernelRegistry {
-  GemmUkernel uk[3];
-  bool present[3] = {false, false, false};
-  UkernelRegistry() {
-    uk[0].mr = kScalarMr;
-    uk[0].nr = kScalarNr;
-    uk[0].mc = 128;
-    uk[0].kc = 256;
-    uk[0].nc = 1024;
-    uk[0].fn = &sgemm_ukernel_4x8_scalar;
-    uk[0].fn_indirect = &sgemm_ukernel_indirect_4x8_scalar;
-    fill_pack_scalar(uk[0]);
-    present[0] = true;
-    // Fill only what this CPU runs (the fill functions are compiled with ISA flags).
-#ifdef KG_HAVE_AVX2_KERNELS
-    if (isa_supported(Isa::avx2)) {
-      fill_gemm_avx2(uk[1]);
-      fill_pack_avx2(uk[1]);
-      present[1] = true;
-    }
-#endif
-#ifdef KG_HAVE_AVX512_KERNELS
-    if (isa_supported(Isa::avx512)) {
-      fill_gemm_avx512(uk[2]);
-      fill_pack_avx512(uk[2]);
-      fill_gemm_dot_avx512(uk[2]);
-      fill_winograd_avx512(uk[2]);
-      present[2] = true;
-    }
-#endif
-  }
-};
-UkernelRegistry& registry() {
-  static UkernelRegistry r;
-  return r;
+}  // namespace
+
+void fill_gemm_scalar(GemmUkernel& uk) {
+  uk.mr = kScalarMr;
+  uk.nr = kScalarNr;
+  uk.mc = 128;
+  uk.kc = 256;
+  uk.nc = 1024;
+  uk.fn = &sgemm_ukernel_4x8_scalar;
+  uk.fn_indirect = &sgemm_ukernel_indirect_4x8_scalar;
 }
+
+namespace {
 
 // One MR-row panel of C (rows c, mr <= MR of them real) over the packed B block pb (nc columns, depth kc) from
 // the packed A micro-panel ap: the jr loop of the blocked loops. fetch_next: the next micro-panel of an A read in
@@ -154,8 +131,7 @@ bool claim_panel(std::atomic<uint64_t>& range, bool front, int64_t& panel) {
   }
 }
 
-// Tests only: the owners wait this long before claiming their own last panels, and the panels helpers took.
-int g_tail_owner_delay_us = 0;
+// Tests only: the panels helpers took (KernelTuning::gemm_tail_owner_delay_us makes the owners wait).
 std::atomic<int64_t> g_tail_panels_helped{0};
 
 // Computes the panels of `t` this thread claims (from the top when it owns them). pa: this thread's A panel
@@ -163,8 +139,8 @@ std::atomic<int64_t> g_tail_panels_helped{0};
 void run_tail(const GemmUkernel& uk, GemmTail& t, bool owner, float alpha, const GemmASource& a, float* C,
               int64_t ldc, float* pa) {
   const int MR = uk.mr;
-  if (owner && g_tail_owner_delay_us > 0)
-    std::this_thread::sleep_for(std::chrono::microseconds(g_tail_owner_delay_us));
+  if (const int delay_us = kernel_tuning().gemm_tail_owner_delay_us; owner && delay_us > 0)
+    std::this_thread::sleep_for(std::chrono::microseconds(delay_us));
   int64_t q;
   while (claim_panel(t.range, owner, q)) {
     if (!owner) g_tail_panels_helped.fetch_add(1, std::memory_order_relaxed);
@@ -204,7 +180,7 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
   float* pa = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(MC * KC));
   float* pb = workspace(WorkspaceSlot::gemm_b, static_cast<size_t>(NC * KC));
   // Shared only when the last block is not the whole range: where it is, a helper would read all of the owner's
-  // B block for a panel or two (256^3 on 2 threads, one block each: 331-361 -> 301 GFLOP/s when shared).
+  // B block for a panel or two, which costs more than it saves (docs/kernels.md, section 3).
   GemmTail* share = (j_end - j_begin + NC - 1) / NC * ((K + KC - 1) / KC) >= 2 ? tail : nullptr;
   for (int64_t jc = j_begin; jc < j_end; jc += NC) {
     const int64_t nc = std::min(NC, j_end - jc);
@@ -258,14 +234,9 @@ class PackedASource final : public GemmASource {
 };
 
 // A is packed once per NC block of columns of each thread's share; when that adds up to three or more passes
-// over an A of at least kPrepackMinA floats, packing it once up front (in parallel) is cheaper. Measured with
-// the two call by call (2 threads, min of 8-20 calls): 512->512 3x3 d4 at 60x80 forward 81.4 -> 77.7 ms,
-// backward weight 80.1 -> 76.0, 1024->256 3x3 at 120x160 forward 333 -> 308 ms, SGEMM 2048^3 60.3 -> 58.7 ms
-// (A transposed 66.0 -> 60.3); at two passes (256^3 .. 1024^3: one NC block per thread) it lost up to 12 %.
+// over an A of at least kPrepackMinA floats, packing it once up front (in parallel) is cheaper; at two passes it
+// loses (measured: docs/kernels.md, section 3, KernelTuning::gemm_prepack).
 constexpr int64_t kPrepackMinA = int64_t{64} << 10;
-bool g_prepack_enabled = true;
-// The threads' sharing of their last blocks (GemmTail); a switch for benchmarks and tests.
-bool g_tail_sharing = true;
 
 int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool split_n) {
   const auto blocks = [&](int64_t width) {
@@ -301,7 +272,7 @@ enum class GemmSplit { n, n_staged, m };
 // Whether the driver packs A once up front for a split over N (split_n) or M into `chunk`-wide ranges.
 bool prepacks_a(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, bool a_given_packed, bool split_n,
                 int64_t chunk) {
-  return g_prepack_enabled && !a_given_packed && M * K >= kPrepackMinA && a_pack_passes(uk, N, chunk, split_n) >= 3;
+  return kernel_tuning().gemm_prepack && !a_given_packed && M * K >= kPrepackMinA && a_pack_passes(uk, N, chunk, split_n) >= 3;
 }
 
 // Whether the threads' column ranges (range_bytes of each row) of a split over N conflict in C (both ways above);
@@ -396,7 +367,7 @@ void gemm_run(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alph
       } finisher{tails, t0, t1};
       for (int64_t t = t0; t < t1; ++t) {
         const int64_t lo = t * chunk, hi = std::min(extent, lo + chunk);
-        GemmTail* tail = g_tail_sharing ? &tails[static_cast<size_t>(t)] : nullptr;
+        GemmTail* tail = kernel_tuning().gemm_tail_sharing ? &tails[static_cast<size_t>(t)] : nullptr;
         if (split_n)
           gemm_serial(uk, 0, M, lo, hi, K, alpha, src, b, beta, C, ldc, tail);
         else
@@ -404,7 +375,7 @@ void gemm_run(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alph
         finisher.upto(t + 1);
       }
       // Then help the others finish (their last blocks, from the bottom).
-      if (g_tail_sharing)
+      if (kernel_tuning().gemm_tail_sharing)
         for (int64_t k = 1; k < parts; ++k)
           help_tail(uk, tails[static_cast<size_t>((t1 - 1 + k) % parts)], alpha, src, C, ldc);
     });
@@ -437,28 +408,6 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
   gemm_run(uk, M, N, K, alpha, a, b, beta, C, ldc, threaded, true);
 }
 
-const GemmUkernel& gemm_ukernel(Isa isa) {
-  UkernelRegistry& r = registry();
-  const int i = static_cast<int>(isa);
-  KG_CHECK(i >= 0 && i < 3 && r.present[i], "gemm_ukernel: this build has no ", isa_name(isa), " micro-kernel");
-  return r.uk[i];
-}
-
-bool set_gemm_ukernel_candidate_avx512(int index) {
-#ifdef KG_HAVE_AVX512_KERNELS
-  if (!isa_supported(Isa::avx512)) return false;
-  GemmUkernel& uk = registry().uk[2];
-  return gemm_ukernel_candidate_avx512(index, uk);
-#else
-  (void)index;
-  return false;
-#endif
-}
-
-void set_gemm_dot_enabled(bool enabled) { g_dot_enabled = enabled; }
-void set_gemm_prepack_enabled(bool enabled) { g_prepack_enabled = enabled; }
-void set_gemm_tail_sharing(bool enabled) { g_tail_sharing = enabled; }
-void set_gemm_tail_owner_delay_us(int us) { g_tail_owner_delay_us = us; }
 int64_t gemm_tail_panels_helped() { return g_tail_panels_helped.load(std::memory_order_relaxed); }
 
 bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads) {
@@ -469,7 +418,7 @@ bool gemm_stages_c(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int
 }
 
 void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {
-  GemmUkernel& uk = const_cast<GemmUkernel&>(gemm_ukernel(isa));
+  GemmUkernel& uk = mutable_gemm_ukernel(isa);
   KG_CHECK(mc >= uk.mr && mc % uk.mr == 0 && nc >= uk.nr && nc % uk.nr == 0 && kc >= 1,
            "set_gemm_blocking: mc must be a multiple of ", uk.mr, ", nc of ", uk.nr, ", kc >= 1; got mc=", mc,
            " kc=", kc, " nc=", nc);
@@ -510,7 +459,7 @@ void gemm_dot(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alph
 // The dot kernel wins where C is small and the depth long: the packed GEMM's 14 x 32 tile is then mostly
 // padding and every packed element is used by few FMAs. Measured: docs/benchmarks.md (2026-12-21).
 bool use_dot(const GemmUkernel& uk, bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K) {
-  return uk.dot && g_dot_enabled && !trans_a && trans_b && M * N <= kDotMaxC && K >= kDotMinK;
+  return uk.dot && kernel_tuning().gemm_dot && !trans_a && trans_b && M * N <= kDotMaxC && K >= kDotMinK;
 }
 
 void sgemm_with(Isa isa, bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, const float* A,

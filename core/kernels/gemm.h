@@ -11,7 +11,7 @@
 
 #include <cstdint>
 
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 #include "core/kernels/kernels.h"
 
 namespace kg::kernels_detail {
@@ -95,32 +95,9 @@ class GatherBSource final : public GemmBSource {
 void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alpha, const GemmASource& a,
                  const GemmBSource& b, float beta, float* C, int64_t ldc, bool threaded);
 
-/// The micro-kernel (with blocking) used for `isa`; throws kg::Error if the build lacks it.
+/// The micro-kernel (with blocking) used for `isa`, from the kernel tables (dispatch.cpp); throws kg::Error if
+/// the build or this CPU lacks it. The switches and blocking tests and benchmarks change are in tuning.h.
 const GemmUkernel& gemm_ukernel(Isa isa);
-/// Replaces the AVX-512 micro-kernel by candidate `index` of gemm_ukernel_candidate_avx512 (benchmarks only;
-/// not thread-safe with running GEMMs). Returns false if there is no such candidate or no AVX-512.
-bool set_gemm_ukernel_candidate_avx512(int index);
-/// Switches sgemm's dot-product path (AVX-512; C = A * B^T with a small C over a long depth) on or off
-/// (benchmarks and tests only; not thread-safe with running GEMMs).
-void set_gemm_dot_enabled(bool enabled);
-/// Switches the driver's packing of A in full before the threads start (for an A it would pack three or more
-/// times otherwise) on or off (benchmarks and tests only; not thread-safe with running GEMMs).
-void set_gemm_prepack_enabled(bool enabled);
-/// Switches the threads' sharing of the last block of each one's range (a thread that has finished computes
-/// MR-row panels of the others' last blocks) on or off (benchmarks and tests only; not thread-safe with running
-/// GEMMs). Results are bit-identical either way.
-void set_gemm_tail_sharing(bool enabled);
-/// Tests only: the threads wait `us` microseconds before computing their own last panels (so that the others
-/// take some), and the number of panels computed by threads other than their owner so far.
-void set_gemm_tail_owner_delay_us(int us);
-int64_t gemm_tail_panels_helped();
-/// Whether a threaded product of M rows, N columns and depth K into C (rows ldc floats apart) on `threads`
-/// threads splits N among them (true) or M (false): the driver's choice for a plain A, for tests.
-bool gemm_splits_over_n(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads);
-/// Whether such a product runs into a staging copy of C (a split over N whose ranges conflict in C; gemm.cpp).
-bool gemm_stages_c(Isa isa, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads);
-/// Overrides the blocking of `isa`'s micro-kernel (benchmarks only; not thread-safe with running GEMMs).
-void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc);
 
 /// The KernelTable::sgemm entries, one per ISA.
 void sgemm_scalar(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, const float* A,

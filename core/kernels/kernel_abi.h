@@ -1,6 +1,9 @@
-// What each ISA file exports: fill functions for the kernel table and the GEMM micro-kernel description.
-// Deliberately tiny and free of inline code, because the ISA files (compiled with -mavx2/-mavx512*) include it:
-// an inline function emitted there could be picked by the linker for scalar callers (SIGILL on older CPUs).
+// The kernel ABI: what the ISA files (ref/, avx2/, avx512/) export to the dispatch point (dispatch.cpp), by
+// kernel family — the GEMM micro-kernel and its packing, the dot-product GEMM, conv rows and Winograd transforms
+// (all bundled per ISA in GemmUkernel, the unit the GEMM and convolution drivers take), and the fill functions of
+// the KernelTable's elementwise and normalisation entries. Deliberately tiny and free of inline code, because the
+// ISA files (compiled with -mavx2/-mavx512*) include it: an inline function emitted there could be picked by the
+// linker for scalar callers (SIGILL on older CPUs).
 #pragma once
 
 #include <cstdint>
@@ -127,19 +130,19 @@ struct GemmUkernel {
   WinogradFns wino;
 };
 
-/// Fills the three pack functions of `uk` (one per ISA; scalar in ref/pack_scalar.cpp).
+// ---- Fill functions, called once per ISA by dispatch.cpp (only for ISAs this CPU runs) ----
+
+// GEMM micro-kernel, tile and blocking (scalar in gemm.cpp, the others in the ISA files).
+void fill_gemm_scalar(GemmUkernel& uk);
+void fill_gemm_avx2(GemmUkernel& uk);
+void fill_gemm_avx512(GemmUkernel& uk);
+// Packing of A and B panels (scalar in ref/pack_scalar.cpp).
 void fill_pack_scalar(GemmUkernel& uk);
 void fill_pack_avx2(GemmUkernel& uk);
 void fill_pack_avx512(GemmUkernel& uk);
-
-// Filled by the ISA files (compiled with their flags); scalar lives in gemm.cpp.
-void fill_gemm_avx2(GemmUkernel& uk);
-void fill_gemm_avx512(GemmUkernel& uk);
+// The dot-product GEMM and the Winograd transforms (AVX-512 only; conv rows come with fill_gemm_avx512).
 void fill_gemm_dot_avx512(GemmUkernel& uk);
 void fill_winograd_avx512(GemmUkernel& uk);
-/// Alternative AVX-512 micro-kernels for benchmarking (index 0 is the default); false past the last one.
-/// Only call when isa_supported(Isa::avx512).
-bool gemm_ukernel_candidate_avx512(int index, GemmUkernel& uk);
 
 // Elementwise fill functions (ref in ref/elementwise_ref.cpp, SIMD in the ISA folders).
 void fill_elementwise_ref(KernelTable& t);

@@ -15,23 +15,13 @@
 
 #include "core/check.h"
 #include "core/kernels/gemm.h"
+#include "core/kernels/tuning.h"
 #include "core/kernels/workspace.h"
 #include "core/parallel.h"
 
 namespace kg::kernels_detail {
 namespace {
 
-// KG_CONV_WINOGRAD=0 switches Winograd off for the process (e.g. to compare with the direct paths' rounding).
-bool winograd_from_env() {
-  const char* env = std::getenv("KG_CONV_WINOGRAD");
-  if (!env || !*env || std::strcmp(env, "1") == 0) return true;
-  if (std::strcmp(env, "0") == 0) return false;
-  std::fprintf(stderr, "kgpose: ignoring KG_CONV_WINOGRAD=%s (expected 0 or 1); Winograd stays on\n", env);
-  return true;
-}
-
-bool g_winograd_enabled = winograd_from_env();
-int64_t g_chunk_tiles = 0;
 
 constexpr int kXi = 16;         // transformed values per tile
 constexpr int kPanel = 32;      // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
@@ -169,14 +159,13 @@ void zero_tail(const Plan& p, float* v, int64_t n) {
 
 }  // namespace
 
-void set_winograd_chunk_tiles(int64_t tiles) { g_chunk_tiles = tiles; }
-
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk) {
   const int64_t tiles = tile_count(geom_of(s));
-  return g_winograd_enabled && uk.wino.input && uk.wino.output && uk.wino.weights && uk.wino.grad && uk.mr <= 16 &&
+  const int64_t chunk_tiles = kernel_tuning().winograd_chunk_tiles;
+  return kernel_tuning().conv_winograd && uk.wino.input && uk.wino.output && uk.wino.weights && uk.wino.grad && uk.mr <= 16 &&
          uk.nr == kPanel && s.KH == 3 && s.KW == 3 && s.stride_h == 1 && s.stride_w == 1 && s.dil_h == 1 &&
          s.dil_w == 1 && s.pad_h <= 2 && s.pad_w <= 2 && s.C >= kMinChannels && s.O >= kMinChannels &&
-         (g_chunk_tiles > 0 || (tiles >= kMinTiles && tiles * s.C * s.O >= kMinWork));
+         (chunk_tiles > 0 || (tiles >= kMinTiles && tiles * s.C * s.O >= kMinWork));
 }
 
 void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, const float* bias, const Conv2dShape& s,
@@ -193,9 +182,9 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
   const int64_t small_chunk = std::max<int64_t>(kPanel, kChunkBytes / per_tile_bytes / kPanel * kPanel);
   bool chunked = u_bytes <= kChunkedMaxWeightBytes && (p.tiles + small_chunk - 1) / small_chunk >= 4 * nt;
   int64_t chunk = small_chunk;
-  if (g_chunk_tiles > 0) {
-    chunked = p.tiles > g_chunk_tiles;
-    chunk = g_chunk_tiles;
+  if (kernel_tuning().winograd_chunk_tiles > 0) {
+    chunked = p.tiles > kernel_tuning().winograd_chunk_tiles;
+    chunk = kernel_tuning().winograd_chunk_tiles;
   } else if (!chunked) {
     chunk = std::max<int64_t>(kPanel, std::min(kSharedVxiBytes / (4 * s.C), kSharedMaxBytes / per_tile_bytes));
     // As few chunks as that allows, of equal size (U is streamed once per chunk).
@@ -250,7 +239,7 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
 bool winograd_backward_weight_applies(const Conv2dShape& s, const GemmUkernel& uk) {
   const int64_t tiles = tile_count(geom_of(s));
   return winograd_applies(s, uk) &&
-         (g_chunk_tiles > 0 || (std::min(s.C, s.O) >= kGradMinChannels && tiles >= kGradMinTiles));
+         (kernel_tuning().winograd_chunk_tiles > 0 || (std::min(s.C, s.O) >= kGradMinChannels && tiles >= kGradMinTiles));
 }
 
 void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x, const Conv2dShape& s,
@@ -284,8 +273,8 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
     }
   };
   float* wt = nullptr;
-  const int64_t slice_chunk = g_chunk_tiles > 0
-                                  ? g_chunk_tiles
+  const int64_t slice_chunk = kernel_tuning().winograd_chunk_tiles > 0
+                                  ? kernel_tuning().winograd_chunk_tiles
                                   : std::max<int64_t>(64, kGradSliceChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16);
   const int64_t slices = std::min<int64_t>(kGradMaxSlices, tiles / (4 * slice_chunk));
   if (w_size * 4 <= kGradSliceMaxWeightBytes && slices >= 2) {
@@ -309,7 +298,7 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
     wt = wk;
   } else {
     // Shared chunks: both transforms split over the channels, then the 16 GEMMs over the threads.
-    int64_t chunk = g_chunk_tiles > 0 ? g_chunk_tiles : kGradChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16;
+    int64_t chunk = kernel_tuning().winograd_chunk_tiles > 0 ? kernel_tuning().winograd_chunk_tiles : kGradChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16;
     chunk = std::min(std::max<int64_t>(chunk, 64), round_up(tiles, 16));
     float* v = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(kXi * s.C * chunk));
     float* gt = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(kXi * s.O * chunk));
@@ -322,7 +311,3 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
 
 }  // namespace kg::kernels_detail
 
-namespace kg {
-void set_conv_winograd_enabled(bool enabled) { kernels_detail::g_winograd_enabled = enabled; }
-bool conv_winograd_enabled() { return kernels_detail::g_winograd_enabled; }
-}  // namespace kg

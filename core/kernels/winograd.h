@@ -1,19 +1,19 @@
 // Winograd F(2x2, 3x3) convolution for 3x3, stride-1, undilated convolutions (internal to core/kernels; the algorithm
 // is in docs/kernels.md). Y = A^T [(G g G^T) . (B^T d B)] A per 2 x 2 output tile: 16 multiplies per tile and channel
 // pair instead of 36, as 16 GEMMs M_xi (O x tiles) = U_xi (O x C) * V_xi (C x tiles) on the ISA's micro-kernel,
-// between an input and an output transform (isa_fill.h, AVX-512 only).
+// between an input and an output transform (kernel_abi.h, AVX-512 only).
 #pragma once
 
 #include <cstdint>
 
 #include "core/kernels/conv.h"
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 
 namespace kg::kernels_detail {
 
 /// Whether conv2d of s on uk takes Winograd: 3x3, stride 1, dilation 1, padding <= 2, at least 32 input and output
 /// channels, 96 tiles over the batch and 2^20 tiles x C x O, the ISA's transforms present, and not switched off
-/// (set_conv_winograd_enabled).
+/// (KernelTuning::conv_winograd, tuning.h).
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk);
 
 /// y = conv(x, w) + bias over s (winograd_applies(s, uk) must hold). When `flipped`, the weights are those of conv
@@ -29,10 +29,5 @@ bool winograd_backward_weight_applies(const Conv2dShape& s, const GemmUkernel& u
 /// gw(o, c) = G^T [sum over tiles of (A Y A^T) . (B^T d B)] G, as 16 GEMMs over the tiles.
 void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x, const Conv2dShape& s,
                                      const GemmUkernel& uk);
-
-/// Tiles per chunk (a multiple of 32; 0 = chosen by size), for tests of the chunked and the phase-parallel
-/// schedules (backward weight: its chunks, in slices or shared); while it is set, Winograd also takes shapes with
-/// fewer tiles or channels than it would (not thread-safe with running convolutions).
-void set_winograd_chunk_tiles(int64_t tiles);
 
 }  // namespace kg::kernels_detail

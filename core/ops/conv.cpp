@@ -32,7 +32,6 @@ struct Conv2dBackward final : autograd::Node {
   Tensor x, w;  // contiguous, detached; x only if w needs grad, w only if x needs grad
   Conv2dShape s;
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (released) autograd::throw_released(*this);
     const Tensor gy = g_in.contiguous();
     const bool need_x = needs_grad(0), need_w = needs_grad(1), need_b = needs_grad(2);
     Tensor gx, gw, gb;
@@ -145,7 +144,6 @@ struct Pointwise1dBackward final : autograd::Node {
   GemmOperand ox, ow;
   Shape w_shape;
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (released) autograd::throw_released(*this);
     const Tensor gy = g_in.contiguous();
     const int64_t B = x.size(0), C = x.size(1), N = x.size(2), O = w.size(0);
     const std::vector<int64_t> off_g = offsets(B, O * N), off_x = offsets(B, x.stride(0)), zeros_b(B, 0);

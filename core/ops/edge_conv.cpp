@@ -112,7 +112,6 @@ struct EdgeBnMishMaxBackward final : autograd::Node {
   bool batch_stats = true;
 
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (!centre.defined()) autograd::throw_released(*this);
     const Tensor g = contig(g_in);
     Tensor dc = empty({d.B, d.O, d.M}, g.dtype()), dt = empty({d.B, d.O, d.N}, g.dtype());
     Tensor dw, db;
@@ -227,7 +226,6 @@ void check_channel(const Tensor& t, int64_t O, DType dt, const char* what) {
 Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor& idx, const Tensor& weight,
                         const Tensor& bias, const Tensor& running_mean, const Tensor& running_var, bool training,
                         double momentum, double eps) {
-  momentum = effective_batch_norm_momentum(momentum);
   KG_CHECK(feats.defined() && feats.dim() == 3, "edge_bn_mish_max: expected feats (B, O, N), got ",
            feats.defined() ? shape_str(feats.shape()) : std::string("undefined"));
   KG_CHECK(feats.dtype() == DType::f32 || feats.dtype() == DType::f64,

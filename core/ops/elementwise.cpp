@@ -176,7 +176,6 @@ struct SubBackward final : autograd::Node {
 struct MulBackward final : autograd::Node {
   Tensor a, b;
   std::vector<Tensor> apply(const Tensor& g) override {
-    if (released) autograd::throw_released(*this);
     return {needs_grad(0) ? mul(g, b) : Tensor(), needs_grad(1) ? mul(g, a) : Tensor()};
   }
   void release_saved() override { a = b = Tensor(); }

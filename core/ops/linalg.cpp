@@ -153,7 +153,6 @@ struct MatmulBackward final : autograd::Node {
   GemmOperand oa, ob;
   Shape bs;
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (released) autograd::throw_released(*this);
     const Tensor g = g_in.contiguous();
     const int64_t M = a.size(-2), K = a.size(-1), N = b.size(-1), nb = numel_of(bs);
     const std::vector<int64_t> off_g = stacked_offsets(nb, M * N);
@@ -272,7 +271,6 @@ struct LinearBackward final : autograd::Node {
   GemmOperand ox, ow;
   Shape x_shape;
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (released) autograd::throw_released(*this);
     const int64_t rows = x.size(0), in = x.size(1), outf = w.size(0);
     const Tensor g = g_in.reshape({rows, outf}).contiguous();
     const int64_t zero = 0;

@@ -47,7 +47,6 @@ void channel_phases(const BnDims& d, P1&& phase1, Fin&& finish, P2&& phase2) {
 struct BatchNormBackward final : autograd::Node, BnSaved {
   bool batch_stats = true;  // training statistics (else eval: running stats, constants)
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (released) autograd::throw_released(*this);
     const Tensor gy = g_in.contiguous();
     const bool need_x = needs_grad(0), need_w = needs_grad(1) && weight.defined(), need_b = needs_grad(2);
     std::vector<Tensor> grads = alloc_grads(need_x, need_w, need_b, gy.dtype());
@@ -96,21 +95,9 @@ struct BatchNormBackward final : autograd::Node, BnSaved {
 
 }  // namespace
 
-namespace {
-std::atomic<double> g_bn_momentum_override{-1.0};
-}  // namespace
-
-void set_batch_norm_momentum_override(double m) { g_bn_momentum_override.store(m); }
-
-double effective_batch_norm_momentum(double requested) {
-  const double m = g_bn_momentum_override.load();
-  return m >= 0 ? m : requested;
-}
-
 Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, const Tensor& running_mean,
                   const Tensor& running_var, bool training, double momentum, double eps) {
   check_bn_args("batch_norm", x, weight, bias, running_mean, running_var, eps);
-  momentum = effective_batch_norm_momentum(momentum);
   BnDims d;
   d.B = x.size(0);
   d.C = x.size(1);
@@ -192,7 +179,6 @@ struct LayerNormBackward final : autograd::Node {
   int64_t R = 0, N = 0;
   Shape x_shape, w_shape;
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (released) autograd::throw_released(*this);
     const Tensor gy = g_in.contiguous();
     std::vector<Tensor> out(3);
     detail::visit_float(gy.dtype(), "layer_norm backward", [&]<class T>() {

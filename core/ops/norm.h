@@ -21,14 +21,6 @@ namespace kg {
 Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, const Tensor& running_mean,
                   const Tensor& running_var, bool training, double momentum = 0.1, double eps = 1e-5);
 
-/// Process-wide override of the running-statistics momentum of every batch norm (batch_norm, sync_batch_norm
-/// and the fused EdgeConv norm edge_bn_mish_max): m >= 0 replaces the momentum the callers pass, m < 0 (the
-/// default) removes the override. For precise-BN recalibration (model/precise_bn.h), which sets 1 / (k + 1)
-/// for its k-th batch so that the running statistics become the plain average over its batches. Not meant
-/// for use while another thread trains a network.
-void set_batch_norm_momentum_override(double m);
-/// The momentum a batch norm uses when its caller asks for `requested`.
-double effective_batch_norm_momentum(double requested);
 
 /// torch.nn.functional.layer_norm over the last `normalized_ndim` dims of x (biased variance).
 /// weight, bias: x's last normalized_ndim dims, or undefined. Backward saves x, mean and 1/std per row.

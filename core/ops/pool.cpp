@@ -75,7 +75,6 @@ struct MaxPoolBackward final : autograd::Node {
   Tensor indices;  // (B, C, OH, OW) i64, flat index into the H*W plane
   Shape in_shape;
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (released) autograd::throw_released(*this);
     const Tensor g = g_in.contiguous();
     Tensor gx = zeros(in_shape, g.dtype());
     const int64_t P = in_shape[0] * in_shape[1], HW = in_shape[2] * in_shape[3];

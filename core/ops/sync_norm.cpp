@@ -31,7 +31,6 @@ struct SyncBatchNormBackward final : autograd::Node, BnSaved {  // mean, mean64:
   std::shared_ptr<StatReducer> reducer;
 
   std::vector<Tensor> apply(const Tensor& g_in) override {
-    if (released) autograd::throw_released(*this);
     const Tensor gy = g_in.contiguous();
     const bool need_x = needs_grad(0), need_w = needs_grad(1) && weight.defined(), need_b = needs_grad(2);
     std::vector<Tensor> grads = alloc_grads(need_x, need_w, need_b, gy.dtype());
@@ -87,7 +86,6 @@ Tensor sync_batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias
                        const std::shared_ptr<StatReducer>& reducer) {
   KG_CHECK(reducer != nullptr, "sync_batch_norm: no StatReducer given");
   check_bn_args("sync_batch_norm", x, weight, bias, running_mean, running_var, eps);
-  momentum = effective_batch_norm_momentum(momentum);
   BnDims d;
   d.B = x.size(0);
   d.C = x.size(1);

@@ -38,7 +38,8 @@ Tensor channel_gate(const Tensor& z, const Tensor& mlp0_w, const Tensor& mlp0_b,
   return sigmoid(add(mlp(avg), mlp(mx))).reshape(gshape);
 }
 
-Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t, bool training, double momentum) {
+Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t, bool training, double momentum,
+                    const BatchNormHooks& hooks) {
   check_rank(z, kind, "z");
   // [mean, max] over channels: (B, 2, spatial...).
   const Tensor maps = cat({mean(z, {1}, true), max(z, 1, true).values}, 1);
@@ -50,12 +51,12 @@ Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t
   } else {
     s = pointwise_conv(maps, t.sa_w, Tensor());
   }
-  s = batch_norm_with_hook(s, t.sa_bn_w, t.sa_bn_b, t.sa_bn_running_mean, t.sa_bn_running_var, training, momentum);
+  s = hooks.batch_norm(s, t.sa_bn_w, t.sa_bn_b, t.sa_bn_running_mean, t.sa_bn_running_var, training, momentum);
   return sigmoid(s);
 }
 
 Tensor attention_forward(const Tensor& x, const Tensor& y, FeatureKind kind, const AttentionTensors& t,
-                         bool training, double momentum) {
+                         bool training, double momentum, const BatchNormHooks& hooks) {
   check_rank(x, kind, "x");
   check_rank(y, kind, "y");
   bool same = x.size(0) == y.size(0);
@@ -63,9 +64,9 @@ Tensor attention_forward(const Tensor& x, const Tensor& y, FeatureKind kind, con
   KG_CHECK(same, "attention: x ", shape_str(x.shape()), " and y ", shape_str(y.shape()),
            " must agree in batch and spatial sizes");
   Tensor z = pointwise_conv(cat({x, y}, 1), t.conv_w, Tensor());
-  z = batch_norm_with_hook(z, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training, momentum);
+  z = hooks.batch_norm(z, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training, momentum);
   z = mul(z, channel_gate(z, t.mlp0_w, t.mlp0_b, t.mlp2_w, t.mlp2_b));
-  z = mul(z, spatial_gate(z, kind, t, training, momentum));
+  z = mul(z, spatial_gate(z, kind, t, training, momentum, hooks));
   return mish(add(x, z));
 }
 
@@ -98,6 +99,7 @@ Attention::Attention(FeatureKind kind, const AttentionOptions& opt, Generator& g
   t_.bn_running_mean = bn->running_mean;
   t_.bn_running_var = bn->running_var;
   t_.bn_num_batches_tracked = bn->num_batches_tracked;
+  bn_ = bn;
 
   auto cg = register_module("channel_gate", std::make_shared<Module>());
   auto mlp = cg->register_module("mlp", std::make_shared<Sequential>());
@@ -136,7 +138,7 @@ Tensor Attention::forward(const Tensor& x, const Tensor& y) const {
     for (const Tensor* n : {&t_.bn_num_batches_tracked, &t_.sa_bn_num_batches_tracked})
       if (n->defined()) n->data<int64_t>()[0] += 1;
   }
-  return attention_forward(x, y, kind_, t_, is_training(), opt_.bn_momentum);
+  return attention_forward(x, y, kind_, t_, is_training(), opt_.bn_momentum, bn_->hooks());
 }
 
 }  // namespace kg::nn::kgpose

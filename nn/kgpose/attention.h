@@ -12,6 +12,7 @@
 #include <memory>
 
 #include "core/random.h"
+#include "nn/batch_norm.h"
 #include "nn/module.h"
 
 namespace kg::nn::kgpose {
@@ -42,13 +43,15 @@ Tensor channel_gate(const Tensor& z, const Tensor& mlp0_w, const Tensor& mlp0_b,
 /// sa_w (1, 2, 1)) -> gate (B, 1, H, W) / (B, 1, N) in (0, 1): sigmoid(BN(conv([mean_C z, max_C z]))).
 /// BatchNorm uses batch statistics (updating the running ones) when `training`. Throws kg::Error on a rank
 /// that does not match `kind`.
-Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t, bool training, double momentum);
+Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t, bool training, double momentum,
+                    const BatchNormHooks& hooks = {});
 
 /// The whole block: x: (B, C, spatial...), y: (B, Cy, same spatial...) -> (B, C, spatial...).
 /// Throws kg::Error naming both shapes when the batch or spatial sizes of x and y differ, or the ranks do not
-/// match `kind`.
+/// match `kind`. `hooks`: the reducer and momentum override of both batch norms (Attention passes those of its
+/// "bn" layer; a walk over the network sets the same on every layer).
 Tensor attention_forward(const Tensor& x, const Tensor& y, FeatureKind kind, const AttentionTensors& t,
-                         bool training, double momentum);
+                         bool training, double momentum, const BatchNormHooks& hooks = {});
 
 struct AttentionOptions {
   int64_t x_channels = 1;   // C: channels of X and of the output
@@ -79,6 +82,7 @@ class Attention : public Module {
   FeatureKind kind_;
   AttentionOptions opt_;
   AttentionTensors t_;
+  std::shared_ptr<BatchNormBase> bn_;  // "bn": its hooks are the block's
 };
 
 /// Attention over image features (B, C, H, W): 7x7 spatial gate.

@@ -24,7 +24,7 @@ void check_bn_tensors(const Tensor& w, int64_t O, const char* who) {
 }  // namespace
 
 Tensor edge_conv_forward(const Tensor& x, const Tensor& idx, const EdgeConvTensors& t, bool training,
-                         double momentum) {
+                         double momentum, const BatchNormHooks& hooks) {
   KG_CHECK(x.defined() && x.dim() == 3, "EdgeConv: expected x (B, C, N), got ",
            x.defined() ? shape_str(x.shape()) : std::string("undefined"));
   KG_CHECK(idx.defined() && idx.dim() == 3 && idx.dtype() == DType::i64 && idx.size(0) == x.size(0) &&
@@ -41,16 +41,15 @@ Tensor edge_conv_forward(const Tensor& x, const Tensor& idx, const EdgeConvTenso
   // θ·x_i + φ·x_i at the centres, minus θ·x_j at the neighbours, BN, Mish and the max over j in one op that
   // never materialises the (B, O, M, K) edges (the composite's several 50 MB tensors at the paper's size).
   const Tensor centre = add(tx.slice(2, 0, M), px);  // (B, O, M)
-  // Synchronised BatchNorm (a stat reducer is installed by data-parallel training): the fused op takes its
-  // batch statistics from this process alone, so take the composite path, whose BatchNorm is reduced.
-  if (training && batch_norm_stat_reducer()) {
+  // Synchronised BatchNorm (a stat reducer set by data-parallel training): the fused op takes its batch
+  // statistics from this process alone, so take the composite path, whose BatchNorm is reduced.
+  if (hooks.synchronises(training)) {
     const Tensor e = sub(centre.unsqueeze(3), gather_neighbors(tx, idx));  // (B, O, M, K)
-    return max(mish(batch_norm_with_hook(e, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, true, momentum)),
-               3)
+    return max(mish(hooks.batch_norm(e, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, true, momentum)), 3)
         .values;
   }
   return edge_bn_mish_max(centre, tx, idx, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training,
-                          momentum);
+                          hooks.momentum(momentum));
 }
 
 EdgeConv::EdgeConv(const Options& opt, Generator& gen) : opt_(opt) {
@@ -61,13 +60,14 @@ EdgeConv::EdgeConv(const Options& opt, Generator& gen) : opt_(opt) {
   bo.num_features = opt.out;
   bo.momentum = opt.bn_momentum;
   auto bn = register_module("bn", std::make_shared<BatchNorm2d>(bo));
+  bn_ = bn;
   t_ = EdgeConvTensors{theta->weight, phi->weight, bn->weight, bn->bias, bn->running_mean, bn->running_var};
 }
 
 Tensor EdgeConv::forward(const Tensor& x, const Tensor& idx) const {
   KG_CHECK(x.defined() && x.dim() == 3 && x.size(1) == opt_.in, "EdgeConv: expected x (B, ", opt_.in, ", N), got ",
            x.defined() ? shape_str(x.shape()) : std::string("undefined"));
-  return edge_conv_forward(x, idx, t_, is_training(), opt_.bn_momentum);
+  return edge_conv_forward(x, idx, t_, is_training(), opt_.bn_momentum, bn_->hooks());
 }
 
 Tensor model_keypoints_per_point(const Tensor& model_kps, const Tensor& labels) {

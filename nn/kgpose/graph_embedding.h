@@ -37,9 +37,10 @@ struct EdgeConvTensors {
 /// x: (B, C, N), idx: (B, M, K) i64 into [0, N) with M <= N (rows i = 0..M-1 of x are the centres)
 /// -> (B, O, M). θ is applied before the gather (θ·x_i − θ·x_j, the same by linearity, K times cheaper);
 /// BatchNorm2d runs over the (B, O, M, K) edge features as in DGCNN. Differentiable in x and the tensors;
-/// idx is a constant. Throws kg::Error on bad shapes.
+/// idx is a constant. `hooks`: the BatchNorm's reducer and momentum override (EdgeConv passes its bn's).
+/// Throws kg::Error on bad shapes.
 Tensor edge_conv_forward(const Tensor& x, const Tensor& idx, const EdgeConvTensors& t, bool training,
-                         double momentum);
+                         double momentum, const BatchNormHooks& hooks = {});
 
 /// EdgeConv as a module: "theta.weight", "phi.weight" (Conv2d 1x1, no bias), "bn.*" (BatchNorm2d).
 class EdgeConv : public Module {
@@ -57,6 +58,7 @@ class EdgeConv : public Module {
  private:
   Options opt_;
   EdgeConvTensors t_;
+  std::shared_ptr<BatchNormBase> bn_;  // its tensors are in t_; its hooks are set by walks over the network
 };
 
 /// Model keypoints of each point's class: model_kps (num_classes, K, 3), labels (B, N) i64 in

@@ -6,7 +6,7 @@ foreach(b ${benches})
   get_filename_component(stem ${b} NAME_WE)
   string(REGEX REPLACE "^bench_" "" name ${stem})
   add_executable(kg_bench_${name} ${b})
-  target_link_libraries(kg_bench_${name} PRIVATE kg_data benchmark::benchmark nanoflann::nanoflann)
+  target_link_libraries(kg_bench_${name} PRIVATE kg_data kg_gemm_candidates benchmark::benchmark nanoflann::nanoflann)
   # Every library that exists, so any bench can measure any layer (tests/ is configured last).
   foreach(lib kg_synth kg_train kg_eval)
     if(TARGET ${lib})

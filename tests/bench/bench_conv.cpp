@@ -14,6 +14,7 @@
 
 #include "core/kernels/conv.h"
 #include "core/kernels/kernels.h"
+#include "core/kernels/tuning.h"
 #include "core/parallel.h"
 #include "bench_cpu_time.h"
 
@@ -59,8 +60,8 @@ kg::Conv2dShape make(int64_t C, int64_t H, int64_t W, int64_t O, int64_t K, int6
 // winograd false: the shapes Winograd takes run on the direct / grid / GEMM paths instead (true: as
 // KG_CONV_WINOGRAD says).
 void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass, bool winograd = true) {
-  const bool was_enabled = kg::conv_winograd_enabled();
-  if (!winograd) kg::set_conv_winograd_enabled(false);
+  const bool was_enabled = kg::kernels_detail::kernel_tuning().conv_winograd;
+  if (!winograd) kg::kernels_detail::kernel_tuning().conv_winograd = false;
   auto x = random_vec(s.B * s.C * s.H * s.W, 1), w = random_vec(s.O * s.C * s.KH * s.KW, 2);
   auto bias = random_vec(s.O, 3), gy = random_vec(s.B * s.O * s.OH() * s.OW(), 4);
   std::vector<float> y(gy.size()), gx(x.size()), gw(w.size()), gb(s.O);
@@ -93,7 +94,7 @@ void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass, bool win
   state.counters["maxrss_MB"] = max_rss_mb();
   state.counters["threads"] = kg::num_threads();
   state.SetLabel(kg::isa_name(kg::detected_isa()));
-  kg::set_conv_winograd_enabled(was_enabled);
+  kg::kernels_detail::kernel_tuning().conv_winograd = was_enabled;
 }
 
 #define KG_CONV_BENCH(name, shape)                                                                     \

@@ -16,8 +16,10 @@
 #include "core/allocator.h"
 #include "core/kernels/gemm.h"
 #include "core/kernels/kernels.h"
+#include "core/kernels/tuning.h"
 #include "core/parallel.h"
 #include "bench_cpu_time.h"
+#include "gemm_candidates.h"
 
 namespace {
 
@@ -152,9 +154,10 @@ void bm_blocking(benchmark::State& state) {
     state.SkipWithError("ISA not supported");
     return;
   }
-  const auto saved = kg::kernels_detail::gemm_ukernel(kg::Isa::avx512);
-  kg::kernels_detail::set_gemm_ukernel_candidate_avx512(static_cast<int>(state.range(6)));
-  const auto& cand = kg::kernels_detail::gemm_ukernel(kg::Isa::avx512);
+  kg::kernels_detail::GemmUkernel& table_uk = kg::kernels_detail::mutable_gemm_ukernel(kg::Isa::avx512);
+  const kg::kernels_detail::GemmUkernel saved = table_uk;
+  kg::kernels_detail::gemm_ukernel_candidate_avx512(static_cast<int>(state.range(6)), table_uk);
+  const auto& cand = table_uk;
   // mc and nc are given in tiles of the candidate.
   kg::kernels_detail::set_gemm_blocking(kg::Isa::avx512, state.range(0) * cand.mr, state.range(1),
                                         state.range(2) * cand.nr);
@@ -173,8 +176,7 @@ void bm_blocking(benchmark::State& state) {
   const double flops = 2.0 * M * N * K;
   state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
   state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * (M * N * K >= 64 * 64 * 64 ? kg::num_threads() : 1);
-  kg::kernels_detail::set_gemm_ukernel_candidate_avx512(0);
-  kg::kernels_detail::set_gemm_blocking(kg::Isa::avx512, saved.mc, saved.kc, saved.nc);
+  table_uk = saved;  // the kernel table's tile and blocking again
 }
 
 // Packing alone: all of a K x N row-major B (trans = false) or its transpose, in (kc x nc) blocks, as the
@@ -222,7 +224,7 @@ void bm_sgemm_small_c(benchmark::State& state) {
     return;
   }
   const int64_t M = state.range(0), N = state.range(1), K = state.range(2);
-  kg::kernels_detail::set_gemm_dot_enabled(state.range(3) != 0);
+  kg::kernels_detail::kernel_tuning().gemm_dot = state.range(3) != 0;
   auto a = random_vec(M * K, 1), b = random_vec(N * K, 2);
   std::vector<float> c(static_cast<size_t>(M * N), 0.f);
   const auto& t = kg::kernels_for(kg::Isa::avx512);
@@ -234,7 +236,7 @@ void bm_sgemm_small_c(benchmark::State& state) {
     benchmark::ClobberMemory();
     min_wall = std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
   }
-  kg::kernels_detail::set_gemm_dot_enabled(true);
+  kg::kernels_detail::kernel_tuning().gemm_dot = true;
   state.counters["best_wall_GFLOP/s"] = 2.0 * M * N * K / 1e9 / min_wall;
   state.counters["threads"] = kg::num_threads();
 }

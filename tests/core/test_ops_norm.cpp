@@ -58,33 +58,6 @@ TEST(OpsNorm, BatchNormTrainValuesAndRunningStats) {
   }
 }
 
-// The process-wide momentum override (precise-BN recalibration) replaces the caller's momentum while set.
-TEST(OpsNorm, MomentumOverrideReplacesTheCallersMomentum) {
-  Generator g(4);
-  const Tensor x = randn({4, 2, 9}, g, 1.0, 3.0);
-  std::vector<double> m, v;
-  channel_stats(x, &m, &v);
-  const double n = 4 * 9;
-  Tensor rm = from_vector({1.f, 2.f}, {2}), rv = from_vector({3.f, 4.f}, {2});
-  EXPECT_EQ(effective_batch_norm_momentum(0.1), 0.1);
-  set_batch_norm_momentum_override(1.0);
-  EXPECT_EQ(effective_batch_norm_momentum(0.1), 1.0);
-  batch_norm(x, Tensor(), Tensor(), rm, rv, true, 0.1);  // momentum 1: the batch statistics exactly
-  for (int c = 0; c < 2; ++c) {
-    EXPECT_NEAR(rm.to_vector<double>()[c], m[c], 1e-5);
-    EXPECT_NEAR(rv.to_vector<double>()[c], v[c] * n / (n - 1), 1e-4);
-  }
-  set_batch_norm_momentum_override(0.5);
-  const std::vector<double> rm1 = rm.to_vector<double>();
-  batch_norm(mul(x, 2.0), Tensor(), Tensor(), rm, rv, true, 0.1);  // mean 2m: 0.5 m + 0.5 * 2m
-  for (int c = 0; c < 2; ++c) EXPECT_NEAR(rm.to_vector<double>()[c], 0.5 * rm1[c] + 0.5 * 2 * m[c], 1e-5);
-  set_batch_norm_momentum_override(-1.0);
-  EXPECT_EQ(effective_batch_norm_momentum(0.1), 0.1);
-  const std::vector<double> rm2 = rm.to_vector<double>();
-  batch_norm(x, Tensor(), Tensor(), rm, rv, true, 0.1);
-  for (int c = 0; c < 2; ++c) EXPECT_NEAR(rm.to_vector<double>()[c], 0.9 * rm2[c] + 0.1 * m[c], 1e-5);
-}
-
 TEST(OpsNorm, BatchNormEvalUsesRunningStats) {
   Generator g(2);
   Tensor x = randn({2, 2, 3, 3}, g);

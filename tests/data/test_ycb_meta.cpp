@@ -155,6 +155,12 @@ TEST(YcbMetaBadInput, TruncatedOrGarbageFile) {
   e = error_of(dir / "g-meta.mat");
   EXPECT_NE(e.find("g-meta.mat"), std::string::npos) << e;
   EXPECT_NE(e.find("not a readable MATLAB"), std::string::npos) << e;
+  // No Level 5 header: libmatio would read it as a version 4 file and allocate the name length bytes 16-19
+  // declare (1.7 GB for this 198-byte file, found by fuzzing); it is refused before matio sees it.
+  const fs::path v4 = fs::path(KG_FIXTURE_DIR) / "fuzz/meta/version4_name_length.mat";
+  ASSERT_TRUE(fs::exists(v4));
+  e = error_of(v4);
+  EXPECT_NE(e.find("no MAT-file Level 5 header"), std::string::npos) << e;
 }
 
 TEST(YcbMetaBadInput, UnexpectedShapesAndValues) {

@@ -64,7 +64,7 @@ int main(int argc, char** argv) {
   const double local = min_ms(d, 10, step);
   double synced = 0;
   {
-    train::SyncBatchNormScope scope(d, true);
+    train::SyncBatchNormScope scope(d, bn, true);
     synced = min_ms(d, 10, step);
   }
   if (d.is_main())

@@ -100,7 +100,7 @@ Trace data_parallel(bool sync_bn) {
   const auto params = net->named_parameters();
   AdamW opt(params, adamw_options());
   GradientReducer reducer(dist, params, 256);  // small buckets: several of them
-  SyncBatchNormScope scope(dist, sync_bn);
+  SyncBatchNormScope scope(dist, *net, sync_bn);
   EXPECT_EQ(scope.active(), sync_bn);
   Trace tr;
   for (int64_t s = 0; s < kSteps; ++s) {
@@ -160,7 +160,6 @@ TEST(MpiTrainStep, SyncBatchNormEqualsSingleProcessBigBatch) {
         "  %d ranks, synchronised BN: max relative error vs one process: gradients %.2g, parameters %.2g\n",
         mpi_group().world_size(), g, p);
   EXPECT_EQ(got.buffers.at("1.num_batches_tracked").item<int64_t>(), kSteps);
-  EXPECT_EQ(nn::batch_norm_stat_reducer(), nullptr);  // the scope uninstalled the reducer
 }
 
 TEST(MpiTrainStep, LocalBatchNormDiffers) {

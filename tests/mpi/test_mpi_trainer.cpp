@@ -24,6 +24,7 @@
 #include "test_util.h"
 #include "tiny_synth_dataset.h"
 #include "model/checkpoint.h"
+#include "nn/batch_norm.h"
 #include "model/config.h"
 #include "train/trainer.h"
 
@@ -95,11 +96,15 @@ struct RunOutput {
 };
 
 /// One Trainer run; `dist` nullptr: this process alone.
-RunOutput train(const model::Config& cfg, const fs::path& run_dir, const Distributed* dist, const fs::path& resume = {}) {
+// `reducer`: set on every batch norm of the network once it is built (a one-process run with the ranks' ops).
+RunOutput train(const model::Config& cfg, const fs::path& run_dir, const Distributed* dist, const fs::path& resume = {},
+                std::shared_ptr<StatReducer> reducer = nullptr) {
   TrainerOptions o;
   o.dist = dist;
   o.resume = resume;
   o.handle_sigint = false;
+  if (reducer)
+    o.after_build = [reducer](nn::kgpose::KGposeNet& net) { nn::set_batch_norm_stat_reducer(net, reducer); };
   RunOutput r;
   o.after_step = [&](int64_t, const std::map<std::string, double>& l) { r.losses.push_back(l); };
   o.after_backward = [&](const std::vector<NamedParameter>& ps) {
@@ -164,8 +169,7 @@ TEST(MpiTrainer, OneStepEqualsOneProcessWithTheGlobalBatch) {
     struct OneProcess final : StatReducer {
       void sum(double*, int64_t) override {}
     };
-    nn::BatchNormStatReducerScope same_ops(std::make_shared<OneProcess>());
-    const RunOutput ref = train(cfg, dir.path / "ref", nullptr);
+    const RunOutput ref = train(cfg, dir.path / "ref", nullptr, {}, std::make_shared<OneProcess>());
     ASSERT_EQ(ref.losses.size(), 1u);
     ASSERT_EQ(dp.losses.size(), 1u);
     // 1e-4: summation order differs (per-rank partial sums); wrong loss scaling or unsynchronised BatchNorm

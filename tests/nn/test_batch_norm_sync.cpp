@@ -9,6 +9,7 @@
 
 #include "core/ops.h"
 #include "nn/batch_norm.h"
+#include "nn/sequential.h"
 #include "test_util.h"
 
 namespace kg {
@@ -219,8 +220,8 @@ TEST(SyncBatchNorm, Errors) {
 }
 
 TEST(BatchNormHook, DefaultIsPlainBatchNormBitForBit) {
-  ASSERT_EQ(nn::batch_norm_stat_reducer(), nullptr);
   nn::BatchNorm1d bn({.num_features = 4});
+  ASSERT_EQ(bn.hooks().reducer, nullptr);
   Generator g(9);
   const Tensor x = randn({3, 4, 10}, g);
   const Tensor rm = zeros({4}), rv = ones({4});
@@ -231,32 +232,67 @@ TEST(BatchNormHook, DefaultIsPlainBatchNormBitForBit) {
   EXPECT_EQ(bn.running_var.to_vector<float>(), rv.to_vector<float>());
 }
 
+// The reducer is set layer by layer by a walk over the network (no process-wide state): every batch norm under
+// the root, nested or not, and the scope puts each layer's previous reducer back.
 TEST(BatchNormHook, ReducerUsedOnlyInTrainingAndScopeRestores) {
   auto red = std::make_shared<IdentityReducer>();
-  nn::BatchNorm1d bn({.num_features = 3});
+  nn::Sequential net;
+  auto bn = net.push_back(std::make_shared<nn::BatchNorm1d>(nn::BatchNormBase::Options{.num_features = 3}));
+  auto inner = net.push_back(std::make_shared<nn::Sequential>());
+  auto bn2 = inner->push_back(std::make_shared<nn::BatchNorm1d>(nn::BatchNormBase::Options{.num_features = 3}));
+  nn::BatchNorm1d outside({.num_features = 3});
   Generator g(2);
   const Tensor x = randn({4, 3, 6}, g).set_requires_grad();
   {
-    nn::BatchNormStatReducerScope scope(red);
-    EXPECT_EQ(nn::batch_norm_stat_reducer(), red);
-    Tensor y = bn.forward(x);
+    nn::BatchNormStatReducerScope scope(net, red);
+    EXPECT_EQ(bn->hooks().reducer, red);
+    EXPECT_EQ(bn2->hooks().reducer, red);
+    EXPECT_EQ(outside.hooks().reducer, nullptr);
+    Tensor y = bn->forward(x);
     EXPECT_EQ(red->calls, 2);
     sum(mul(y, y)).backward();
     EXPECT_EQ(red->calls, 3);
-    EXPECT_EQ(bn.num_batches_tracked.item<int64_t>(), 1);
-    bn.eval();
-    bn.forward(x);
+    EXPECT_EQ(bn->num_batches_tracked.item<int64_t>(), 1);
+    bn->eval();
+    bn->forward(x);
     EXPECT_EQ(red->calls, 3);  // eval never synchronises
-    bn.train();
+    bn->train();
+    outside.forward(x);
+    EXPECT_EQ(red->calls, 3);  // a layer outside the walked network keeps its own statistics
     // The functional form for blocks that call the op directly.
-    nn::batch_norm_with_hook(x, bn.weight, bn.bias, Tensor(), Tensor(), true);
+    bn->hooks().batch_norm(x, bn->weight, bn->bias, Tensor(), Tensor(), true);
     EXPECT_EQ(red->calls, 5);
-    nn::batch_norm_with_hook(x, bn.weight, bn.bias, bn.running_mean, bn.running_var, false);
+    bn->hooks().batch_norm(x, bn->weight, bn->bias, bn->running_mean, bn->running_var, false);
     EXPECT_EQ(red->calls, 5);
   }
-  EXPECT_EQ(nn::batch_norm_stat_reducer(), nullptr);
-  bn.forward(x);
+  EXPECT_EQ(bn->hooks().reducer, nullptr);
+  EXPECT_EQ(bn2->hooks().reducer, nullptr);
+  bn->forward(x);
   EXPECT_EQ(red->calls, 5);
+  EXPECT_EQ(nn::set_batch_norm_stat_reducer(net, red), 2);
+  EXPECT_EQ(bn2->hooks().reducer, red);
+}
+
+// The momentum override (precise-BN recalibration) replaces each layer's momentum while set.
+TEST(BatchNormHook, MomentumOverrideReplacesEachLayersMomentum) {
+  Generator g(4);
+  const Tensor x = randn({4, 2, 9}, g, 1.0, 3.0);
+  std::vector<double> m(2, 0.0);
+  const std::vector<float> xv = x.to_vector<float>();
+  for (int b = 0; b < 4; ++b)
+    for (int c = 0; c < 2; ++c)
+      for (int i = 0; i < 9; ++i) m[static_cast<size_t>(c)] += xv[static_cast<size_t>((b * 2 + c) * 9 + i)] / 36.0;
+  nn::Sequential net;
+  auto bn = net.push_back(std::make_shared<nn::BatchNorm1d>(nn::BatchNormBase::Options{.num_features = 2}));
+  EXPECT_EQ(nn::set_batch_norm_momentum_override(net, 1.0), 1);
+  bn->forward(x);  // momentum 1: the batch mean exactly
+  for (int c = 0; c < 2; ++c) EXPECT_NEAR(bn->running_mean.to_vector<double>()[c], m[c], 1e-5);
+  nn::set_batch_norm_momentum_override(net, 0.5);
+  bn->forward(mul(x, 2.0));  // mean 2m: 0.5 m + 0.5 * 2m
+  for (int c = 0; c < 2; ++c) EXPECT_NEAR(bn->running_mean.to_vector<double>()[c], 1.5 * m[c], 1e-5);
+  nn::set_batch_norm_momentum_override(net, -1.0);  // back to the layer's own 0.1
+  bn->forward(x);
+  for (int c = 0; c < 2; ++c) EXPECT_NEAR(bn->running_mean.to_vector<double>()[c], 0.9 * 1.5 * m[c] + 0.1 * m[c], 1e-5);
 }
 
 }  // namespace

@@ -155,9 +155,10 @@ TEST(DistributedSingle, BroadcastKeepsValues) {
 TEST(DistributedSingle, SyncBatchNormScopeIsInactiveForOneProcess) {
   Distributed& d = group();
   {
-    SyncBatchNormScope scope(d, true);
+    nn::BatchNorm1d bn({.num_features = 2});
+    SyncBatchNormScope scope(d, bn, true);
     EXPECT_FALSE(scope.active());
-    EXPECT_EQ(nn::batch_norm_stat_reducer(), nullptr);
+    EXPECT_EQ(bn.hooks().reducer, nullptr);
   }
   // The reducer itself works on a group of one (identity), e.g. for a 1-rank run that forces it.
   std::vector<double> v{1.5, -2};

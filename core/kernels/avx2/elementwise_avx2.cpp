@@ -4,7 +4,7 @@
 
 #include <cstdint>
 
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 #include "core/kernels/kernels.h"
 
 namespace kg::kernels_detail {

@@ -3,7 +3,7 @@
 
 #include <cstdint>
 
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 
 namespace kg::kernels_detail {
 namespace {

@@ -6,7 +6,7 @@
 
 #include <cstdint>
 
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 #include "core/kernels/kernels.h"
 
 namespace kg::kernels_detail {
@@ -17,7 +17,7 @@ namespace {
 
 // The scalar table's entry (the ref instantiation, compiled without ISA flags), kept by the fill below: lists of
 // more than 16 go there. (Instantiating the ref template in this file could hand AVX-512 code to the scalar
-// table through the linker; isa_fill.h.)
+// table through the linker; kernel_abi.h.)
 TopkScanFn g_topk_scan_ref = nullptr;
 
 // topk_scan with the list (want <= 16) in registers: distances in one zmm (+inf past the count), columns in

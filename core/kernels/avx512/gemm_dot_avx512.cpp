@@ -1,5 +1,5 @@
 // AVX-512 dot-product GEMM for a small C over a long depth with both operands contiguous along it (GemmDotFn,
-// isa_fill.h): the weight gradients gy * x^T of narrow layers (C of 4 x 4 to 32 x 32 over 2,048-32,768 points
+// kernel_abi.h): the weight gradients gy * x^T of narrow layers (C of 4 x 4 to 32 x 32 over 2,048-32,768 points
 // or pixels). A 4 x 4 tile of C keeps 16 accumulators vectorised along the depth; per 16 depth steps it loads
 // 4 rows of A and 4 rows of B (no packing) for 16 FMAs. The packed GEMM spends most of such a call on packing
 // and on the unused part of its 14 x 32 tile. The 16 accumulators are summed by a transpose-add tree.
@@ -11,7 +11,7 @@
 #include <algorithm>
 #include <cstdint>
 
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 
 namespace kg::kernels_detail {
 namespace {

@@ -1,5 +1,5 @@
 // The scalar kernel table: f32 instantiations of the ref/ templates.
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 #include "core/kernels/kernels.h"
 #include "core/kernels/ref/elementwise.h"
 

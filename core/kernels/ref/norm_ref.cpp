@@ -1,5 +1,5 @@
 // The scalar table's normalisation row kernels: f32 instantiations of the ref/norm.h templates.
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 #include "core/kernels/kernels.h"
 #include "core/kernels/ref/norm.h"
 

@@ -1,7 +1,7 @@
 // Scalar GEMM packing: simd_pack.inc on one-lane primitives (no ISA flags).
 #include <cstdint>
 
-#include "core/kernels/isa_fill.h"
+#include "core/kernels/kernel_abi.h"
 
 namespace kg::kernels_detail {
 namespace {

@@ -1,1 +1,1 @@
-kg_add_test_dir(kg_kernels_tests kg_core)
+kg_add_test_dir(kg_kernels_tests kg_core kg_gemm_candidates)

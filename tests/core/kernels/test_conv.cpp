@@ -16,6 +16,7 @@
 #include "core/kernels/gemm.h"
 #include "core/kernels/ref/conv.h"
 #include "core/kernels/winograd.h"
+#include "core/kernels/tuning.h"
 #include "core/parallel.h"
 #include "kernel_test_util.h"
 
@@ -189,13 +190,13 @@ TEST(KernelsConvRows, BackwardWeightRowPathMatchesReferenceAndGemmPath) {
     ref::conv2d_backward_weight_ref<double>(gwr.data(), gbr.data(), gyd.data(), xd.data(), s);
     const double tol = 1e-5 * static_cast<double>(s.B * s.OH() * s.OW());
     const auto run = [&](bool rows, int threads) {
-      set_conv_rows_enabled(rows);
+      kg::kernels_detail::kernel_tuning().conv_rows = rows;
       const int saved = num_threads();
       set_num_threads(threads);
       std::vector<float> gw(gwr.size(), 55.f);
       conv2d_backward_weight(gw.data(), nullptr, gy.data(), x.data(), s, Isa::avx512);
       set_num_threads(saved);
-      set_conv_rows_enabled(true);
+      kg::kernels_detail::kernel_tuning().conv_rows = true;
       return gw;
     };
     const auto rows2 = run(true, 2), rows1 = run(true, 1), gemm = run(false, 2);
@@ -227,8 +228,8 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
                                                                            // backward weight in 8 slices at 64
   };
   const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
-  const bool was_enabled = conv_winograd_enabled();  // KG_CONV_WINOGRAD may have switched it off
-  set_conv_winograd_enabled(true);
+  const bool was_enabled = kg::kernels_detail::kernel_tuning().conv_winograd;  // KG_CONV_WINOGRAD may have switched it off
+  kg::kernels_detail::kernel_tuning().conv_winograd = true;
   uint32_t seed = 1300;
   for (const auto& [s, chunks] : cases) {
     const auto x = test::random_floats(s.B * s.C * s.H * s.W, -1, 1, seed++);
@@ -246,7 +247,7 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
     std::vector<float> y_first, gx_first, gw_two_threads;
     for (int64_t chunk : chunks)
       for (int threads : {2, 1}) {
-        kernels_detail::set_winograd_chunk_tiles(chunk);
+        kg::kernels_detail::kernel_tuning().winograd_chunk_tiles = chunk;
         const int saved = num_threads();
         set_num_threads(threads);
         Conv2dShape f = s;  // the backward input's forward convolution (the test's shapes are "same" or pad 0/2)
@@ -262,7 +263,7 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
         std::vector<float> gw(gwr.size(), std::numeric_limits<float>::quiet_NaN());
         conv2d_backward_weight(gw.data(), nullptr, gy.data(), x.data(), s, Isa::avx512);
         set_num_threads(saved);
-        kernels_detail::set_winograd_chunk_tiles(0);
+        kg::kernels_detail::kernel_tuning().winograd_chunk_tiles = 0;
         const std::string at = what + " chunk=" + std::to_string(chunk) + " threads=" + std::to_string(threads);
         EXPECT_LE(max_err(y, yr), 1e-5 * (9 * s.C + 1)) << at;
         EXPECT_LE(max_err(gx, gxr), 1e-5 * 9 * s.O) << at;
@@ -281,7 +282,7 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
         }
       }
   }
-  set_conv_winograd_enabled(was_enabled);
+  kg::kernels_detail::kernel_tuning().conv_winograd = was_enabled;
 }
 
 // Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 96 tiles and 2^20 tiles x C
@@ -289,8 +290,8 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
 TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
   const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
-  const bool was_enabled = conv_winograd_enabled();
-  set_conv_winograd_enabled(true);
+  const bool was_enabled = kg::kernels_detail::kernel_tuning().conv_winograd;
+  kg::kernels_detail::kernel_tuning().conv_winograd = true;
   EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   EXPECT_TRUE(kernels_detail::winograd_applies(shape(4, 64, 15, 20, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // batch
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(4, 32, 15, 20, 32, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 328 K
@@ -308,17 +309,17 @@ TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 1, 1, 3, 3, 1, 1), uk));
   EXPECT_FALSE(kernels_detail::winograd_backward_weight_applies(shape(1, 64, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   EXPECT_TRUE(kernels_detail::winograd_backward_weight_applies(shape(1, 128, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
-  set_conv_winograd_enabled(false);
+  kg::kernels_detail::kernel_tuning().conv_winograd = false;
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
-  set_conv_winograd_enabled(was_enabled);
+  kg::kernels_detail::kernel_tuning().conv_winograd = was_enabled;
 }
 
 // KG_CONV_WINOGRAD: this process's switch follows it (unset: on); child processes of this binary check 0 and a
 // bad value (which warns and keeps Winograd on).
 TEST(KernelsConvWinograd, FollowsEnvironment) {
   const char* env = std::getenv("KG_CONV_WINOGRAD");
-  EXPECT_EQ(conv_winograd_enabled(), !(env && std::strcmp(env, "0") == 0));
-  std::printf("conv_winograd=%s\n", conv_winograd_enabled() ? "on" : "off");
+  EXPECT_EQ(kg::kernels_detail::kernel_tuning().conv_winograd, !(env && std::strcmp(env, "0") == 0));
+  std::printf("conv_winograd=%s\n", kg::kernels_detail::kernel_tuning().conv_winograd ? "on" : "off");
 }
 
 TEST(KernelsConvWinograd, EnvironmentInChildProcess) {

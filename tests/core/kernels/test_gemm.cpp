@@ -16,7 +16,9 @@
 #include "core/kernels/gemm.h"
 #include "core/kernels/kernels.h"
 #include "core/kernels/ref/gemm.h"
+#include "core/kernels/tuning.h"
 #include "core/parallel.h"
+#include "gemm_candidates.h"
 #include "kernel_test_util.h"
 
 namespace kg {
@@ -154,9 +156,9 @@ TEST_P(KernelsGemm, SmallCLongDepthThreadedEqualsSerialAndPacked) {
     if (b0 == 0) t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c2.data(), N);
   });
   EXPECT_EQ(c1, c2);
-  kernels_detail::set_gemm_dot_enabled(false);
+  kg::kernels_detail::kernel_tuning().gemm_dot = false;
   t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c3.data(), N);
-  kernels_detail::set_gemm_dot_enabled(true);
+  kg::kernels_detail::kernel_tuning().gemm_dot = true;
   for (int64_t i = 0; i < M * N; ++i) EXPECT_NEAR(c1[i], c3[i], 1e-5 * K) << i;
 }
 
@@ -177,7 +179,7 @@ TEST_P(KernelsGemm, PrepackedAEqualsPackedPerBlock) {
     const auto c0 = test::random_floats(c.M * c.N, -1, 1, 23);
     auto run = [&](bool prepack, bool serial) {
       std::vector<float> out = c0;
-      kernels_detail::set_gemm_prepack_enabled(prepack);
+      kg::kernels_detail::kernel_tuning().gemm_prepack = prepack;
       auto call = [&] {
         t.sgemm(c.ta, c.tb, c.M, c.N, c.K, c.alpha, a.data(), lda, b.data(), ldb, c.beta, out.data(), c.N);
       };
@@ -187,7 +189,7 @@ TEST_P(KernelsGemm, PrepackedAEqualsPackedPerBlock) {
         });
       else
         call();
-      kernels_detail::set_gemm_prepack_enabled(true);
+      kg::kernels_detail::kernel_tuning().gemm_prepack = true;
       return out;
     };
     EXPECT_EQ(run(true, false), run(false, false)) << "M=" << c.M << " N=" << c.N << " K=" << c.K;
@@ -206,7 +208,7 @@ TEST_P(KernelsGemm, TailSharingIsBitIdentical) {
                             {true, true, 1000, 130, 400, 2.f, -1.f}};
   const auto& t = kernels_for(GetParam());
   const int threads_before = num_threads();
-  const int64_t helped_before = kernels_detail::gemm_tail_panels_helped();
+  const int64_t helped_before = kg::kernels_detail::gemm_tail_panels_helped();
   for (const auto& c : cases) {
     const int64_t lda = c.ta ? c.M : c.K, ldb = c.tb ? c.K : c.N;
     auto a = test::random_floats(c.M * c.K, -1, 1, 31), b = test::random_floats(c.K * c.N, -1, 1, 32);
@@ -214,11 +216,11 @@ TEST_P(KernelsGemm, TailSharingIsBitIdentical) {
     auto run = [&](int threads, bool sharing, int delay_us) {
       std::vector<float> out = c0;
       set_num_threads(threads);
-      kernels_detail::set_gemm_tail_sharing(sharing);
-      kernels_detail::set_gemm_tail_owner_delay_us(delay_us);
+      kg::kernels_detail::kernel_tuning().gemm_tail_sharing = sharing;
+      kg::kernels_detail::kernel_tuning().gemm_tail_owner_delay_us = delay_us;
       t.sgemm(c.ta, c.tb, c.M, c.N, c.K, c.alpha, a.data(), lda, b.data(), ldb, c.beta, out.data(), c.N);
-      kernels_detail::set_gemm_tail_owner_delay_us(0);
-      kernels_detail::set_gemm_tail_sharing(true);
+      kg::kernels_detail::kernel_tuning().gemm_tail_owner_delay_us = 0;
+      kg::kernels_detail::kernel_tuning().gemm_tail_sharing = true;
       set_num_threads(threads_before);
       return out;
     };
@@ -229,7 +231,7 @@ TEST_P(KernelsGemm, TailSharingIsBitIdentical) {
       EXPECT_EQ(run(threads, true, 3000), serial) << threads << " threads, delayed, M=" << c.M << " N=" << c.N;
     }
   }
-  EXPECT_GT(kernels_detail::gemm_tail_panels_helped(), helped_before);
+  EXPECT_GT(kg::kernels_detail::gemm_tail_panels_helped(), helped_before);
 }
 
 // An exception in one thread's range (here its A packing, before its last block is published) comes back to the
@@ -306,7 +308,7 @@ TEST(GemmUkernelAvx512, TwoStepLoopEqualsOneStep) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
   const kernels_detail::GemmUkernel two = kernels_detail::gemm_ukernel(Isa::avx512);
   kernels_detail::GemmUkernel one = two;
-  ASSERT_TRUE(kernels_detail::gemm_ukernel_candidate_avx512(7, one));
+  ASSERT_TRUE(kg::kernels_detail::gemm_ukernel_candidate_avx512(7, one));
   ASSERT_EQ(one.mr, two.mr);
   ASSERT_EQ(one.nr, two.nr);
   ASSERT_NE(one.fn, two.fn);
@@ -344,21 +346,21 @@ TEST_P(KernelsGemm, SplitsMWhereColumnRangesWouldConflict) {
   const int64_t mr = kernels_detail::gemm_ukernel(isa).mr, M = 40 * mr;  // 40 panels; M % 16 == 0 for 4, 6, 14
   alignas(64) static float c_line[32];                                   // only its address is used
   const float* c = c_line;
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, M, 2));           // rows on lines, sets covered
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, M + 2, 2));      // rows 8 bytes off lines
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, 64, c + 1, M, 2));      // C off a line
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, 1024, 2));       // rows 4 KiB apart
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M + 30, 64, c, 4096, 2));  // 16 KiB apart
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, M, 2 * M, 64, c, 1024, 2));    // N >= 2M: B would cost more
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 31 * mr, M, 64, c, 1024, 2));  // 15.5 panels a thread
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, M, M - 1, 64, c, M - 1, 2));  // N < M: always M
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 1, 1000, 64, c, 1000, 2));     // one panel
+  EXPECT_TRUE(kg::kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, M, 2));           // rows on lines, sets covered
+  EXPECT_FALSE(kg::kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, M + 2, 2));      // rows 8 bytes off lines
+  EXPECT_FALSE(kg::kernels_detail::gemm_splits_over_n(isa, M, M, 64, c + 1, M, 2));      // C off a line
+  EXPECT_FALSE(kg::kernels_detail::gemm_splits_over_n(isa, M, M, 64, c, 1024, 2));       // rows 4 KiB apart
+  EXPECT_FALSE(kg::kernels_detail::gemm_splits_over_n(isa, M, M + 30, 64, c, 4096, 2));  // 16 KiB apart
+  EXPECT_TRUE(kg::kernels_detail::gemm_splits_over_n(isa, M, 2 * M, 64, c, 1024, 2));    // N >= 2M: B would cost more
+  EXPECT_TRUE(kg::kernels_detail::gemm_splits_over_n(isa, 31 * mr, M, 64, c, 1024, 2));  // 15.5 panels a thread
+  EXPECT_FALSE(kg::kernels_detail::gemm_splits_over_n(isa, M, M - 1, 64, c, M - 1, 2));  // N < M: always M
+  EXPECT_TRUE(kg::kernels_detail::gemm_splits_over_n(isa, 1, 1000, 64, c, 1000, 2));     // one panel
   // Where the split over N packs A once up front (two NC blocks a thread, so four passes), set aliasing alone
   // keeps it; lines shared still do not.
   const int64_t nc = kernels_detail::gemm_ukernel(isa).nc;
-  EXPECT_TRUE(kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 256, c, 4096, 2));
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 256, c, 4097, 2));
-  EXPECT_FALSE(kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 16, c, 4096, 2));  // A too small to prepack
+  EXPECT_TRUE(kg::kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 256, c, 4096, 2));
+  EXPECT_FALSE(kg::kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 256, c, 4097, 2));
+  EXPECT_FALSE(kg::kernels_detail::gemm_splits_over_n(isa, 2 * nc, 3 * nc, 16, c, 4096, 2));  // A too small to prepack
 
   // Three transpose pairs within rounding of the reference (ldc = N + 2 in gemm_error: split over M),
   // and the threaded product (rows 4 KiB apart: split over M) equal to the serial one.
@@ -377,12 +379,12 @@ TEST_P(KernelsGemm, StagedCEqualsSerial) {
   const Isa isa = GetParam();
   alignas(64) static float c_line[32];
   const int64_t M = 256, K = 2048;
-  EXPECT_TRUE(kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1024, 2));       // rows 4 KiB apart
-  EXPECT_TRUE(kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1026, 2));       // rows off lines
-  EXPECT_FALSE(kernels_detail::gemm_stages_c(isa, M, 1024, K / 2, c_line, 1024, 2));  // depth too short
-  EXPECT_FALSE(kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1040, 2));      // rows on lines, sets covered
+  EXPECT_TRUE(kg::kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1024, 2));       // rows 4 KiB apart
+  EXPECT_TRUE(kg::kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1026, 2));       // rows off lines
+  EXPECT_FALSE(kg::kernels_detail::gemm_stages_c(isa, M, 1024, K / 2, c_line, 1024, 2));  // depth too short
+  EXPECT_FALSE(kg::kernels_detail::gemm_stages_c(isa, M, 1024, K, c_line, 1040, 2));      // rows on lines, sets covered
   for (const auto& [N, ldc, beta] : {std::tuple<int64_t, int64_t, float>{1024, 1024, 0.5f}, {1024, 1026, 0.f}}) {
-    ASSERT_TRUE(kernels_detail::gemm_stages_c(isa, M, N, K, c_line, ldc, 2));
+    ASSERT_TRUE(kg::kernels_detail::gemm_stages_c(isa, M, N, K, c_line, ldc, 2));
     const auto r = threaded_and_serial(isa, M, N, K, beta, ldc, 51);
     EXPECT_EQ(r.threaded, r.serial) << "N=" << N << " ldc=" << ldc;
     for (int64_t i = 0; i < M; ++i)
