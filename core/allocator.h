@@ -12,12 +12,12 @@
 namespace kg {
 
 struct AllocatorStats {
-  int64_t in_use_bytes = 0;     // held by live tensors (rounded block sizes)
-  int64_t cached_bytes = 0;     // freed blocks kept for reuse
+  int64_t in_use_bytes = 0;  // held by live tensors (rounded block sizes)
+  int64_t cached_bytes = 0;  // freed blocks kept for reuse
   int64_t peak_in_use_bytes = 0;
   int64_t peak_reserved_bytes = 0;  // max of in_use + cached: what the process really held
-  int64_t num_allocs = 0;       // calls to allocate
-  int64_t num_os_allocs = 0;    // of those, how many went to the OS
+  int64_t num_allocs = 0;           // calls to allocate
+  int64_t num_os_allocs = 0;        // of those, how many went to the OS
 };
 
 /// Returns a 64-byte aligned block of at least nbytes (nbytes may be 0). Thread-safe. Throws kg::Error when
@@ -32,7 +32,8 @@ AllocatorStats allocator_stats();
 void reset_peak_stats();
 /// The size class a request is rounded to (exposed for tests): at most 12.5% above nbytes, a multiple of 64.
 size_t allocation_size_class(size_t nbytes);
-/// Turns caching off (every free goes to the OS) or on; on by default. KG_NO_CACHING_ALLOCATOR=1 turns it off.
+/// Turns caching off (every free goes to the OS) or on; on by default. KG_NO_CACHING_ALLOCATOR=1 turns it
+/// off.
 void set_caching_enabled(bool on);
 
 }  // namespace kg

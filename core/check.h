@@ -1,4 +1,5 @@
-// KG_CHECK and kg::Error: the one way kgpose reports bad input or misuse (an exception naming what was wrong).
+// KG_CHECK and kg::Error: the one way kgpose reports bad input or misuse (an exception naming what was
+// wrong).
 #pragma once
 
 #include <sstream>
@@ -35,8 +36,8 @@ std::string str(const Args&... args) {
 
 /// KG_CHECK(cond, parts...): throws kg::Error("parts...") when cond is false (" (at file:line)" appended with
 /// KG_DEBUG_ERRORS).
-#define KG_CHECK(cond, ...)                                                          \
-  do {                                                                               \
+#define KG_CHECK(cond, ...)                                                             \
+  do {                                                                                  \
     if (!(cond)) ::kg::detail::throw_error(__FILE__, __LINE__, ::kg::str(__VA_ARGS__)); \
   } while (0)
 

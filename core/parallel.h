@@ -1,4 +1,5 @@
-// Threads for compute: parallel_for over an index range (OpenMP underneath). The only place with `#pragma omp`.
+// Threads for compute: parallel_for over an index range (OpenMP underneath). The only place with `#pragma
+// omp`.
 #pragma once
 
 #include <cstdint>
@@ -13,9 +14,9 @@ void set_num_threads(int n);
 /// True inside a parallel_for body; nested calls then run serially (no nested parallel regions).
 bool in_parallel_region();
 
-/// Calls fn(b, e) on disjoint chunks [b, e) covering [begin, end), each at least `grain` long (except the last),
-/// in parallel when the range is worth splitting. fn must not throw across threads: an exception thrown in a
-/// chunk is captured and rethrown on the calling thread after all chunks finish.
+/// Calls fn(b, e) on disjoint chunks [b, e) covering [begin, end), each at least `grain` long (except the
+/// last), in parallel when the range is worth splitting. fn must not throw across threads: an exception
+/// thrown in a chunk is captured and rethrown on the calling thread after all chunks finish.
 void parallel_for(int64_t begin, int64_t end, int64_t grain, const std::function<void(int64_t, int64_t)>& fn);
 
 /// parallel_for with a grain chosen for elementwise work over n floats (about 32 KiB a chunk).

@@ -85,7 +85,11 @@ double Generator::normal() {
 }
 
 Generator::State Generator::state() const {
-  return {s_[0], s_[1], s_[2], s_[3], has_spare_ ? std::bit_cast<uint64_t>(spare_) : 0ull,
+  return {s_[0],
+          s_[1],
+          s_[2],
+          s_[3],
+          has_spare_ ? std::bit_cast<uint64_t>(spare_) : 0ull,
           has_spare_ ? 1ull : 0ull};
 }
 

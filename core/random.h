@@ -41,7 +41,8 @@ class Generator {
   uint64_t seed() const { return seed_; }
   State state() const;
   void set_state(const State& s);
-  /// Text form of state() ("w0 w1 ... w5" in hex) for JSON checkpoints; from_string throws kg::Error on bad text.
+  /// Text form of state() ("w0 w1 ... w5" in hex) for JSON checkpoints; from_string throws kg::Error on bad
+  /// text.
   std::string to_string() const;
   static Generator from_string(const std::string& text);
 
@@ -56,8 +57,9 @@ class Generator {
 };
 
 /// Fisher-Yates shuffle of first..last in place, drawing gen.randint(i) for i = n, n-1, ..., 2 (the draws of
-/// randperm, so shuffling 0..n-1 gives randperm(n)). Every shuffle in kgpose goes through here: std::shuffle's
-/// use of the generator is implementation-defined, so its results would differ between standard libraries.
+/// randperm, so shuffling 0..n-1 gives randperm(n)). Every shuffle in kgpose goes through here:
+/// std::shuffle's use of the generator is implementation-defined, so its results would differ between
+/// standard libraries.
 template <typename It>
 void shuffle(It first, It last, Generator& gen) {
   const auto n = static_cast<uint64_t>(last - first);

@@ -47,7 +47,8 @@ std::string safetensors_bytes(const TensorMap& tensors, const MetadataMap& metad
     KG_CHECK(name != "__metadata__", "safetensors: a tensor may not be named __metadata__");
     KG_CHECK(t.defined(), "safetensors: tensor '", name, "' is undefined");
     const size_t nbytes = static_cast<size_t>(t.numel()) * size_of(t.dtype());
-    header[name] = {{"dtype", st_dtype(t.dtype())}, {"shape", t.shape()}, {"data_offsets", {offset, offset + nbytes}}};
+    header[name] = {
+        {"dtype", st_dtype(t.dtype())}, {"shape", t.shape()}, {"data_offsets", {offset, offset + nbytes}}};
     offset += nbytes;
     contig.push_back(t.detach().contiguous());
   }
@@ -64,7 +65,8 @@ std::string safetensors_bytes(const TensorMap& tensors, const MetadataMap& metad
 }
 
 TensorMap parse_safetensors(const std::string& bytes, const std::string& src, MetadataMap* metadata) {
-  KG_CHECK(bytes.size() >= 8, src, ": not a safetensors file (", bytes.size(), " bytes, truncated header length)");
+  KG_CHECK(bytes.size() >= 8, src, ": not a safetensors file (", bytes.size(),
+           " bytes, truncated header length)");
   uint64_t hlen = 0;
   std::memcpy(&hlen, bytes.data(), 8);
   KG_CHECK(hlen <= bytes.size() - 8, src, ": header length ", hlen, " exceeds the file size ", bytes.size(),
@@ -95,8 +97,9 @@ TensorMap parse_safetensors(const std::string& bytes, const std::string& src, Me
     KG_CHECK(e.is_object() && e.contains("dtype") && e.contains("shape") && e.contains("data_offsets"), src,
              ": entry '", name, "' needs dtype, shape and data_offsets");
     DType dt{};
-    KG_CHECK(e["dtype"].is_string() && parse_st_dtype(e["dtype"].get<std::string>(), &dt), src, ": tensor '", name,
-             "' has unsupported dtype ", e["dtype"].dump(), " (expected F32, F64, I32, I64, U8 or BOOL)");
+    KG_CHECK(e["dtype"].is_string() && parse_st_dtype(e["dtype"].get<std::string>(), &dt), src, ": tensor '",
+             name, "' has unsupported dtype ", e["dtype"].dump(),
+             " (expected F32, F64, I32, I64, U8 or BOOL)");
     KG_CHECK(e["shape"].is_array(), src, ": tensor '", name, "' shape is not an array");
     Shape shape;
     for (const auto& d : e["shape"]) {
@@ -105,14 +108,14 @@ TensorMap parse_safetensors(const std::string& bytes, const std::string& src, Me
       shape.push_back(d.get<int64_t>());
     }
     const auto& off = e["data_offsets"];
-    KG_CHECK(off.is_array() && off.size() == 2 && off[0].is_number_unsigned() && off[1].is_number_unsigned(), src,
-             ": tensor '", name, "' data_offsets must be [begin, end]");
+    KG_CHECK(off.is_array() && off.size() == 2 && off[0].is_number_unsigned() && off[1].is_number_unsigned(),
+             src, ": tensor '", name, "' data_offsets must be [begin, end]");
     const size_t b = off[0].get<size_t>(), en = off[1].get<size_t>();
     const size_t want = static_cast<size_t>(numel_of(shape)) * size_of(dt);
     KG_CHECK(b <= en && en <= data_size, src, ": tensor '", name, "' data [", b, ", ", en,
              ") lies outside the data section of ", data_size, " bytes (truncated file?)");
-    KG_CHECK(en - b == want, src, ": tensor '", name, "' has ", en - b, " bytes but shape ", shape_str(shape), " of ",
-             st_dtype(dt), " needs ", want);
+    KG_CHECK(en - b == want, src, ": tensor '", name, "' has ", en - b, " bytes but shape ", shape_str(shape),
+             " of ", st_dtype(dt), " needs ", want);
     ranges.emplace_back(b, en);
     Tensor t = empty(shape, dt);
     if (want) std::memcpy(t.raw_data(), data + b, want);
@@ -125,7 +128,8 @@ TensorMap parse_safetensors(const std::string& bytes, const std::string& src, Me
   return out;
 }
 
-void save_safetensors(const std::filesystem::path& path, const TensorMap& tensors, const MetadataMap& metadata) {
+void save_safetensors(const std::filesystem::path& path, const TensorMap& tensors,
+                      const MetadataMap& metadata) {
   const std::string bytes = safetensors_bytes(tensors, metadata);
   write_atomically(path, [&](const std::filesystem::path& tmp) {
     std::ofstream f(tmp, std::ios::binary);

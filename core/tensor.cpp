@@ -15,7 +15,9 @@
 
 namespace kg {
 
-int64_t Tensor::size(int64_t d) const { return shape()[static_cast<size_t>(normalize_dim(d, dim(), "size"))]; }
+int64_t Tensor::size(int64_t d) const {
+  return shape()[static_cast<size_t>(normalize_dim(d, dim(), "size"))];
+}
 int64_t Tensor::stride(int64_t d) const {
   return strides()[static_cast<size_t>(normalize_dim(d, dim(), "stride"))];
 }
@@ -58,7 +60,8 @@ std::string Tensor::to_string(int64_t max_elems) const {
   if (requires_grad()) os << ", requires_grad";
   os << ") [";
   std::vector<double> v = to_vector<double>();
-  for (int64_t i = 0; i < std::min<int64_t>(max_elems, numel()); ++i) os << (i ? ", " : "") << std::setprecision(6) << v[i];
+  for (int64_t i = 0; i < std::min<int64_t>(max_elems, numel()); ++i)
+    os << (i ? ", " : "") << std::setprecision(6) << v[i];
   if (numel() > max_elems) os << ", ...";
   os << "]";
   return os.str();
@@ -169,7 +172,8 @@ void copy_into(const Tensor& dst, const Tensor& src) {
     char* d = static_cast<char*>(dst.raw_data());
     const char* s = static_cast<const char*>(src.raw_data());
     parallel_for(0, dst.numel(), 1 << 16, [&](int64_t b, int64_t e) {
-      std::memcpy(d + b * static_cast<int64_t>(es), s + b * static_cast<int64_t>(es), static_cast<size_t>(e - b) * es);
+      std::memcpy(d + b * static_cast<int64_t>(es), s + b * static_cast<int64_t>(es),
+                  static_cast<size_t>(e - b) * es);
     });
     return;
   }
@@ -182,8 +186,8 @@ void copy_into(const Tensor& dst, const Tensor& src) {
         D* dp = d + off[0];
         const S* sp = s + off[1];
         if (st[0] == 1 && st[1] == 1) {
-          // memcpy for rows of one dtype (cat, slices): in 20 training steps of the synthetic preset these row
-          // copies took 0.29-0.34 s with the element loop and 0.25-0.26 s with memcpy.
+          // memcpy for rows of one dtype (cat, slices): in 20 training steps of the synthetic preset these
+          // row copies took 0.29-0.34 s with the element loop and 0.25-0.26 s with memcpy.
           if constexpr (std::is_same_v<D, S>)
             std::memcpy(dp, sp, sizeof(D) * static_cast<size_t>(len));
           else

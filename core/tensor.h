@@ -3,7 +3,8 @@
 // Copies of a Tensor share one TensorImpl (like torch::Tensor): t2 = t aliases t. Views (view, permute,
 // transpose, slice, expand, squeeze, unsqueeze, select) share storage with their base and record a backward
 // node, so gradients flow through them. Ops in core/ops/ read any strides and make inputs contiguous where
-// their kernels need it. See core/ops.h for the ops; this header holds the handle, views and autograd entry points.
+// their kernels need it. See core/ops.h for the ops; this header holds the handle, views and autograd entry
+// points.
 #pragma once
 
 #include <cstdint>
@@ -64,7 +65,8 @@ class Tensor {
     return static_cast<T*>(impl().storage->data()) + impl().offset;
   }
   void* raw_data() const {
-    return static_cast<char*>(impl().storage->data()) + impl().offset * static_cast<int64_t>(size_of(dtype()));
+    return static_cast<char*>(impl().storage->data()) +
+           impl().offset * static_cast<int64_t>(size_of(dtype()));
   }
   /// The single element of a one-element tensor, converted to double.
   double item() const;
@@ -85,9 +87,12 @@ class Tensor {
   Tensor flatten(int64_t start_dim = 0, int64_t end_dim = -1) const;
   Tensor permute(const std::vector<int64_t>& dims) const;
   Tensor transpose(int64_t d0, int64_t d1) const;
-  /// Elements start, start+step, ... < end along dim (end clamped to the size; negative start/end count from the end).
+  /// Elements start, start+step, ... < end along dim (end clamped to the size; negative start/end count from
+  /// the end).
   Tensor slice(int64_t dim, int64_t start, int64_t end, int64_t step = 1) const;
-  Tensor narrow(int64_t dim, int64_t start, int64_t length) const { return slice(dim, start, start + length); }
+  Tensor narrow(int64_t dim, int64_t start, int64_t length) const {
+    return slice(dim, start, start + length);
+  }
   /// Drops dim by indexing it at i.
   Tensor select(int64_t dim, int64_t i) const;
   /// Broadcasts size-1 dims (and new leading dims) to `shape` with stride 0; -1 keeps a size.
@@ -153,7 +158,8 @@ Tensor from_blob(void* data, const Shape& shape, DType dtype, std::function<void
 class Generator;
 /// Uniform [lo, hi) / normal(mean, std) values drawn from `gen` in row-major order.
 Tensor rand(const Shape& shape, Generator& gen, double lo = 0.0, double hi = 1.0, DType dtype = DType::f32);
-Tensor randn(const Shape& shape, Generator& gen, double mean = 0.0, double stddev = 1.0, DType dtype = DType::f32);
+Tensor randn(const Shape& shape, Generator& gen, double mean = 0.0, double stddev = 1.0,
+             DType dtype = DType::f32);
 /// A random permutation of 0..n-1 (i64), Fisher-Yates with `gen`.
 Tensor randperm(int64_t n, Generator& gen);
 

@@ -42,8 +42,8 @@ int key_id(const std::string& key, const std::filesystem::path& path, const char
 
 std::vector<double> numbers(const json& j, const char* key, size_t n, const std::filesystem::path& path,
                             const std::string& where) {
-  KG_CHECK(j.is_object() && j.contains(key) && j[key].is_array() && j[key].size() == n, path.string(), ": ", where,
-           ": expected '", key, "' as ", n, " numbers");
+  KG_CHECK(j.is_object() && j.contains(key) && j[key].is_array() && j[key].size() == n, path.string(), ": ",
+           where, ": expected '", key, "' as ", n, " numbers");
   std::vector<double> v;
   for (const json& x : j[key]) {
     KG_CHECK(x.is_number() && std::isfinite(x.get<double>()), path.string(), ": ", where, ": '", key,
@@ -67,11 +67,13 @@ int integer(const json& j, const char* key, const std::filesystem::path& path, c
   return static_cast<int>(v);
 }
 
-Eigen::Matrix3d rotation(const std::vector<double>& v, const std::filesystem::path& path, const std::string& where) {
+Eigen::Matrix3d rotation(const std::vector<double>& v, const std::filesystem::path& path,
+                         const std::string& where) {
   Eigen::Matrix3d R;
   for (int i = 0; i < 9; ++i) R(i / 3, i % 3) = v[static_cast<size_t>(i)];
-  KG_CHECK((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() <= 1e-3 && R.determinant() > 0,
-           path.string(), ": ", where, ": the rotation is not a rotation matrix (|R^T R - I| > 1e-3 or det <= 0)");
+  KG_CHECK(
+      (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() <= 1e-3 && R.determinant() > 0,
+      path.string(), ": ", where, ": the rotation is not a rotation matrix (|R^T R - I| > 1e-3 or det <= 0)");
   return R;
 }
 
@@ -95,7 +97,8 @@ std::map<int, BopModelInfo> read_bop_models_info(const std::filesystem::path& pa
       KG_CHECK(info.size[k] >= 0, path.string(), ": ", where, ": '", sizes[k], "' must be >= 0");
     }
     if (m.contains("symmetries_discrete")) {
-      KG_CHECK(m["symmetries_discrete"].is_array(), path.string(), ": ", where, ": 'symmetries_discrete' must be a list");
+      KG_CHECK(m["symmetries_discrete"].is_array(), path.string(), ": ", where,
+               ": 'symmetries_discrete' must be a list");
       for (size_t s = 0; s < m["symmetries_discrete"].size(); ++s) {
         const std::string w = where + ", symmetries_discrete[" + std::to_string(s) + "]";
         json wrap = {{"m", m["symmetries_discrete"][s]}};
@@ -113,7 +116,8 @@ std::map<int, BopModelInfo> read_bop_models_info(const std::filesystem::path& pa
       for (size_t s = 0; s < m["symmetries_continuous"].size(); ++s) {
         const std::string w = where + ", symmetries_continuous[" + std::to_string(s) + "]";
         const json& c = m["symmetries_continuous"][s];
-        const std::vector<double> axis = numbers(c, "axis", 3, path, w), offset = numbers(c, "offset", 3, path, w);
+        const std::vector<double> axis = numbers(c, "axis", 3, path, w),
+                                  offset = numbers(c, "offset", 3, path, w);
         BopModelInfo::Continuous cs;
         cs.axis = Eigen::Vector3d(axis[0], axis[1], axis[2]);
         cs.offset = Eigen::Vector3d(offset[0], offset[1], offset[2]) / 1000.0;
@@ -186,7 +190,8 @@ std::map<int, std::vector<BopGtInfo>> read_bop_scene_gt_info(const std::filesyst
       g.px_count_valid = integer(list[i], "px_count_valid", path, where);
       g.px_count_visib = integer(list[i], "px_count_visib", path, where);
       g.visib_fract = number(list[i], "visib_fract", path, where);
-      KG_CHECK(g.visib_fract >= 0 && g.visib_fract <= 1, path.string(), ": ", where, ": visib_fract must be in [0, 1]");
+      KG_CHECK(g.visib_fract >= 0 && g.visib_fract <= 1, path.string(), ": ", where,
+               ": visib_fract must be in [0, 1]");
       out[im].push_back(g);
     }
   }
@@ -204,8 +209,8 @@ std::vector<BopTarget> read_bop_targets(const std::filesystem::path& path) {
     t.im_id = integer(j[i], "im_id", path, where);
     t.obj_id = integer(j[i], "obj_id", path, where);
     t.inst_count = integer(j[i], "inst_count", path, where);
-    KG_CHECK(t.scene_id >= 0 && t.im_id >= 0 && t.obj_id >= 1 && t.inst_count >= 1, path.string(), ": ", where,
-             ": expected scene_id, im_id >= 0, obj_id >= 1 and inst_count >= 1");
+    KG_CHECK(t.scene_id >= 0 && t.im_id >= 0 && t.obj_id >= 1 && t.inst_count >= 1, path.string(), ": ",
+             where, ": expected scene_id, im_id >= 0, obj_id >= 1 and inst_count >= 1");
     out.push_back(t);
   }
   return out;

@@ -1,7 +1,7 @@
-// The BOP benchmark's annotation files (bop_toolkit's docs/bop_datasets_format.md, the "BOP-scenewise" layout):
-// models_info.json, and per scene folder scene_gt.json, scene_gt_info.json, scene_camera.json; the dataset's
-// test_targets_bop19.json. Units are converted on reading: BOP's millimetres become metres here, and a depth
-// PNG's value times depth_scale is millimetres.
+// The BOP benchmark's annotation files (bop_toolkit's docs/bop_datasets_format.md, the "BOP-scenewise"
+// layout): models_info.json, and per scene folder scene_gt.json, scene_gt_info.json, scene_camera.json; the
+// dataset's test_targets_bop19.json. Units are converted on reading: BOP's millimetres become metres here,
+// and a depth PNG's value times depth_scale is millimetres.
 #pragma once
 
 #include <array>
@@ -15,18 +15,18 @@ namespace kg::data {
 
 /// One object model's entry of models_info.json, in metres.
 struct BopModelInfo {
-  double diameter = 0;                   // the largest distance between two model vertices
+  double diameter = 0;  // the largest distance between two model vertices
   Eigen::Vector3d min = Eigen::Vector3d::Zero(), size = Eigen::Vector3d::Zero();  // 3D bounding box
-  std::vector<Eigen::Matrix4d> symmetries_discrete;  // x -> R x + t, t in metres
+  std::vector<Eigen::Matrix4d> symmetries_discrete;                               // x -> R x + t, t in metres
   struct Continuous {
     Eigen::Vector3d axis, offset;  // offset in metres
   };
   std::vector<Continuous> symmetries_continuous;
 };
 
-/// models_info.json: obj_id -> info. Throws kg::Error naming the file and the object when it is not valid JSON,
-/// an id is not a positive integer, or a field is missing, of the wrong type or out of range (diameter <= 0, a
-/// symmetry that is not 16 numbers with a rotation in its top left, an axis of length 0).
+/// models_info.json: obj_id -> info. Throws kg::Error naming the file and the object when it is not valid
+/// JSON, an id is not a positive integer, or a field is missing, of the wrong type or out of range (diameter
+/// <= 0, a symmetry that is not 16 numbers with a rotation in its top left, an axis of length 0).
 std::map<int, BopModelInfo> read_bop_models_info(const std::filesystem::path& path);
 
 /// One annotated instance of scene_gt.json, pose in metres.
@@ -37,7 +37,8 @@ struct BopGtInstance {
 };
 
 /// scene_gt.json: im_id -> instances in file order (their index is the GTID of the masks IMID_GTID.png).
-/// Throws kg::Error naming the file and the image when a field is missing or wrong (R not a rotation to 1e-3).
+/// Throws kg::Error naming the file and the image when a field is missing or wrong (R not a rotation to
+/// 1e-3).
 std::map<int, std::vector<BopGtInstance>> read_bop_scene_gt(const std::filesystem::path& path);
 
 /// One image's entry of scene_camera.json.

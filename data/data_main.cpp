@@ -1,5 +1,5 @@
-// kgpose_data: dataset inspection (`inspect ROOT FRAME`): objects, poses, K, depth and point counts, and a PNG
-// with the projected model points and keypoints so users can check their data and units.
+// kgpose_data: dataset inspection (`inspect ROOT FRAME`): objects, poses, K, depth and point counts, and a
+// PNG with the projected model points and keypoints so users can check their data and units.
 #include <cstdio>
 #include <iostream>
 #include <set>
@@ -59,7 +59,8 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   j["objects"] = nlohmann::json::array();
   j["warnings"] = nlohmann::json::array();
   if (raw.meta.factor_depth != 10000.0)
-    j["warnings"].push_back("factor_depth is " + std::to_string(raw.meta.factor_depth) + ", YCB-Video uses 10000");
+    j["warnings"].push_back("factor_depth is " + std::to_string(raw.meta.factor_depth) +
+                            ", YCB-Video uses 10000");
   if (const std::string w = depth_scale_warning(median_depth, raw.meta.factor_depth); !w.empty())
     j["warnings"].push_back(w);
 
@@ -84,7 +85,8 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
       const Eigen::Vector3d c = R * x + t;
       if (c.z() <= 1e-6) return false;
       const Eigen::Vector3d q = K * c;
-      px = cv::Point(static_cast<int>(std::lround(q.x() / q.z())), static_cast<int>(std::lround(q.y() / q.z())));
+      px = cv::Point(static_cast<int>(std::lround(q.x() / q.z())),
+                     static_cast<int>(std::lround(q.y() / q.z())));
       return px.x >= 0 && px.y >= 0 && px.x < canvas.cols && px.y < canvas.rows;
     };
     for (Eigen::Index k = 0; k < m.points.rows(); ++k) {
@@ -99,13 +101,16 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
     // The usual unit mistakes (mm models, mm translations) throw the projection far off the mask.
     if (in_img < m.points.rows() / 10)
       j["warnings"].push_back(o["name"].get<std::string>() + ": only " + std::to_string(in_img) + " of " +
-                              std::to_string(m.points.rows()) + " model points project into the image (units or pose?)");
+                              std::to_string(m.points.rows()) +
+                              " model points project into the image (units or pose?)");
     else if (in_mask < in_img / 2)
       j["warnings"].push_back(o["name"].get<std::string>() + ": only " + std::to_string(in_mask) + " of " +
-                              std::to_string(in_img) + " projected model points fall on its label (units or pose?)");
+                              std::to_string(in_img) +
+                              " projected model points fall on its label (units or pose?)");
     for (int k = 0; k < 8; ++k) {
       cv::Point px;
-      if (project(m.keypoints.row(k).transpose(), px)) cv::circle(canvas, px, 4, cv::Scalar(255, 255, 255), 2);
+      if (project(m.keypoints.row(k).transpose(), px))
+        cv::circle(canvas, px, 4, cv::Scalar(255, 255, 255), 2);
     }
     cv::Point pc;
     if (project(m.center, pc)) cv::drawMarker(canvas, pc, col, cv::MARKER_CROSS, 12, 2);
@@ -120,20 +125,23 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   std::printf("frame %s  %dx%d  factor_depth %g  K %s\n", id.rel().c_str(), raw.rgb.cols, raw.rgb.rows,
               raw.meta.factor_depth, raw.meta.has_intrinsic ? "(intrinsic_matrix)" : "(K1/K2 rule)");
   for (int r = 0; r < 3; ++r) std::printf("  [%10.4f %10.4f %10.4f]\n", K(r, 0), K(r, 1), K(r, 2));
-  std::printf("valid depth pixels %lld (after filling %lld), median depth %.3f m, sampled points %lld (%zu distinct pixels)\n",
-              static_cast<long long>(s.valid_depth_pixels), static_cast<long long>(s.filled_depth_pixels),
-              median_depth, static_cast<long long>(s.num_points), distinct.size());
+  std::printf(
+      "valid depth pixels %lld (after filling %lld), median depth %.3f m, sampled points %lld (%zu distinct "
+      "pixels)\n",
+      static_cast<long long>(s.valid_depth_pixels), static_cast<long long>(s.filled_depth_pixels),
+      median_depth, static_cast<long long>(s.num_points), distinct.size());
   for (const auto& o : j["objects"]) {
-    std::printf("object %2d %-22s label px %6d  points %6lld  model pts on label %lld/%lld\n", o["cls"].get<int>(),
-                o["name"].get<std::string>().c_str(), o["label_pixels"].get<int>(),
+    std::printf("object %2d %-22s label px %6d  points %6lld  model pts on label %lld/%lld\n",
+                o["cls"].get<int>(), o["name"].get<std::string>().c_str(), o["label_pixels"].get<int>(),
                 static_cast<long long>(o["sampled_points"].get<int64_t>()),
                 static_cast<long long>(o["model_points_on_label"].get<int64_t>()),
                 static_cast<long long>(o["model_points_in_image"].get<int64_t>()));
     for (int r = 0; r < 3; ++r)
       std::printf("    R [%8.5f %8.5f %8.5f]%s\n", o["R"][r][0].get<double>(), o["R"][r][1].get<double>(),
                   o["R"][r][2].get<double>(),
-                  r == 0 ? ("  t [" + std::to_string(o["t"][0].get<double>()) + " " + std::to_string(o["t"][1].get<double>()) +
-                            " " + std::to_string(o["t"][2].get<double>()) + "] m")
+                  r == 0 ? ("  t [" + std::to_string(o["t"][0].get<double>()) + " " +
+                            std::to_string(o["t"][1].get<double>()) + " " +
+                            std::to_string(o["t"][2].get<double>()) + "] m")
                                .c_str()
                          : "");
   }
@@ -154,7 +162,8 @@ int main(int argc, char** argv) {
   ins->add_option("ROOT", root, "dataset root (YCB-Video layout)")->required();
   ins->add_option("FRAME", frame, "frame id: 0048/000001, data/0048/000001 or data_syn/000001")->required();
   ins->add_flag("--json", json, "print the facts as JSON");
-  ins->add_option("--png", png, "write an overlay PNG of projected model points (dots) and keypoints (circles)");
+  ins->add_option("--png", png,
+                  "write an overlay PNG of projected model points (dots) and keypoints (circles)");
   ins->add_option("--keypoints", kp_dir, "keypoint folder (default ROOT/keypoints)");
   ins->add_option("--points", n_points, "points to sample (default 12800)");
   CLI11_PARSE(app, argc, argv);

@@ -24,18 +24,19 @@ DataLoader::DataLoader(std::shared_ptr<const YcbVideoDataset> dataset, LoaderOpt
   KG_CHECK(opt_.num_workers >= 1, "DataLoader: num_workers must be >= 1, got ", opt_.num_workers);
   KG_CHECK(opt_.prefetch_batches >= 1, "DataLoader: prefetch_batches must be >= 1");
   KG_CHECK(opt_.nice >= 0 && opt_.nice <= 19, "DataLoader: nice must be in [0, 19], got ", opt_.nice);
-  KG_CHECK(opt_.world_size >= 1 && opt_.rank >= 0 && opt_.rank < opt_.world_size, "DataLoader: rank ", opt_.rank,
-           " outside [0, world_size = ", opt_.world_size, ")");
+  KG_CHECK(opt_.world_size >= 1 && opt_.rank >= 0 && opt_.rank < opt_.world_size, "DataLoader: rank ",
+           opt_.rank, " outside [0, world_size = ", opt_.world_size, ")");
   if (opt_.real_ratio >= 0) {
     KG_CHECK(opt_.real_ratio <= 1, "DataLoader: real_ratio must be in [0, 1], got ", opt_.real_ratio);
     KG_CHECK(opt_.real_ratio == 0 || !ds_->real_indices().empty(), "DataLoader: real_ratio ", opt_.real_ratio,
              " but the list has no real frame");
-    KG_CHECK(opt_.real_ratio == 1 || !ds_->synthetic_indices().empty(), "DataLoader: real_ratio ", opt_.real_ratio,
-             " but the list has no synthetic frame");
+    KG_CHECK(opt_.real_ratio == 1 || !ds_->synthetic_indices().empty(), "DataLoader: real_ratio ",
+             opt_.real_ratio, " but the list has no synthetic frame");
   }
   const int64_t total = opt_.epoch_size > 0 ? opt_.epoch_size : static_cast<int64_t>(ds_->size());
   const int64_t per_rank = total / opt_.world_size;
-  num_batches_ = opt_.drop_last ? per_rank / opt_.batch_size : (per_rank + opt_.batch_size - 1) / opt_.batch_size;
+  num_batches_ =
+      opt_.drop_last ? per_rank / opt_.batch_size : (per_rank + opt_.batch_size - 1) / opt_.batch_size;
 }
 
 DataLoader::~DataLoader() { stop(); }
@@ -57,15 +58,15 @@ std::vector<size_t> DataLoader::epoch_order(int64_t epoch) const {
     for (size_t i = 0; i < n; ++i) perm[i] = i;
     // Cycle through fresh permutations when the epoch is longer than the list.
     for (size_t p = 0; p < global.size(); ++p) {
-      if (p % n == 0 && opt_.shuffle)
-        shuffle(perm.begin(), perm.end(), gen);
+      if (p % n == 0 && opt_.shuffle) shuffle(perm.begin(), perm.end(), gen);
       global[p] = perm[p % n];
     }
   }
   // Rank r takes global slots r, r + W, r + 2W, ... (equal counts: the tail remainder is dropped).
   const int64_t per_rank = total / opt_.world_size;
   std::vector<size_t> mine(static_cast<size_t>(per_rank));
-  for (int64_t i = 0; i < per_rank; ++i) mine[static_cast<size_t>(i)] = global[static_cast<size_t>(i * opt_.world_size + opt_.rank)];
+  for (int64_t i = 0; i < per_rank; ++i)
+    mine[static_cast<size_t>(i)] = global[static_cast<size_t>(i * opt_.world_size + opt_.rank)];
   return mine;
 }
 
@@ -84,7 +85,8 @@ void DataLoader::start_epoch(int64_t epoch) {
   epoch_ = epoch;
   order_ = epoch_order(epoch);
   slot_of_.resize(order_.size());
-  for (size_t i = 0; i < order_.size(); ++i) slot_of_[i] = static_cast<int64_t>(i) * opt_.world_size + opt_.rank;
+  for (size_t i = 0; i < order_.size(); ++i)
+    slot_of_[i] = static_cast<int64_t>(i) * opt_.world_size + opt_.rank;
   {
     std::lock_guard<std::mutex> lock(mu_);
     stop_ = false;
@@ -106,13 +108,14 @@ std::optional<Batch> DataLoader::next() {
     Batch b = std::move(ready_[next_out_]);
     ready_.erase(next_out_);
     ++next_out_;
-    cv_.notify_all();  // a prefetch slot is free
+    cv_.notify_all();          // a prefetch slot is free
     if (b.size > 0) return b;  // every frame of this batch failed: skip it
   }
 }
 
 void DataLoader::worker() {
-  // This thread only (Linux: nice is per thread). Raising it needs no privilege; a failure leaves the priority.
+  // This thread only (Linux: nice is per thread). Raising it needs no privilege; a failure leaves the
+  // priority.
   const auto tid = static_cast<id_t>(gettid());
   if (opt_.nice != 0) {
     errno = 0;
@@ -126,7 +129,9 @@ void DataLoader::worker() {
     int64_t b;
     {
       std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait(lock, [&] { return stop_ || next_build_ >= num_batches_ || next_build_ < next_out_ + opt_.prefetch_batches; });
+      cv_.wait(lock, [&] {
+        return stop_ || next_build_ >= num_batches_ || next_build_ < next_out_ + opt_.prefetch_batches;
+      });
       if (stop_ || next_build_ >= num_batches_) return;
       b = next_build_++;
     }
@@ -150,12 +155,14 @@ Batch DataLoader::make_batch(int64_t b) {
     const auto slot = static_cast<uint64_t>(slot_of_[static_cast<size_t>(i)]);
     size_t pos = order_[static_cast<size_t>(i)];
     for (int attempt = 0; attempt <= opt_.max_retries; ++attempt) {
-      Generator gen = Generator::derive(opt_.seed, {static_cast<uint64_t>(epoch_), slot, static_cast<uint64_t>(attempt)});
+      Generator gen =
+          Generator::derive(opt_.seed, {static_cast<uint64_t>(epoch_), slot, static_cast<uint64_t>(attempt)});
       if (attempt > 0) {
         // Substitute: a random frame of the same kind (real / synthetic) when the ratio is in use.
         const FrameId& bad = ds_->frame(pos);
-        const auto& pool = opt_.real_ratio >= 0 ? (bad.synthetic() ? ds_->synthetic_indices() : ds_->real_indices())
-                                                : std::vector<size_t>{};
+        const auto& pool = opt_.real_ratio >= 0
+                               ? (bad.synthetic() ? ds_->synthetic_indices() : ds_->real_indices())
+                               : std::vector<size_t>{};
         pos = pool.empty() ? gen.randint(ds_->size()) : pool[gen.randint(pool.size())];
       }
       try {

@@ -23,16 +23,16 @@ namespace kg::data {
 struct LoaderOptions {
   int64_t batch_size = 4;
   int num_workers = 2;
-  int prefetch_batches = 4;   ///< batches built ahead of the consumer (bounds memory)
+  int prefetch_batches = 4;  ///< batches built ahead of the consumer (bounds memory)
   bool shuffle = true;
-  bool drop_last = true;      ///< drop a final incomplete batch
+  bool drop_last = true;  ///< drop a final incomplete batch
   uint64_t seed = 0;
   /// < 0: use the list as is (shuffled when `shuffle`). In [0, 1]: every slot independently draws a random
   /// real frame with this probability, else a random synthetic frame (FFB6D: 0.2).
   double real_ratio = -1;
-  int64_t epoch_size = 0;     ///< samples per epoch over all ranks; 0 = the list size
+  int64_t epoch_size = 0;  ///< samples per epoch over all ranks; 0 = the list size
   int rank = 0, world_size = 1;
-  int max_retries = 10;       ///< substitute frames tried for a bad frame before the slot is dropped
+  int max_retries = 10;           ///< substitute frames tried for a bad frame before the slot is dropped
   bool report_bad_frames = true;  ///< print each bad frame's error once to stderr
   /// Added to each loader thread's nice value (Linux), 0..19: below the compute threads' priority the loader
   /// fills their idle time instead of preempting one of them inside a parallel region (which stalls the
@@ -40,9 +40,10 @@ struct LoaderOptions {
   int nice = 10;
 };
 
-/// Iterates batches of a dataset. Batch b of epoch e is the same for a given (seed, rank, world_size, options)
-/// whatever the number of workers or timing: sample slot p uses Generator::derive(seed, {e, p, attempt}).
-/// A frame whose load throws (kg::Error or another std::exception) is reported, counted and replaced by a deterministic substitute.
+/// Iterates batches of a dataset. Batch b of epoch e is the same for a given (seed, rank, world_size,
+/// options) whatever the number of workers or timing: sample slot p uses Generator::derive(seed, {e, p,
+/// attempt}). A frame whose load throws (kg::Error or another std::exception) is reported, counted and
+/// replaced by a deterministic substitute.
 ///
 ///   DataLoader dl(ds, opt);
 ///   for (int64_t e = 0; e < epochs; ++e) { dl.start_epoch(e); while (auto b = dl.next()) train(*b); }
@@ -79,7 +80,7 @@ class DataLoader {
   LoaderOptions opt_;
   int64_t num_batches_ = 0;
   int64_t epoch_ = -1;
-  std::vector<size_t> order_;  // this rank's dataset positions
+  std::vector<size_t> order_;     // this rank's dataset positions
   std::vector<int64_t> slot_of_;  // global slot index of each entry of order_
 
   std::vector<std::thread> threads_;

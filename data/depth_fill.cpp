@@ -33,7 +33,8 @@ cv::Mat top_mask(const cv::Mat& d) {
 }  // namespace
 
 cv::Mat fill_depth_multiscale(const cv::Mat& depth_m, const DepthFillOptions& opt) {
-  KG_CHECK(depth_m.type() == CV_32FC1, "fill_depth_multiscale: expected CV_32FC1 metres, got type ", depth_m.type());
+  KG_CHECK(depth_m.type() == CV_32FC1, "fill_depth_multiscale: expected CV_32FC1 metres, got type ",
+           depth_m.type());
   const float max_depth = static_cast<float>(opt.max_depth);
   const cv::Mat valid = depth_m > kValid;
   const cv::Mat near = valid & (depth_m <= 1.0f);

@@ -26,7 +26,8 @@ constexpr int kMaxDim = 1024;
 }  // namespace
 
 GridKnn::GridKnn(const float* p, int64_t n, int k_hint) : n_(n) {
-  KG_CHECK(n >= 1 && n < std::numeric_limits<int32_t>::max(), "GridKnn: expected 1 <= n < 2^31 points, got ", n);
+  KG_CHECK(n >= 1 && n < std::numeric_limits<int32_t>::max(), "GridKnn: expected 1 <= n < 2^31 points, got ",
+           n);
   std::vector<int32_t> rest;
   rest.reserve(static_cast<size_t>(n));
   float hi[3] = {-std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity(),
@@ -34,8 +35,8 @@ GridKnn::GridKnn(const float* p, int64_t n, int k_hint) : n_(n) {
   for (int a = 0; a < 3; ++a) lo_[a] = std::numeric_limits<float>::infinity();
   for (int64_t i = 0; i < n; ++i) {
     const float* pi = p + 3 * i;
-    KG_CHECK(std::isfinite(pi[0]) && std::isfinite(pi[1]) && std::isfinite(pi[2]), "GridKnn: support point ", i,
-             " is not finite (", pi[0], ", ", pi[1], ", ", pi[2], ")");
+    KG_CHECK(std::isfinite(pi[0]) && std::isfinite(pi[1]) && std::isfinite(pi[2]), "GridKnn: support point ",
+             i, " is not finite (", pi[0], ", ", pi[1], ", ", pi[2], ")");
     if (pi[0] == 0.f && pi[1] == 0.f && pi[2] == 0.f) {
       origin_ids_.push_back(static_cast<int32_t>(i));
       continue;
@@ -77,7 +78,8 @@ GridKnn::GridKnn(const float* p, int64_t n, int k_hint) : n_(n) {
   // A point's cell: floor((p - lo) / h), clamped (rounding may put the largest coordinate one past the end).
   const auto cell_of = [&](const float* pi) {
     int c[3];
-    for (int a = 0; a < 3; ++a) c[a] = std::min(dim_[a] - 1, std::max(0, static_cast<int>((pi[a] - lo_[a]) * inv_h_)));
+    for (int a = 0; a < 3; ++a)
+      c[a] = std::min(dim_[a] - 1, std::max(0, static_cast<int>((pi[a] - lo_[a]) * inv_h_)));
     return (static_cast<int64_t>(c[2]) * dim_[1] + c[1]) * dim_[0] + c[0];
   };
   const int64_t cells = num_cells();
@@ -87,7 +89,8 @@ GridKnn::GridKnn(const float* p, int64_t n, int k_hint) : n_(n) {
     cell[static_cast<size_t>(r)] = cell_of(p + 3 * int64_t(rest[static_cast<size_t>(r)]));
     ++cell_start_[static_cast<size_t>(cell[static_cast<size_t>(r)] + 1)];
   }
-  for (int64_t c = 0; c < cells; ++c) cell_start_[static_cast<size_t>(c + 1)] += cell_start_[static_cast<size_t>(c)];
+  for (int64_t c = 0; c < cells; ++c)
+    cell_start_[static_cast<size_t>(c + 1)] += cell_start_[static_cast<size_t>(c)];
   std::vector<int32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
   x_.resize(static_cast<size_t>(m)), y_.resize(static_cast<size_t>(m)), z_.resize(static_cast<size_t>(m));
   id_.resize(static_cast<size_t>(m));
@@ -104,10 +107,12 @@ void GridKnn::query_rows(const float* q, int64_t begin, int64_t end, int k, int6
   const KernelTable& kt = kernels();
   std::vector<float> ld(static_cast<size_t>(k));
   std::vector<int32_t> lpos(static_cast<size_t>(k));
-  // One query's candidates, ring by ring: distances and point indices. The list (ld, lpos) holds positions in them.
+  // One query's candidates, ring by ring: distances and point indices. The list (ld, lpos) holds positions in
+  // them.
   std::vector<float> cd(static_cast<size_t>(n_));
   std::vector<int32_t> cid(static_cast<size_t>(n_));
-  // Queries at the origin (pixels without depth) all have the same answer, and lie far from the grid: one search.
+  // Queries at the origin (pixels without depth) all have the same answer, and lie far from the grid: one
+  // search.
   const int64_t* origin_row = nullptr;
   for (int64_t i = begin; i < end; ++i) {
     const float qx = q[3 * i], qy = q[3 * i + 1], qz = q[3 * i + 2];
@@ -172,8 +177,8 @@ void GridKnn::query_rows(const float* q, int64_t begin, int64_t end, int k, int6
         if (all) break;
         if (cnt < k) continue;
         // Every point outside the cube lies beyond its faces that are inside the grid (none lies past the
-        // grid). Done when the k-th distance is below that, less the faces' rounding (face_tol_) and a relative
-        // margin for the distances' own.
+        // grid). Done when the k-th distance is below that, less the faces' rounding (face_tol_) and a
+        // relative margin for the distances' own.
         float margin = std::numeric_limits<float>::infinity();
         for (int a = 0; a < 3; ++a) {
           if (c0[a] > 0) margin = std::min(margin, qa[a] - (lo_[a] + float(c0[a]) * h_));

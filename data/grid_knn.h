@@ -8,19 +8,20 @@
 namespace kg::data {
 
 /// A search index over n support points (n, 3) in a dense grid of cubic cells about as wide as the typical
-/// distance to a point's k_hint-th neighbour, points sorted by cell. A query scans the cube of 3 x 3 x 3 cells
-/// around its own and widens it ring by ring until the k-th distance found is below the distance to the cube's
-/// boundary. Points exactly at the origin (pixels without depth in FFB6D's pixel maps) are kept apart so that
-/// they do not stretch the grid. The result is exact: the k nearest by squared distance, computed as
-/// ((qx - x)^2 + (qy - y)^2) + (qz - z)^2 in float like nanoflann's L2 and knn_brute_force, nearest first (the
-/// ranking is kernels().topk_scan's); ties between equidistant points are broken by the order of the scan, as
-/// deterministic as the rest. The support points must be finite; the index keeps its own copy of them.
+/// distance to a point's k_hint-th neighbour, points sorted by cell. A query scans the cube of 3 x 3 x 3
+/// cells around its own and widens it ring by ring until the k-th distance found is below the distance to the
+/// cube's boundary. Points exactly at the origin (pixels without depth in FFB6D's pixel maps) are kept apart
+/// so that they do not stretch the grid. The result is exact: the k nearest by squared distance, computed as
+/// ((qx - x)^2 + (qy - y)^2) + (qz - z)^2 in float like nanoflann's L2 and knn_brute_force, nearest first
+/// (the ranking is kernels().topk_scan's); ties between equidistant points are broken by the order of the
+/// scan, as deterministic as the rest. The support points must be finite; the index keeps its own copy of
+/// them.
 class GridKnn {
  public:
   GridKnn(const float* points, int64_t n, int k_hint);
 
-  /// Rows [begin, end) of the (nq, k) table for queries q (nq, 3): out[i * k + j], nearest first. k <= n. Queries
-  /// may lie anywhere, also outside the points' bounding box. Thread-safe (const).
+  /// Rows [begin, end) of the (nq, k) table for queries q (nq, 3): out[i * k + j], nearest first. k <= n.
+  /// Queries may lie anywhere, also outside the points' bounding box. Thread-safe (const).
   void query_rows(const float* q, int64_t begin, int64_t end, int k, int64_t* out) const;
 
   int64_t size() const { return n_; }

@@ -51,8 +51,8 @@ std::unique_ptr<OIIO::ImageInput> open_checked(const fs::path& path, const char*
            what, " image ", path, " declares ", spec.width, "x", spec.height, " pixels, beyond the limit of ",
            kMaxImageSide, " per side and ", kMaxImagePixels, " in all (not decoded)");
   if (expect.width > 0 && expect.height > 0)
-    KG_CHECK(spec.width == expect.width && spec.height == expect.height, what, " image ", path, " is ", spec.width,
-             "x", spec.height, ", expected ", expect.width, "x", expect.height);
+    KG_CHECK(spec.width == expect.width && spec.height == expect.height, what, " image ", path, " is ",
+             spec.width, "x", spec.height, ", expected ", expect.width, "x", expect.height);
   return in;
 }
 
@@ -145,7 +145,8 @@ void write_color_png(const fs::path& path, const cv::Mat& rgb) {
 }
 
 void write_depth_png(const fs::path& path, const cv::Mat& depth) {
-  KG_CHECK(depth.type() == CV_16UC1, "write_depth_png ", path, ": expected CV_16UC1, got type ", depth.type());
+  KG_CHECK(depth.type() == CV_16UC1, "write_depth_png ", path, ": expected CV_16UC1, got type ",
+           depth.type());
   write_png(path, depth, 1, OIIO::TypeDesc::UINT16);
 }
 

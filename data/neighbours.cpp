@@ -81,8 +81,8 @@ IndexTable knn_brute_force(const float* support, int64_t ns, const float* query,
 NeighbourTables build_neighbour_tables(const float* points, int64_t n, const float* xyz_map, int H, int W,
                                        const NeighbourOptions& opt) {
   const int r = opt.sub_ratio;
-  KG_CHECK(r >= 2 && n / (int64_t(r) * r * r * r) >= 1, "neighbour tables: ", n, " points cannot be subsampled by ",
-           r, " four times");
+  KG_CHECK(r >= 2 && n / (int64_t(r) * r * r * r) >= 1, "neighbour tables: ", n,
+           " points cannot be subsampled by ", r, " four times");
   NeighbourTables t;
   // Pixel maps per stride, and their search indices, built once and shared by all searches that use them.
   std::map<int, std::vector<float>> pix;

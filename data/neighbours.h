@@ -1,5 +1,5 @@
-// Exact k-NN search (data/grid_knn.h; a brute-force reference) and FFB6D's multi-scale neighbour / pixel↔point
-// tables (facts.md §2.4). Index tables are int64, row-major; not differentiable.
+// Exact k-NN search (data/grid_knn.h; a brute-force reference) and FFB6D's multi-scale neighbour /
+// pixel↔point tables (facts.md §2.4). Index tables are int64, row-major; not differentiable.
 #pragma once
 
 #include <array>
@@ -28,8 +28,8 @@ IndexTable knn_brute_force(const float* support, int64_t ns, const float* query,
 
 /// Settings of FFB6D's RandLA-Net tables for YCB.
 struct NeighbourOptions {
-  int k = 16;                              ///< k_n
-  int sub_ratio = 4;                       ///< each encoder layer keeps the first N/sub_ratio points
+  int k = 16;                                       ///< k_n
+  int sub_ratio = 4;                                ///< each encoder layer keeps the first N/sub_ratio points
   std::array<int, 4> ds_rgb_stride = {4, 8, 8, 8};  ///< RGB feature stride of encoder stage i
   std::array<int, 3> up_rgb_stride = {4, 2, 2};     ///< RGB feature stride of decoder stage j
   /// Query threads per search (std::thread). 1 inside the DataLoader (its workers already run in parallel);
@@ -39,15 +39,17 @@ struct NeighbourOptions {
 
 /// All per-sample tables. Shapes for N = 12,800 and 480×640 in the comments.
 struct NeighbourTables {
-  std::array<std::vector<float>, 4> cld_xyz;   ///< (N_i, 3): 12800, 3200, 800, 200 points entering layer i
-  std::array<int64_t, 4> n_points{};           ///< N_i
-  std::array<IndexTable, 4> cld_nei_idx;       ///< (N_i, k) k-NN within layer i's points
-  std::array<IndexTable, 4> cld_sub_idx;       ///< (N_i/4, k): the first N_i/4 rows of cld_nei_idx
-  std::array<IndexTable, 4> cld_interp_idx;    ///< (N_i, 1): 1-NN of each point among the N_i/4 sub points
-  std::array<IndexTable, 4> r2p_ds_nei_idx;    ///< (N_i/4, k): nearest pixels of the stride ds_rgb_stride[i] map
-  std::array<IndexTable, 4> p2r_ds_nei_idx;    ///< (H/s·W/s, 1): 1-NN sub point of each such pixel
-  std::array<IndexTable, 3> r2p_up_nei_idx;    ///< (N_{3-j}, k): nearest pixels of the stride up_rgb_stride[j] map
-  std::array<IndexTable, 3> p2r_up_nei_idx;    ///< (H/s·W/s, 1): 1-NN point of cld_xyz[3-j] of each pixel
+  std::array<std::vector<float>, 4> cld_xyz;  ///< (N_i, 3): 12800, 3200, 800, 200 points entering layer i
+  std::array<int64_t, 4> n_points{};          ///< N_i
+  std::array<IndexTable, 4> cld_nei_idx;      ///< (N_i, k) k-NN within layer i's points
+  std::array<IndexTable, 4> cld_sub_idx;      ///< (N_i/4, k): the first N_i/4 rows of cld_nei_idx
+  std::array<IndexTable, 4> cld_interp_idx;   ///< (N_i, 1): 1-NN of each point among the N_i/4 sub points
+  std::array<IndexTable, 4>
+      r2p_ds_nei_idx;  ///< (N_i/4, k): nearest pixels of the stride ds_rgb_stride[i] map
+  std::array<IndexTable, 4> p2r_ds_nei_idx;  ///< (H/s·W/s, 1): 1-NN sub point of each such pixel
+  std::array<IndexTable, 3>
+      r2p_up_nei_idx;  ///< (N_{3-j}, k): nearest pixels of the stride up_rgb_stride[j] map
+  std::array<IndexTable, 3> p2r_up_nei_idx;  ///< (H/s·W/s, 1): 1-NN point of cld_xyz[3-j] of each pixel
   /// Number of k-NN queries made (248,850 for the YCB shapes) and searches (22).
   int64_t num_queries = 0;
   int num_searches = 0;

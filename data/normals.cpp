@@ -9,8 +9,10 @@
 
 namespace kg::data {
 
-cv::Mat compute_normals(const cv::Mat& depth_m, double fx, double fy, double cx, double cy, const NormalOptions& opt) {
-  KG_CHECK(depth_m.type() == CV_32FC1, "compute_normals: expected CV_32FC1 metres, got type ", depth_m.type());
+cv::Mat compute_normals(const cv::Mat& depth_m, double fx, double fy, double cx, double cy,
+                        const NormalOptions& opt) {
+  KG_CHECK(depth_m.type() == CV_32FC1, "compute_normals: expected CV_32FC1 metres, got type ",
+           depth_m.type());
   KG_CHECK(opt.ring >= 1, "compute_normals: ring must be >= 1, got ", opt.ring);
   const int H = depth_m.rows, W = depth_m.cols, k = opt.ring;
   cv::Mat n = cv::Mat::zeros(H, W, CV_32FC3);

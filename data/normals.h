@@ -6,13 +6,13 @@
 namespace kg::data {
 
 struct NormalOptions {
-  int ring = 5;                    ///< neighbours sampled on a ring at ±ring pixels (8 of them)
-  double max_depth = 2.0;          ///< metres; deeper pixels get normal 0 (normalSpeed: 2000 mm)
-  double max_difference = 0.02;    ///< metres; neighbours with |Δd| ≥ this are ignored (normalSpeed: 20 mm)
+  int ring = 5;                  ///< neighbours sampled on a ring at ±ring pixels (8 of them)
+  double max_depth = 2.0;        ///< metres; deeper pixels get normal 0 (normalSpeed: 2000 mm)
+  double max_difference = 0.02;  ///< metres; neighbours with |Δd| ≥ this are ignored (normalSpeed: 20 mm)
   /// normalSpeed drops the (u-cx)·∂z/∂u + (v-cy)·∂z/∂v terms of the perspective normal; true reproduces
   /// that approximation, false (default) uses the exact normal of the back-projected surface.
   bool normalspeed_approx = false;
-  bool median = true;              ///< 3×3 median per channel afterwards
+  bool median = true;  ///< 3×3 median per channel afterwards
 };
 
 /// Normals of the surface seen in `depth_m` (CV_32FC1 metres) with intrinsics fx, fy, cx, cy (pixels).

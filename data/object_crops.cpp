@@ -14,14 +14,15 @@ namespace kg::data {
 namespace {
 
 // The crops of one frame, in meta instance order.
-std::vector<ObjectCrop> frame_crops(const YcbVideoDataset& ds, const FrameId& id, const ObjectCropOptions& opt,
-                                    Generator& gen) {
+std::vector<ObjectCrop> frame_crops(const YcbVideoDataset& ds, const FrameId& id,
+                                    const ObjectCropOptions& opt, Generator& gen) {
   const DatasetOptions& o = ds.options();
   const RawFrame raw = read_raw_frame(o.root, id, o.image_size);
   DatasetOptions every = o;
   every.build_tables = false;
   every.augment = false;
-  every.fill_holes = false;  // measured depth only: a filled pixel at an object's edge may hold the table's depth
+  every.fill_holes =
+      false;  // measured depth only: a filled pixel at an object's edge may hold the table's depth
   // All pixels of the (scaled) image: sample_pixels then keeps every valid one (and repeats some).
   const int64_t w = std::max<int64_t>(1, std::lround(raw.rgb.cols * o.input_scale));
   const int64_t h = std::max<int64_t>(1, std::lround(raw.rgb.rows * o.input_scale));
@@ -47,7 +48,8 @@ std::vector<ObjectCrop> frame_crops(const YcbVideoDataset& ds, const FrameId& id
   std::vector<ObjectCrop> out;
   for (size_t i = 0; i < I; ++i) {
     // A class twice in the frame: its label mask holds both objects, which no one pose fits.
-    if (std::count(raw.meta.cls_indexes.begin(), raw.meta.cls_indexes.end(), raw.meta.cls_indexes[i]) > 1) continue;
+    if (std::count(raw.meta.cls_indexes.begin(), raw.meta.cls_indexes.end(), raw.meta.cls_indexes[i]) > 1)
+      continue;
     std::vector<int64_t>& m = members[i];
     if (static_cast<int64_t>(m.size()) < opt.min_points) continue;
     if (static_cast<int64_t>(m.size()) > opt.max_points) {
@@ -73,9 +75,11 @@ std::vector<ObjectCrop> frame_crops(const YcbVideoDataset& ds, const FrameId& id
 
 }  // namespace
 
-std::vector<ObjectCrop> extract_object_crops(const YcbVideoDataset& ds, const ObjectCropOptions& opt, uint64_t seed) {
-  KG_CHECK(opt.max_points >= 1 && opt.min_points >= 1, "extract_object_crops: max_points and min_points must be >= 1, got ",
-           opt.max_points, " and ", opt.min_points);
+std::vector<ObjectCrop> extract_object_crops(const YcbVideoDataset& ds, const ObjectCropOptions& opt,
+                                             uint64_t seed) {
+  KG_CHECK(opt.max_points >= 1 && opt.min_points >= 1,
+           "extract_object_crops: max_points and min_points must be >= 1, got ", opt.max_points, " and ",
+           opt.min_points);
   const int64_t F = static_cast<int64_t>(ds.size());
   std::vector<std::vector<ObjectCrop>> per_frame(static_cast<size_t>(F));
   std::exception_ptr error;
@@ -126,7 +130,8 @@ CropBatch sample_object_crops(const std::vector<ObjectCrop>& crops, int64_t K, i
         proj[static_cast<size_t>(p)] = {dx * q[0] + dy * q[1], p};
       }
       std::sort(proj.begin(), proj.end());
-      const int64_t keep = std::max<int64_t>(1, P - static_cast<int64_t>(std::floor(f * static_cast<double>(P))));
+      const int64_t keep =
+          std::max<int64_t>(1, P - static_cast<int64_t>(std::floor(f * static_cast<double>(P))));
       order.resize(static_cast<size_t>(keep));
       for (int64_t p = 0; p < keep; ++p) order[static_cast<size_t>(p)] = proj[static_cast<size_t>(p)].second;
     }

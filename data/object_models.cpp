@@ -5,9 +5,9 @@
 #include <cstdio>
 #include <sstream>
 
-#include <assimp/Importer.hpp>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
+#include <assimp/Importer.hpp>
 
 #include "core/check.h"
 #include "data/atomic_file.h"
@@ -32,9 +32,10 @@ Points3 read_xyz_file(const fs::path& path, int expect_rows) {
     const std::string shown =
         line.size() <= 80 ? line
                           : line.substr(0, 60) + "... (" + std::to_string(line.size()) + " characters)";
-    KG_CHECK(static_cast<bool>(ls >> x >> y >> z), path.string(), ":", lineno, ": expected 3 numbers \"x y z\", got \"",
-             shown, "\"");
-    KG_CHECK(std::isfinite(x) && std::isfinite(y) && std::isfinite(z), path.string(), ":", lineno, ": non-finite coordinate");
+    KG_CHECK(static_cast<bool>(ls >> x >> y >> z), path.string(), ":", lineno,
+             ": expected 3 numbers \"x y z\", got \"", shown, "\"");
+    KG_CHECK(std::isfinite(x) && std::isfinite(y) && std::isfinite(z), path.string(), ":", lineno,
+             ": non-finite coordinate");
     KG_CHECK(std::abs(x) <= kMaxModelCoordinate && std::abs(y) <= kMaxModelCoordinate &&
                  std::abs(z) <= kMaxModelCoordinate,
              path.string(), ":", lineno, ": coordinate beyond ", kMaxModelCoordinate, " m in \"", shown,
@@ -43,7 +44,8 @@ Points3 read_xyz_file(const fs::path& path, int expect_rows) {
   }
   const auto rows = static_cast<Eigen::Index>(v.size() / 3);
   KG_CHECK(rows > 0, path, ": holds no point");
-  KG_CHECK(expect_rows <= 0 || rows == expect_rows, path, ": holds ", rows, " points, expected ", expect_rows);
+  KG_CHECK(expect_rows <= 0 || rows == expect_rows, path, ": holds ", rows, " points, expected ",
+           expect_rows);
   Points3 pts(rows, 3);
   for (Eigen::Index i = 0; i < rows; ++i)
     for (int c = 0; c < 3; ++c) pts(i, c) = v[static_cast<size_t>(3 * i + c)];
@@ -74,12 +76,14 @@ TriMesh read_mesh(const fs::path& path) {
   Assimp::Importer imp;
   // No JoinIdenticalVertices: it would reorder vertices; OBJ vertices keep their file order per mesh.
   const aiScene* scene = imp.ReadFile(path.string(), aiProcess_Triangulate);
-  KG_CHECK(scene != nullptr && scene->mRootNode != nullptr, "cannot read mesh ", path, ": ", imp.GetErrorString());
+  KG_CHECK(scene != nullptr && scene->mRootNode != nullptr, "cannot read mesh ", path, ": ",
+           imp.GetErrorString());
   size_t nv = 0, nf = 0;
   bool all_uv = scene->mNumMeshes > 0;
   for (unsigned m = 0; m < scene->mNumMeshes; ++m) {
     nv += scene->mMeshes[m]->mNumVertices;
-    for (unsigned f = 0; f < scene->mMeshes[m]->mNumFaces; ++f) nf += scene->mMeshes[m]->mFaces[f].mNumIndices == 3;
+    for (unsigned f = 0; f < scene->mMeshes[m]->mNumFaces; ++f)
+      nf += scene->mMeshes[m]->mFaces[f].mNumIndices == 3;
     all_uv = all_uv && scene->mMeshes[m]->HasTextureCoords(0);
   }
   KG_CHECK(nf > 0, "mesh ", path, " has no triangle");
@@ -98,8 +102,8 @@ TriMesh read_mesh(const fs::path& path) {
     for (unsigned f = 0; f < am->mNumFaces; ++f) {
       const aiFace& face = am->mFaces[f];
       if (face.mNumIndices != 3) continue;  // points/lines left by Triangulate
-      mesh.faces.row(fi++) << static_cast<int>(base + face.mIndices[0]), static_cast<int>(base + face.mIndices[1]),
-          static_cast<int>(base + face.mIndices[2]);
+      mesh.faces.row(fi++) << static_cast<int>(base + face.mIndices[0]),
+          static_cast<int>(base + face.mIndices[1]), static_cast<int>(base + face.mIndices[2]);
     }
   }
   for (unsigned m = 0; m < scene->mNumMaterials && mesh.texture.empty(); ++m) {
@@ -126,7 +130,8 @@ fs::path ModelPaths::corners(int cls) const {
 }
 
 ObjectModel load_object_model(const ModelPaths& paths, int cls) {
-  KG_CHECK(cls >= 1 && cls <= kNumYcbObjects, "object model: class id ", cls, " out of range 1..", kNumYcbObjects);
+  KG_CHECK(cls >= 1 && cls <= kNumYcbObjects, "object model: class id ", cls, " out of range 1..",
+           kNumYcbObjects);
   ObjectModel m;
   m.cls = cls;
   m.name = std::string(ycb_class_name(cls));
@@ -155,7 +160,8 @@ const ObjectModel& ObjectModelSet::get(int cls) const {
 double model_diameter(const Points3& pts) {
   double best = 0;
   for (Eigen::Index i = 0; i < pts.rows(); ++i)
-    for (Eigen::Index j = i + 1; j < pts.rows(); ++j) best = std::max(best, (pts.row(i) - pts.row(j)).squaredNorm());
+    for (Eigen::Index j = i + 1; j < pts.rows(); ++j)
+      best = std::max(best, (pts.row(i) - pts.row(j)).squaredNorm());
   return std::sqrt(best);
 }
 

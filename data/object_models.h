@@ -1,5 +1,5 @@
-// Per-class object models of the YCB-Video layout: points.xyz, textured.obj (assimp), keypoint and corner files.
-// Does not render or sample meshes.
+// Per-class object models of the YCB-Video layout: points.xyz, textured.obj (assimp), keypoint and corner
+// files. Does not render or sample meshes.
 #pragma once
 
 #include <array>
@@ -35,10 +35,10 @@ void write_xyz_file(const std::filesystem::path& path, const Points3& pts);
 
 /// A triangle mesh read with assimp: all meshes of the file merged.
 struct TriMesh {
-  Points3 vertices;                                          ///< (V, 3) in the file's units (metres for YCB)
+  Points3 vertices;  ///< (V, 3) in the file's units (metres for YCB)
   Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor> faces;  ///< (F, 3) vertex indices
   Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor> uv;  ///< (V, 2) texture coords, or 0 rows
-  std::filesystem::path texture;                             ///< diffuse texture (absolute), or empty
+  std::filesystem::path texture;                                 ///< diffuse texture (absolute), or empty
 };
 
 /// Reads `textured.obj` (or any assimp format), triangulated. Throws kg::Error naming the file when it is
@@ -57,12 +57,12 @@ struct ModelPaths {
 
 /// One class's model data.
 struct ObjectModel {
-  int cls = 0;                 ///< 1..21
-  std::string name;            ///< e.g. "002_master_chef_can"
-  Points3 points;              ///< (M, 3) model points, metres
-  Points3 keypoints;           ///< (8, 3) keypoints, object frame
-  Points3 corners;             ///< (8, 3) axis-aligned box corners
-  Eigen::Vector3d center;      ///< mean of the 8 corners (FFB6D's object centre, not the mesh centroid)
+  int cls = 0;             ///< 1..21
+  std::string name;        ///< e.g. "002_master_chef_can"
+  Points3 points;          ///< (M, 3) model points, metres
+  Points3 keypoints;       ///< (8, 3) keypoints, object frame
+  Points3 corners;         ///< (8, 3) axis-aligned box corners
+  Eigen::Vector3d center;  ///< mean of the 8 corners (FFB6D's object centre, not the mesh centroid)
 };
 
 /// Loads points.xyz, the 8 keypoints and the corners of class `cls` (1..21). Throws kg::Error naming the

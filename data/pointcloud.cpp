@@ -66,11 +66,12 @@ std::string depth_scale_warning(double median_m, double depth_scale) {
   char scale[64] = "";
   if (depth_scale > 0) std::snprintf(scale, sizeof(scale), " at a depth scale of %g", depth_scale);
   char buf[320];
-  std::snprintf(buf, sizeof(buf),
-                "the median depth is %.3g m%s: if that is not the scene's distance, the depth scale is wrong "
-                "(YCB-Video PNGs: 10000 raw units per metre, the meta file's factor_depth; RealSense / Kinect "
-                "millimetre PNGs: 1000)",
-                median_m, scale);
+  std::snprintf(
+      buf, sizeof(buf),
+      "the median depth is %.3g m%s: if that is not the scene's distance, the depth scale is wrong "
+      "(YCB-Video PNGs: 10000 raw units per metre, the meta file's factor_depth; RealSense / Kinect "
+      "millimetre PNGs: 1000)",
+      median_m, scale);
   return buf;
 }
 
@@ -95,7 +96,8 @@ std::vector<int64_t> sample_pixels(const cv::Mat& depth_m, int64_t n_points, Gen
       if (keep[i]) choose.push_back(valid[i]);
   } else {
     choose.resize(static_cast<size_t>(n_points));
-    for (int64_t i = 0; i < n_points; ++i) choose[static_cast<size_t>(i)] = valid[static_cast<size_t>(i) % valid.size()];
+    for (int64_t i = 0; i < n_points; ++i)
+      choose[static_cast<size_t>(i)] = valid[static_cast<size_t>(i) % valid.size()];
   }
   shuffle(choose.begin(), choose.end(), gen);
   return choose;

@@ -27,8 +27,9 @@ int64_t count_valid_depth(const cv::Mat& depth_m);
 /// diagnostics: a median far from the scene's distance means a wrong depth scale.
 double median_valid_depth(const cv::Mat& depth_m);
 
-/// Median depths outside [kPlausibleDepthMin, kPlausibleDepthMax] m are taken for a wrong depth scale (YCB-Video
-/// scenes lie at about 0.5-1.5 m, depth cameras see little closer than 0.2 m, hole filling drops depths beyond 3 m).
+/// Median depths outside [kPlausibleDepthMin, kPlausibleDepthMax] m are taken for a wrong depth scale
+/// (YCB-Video scenes lie at about 0.5-1.5 m, depth cameras see little closer than 0.2 m, hole filling drops
+/// depths beyond 3 m).
 constexpr double kPlausibleDepthMin = 0.2, kPlausibleDepthMax = 3.0;
 /// For a median valid depth outside that range, a warning that states it (and the depth scale, raw units per
 /// metre, when depth_scale > 0) and names the usual scales; else (and for NaN, no valid depth) "".

@@ -8,15 +8,17 @@ namespace kg::data {
 namespace {
 
 template <typename T>
-void append(std::vector<T>& dst, const std::vector<T>& src, size_t expect, const FrameId& id, const char* what) {
+void append(std::vector<T>& dst, const std::vector<T>& src, size_t expect, const FrameId& id,
+            const char* what) {
   KG_CHECK(src.size() == expect, "collate: frame ", id.rel(), " has ", src.size(), " values in ", what,
            ", the batch's first frame ", expect);
   dst.insert(dst.end(), src.begin(), src.end());
 }
 
-void append_table(IndexTable& dst, const IndexTable& src, const IndexTable& first, const FrameId& id, const char* what) {
-  KG_CHECK(src.rows == first.rows && src.cols == first.cols, "collate: frame ", id.rel(), " has table ", what, " of ",
-           src.rows, "x", src.cols, ", the batch's first frame ", first.rows, "x", first.cols);
+void append_table(IndexTable& dst, const IndexTable& src, const IndexTable& first, const FrameId& id,
+                  const char* what) {
+  KG_CHECK(src.rows == first.rows && src.cols == first.cols, "collate: frame ", id.rel(), " has table ", what,
+           " of ", src.rows, "x", src.cols, ", the batch's first frame ", first.rows, "x", first.cols);
   dst.rows = src.rows;
   dst.cols = src.cols;
   dst.idx.insert(dst.idx.end(), src.idx.begin(), src.idx.end());
@@ -33,28 +35,35 @@ Batch collate(std::vector<Sample>&& samples) {
   Sample& d = b.data;
   d.height = f.height, d.width = f.width, d.num_points = f.num_points, d.factor_depth = f.factor_depth;
   // Record the first sample's sizes now: the loop below clears each sample (including f) once appended.
-  std::vector<size_t> sz = {f.rgb.size(),    f.rgb_labels.size(),   f.points.size(), f.choose.size(),
+  std::vector<size_t> sz = {f.rgb.size(),    f.rgb_labels.size(),   f.points.size(),       f.choose.size(),
                             f.labels.size(), f.dense_points.size(), f.dense_nearest.size()};
   const NeighbourTables ft_shape = [&] {
     NeighbourTables t;
     for (int i = 0; i < 4; ++i) {
       t.cld_xyz[i].resize(f.tables.cld_xyz[i].size());
-      t.cld_nei_idx[i].rows = f.tables.cld_nei_idx[i].rows, t.cld_nei_idx[i].cols = f.tables.cld_nei_idx[i].cols;
-      t.cld_sub_idx[i].rows = f.tables.cld_sub_idx[i].rows, t.cld_sub_idx[i].cols = f.tables.cld_sub_idx[i].cols;
-      t.cld_interp_idx[i].rows = f.tables.cld_interp_idx[i].rows, t.cld_interp_idx[i].cols = f.tables.cld_interp_idx[i].cols;
-      t.r2p_ds_nei_idx[i].rows = f.tables.r2p_ds_nei_idx[i].rows, t.r2p_ds_nei_idx[i].cols = f.tables.r2p_ds_nei_idx[i].cols;
-      t.p2r_ds_nei_idx[i].rows = f.tables.p2r_ds_nei_idx[i].rows, t.p2r_ds_nei_idx[i].cols = f.tables.p2r_ds_nei_idx[i].cols;
+      t.cld_nei_idx[i].rows = f.tables.cld_nei_idx[i].rows,
+      t.cld_nei_idx[i].cols = f.tables.cld_nei_idx[i].cols;
+      t.cld_sub_idx[i].rows = f.tables.cld_sub_idx[i].rows,
+      t.cld_sub_idx[i].cols = f.tables.cld_sub_idx[i].cols;
+      t.cld_interp_idx[i].rows = f.tables.cld_interp_idx[i].rows,
+      t.cld_interp_idx[i].cols = f.tables.cld_interp_idx[i].cols;
+      t.r2p_ds_nei_idx[i].rows = f.tables.r2p_ds_nei_idx[i].rows,
+      t.r2p_ds_nei_idx[i].cols = f.tables.r2p_ds_nei_idx[i].cols;
+      t.p2r_ds_nei_idx[i].rows = f.tables.p2r_ds_nei_idx[i].rows,
+      t.p2r_ds_nei_idx[i].cols = f.tables.p2r_ds_nei_idx[i].cols;
     }
     for (int j = 0; j < 3; ++j) {
-      t.r2p_up_nei_idx[j].rows = f.tables.r2p_up_nei_idx[j].rows, t.r2p_up_nei_idx[j].cols = f.tables.r2p_up_nei_idx[j].cols;
-      t.p2r_up_nei_idx[j].rows = f.tables.p2r_up_nei_idx[j].rows, t.p2r_up_nei_idx[j].cols = f.tables.p2r_up_nei_idx[j].cols;
+      t.r2p_up_nei_idx[j].rows = f.tables.r2p_up_nei_idx[j].rows,
+      t.r2p_up_nei_idx[j].cols = f.tables.r2p_up_nei_idx[j].cols;
+      t.p2r_up_nei_idx[j].rows = f.tables.p2r_up_nei_idx[j].rows,
+      t.p2r_up_nei_idx[j].cols = f.tables.p2r_up_nei_idx[j].cols;
     }
     return t;
   }();
   const PoseTargets& ft = f.targets;
-  std::vector<size_t> tsz = {ft.RTs.size(),          ft.cls_ids.size(),  ft.kp_3ds.size(),
-                             ft.ctr_3ds.size(),      ft.kp_targ_ofst.size(), ft.ctr_targ_ofst.size(),
-                             ft.inst_idx.size(),     ft.point_R.size(),  ft.point_t.size()};
+  std::vector<size_t> tsz = {ft.RTs.size(),      ft.cls_ids.size(),      ft.kp_3ds.size(),
+                             ft.ctr_3ds.size(),  ft.kp_targ_ofst.size(), ft.ctr_targ_ofst.size(),
+                             ft.inst_idx.size(), ft.point_R.size(),      ft.point_t.size()};
   for (Sample& s : samples) {
     b.ids.push_back(s.id);
     for (int r = 0; r < 3; ++r)
@@ -75,13 +84,18 @@ Batch collate(std::vector<Sample>&& samples) {
       t.n_points[i] = st.n_points[i];
       append_table(t.cld_nei_idx[i], st.cld_nei_idx[i], ft_shape.cld_nei_idx[i], s.id, "cld_nei_idx");
       append_table(t.cld_sub_idx[i], st.cld_sub_idx[i], ft_shape.cld_sub_idx[i], s.id, "cld_sub_idx");
-      append_table(t.cld_interp_idx[i], st.cld_interp_idx[i], ft_shape.cld_interp_idx[i], s.id, "cld_interp_idx");
-      append_table(t.r2p_ds_nei_idx[i], st.r2p_ds_nei_idx[i], ft_shape.r2p_ds_nei_idx[i], s.id, "r2p_ds_nei_idx");
-      append_table(t.p2r_ds_nei_idx[i], st.p2r_ds_nei_idx[i], ft_shape.p2r_ds_nei_idx[i], s.id, "p2r_ds_nei_idx");
+      append_table(t.cld_interp_idx[i], st.cld_interp_idx[i], ft_shape.cld_interp_idx[i], s.id,
+                   "cld_interp_idx");
+      append_table(t.r2p_ds_nei_idx[i], st.r2p_ds_nei_idx[i], ft_shape.r2p_ds_nei_idx[i], s.id,
+                   "r2p_ds_nei_idx");
+      append_table(t.p2r_ds_nei_idx[i], st.p2r_ds_nei_idx[i], ft_shape.p2r_ds_nei_idx[i], s.id,
+                   "p2r_ds_nei_idx");
     }
     for (int j = 0; j < 3; ++j) {
-      append_table(t.r2p_up_nei_idx[j], st.r2p_up_nei_idx[j], ft_shape.r2p_up_nei_idx[j], s.id, "r2p_up_nei_idx");
-      append_table(t.p2r_up_nei_idx[j], st.p2r_up_nei_idx[j], ft_shape.p2r_up_nei_idx[j], s.id, "p2r_up_nei_idx");
+      append_table(t.r2p_up_nei_idx[j], st.r2p_up_nei_idx[j], ft_shape.r2p_up_nei_idx[j], s.id,
+                   "r2p_up_nei_idx");
+      append_table(t.p2r_up_nei_idx[j], st.p2r_up_nei_idx[j], ft_shape.p2r_up_nei_idx[j], s.id,
+                   "p2r_up_nei_idx");
     }
     t.num_queries += st.num_queries;
     t.num_searches += st.num_searches;

@@ -23,21 +23,21 @@ struct Sample {
   int64_t height = 0, width = 0, num_points = 0;
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();  ///< intrinsics of the (scaled) image
   double factor_depth = 0;
-  int64_t valid_depth_pixels = 0;  ///< pixels with depth > 0 before hole filling
-  int64_t filled_depth_pixels = 0; ///< pixels with depth > 1e-6 m after hole filling
-  std::vector<float> rgb;          ///< (3, H, W): (c/255 − mean)/std, ImageNet mean/std
-  std::vector<int64_t> rgb_labels; ///< (H, W) class id per pixel
-  std::vector<float> points;       ///< (N, 9): x y z (m), r g b (/255), nx ny nz
-  std::vector<int64_t> choose;     ///< (N) flat pixel index v·W + u of each point
-  std::vector<int64_t> labels;     ///< (N) class id of each point (0 = background)
+  int64_t valid_depth_pixels = 0;   ///< pixels with depth > 0 before hole filling
+  int64_t filled_depth_pixels = 0;  ///< pixels with depth > 1e-6 m after hole filling
+  std::vector<float> rgb;           ///< (3, H, W): (c/255 − mean)/std, ImageNet mean/std
+  std::vector<int64_t> rgb_labels;  ///< (H, W) class id per pixel
+  std::vector<float> points;        ///< (N, 9): x y z (m), r g b (/255), nx ny nz
+  std::vector<int64_t> choose;      ///< (N) flat pixel index v·W + u of each point
+  std::vector<int64_t> labels;      ///< (N) class id of each point (0 = background)
   /// With DatasetOptions::dense_pixels only, else empty: every pixel with measured depth as a point, (H·W, 9)
   /// as `points` but with the xyz of the measured depth, not the hole-filled (and blurred) one (zeros
   /// elsewhere), and the nearest of the N sampled points of each such pixel, (H·W), −1 elsewhere. A sampled
   /// point's own measured pixel has that point (its pixel is choose[n]).
   std::vector<float> dense_points;
   std::vector<int64_t> dense_nearest;
-  NeighbourTables tables;          ///< see neighbours.h
-  PoseTargets targets;             ///< see targets.h
+  NeighbourTables tables;  ///< see neighbours.h
+  PoseTargets targets;     ///< see targets.h
 };
 
 /// B samples stacked along a new leading dimension: every buffer of Sample becomes (B, ...) (index tables

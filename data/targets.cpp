@@ -19,7 +19,8 @@ PoseTargets build_pose_targets(const YcbMeta& meta, const std::vector<const Obje
   KG_CHECK(inst_models.size() == meta.cls_indexes.size() && meta.poses.size() == meta.cls_indexes.size(),
            "build_pose_targets: ", inst_models.size(), " models and ", meta.poses.size(), " poses for ", ni,
            " objects");
-  KG_CHECK(ni <= max_instances, "frame has ", ni, " objects, more than the ", max_instances, " instance slots");
+  KG_CHECK(ni <= max_instances, "frame has ", ni, " objects, more than the ", max_instances,
+           " instance slots");
   const auto I = static_cast<size_t>(max_instances);
   const auto N = static_cast<size_t>(n);
   PoseTargets t;
@@ -38,8 +39,9 @@ PoseTargets build_pose_targets(const YcbMeta& meta, const std::vector<const Obje
   std::vector<int> slot_of_class(32, -1);
   for (int64_t i = 0; i < ni; ++i) {
     const int cls = meta.cls_indexes[static_cast<size_t>(i)];
-    KG_CHECK(inst_models[static_cast<size_t>(i)] != nullptr && inst_models[static_cast<size_t>(i)]->cls == cls,
-             "build_pose_targets: model of instance ", i, " is not class ", cls);
+    KG_CHECK(
+        inst_models[static_cast<size_t>(i)] != nullptr && inst_models[static_cast<size_t>(i)]->cls == cls,
+        "build_pose_targets: model of instance ", i, " is not class ", cls);
     const ObjectModel& m = *inst_models[static_cast<size_t>(i)];
     const Pose34& P = meta.poses[static_cast<size_t>(i)];
     const Eigen::Matrix3d R = P.leftCols<3>();

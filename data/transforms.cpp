@@ -62,7 +62,8 @@ void color_jitter(cv::Mat& rgb, const AugmentOptions& opt, Generator& gen) {
       cv::cvtColor(f01, hsv, cv::COLOR_RGB2HSV);
       for (int y = 0; y < hsv.rows; ++y) {
         cv::Vec3f* p = hsv.ptr<cv::Vec3f>(y);
-        for (int x = 0; x < hsv.cols; ++x) p[x][0] = static_cast<float>(std::fmod(p[x][0] + h * 360.0 + 360.0, 360.0));
+        for (int x = 0; x < hsv.cols; ++x)
+          p[x][0] = static_cast<float>(std::fmod(p[x][0] + h * 360.0 + 360.0, 360.0));
       }
       cv::cvtColor(hsv, f01, cv::COLOR_HSV2RGB);
       f = f01 * 255.0;
@@ -102,7 +103,8 @@ void rgb_add_noise(cv::Mat& rgb, Generator& gen) {
     const double a = angle * M_PI / 180.0, cx = (len - 1) / 2.0;
     for (int i = 0; i < len; ++i) {
       const double t = i - cx;
-      const int x = static_cast<int>(std::lround(cx + t * std::cos(a))), y = static_cast<int>(std::lround(cx + t * std::sin(a)));
+      const int x = static_cast<int>(std::lround(cx + t * std::cos(a))),
+                y = static_cast<int>(std::lround(cx + t * std::sin(a)));
       if (x >= 0 && x < len && y >= 0 && y < len) k.at<float>(y, x) = 1.0f;
     }
     k /= std::max(1.0, cv::sum(k)[0]);
@@ -123,8 +125,8 @@ void rgb_add_noise(cv::Mat& rgb, Generator& gen) {
 void paste_real_background(cv::Mat& rgb, cv::Mat& depth_m, const cv::Mat& syn_label, const cv::Mat& back_rgb,
                            const cv::Mat& back_depth_m, const cv::Mat& back_label) {
   const cv::Size sz = rgb.size();
-  KG_CHECK(depth_m.size() == sz && syn_label.size() == sz && back_rgb.size() == sz && back_depth_m.size() == sz &&
-               back_label.size() == sz,
+  KG_CHECK(depth_m.size() == sz && syn_label.size() == sz && back_rgb.size() == sz &&
+               back_depth_m.size() == sz && back_label.size() == sz,
            "paste_real_background: image sizes differ (synthetic ", sz.width, "x", sz.height, ", background ",
            back_rgb.cols, "x", back_rgb.rows, ")");
   for (int y = 0; y < sz.height; ++y) {

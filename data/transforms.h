@@ -29,8 +29,8 @@ void rgb_add_noise(cv::Mat& rgb, Generator& gen);
 
 /// Real-background paste: where syn_label is 0, rgb takes back_rgb with the real frame's objects blacked
 /// out (back_label > 0 → black). Depth (both metres, CV_32FC1) keeps the synthetic value where valid (> 0);
-/// elsewhere it takes the real depth where the real label is 0, else 0 (FFB6D's add_real_back). All images must have
-/// the same size; throws kg::Error otherwise.
+/// elsewhere it takes the real depth where the real label is 0, else 0 (FFB6D's add_real_back). All images
+/// must have the same size; throws kg::Error otherwise.
 void paste_real_background(cv::Mat& rgb, cv::Mat& depth_m, const cv::Mat& syn_label, const cv::Mat& back_rgb,
                            const cv::Mat& back_depth_m, const cv::Mat& back_label);
 

@@ -10,8 +10,8 @@
 #include <mutex>
 #include <string>
 
-#include <Eigen/LU>
 #include <matio.h>
+#include <Eigen/LU>
 
 #include "core/check.h"
 #include "data/atomic_file.h"
@@ -115,8 +115,10 @@ bool mat5_truncated(const fs::path& path) {
     // Compressed elements (type 15) are not padded; others are padded to 8 bytes.
     const uint64_t len = type == 15 ? nbytes : (uint64_t(nbytes) + 7) / 8 * 8;
     pos += 8 + len;
-    if (pos > size + (type == 15 ? 0 : 7)) truncated = true;
-    else if (std::fseek(f, static_cast<long>(pos), SEEK_SET) != 0) truncated = true;
+    if (pos > size + (type == 15 ? 0 : 7))
+      truncated = true;
+    else if (std::fseek(f, static_cast<long>(pos), SEEK_SET) != 0)
+      truncated = true;
   }
   std::fclose(f);
   return truncated;
@@ -159,9 +161,15 @@ Pose34 pose_from(const double* p) {
 Eigen::Matrix3d ycb_default_intrinsics(int sequence_id) {
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   if (sequence_id >= 60) {
-    K(0, 0) = 1077.836; K(1, 1) = 1078.189; K(0, 2) = 323.7872; K(1, 2) = 279.6921;
+    K(0, 0) = 1077.836;
+    K(1, 1) = 1078.189;
+    K(0, 2) = 323.7872;
+    K(1, 2) = 279.6921;
   } else {
-    K(0, 0) = 1066.778; K(1, 1) = 1067.487; K(0, 2) = 312.9869; K(1, 2) = 241.3109;
+    K(0, 0) = 1066.778;
+    K(1, 1) = 1067.487;
+    K(0, 2) = 312.9869;
+    K(1, 2) = 241.3109;
   }
   return K;
 }
@@ -200,9 +208,10 @@ void check_meta_poses(const YcbMeta& meta, const fs::path& path) {
 
 namespace {
 
-// Whether the file starts with a MAT-file Level 5 header (versions 5 to 7.3): 128 bytes whose last two are the
-// endian mark "IM" or "MI". Checked before libmatio opens it: without one, matio falls back to the version 4
-// reader, which allocates a name of whatever length bytes 16-19 declare (a 200-byte damaged file took 1.7 GB).
+// Whether the file starts with a MAT-file Level 5 header (versions 5 to 7.3): 128 bytes whose last two are
+// the endian mark "IM" or "MI". Checked before libmatio opens it: without one, matio falls back to the
+// version 4 reader, which allocates a name of whatever length bytes 16-19 declare (a 200-byte damaged file
+// took 1.7 GB).
 bool has_level5_header(const fs::path& path) {
   std::ifstream f(path, std::ios::binary);
   char head[128];
@@ -214,8 +223,10 @@ bool has_level5_header(const fs::path& path) {
 
 YcbMeta read_ycb_meta(const fs::path& path) {
   KG_CHECK(fs::exists(path), "missing meta file ", path);
-  KG_CHECK(has_level5_header(path), path, ": not a readable MATLAB .mat file: no MAT-file Level 5 header (128 bytes "
-           "ending in the endian mark 'IM' or 'MI'); YCB-Video's -meta.mat files are MAT 5 (scipy.io.savemat's default)");
+  KG_CHECK(has_level5_header(path), path,
+           ": not a readable MATLAB .mat file: no MAT-file Level 5 header (128 bytes "
+           "ending in the endian mark 'IM' or 'MI'); YCB-Video's -meta.mat files are MAT 5 "
+           "(scipy.io.savemat's default)");
   init_matio_log();
   std::lock_guard<std::mutex> lock(matio_mutex());
   t_matio_last.clear();
@@ -244,7 +255,8 @@ YcbMeta read_ycb_meta(const fs::path& path) {
   {
     const auto d = squeezed_dims(poses.get());
     const bool ok = d.size() >= 2 && d.size() <= 3 && d[0] == 3 && d[1] == 4;
-    KG_CHECK(ok, path, ": field 'poses' has shape ", dims_str(poses.get()), ", expected 3x4xN (or 3x4 for one object)");
+    KG_CHECK(ok, path, ": field 'poses' has shape ", dims_str(poses.get()),
+             ", expected 3x4xN (or 3x4 for one object)");
     const size_t np = d.size() == 3 ? d[2] : 1;
     KG_CHECK(np == n, path, ": field 'poses' holds ", np, " poses but cls_indexes lists ", n, " objects");
     const auto v = as_doubles(path, poses.get());
@@ -253,14 +265,15 @@ YcbMeta read_ycb_meta(const fs::path& path) {
 
   VarPtr fd = read_var(path, mat.get(), "factor_depth", true);
   {
-    KG_CHECK(numel(fd.get()) == 1, path, ": field 'factor_depth' has shape ", dims_str(fd.get()), ", expected 1x1");
+    KG_CHECK(numel(fd.get()) == 1, path, ": field 'factor_depth' has shape ", dims_str(fd.get()),
+             ", expected 1x1");
     meta.factor_depth = as_doubles(path, fd.get())[0];
     KG_CHECK(meta.factor_depth > 0, path, ": factor_depth is ", meta.factor_depth, ", expected > 0");
   }
 
   if (VarPtr k = read_var(path, mat.get(), "intrinsic_matrix", false)) {
-    KG_CHECK(k->rank == 2 && k->dims[0] == 3 && k->dims[1] == 3, path, ": field 'intrinsic_matrix' has shape ",
-             dims_str(k.get()), ", expected 3x3");
+    KG_CHECK(k->rank == 2 && k->dims[0] == 3 && k->dims[1] == 3, path,
+             ": field 'intrinsic_matrix' has shape ", dims_str(k.get()), ", expected 3x3");
     const auto v = as_doubles(path, k.get());
     for (int c = 0; c < 3; ++c)
       for (int r = 0; r < 3; ++r) meta.K(r, c) = v[r + 3 * c];
@@ -295,17 +308,20 @@ namespace {
 
 void write_var(const fs::path& path, mat_t* mat, const char* name, matio_classes cls, matio_types type,
                std::vector<size_t> dims, void* data, bool compress) {
-  VarPtr v(Mat_VarCreate(name, cls, type, static_cast<int>(dims.size()), dims.data(), data, MAT_F_DONT_COPY_DATA));
+  VarPtr v(
+      Mat_VarCreate(name, cls, type, static_cast<int>(dims.size()), dims.data(), data, MAT_F_DONT_COPY_DATA));
   KG_CHECK(v != nullptr, path, ": cannot create field '", name, "'");
   const int rc = Mat_VarWrite(mat, v.get(), compress ? MAT_COMPRESSION_ZLIB : MAT_COMPRESSION_NONE);
-  KG_CHECK(rc == 0, path, ": cannot write field '", name, "'", t_matio_last.empty() ? "" : ": ", t_matio_last);
+  KG_CHECK(rc == 0, path, ": cannot write field '", name, "'", t_matio_last.empty() ? "" : ": ",
+           t_matio_last);
 }
 
 }  // namespace
 
 void write_ycb_meta(const fs::path& path, const YcbMeta& meta, const MetaWriteOptions& opt) {
   const size_t n = meta.cls_indexes.size();
-  KG_CHECK(meta.poses.size() == n, "write_ycb_meta ", path, ": ", meta.poses.size(), " poses for ", n, " classes");
+  KG_CHECK(meta.poses.size() == n, "write_ycb_meta ", path, ": ", meta.poses.size(), " poses for ", n,
+           " classes");
   KG_CHECK(meta.center.rows() == 0 || static_cast<size_t>(meta.center.rows()) == n, "write_ycb_meta ", path,
            ": center has ", meta.center.rows(), " rows, expected ", n);
   init_matio_log();
@@ -319,13 +335,16 @@ void write_ycb_meta(const fs::path& path, const YcbMeta& meta, const MetaWriteOp
     std::vector<int32_t> cls_i32(meta.cls_indexes.begin(), meta.cls_indexes.end());
     switch (opt.cls_type) {
       case MetaClsType::f64:
-        write_var(tmp, mat.get(), "cls_indexes", MAT_C_DOUBLE, MAT_T_DOUBLE, {n, 1}, cls_d.data(), opt.compress);
+        write_var(tmp, mat.get(), "cls_indexes", MAT_C_DOUBLE, MAT_T_DOUBLE, {n, 1}, cls_d.data(),
+                  opt.compress);
         break;
       case MetaClsType::u8:
-        write_var(tmp, mat.get(), "cls_indexes", MAT_C_UINT8, MAT_T_UINT8, {n, 1}, cls_u8.data(), opt.compress);
+        write_var(tmp, mat.get(), "cls_indexes", MAT_C_UINT8, MAT_T_UINT8, {n, 1}, cls_u8.data(),
+                  opt.compress);
         break;
       case MetaClsType::i32:
-        write_var(tmp, mat.get(), "cls_indexes", MAT_C_INT32, MAT_T_INT32, {n, 1}, cls_i32.data(), opt.compress);
+        write_var(tmp, mat.get(), "cls_indexes", MAT_C_INT32, MAT_T_INT32, {n, 1}, cls_i32.data(),
+                  opt.compress);
         break;
     }
 

@@ -160,8 +160,8 @@ void write_box_file(const fs::path& path, const std::vector<Box2d>& boxes) {
   std::string out;
   char buf[160];
   for (const auto& b : boxes) {
-    std::snprintf(buf, sizeof buf, "%s %.2f %.2f %.2f %.2f\n", std::string(ycb_class_name(b.cls)).c_str(), b.x1, b.y1,
-                  b.x2, b.y2);
+    std::snprintf(buf, sizeof buf, "%s %.2f %.2f %.2f %.2f\n", std::string(ycb_class_name(b.cls)).c_str(),
+                  b.x1, b.y1, b.x2, b.y2);
     out += buf;
   }
   write_text_atomically(path, out);

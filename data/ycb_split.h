@@ -38,7 +38,8 @@ void write_split_list(const std::filesystem::path& path, const std::vector<Frame
 
 /// Resolves a split name against a root: "train"/"val"/"trainval"/"keyframe" → ROOT/image_sets/<name>.txt
 /// when present; "train"/"test" → ROOT/train_data_list.txt / ROOT/test_data_list.txt (FFB6D) otherwise;
-/// "keyframe" also tries ROOT/keyframe.txt, "test" also ROOT/image_sets/keyframe.txt; any other plain NAME (no
+/// "keyframe" also tries ROOT/keyframe.txt, "test" also ROOT/image_sets/keyframe.txt; any other plain NAME
+/// (no
 /// '/', no extension) tries ROOT/image_sets/NAME.txt; failing that the string is taken as a path (relative to
 /// ROOT if not absolute). Throws kg::Error listing the paths tried when none exists.
 std::filesystem::path resolve_split(const std::filesystem::path& root, const std::string& split);

@@ -81,9 +81,9 @@ void point_row(float* o, const cv::Mat& xyz, const cv::Mat& rgb, const cv::Mat& 
   }
 }
 
-// Sample::dense_points / dense_nearest of the pixels with measured depth (depth_m before hole filling) from the
-// xyz map of the measured depth (the filling's blur moves an object's edge pixels towards what is behind it),
-// the colour and normal maps and the sampled points (N, 3).
+// Sample::dense_points / dense_nearest of the pixels with measured depth (depth_m before hole filling) from
+// the xyz map of the measured depth (the filling's blur moves an object's edge pixels towards what is behind
+// it), the colour and normal maps and the sampled points (N, 3).
 void add_dense_pixels(Sample& s, const cv::Mat& depth_m, const cv::Mat& xyz, const cv::Mat& rgb,
                       const cv::Mat& normals, const std::vector<float>& pts3) {
   const int W = rgb.cols;
@@ -112,13 +112,14 @@ void add_dense_pixels(Sample& s, const cv::Mat& depth_m, const cv::Mat& xyz, con
 
 }  // namespace
 
-Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix3d K, const DatasetOptions& opt,
-                        Generator& gen, const std::string& depth_name) {
+Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix3d K,
+                        const DatasetOptions& opt, Generator& gen, const std::string& depth_name) {
   KG_CHECK(rgb.type() == CV_8UC3 && depth.type() == CV_32FC1 && rgb.size() == depth.size(),
-           "preprocess_frame: expected an 8-bit RGB image and a float depth map of one size (depth ", depth_name,
-           "), got ", rgb.cols, "x", rgb.rows, " and ", depth.cols, "x", depth.rows);
+           "preprocess_frame: expected an 8-bit RGB image and a float depth map of one size (depth ",
+           depth_name, "), got ", rgb.cols, "x", rgb.rows, " and ", depth.cols, "x", depth.rows);
   KG_CHECK(label.empty() || (label.type() == CV_8UC1 && label.size() == rgb.size()),
-           "preprocess_frame: the label image of ", depth_name, " must be 8-bit and of the colour image's size");
+           "preprocess_frame: the label image of ", depth_name,
+           " must be 8-bit and of the colour image's size");
   if (opt.input_scale != 1.0) {
     const int w = std::max(1, static_cast<int>(std::lround(rgb.cols * opt.input_scale)));
     const int h = std::max(1, static_cast<int>(std::lround(rgb.rows * opt.input_scale)));
@@ -183,7 +184,8 @@ Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix
     const uint8_t* lrow = label.empty() ? nullptr : label.ptr<uint8_t>(v);
     for (int u = 0; u < W; ++u) {
       const size_t q = static_cast<size_t>(v) * W + u;
-      for (int c = 0; c < 3; ++c) s.rgb[c * HW + q] = (row[u][c] / 255.0f - kImagenetMean[c]) / kImagenetStd[c];
+      for (int c = 0; c < 3; ++c)
+        s.rgb[c * HW + q] = (row[u][c] / 255.0f - kImagenetMean[c]) / kImagenetStd[c];
       s.rgb_labels[q] = lrow ? lrow[u] : 0;
     }
   }
@@ -191,7 +193,8 @@ Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix
   if (opt.dense_pixels) add_dense_pixels(s, depth, backproject(depth, K), rgb, normals, pts3);
   if (opt.build_tables) {
     KG_CHECK(xyz.isContinuous(), "internal: xyz map not continuous");
-    s.tables = build_neighbour_tables(pts3.data(), opt.num_points, xyz.ptr<float>(), rgb.rows, W, opt.neighbours);
+    s.tables =
+        build_neighbour_tables(pts3.data(), opt.num_points, xyz.ptr<float>(), rgb.rows, W, opt.neighbours);
   }
   return s;
 }
@@ -213,8 +216,8 @@ Sample YcbVideoDataset::load(const FrameId& id, Generator& gen, bool augment) co
       if (opt_.aug.background_paste && !backgrounds_.empty()) {
         const FrameId& bid = backgrounds_[gen.randint(backgrounds_.size())];
         RawFrame back = read_raw_frame(opt_.root, bid, {rgb.cols, rgb.rows});
-        paste_real_background(rgb, depth, label, back.rgb, depth_to_metres(back.depth, back.meta.factor_depth),
-                              back.label);
+        paste_real_background(rgb, depth, label, back.rgb,
+                              depth_to_metres(back.depth, back.meta.factor_depth), back.label);
       }
       if (gen.uniform() < opt_.aug.second_noise_prob) rgb_add_noise(rgb, gen);
     }

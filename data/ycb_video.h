@@ -43,21 +43,21 @@ struct DatasetOptions {
   /// Split name or list path (see resolve_split); ignored when `frames` is set.
   std::string split = "train";
   std::vector<FrameId> frames;
-  std::filesystem::path keypoint_dir;       ///< default ROOT/keypoints
-  ImageSize image_size = {640, 480};        ///< expected size on disk; {0,0} accepts any
-  double input_scale = 1.0;                 ///< e.g. 0.25 -> 160×120; K is scaled by the same factor
+  std::filesystem::path keypoint_dir;  ///< default ROOT/keypoints
+  ImageSize image_size = {640, 480};   ///< expected size on disk; {0,0} accepts any
+  double input_scale = 1.0;            ///< e.g. 0.25 -> 160×120; K is scaled by the same factor
   int64_t num_points = 12800;
-  int64_t min_valid_points = 400;           ///< fewer valid depth pixels (after filling) -> bad frame
+  int64_t min_valid_points = 400;  ///< fewer valid depth pixels (after filling) -> bad frame
   int max_instances = 22;
   bool fill_holes = true;
   DepthFillOptions fill;
-  NormalOptions normals;                    ///< ring is scaled by input_scale (at least 1)
+  NormalOptions normals;  ///< ring is scaled by input_scale (at least 1)
   bool build_tables = true;
   /// Also every pixel as a point and its nearest sampled point (Sample::dense_points, dense_nearest): the
   /// object encoder's input at inference with model.object_dense.
   bool dense_pixels = false;
   NeighbourOptions neighbours;
-  bool augment = false;                     ///< training augmentation (transforms.h)
+  bool augment = false;  ///< training augmentation (transforms.h)
   AugmentOptions aug;
   /// Real frames used for the background paste of synthetic frames; default: the real frames of the list.
   std::vector<FrameId> background_frames;
@@ -66,15 +66,15 @@ struct DatasetOptions {
   bool check_model_units = true;
 };
 
-/// The preprocessing of one frame after reading (and augmentation): resize by opt.input_scale (colour INTER_AREA,
-/// depth and labels nearest; K scaled alike), hole filling, normals, back-projection, sampling of
+/// The preprocessing of one frame after reading (and augmentation): resize by opt.input_scale (colour
+/// INTER_AREA, depth and labels nearest; K scaled alike), hole filling, normals, back-projection, sampling of
 /// opt.num_points pixels with gen, the (N, 9) point features, the normalised image and the neighbour tables
-/// (when opt.build_tables). rgb: 8-bit RGB, depth: float metres (0 = missing), label: 8-bit class ids or empty
-/// (every point background), all of one size; K: intrinsics at that size. Targets and id are the caller's.
-/// Throws kg::Error naming depth_name when the depth has no valid pixel or fewer than opt.min_valid_points after
-/// filling, or when the images disagree.
-Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix3d K, const DatasetOptions& opt,
-                        Generator& gen, const std::string& depth_name);
+/// (when opt.build_tables). rgb: 8-bit RGB, depth: float metres (0 = missing), label: 8-bit class ids or
+/// empty (every point background), all of one size; K: intrinsics at that size. Targets and id are the
+/// caller's. Throws kg::Error naming depth_name when the depth has no valid pixel or fewer than
+/// opt.min_valid_points after filling, or when the images disagree.
+Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix3d K,
+                        const DatasetOptions& opt, Generator& gen, const std::string& depth_name);
 
 class YcbVideoDataset {
  public:

@@ -23,7 +23,8 @@ std::vector<BopEstimate> centroid_baseline(const std::filesystem::path& root, co
     const data::FramePaths p = data::frame_paths(root, id);
     const data::YcbMeta meta = data::read_ycb_meta(p.meta);
     const cv::Mat label = data::read_label_png(p.label);
-    const cv::Mat depth = data::depth_to_metres(data::read_depth_png(p.depth, {label.cols, label.rows}), meta.factor_depth);
+    const cv::Mat depth =
+        data::depth_to_metres(data::read_depth_png(p.depth, {label.cols, label.rows}), meta.factor_depth);
     const cv::Mat xyz = data::backproject(depth, meta.K);
     std::map<int, std::pair<Eigen::Vector3d, int64_t>> acc;  // class -> (sum, count)
     std::map<int, std::vector<Eigen::Vector3d>> points;      // class -> its pixels (with ICP only)

@@ -1,4 +1,5 @@
-// kgpose_baseline: writes the centroid baseline's predictions as a BOP results CSV (score it with kgpose_eval).
+// kgpose_baseline: writes the centroid baseline's predictions as a BOP results CSV (score it with
+// kgpose_eval).
 #include <CLI/CLI.hpp>
 
 #include <iostream>
@@ -8,14 +9,17 @@
 
 int main(int argc, char** argv) {
   CLI::App app{
-      "kgpose_baseline: the trivial reference method (translation = centroid of the object's depth pixels under the\n"
-      "ground-truth label image, rotation = identity), written as a BOP results CSV for kgpose_eval --predictions."};
+      "kgpose_baseline: the trivial reference method (translation = centroid of the object's depth pixels "
+      "under the\n"
+      "ground-truth label image, rotation = identity), written as a BOP results CSV for kgpose_eval "
+      "--predictions."};
   std::string dataset, split = "keyframe", out;
   app.add_option("--dataset", dataset, "YCB-Video-layout root")->required();
   app.add_option("--split", split, "keyframe | test | NAME | PATH")->capture_default_str();
   app.add_option("--out", out, "predictions CSV to write")->required();
   kg::eval::IcpOptions icp;
-  app.add_option("--icp", icp.iterations, "ICP iterations refining each pose on its segment's pixels (0: none)")
+  app.add_option("--icp", icp.iterations,
+                 "ICP iterations refining each pose on its segment's pixels (0: none)")
       ->check(CLI::Range(0, 1000))
       ->capture_default_str();
   app.add_option("--icp-max-distance", icp.max_distance, "metres: ICP pairs farther apart are never inliers")

@@ -144,8 +144,8 @@ std::vector<BopEstimate> parse_bop_csv(std::string_view text, std::string_view s
       continue;
     }
     const std::vector<std::string_view> f = split(line, ',');
-    KG_CHECK(f.size() == 7, source, ":", line_no, ": expected 7 comma-separated columns (", kHeader, "), got ",
-             f.size());
+    KG_CHECK(f.size() == 7, source, ":", line_no, ": expected 7 comma-separated columns (", kHeader,
+             "), got ", f.size());
     BopEstimate e;
     e.line = line_no;
     e.scene_id = parse_id(f[0], w, "scene_id");
@@ -166,8 +166,8 @@ std::vector<BopEstimate> parse_bop_csv(std::string_view text, std::string_view s
              ": R is not a rotation matrix: max |R^T R - I| = ", ortho, ", det R = ", det, " (tolerance ",
              options.rotation_tolerance, ", det must be > 0)");
     if (options.image_known) {
-      KG_CHECK(options.image_known(e.scene_id, e.im_id), source, ":", line_no, ": image scene_id ", e.scene_id,
-               " im_id ", e.im_id, " is not in ", options.image_set_name);
+      KG_CHECK(options.image_known(e.scene_id, e.im_id), source, ":", line_no, ": image scene_id ",
+               e.scene_id, " im_id ", e.im_id, " is not in ", options.image_set_name);
     }
     KG_CHECK(e.time >= 0 || e.time == -1.0, source, ":", line_no, ": time ", e.time,
              " is negative (seconds per image, or -1 when unknown)");

@@ -1,5 +1,5 @@
-// BOP results CSV (`scene_id,im_id,obj_id,score,R,t,time`): strict reader with line-numbered errors, and writer.
-// Format as bop_toolkit inout.load_bop_results / save_bop_results (reference/ecosystem.md §1.5).
+// BOP results CSV (`scene_id,im_id,obj_id,score,R,t,time`): strict reader with line-numbered errors, and
+// writer. Format as bop_toolkit inout.load_bop_results / save_bop_results (reference/ecosystem.md §1.5).
 #pragma once
 
 #include <filesystem>
@@ -44,10 +44,11 @@ struct BopReadOptions {
 };
 
 /// Parses CSV text. An optional header line `scene_id,im_id,obj_id,score,R,t,time` is accepted on line 1;
-/// blank lines and a trailing '\r' are ignored. Throws kg::Error "<source>:<line>: ..." for: a column count other
-/// than 7; a non-numeric or non-finite field (ids must be non-negative integers; R must have 9 and t 3
-/// space-separated numbers); R not a rotation within rotation_tolerance; obj_id outside 1..max_obj_id; an image
-/// image_known rejects; a time that is negative (other than -1) or differs from the image's earlier rows.
+/// blank lines and a trailing '\r' are ignored. Throws kg::Error "<source>:<line>: ..." for: a column count
+/// other than 7; a non-numeric or non-finite field (ids must be non-negative integers; R must have 9 and t 3
+/// space-separated numbers); R not a rotation within rotation_tolerance; obj_id outside 1..max_obj_id; an
+/// image image_known rejects; a time that is negative (other than -1) or differs from the image's earlier
+/// rows.
 std::vector<BopEstimate> parse_bop_csv(std::string_view text, std::string_view source,
                                        const BopReadOptions& options = {});
 

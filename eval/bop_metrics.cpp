@@ -26,8 +26,8 @@ std::vector<SymmetryTransform> symmetry_transformations(const std::vector<Eigen:
   std::vector<SymmetryTransform> cont;
   for (size_t i = 0; i < continuous.size(); ++i) {
     const ContinuousSymmetry& c = continuous[i];
-    KG_CHECK(c.axis.allFinite() && c.offset.allFinite() && c.axis.norm() > 0,
-             "symmetries_continuous[", i, "]: expected a finite non-zero axis and a finite offset");
+    KG_CHECK(c.axis.allFinite() && c.offset.allFinite() && c.axis.norm() > 0, "symmetries_continuous[", i,
+             "]: expected a finite non-zero axis and a finite offset");
     const int steps = static_cast<int>(std::ceil(M_PI / max_sym_disc_step));
     const double step = 2.0 * M_PI / steps;
     for (int k = 0; k < steps; ++k) {
@@ -80,7 +80,8 @@ Eigen::Vector2d project(const Eigen::Matrix3d& K, const Eigen::Vector3d& x) {
 
 }  // namespace
 
-double mssd(const ModelCloud& pts, const Pose& est, const Pose& gt, const std::vector<SymmetryTransform>& syms) {
+double mssd(const ModelCloud& pts, const Pose& est, const Pose& gt,
+            const std::vector<SymmetryTransform>& syms) {
   check_inputs(pts, syms, "mssd");
   return min_over_symmetries(pts, gt, syms, [&](const Eigen::Vector3d& x, const Eigen::Vector3d& g) {
     return (est.R * x + est.t - g).norm();
@@ -96,8 +97,9 @@ double mspd(const ModelCloud& pts, const Pose& est, const Pose& gt, const Eigen:
 }
 
 cv::Mat depth_to_distance(const cv::Mat& depth, const Eigen::Matrix3d& K) {
-  KG_CHECK(depth.type() == CV_32F || depth.type() == CV_64F, "depth_to_distance: expected a CV_32F or CV_64F ",
-           "depth image in metres, got type ", depth.type());
+  KG_CHECK(depth.type() == CV_32F || depth.type() == CV_64F,
+           "depth_to_distance: expected a CV_32F or CV_64F ", "depth image in metres, got type ",
+           depth.type());
   cv::Mat d;
   depth.convertTo(d, CV_64F);
   cv::Mat out(d.size(), CV_64F);
@@ -111,14 +113,16 @@ cv::Mat depth_to_distance(const cv::Mat& depth, const Eigen::Matrix3d& K) {
 }
 
 std::vector<double> vsd(const cv::Mat& depth_test, const cv::Mat& depth_est, const cv::Mat& depth_gt,
-                        const Eigen::Matrix3d& K, double delta, const std::vector<double>& taus, double diameter) {
+                        const Eigen::Matrix3d& K, double delta, const std::vector<double>& taus,
+                        double diameter) {
   KG_CHECK(depth_test.size() == depth_est.size() && depth_test.size() == depth_gt.size(),
            "vsd: the measured and rendered depth images differ in size");
   KG_CHECK(diameter > 0 && std::isfinite(diameter), "vsd: the diameter must be > 0, got ", diameter);
   const cv::Mat test = depth_to_distance(depth_test, K), est = depth_to_distance(depth_est, K),
                 gt = depth_to_distance(depth_gt, K);
-  // Visibility ("bop19"): the model is visible where it is rendered and not behind the measured surface by more
-  // than delta, or where the measurement is missing; the estimate's also where the truth's is and it renders.
+  // Visibility ("bop19"): the model is visible where it is rendered and not behind the measured surface by
+  // more than delta, or where the measurement is missing; the estimate's also where the truth's is and it
+  // renders.
   std::vector<double> dists;
   int64_t union_count = 0, inter_count = 0;
   for (int v = 0; v < test.rows; ++v)
@@ -139,7 +143,8 @@ std::vector<double> vsd(const cv::Mat& depth_test, const cv::Mat& depth_est, con
       continue;
     }
     const auto costs = std::count_if(dists.begin(), dists.end(), [tau](double d) { return d >= tau; });
-    errors.push_back(static_cast<double>(costs + (union_count - inter_count)) / static_cast<double>(union_count));
+    errors.push_back(static_cast<double>(costs + (union_count - inter_count)) /
+                     static_cast<double>(union_count));
   }
   return errors;
 }
@@ -167,14 +172,15 @@ double average_recall(const std::vector<double>& errors, const std::vector<doubl
   return sum / static_cast<double>(thresholds.size());
 }
 
-double average_recall_vsd(const std::vector<std::vector<double>>& errors, const std::vector<double>& thresholds) {
+double average_recall_vsd(const std::vector<std::vector<double>>& errors,
+                          const std::vector<double>& thresholds) {
   KG_CHECK(!thresholds.empty(), "average_recall_vsd: no threshold");
   if (errors.empty()) return 0.0;
   const size_t taus = errors.front().size();
   KG_CHECK(taus > 0, "average_recall_vsd: no tau");
   for (size_t i = 0; i < errors.size(); ++i)
-    KG_CHECK(errors[i].size() == taus, "average_recall_vsd: target ", i, " has ", errors[i].size(), " errors, ",
-             "expected one per tau (", taus, ")");
+    KG_CHECK(errors[i].size() == taus, "average_recall_vsd: target ", i, " has ", errors[i].size(),
+             " errors, ", "expected one per tau (", taus, ")");
   double sum = 0;
   for (size_t k = 0; k < taus; ++k) {
     std::vector<double> at_tau;

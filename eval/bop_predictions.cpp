@@ -18,8 +18,8 @@ GroupedPredictions group_predictions(const std::vector<BopEstimate>& rows, const
   for (size_t r = 0; r < rows.size(); ++r) {
     const BopEstimate& e = rows[r];
     const long f = gt.find(e.scene_id, e.im_id);
-    KG_CHECK(f >= 0, "line ", e.line, ": image scene_id ", e.scene_id, " im_id ", e.im_id, " is not in the split ",
-             gt.split_file);
+    KG_CHECK(f >= 0, "line ", e.line, ": image scene_id ", e.scene_id, " im_id ", e.im_id,
+             " is not in the split ", gt.split_file);
     const auto key = std::make_pair(static_cast<size_t>(f), e.obj_id);
     auto [it, inserted] = best.try_emplace(key, r);
     if (!inserted) {

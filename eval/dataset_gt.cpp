@@ -23,8 +23,9 @@ DatasetGt load_dataset_gt(const fs::path& root, const std::string& split,
   out.split_file = data::resolve_split(root, split);
   out.frames = data::read_split_list(out.split_file);
   KG_CHECK(!out.frames.empty(), "split list ", out.split_file, " holds no frame");
-  KG_CHECK(fs::is_directory(root / "data"), "dataset root ", root, " has no data/ folder (expected data/NNNN/",
-           "NNNNNN-meta.mat for the frames of ", out.split_file, ")");
+  KG_CHECK(fs::is_directory(root / "data"), "dataset root ", root,
+           " has no data/ folder (expected data/NNNN/", "NNNNNN-meta.mat for the frames of ", out.split_file,
+           ")");
   out.gt.resize(out.frames.size());
   out.K.resize(out.frames.size());
   for (size_t i = 0; i < out.frames.size(); ++i) {

@@ -1,5 +1,5 @@
-// Ground truth of a YCB-Video-layout root for a split: frame ids, per-frame objects and K, and the model points
-// of the classes that occur (read through kg::data: ycb_split, ycb_meta, object_models).
+// Ground truth of a YCB-Video-layout root for a split: frame ids, per-frame objects and K, and the model
+// points of the classes that occur (read through kg::data: ycb_split, ycb_meta, object_models).
 #pragma once
 
 #include <filesystem>
@@ -18,19 +18,19 @@ namespace kg::eval {
 
 struct DatasetGt {
   std::filesystem::path root;
-  std::filesystem::path split_file;           // the list that was read
-  std::vector<data::FrameId> frames;          // in split order
-  std::vector<FrameGt> gt;                    // gt[i] belongs to frames[i]
-  std::vector<Eigen::Matrix3d> K;             // colour intrinsics of frames[i]
+  std::filesystem::path split_file;             // the list that was read
+  std::vector<data::FrameId> frames;            // in split order
+  std::vector<FrameGt> gt;                      // gt[i] belongs to frames[i]
+  std::vector<Eigen::Matrix3d> K;               // colour intrinsics of frames[i]
   std::map<std::pair<int, int>, size_t> index;  // (sequence, frame) → i
   /// Index of (scene_id, im_id) in frames, or -1.
   long find(int scene_id, int im_id) const;
 };
 
-/// Reads the split list (resolve_split: "keyframe" → image_sets/keyframe.txt, "test" → test_data_list.txt, other
-/// names → image_sets/<name>.txt or a path) and every frame's -meta.mat. progress(done, total) is called now
-/// and then when set. Throws kg::Error naming the missing part: the root, the split list (with the paths tried),
-/// a frame's -meta.mat, or a duplicated frame in the list.
+/// Reads the split list (resolve_split: "keyframe" → image_sets/keyframe.txt, "test" → test_data_list.txt,
+/// other names → image_sets/<name>.txt or a path) and every frame's -meta.mat. progress(done, total) is
+/// called now and then when set. Throws kg::Error naming the missing part: the root, the split list (with the
+/// paths tried), a frame's -meta.mat, or a duplicated frame in the list.
 DatasetGt load_dataset_gt(const std::filesystem::path& root, const std::string& split,
                           const std::function<void(size_t, size_t)>& progress = {});
 
@@ -38,8 +38,8 @@ DatasetGt load_dataset_gt(const std::filesystem::path& root, const std::string& 
 /// Throws kg::Error naming the missing points.xyz.
 ModelSet load_model_set(const std::filesystem::path& root, const std::vector<int>& class_ids);
 
-/// A ModelSet (k-d trees built once) from already loaded models, e.g. the trainer's ObjectModelSet, for the given
-/// class ids. Throws kg::Error when a class is not loaded in `models`.
+/// A ModelSet (k-d trees built once) from already loaded models, e.g. the trainer's ObjectModelSet, for the
+/// given class ids. Throws kg::Error when a class is not loaded in `models`.
 ModelSet make_model_set(const data::ObjectModelSet& models, const std::vector<int>& class_ids);
 
 /// The class ids occurring in the ground truth, ascending.

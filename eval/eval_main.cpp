@@ -1,8 +1,9 @@
-// kgpose_eval: scores a checkpoint on a split (--checkpoint), the untrained network of a config (--untrained),
-// BOP-format pose predictions (--predictions) or the ground truth itself (--gt) against a YCB-Video-layout root
-// with the YCB-Video protocol (ADD-S / ADD(S) AUC, ADD-S < 2 cm) and writes the paper's table, JSON, CSV, curves
-// and overlays. A network's detections are written as a BOP results CSV first and scored from that file, through
-// the same reader as --predictions, so the printed table is exactly what anyone scoring the CSV gets.
+// kgpose_eval: scores a checkpoint on a split (--checkpoint), the untrained network of a config
+// (--untrained), BOP-format pose predictions (--predictions) or the ground truth itself (--gt) against a
+// YCB-Video-layout root with the YCB-Video protocol (ADD-S / ADD(S) AUC, ADD-S < 2 cm) and writes the paper's
+// table, JSON, CSV, curves and overlays. A network's detections are written as a BOP results CSV first and
+// scored from that file, through the same reader as --predictions, so the printed table is exactly what
+// anyone scoring the CSV gets.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -48,7 +49,8 @@ struct Args {
   int64_t batch_size = 0;
   int64_t recalibrate_bn = 0;
   bool gt_segments = false;
-  bool allow_empty = false;  // --predictions with no row: score it (every instance missed) instead of an error
+  bool allow_empty =
+      false;  // --predictions with no row: score it (every instance missed) instead of an error
 };
 
 // --out: a path ending in .json is the JSON report; anything else is a folder that receives report.json,
@@ -86,7 +88,8 @@ std::string seconds(double s) {
   return buf;
 }
 
-void write_overlays(const Args& a, const DatasetGt& gt, const GroupedPredictions& grouped, const ModelSet& models) {
+void write_overlays(const Args& a, const DatasetGt& gt, const GroupedPredictions& grouped,
+                    const ModelSet& models) {
   const fs::path dir = a.overlays;
   fs::create_directories(dir);
   int written = 0;
@@ -99,7 +102,8 @@ void write_overlays(const Args& a, const DatasetGt& gt, const GroupedPredictions
     const data::FrameId& id = gt.frames[i];
     const cv::Mat rgb = data::read_color_png(data::frame_paths(gt.root, id).color);
     // The prediction beside the ground truth, at least 640 pixels wide each.
-    const cv::Mat img = draw_prediction_and_truth(rgb, gt.K[i], grouped.per_frame[i], gt.gt[i].objects, models);
+    const cv::Mat img =
+        draw_prediction_and_truth(rgb, gt.K[i], grouped.per_frame[i], gt.gt[i].objects, models);
     char name[64];
     std::snprintf(name, sizeof(name), "%04d_%06d.png", id.sequence, id.frame);
     data::write_color_png(dir / name, img);
@@ -111,8 +115,8 @@ void write_overlays(const Args& a, const DatasetGt& gt, const GroupedPredictions
     ++written;
   }
   if (!tiles.empty()) data::write_color_png(dir / "contact_sheet.png", contact_sheet(tiles, names, 3, 640));
-  say("wrote " + std::to_string(written) + " overlay images (prediction | ground truth) and contact_sheet.png to " +
-      dir.string());
+  say("wrote " + std::to_string(written) +
+      " overlay images (prediction | ground truth) and contact_sheet.png to " + dir.string());
 }
 
 // The frames of `gt` up to max_frames (list order), for a checkpoint evaluated on a prefix of the split.
@@ -124,7 +128,8 @@ DatasetGt first_frames(const DatasetGt& gt, size_t n) {
   out.frames.assign(gt.frames.begin(), gt.frames.begin() + static_cast<std::ptrdiff_t>(n));
   out.gt.assign(gt.gt.begin(), gt.gt.begin() + static_cast<std::ptrdiff_t>(n));
   out.K.assign(gt.K.begin(), gt.K.begin() + static_cast<std::ptrdiff_t>(n));
-  for (size_t i = 0; i < n; ++i) out.index.emplace(std::make_pair(gt.frames[i].sequence, gt.frames[i].frame), i);
+  for (size_t i = 0; i < n; ++i)
+    out.index.emplace(std::make_pair(gt.frames[i].sequence, gt.frames[i].frame), i);
   return out;
 }
 
@@ -132,7 +137,8 @@ DatasetGt read_gt(const std::string& root, const std::string& split, Stopwatch& 
   // A progress line that rewrites itself on a terminal; logs (not a TTY) get only the summary line below.
   const bool tty = ::isatty(2) != 0;
   DatasetGt gt = load_dataset_gt(root, split, [tty](size_t done, size_t n) {
-    if (tty) std::cerr << "\rkgpose_eval: reading ground truth " << done << "/" << n << " frames" << std::flush;
+    if (tty)
+      std::cerr << "\rkgpose_eval: reading ground truth " << done << "/" << n << " frames" << std::flush;
   });
   if (tty) std::cerr << "\n";
   say("split '" + split + "' = " + gt.split_file.string() + ": " + std::to_string(gt.frames.size()) +
@@ -143,12 +149,14 @@ DatasetGt read_gt(const std::string& root, const std::string& split, Stopwatch& 
 // Everything after the rows are read: grouping, scoring, the table and the report files. Shared by --gt,
 // --predictions and --checkpoint, so all three print and write the same layout. kp_offsets, segmentation: the
 // network's keypoint-offset errors and point segmentation (empty when scoring a CSV).
-void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopEstimate>& rows, SymmetricSet sym,
-                      const std::map<int, KeypointOffsetStats>& kp_offsets, const SegmentationStats& segmentation,
-                      const SegmentationStats& pixel_segmentation, Stopwatch& clock) {
+void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopEstimate>& rows,
+                      SymmetricSet sym, const std::map<int, KeypointOffsetStats>& kp_offsets,
+                      const SegmentationStats& segmentation, const SegmentationStats& pixel_segmentation,
+                      Stopwatch& clock) {
   const std::vector<int> classes = gt_class_ids(gt);
   const ModelSet models = load_model_set(gt.root, classes);
-  say("model points of " + std::to_string(classes.size()) + " classes + k-d trees in " + seconds(clock.lap()));
+  say("model points of " + std::to_string(classes.size()) + " classes + k-d trees in " +
+      seconds(clock.lap()));
   const GroupedPredictions grouped = group_predictions(rows, gt);
   if (grouped.lower_score_dropped > 0) {
     say(std::to_string(grouped.lower_score_dropped) +
@@ -156,7 +164,8 @@ void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopE
   }
   if (grouped.not_in_gt > 0) {
     say(std::to_string(grouped.not_in_gt) +
-        " estimates are of objects not in their image's ground truth; ignored (the protocol has no false-positive "
+        " estimates are of objects not in their image's ground truth; ignored (the protocol has no "
+        "false-positive "
         "term)");
   }
   if (grouped.mean_time >= 0) {
@@ -171,8 +180,8 @@ void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopE
   EvalSummary summary = summarize(scores, sym);
   add_keypoint_offsets(summary, kp_offsets);
   add_segmentation(summary, segmentation, pixel_segmentation);
-  say("scored " + std::to_string(scores.size()) + " instances (ADD, ADD-S) on " + std::to_string(num_threads()) +
-      " threads in " + seconds(clock.lap()));
+  say("scored " + std::to_string(scores.size()) + " instances (ADD, ADD-S) on " +
+      std::to_string(num_threads()) + " threads in " + seconds(clock.lap()));
   std::cout << format_table(summary) << std::flush;
 
   if (!a.out.empty()) {
@@ -201,9 +210,10 @@ model::Config evaluation_config(const Args& a, const model::LoadedModel& m) {
     model::Config probe = cfg;  // the checkpoint's config with the file's model section
     probe.model = file.model;
     const bool same_net = probe == cfg;
-    if (!same_net || file.data.n_points != cfg.data.n_points || file.data.image_height != cfg.data.image_height ||
-        file.data.image_width != cfg.data.image_width) {
-      say("note: " + a.config + " describes a different network than the checkpoint; the checkpoint's model.* "
+    if (!same_net || file.data.n_points != cfg.data.n_points ||
+        file.data.image_height != cfg.data.image_height || file.data.image_width != cfg.data.image_width) {
+      say("note: " + a.config +
+          " describes a different network than the checkpoint; the checkpoint's model.* "
           "keys and data.n_points / image_height / image_width are used");
     }
     file.model = cfg.model;
@@ -213,7 +223,8 @@ model::Config evaluation_config(const Args& a, const model::LoadedModel& m) {
     cfg = file;
   }
   if (!a.dataset.empty()) cfg.data.root = a.dataset;
-  KG_CHECK(!cfg.data.root.empty(), "no dataset root: the checkpoint's config has an empty data.root; give --dataset "
+  KG_CHECK(!cfg.data.root.empty(),
+           "no dataset root: the checkpoint's config has an empty data.root; give --dataset "
            "ROOT or --set data.root=ROOT");
   return cfg;
 }
@@ -228,15 +239,16 @@ model::LoadedModel network_to_score(const Args& a) {
 
 std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std::string& root,
                                          std::map<int, KeypointOffsetStats>& kp_offsets,
-                                         SegmentationStats& segmentation, SegmentationStats& pixel_segmentation,
-                                         Stopwatch& clock) {
+                                         SegmentationStats& segmentation,
+                                         SegmentationStats& pixel_segmentation, Stopwatch& clock) {
   const model::LoadedModel m = network_to_score(a);
   const model::Config cfg = evaluation_config(a, m);
   const std::string what = a.untrained ? "untrained network of " + a.config + " (as training starts: seed " +
                                              std::to_string(cfg.train.seed) + ")"
                                        : "checkpoint " + a.checkpoint + " (step " + std::to_string(m.step) +
                                              ", epoch " + std::to_string(m.epoch) + ")";
-  say(what + ", " + std::to_string(m.net->num_parameters()) + " parameters, ready in " + seconds(clock.lap()));
+  say(what + ", " + std::to_string(m.net->num_parameters()) + " parameters, ready in " +
+      seconds(clock.lap()));
   if (!a.split_given) split = cfg.eval.split;
   root = cfg.data.root;
   if (a.recalibrate_bn > 0) {
@@ -260,19 +272,24 @@ std::vector<BopEstimate> predict_network(const Args& a, std::string& split, std:
   double net_time = 0;
   for (double s : p.seconds) net_time += s;
   char buf[160];
-  std::snprintf(buf, sizeof(buf), "predicted %zu frames in %s (network + selection %.4f s per frame, batch %lld)",
-                p.ids.size(), seconds(clock.lap()).c_str(), net_time / static_cast<double>(std::max<size_t>(1, p.ids.size())),
+  std::snprintf(buf, sizeof(buf),
+                "predicted %zu frames in %s (network + selection %.4f s per frame, batch %lld)", p.ids.size(),
+                seconds(clock.lap()).c_str(),
+                net_time / static_cast<double>(std::max<size_t>(1, p.ids.size())),
                 static_cast<long long>(opt.batch_size));
   say(buf);
   if (p.depth_failures > 0) {
-    say(std::to_string(p.depth_failures) + " frames have too few valid depth pixels to preprocess; their objects "
-        "count as misses. First: " + p.depth_failure_messages.front());
+    say(std::to_string(p.depth_failures) +
+        " frames have too few valid depth pixels to preprocess; their objects "
+        "count as misses. First: " +
+        p.depth_failure_messages.front());
   }
   if (p.nonfinite_dropped > 0) {
     say(std::to_string(p.nonfinite_dropped) + " detections had a non-finite pose and were left out (misses)");
-  if (p.unrefined > 0)
-    say(std::to_string(p.unrefined) + " detections of classes without model points (models/<class>/points.xyz) " +
-        "were not refined by ICP");
+    if (p.unrefined > 0)
+      say(std::to_string(p.unrefined) +
+          " detections of classes without model points (models/<class>/points.xyz) " +
+          "were not refined by ICP");
   }
   kp_offsets = p.kp_offsets;
   segmentation = p.segmentation;
@@ -287,9 +304,11 @@ int run(Args a) {
   KG_CHECK(!a.untrained || !a.config.empty(), "--untrained needs --config FILE (the network and its seed)");
   KG_CHECK(a.config.empty() || a.from_network(),
            "--config needs --checkpoint DIR (the weights to evaluate) or --untrained");
-  KG_CHECK(a.save_predictions.empty() || a.from_network(), "--save-predictions needs --checkpoint DIR or --untrained");
+  KG_CHECK(a.save_predictions.empty() || a.from_network(),
+           "--save-predictions needs --checkpoint DIR or --untrained");
   KG_CHECK(!a.gt_segments || a.from_network(),
-           "--gt-segments needs --checkpoint DIR or --untrained (it changes the network's input, not a predictions file)");
+           "--gt-segments needs --checkpoint DIR or --untrained (it changes the network's input, not a "
+           "predictions file)");
   KG_CHECK(a.max_frames >= 0, "--max-frames must be >= 0, got ", a.max_frames);
   KG_CHECK(a.recalibrate_bn <= model::kMaxPreciseBnBatches, "--recalibrate-bn ", a.recalibrate_bn,
            ": at most ", model::kMaxPreciseBnBatches,
@@ -313,8 +332,9 @@ int run(Args a) {
     if (a.max_frames > 0) gt = first_frames(gt, static_cast<size_t>(a.max_frames));
     // Scored from the file on disk (the user's --save-predictions, else a temporary one).
     const bool keep = !a.save_predictions.empty();
-    const fs::path csv = keep ? fs::path(a.save_predictions)
-                              : fs::temp_directory_path() / ("kgpose_eval_pred_" + std::to_string(::getpid()) + ".csv");
+    const fs::path csv =
+        keep ? fs::path(a.save_predictions)
+             : fs::temp_directory_path() / ("kgpose_eval_pred_" + std::to_string(::getpid()) + ".csv");
     write_bop_csv(csv, predicted);
     try {
       rows = read_bop_csv(csv, read_options(gt, split));
@@ -336,7 +356,8 @@ int run(Args a) {
   const BopReadOptions opt = read_options(gt, a.split);
   if (a.gt) {
     // Through the whole path: GT → BOP CSV on disk → strict reader → scoring. Must give 100.
-    const fs::path tmp = fs::temp_directory_path() / ("kgpose_eval_gt_" + std::to_string(::getpid()) + ".csv");
+    const fs::path tmp =
+        fs::temp_directory_path() / ("kgpose_eval_gt_" + std::to_string(::getpid()) + ".csv");
     write_bop_csv(tmp, gt_as_bop(gt));
     try {
       rows = read_bop_csv(tmp, opt);
@@ -352,7 +373,8 @@ int run(Args a) {
              " holds no prediction row (empty, or a header only): every instance would score 0; pass "
              "--allow-empty "
              "to score it anyway");
-    say("read " + std::to_string(rows.size()) + " rows from " + a.predictions + " in " + seconds(clock.lap()));
+    say("read " + std::to_string(rows.size()) + " rows from " + a.predictions + " in " +
+        seconds(clock.lap()));
   }
   score_and_report(a, gt, rows, sym, {}, {}, {}, clock);
   say("total " + seconds(total.lap()));
@@ -365,17 +387,20 @@ int main(int argc, char** argv) {
   CLI::App app{
       "kgpose_eval: YCB-Video pose evaluation (ADD-S / ADD(S) AUC up to 0.1 m, ADD-S < 2 cm) of BOP-format "
       "predictions against a YCB-Video-layout dataset root.\n"
-      "  kgpose_eval --checkpoint DIR [--config FILE] [--dataset ROOT] [--split S] [--max-frames N] [--out DIR]\n"
+      "  kgpose_eval --checkpoint DIR [--config FILE] [--dataset ROOT] [--split S] [--max-frames N] [--out "
+      "DIR]\n"
       "  kgpose_eval --untrained --config FILE [--dataset ROOT] ...   (the network training starts from)\n"
       "  kgpose_eval --predictions FILE.csv --dataset ROOT [--split keyframe]\n"
       "  kgpose_eval --gt --dataset ROOT            (ground truth scored against itself: must print 100)\n"
       "BOP ids: scene_id = sequence (48 for data/0048), im_id = frame (1 for 000001), obj_id = class 1..21."};
   Args a;
-  app.add_option("--predictions", a.predictions, "BOP results CSV: scene_id,im_id,obj_id,score,R,t,time (t in mm)");
+  app.add_option("--predictions", a.predictions,
+                 "BOP results CSV: scene_id,im_id,obj_id,score,R,t,time (t in mm)");
   app.add_flag("--gt", a.gt, "score the ground truth against itself through the CSV path (sanity check)");
   app.add_option("--dataset", a.dataset, "YCB-Video root (data/, models/, image_sets/ or *_data_list.txt)");
-  app.add_option("--split", a.split,
-                 "keyframe | test | NAME (image_sets/NAME.txt) | PATH to a list (--checkpoint: default eval.split)")
+  app.add_option(
+         "--split", a.split,
+         "keyframe | test | NAME (image_sets/NAME.txt) | PATH to a list (--checkpoint: default eval.split)")
       ->capture_default_str();
   app.add_option("--out", a.out,
                  "JSON report (PATH.json), or a folder for report.json, report.csv, curves.png and, with "
@@ -388,27 +413,34 @@ int main(int argc, char** argv) {
   app.add_option("--symmetric", a.symmetric, "symmetric set for ADD(S): ycb {13,16,19,20,21} | bop")
       ->capture_default_str();
   app.add_option("--threads", a.threads, "compute threads (0 = default)");
-  app.add_option("--checkpoint", a.checkpoint, "checkpoint folder to evaluate (model.safetensors + state.json)");
-  app.add_flag("--untrained", a.untrained,
-               "evaluate the network a training run of --config starts from (its seeded initialisation): the floor "
-               "a trained model is compared with");
-  app.add_option("--config", a.config,
-                 "YAML config: with --checkpoint the dataset/eval settings (the network's come from the checkpoint); "
-                 "with --untrained the network too");
-  app.add_option("--set", a.overrides, "config override key=value (repeatable; with --checkpoint or --untrained)");
+  app.add_option("--checkpoint", a.checkpoint,
+                 "checkpoint folder to evaluate (model.safetensors + state.json)");
+  app.add_flag(
+      "--untrained", a.untrained,
+      "evaluate the network a training run of --config starts from (its seeded initialisation): the floor "
+      "a trained model is compared with");
+  app.add_option(
+      "--config", a.config,
+      "YAML config: with --checkpoint the dataset/eval settings (the network's come from the checkpoint); "
+      "with --untrained the network too");
+  app.add_option("--set", a.overrides,
+                 "config override key=value (repeatable; with --checkpoint or --untrained)");
   app.add_option("--max-frames", a.max_frames, "evaluate only the first N frames of the split (0 = all)")
       ->capture_default_str();
   app.add_option("--batch-size", a.batch_size, "frames per network call (0 = the config's eval.batch_size)");
-  app.add_option("--recalibrate-bn", a.recalibrate_bn,
-                 "with --checkpoint: re-estimate the batch-norm running statistics over N batches of the config's "
-                 "training split before predicting (precise BN; 0 = use the checkpoint's)")
+  app.add_option(
+         "--recalibrate-bn", a.recalibrate_bn,
+         "with --checkpoint: re-estimate the batch-norm running statistics over N batches of the config's "
+         "training split before predicting (precise BN; 0 = use the checkpoint's)")
       ->check(CLI::NonNegativeNumber);
-  app.add_flag("--gt-segments", a.gt_segments,
-               "with --checkpoint: an oracle diagnostic, the pose branch on the ground-truth labels of the sampled "
-               "points instead of the predicted segmentation (scores the pose heads apart from the segmentation)");
+  app.add_flag(
+      "--gt-segments", a.gt_segments,
+      "with --checkpoint: an oracle diagnostic, the pose branch on the ground-truth labels of the sampled "
+      "points instead of the predicted segmentation (scores the pose heads apart from the segmentation)");
   app.add_flag("--allow-empty", a.allow_empty,
                "with --predictions: score a CSV without any row (every instance missed) instead of an error");
-  app.add_option("--save-predictions", a.save_predictions, "BOP results CSV of the network's detections (t in mm)");
+  app.add_option("--save-predictions", a.save_predictions,
+                 "BOP results CSV of the network's detections (t in mm)");
   CLI11_PARSE(app, argc, argv);
   a.split_given = app.count("--split") > 0;
   try {

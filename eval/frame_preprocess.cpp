@@ -78,19 +78,22 @@ double fit_input_scale(int width, int height, int64_t net_width, int64_t net_hei
   const double inv = configured > 0 ? 1.0 / configured : 1.0;
   KG_FAIL(what, " is ", width, "x", height, " (width x height); the model takes ", net_width, "x", net_height,
           " inputs, so expected ", std::lround(net_width * inv), "x", std::lround(net_height * inv),
-          " (its data.input_scale ", configured, ") or any larger image of the same aspect ratio (kgpose_infer ",
+          " (its data.input_scale ", configured,
+          ") or any larger image of the same aspect ratio (kgpose_infer ",
           "--crop center cuts a frame to that aspect ratio)");
 }
 
 CropRect centre_crop_to_aspect(int width, int height, int64_t net_width, int64_t net_height) {
-  KG_CHECK(width > 0 && height > 0 && net_width > 0 && net_height > 0, "centre_crop_to_aspect: sizes must be > 0, got ",
-           width, "x", height, " and ", net_width, "x", net_height);
+  KG_CHECK(width > 0 && height > 0 && net_width > 0 && net_height > 0,
+           "centre_crop_to_aspect: sizes must be > 0, got ", width, "x", height, " and ", net_width, "x",
+           net_height);
   CropRect r{0, 0, width, height};
   const auto w_for_h = static_cast<int>(std::lround(double(height) * double(net_width) / double(net_height)));
   if (w_for_h < width) {
     r.width = std::max(1, w_for_h);
   } else {
-    const auto h_for_w = static_cast<int>(std::lround(double(width) * double(net_height) / double(net_width)));
+    const auto h_for_w =
+        static_cast<int>(std::lround(double(width) * double(net_height) / double(net_width)));
     r.height = std::max(1, std::min(height, h_for_w));
   }
   r.x = (width - r.width) / 2;
@@ -101,8 +104,8 @@ CropRect centre_crop_to_aspect(int width, int height, int64_t net_width, int64_t
 RgbdImages crop_images(const RgbdImages& images, const CropRect& r) {
   KG_CHECK(r.x >= 0 && r.y >= 0 && r.width > 0 && r.height > 0 && r.x + r.width <= images.rgb.cols &&
                r.y + r.height <= images.rgb.rows,
-           "crop ", r.width, "x", r.height, " at (", r.x, ", ", r.y, ") does not fit the ", images.rgb.cols, "x",
-           images.rgb.rows, " image ", images.color_path.string());
+           "crop ", r.width, "x", r.height, " at (", r.x, ", ", r.y, ") does not fit the ", images.rgb.cols,
+           "x", images.rgb.rows, " image ", images.color_path.string());
   RgbdImages out = images;
   const cv::Rect roi(r.x, r.y, r.width, r.height);
   out.rgb = images.rgb(roi).clone();  // continuous copies: the preprocessing reads rows as one array
@@ -119,20 +122,23 @@ Eigen::Matrix3d crop_intrinsics(const Eigen::Matrix3d& K, const CropRect& r) {
 
 data::Sample preprocess_rgbd(const RgbdImages& images, const Eigen::Matrix3d& K_in, double depth_scale,
                              const data::DatasetOptions& opt, Generator& gen) {
-  KG_CHECK(depth_scale > 0 && std::isfinite(depth_scale), "depth scale must be > 0 (raw units per metre), got ",
-           depth_scale);
+  KG_CHECK(depth_scale > 0 && std::isfinite(depth_scale),
+           "depth scale must be > 0 (raw units per metre), got ", depth_scale);
   KG_CHECK(images.rgb.type() == CV_8UC3, "colour image ", images.color_path, " must be 8-bit RGB");
-  KG_CHECK(images.depth.type() == CV_16UC1, "depth image ", images.depth_path, " must be 16-bit single-channel");
+  KG_CHECK(images.depth.type() == CV_16UC1, "depth image ", images.depth_path,
+           " must be 16-bit single-channel");
   KG_CHECK(images.rgb.size() == images.depth.size(), "depth image ", images.depth_path, " is ",
-           images.depth.cols, "x", images.depth.rows, ", expected the colour image's size ", images.rgb.cols, "x",
-           images.rgb.rows);
-  KG_CHECK(opt.input_scale > 0 && opt.input_scale <= 1, "input scale must be in (0, 1], got ", opt.input_scale);
-  data::Sample s = data::preprocess_frame(images.rgb, data::depth_to_metres(images.depth, depth_scale), cv::Mat(),
-                                          K_in, opt, gen, images.depth_path.string());
+           images.depth.cols, "x", images.depth.rows, ", expected the colour image's size ", images.rgb.cols,
+           "x", images.rgb.rows);
+  KG_CHECK(opt.input_scale > 0 && opt.input_scale <= 1, "input scale must be in (0, 1], got ",
+           opt.input_scale);
+  data::Sample s = data::preprocess_frame(images.rgb, data::depth_to_metres(images.depth, depth_scale),
+                                          cv::Mat(), K_in, opt, gen, images.depth_path.string());
   s.factor_depth = depth_scale;
   // No objects: zero instance slots, every point background (the layout collate and batch_to_tensors expect).
-  s.targets = data::build_pose_targets(data::YcbMeta{}, std::vector<const data::ObjectModel*>{}, s.points.data(), 9,
-                                       s.labels.data(), opt.num_points, opt.max_instances);
+  s.targets =
+      data::build_pose_targets(data::YcbMeta{}, std::vector<const data::ObjectModel*>{}, s.points.data(), 9,
+                               s.labels.data(), opt.num_points, opt.max_instances);
   return s;
 }
 

@@ -18,18 +18,19 @@ IcpResult refine_icp(const ModelPoints& model, const std::vector<Eigen::Vector3d
   KG_CHECK(!model.empty(), "refine_icp: the model has no points");
   KG_CHECK(init.R.allFinite() && init.t.allFinite(), "refine_icp: the initial pose is not finite");
   KG_CHECK(opt.iterations >= 0 && opt.min_inliers >= 3 && opt.max_points >= 3,
-           "refine_icp: expected iterations >= 0, min_inliers >= 3 and max_points >= 3, got ", opt.iterations, ", ",
-           opt.min_inliers, " and ", opt.max_points);
+           "refine_icp: expected iterations >= 0, min_inliers >= 3 and max_points >= 3, got ", opt.iterations,
+           ", ", opt.min_inliers, " and ", opt.max_points);
   KG_CHECK(opt.min_distance > 0 && opt.max_distance >= opt.min_distance && opt.gate_factor > 0,
-           "refine_icp: expected 0 < min_distance <= max_distance and gate_factor > 0, got ", opt.min_distance, ", ",
-           opt.max_distance, " and ", opt.gate_factor);
+           "refine_icp: expected 0 < min_distance <= max_distance and gate_factor > 0, got ",
+           opt.min_distance, ", ", opt.max_distance, " and ", opt.gate_factor);
   for (size_t i = 0; i < scene.size(); ++i)
     KG_CHECK(scene[i].allFinite(), "refine_icp: scene point ", i, " is not finite");
   IcpResult r;
   r.pose = init;
   // An even subsample (every step-th point) keeps the cost bounded and the result deterministic.
   std::vector<Eigen::Vector3d> pts;
-  const size_t step = (scene.size() + static_cast<size_t>(opt.max_points) - 1) / static_cast<size_t>(opt.max_points);
+  const size_t step =
+      (scene.size() + static_cast<size_t>(opt.max_points) - 1) / static_cast<size_t>(opt.max_points);
   for (size_t i = 0; i < scene.size(); i += std::max<size_t>(1, step)) pts.push_back(scene[i]);
   if (static_cast<int64_t>(pts.size()) < opt.min_inliers) return r;
 
@@ -44,8 +45,10 @@ IcpResult refine_icp(const ModelPoints& model, const std::vector<Eigen::Vector3d
       dist[i] = (q - m.row(match[i]).transpose()).norm();
     }
     sorted = dist;
-    std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
-    const double gate = std::clamp(opt.gate_factor * sorted[sorted.size() / 2], opt.min_distance, opt.max_distance);
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2),
+                     sorted.end());
+    const double gate =
+        std::clamp(opt.gate_factor * sorted[sorted.size() / 2], opt.min_distance, opt.max_distance);
     src.clear();
     dst.clear();
     for (size_t i = 0; i < pts.size(); ++i) {
@@ -83,11 +86,11 @@ IcpResult refine_icp(const ModelPoints& model, const std::vector<Eigen::Vector3d
   return r;
 }
 
-std::vector<Eigen::Vector3d> segment_points(const nn::kgpose::KGposeInputs& in, const Tensor& labels, int64_t b,
-                                            int64_t cls) {
+std::vector<Eigen::Vector3d> segment_points(const nn::kgpose::KGposeInputs& in, const Tensor& labels,
+                                            int64_t b, int64_t cls) {
   KG_CHECK(labels.defined() && labels.dim() == 2 && b >= 0 && b < labels.size(0) && in.points.defined() &&
-               in.points.dim() == 3 && in.points.size(0) == labels.size(0) && in.points.size(1) == labels.size(1) &&
-               in.points.size(2) >= 3,
+               in.points.dim() == 3 && in.points.size(0) == labels.size(0) &&
+               in.points.size(1) == labels.size(1) && in.points.size(2) >= 3,
            "segment_points: expected labels (B, N) and points (B, N, >= 3) and 0 <= b < B, got labels ",
            labels.defined() ? shape_str(labels.shape()) : std::string("none"), ", points ",
            in.points.defined() ? shape_str(in.points.shape()) : std::string("none"), ", b = ", b);
@@ -128,8 +131,8 @@ std::vector<Eigen::Vector3d> segment_points(const nn::kgpose::KGposeInputs& in, 
 }
 
 int64_t refine_detections(std::vector<std::vector<nn::kgpose::DetectedPose>>& detections,
-                       const nn::kgpose::KGposeInputs& in, const Tensor& labels, const ModelSet& models,
-                       const IcpOptions& opt) {
+                          const nn::kgpose::KGposeInputs& in, const Tensor& labels, const ModelSet& models,
+                          const IcpOptions& opt) {
   if (opt.iterations == 0) return 0;
   int64_t without_model = 0;
   for (size_t b = 0; b < detections.size(); ++b) {

@@ -65,7 +65,8 @@ ModelSet overlay_models(const std::string& root, const std::vector<nn::kgpose::D
 
 int run(const Args& a) {
   KG_CHECK(a.intrinsics.empty() != a.meta.empty(),
-           "give exactly one of --intrinsics fx,fy,cx,cy or --meta FILE-meta.mat (the colour camera's intrinsics)");
+           "give exactly one of --intrinsics fx,fy,cx,cy or --meta FILE-meta.mat (the colour camera's "
+           "intrinsics)");
   check_thread_count(a.threads, "--threads");
   KG_CHECK(a.min_points >= 1, "--min-points must be >= 1 (the points a class needs to be reported), got ",
            a.min_points);
@@ -102,7 +103,8 @@ int run(const Args& a) {
   times["load_model"] = since(t0);
 
   // --crop center: the network sees the centred part of the frame with its aspect ratio, with the principal
-  // point moved alike; the camera is the same, so the poses (and the overlay on the full frame) need no change.
+  // point moved alike; the camera is the same, so the poses (and the overlay on the full frame) need no
+  // change.
   CropRect crop{0, 0, images.rgb.cols, images.rgb.rows};
   if (a.crop == "center")
     crop = centre_crop_to_aspect(images.rgb.cols, images.rgb.rows, m.config.data.image_width,
@@ -116,7 +118,8 @@ int run(const Args& a) {
   popt.min_points = a.min_points;
   popt.solver = nn::kgpose::parse_pose_solver(m.config.eval.pose_solver);  // --set eval.pose_solver=...
   popt.model_keypoints = m.net->model_keypoints();
-  // --set eval.icp_iterations=N: each pose refined on its segment's depth points, with every class's model points.
+  // --set eval.icp_iterations=N: each pose refined on its segment's depth points, with every class's model
+  // points.
   const IcpOptions icp = icp_options(m.config);
   const std::string model_root = a.models.empty() ? m.config.data.root : a.models;
   ModelSet icp_models;
@@ -143,16 +146,19 @@ int run(const Args& a) {
   j["intrinsics"] = {{"fx", K(0, 0)}, {"fy", K(1, 1)}, {"cx", K(0, 2)}, {"cy", K(1, 2)}};
   j["depth_scale"] = depth_scale;
   j["valid_depth_pixels"] = r.valid_depth_pixels;
-  j["median_depth_m"] = std::isfinite(r.median_depth_m) ? nlohmann::ordered_json(r.median_depth_m) : nlohmann::ordered_json();
+  j["median_depth_m"] =
+      std::isfinite(r.median_depth_m) ? nlohmann::ordered_json(r.median_depth_m) : nlohmann::ordered_json();
   if (!r.depth_warning.empty()) {
     j["warning"] = r.depth_warning;
     std::fprintf(stderr, "kgpose_infer: warning: %s\n", r.depth_warning.c_str());
   }
-  j["units"] = "R: row-major object-to-camera rotation (x_cam = R x_obj + t); t: metres; score: mean predicted "
-               "probability of the class over its points";
-  j["refinement"] = icp.iterations > 0 ? "ICP on each segment's depth pixels, " + std::to_string(icp.iterations) +
-                                            " iterations (eval.icp_iterations)"
-                                      : "none (eval.icp_iterations = 0)";
+  j["units"] =
+      "R: row-major object-to-camera rotation (x_cam = R x_obj + t); t: metres; score: mean predicted "
+      "probability of the class over its points";
+  j["refinement"] = icp.iterations > 0
+                        ? "ICP on each segment's depth pixels, " + std::to_string(icp.iterations) +
+                              " iterations (eval.icp_iterations)"
+                        : "none (eval.icp_iterations = 0)";
   if (icp.iterations > 0) j["unrefined_detections"] = r.unrefined;  // classes without model points
   j["detections"] = detections_json(r.detections);
 
@@ -165,8 +171,9 @@ int run(const Args& a) {
     overlay_path = (fs::path(a.out) / "overlay.png").string();
     data::write_color_png(overlay_path, img);
     j["overlay"] = overlay_path;
-    j["overlay_shows"] = models.empty() ? "model keypoints (no models/<class>/points.xyz found; --models ROOT)"
-                                        : "model points (" + root + "/models) and keypoints of classes without";
+    j["overlay_shows"] = models.empty()
+                             ? "model keypoints (no models/<class>/points.xyz found; --models ROOT)"
+                             : "model points (" + root + "/models) and keypoints of classes without";
   }
   times["total"] = since(total0);
   j["times_s"] = times;
@@ -179,22 +186,22 @@ int run(const Args& a) {
     write_text_atomically(json, text);
     std::printf("%-4s %-26s %7s %7s  %s\n", "id", "name", "score", "points", "t (m)");
     for (const auto& d : j["detections"]) {
-      std::printf("%-4lld %-26s %7.3f %7lld  %.4f %.4f %.4f\n", static_cast<long long>(d["class_id"].get<int64_t>()),
-                  d["name"].get<std::string>().c_str(), d["score"].get<double>(),
-                  static_cast<long long>(d["num_points"].get<int64_t>()), d["t"][0].get<double>(),
-                  d["t"][1].get<double>(), d["t"][2].get<double>());
+      std::printf("%-4lld %-26s %7.3f %7lld  %.4f %.4f %.4f\n",
+                  static_cast<long long>(d["class_id"].get<int64_t>()), d["name"].get<std::string>().c_str(),
+                  d["score"].get<double>(), static_cast<long long>(d["num_points"].get<int64_t>()),
+                  d["t"][0].get<double>(), d["t"][1].get<double>(), d["t"][2].get<double>());
     }
     std::fflush(stdout);
     say("wrote " + json.string() + " and " + overlay_path);
   }
   char buf[256];
-  std::snprintf(buf, sizeof(buf),
-                "%zu objects; preprocess %.3f s, network %.3f s, selection %.4f s, refinement %.4f s (%d threads, "
-                "%lldx%lld input, %lld points)",
-                r.detections.size(), r.times.preprocess, r.times.network, r.times.selection, r.times.refine,
-                num_threads(),
-                static_cast<long long>(m.config.data.image_width), static_cast<long long>(m.config.data.image_height),
-                static_cast<long long>(m.config.data.n_points));
+  std::snprintf(
+      buf, sizeof(buf),
+      "%zu objects; preprocess %.3f s, network %.3f s, selection %.4f s, refinement %.4f s (%d threads, "
+      "%lldx%lld input, %lld points)",
+      r.detections.size(), r.times.preprocess, r.times.network, r.times.selection, r.times.refine,
+      num_threads(), static_cast<long long>(m.config.data.image_width),
+      static_cast<long long>(m.config.data.image_height), static_cast<long long>(m.config.data.n_points));
   say(buf);
   return 0;
 }
@@ -204,28 +211,35 @@ int run(const Args& a) {
 int main(int argc, char** argv) {
   CLI::App app{
       "kgpose_infer: 6D poses of the objects in one RGB-D frame with a trained KGpose checkpoint.\n"
-      "  kgpose_infer --checkpoint DIR --color C.png --depth D.png (--intrinsics fx,fy,cx,cy | --meta M.mat)\n"
+      "  kgpose_infer --checkpoint DIR --color C.png --depth D.png (--intrinsics fx,fy,cx,cy | --meta "
+      "M.mat)\n"
       "               [--depth-scale 10000] [--crop none|center] [--out DIR]\n"
-      "The frame is resized to the model's input (same aspect ratio, intrinsics scaled alike); --crop center\n"
+      "The frame is resized to the model's input (same aspect ratio, intrinsics scaled alike); --crop "
+      "center\n"
       "first cuts a frame of another aspect ratio (e.g. 1280x720 for a 640x480 model) to its centred part.\n"
       "Without --out the JSON goes to stdout; with --out, DIR/poses.json and DIR/overlay.png are written."};
   Args a;
-  app.add_option("--checkpoint", a.checkpoint, "checkpoint folder (model.safetensors + state.json)")->required();
+  app.add_option("--checkpoint", a.checkpoint, "checkpoint folder (model.safetensors + state.json)")
+      ->required();
   app.add_option("--color", a.color, "colour PNG (8-bit RGB)")->required();
-  app.add_option("--depth", a.depth, "depth PNG (16-bit single channel, same size as the colour image)")->required();
+  app.add_option("--depth", a.depth, "depth PNG (16-bit single channel, same size as the colour image)")
+      ->required();
   app.add_option("--intrinsics", a.intrinsics, "colour camera fx,fy,cx,cy in pixels of the given images");
   app.add_option("--meta", a.meta, "YCB-Video -meta.mat to take the intrinsics (and factor_depth) from");
-  app.add_option("--depth-scale", a.depth_scale,
-                 "raw depth units per metre (YCB-Video 10000, RealSense/Kinect mm PNGs 1000); default 10000, or "
-                 "the meta file's factor_depth with --meta");
-  app.add_option("--crop", a.crop,
-                 "none: the frame must have the model's aspect ratio; center: cut the largest centred part of "
-                 "that aspect ratio (the poses stay in the full frame's camera, the overlay shows the full frame)")
+  app.add_option(
+      "--depth-scale", a.depth_scale,
+      "raw depth units per metre (YCB-Video 10000, RealSense/Kinect mm PNGs 1000); default 10000, or "
+      "the meta file's factor_depth with --meta");
+  app.add_option(
+         "--crop", a.crop,
+         "none: the frame must have the model's aspect ratio; center: cut the largest centred part of "
+         "that aspect ratio (the poses stay in the full frame's camera, the overlay shows the full frame)")
       ->check(CLI::IsMember({"none", "center"}))
       ->capture_default_str();
   app.add_option("--out", a.out, "output folder for poses.json and overlay.png");
-  app.add_option("--models", a.models, "dataset root whose models/<class>/points.xyz the overlay draws "
-                                       "(default: the checkpoint's data.root)");
+  app.add_option("--models", a.models,
+                 "dataset root whose models/<class>/points.xyz the overlay draws "
+                 "(default: the checkpoint's data.root)");
   app.add_option("--min-points", a.min_points, "points a class needs to be reported")->capture_default_str();
   app.add_option("--seed", a.seed, "seed of the point sampling")->capture_default_str();
   app.add_option("--set", a.overrides, "config override key=value (repeatable)");

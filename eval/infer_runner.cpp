@@ -14,9 +14,9 @@
 #include "data/ycb_classes.h"
 #include "eval/detection.h"
 #include "eval/overlay.h"
-#include "nn/kgpose/kgpose_net.h"
 #include "model/batch_tensors.h"
 #include "model/net_factory.h"
+#include "nn/kgpose/kgpose_net.h"
 
 namespace kg::eval {
 
@@ -30,25 +30,29 @@ double since(std::chrono::steady_clock::time_point t0) {
 bool project(const Eigen::Matrix3d& K, const Eigen::Vector3d& x, cv::Point& px) {
   if (!x.allFinite() || x.z() <= 1e-3) return false;
   const Eigen::Vector3d uvw = K * x;
-  px = cv::Point(static_cast<int>(std::lround(uvw.x() / uvw.z())), static_cast<int>(std::lround(uvw.y() / uvw.z())));
+  px = cv::Point(static_cast<int>(std::lround(uvw.x() / uvw.z())),
+                 static_cast<int>(std::lround(uvw.y() / uvw.z())));
   return true;
 }
 
 }  // namespace
 
-data::DatasetOptions infer_dataset_options(const model::Config& cfg, int width, int height, const std::string& what) {
+data::DatasetOptions infer_dataset_options(const model::Config& cfg, int width, int height,
+                                           const std::string& what) {
   model::Config c = cfg;
   // dataset_options insists on a root; a single frame reads nothing from it.
   if (c.data.root.empty()) c.data.root = ".";
   data::DatasetOptions o = model::dataset_options(c, "", false);
-  o.input_scale = fit_input_scale(width, height, cfg.data.image_width, cfg.data.image_height, cfg.data.input_scale, what);
+  o.input_scale =
+      fit_input_scale(width, height, cfg.data.image_width, cfg.data.image_height, cfg.data.input_scale, what);
   o.neighbours.threads = num_threads();
   return o;
 }
 
 InferResult infer_frame(const nn::kgpose::KGposeNet& net, const RgbdImages& images, const Eigen::Matrix3d& K,
-                        double depth_scale, const data::DatasetOptions& opt, const nn::kgpose::PredictOptions& popt,
-                        uint64_t seed, const IcpOptions& icp, const ModelSet& icp_models) {
+                        double depth_scale, const data::DatasetOptions& opt,
+                        const nn::kgpose::PredictOptions& popt, uint64_t seed, const IcpOptions& icp,
+                        const ModelSet& icp_models) {
   InferResult r;
   r.input_scale = opt.input_scale;
   auto t0 = std::chrono::steady_clock::now();
@@ -111,12 +115,14 @@ cv::Mat draw_detections(const cv::Mat& rgb, const Eigen::Matrix3d& K,
     p.score = d.score;
     poses.push_back(p);
   }
-  // Classes with model points: box, axes, name and score on the upscaled frame (draw_pose_panel skips the rest).
+  // Classes with model points: box, axes, name and score on the upscaled frame (draw_pose_panel skips the
+  // rest).
   cv::Mat out = draw_pose_panel(rgb, K, poses, models, "");
   const Eigen::Matrix3d Ks = scale_intrinsics(K, upscale_factor(rgb.cols, 640));
   const Tensor k = kps.defined() ? kps.contiguous() : Tensor();
   for (const nn::kgpose::DetectedPose& d : detections) {
-    if (models.count(static_cast<int>(d.cls)) > 0 || !k.defined() || k.dim() != 3 || d.cls >= k.size(0)) continue;
+    if (models.count(static_cast<int>(d.cls)) > 0 || !k.defined() || k.dim() != 3 || d.cls >= k.size(0))
+      continue;
     // The others: their model keypoints as circles and the name at the projected origin.
     const auto col = class_colour(static_cast<int>(d.cls));
     const cv::Scalar colour(col[0], col[1], col[2]);
@@ -129,8 +135,9 @@ cv::Mat draw_detections(const cv::Mat& rgb, const Eigen::Matrix3d& K,
     }
     cv::Point c;
     if (project(Ks, p.t, c)) {
-      const std::string name = (d.cls >= 1 && d.cls <= 21) ? std::string(data::ycb_class_name(static_cast<int>(d.cls)))
-                                                           : std::to_string(d.cls);
+      const std::string name = (d.cls >= 1 && d.cls <= 21)
+                                   ? std::string(data::ycb_class_name(static_cast<int>(d.cls)))
+                                   : std::to_string(d.cls);
       cv::putText(out, name, c + cv::Point(6, -6), cv::FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv::LINE_AA);
     }
   }

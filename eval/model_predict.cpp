@@ -1,7 +1,7 @@
-// predict_split: the dataset's frames -> batches -> KGposeNet::predict -> detections per frame, with the frame's
-// ground truth read from its meta.mat. The next batch is preprocessed on a worker thread while the network runs
-// on the current one (preprocessing uses no OpenMP, the network does), so a split evaluates at about the
-// network's speed.
+// predict_split: the dataset's frames -> batches -> KGposeNet::predict -> detections per frame, with the
+// frame's ground truth read from its meta.mat. The next batch is preprocessed on a worker thread while the
+// network runs on the current one (preprocessing uses no OpenMP, the network does), so a split evaluates at
+// about the network's speed.
 #include "eval/model_predict.h"
 
 #include <algorithm>
@@ -88,14 +88,16 @@ SymmetricSet symmetric_set_of(const model::Config& cfg) {
   std::sort(ids.begin(), ids.end());
   if (ids == std::vector<int64_t>{13, 16, 19, 20, 21}) return SymmetricSet::ycb;
   if (ids == std::vector<int64_t>{1, 13, 14, 16, 18, 19, 20, 21}) return SymmetricSet::bop;
-  KG_FAIL("data.symmetric_ids: the evaluation supports the YCB-Video set [13, 16, 19, 20, 21] or BOP's ycbv set ",
-          "[1, 13, 14, 16, 18, 19, 20, 21]; got a different list of ", ids.size(), " ids");
+  KG_FAIL(
+      "data.symmetric_ids: the evaluation supports the YCB-Video set [13, 16, 19, 20, 21] or BOP's ycbv set ",
+      "[1, 13, 14, 16, 18, 19, 20, 21]; got a different list of ", ids.size(), " ids");
 }
 
-// One batch through the network (forward + select_detections, i.e. KGposeNet::predict, keeping the outputs for
-// the keypoint-offset diagnostic) into `out`; returns the network + selection seconds.
-double predict_batch(const nn::kgpose::KGposeNet& net, LoadedBatch&& lb, const nn::kgpose::PredictOptions& popt,
-                     const IcpOptions& icp, const ModelSet& icp_models, bool gt_segments, SplitPredictions& out) {
+// One batch through the network (forward + select_detections, i.e. KGposeNet::predict, keeping the outputs
+// for the keypoint-offset diagnostic) into `out`; returns the network + selection seconds.
+double predict_batch(const nn::kgpose::KGposeNet& net, LoadedBatch&& lb,
+                     const nn::kgpose::PredictOptions& popt, const IcpOptions& icp,
+                     const ModelSet& icp_models, bool gt_segments, SplitPredictions& out) {
   const data::Batch batch = data::collate(std::move(lb.samples));
   model::BatchTensors bt = model::batch_to_tensors(batch);
   // Inference: the pose branch must use the predicted segmentation, never the label targets (unless the
@@ -156,13 +158,14 @@ void accumulate_segmentation(const Tensor& seg_logits, const Tensor& labels, Seg
 
 void accumulate_keypoint_offsets(const Tensor& pred, const Tensor& truth, const Tensor& labels,
                                  std::map<int, KeypointOffsetStats>& by_class) {
-  KG_CHECK(pred.defined() && truth.defined() && labels.defined() && pred.dim() == 4 && pred.size(3) == 3 &&
-               pred.shape() == truth.shape() && labels.dim() == 2 && labels.size(0) == pred.size(0) &&
-               labels.size(1) == pred.size(2),
-           "accumulate_keypoint_offsets: expected predicted and true offsets (B, K, N, 3) and labels (B, N), got ",
-           pred.defined() ? shape_str(pred.shape()) : std::string("none"), ", ",
-           truth.defined() ? shape_str(truth.shape()) : std::string("none"), " and ",
-           labels.defined() ? shape_str(labels.shape()) : std::string("none"));
+  KG_CHECK(
+      pred.defined() && truth.defined() && labels.defined() && pred.dim() == 4 && pred.size(3) == 3 &&
+          pred.shape() == truth.shape() && labels.dim() == 2 && labels.size(0) == pred.size(0) &&
+          labels.size(1) == pred.size(2),
+      "accumulate_keypoint_offsets: expected predicted and true offsets (B, K, N, 3) and labels (B, N), got ",
+      pred.defined() ? shape_str(pred.shape()) : std::string("none"), ", ",
+      truth.defined() ? shape_str(truth.shape()) : std::string("none"), " and ",
+      labels.defined() ? shape_str(labels.shape()) : std::string("none"));
   const int64_t B = pred.size(0), K = pred.size(1), N = pred.size(2);
   const Tensor p = pred.contiguous().to(DType::f32), t = truth.contiguous().to(DType::f32);
   const Tensor l = labels.contiguous();
@@ -201,8 +204,9 @@ ModelSet icp_model_set(const std::filesystem::path& root, int64_t num_classes, i
   std::vector<int> present;
   for (int c = 1; c < static_cast<int>(std::min<int64_t>(num_classes, 22)); ++c)
     if (std::filesystem::exists(paths.points(c))) present.push_back(c);
-  KG_CHECK(!present.empty(), "ICP refinement (eval.icp_iterations = ", iterations, ") needs the objects' model points: ",
-           "no ", (root / "models" / "<class>" / "points.xyz").string(), " found (a dataset root with models/)");
+  KG_CHECK(!present.empty(), "ICP refinement (eval.icp_iterations = ", iterations,
+           ") needs the objects' model points: ", "no ",
+           (root / "models" / "<class>" / "points.xyz").string(), " found (a dataset root with models/)");
   return load_model_set(root, present);
 }
 
@@ -220,8 +224,9 @@ std::vector<BopEstimate> to_bop_rows(const SplitPredictions& p) {
   for (size_t i = 0; i < p.ids.size(); ++i) {
     const data::FrameId& id = p.ids[i];
     if (p.predictions[i].empty()) continue;
-    KG_CHECK(!id.synthetic(), "frame ", id.short_name(),
-             " is synthetic: BOP rows need real frames data/NNNN/NNNNNN (scene_id = sequence, im_id = frame)");
+    KG_CHECK(
+        !id.synthetic(), "frame ", id.short_name(),
+        " is synthetic: BOP rows need real frames data/NNNN/NNNNNN (scene_id = sequence, im_id = frame)");
     for (const PosePrediction& d : p.predictions[i]) {
       BopEstimate e;
       e.scene_id = id.sequence;
@@ -257,8 +262,8 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const model::Config& 
     for (const GtObject& o : out.gt.back().objects) classes.insert(o.class_id);
   }
   for (int c : classes) {
-    out.models.emplace(c, ModelPoints(ds.model(c).points, "model points of class " + std::to_string(c) + " (" +
-                                                              ds.model(c).name + ")"));
+    out.models.emplace(c, ModelPoints(ds.model(c).points, "model points of class " + std::to_string(c) +
+                                                              " (" + ds.model(c).name + ")"));
   }
   out.predictions.assign(n, {});
   out.seconds.assign(n, 0.0);
@@ -279,7 +284,8 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const model::Config& 
 
   auto launch = [&](size_t begin) {
     const size_t end = std::min(n, begin + B);
-    return std::async(std::launch::async, [&ds, begin, end, seed] { return load_batch(ds, begin, end, seed); });
+    return std::async(std::launch::async,
+                      [&ds, begin, end, seed] { return load_batch(ds, begin, end, seed); });
   };
   std::optional<std::future<LoadedBatch>> next;
   if (n > 0) next = launch(0);
@@ -291,7 +297,8 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const model::Config& 
       ++out.depth_failures;
       out.depth_failure_messages.push_back(msg);
     }
-    if (!lb.samples.empty()) net_seconds += predict_batch(net, std::move(lb), popt, icp, icp_models, opt.gt_segments, out);
+    if (!lb.samples.empty())
+      net_seconds += predict_batch(net, std::move(lb), popt, icp, icp_models, opt.gt_segments, out);
     done = std::min(n, begin + B);
     if (opt.progress) {
       const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();

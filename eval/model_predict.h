@@ -12,8 +12,8 @@
 #include "eval/icp.h"
 #include "eval/pose_metrics.h"
 #include "eval/scoring.h"
-#include "nn/kgpose/kgpose_net.h"
 #include "model/config.h"
+#include "nn/kgpose/kgpose_net.h"
 
 namespace kg::eval {
 
@@ -31,10 +31,11 @@ struct SplitPredictions {
   std::vector<data::FrameId> ids;
   std::vector<FrameGt> gt;                               // ground truth per frame (meta order)
   std::vector<std::vector<PosePrediction>> predictions;  // detections per frame
-  std::vector<double> seconds;                           // network + selection time per frame (batch time / B)
-  ModelSet models;                                       // model points of the ground-truth classes
+  std::vector<double> seconds;  // network + selection time per frame (batch time / B)
+  ModelSet models;              // model points of the ground-truth classes
   /// Frames whose depth had too few valid pixels to preprocess (fewer than the dataset's min_valid_points
-  /// after hole filling, or none): their ground-truth objects count as misses (predictions[i] empty, seconds 0).
+  /// after hole filling, or none): their ground-truth objects count as misses (predictions[i] empty, seconds
+  /// 0).
   int64_t depth_failures = 0;
   std::vector<std::string> depth_failure_messages;  // one per such frame, naming its depth file
   int64_t nonfinite_dropped = 0;  // detections with a non-finite R or t (left out of predictions)
@@ -55,9 +56,9 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const model::Config& 
                                const ModelPredictOptions& opt = {});
 
 /// Adds ‖predicted − true offset‖ (cm) of every keypoint at every point with a ground-truth label > 0 to that
-/// class's entry of by_class (points count once per point). pred: the network's kp_offsets (B, K, N, 3), point
-/// − keypoint; truth: BatchTargets::kp_offsets of the same shape; labels: the ground-truth (B, N) i64 labels.
-/// Throws kg::Error naming the shapes when they do not fit together.
+/// class's entry of by_class (points count once per point). pred: the network's kp_offsets (B, K, N, 3),
+/// point − keypoint; truth: BatchTargets::kp_offsets of the same shape; labels: the ground-truth (B, N) i64
+/// labels. Throws kg::Error naming the shapes when they do not fit together.
 void accumulate_keypoint_offsets(const Tensor& pred, const Tensor& truth, const Tensor& labels,
                                  std::map<int, KeypointOffsetStats>& by_class);
 

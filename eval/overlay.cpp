@@ -1,4 +1,5 @@
-// Projects model points of poses onto a colour image, one colour per class; readable panels and contact sheets.
+// Projects model points of poses onto a colour image, one colour per class; readable panels and contact
+// sheets.
 #include "eval/overlay.h"
 
 #include <algorithm>
@@ -14,17 +15,17 @@ namespace kg::eval {
 
 std::array<unsigned char, 3> class_colour(int class_id) {
   // 21 well-separated colours (Kelly's list without white/black), in class-id order.
-  static constexpr std::array<std::array<unsigned char, 3>, 21> kPalette = {{
-      {255, 179, 0},   {128, 62, 117},  {255, 104, 0},  {166, 189, 215}, {193, 0, 32},   {206, 162, 98},
-      {129, 112, 102}, {0, 125, 52},    {246, 118, 142}, {0, 83, 138},   {255, 122, 92}, {83, 55, 122},
-      {255, 142, 0},   {179, 40, 81},   {244, 200, 0},  {127, 24, 13},   {147, 170, 0},  {89, 51, 21},
-      {241, 58, 19},   {35, 44, 22},    {0, 200, 255}}};
+  static constexpr std::array<std::array<unsigned char, 3>, 21> kPalette = {
+      {{255, 179, 0},   {128, 62, 117}, {255, 104, 0},   {166, 189, 215}, {193, 0, 32},   {206, 162, 98},
+       {129, 112, 102}, {0, 125, 52},   {246, 118, 142}, {0, 83, 138},    {255, 122, 92}, {83, 55, 122},
+       {255, 142, 0},   {179, 40, 81},  {244, 200, 0},   {127, 24, 13},   {147, 170, 0},  {89, 51, 21},
+       {241, 58, 19},   {35, 44, 22},   {0, 200, 255}}};
   if (class_id < 1 || class_id > 21) return {128, 128, 128};
   return kPalette[static_cast<size_t>(class_id - 1)];
 }
 
-cv::Mat draw_pose_overlay(const cv::Mat& rgb, const Eigen::Matrix3d& K, const std::vector<PosePrediction>& poses,
-                          const ModelSet& models) {
+cv::Mat draw_pose_overlay(const cv::Mat& rgb, const Eigen::Matrix3d& K,
+                          const std::vector<PosePrediction>& poses, const ModelSet& models) {
   KG_CHECK(rgb.type() == CV_8UC3, "draw_pose_overlay: expected a CV_8UC3 RGB image, got type ", rgb.type());
   cv::Mat out = rgb.clone();
   for (const PosePrediction& p : poses) {
@@ -48,8 +49,8 @@ cv::Mat draw_pose_overlay(const cv::Mat& rgb, const Eigen::Matrix3d& K, const st
 }
 
 int upscale_factor(int width, int min_width) {
-  KG_CHECK(width >= 1 && min_width >= 1, "upscale_factor: expected a width and min_width >= 1, got ", width, " and ",
-           min_width);
+  KG_CHECK(width >= 1 && min_width >= 1, "upscale_factor: expected a width and min_width >= 1, got ", width,
+           " and ", min_width);
   return std::max(1, (min_width + width - 1) / width);
 }
 
@@ -76,7 +77,8 @@ bool to_pixel(const Eigen::Matrix3d& K, const Eigen::Vector3d& x, cv::Point2d& p
 
 // Text on a box of the class colour (black or white letters, whichever contrasts), so it reads on any
 // background; `at` is the text's lower left corner.
-void label(cv::Mat& img, const std::string& text, cv::Point at, const cv::Scalar& colour, double scale = 0.5) {
+void label(cv::Mat& img, const std::string& text, cv::Point at, const cv::Scalar& colour,
+           double scale = 0.5) {
   int base = 0;
   const cv::Size sz = cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base);
   at.x = std::clamp(at.x, 2, std::max(2, img.cols - sz.width - 2));
@@ -96,19 +98,22 @@ cv::Mat with_title(const cv::Mat& img, const std::string& title) {
 }
 
 std::string class_label(int class_id) {
-  return class_id >= 1 && class_id <= 21 ? std::string(data::ycb_class_name(class_id)) : std::to_string(class_id);
+  return class_id >= 1 && class_id <= 21 ? std::string(data::ycb_class_name(class_id))
+                                         : std::to_string(class_id);
 }
 
 }  // namespace
 
-cv::Mat draw_pose_panel(const cv::Mat& rgb, const Eigen::Matrix3d& K, const std::vector<PosePrediction>& poses,
-                        const ModelSet& models, const std::string& title, int min_width) {
+cv::Mat draw_pose_panel(const cv::Mat& rgb, const Eigen::Matrix3d& K,
+                        const std::vector<PosePrediction>& poses, const ModelSet& models,
+                        const std::string& title, int min_width) {
   KG_CHECK(rgb.type() == CV_8UC3 && !rgb.empty(), "draw_pose_panel: expected a CV_8UC3 RGB image, got type ",
            rgb.type());
   KG_CHECK(min_width >= 1, "draw_pose_panel: min_width must be >= 1, got ", min_width);
   const int s = upscale_factor(rgb.cols, min_width);
   cv::Mat img;
-  cv::resize(rgb, img, cv::Size(rgb.cols * s, rgb.rows * s), 0, 0, s > 1 ? cv::INTER_LINEAR : cv::INTER_NEAREST);
+  cv::resize(rgb, img, cv::Size(rgb.cols * s, rgb.rows * s), 0, 0,
+             s > 1 ? cv::INTER_LINEAR : cv::INTER_NEAREST);
   const Eigen::Matrix3d Ks = scale_intrinsics(K, s);
   for (const PosePrediction& p : poses) {
     const auto it = models.find(p.class_id);
@@ -121,7 +126,8 @@ cv::Mat draw_pose_panel(const cv::Mat& rgb, const Eigen::Matrix3d& K, const std:
     std::array<cv::Point2d, 8> px;
     std::array<bool, 8> ok{};
     for (int k = 0; k < 8; ++k) {
-      const Eigen::Vector3d corner((k & 1) ? hi.x() : lo.x(), (k & 2) ? hi.y() : lo.y(), (k & 4) ? hi.z() : lo.z());
+      const Eigen::Vector3d corner((k & 1) ? hi.x() : lo.x(), (k & 2) ? hi.y() : lo.y(),
+                                   (k & 4) ? hi.z() : lo.z());
       ok[static_cast<size_t>(k)] = to_pixel(Ks, p.pose.R * corner + p.pose.t, px[static_cast<size_t>(k)]);
     }
     for (int a = 0; a < 8; ++a)
@@ -134,16 +140,19 @@ cv::Mat draw_pose_panel(const cv::Mat& rgb, const Eigen::Matrix3d& K, const std:
     const double len = 0.5 * (hi - lo).maxCoeff();
     cv::Point2d o;
     if (to_pixel(Ks, p.pose.t, o)) {
-      const cv::Scalar axis_colour[3] = {cv::Scalar(255, 40, 40), cv::Scalar(40, 220, 40), cv::Scalar(60, 120, 255)};
+      const cv::Scalar axis_colour[3] = {cv::Scalar(255, 40, 40), cv::Scalar(40, 220, 40),
+                                         cv::Scalar(60, 120, 255)};
       for (int k = 0; k < 3; ++k) {
         cv::Point2d e;
-        if (to_pixel(Ks, p.pose.t + len * p.pose.R.col(k), e)) cv::arrowedLine(img, o, e, axis_colour[k], 2, cv::LINE_AA, 0, 0.15);
+        if (to_pixel(Ks, p.pose.t + len * p.pose.R.col(k), e))
+          cv::arrowedLine(img, o, e, axis_colour[k], 2, cv::LINE_AA, 0, 0.15);
       }
     }
     // The name above the box's highest projected corner.
     cv::Point2d top(1e9, 1e9);
     for (int k = 0; k < 8; ++k)
-      if (ok[static_cast<size_t>(k)] && px[static_cast<size_t>(k)].y < top.y) top = px[static_cast<size_t>(k)];
+      if (ok[static_cast<size_t>(k)] && px[static_cast<size_t>(k)].y < top.y)
+        top = px[static_cast<size_t>(k)];
     if (top.y < 1e9) {
       std::string text = class_label(p.class_id);
       if (p.score >= 0) {
@@ -158,8 +167,8 @@ cv::Mat draw_pose_panel(const cv::Mat& rgb, const Eigen::Matrix3d& K, const std:
 }
 
 cv::Mat draw_prediction_and_truth(const cv::Mat& rgb, const Eigen::Matrix3d& K,
-                                  const std::vector<PosePrediction>& predicted, const std::vector<GtObject>& truth,
-                                  const ModelSet& models, int min_width) {
+                                  const std::vector<PosePrediction>& predicted,
+                                  const std::vector<GtObject>& truth, const ModelSet& models, int min_width) {
   std::vector<PosePrediction> gt;
   for (const GtObject& o : truth) {
     PosePrediction p;
@@ -182,8 +191,8 @@ cv::Mat draw_prediction_and_truth(const cv::Mat& rgb, const Eigen::Matrix3d& K,
 cv::Mat contact_sheet(const std::vector<cv::Mat>& tiles, const std::vector<std::string>& labels, int columns,
                       int tile_width) {
   KG_CHECK(!tiles.empty(), "contact_sheet: no image");
-  KG_CHECK(columns >= 1 && tile_width >= 1, "contact_sheet: expected columns and tile_width >= 1, got ", columns,
-           " and ", tile_width);
+  KG_CHECK(columns >= 1 && tile_width >= 1, "contact_sheet: expected columns and tile_width >= 1, got ",
+           columns, " and ", tile_width);
   KG_CHECK(labels.empty() || labels.size() == tiles.size(), "contact_sheet: ", labels.size(), " labels for ",
            tiles.size(), " images");
   std::vector<cv::Mat> scaled;
@@ -191,8 +200,8 @@ cv::Mat contact_sheet(const std::vector<cv::Mat>& tiles, const std::vector<std::
   for (size_t i = 0; i < tiles.size(); ++i) {
     KG_CHECK(tiles[i].type() == CV_8UC3 && !tiles[i].empty(), "contact_sheet: image ", i,
              " is not a CV_8UC3 image");
-    const int h = std::max(1, static_cast<int>(std::lround(static_cast<double>(tiles[i].rows) * tile_width /
-                                                           tiles[i].cols)));
+    const int h = std::max(
+        1, static_cast<int>(std::lround(static_cast<double>(tiles[i].rows) * tile_width / tiles[i].cols)));
     cv::Mat t;
     cv::resize(tiles[i], t, cv::Size(tile_width, h), 0, 0, cv::INTER_AREA);
     tile_height = std::max(tile_height, h);
@@ -208,8 +217,8 @@ cv::Mat contact_sheet(const std::vector<cv::Mat>& tiles, const std::vector<std::
     const int x = gap + c * (tile_width + gap), y = gap + r * (tile_height + text + gap);
     scaled[i].copyTo(out(cv::Rect(x, y, scaled[i].cols, scaled[i].rows)));
     if (!labels.empty())
-      cv::putText(out, labels[i], cv::Point(x + 2, y + tile_height + 15), cv::FONT_HERSHEY_SIMPLEX, 0.45, kWhite, 1,
-                  cv::LINE_AA);
+      cv::putText(out, labels[i], cv::Point(x + 2, y + tile_height + 15), cv::FONT_HERSHEY_SIMPLEX, 0.45,
+                  kWhite, 1, cv::LINE_AA);
   }
   return out;
 }

@@ -115,7 +115,8 @@ std::string_view symmetric_set_name(SymmetricSet set) { return set == SymmetricS
 SymmetricSet parse_symmetric_set(std::string_view name) {
   if (name == "ycb") return SymmetricSet::ycb;
   if (name == "bop") return SymmetricSet::bop;
-  KG_FAIL("unknown symmetric set '", name, "': expected 'ycb' ({13,16,19,20,21}) or 'bop' ({1,13,14,16,18,19,20,21})");
+  KG_FAIL("unknown symmetric set '", name,
+          "': expected 'ycb' ({13,16,19,20,21}) or 'bop' ({1,13,14,16,18,19,20,21})");
 }
 
 double pose_auc(const std::vector<double>& distances, double max_threshold) {
@@ -151,7 +152,8 @@ double pose_auc(const std::vector<double>& distances, double max_threshold) {
 
 double pose_accuracy_below(const std::vector<double>& distances, double threshold) {
   if (distances.empty()) return 0.0;
-  const auto hits = std::count_if(distances.begin(), distances.end(), [&](double x) { return x < threshold; });
+  const auto hits =
+      std::count_if(distances.begin(), distances.end(), [&](double x) { return x < threshold; });
   return 100.0 * static_cast<double>(hits) / static_cast<double>(distances.size());
 }
 
@@ -264,7 +266,8 @@ OrientationStats class_orientation(const std::vector<InstanceScore>& scores) {
 }
 
 // ALL: spreads are per class (pooling classes would count different per-class rotations as spread).
-OrientationStats pooled_orientation(const std::vector<ClassRow>& rows, const std::vector<InstanceScore>& scores) {
+OrientationStats pooled_orientation(const std::vector<ClassRow>& rows,
+                                    const std::vector<InstanceScore>& scores) {
   OrientationStats st = orientation_medians(orientation_samples(scores, shape_fixes_yaw));
   double pred = 0, truth = 0;
   for (const ClassRow& r : rows) {

@@ -1,5 +1,6 @@
-// ADD, ADD-S, ADD(S), the VOCap AUC and the per-class / mean / pooled ("ALL") summary of the YCB-Video protocol
-// (reference/facts.md §4). Scoring of whole frames (prediction ↔ ground-truth matching) is in eval/scoring.h.
+// ADD, ADD-S, ADD(S), the VOCap AUC and the per-class / mean / pooled ("ALL") summary of the YCB-Video
+// protocol (reference/facts.md §4). Scoring of whole frames (prediction ↔ ground-truth matching) is in
+// eval/scoring.h.
 #pragma once
 
 #include <cstdint>
@@ -26,8 +27,8 @@ using ModelCloud = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
 /// Distance standing for a missed object (no prediction): counts as a failure at every threshold.
 inline constexpr double kMissedDistance = std::numeric_limits<double>::infinity();
 
-/// The points of one class plus a k-d tree (nanoflann) over them, built once and shared by every instance of the
-/// class. Cheap to copy (the tree is shared, immutable, and safe to query from several threads).
+/// The points of one class plus a k-d tree (nanoflann) over them, built once and shared by every instance of
+/// the class. Cheap to copy (the tree is shared, immutable, and safe to query from several threads).
 class ModelPoints {
  public:
   ModelPoints() = default;
@@ -48,15 +49,16 @@ class ModelPoints {
 /// ADD = mean over m ∈ M of ‖(R̂m + t̂) − (Rm + t)‖, metres. Non-finite poses give kMissedDistance.
 double pose_add(const ModelPoints& model, const Pose& gt, const Pose& pred);
 
-/// ADD-S ("adi") = mean over m ∈ M of min over m' ∈ M of ‖(Rm + t) − (R̂m' + t̂)‖: each ground-truth-posed point
-/// is matched to its nearest prediction-posed point (this direction, as in the toolbox and FFB6D).
-/// The nearest neighbour is found in the model's k-d tree by mapping the query into the predicted object frame,
-/// R̂ᵀ(Rm + t − t̂); that equals the camera-space nearest neighbour when R̂ is a rotation (BOP CSV input is checked
-/// to 1e-3), and the reported distance is always recomputed in camera space. Non-finite poses give kMissedDistance.
+/// ADD-S ("adi") = mean over m ∈ M of min over m' ∈ M of ‖(Rm + t) − (R̂m' + t̂)‖: each ground-truth-posed
+/// point is matched to its nearest prediction-posed point (this direction, as in the toolbox and FFB6D). The
+/// nearest neighbour is found in the model's k-d tree by mapping the query into the predicted object frame,
+/// R̂ᵀ(Rm + t − t̂); that equals the camera-space nearest neighbour when R̂ is a rotation (BOP CSV input is
+/// checked to 1e-3), and the reported distance is always recomputed in camera space. Non-finite poses give
+/// kMissedDistance.
 double pose_adds(const ModelPoints& model, const Pose& gt, const Pose& pred);
 
-/// Which classes count as symmetric in ADD(S): the PoseCNN/FFB6D set {13,16,19,20,21} (the default, and the one
-/// papers on YCB-Video report) or BOP's ycbv list {1,13,14,16,18,19,20,21}.
+/// Which classes count as symmetric in ADD(S): the PoseCNN/FFB6D set {13,16,19,20,21} (the default, and the
+/// one papers on YCB-Video report) or BOP's ycbv list {1,13,14,16,18,19,20,21}.
 enum class SymmetricSet { ycb, bop };
 
 bool is_symmetric(int class_id, SymmetricSet set);
@@ -65,17 +67,19 @@ std::string_view symmetric_set_name(SymmetricSet set);
 /// Parses "ycb" / "bop"; throws kg::Error naming the value otherwise.
 SymmetricSet parse_symmetric_set(std::string_view name);
 
-/// VOCap AUC of the accuracy–threshold curve over [0, max_threshold], in percent, exactly as YCB_Video_toolbox
-/// plot_accuracy_keyframe.m / FFB6D cal_auc: distances > max_threshold (and NaN) become ∞; sort; accuracy of the
-/// k-th is k/n with n = all instances (∞ included); keep the m finite ones; rec = [0, d_1..d_m, max_threshold],
-/// prec = [0, 1/n..m/n, m/n]; running max of prec; AP = Σ over indices where rec changes of Δrec·prec, divided by
-/// max_threshold (the toolbox's ·10 for 0.1 m). Empty input or no finite value gives 0.
+/// VOCap AUC of the accuracy–threshold curve over [0, max_threshold], in percent, exactly as
+/// YCB_Video_toolbox plot_accuracy_keyframe.m / FFB6D cal_auc: distances > max_threshold (and NaN) become ∞;
+/// sort; accuracy of the k-th is k/n with n = all instances (∞ included); keep the m finite ones; rec = [0,
+/// d_1..d_m, max_threshold], prec = [0, 1/n..m/n, m/n]; running max of prec; AP = Σ over indices where rec
+/// changes of Δrec·prec, divided by max_threshold (the toolbox's ·10 for 0.1 m). Empty input or no finite
+/// value gives 0.
 double pose_auc(const std::vector<double>& distances, double max_threshold = 0.1);
 
 /// Percentage of distances strictly below threshold (∞ counted in the denominator); 0 for empty input.
 double pose_accuracy_below(const std::vector<double>& distances, double threshold);
 
-/// The distances of one ground-truth instance. add/adds are kMissedDistance when the object was not predicted.
+/// The distances of one ground-truth instance. add/adds are kMissedDistance when the object was not
+/// predicted.
 struct InstanceScore {
   int class_id = 0;
   std::string frame;  // "0048/000001"; informational
@@ -112,12 +116,12 @@ struct MetricRow {
 /// rotation error (asymmetric classes of the symmetric set only: a symmetric object's angle is ambiguous).
 /// NaN when there is no such instance.
 struct PoseErrorStats {
-  int64_t found = 0;              // instances with a prediction
-  double median_t_cm = 0;         // median ‖t̂ − t‖, cm
-  double p90_t_cm = 0;            // 90th percentile of ‖t̂ − t‖, cm
-  int64_t asymmetric_found = 0;   // found instances of asymmetric classes
-  double median_r_deg = 0;        // median rotation angle error of those, degrees
-  double p90_r_deg = 0;           // 90th percentile, degrees
+  int64_t found = 0;             // instances with a prediction
+  double median_t_cm = 0;        // median ‖t̂ − t‖, cm
+  double p90_t_cm = 0;           // 90th percentile of ‖t̂ − t‖, cm
+  int64_t asymmetric_found = 0;  // found instances of asymmetric classes
+  double median_r_deg = 0;       // median rotation angle error of those, degrees
+  double p90_r_deg = 0;          // 90th percentile, degrees
 };
 
 /// Does the model learn orientation? Over the found instances (degrees; NaN where there is none):
@@ -131,8 +135,8 @@ struct PoseErrorStats {
 /// fixes the yaw (shape_fixes_yaw: not the cans and the bowl) with a spread (`yaw_classes` of them), the yaw
 /// error median pools those classes' instances, and the rotation medians pool every found instance.
 struct OrientationStats {
-  int64_t yaw_found = 0;       // instances with both yaws defined
-  int64_t yaw_classes = 0;     // ALL only: classes averaged into the spreads
+  int64_t yaw_found = 0;    // instances with both yaws defined
+  int64_t yaw_classes = 0;  // ALL only: classes averaged into the spreads
   double pred_yaw_spread_deg = std::numeric_limits<double>::quiet_NaN();
   double true_yaw_spread_deg = std::numeric_limits<double>::quiet_NaN();
   double median_yaw_err_deg = std::numeric_limits<double>::quiet_NaN();
@@ -170,9 +174,9 @@ struct SegmentationStats {
   void merge(const SegmentationStats& other);
   int64_t truth_points(int64_t c) const;      // points whose true label is c (0 outside the classes)
   int64_t predicted_points(int64_t c) const;  // points predicted as c
-  double accuracy_pct() const;        // points labelled with their true class
-  double iou_pct(int64_t c) const;    // |truth c ∩ predicted c| / |truth c ∪ predicted c|
-  double recall_pct(int64_t c) const; // of the points of class c, those predicted c
+  double accuracy_pct() const;                // points labelled with their true class
+  double iou_pct(int64_t c) const;            // |truth c ∩ predicted c| / |truth c ∪ predicted c|
+  double recall_pct(int64_t c) const;         // of the points of class c, those predicted c
   double precision_pct(int64_t c) const;
   /// Mean IoU over the object classes (1..C-1) that have a ground-truth point.
   double mean_iou_pct() const;
@@ -187,10 +191,10 @@ struct SegmentationRow {
 };
 
 struct ClassRow {
-  int id = 0;            // 1..21
-  std::string name;      // "002_master_chef_can"
-  int64_t instances = 0; // ground-truth instances (missed ones included)
-  int64_t missed = 0;    // instances without a prediction
+  int id = 0;             // 1..21
+  std::string name;       // "002_master_chef_can"
+  int64_t instances = 0;  // ground-truth instances (missed ones included)
+  int64_t missed = 0;     // instances without a prediction
   MetricRow metrics;
   PoseErrorStats errors;  // the class's found instances (rotation: NaN for a symmetric class)
   OrientationStats orientation;
@@ -208,10 +212,10 @@ struct EvalSummary {
   int64_t instances = 0;
   int64_t missed = 0;
   SymmetricSet symmetric = SymmetricSet::ycb;
-  PoseErrorStats errors;  // ALL instances
-  OrientationStats orientation;    // ALL (see OrientationStats for the means over classes)
-  KeypointOffsetStats kp_offsets;  // every class's points pooled
-  SegmentationStats segmentation;  // every sampled point of the evaluated frames
+  PoseErrorStats errors;                 // ALL instances
+  OrientationStats orientation;          // ALL (see OrientationStats for the means over classes)
+  KeypointOffsetStats kp_offsets;        // every class's points pooled
+  SegmentationStats segmentation;        // every sampled point of the evaluated frames
   SegmentationStats pixel_segmentation;  // every pixel, by the pixel head (model.pixel_seg_head), else empty
 };
 

@@ -50,8 +50,9 @@ std::string orientation_row(const std::string& label, const OrientationStats& o,
   std::snprintf(buf, sizeof(buf), "%-34s %7s  %7s  %7s  %6s  %7s  %9s  %7s%s\n", label.c_str(),
                 number_text(o.pred_yaw_spread_deg, 1).c_str(), number_text(o.true_yaw_spread_deg, 1).c_str(),
                 number_text(o.median_yaw_err_deg, 1).c_str(), number_text(o.median_r_full_deg, 1).c_str(),
-                number_text(o.median_r_shape_deg, 1).c_str(), number_text(k.mean_over_keypoints_cm(), 2).c_str(),
-                number_text(seg_iou_pct, 1).c_str(), tail.c_str());
+                number_text(o.median_r_shape_deg, 1).c_str(),
+                number_text(k.mean_over_keypoints_cm(), 2).c_str(), number_text(seg_iou_pct, 1).c_str(),
+                tail.c_str());
   return buf;
 }
 
@@ -64,7 +65,8 @@ std::string orientation_table(const EvalSummary& s) {
                 "true sd", "yaw err", "R full", "R shape", "kp off cm", "seg IoU", "bare-shape symmetry");
   const std::string rule(119, '-');
   os << "\norientation diagnostics of the found instances (degrees) and keypoint offset errors (not protocol "
-     << "metrics):\n" << head << rule << "\n";
+     << "metrics):\n"
+     << head << rule << "\n";
   for (const ClassRow& c : s.classes) {
     const std::string label = (is_symmetric(c.id, s.symmetric) ? "*" : " ") + c.name;
     os << orientation_row(label, c.orientation, c.kp_offsets, c.segmentation.iou_pct,
@@ -73,24 +75,29 @@ std::string orientation_table(const EvalSummary& s) {
   os << rule << "\n"
      << orientation_row("ALL (yaw sd: mean of " + std::to_string(s.orientation.yaw_classes) + " classes)",
                         s.orientation, s.kp_offsets, s.segmentation.mean_iou_pct(), "")
-     << "yaw sd / true sd: circular standard deviation of the predicted / true yaw about the true z axis (the "
-     << "table normal); a model stuck at one rotation has yaw sd far below true sd. yaw err: median |predicted - "
+     << "yaw sd / true sd: circular standard deviation of the predicted / true yaw about the true z axis "
+        "(the "
+     << "table normal); a model stuck at one rotation has yaw sd far below true sd. yaw err: median "
+        "|predicted - "
      << "true| yaw.\n"
      << "R full / R shape: median rotation error, full and modulo the bare shape's symmetry. kp off cm: mean "
      << "|predicted - true keypoint offset| over the keypoints and the class's labelled points (network "
      << "evaluations only). seg IoU: % intersection over union of the class's sampled points and those the "
      << "network labels as it (ALL: the mean over the classes).\n"
-     << "ALL: the spreads are averaged over the classes whose shape fixes the yaw (not the cans and the bowl), "
+     << "ALL: the spreads are averaged over the classes whose shape fixes the yaw (not the cans and the "
+        "bowl), "
      << "the medians pool the instances.\n";
   auto segmentation_line = [&](const std::string& what, const SegmentationStats& g) {
     if (g.empty()) return;
-    os << what << ": " << number_text(g.accuracy_pct(), 1) << " % labelled right, mean IoU of the object classes "
-       << number_text(g.mean_iou_pct(), 1) << " %, background IoU " << number_text(g.iou_pct(0), 1) << " %\n";
+    os << what << ": " << number_text(g.accuracy_pct(), 1)
+       << " % labelled right, mean IoU of the object classes " << number_text(g.mean_iou_pct(), 1)
+       << " %, background IoU " << number_text(g.iou_pct(0), 1) << " %\n";
   };
   segmentation_line("segmentation of the " + std::to_string(s.segmentation.points()) + " sampled points",
                     s.segmentation);
-  segmentation_line("pixel head's segmentation of all " + std::to_string(s.pixel_segmentation.points()) + " pixels",
-                    s.pixel_segmentation);
+  segmentation_line(
+      "pixel head's segmentation of all " + std::to_string(s.pixel_segmentation.points()) + " pixels",
+      s.pixel_segmentation);
   return os.str();
 }
 
@@ -157,7 +164,10 @@ nlohmann::ordered_json class_head(const ClassRow& c) {
 }
 
 nlohmann::ordered_json metrics_json(const MetricRow& m) {
-  return {{"add_auc", m.add_auc}, {"adds_auc", m.adds_auc}, {"addsym_auc", m.addsym_auc}, {"adds_2cm", m.adds_2cm}};
+  return {{"add_auc", m.add_auc},
+          {"adds_auc", m.adds_auc},
+          {"addsym_auc", m.addsym_auc},
+          {"adds_2cm", m.adds_2cm}};
 }
 
 std::string fixed4(double x) {
@@ -171,10 +181,11 @@ std::string fixed4(double x) {
 std::string format_table(const EvalSummary& s) {
   std::ostringstream os;
   os << "AUC of accuracy vs. distance threshold, 0 to 0.1 m (VOCap, YCB-Video toolbox), in %; "
-     << "symmetric set: " << symmetric_set_name(s.symmetric) << " " << symmetric_ids_text(s.symmetric) << "\n";
+     << "symmetric set: " << symmetric_set_name(s.symmetric) << " " << symmetric_ids_text(s.symmetric)
+     << "\n";
   char head[200];
-  std::snprintf(head, sizeof(head), "%-34s %8s  %7s  %7s  %9s  %6s  %6s\n", "object", "inst.", "ADD-S", "ADD(S)",
-                "ADD-S<2cm", "t cm", "R deg");
+  std::snprintf(head, sizeof(head), "%-34s %8s  %7s  %7s  %9s  %6s  %6s\n", "object", "inst.", "ADD-S",
+                "ADD(S)", "ADD-S<2cm", "t cm", "R deg");
   const std::string rule(90, '-');
   os << head << rule << "\n";
   for (const ClassRow& c : s.classes) {
@@ -182,10 +193,12 @@ std::string format_table(const EvalSummary& s) {
     os << row_text(label, std::to_string(c.instances), c.metrics, &c.errors);
   }
   os << rule << "\n";
-  os << row_text("MEAN of " + std::to_string(s.classes.size()) + " classes (per-class avg)", "-", s.mean, nullptr);
+  os << row_text("MEAN of " + std::to_string(s.classes.size()) + " classes (per-class avg)", "-", s.mean,
+                 nullptr);
   os << row_text("ALL instances pooled", std::to_string(s.instances), s.all, &s.errors);
   os << "* symmetric: ADD(S) uses ADD-S for these classes, ADD for the others.\n"
-     << "t cm / R deg: median translation error and rotation-angle error of the found instances (diagnostics, "
+     << "t cm / R deg: median translation error and rotation-angle error of the found instances "
+        "(diagnostics, "
      << "not protocol metrics; no rotation for symmetric classes).\n"
      << "MEAN = average of the per-class numbers above (FFB6D's \"Average of all object\"); "
      << "ALL = every instance pooled into one curve (the \"ALL\" of the PoseCNN/FFB6D tables).\n";
@@ -201,7 +214,8 @@ std::string format_table(const EvalSummary& s) {
     os << line;
     if (s.errors.asymmetric_found > 0) {
       std::snprintf(line, sizeof(line), "; rotation (%lld asymmetric) median %.1f deg, 90%% %.1f deg",
-                    static_cast<long long>(s.errors.asymmetric_found), s.errors.median_r_deg, s.errors.p90_r_deg);
+                    static_cast<long long>(s.errors.asymmetric_found), s.errors.median_r_deg,
+                    s.errors.p90_r_deg);
       os << line;
     }
     os << "\n";
@@ -229,9 +243,13 @@ nlohmann::ordered_json report_json(const EvalSummary& s) {
                                                          : std::vector<int>{1, 13, 14, 16, 18, 19, 20, 21}},
       {"instances", s.instances},
       {"missed", s.missed}};
-  return {{"classes", classes}, {"mean", metrics_json(s.mean)}, {"all", metrics_json(s.all)},
-          {"errors", errors_json(s.errors)}, {"orientation", pooled_orientation_json(s.orientation)},
-          {"kp_offsets", kp_offsets_json(s.kp_offsets)}, {"segmentation", segmentation_json(s.segmentation)},
+  return {{"classes", classes},
+          {"mean", metrics_json(s.mean)},
+          {"all", metrics_json(s.all)},
+          {"errors", errors_json(s.errors)},
+          {"orientation", pooled_orientation_json(s.orientation)},
+          {"kp_offsets", kp_offsets_json(s.kp_offsets)},
+          {"segmentation", segmentation_json(s.segmentation)},
           {"pixel_segmentation", segmentation_json(s.pixel_segmentation)},
           {"protocol", protocol}};
 }
@@ -270,11 +288,13 @@ void write_csv_report(const std::filesystem::path& path, const EvalSummary& s) {
 double accuracy_at(const std::vector<double>& sorted_distances, double threshold) {
   if (sorted_distances.empty()) return 0.0;
   const auto it = std::upper_bound(sorted_distances.begin(), sorted_distances.end(), threshold);
-  return 100.0 * static_cast<double>(it - sorted_distances.begin()) / static_cast<double>(sorted_distances.size());
+  return 100.0 * static_cast<double>(it - sorted_distances.begin()) /
+         static_cast<double>(sorted_distances.size());
 }
 
 cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set, int width, int height) {
-  KG_CHECK(width >= 320 && height >= 240, "render_curves: image must be at least 320x240, got ", width, "x", height);
+  KG_CHECK(width >= 320 && height >= 240, "render_curves: image must be at least 320x240, got ", width, "x",
+           height);
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   const int left = 70, right = 20, top = 50, bottom = 60;
   const int pw = width - left - right, ph = height - top - bottom;
@@ -287,20 +307,23 @@ cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set
     cv::line(img, {x, top}, {x, top + ph}, grid, 1);
     cv::line(img, {x, top + ph}, {x, top + ph + 5}, black, 1);
     const std::string t = std::to_string(cm);
-    cv::putText(img, t, {x - 4 * static_cast<int>(t.size()), top + ph + 20}, font, 0.45, black, 1, cv::LINE_AA);
+    cv::putText(img, t, {x - 4 * static_cast<int>(t.size()), top + ph + 20}, font, 0.45, black, 1,
+                cv::LINE_AA);
   }
   for (int p = 0; p <= 100; p += 10) {
     const int y = py(p);
     cv::line(img, {left, y}, {left + pw, y}, grid, 1);
     cv::line(img, {left - 5, y}, {left, y}, black, 1);
     const std::string t = std::to_string(p);
-    cv::putText(img, t, {left - 12 - 8 * static_cast<int>(t.size()), y + 5}, font, 0.45, black, 1, cv::LINE_AA);
+    cv::putText(img, t, {left - 12 - 8 * static_cast<int>(t.size()), y + 5}, font, 0.45, black, 1,
+                cv::LINE_AA);
   }
   cv::rectangle(img, {left, top}, {left + pw, top + ph}, black, 1);
-  cv::putText(img, "distance threshold (cm)", {left + pw / 2 - 95, height - 15}, font, 0.5, black, 1, cv::LINE_AA);
+  cv::putText(img, "distance threshold (cm)", {left + pw / 2 - 95, height - 15}, font, 0.5, black, 1,
+              cv::LINE_AA);
   cv::putText(img, "accuracy (%)", {8, top - 12}, font, 0.5, black, 1, cv::LINE_AA);
-  cv::putText(img, "ALL: " + std::to_string(scores.size()) + " instances pooled", {left + pw / 2 - 110, 22}, font,
-              0.55, black, 1, cv::LINE_AA);
+  cv::putText(img, "ALL: " + std::to_string(scores.size()) + " instances pooled", {left + pw / 2 - 110, 22},
+              font, 0.55, black, 1, cv::LINE_AA);
 
   std::vector<double> adds, addsym;
   for (const InstanceScore& s : scores) {
@@ -334,8 +357,8 @@ cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set
   return img;
 }
 
-void write_curves_png(const std::filesystem::path& path, const std::vector<InstanceScore>& scores, SymmetricSet set,
-                      int width, int height) {
+void write_curves_png(const std::filesystem::path& path, const std::vector<InstanceScore>& scores,
+                      SymmetricSet set, int width, int height) {
   data::write_color_png(path, render_curves(scores, set, width, height));
 }
 

@@ -1,5 +1,5 @@
-// Reports of an evaluation: the paper's table on the terminal, JSON, CSV, and the accuracy–threshold curve PNG.
-// Per-frame overlay images are in eval/overlay.h.
+// Reports of an evaluation: the paper's table on the terminal, JSON, CSV, and the accuracy–threshold curve
+// PNG. Per-frame overlay images are in eval/overlay.h.
 #pragma once
 
 #include <filesystem>
@@ -13,17 +13,18 @@
 
 namespace kg::eval {
 
-/// The table in the layout of the paper's (object | ADD-S | ADD(S) | ADD-S<2cm, AUCs with the 0.1 m cap, in %),
-/// one row per class (symmetric classes of the chosen set marked '*'), then the MEAN row (mean of the per-class
-/// values) and the ALL row (pooled over all instances), each labelled with what it is, and a legend; then a
-/// second table of the orientation and keypoint-offset diagnostics per class and ALL, with its legend.
+/// The table in the layout of the paper's (object | ADD-S | ADD(S) | ADD-S<2cm, AUCs with the 0.1 m cap, in
+/// %), one row per class (symmetric classes of the chosen set marked '*'), then the MEAN row (mean of the
+/// per-class values) and the ALL row (pooled over all instances), each labelled with what it is, and a
+/// legend; then a second table of the orientation and keypoint-offset diagnostics per class and ALL, with its
+/// legend.
 std::string format_table(const EvalSummary& s);
 
 /// {"classes": [{"id", "name", "instances", "add_auc", "adds_auc", "addsym_auc", "adds_2cm", "errors",
 ///               "orientation", "kp_offsets"}, ...],
 ///  "mean": {four metrics}, "all": {four metrics}, "errors", "orientation", "kp_offsets", "protocol": {...}}
-/// (keys in this order); metrics in percent. "protocol" says what mean/all are, the symmetric set, the AUC cap
-/// and the instance/miss counts. The diagnostics (not protocol metrics; null where there is no instance):
+/// (keys in this order); metrics in percent. "protocol" says what mean/all are, the symmetric set, the AUC
+/// cap and the instance/miss counts. The diagnostics (not protocol metrics; null where there is no instance):
 ///  - "errors": PoseErrorStats (median / 90 % translation in cm and rotation in degrees);
 ///  - "orientation": OrientationStats, degrees: yaw_found, pred_yaw_spread_deg, true_yaw_spread_deg,
 ///    median_yaw_err_deg, rotation_found, median_r_full_deg, median_r_shape_deg; per class also
@@ -39,8 +40,8 @@ nlohmann::ordered_json class_diagnostics_json(const EvalSummary& s);
 /// report_json written with 2-space indent, atomically.
 void write_json_report(const std::filesystem::path& path, const EvalSummary& s);
 
-/// CSV with header `row,id,name,instances,add_auc,adds_auc,addsym_auc,adds_2cm`: row = "class" per class, then
-/// "mean" (mean of classes; instances = total) and "all" (pooled). Percent, 4 decimals.
+/// CSV with header `row,id,name,instances,add_auc,adds_auc,addsym_auc,adds_2cm`: row = "class" per class,
+/// then "mean" (mean of classes; instances = total) and "all" (pooled). Percent, 4 decimals.
 std::string format_report_csv(const EvalSummary& s);
 void write_csv_report(const std::filesystem::path& path, const EvalSummary& s);
 

@@ -59,15 +59,16 @@ std::vector<InstanceScore> score_frames(const std::vector<FrameGt>& gt,
       if (j.pred == nullptr) continue;
       out[static_cast<size_t>(i)].add = pose_add(*j.model, *j.gt, *j.pred);
       out[static_cast<size_t>(i)].adds = pose_adds(*j.model, *j.gt, *j.pred);
-      if (j.pred->t.allFinite() && j.pred->R.allFinite()) set_pose_errors(out[static_cast<size_t>(i)], *j.gt, *j.pred);
+      if (j.pred->t.allFinite() && j.pred->R.allFinite())
+        set_pose_errors(out[static_cast<size_t>(i)], *j.gt, *j.pred);
     }
   });
   return out;
 }
 
 EvalSummary evaluate_frames(const std::vector<FrameGt>& gt,
-                            const std::vector<std::vector<PosePrediction>>& predictions, const ModelSet& models,
-                            SymmetricSet set) {
+                            const std::vector<std::vector<PosePrediction>>& predictions,
+                            const ModelSet& models, SymmetricSet set) {
   return summarize(score_frames(gt, predictions, models), set);
 }
 

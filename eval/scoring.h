@@ -22,9 +22,9 @@ struct FrameGt {
 };
 
 struct PosePrediction {
-  int class_id = 0;   // 1..21
-  Pose pose;          // object→camera, metres
-  double score = 1.0; // only the order matters
+  int class_id = 0;    // 1..21
+  Pose pose;           // object→camera, metres
+  double score = 1.0;  // only the order matters
 };
 
 /// Model points by class id; classes present in the ground truth must be present here.
@@ -33,17 +33,17 @@ using ModelSet = std::map<int, ModelPoints>;
 /// One InstanceScore per ground-truth object, frame by frame in input order. predictions[i] belongs to gt[i]
 /// (same length). A ground-truth object takes the highest-scoring prediction of its class in its frame (ties:
 /// the first); none → a miss (distances ∞). Predictions of classes absent from the frame's ground truth are
-/// ignored, as in the YCB-Video protocol (it has no false-positive term). YCB-Video has at most one instance of a
-/// class per frame; if a frame lists a class twice, both instances are scored against the same best prediction.
-/// Runs on kg::parallel_for over instances.
-/// Throws kg::Error when the lengths differ or a ground-truth class has no model in `models`.
+/// ignored, as in the YCB-Video protocol (it has no false-positive term). YCB-Video has at most one instance
+/// of a class per frame; if a frame lists a class twice, both instances are scored against the same best
+/// prediction. Runs on kg::parallel_for over instances. Throws kg::Error when the lengths differ or a
+/// ground-truth class has no model in `models`.
 std::vector<InstanceScore> score_frames(const std::vector<FrameGt>& gt,
                                         const std::vector<std::vector<PosePrediction>>& predictions,
                                         const ModelSet& models);
 
 /// score_frames followed by summarize.
 EvalSummary evaluate_frames(const std::vector<FrameGt>& gt,
-                            const std::vector<std::vector<PosePrediction>>& predictions, const ModelSet& models,
-                            SymmetricSet set = SymmetricSet::ycb);
+                            const std::vector<std::vector<PosePrediction>>& predictions,
+                            const ModelSet& models, SymmetricSet set = SymmetricSet::ycb);
 
 }  // namespace kg::eval

@@ -45,27 +45,29 @@ std::array<ShapeSymmetry, data::kNumYcbObjects> build_table() {
   const ShapeSymmetry bottle{"180 deg about z", std::nullopt, half_turns({z})};
   const ShapeSymmetry can = continuous(z, "any turn about z");
   const ShapeSymmetry clamp{"180 deg about x", std::nullopt, half_turns({x})};
-  return {can,                                   // 1 master chef can
-          cuboid,                                // 2 cracker box
-          cuboid,                                // 3 sugar box
-          can,                                   // 4 tomato soup can
-          bottle,                                // 5 mustard bottle
-          can,                                   // 6 tuna fish can
-          cuboid,                                // 7 pudding box
-          cuboid,                                // 8 gelatin box
-          cuboid,                                // 9 potted meat can (rounded-rectangle prism)
-          none,                                  // 10 banana
-          none,                                  // 11 pitcher base
-          bottle,                                // 12 bleach cleanser
-          can,                                   // 13 bowl
-          none,                                  // 14 mug
-          none,                                  // 15 power drill
-          {"90 deg about z, 180 deg about x, y, x+y, x-y", std::nullopt, square_prism(z, x, y)},  // 16 wood block
-          none,                                  // 17 scissors
-          continuous(x, "any turn about x"),     // 18 large marker
-          clamp,                                 // 19 large clamp
-          clamp,                                 // 20 extra large clamp
-          {"90 deg about y, 180 deg about x, z, x+z, x-z", std::nullopt, square_prism(y, x, z)}};  // 21 foam brick
+  return {
+      can,     // 1 master chef can
+      cuboid,  // 2 cracker box
+      cuboid,  // 3 sugar box
+      can,     // 4 tomato soup can
+      bottle,  // 5 mustard bottle
+      can,     // 6 tuna fish can
+      cuboid,  // 7 pudding box
+      cuboid,  // 8 gelatin box
+      cuboid,  // 9 potted meat can (rounded-rectangle prism)
+      none,    // 10 banana
+      none,    // 11 pitcher base
+      bottle,  // 12 bleach cleanser
+      can,     // 13 bowl
+      none,    // 14 mug
+      none,    // 15 power drill
+      {"90 deg about z, 180 deg about x, y, x+y, x-y", std::nullopt, square_prism(z, x, y)},  // 16 wood block
+      none,                                                                                   // 17 scissors
+      continuous(x, "any turn about x"),  // 18 large marker
+      clamp,                              // 19 large clamp
+      clamp,                              // 20 extra large clamp
+      {"90 deg about y, 180 deg about x, z, x+z, x-z", std::nullopt,
+       square_prism(y, x, z)}};  // 21 foam brick
 }
 
 double angle_deg(const Vector3d& a, const Vector3d& b) {
@@ -89,8 +91,8 @@ bool shape_fixes_yaw(int class_id) {
 
 double rotation_error_modulo_shape_deg(int class_id, const Matrix3d& gt, const Matrix3d& pred) {
   const ShapeSymmetry& s = shape_symmetry(class_id);
-  // A continuous axis a: the rotations R·Rot(a, φ) are exactly those mapping a to R·a, and the nearest of them
-  // to R̂ is R̂ turned by the angle between R̂·a and R·a.
+  // A continuous axis a: the rotations R·Rot(a, φ) are exactly those mapping a to R·a, and the nearest of
+  // them to R̂ is R̂ turned by the angle between R̂·a and R·a.
   auto error = [&](const Matrix3d& S) {
     return s.axis ? angle_deg(pred * *s.axis, gt * S * *s.axis) : rotation_error_deg(gt * S, pred);
   };

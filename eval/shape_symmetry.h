@@ -1,6 +1,7 @@
-// The rotational symmetries of the bare shapes (geometry only, texture ignored) of the 21 YCB classes, and the
-// rotation error modulo them. A diagnostic beside the protocol: it tells "the rotation is wrong" apart from
-// "the rotation is one the shape cannot tell from the truth". ADD(S) and its symmetric set are in pose_metrics.h.
+// The rotational symmetries of the bare shapes (geometry only, texture ignored) of the 21 YCB classes, and
+// the rotation error modulo them. A diagnostic beside the protocol: it tells "the rotation is wrong" apart
+// from "the rotation is one the shape cannot tell from the truth". ADD(S) and its symmetric set are in
+// pose_metrics.h.
 #pragma once
 
 #include <optional>
@@ -14,9 +15,11 @@ namespace kg::eval {
 /// Object-frame rotations S under which a class's bare shape is unchanged, shape(S·x) = shape(x).
 ///
 /// The axes are those of the built-in procedural objects (data/synth/ycb_objects.cpp: centred at the bounding
-/// box, resting side down along −z), which are only approximately the real YCB objects: the real models' frames
-/// are not guaranteed to put the same axes there, so on real YCB-Video the numbers are indicative only.
-///   cans 1, 4, 6 and the bowl 13      any turn about z (solids of revolution; the can's near top/bottom flip,
+/// box, resting side down along −z), which are only approximately the real YCB objects: the real models'
+/// frames are not guaranteed to put the same axes there, so on real YCB-Video the numbers are indicative
+/// only.
+///   cans 1, 4, 6 and the bowl 13      any turn about z (solids of revolution; the can's near top/bottom
+///   flip,
 ///                                     1 mm of rim, is not counted)
 ///   marker 18                         any turn about x (its long axis; the cap's clip breaks it slightly)
 ///   boxes 2, 3, 7, 8, 9               180° about x, y and z (cuboids with three different sides; 9 is a
@@ -31,7 +34,8 @@ namespace kg::eval {
 struct ShapeSymmetry {
   std::string description;              // e.g. "any turn about z"; "none"
   std::optional<Eigen::Vector3d> axis;  // a continuous symmetry: any turn about this unit object axis
-  std::vector<Eigen::Matrix3d> turns;   // discrete non-identity symmetries (with `axis`: each maps it to ±itself)
+  std::vector<Eigen::Matrix3d>
+      turns;  // discrete non-identity symmetries (with `axis`: each maps it to ±itself)
 };
 
 /// The table above. Throws kg::Error for a class id outside 1..21.

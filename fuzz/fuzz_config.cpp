@@ -1,4 +1,5 @@
-// The YAML training config (yaml-cpp, then the schema and range checks) and a --set override of the same text.
+// The YAML training config (yaml-cpp, then the schema and range checks) and a --set override of the same
+// text.
 #include <string>
 
 #include "core/check.h"

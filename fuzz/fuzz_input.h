@@ -1,6 +1,6 @@
-// Shared by the fuzz targets: the parsers under test read files, so each input is written to a scratch file of
-// this process first. A target catches kg::Error (the named error every parser must give on bad input); any
-// other exception, a crash, a leak or a sanitizer report is a finding.
+// Shared by the fuzz targets: the parsers under test read files, so each input is written to a scratch file
+// of this process first. A target catches kg::Error (the named error every parser must give on bad input);
+// any other exception, a crash, a leak or a sanitizer report is a finding.
 #pragma once
 
 #include <cstddef>

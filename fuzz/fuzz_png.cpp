@@ -1,5 +1,5 @@
-// The PNG readers of the colour, depth and label images (header check first, then the decode) and the label-id
-// check shared by the data tools.
+// The PNG readers of the colour, depth and label images (header check first, then the decode) and the
+// label-id check shared by the data tools.
 #include "core/check.h"
 #include "data/image_io.h"
 #include "fuzz_input.h"

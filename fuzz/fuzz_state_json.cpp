@@ -1,6 +1,6 @@
-// A checkpoint's state.json (verify_checkpoint, load_checkpoint). An input that is a JSON object is applied as a
-// merge patch to the state.json of a valid checkpoint (so field types and ranges are reached); any other input
-// replaces state.json as it is.
+// A checkpoint's state.json (verify_checkpoint, load_checkpoint). An input that is a JSON object is applied
+// as a merge patch to the state.json of a valid checkpoint (so field types and ranges are reached); any other
+// input replaces state.json as it is.
 #include <fstream>
 #include <sstream>
 #include <string>

@@ -1,6 +1,7 @@
-// Runs a fuzz target without libFuzzer (any compiler): each given file (or every file of a given folder) as it
-// is, then --mutations deterministic mutations of it (bytes flipped, set to edge values, removed, duplicated;
-// truncations). The test suite's smoke run; scripts/fuzz.sh runs the libFuzzer builds for the long runs.
+// Runs a fuzz target without libFuzzer (any compiler): each given file (or every file of a given folder) as
+// it is, then --mutations deterministic mutations of it (bytes flipped, set to edge values, removed,
+// duplicated; truncations). The test suite's smoke run; scripts/fuzz.sh runs the libFuzzer builds for the
+// long runs.
 //   kg_fuzz_replay_<target> [--mutations N] [--seed S] FILE|DIR...
 #include <algorithm>
 #include <cstdio>
@@ -59,8 +60,10 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "%s: %s expects a number >= 0, got '%s'\n", argv[0], a.c_str(), argv[i]);
         return 2;
       }
-      if (a == "--mutations") mutations = static_cast<long>(v);
-      else seed = static_cast<unsigned long long>(v);
+      if (a == "--mutations")
+        mutations = static_cast<long>(v);
+      else
+        seed = static_cast<unsigned long long>(v);
       continue;
     }
     std::error_code ec;

@@ -26,8 +26,8 @@ Tensor table_of(const data::IndexTable& t, int64_t B, const std::string& field) 
 
 BatchTensors batch_to_tensors(const data::Batch& batch) {
   const int64_t B = batch.size, H = batch.height, W = batch.width, N = batch.num_points;
-  KG_CHECK(B >= 1 && H >= 1 && W >= 1 && N >= 1, "batch_to_tensors: empty batch (B ", B, ", ", H, "x", W, ", N ",
-           N, ")");
+  KG_CHECK(B >= 1 && H >= 1 && W >= 1 && N >= 1, "batch_to_tensors: empty batch (B ", B, ", ", H, "x", W,
+           ", N ", N, ")");
   const data::Sample& d = batch.data;
   BatchTensors out;
   nn::kgpose::KGposeInputs& in = out.inputs;
@@ -64,11 +64,13 @@ BatchTensors batch_to_tensors(const data::Batch& batch) {
   const data::PoseTargets& pt = d.targets;
   g.labels = tensor_of(d.labels, {B, N}, "labels");
   in.labels = g.labels;
-  KG_CHECK(!pt.cls_ids.empty() && pt.cls_ids.size() % static_cast<size_t>(B) == 0, "batch_to_tensors: cls_ids has ",
-           pt.cls_ids.size(), " values, not a positive multiple of B = ", B);
+  KG_CHECK(!pt.cls_ids.empty() && pt.cls_ids.size() % static_cast<size_t>(B) == 0,
+           "batch_to_tensors: cls_ids has ", pt.cls_ids.size(),
+           " values, not a positive multiple of B = ", B);
   const int64_t I = static_cast<int64_t>(pt.cls_ids.size()) / B;
-  KG_CHECK(pt.kp_targ_ofst.size() % static_cast<size_t>(B * N * 3) == 0, "batch_to_tensors: kp_targ_ofst has ",
-           pt.kp_targ_ofst.size(), " values, not a multiple of B·N·3 = ", B * N * 3);
+  KG_CHECK(pt.kp_targ_ofst.size() % static_cast<size_t>(B * N * 3) == 0,
+           "batch_to_tensors: kp_targ_ofst has ", pt.kp_targ_ofst.size(),
+           " values, not a multiple of B·N·3 = ", B * N * 3);
   const int64_t K = static_cast<int64_t>(pt.kp_targ_ofst.size()) / (B * N * 3);
   g.kp_offsets = tensor_of(pt.kp_targ_ofst, {B, N, K, 3}, "kp_targ_ofst").permute({0, 2, 1, 3}).contiguous();
   g.point_R = tensor_of(pt.point_R, {B, N, 3, 3}, "point_R");

@@ -1,4 +1,5 @@
-// Checkpoint directories (see checkpoint.h): temp directory + rename, verification on load, run-dir management.
+// Checkpoint directories (see checkpoint.h): temp directory + rename, verification on load, run-dir
+// management.
 #include "model/checkpoint.h"
 
 #include <fcntl.h>
@@ -104,8 +105,8 @@ void check_state_fields(const fs::path& dir, const json& j) {
     KG_CHECK(ok, "checkpoint ", dir, ": ", kStateFile, ": '", key, "' must be ", expected, ", got ",
              j[key].dump());
   };
-  if (j.contains("scheduler")) need_type("scheduler", j["scheduler"].is_null() || j["scheduler"].is_object(),
-                                         "an object or null");
+  if (j.contains("scheduler"))
+    need_type("scheduler", j["scheduler"].is_null() || j["scheduler"].is_object(), "an object or null");
   for (const char* key : {"config_yaml", "kgpose_version"})
     if (j.contains(key)) need_type(key, j[key].is_string(), "a string");
   if (!j.contains("extra")) return;
@@ -156,12 +157,13 @@ json read_state_unguarded(const fs::path& dir) {
   KG_CHECK(j.value("format_version", 0) == kFormatVersion, "checkpoint ", dir, ": format_version ",
            j.value("format_version", 0), " is not supported (expected ", kFormatVersion, ")");
   check_state_fields(dir, j);
-  KG_CHECK(j.contains("files") && j["files"].is_object(), "checkpoint ", dir, ": ", kStateFile, " lacks 'files'");
+  KG_CHECK(j.contains("files") && j["files"].is_object(), "checkpoint ", dir, ": ", kStateFile,
+           " lacks 'files'");
   for (const char* f : {kModelFile, kOptimFile}) {
     const fs::path p = dir / f;
     KG_CHECK(fs::exists(p), "checkpoint ", dir, " is incomplete: ", f, " is missing");
-    KG_CHECK(j["files"].contains(f) && j["files"][f].is_number_unsigned(), "checkpoint ", dir, ": ", kStateFile,
-             " does not record the size of ", f);
+    KG_CHECK(j["files"].contains(f) && j["files"][f].is_number_unsigned(), "checkpoint ", dir, ": ",
+             kStateFile, " does not record the size of ", f);
     const uintmax_t want = j["files"][f].get<uintmax_t>();
     const uintmax_t have = fs::file_size(p);
     KG_CHECK(have == want, "checkpoint ", dir, " is incomplete: ", f, " has ", have, " bytes, ", kStateFile,
@@ -324,12 +326,13 @@ int64_t recorded_step(const fs::path& dir) {
   }
 }
 
-// A process killed between writing the step checkpoint that set a new best (its extra.best_step is its own step)
-// and the end of mark_best() leaves best/ missing (killed after moving the previous one aside) or holding an older
-// step, while the checkpoints record the new one; a resumed run does not validate that epoch again, so best/
-// would stay wrong for good (and with keep_last the only copy of those weights is pruned soon). The best_step of
-// the checkpoint a resume continues from (find_latest_checkpoint()) says which step best/ must hold: when best/
-// does not hold it and that step's checkpoint is still there, best/ is made from it again (as mark_best() would).
+// A process killed between writing the step checkpoint that set a new best (its extra.best_step is its own
+// step) and the end of mark_best() leaves best/ missing (killed after moving the previous one aside) or
+// holding an older step, while the checkpoints record the new one; a resumed run does not validate that epoch
+// again, so best/ would stay wrong for good (and with keep_last the only copy of those weights is pruned
+// soon). The best_step of the checkpoint a resume continues from (find_latest_checkpoint()) says which step
+// best/ must hold: when best/ does not hold it and that step's checkpoint is still there, best/ is made from
+// it again (as mark_best() would).
 void complete_interrupted_best(const fs::path& run_dir, CheckpointManager& mgr) {
   const std::optional<fs::path> newest = find_latest_checkpoint(run_dir);  // the one a resume continues from
   if (!newest) return;

@@ -1,7 +1,8 @@
 // Training checkpoints: one directory per checkpoint,
 //   <dir>/model.safetensors      model state_dict
-//   <dir>/optimizer.safetensors  optimiser buffers (tensors) + step counts and group hyper-parameters (metadata)
-//   <dir>/state.json             step, epoch, scheduler state, every RNG state (Generator::to_string()),
+//   <dir>/optimizer.safetensors  optimiser buffers (tensors) + step counts and group hyper-parameters
+//   (metadata) <dir>/state.json             step, epoch, scheduler state, every RNG state
+//   (Generator::to_string()),
 //                                the merged config YAML, the kgpose version, the byte sizes of the two files
 // Atomicity: the whole directory is written as <dir>.tmp-<pid>-<n> (each file fsynced, state.json last), then
 // renamed to <dir> in one step, so <dir> either does not exist or is complete. A crash leaves only a .tmp-
@@ -9,8 +10,9 @@
 // verifies state.json and the recorded file sizes, so a damaged or hand-copied partial checkpoint is reported
 // ("... is incomplete: ...") instead of being half-loaded.
 //
-// A run directory keeps them under <run>/checkpoints/step-<9-digit step>/ plus checkpoints/best/ (hard links to
-// the files of the best step checkpoint, copies where links fail); the last keep_last step checkpoints stay.
+// A run directory keeps them under <run>/checkpoints/step-<9-digit step>/ plus checkpoints/best/ (hard links
+// to the files of the best step checkpoint, copies where links fail); the last keep_last step checkpoints
+// stay.
 #pragma once
 
 #include <cstdint>
@@ -28,12 +30,12 @@ namespace kg::model {
 
 /// The non-tensor part of a checkpoint (state.json).
 struct TrainingState {
-  int64_t step = 0;   // optimiser steps done
-  int64_t epoch = 0;  // epoch to continue in (0-based)
-  nlohmann::json scheduler;                  // OneCycleLR::state(), or null
-  std::map<std::string, std::string> rngs;   // name -> Generator::to_string()
-  std::string config_yaml;                   // config_to_yaml() of the run
-  std::string kgpose_version;                // set by save_checkpoint()
+  int64_t step = 0;                                 // optimiser steps done
+  int64_t epoch = 0;                                // epoch to continue in (0-based)
+  nlohmann::json scheduler;                         // OneCycleLR::state(), or null
+  std::map<std::string, std::string> rngs;          // name -> Generator::to_string()
+  std::string config_yaml;                          // config_to_yaml() of the run
+  std::string kgpose_version;                       // set by save_checkpoint()
   nlohmann::json extra = nlohmann::json::object();  // trainer-defined (best metric, data order, ...)
 };
 
@@ -91,16 +93,18 @@ void check_finite_tensors(const TensorMap& tensors, const std::string& file);
 /// Names, writes and prunes the checkpoints of one run directory.
 class CheckpointManager {
  public:
-  /// Creates <run_dir>/checkpoints and removes leftovers of interrupted writes there; when the newest complete
-  /// step checkpoint's extra.best_step names a step that best/ does not hold (a process killed inside
-  /// mark_best()) and that step's checkpoint is still there, best/ is made from it again. keep_last >= 1.
+  /// Creates <run_dir>/checkpoints and removes leftovers of interrupted writes there; when the newest
+  /// complete step checkpoint's extra.best_step names a step that best/ does not hold (a process killed
+  /// inside mark_best()) and that step's checkpoint is still there, best/ is made from it again. keep_last
+  /// >= 1.
   CheckpointManager(std::filesystem::path run_dir, int64_t keep_last);
 
   /// <run>/checkpoints/step-<9-digit step>; throws kg::Error for a step outside [0, 999999999].
   std::filesystem::path dir_for_step(int64_t step) const;
   std::filesystem::path best_dir() const { return ckpt_dir_ / "best"; }
 
-  /// Saves as step-<ck.state.step>, then deletes the oldest step checkpoints beyond keep_last. Returns the path.
+  /// Saves as step-<ck.state.step>, then deletes the oldest step checkpoints beyond keep_last. Returns the
+  /// path.
   std::filesystem::path save(const Checkpoint& ck);
   /// Makes `best` a copy (hard links) of the step checkpoint `src`, atomically replacing the previous best.
   void mark_best(const std::filesystem::path& src);

@@ -39,16 +39,19 @@ std::vector<Field> fields(Config& c) {
   return {
       {"model.n_classes", &m.n_classes, "segmentation classes including background"},
       {"model.n_keypoints", &m.n_keypoints, "keypoints per object"},
-      {"model.pretrained_resnet", &m.pretrained_resnet, "converted ImageNet ResNet34 .safetensors; empty: random init"},
+      {"model.pretrained_resnet", &m.pretrained_resnet,
+       "converted ImageNet ResNet34 .safetensors; empty: random init"},
       {"model.rgb_width_mult", &m.rgb_width_mult, "scales every channel count of the ResNet34-PSP branch"},
       {"model.rgb_drop_1", &m.rgb_drop_1, "Dropout2d after the PSP module"},
       {"model.rgb_drop_2", &m.rgb_drop_2, "Dropout2d after the first two RGB decoder stages"},
       {"model.randla_d_out", &m.randla_d_out, "RandLA-Net widths of the 4 levels (outputs are 2x)"},
       {"model.randla_k", &m.randla_k, "k of RandLA-Net's xyz neighbour tables"},
-      {"model.randla_sub_ratio", &m.randla_sub_ratio, "points kept per level: N/ratio (also the sparse graph)"},
+      {"model.randla_sub_ratio", &m.randla_sub_ratio,
+       "points kept per level: N/ratio (also the sparse graph)"},
       {"model.ds_rgbd_channels", &m.ds_rgbd_channels, "RGB-D feature widths of the 4 encoder stages"},
       {"model.up_rgbd_channels", &m.up_rgbd_channels, "RGB-D feature widths of the 3 decoder stages"},
-      {"model.final_rgbd_channels", &m.final_rgbd_channels, "width of the final RGB-D feature at all N points"},
+      {"model.final_rgbd_channels", &m.final_rgbd_channels,
+       "width of the final RGB-D feature at all N points"},
       {"model.attention_reduction", &m.attention_reduction, "CBAM channel-gate reduction"},
       {"model.attention_spatial_kernel", &m.attention_spatial_kernel, "image spatial-gate kernel (odd)"},
       {"model.short_skips", &m.short_skips, "attentional short skip connections"},
@@ -65,21 +68,26 @@ std::vector<Field> fields(Config& c) {
       {"model.rot_hidden", &m.rot_hidden, "rotation head hidden widths"},
       {"model.trans_hidden", &m.trans_hidden, "translation head hidden widths"},
       {"model.object_encoder", &m.object_encoder,
-       "point MLP widths of an object-level rotation encoder (segment-centred points, max-pooled per segment) "
+       "point MLP widths of an object-level rotation encoder (segment-centred points, max-pooled per "
+       "segment) "
        "feeding the rotation head instead of the local graph feature; empty: the paper's head"},
       {"model.object_translation", &m.object_translation,
-       "with model.object_encoder: the translation too, as the segment's mean point plus an offset regressed from "
+       "with model.object_encoder: the translation too, as the segment's mean point plus an offset regressed "
+       "from "
        "the encoder (false: the paper's translation head)"},
       {"model.object_inplane_augment", &m.object_inplane_augment,
-       "with model.object_encoder: in training, turn each segment's points by a random angle about the camera ray "
+       "with model.object_encoder: in training, turn each segment's points by a random angle about the "
+       "camera ray "
        "through its centre and the encoder's output back (an exact augmentation of the view)"},
       {"model.object_outlier_factor", &m.object_outlier_factor,
-       "with model.object_encoder: a segment's points farther than this many median distances from its median "
+       "with model.object_encoder: a segment's points farther than this many median distances from its "
+       "median "
        "point are left out of its encoding and mean (0: none)"},
       {"model.object_normals", &m.object_normals,
        "with model.object_encoder: the point normals among its input channels (besides xyz and rgb)"},
       {"model.object_dense", &m.object_dense,
-       "with model.object_encoder: at inference the encoder reads every pixel with depth of a predicted segment "
+       "with model.object_encoder: at inference the encoder reads every pixel with depth of a predicted "
+       "segment "
        "(each pixel labelled as its nearest sampled point), not only the sampled points"},
       {"model.pixel_seg_head", &m.pixel_seg_head,
        "a segmentation head on the RGB branch's full-resolution features, trained on every pixel's label "
@@ -99,10 +107,13 @@ std::vector<Field> fields(Config& c) {
       {"data.symmetric_ids", &d.symmetric_ids, "classes scored with ADD-S"},
       {"data.num_workers", &d.num_workers, "data loader threads"},
       {"data.loader_nice", &d.loader_nice,
-       "added to the loader threads' nice value, 0..19: they fill the compute threads' idle time (0: same priority)"},
+       "added to the loader threads' nice value, 0..19: they fill the compute threads' idle time (0: same "
+       "priority)"},
       {"train.epochs", &t.epochs, "epochs"},
-      {"train.batch_size", &t.batch_size, "frames per step over all processes (mpirun -np W: batch_size / W each)"},
-      {"train.sync_bn", &t.sync_bn, "MPI runs: synchronise BatchNorm statistics over all processes (false: local)"},
+      {"train.batch_size", &t.batch_size,
+       "frames per step over all processes (mpirun -np W: batch_size / W each)"},
+      {"train.sync_bn", &t.sync_bn,
+       "MPI runs: synchronise BatchNorm statistics over all processes (false: local)"},
       {"train.optimizer", &t.optimizer, "adamw"},
       {"train.lr", &t.lr, "peak learning rate (one-cycle max_lr)"},
       {"train.weight_decay", &t.weight_decay, "decoupled weight decay"},
@@ -119,7 +130,8 @@ std::vector<Field> fields(Config& c) {
       {"train.base_momentum", &t.base_momentum, "one-cycle: lowest beta1"},
       {"train.max_momentum", &t.max_momentum, "one-cycle: highest beta1"},
       {"train.focal_gamma", &t.focal_gamma, "focal loss gamma"},
-      {"train.focal_detach_weight", &t.focal_detach_weight, "FFB6D's focal variant: no gradient through (1-p)^gamma"},
+      {"train.focal_detach_weight", &t.focal_detach_weight,
+       "FFB6D's focal variant: no gradient through (1-p)^gamma"},
       {"train.seg_class_balance", &t.seg_class_balance,
        "segmentation loss: weight each point by (count of its class in the batch)^-p, mean weight 1; 0 (the "
        "paper): unweighted, 1: every class present counts alike"},
@@ -133,29 +145,38 @@ std::vector<Field> fields(Config& c) {
       {"train.object_encoder_lr", &t.object_encoder_lr,
        "peak lr of the model.object_encoder parameters (their own optimiser groups); 0: train.lr"},
       {"train.object_crops", &t.object_crops,
-       "with model.object_encoder: per step, this many ground-truth object crops of the training split (every "
+       "with model.object_encoder: per step, this many ground-truth object crops of the training split "
+       "(every "
        "valid pixel under an instance's mask) also train the encoder (0: none)"},
       {"train.object_crop_points", &t.object_crop_points, "points sampled from each object crop"},
       {"train.object_crop_cut", &t.object_crop_cut,
-       "augmentation: every other crop loses a random share in [0, cut) of its points beyond a line across the "
+       "augmentation: every other crop loses a random share in [0, cut) of its points beyond a line across "
+       "the "
        "image plane (an object partly missed by a predicted segment); 0: whole crops"},
-      {"train.object_crop_weight", &t.object_crop_weight, "weight of the object crops' pose loss (rot + mu t)"},
+      {"train.object_crop_weight", &t.object_crop_weight,
+       "weight of the object crops' pose loss (rot + mu t)"},
       {"train.object_crop_pretrain_steps", &t.object_crop_pretrain_steps,
        "with train.object_crops: steps of the object encoder alone on crops (its own AdamW, constant lr "
        "train.object_encoder_lr) before the network's first step of a new run (0: none)"},
       {"train.object_crop_threads", &t.object_crop_threads,
-       "> 0: the crop stream runs beside the network's steps on its own thread with this many compute threads "
-       "(the network keeps the others), as many crop steps as fit, instead of train.object_crops crops inside "
-       "each network step; needs delta_first = delta_second = 0 (the encoder then learns from the crops only) and "
+       "> 0: the crop stream runs beside the network's steps on its own thread with this many compute "
+       "threads "
+       "(the network keeps the others), as many crop steps as fit, instead of train.object_crops crops "
+       "inside "
+       "each network step; needs delta_first = delta_second = 0 (the encoder then learns from the crops "
+       "only) and "
        "not deterministic; under MPI the crops run inside the steps (0: inside the steps)"},
       {"train.pixel_seg_weight", &t.pixel_seg_weight,
        "with model.pixel_seg_head: weight of its focal loss, averaged over all pixels of the batch"},
       {"train.rot_candidates", &t.rot_candidates,
-       "rotation candidates per object in the rotation loss: the selected one plus evenly spaced others (1: paper)"},
+       "rotation candidates per object in the rotation loss: the selected one plus evenly spaced others (1: "
+       "paper)"},
       {"train.precise_bn_batches", &t.precise_bn_batches,
-       "before each validation re-estimate the BatchNorm running statistics over N training batches (0: off)"},
+       "before each validation re-estimate the BatchNorm running statistics over N training batches (0: "
+       "off)"},
       {"train.grad_norm_every", &t.grad_norm_every,
-       "every N steps record each weighted loss term's gradient norm per parameter group (diagnostic; 0: off)"},
+       "every N steps record each weighted loss term's gradient norm per parameter group (diagnostic; 0: "
+       "off)"},
       {"train.seed", &t.seed, "seed of every random stream"},
       {"train.deterministic", &t.deterministic, "single-threaded bit-reproducible mode"},
       {"train.num_threads", &t.num_threads, "compute threads; 0: all cores"},
@@ -170,7 +191,8 @@ std::vector<Field> fields(Config& c) {
       {"eval.batch_size", &e.batch_size, "evaluation batch size"},
       {"eval.auc_max_threshold", &e.auc_max_threshold, "AUC range in metres"},
       {"eval.pose_solver", &e.pose_solver,
-       "pose from the network: regression (the paper's candidate selection) or keypoints (least-squares fit)"},
+       "pose from the network: regression (the paper's candidate selection) or keypoints (least-squares "
+       "fit)"},
       {"eval.icp_iterations", &e.icp_iterations,
        "ICP iterations refining each pose on its segment's depth points (not the paper's; 0: off)"},
       {"eval.icp_max_distance", &e.icp_max_distance, "metres: ICP pairs farther apart are never inliers"},
@@ -258,18 +280,20 @@ void set_field(const Field& f, const YAML::Node& n, const std::string& ctx) {
           KG_CHECK(n.IsScalar(), ctx, ": expected a string, got ", describe(n));
           *p = n.Scalar();
         } else if constexpr (std::is_same_v<T, bool>) {
-          KG_CHECK(n.IsScalar() && parse_bool(n.Scalar(), p), ctx, ": expected true or false, got ", describe(n));
+          KG_CHECK(n.IsScalar() && parse_bool(n.Scalar(), p), ctx, ": expected true or false, got ",
+                   describe(n));
         } else if constexpr (std::is_same_v<T, int64_t>) {
           KG_CHECK(n.IsScalar() && parse_int(n.Scalar(), p), ctx, ": expected an integer, got ", describe(n));
         } else if constexpr (std::is_same_v<T, double>) {
-          KG_CHECK(n.IsScalar() && parse_double(n.Scalar(), p), ctx, ": expected a number, got ", describe(n));
+          KG_CHECK(n.IsScalar() && parse_double(n.Scalar(), p), ctx, ": expected a number, got ",
+                   describe(n));
         } else {
           KG_CHECK(n.IsSequence(), ctx, ": expected a list of integers, got ", describe(n));
           std::vector<int64_t> v;
           for (size_t i = 0; i < n.size(); ++i) {
             int64_t x = 0;
-            KG_CHECK(n[i].IsScalar() && parse_int(n[i].Scalar(), &x), ctx, "[", i, "]: expected an integer, got ",
-                     describe(n[i]));
+            KG_CHECK(n[i].IsScalar() && parse_int(n[i].Scalar(), &x), ctx, "[", i,
+                     "]: expected an integer, got ", describe(n[i]));
             v.push_back(x);
           }
           *p = std::move(v);
@@ -295,8 +319,8 @@ std::string fmt_double(double v) {
 
 void apply_node(Config& cfg, const YAML::Node& root, const std::string& source) {
   if (root.IsNull()) return;  // an empty file: all defaults
-  KG_CHECK(root.IsMap(), where(source, root), ": expected a mapping with sections model / data / train / eval, got ",
-           describe(root));
+  KG_CHECK(root.IsMap(), where(source, root),
+           ": expected a mapping with sections model / data / train / eval, got ", describe(root));
   std::vector<Field> fs = fields(cfg);
   std::vector<std::string> keys;
   for (const Field& f : fs) keys.push_back(f.key);
@@ -330,7 +354,8 @@ std::vector<std::string> config_keys() {
 
 void apply_override(Config& cfg, const std::string& assignment) {
   const size_t eq = assignment.find('=');
-  KG_CHECK(eq != std::string::npos && eq > 0, "--set ", assignment, ": expected key=value (e.g. train.lr=0.001)");
+  KG_CHECK(eq != std::string::npos && eq > 0, "--set ", assignment,
+           ": expected key=value (e.g. train.lr=0.001)");
   const std::string key = assignment.substr(0, eq);
   const std::string value = assignment.substr(eq + 1);
   std::vector<Field> fs = fields(cfg);
@@ -345,7 +370,8 @@ void apply_override(Config& cfg, const std::string& assignment) {
   set_field(*f, n, "--set " + key);
 }
 
-Config parse_config(const std::string& text, const std::string& source, const std::vector<std::string>& overrides) {
+Config parse_config(const std::string& text, const std::string& source,
+                    const std::vector<std::string>& overrides) {
   Config cfg;
   YAML::Node root;
   try {
@@ -376,7 +402,8 @@ void validate_config(const Config& c, const std::string& source) {
   need(c.model.n_keypoints >= 2, "model.n_keypoints", "expected >= 2", c.model.n_keypoints);
   need(c.model.graph_layers >= 1, "model.graph_layers", "expected >= 1", c.model.graph_layers);
   need(c.model.graph_k >= 1, "model.graph_k", "expected >= 1", c.model.graph_k);
-  need(c.model.randla_d_out.size() == 4, "model.randla_d_out", "expected 4 widths", c.model.randla_d_out.size());
+  need(c.model.randla_d_out.size() == 4, "model.randla_d_out", "expected 4 widths",
+       c.model.randla_d_out.size());
   need(c.model.ds_rgbd_channels.size() == 4, "model.ds_rgbd_channels", "expected 4 widths",
        c.model.ds_rgbd_channels.size());
   need(c.model.up_rgbd_channels.size() == 3, "model.up_rgbd_channels", "expected 3 widths",
@@ -396,15 +423,18 @@ void validate_config(const Config& c, const std::string& source) {
            std::to_string(c.data.image_height * c.data.image_width) + " (one point per pixel at most)",
        c.data.n_points);
   need(c.data.n_model_points >= 1, "data.n_model_points", "expected >= 1", c.data.n_model_points);
-  need(c.data.real_ratio >= 0 && c.data.real_ratio <= 1, "data.real_ratio", "expected in [0, 1]", c.data.real_ratio);
+  need(c.data.real_ratio >= 0 && c.data.real_ratio <= 1, "data.real_ratio", "expected in [0, 1]",
+       c.data.real_ratio);
   need(c.data.rgb_normalization == "imagenet" || c.data.rgb_normalization == "none", "data.rgb_normalization",
        "expected imagenet or none", "'" + c.data.rgb_normalization + "'");
   for (int64_t id : c.data.symmetric_ids)
     need(id >= 1 && id < c.model.n_classes, "data.symmetric_ids",
-         "expected class ids in [1, model.n_classes - 1 = " + std::to_string(c.model.n_classes - 1) + "]", id);
+         "expected class ids in [1, model.n_classes - 1 = " + std::to_string(c.model.n_classes - 1) + "]",
+         id);
   need(c.data.num_workers >= 0 && c.data.num_workers <= kMaxThreads, "data.num_workers",
        "expected 0.." + std::to_string(kMaxThreads), c.data.num_workers);
-  need(c.data.loader_nice >= 0 && c.data.loader_nice <= 19, "data.loader_nice", "expected 0..19", c.data.loader_nice);
+  need(c.data.loader_nice >= 0 && c.data.loader_nice <= 19, "data.loader_nice", "expected 0..19",
+       c.data.loader_nice);
   const TrainConfig& t = c.train;
   need(t.epochs >= 1, "train.epochs", "expected >= 1", t.epochs);
   need(t.batch_size >= 1, "train.batch_size", "expected >= 1", t.batch_size);
@@ -414,24 +444,29 @@ void validate_config(const Config& c, const std::string& source) {
   need(t.beta1 >= 0 && t.beta1 < 1, "train.beta1", "expected in [0, 1)", t.beta1);
   need(t.beta2 >= 0 && t.beta2 < 1, "train.beta2", "expected in [0, 1)", t.beta2);
   need(t.eps > 0, "train.eps", "expected > 0", t.eps);
-  need(t.schedule == "one_cycle" || t.schedule == "constant", "train.schedule", "expected one_cycle or constant",
-       "'" + t.schedule + "'");
+  need(t.schedule == "one_cycle" || t.schedule == "constant", "train.schedule",
+       "expected one_cycle or constant", "'" + t.schedule + "'");
   need(t.pct_start > 0 && t.pct_start < 1, "train.pct_start", "expected in (0, 1)", t.pct_start);
   need(t.div_factor > 0, "train.div_factor", "expected > 0", t.div_factor);
   need(t.final_div_factor > 0, "train.final_div_factor", "expected > 0", t.final_div_factor);
-  need(t.anneal_strategy == "cos" || t.anneal_strategy == "linear", "train.anneal_strategy", "expected cos or linear",
-       "'" + t.anneal_strategy + "'");
-  need(t.base_momentum >= 0 && t.base_momentum < 1, "train.base_momentum", "expected in [0, 1)", t.base_momentum);
+  need(t.anneal_strategy == "cos" || t.anneal_strategy == "linear", "train.anneal_strategy",
+       "expected cos or linear", "'" + t.anneal_strategy + "'");
+  need(t.base_momentum >= 0 && t.base_momentum < 1, "train.base_momentum", "expected in [0, 1)",
+       t.base_momentum);
   need(t.max_momentum >= t.base_momentum && t.max_momentum < 1, "train.max_momentum",
        "expected in [train.base_momentum, 1)", t.max_momentum);
   need(t.focal_gamma >= 0, "train.focal_gamma", "expected >= 0", t.focal_gamma);
   need(t.seg_class_balance >= 0 && t.seg_class_balance <= 1, "train.seg_class_balance", "expected in [0, 1]",
        t.seg_class_balance);
-  for (auto [key, v] : {std::pair{"train.alpha", t.alpha}, {"train.beta", t.beta}, {"train.gamma", t.gamma},
-                        {"train.mu", t.mu}, {"train.delta_first", t.delta_first},
+  for (auto [key, v] : {std::pair{"train.alpha", t.alpha},
+                        {"train.beta", t.beta},
+                        {"train.gamma", t.gamma},
+                        {"train.mu", t.mu},
+                        {"train.delta_first", t.delta_first},
                         {"train.delta_second", t.delta_second}})
     need(v >= 0, key, "expected >= 0", v);
-  need(t.delta_switch >= 0 && t.delta_switch <= 1, "train.delta_switch", "expected in [0, 1]", t.delta_switch);
+  need(t.delta_switch >= 0 && t.delta_switch <= 1, "train.delta_switch", "expected in [0, 1]",
+       t.delta_switch);
   need(t.rot_candidates >= 1, "train.rot_candidates", "expected >= 1", t.rot_candidates);
   need(t.object_crops >= 0, "train.object_crops", "expected >= 0", t.object_crops);
   need(t.object_crop_points >= 1, "train.object_crop_points", "expected >= 1", t.object_crop_points);
@@ -451,11 +486,14 @@ void validate_config(const Config& c, const std::string& source) {
     need(t.object_crops > 0, "train.object_crop_threads",
          "needs train.object_crops > 0 (the crops per step); object_crop_threads", t.object_crop_threads);
     need(t.delta_first == 0 && t.delta_second == 0, "train.object_crop_threads",
-         "needs train.delta_first = train.delta_second = 0 (the network's pose loss would train the encoder the "
+         "needs train.delta_first = train.delta_second = 0 (the network's pose loss would train the encoder "
+         "the "
          "thread trains); object_crop_threads",
          t.object_crop_threads);
-    need(!t.deterministic, "train.object_crop_threads", "cannot run in train.deterministic mode (the crop steps "
-         "done depend on the clock); object_crop_threads", t.object_crop_threads);
+    need(!t.deterministic, "train.object_crop_threads",
+         "cannot run in train.deterministic mode (the crop steps "
+         "done depend on the clock); object_crop_threads",
+         t.object_crop_threads);
   }
   need(t.pixel_seg_weight >= 0, "train.pixel_seg_weight", "expected >= 0", t.pixel_seg_weight);
   need(t.precise_bn_batches >= 0 && t.precise_bn_batches <= kMaxPreciseBnBatches, "train.precise_bn_batches",
@@ -545,7 +583,8 @@ bool operator==(const Config& a, const Config& b) {
 }
 
 double loss_delta(const TrainConfig& t, int64_t epoch) {
-  return static_cast<double>(epoch) < t.delta_switch * static_cast<double>(t.epochs) ? t.delta_first : t.delta_second;
+  return static_cast<double>(epoch) < t.delta_switch * static_cast<double>(t.epochs) ? t.delta_first
+                                                                                     : t.delta_second;
 }
 
 }  // namespace kg::model

@@ -59,8 +59,9 @@ nn::kgpose::KGposeConfig net_config(const Config& cfg) {
 data::DatasetOptions dataset_options(const Config& cfg, const std::string& split, bool training) {
   const DataConfig& d = cfg.data;
   KG_CHECK(!d.root.empty(), "data.root: the dataset root is not set (use --set data.root=DIR)");
-  KG_CHECK(d.rgb_normalization == "imagenet", "data.rgb_normalization: only 'imagenet' is implemented by the data ",
-           "pipeline, got '", d.rgb_normalization, "'");
+  KG_CHECK(d.rgb_normalization == "imagenet",
+           "data.rgb_normalization: only 'imagenet' is implemented by the data ", "pipeline, got '",
+           d.rgb_normalization, "'");
   data::DatasetOptions o;
   o.root = d.root;
   o.split = split;
@@ -86,7 +87,8 @@ Tensor model_keypoints_tensor(const data::YcbVideoDataset& ds, int64_t num_class
   paths.keypoint_dir = ds.options().keypoint_dir;
   for (int64_t c = 1; c < num_classes && c <= 21; ++c) {
     if (!std::filesystem::exists(paths.keypoints(static_cast<int>(c)))) continue;
-    const data::Points3 k = data::read_xyz_file(paths.keypoints(static_cast<int>(c)), static_cast<int>(num_keypoints));
+    const data::Points3 k =
+        data::read_xyz_file(paths.keypoints(static_cast<int>(c)), static_cast<int>(num_keypoints));
     for (int64_t i = 0; i < num_keypoints; ++i)
       for (int64_t d = 0; d < 3; ++d) p[(c * num_keypoints + i) * 3 + d] = static_cast<float>(k(i, d));
   }

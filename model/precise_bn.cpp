@@ -11,10 +11,10 @@
 #include "core/random.h"
 #include "data/sample.h"
 #include "data/ycb_video.h"
-#include "nn/batch_norm.h"
-#include "nn/dropout.h"
 #include "model/batch_tensors.h"
 #include "model/net_factory.h"
+#include "nn/batch_norm.h"
+#include "nn/dropout.h"
 
 namespace kg::model {
 
@@ -31,7 +31,8 @@ void dropout_off(nn::Module& m) {
 }
 
 // Batch norms in training mode, dropout off (the statistics are those inference will see, and no dropout
-// generator is drawn from); restores the momentum of every batch norm and the network's mode whatever happens.
+// generator is drawn from); restores the momentum of every batch norm and the network's mode whatever
+// happens.
 class RecalibrationScope {
  public:
   explicit RecalibrationScope(nn::Module& m) : m_(m), was_training_(m.is_training()) {
@@ -52,8 +53,8 @@ class RecalibrationScope {
 
 }  // namespace
 
-PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config& cfg, const std::string& split,
-                                       int64_t batches, uint64_t seed) {
+PreciseBnResult recalibrate_batch_norm(nn::kgpose::KGposeNet& net, const Config& cfg,
+                                       const std::string& split, int64_t batches, uint64_t seed) {
   KG_CHECK(batches >= 1, "recalibrate_batch_norm: expected batches >= 1, got ", batches);
   const auto t0 = std::chrono::steady_clock::now();
   const data::YcbVideoDataset ds(dataset_options(cfg, split, false));

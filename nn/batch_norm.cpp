@@ -20,7 +20,8 @@ Tensor BatchNormHooks::batch_norm(const Tensor& x, const Tensor& weight, const T
                                   const Tensor& running_mean, const Tensor& running_var, bool training,
                                   double own_momentum, double eps) const {
   const double m = momentum(own_momentum);
-  if (synchronises(training)) return sync_batch_norm(x, weight, bias, running_mean, running_var, m, eps, reducer);
+  if (synchronises(training))
+    return sync_batch_norm(x, weight, bias, running_mean, running_var, m, eps, reducer);
   return kg::batch_norm(x, weight, bias, running_mean, running_var, training, m, eps);
 }
 

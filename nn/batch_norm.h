@@ -35,11 +35,12 @@ struct BatchNormHooks {
 /// running = (1 - momentum) running + momentum batch (PyTorch's convention: momentum 0.1 by default;
 /// RandLA-Net as ported by FFB6D uses 0.99), with the unbiased variance; eval mode uses the running
 /// statistics.
-/// Each layer carries its BatchNormHooks (below): with a stat reducer set (set_batch_norm_stat_reducer over the
-/// network, done by data-parallel training with synchronised BatchNorm), training mode calls sync_batch_norm
-/// instead, so the batch statistics and the two gradient sums cover the batches of every process; eval mode
-/// never synchronises. Blocks that call the ops themselves (attention, EdgeConv) own a BatchNorm child for its
-/// tensors and pass its hooks along, so one walk over the network reaches every batch norm.
+/// Each layer carries its BatchNormHooks (below): with a stat reducer set (set_batch_norm_stat_reducer over
+/// the network, done by data-parallel training with synchronised BatchNorm), training mode calls
+/// sync_batch_norm instead, so the batch statistics and the two gradient sums cover the batches of every
+/// process; eval mode never synchronises. Blocks that call the ops themselves (attention, EdgeConv) own a
+/// BatchNorm child for its tensors and pass its hooks along, so one walk over the network reaches every batch
+/// norm.
 class BatchNormBase : public UnaryModule {
  public:
   struct Options {

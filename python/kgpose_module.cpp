@@ -42,7 +42,8 @@ cv::Mat view(const py::array_t<T, py::array::c_style>& a, int type) {
 class Model {
  public:
   Model(const std::string& checkpoint, const std::vector<std::string>& overrides, const std::string& models)
-      : m_(kg::model::load_model(checkpoint, overrides)), models_root_(models.empty() ? m_.config.data.root : models) {
+      : m_(kg::model::load_model(checkpoint, overrides)),
+        models_root_(models.empty() ? m_.config.data.root : models) {
     m_.net->eval();
     icp_ = kg::eval::icp_options(m_.config);
     if (icp_.iterations > 0)
@@ -51,14 +52,16 @@ class Model {
 
   // rgb: uint8 (H, W, 3) RGB; depth: uint16 (H, W) raw units (metres = value / depth_scale) or float32 (H, W)
   // metres; K: (3, 3) intrinsics of that frame.
-  py::list predict(const py::array& rgb_in, const py::array& depth_in, const py::array& K_in, double depth_scale,
-                   int64_t min_points, uint64_t seed) const {
+  py::list predict(const py::array& rgb_in, const py::array& depth_in, const py::array& K_in,
+                   double depth_scale, int64_t min_points, uint64_t seed) const {
     const auto rgb = py::array_t<uint8_t, py::array::c_style>::ensure(rgb_in);
-    KG_CHECK(rgb && rgb.ndim() == 3 && rgb.shape(2) == 3, "predict: rgb must be a uint8 array (H, W, 3) in RGB ",
-             "order, got ", rgb_in.ndim(), " dimensions of dtype ", std::string(py::str(rgb_in.dtype())));
+    KG_CHECK(rgb && rgb.ndim() == 3 && rgb.shape(2) == 3,
+             "predict: rgb must be a uint8 array (H, W, 3) in RGB ", "order, got ", rgb_in.ndim(),
+             " dimensions of dtype ", std::string(py::str(rgb_in.dtype())));
     const int64_t H = rgb.shape(0), W = rgb.shape(1);
     KG_CHECK(depth_in.ndim() == 2 && depth_in.shape(0) == H && depth_in.shape(1) == W,
-             "predict: depth must be (H, W) = (", H, ", ", W, ") like rgb, got ", depth_in.ndim(), " dimensions");
+             "predict: depth must be (H, W) = (", H, ", ", W, ") like rgb, got ", depth_in.ndim(),
+             " dimensions");
     const auto K = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(K_in);
     KG_CHECK(K && K.ndim() == 2 && K.shape(0) == 3 && K.shape(1) == 3, "predict: K must be a (3, 3) array");
     KG_CHECK(min_points >= 1, "predict: min_points must be >= 1, got ", min_points);
@@ -72,9 +75,11 @@ class Model {
     images.depth_path = "<depth array>";
     images.rgb = view(rgb, CV_8UC3);
     double scale = depth_scale;
-    py::array_t<uint16_t, py::array::c_style> depth_raw;  // keeps a converted copy alive while images.depth views it
+    py::array_t<uint16_t, py::array::c_style>
+        depth_raw;  // keeps a converted copy alive while images.depth views it
     if (py::isinstance<py::array_t<uint16_t>>(depth_in)) {
-      KG_CHECK(depth_scale > 0, "predict: depth_scale must be > 0 (raw depth units per metre), got ", depth_scale);
+      KG_CHECK(depth_scale > 0, "predict: depth_scale must be > 0 (raw depth units per metre), got ",
+               depth_scale);
       depth_raw = py::array_t<uint16_t, py::array::c_style>::ensure(depth_in);
       images.depth = view(depth_raw, CV_16UC1);
     } else {
@@ -131,7 +136,8 @@ class Model {
   kg::eval::ModelSet icp_models_;
 };
 
-// The YCB-Video protocol's report (kgpose_eval's JSON) of a BOP results CSV against a dataset split, as a dict.
+// The YCB-Video protocol's report (kgpose_eval's JSON) of a BOP results CSV against a dataset split, as a
+// dict.
 py::object evaluate(const std::string& predictions, const std::string& dataset, const std::string& split,
                     const std::string& protocol) {
   const kg::eval::SymmetricSet set = kg::eval::parse_symmetric_set(protocol);
@@ -152,27 +158,35 @@ py::object evaluate(const std::string& predictions, const std::string& dataset, 
 }  // namespace
 
 PYBIND11_MODULE(kgpose, m) {
-  m.doc() = "kgpose: KGpose 6D pose estimation (RGB-D, YCB-Video classes) and the YCB-Video protocol's scoring";
+  m.doc() =
+      "kgpose: KGpose 6D pose estimation (RGB-D, YCB-Video classes) and the YCB-Video protocol's scoring";
   py::register_exception<kg::Error>(m, "Error", PyExc_RuntimeError);
   py::class_<Model>(m, "Model", "A trained KGpose checkpoint in eval mode.")
-      .def(py::init<const std::string&, const std::vector<std::string>&, const std::string&>(), py::arg("checkpoint"),
-           py::arg("overrides") = std::vector<std::string>{}, py::arg("models") = std::string(),
-           "checkpoint: a checkpoint folder (run/checkpoints/best); overrides: config assignments as kgpose_eval's "
-           "--set (e.g. 'eval.icp_iterations=0'); models: a dataset root with models/<class>/points.xyz for the "
+      .def(py::init<const std::string&, const std::vector<std::string>&, const std::string&>(),
+           py::arg("checkpoint"), py::arg("overrides") = std::vector<std::string>{},
+           py::arg("models") = std::string(),
+           "checkpoint: a checkpoint folder (run/checkpoints/best); overrides: config assignments as "
+           "kgpose_eval's "
+           "--set (e.g. 'eval.icp_iterations=0'); models: a dataset root with models/<class>/points.xyz for "
+           "the "
            "ICP refinement (default: the config's data.root)")
       .def("predict", &Model::predict, py::arg("rgb"), py::arg("depth"), py::arg("K"),
            py::arg("depth_scale") = 10000.0, py::arg("min_points") = 1, py::arg("seed") = 0,
            "Poses of the objects in one frame: rgb uint8 (H, W, 3) RGB, depth uint16 (H, W) raw units with "
-           "depth_scale units per metre (YCB-Video: 10000, most RGB-D cameras: 1000) or float32 metres, K (3, 3). "
-           "Returns a list of dicts {class_id, name, R (3, 3) object-to-camera, t (3,) metres, score, num_points}.")
+           "depth_scale units per metre (YCB-Video: 10000, most RGB-D cameras: 1000) or float32 metres, K "
+           "(3, 3). "
+           "Returns a list of dicts {class_id, name, R (3, 3) object-to-camera, t (3,) metres, score, "
+           "num_points}.")
       .def_property_readonly("step", &Model::step, "the training step of the checkpoint")
       .def_property_readonly("config", &Model::config_yaml, "the model's config as YAML");
-  m.def("evaluate", &evaluate, py::arg("predictions"), py::arg("dataset"), py::arg("split") = "keyframe",
-        py::arg("protocol") = "ycb",
-        "Scores a BOP results CSV against a dataset split with the YCB-Video protocol (ADD-S, ADD(S) AUC; "
-        "protocol 'ycb' or 'bop': which classes are symmetric). Returns kgpose_eval's JSON report as a dict.");
   m.def(
-      "set_num_threads", [](int n) {
+      "evaluate", &evaluate, py::arg("predictions"), py::arg("dataset"), py::arg("split") = "keyframe",
+      py::arg("protocol") = "ycb",
+      "Scores a BOP results CSV against a dataset split with the YCB-Video protocol (ADD-S, ADD(S) AUC; "
+      "protocol 'ycb' or 'bop': which classes are symmetric). Returns kgpose_eval's JSON report as a dict.");
+  m.def(
+      "set_num_threads",
+      [](int n) {
         kg::check_thread_count(n, "set_num_threads");
         if (n > 0) kg::set_num_threads(n);
       },

@@ -18,7 +18,8 @@
 
 namespace kg::test {
 
-/// A float64 leaf that requires grad, uniform in [lo, hi) from Generator(seed): the input of op tests and gradchecks.
+/// A float64 leaf that requires grad, uniform in [lo, hi) from Generator(seed): the input of op tests and
+/// gradchecks.
 inline Tensor leaf64(const Shape& s, uint64_t seed, double lo = -2.0, double hi = 2.0) {
   Generator g(seed);
   return rand(s, g, lo, hi, DType::f64).set_requires_grad();
@@ -30,7 +31,8 @@ inline Tensor normal_leaf64(const Shape& s, uint64_t seed, double mean = 0.0) {
   return randn(s, g, mean, 1.0, DType::f64).set_requires_grad();
 }
 
-/// A float64 contiguous copy of t, detached, requiring grad when `grad`: a network tensor as a gradcheck input.
+/// A float64 contiguous copy of t, detached, requiring grad when `grad`: a network tensor as a gradcheck
+/// input.
 inline Tensor as_leaf64(const Tensor& t, bool grad = true) {
   Tensor c = t.detach().to(DType::f64).contiguous().clone();
   if (grad) c.set_requires_grad(true);
@@ -75,9 +77,11 @@ std::string error_message(F&& f) {
 }
 
 /// Asserts |a - b| <= atol + rtol * |b| elementwise (same shape); reports the first 5 failures.
-inline ::testing::AssertionResult all_close(const Tensor& a, const Tensor& b, double rtol = 1e-5, double atol = 1e-6) {
+inline ::testing::AssertionResult all_close(const Tensor& a, const Tensor& b, double rtol = 1e-5,
+                                            double atol = 1e-6) {
   if (a.shape() != b.shape())
-    return ::testing::AssertionFailure() << "shapes differ: " << shape_str(a.shape()) << " vs " << shape_str(b.shape());
+    return ::testing::AssertionFailure()
+           << "shapes differ: " << shape_str(a.shape()) << " vs " << shape_str(b.shape());
   const std::vector<double> x = a.to_vector<double>(), y = b.to_vector<double>();
   std::ostringstream os;
   int bad = 0;

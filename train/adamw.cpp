@@ -51,7 +51,8 @@ double meta_double(const MetadataMap& m, const std::string& key) {
   const std::string& s = meta_get(m, key);
   char* end = nullptr;
   const double v = std::strtod(s.c_str(), &end);
-  KG_CHECK(!s.empty() && end == s.c_str() + s.size(), "optimizer state: '", key, "' is not a number: '", s, "'");
+  KG_CHECK(!s.empty() && end == s.c_str() + s.size(), "optimizer state: '", key, "' is not a number: '", s,
+           "'");
   return v;
 }
 
@@ -59,7 +60,8 @@ int64_t meta_int(const MetadataMap& m, const std::string& key) {
   const std::string& s = meta_get(m, key);
   char* end = nullptr;
   const long long v = std::strtoll(s.c_str(), &end, 10);
-  KG_CHECK(!s.empty() && end == s.c_str() + s.size(), "optimizer state: '", key, "' is not an integer: '", s, "'");
+  KG_CHECK(!s.empty() && end == s.c_str() + s.size(), "optimizer state: '", key, "' is not an integer: '", s,
+           "'");
   return v;
 }
 
@@ -71,8 +73,8 @@ struct AdamWScalars {
 
 // The fused loop over [b, e): plain pointers and by-value scalars so the compiler can vectorise it.
 template <class T>
-void adamw_range(T* __restrict p, const T* __restrict g, T* __restrict m, T* __restrict v, int64_t b, int64_t e,
-                 const AdamWScalars<T> k) {
+void adamw_range(T* __restrict p, const T* __restrict g, T* __restrict m, T* __restrict v, int64_t b,
+                 int64_t e, const AdamWScalars<T> k) {
   for (int64_t i = b; i < e; ++i) {
     const T gi = g[i];
     const T pi = p[i] * k.decay;
@@ -92,10 +94,10 @@ void adamw_update(T* p, const T* g, T* m, T* v, int64_t n, double lr, double wd,
   // mul_/add_/addcmul_/addcdiv_ with a Python scalar.
   const double bias_correction1 = 1.0 - std::pow(beta1, static_cast<double>(step));
   const double bias_correction2 = 1.0 - std::pow(beta2, static_cast<double>(step));
-  const AdamWScalars<T> k{static_cast<T>(1.0 - lr * wd),          static_cast<T>(beta1),
-                          static_cast<T>(1.0 - beta1),            static_cast<T>(beta2),
-                          static_cast<T>(1.0 - beta2),            static_cast<T>(std::sqrt(bias_correction2)),
-                          static_cast<T>(eps),                    static_cast<T>(-(lr / bias_correction1))};
+  const AdamWScalars<T> k{static_cast<T>(1.0 - lr * wd), static_cast<T>(beta1),
+                          static_cast<T>(1.0 - beta1),   static_cast<T>(beta2),
+                          static_cast<T>(1.0 - beta2),   static_cast<T>(std::sqrt(bias_correction2)),
+                          static_cast<T>(eps),           static_cast<T>(-(lr / bias_correction1))};
   parallel_for(0, n, 16384, [=](int64_t b, int64_t e) { adamw_range<T>(p, g, m, v, b, e, k); });
 }
 
@@ -186,8 +188,8 @@ void AdamW::step() {
       st.step += 1;
       if (p.dtype() == DType::f32)
         adamw_update<float>(p.data<float>(), grad.data<float>(), st.exp_avg.data<float>(),
-                            st.exp_avg_sq.data<float>(), p.numel(), g.lr, g.weight_decay, g.beta1, g.beta2, g.eps,
-                            st.step);
+                            st.exp_avg_sq.data<float>(), p.numel(), g.lr, g.weight_decay, g.beta1, g.beta2,
+                            g.eps, st.step);
       else
         adamw_update<double>(p.data<double>(), grad.data<double>(), st.exp_avg.data<double>(),
                              st.exp_avg_sq.data<double>(), p.numel(), g.lr, g.weight_decay, g.beta1, g.beta2,
@@ -248,8 +250,8 @@ void AdamW::load_state(const TensorMap& tensors, const MetadataMap& meta) {
     std::string names;
     for (const auto& np : g.params) names += (names.empty() ? "" : ",") + np.first;
     KG_CHECK(meta_get(meta, k + "params") == names, "optimizer state: group ", i, " ('", g.name,
-             "') holds other parameters than the model's (saved: [", meta_get(meta, k + "params"), "], now: [",
-             names, "])");
+             "') holds other parameters than the model's (saved: [", meta_get(meta, k + "params"),
+             "], now: [", names, "])");
     g.lr = meta_double(meta, k + "lr");
     g.weight_decay = meta_double(meta, k + "weight_decay");
     g.beta1 = meta_double(meta, k + "beta1");
@@ -263,7 +265,8 @@ void AdamW::load_state(const TensorMap& tensors, const MetadataMap& meta) {
         continue;
       }
       KG_CHECK(s->second.dtype() == DType::i64 && s->second.numel() == 1, "optimizer state: '", name,
-               ".step' must be one i64 value, got ", dtype_name(s->second.dtype()), " ", shape_str(s->second.shape()));
+               ".step' must be one i64 value, got ", dtype_name(s->second.dtype()), " ",
+               shape_str(s->second.shape()));
       State st;
       st.step = s->second.item<int64_t>();
       KG_CHECK(st.step >= 1, "optimizer state: '", name, ".step' is ", st.step, ", expected >= 1");
@@ -271,8 +274,8 @@ void AdamW::load_state(const TensorMap& tensors, const MetadataMap& meta) {
       for (const char* buf : {".exp_avg", ".exp_avg_sq"}) {
         auto it = tensors.find(name + buf);
         KG_CHECK(it != tensors.end(), "optimizer state: missing tensor '", name, buf, "'");
-        KG_CHECK(it->second.shape() == p.shape() && it->second.dtype() == p.dtype(), "optimizer state: '", name,
-                 buf, "' is ", dtype_name(it->second.dtype()), " ", shape_str(it->second.shape()),
+        KG_CHECK(it->second.shape() == p.shape() && it->second.dtype() == p.dtype(), "optimizer state: '",
+                 name, buf, "' is ", dtype_name(it->second.dtype()), " ", shape_str(it->second.shape()),
                  ", the parameter is ", dtype_name(p.dtype()), " ", shape_str(p.shape()));
         Tensor copy = it->second.contiguous().clone();
         (std::string(buf) == ".exp_avg" ? st.exp_avg : st.exp_avg_sq) = copy;
@@ -286,7 +289,8 @@ void AdamW::load_state(const TensorMap& tensors, const MetadataMap& meta) {
       const std::string& key = kv.first;
       const size_t dot = key.rfind('.');
       const std::string owner = dot == std::string::npos ? key : key.substr(0, dot);
-      KG_CHECK(new_state.count(owner), "optimizer state: tensor '", key, "' belongs to no parameter of this optimizer");
+      KG_CHECK(new_state.count(owner), "optimizer state: tensor '", key,
+               "' belongs to no parameter of this optimizer");
     }
   }
   groups_ = std::move(new_groups);

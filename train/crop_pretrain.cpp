@@ -3,15 +3,15 @@
 
 #include <algorithm>
 #include <chrono>
-#include <limits>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <string>
 
 #include "core/autograd/grad_mode.h"
 #include "core/check.h"
-#include "core/parallel.h"
 #include "core/ops.h"
+#include "core/parallel.h"
 #include "train/adamw.h"
 
 namespace kg::train {
@@ -39,8 +39,9 @@ struct CropLossWindow {
 };
 
 // One step of the crop stream: step s's crops (Generator::derive(seed, {s})), loss, backward, AdamW.
-void crop_step(const nn::kgpose::ObjectPoseEncoder& encoder, AdamW& opt, const std::vector<data::ObjectCrop>& crops,
-               const ModelPointTable& table, const model::Config& cfg, uint64_t seed, int64_t s, CropLossWindow& window) {
+void crop_step(const nn::kgpose::ObjectPoseEncoder& encoder, AdamW& opt,
+               const std::vector<data::ObjectCrop>& crops, const ModelPointTable& table,
+               const model::Config& cfg, uint64_t seed, int64_t s, CropLossWindow& window) {
   const model::TrainConfig& t = cfg.train;
   Generator gen = Generator::derive(seed, {static_cast<uint64_t>(s)});
   const data::CropBatch cb =
@@ -48,7 +49,8 @@ void crop_step(const nn::kgpose::ObjectPoseEncoder& encoder, AdamW& opt, const s
   std::map<std::string, double> terms;
   opt.zero_grad();
   const Tensor loss = object_crop_loss(encoder, cb, table, cfg.data.symmetric_ids, t.mu, terms);
-  KG_CHECK(std::isfinite(loss.item()), "object crop pretraining: non-finite loss ", loss.item(), " at step ", s);
+  KG_CHECK(std::isfinite(loss.item()), "object crop pretraining: non-finite loss ", loss.item(), " at step ",
+           s);
   loss.backward();
   opt.step();
   window.rot += terms["crop_rot"];
@@ -58,11 +60,10 @@ void crop_step(const nn::kgpose::ObjectPoseEncoder& encoder, AdamW& opt, const s
 
 }  // namespace
 
-std::vector<CropPretrainRecord> pretrain_object_encoder(const nn::kgpose::ObjectPoseEncoder& encoder,
-                                                        const std::vector<data::ObjectCrop>& crops,
-                                                        const ModelPointTable& table, const model::Config& cfg,
-                                                        uint64_t seed, int64_t every,
-                                                        const std::function<void(const CropPretrainRecord&)>& on_record) {
+std::vector<CropPretrainRecord> pretrain_object_encoder(
+    const nn::kgpose::ObjectPoseEncoder& encoder, const std::vector<data::ObjectCrop>& crops,
+    const ModelPointTable& table, const model::Config& cfg, uint64_t seed, int64_t every,
+    const std::function<void(const CropPretrainRecord&)>& on_record) {
   const model::TrainConfig& t = cfg.train;
   KG_CHECK(!crops.empty(), "object crop pretraining: no object crops");
   KG_CHECK(every >= 1, "object crop pretraining: the record interval must be >= 1, got ", every);
@@ -102,7 +103,9 @@ double crop_rotation_error(nn::kgpose::ObjectPoseEncoder& encoder, const std::ve
     for (const data::ObjectCrop& c : crops) {
       if (std::find(symmetric_ids.begin(), symmetric_ids.end(), c.cls) != symmetric_ids.end()) continue;
       const int64_t P = c.size();
-      const Tensor R = encoder.forward(from_vector<float>(c.points, {1, P, 9}), full({1, P}, static_cast<double>(c.cls), DType::i64))
+      const Tensor R = encoder
+                           .forward(from_vector<float>(c.points, {1, P, 9}),
+                                    full({1, P}, static_cast<double>(c.cls), DType::i64))
                            .R.narrow(1, 0, 1)
                            .contiguous();
       const std::vector<float> r = R.to_vector<float>();
@@ -112,13 +115,15 @@ double crop_rotation_error(nn::kgpose::ObjectPoseEncoder& encoder, const std::ve
     }
   }
   if (angles.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::nth_element(angles.begin(), angles.begin() + static_cast<std::ptrdiff_t>(angles.size() / 2), angles.end());
+  std::nth_element(angles.begin(), angles.begin() + static_cast<std::ptrdiff_t>(angles.size() / 2),
+                   angles.end());
   return angles[angles.size() / 2];
 }
 
 ConcurrentCropStream::ConcurrentCropStream(const nn::kgpose::ObjectPoseEncoder& source,
                                            std::vector<data::ObjectCrop> crops, const ModelPointTable& table,
-                                           const model::Config& cfg, uint64_t seed, int threads, int64_t every)
+                                           const model::Config& cfg, uint64_t seed, int threads,
+                                           int64_t every)
     : crops_(std::move(crops)), table_(table), cfg_(cfg), seed_(seed), every_(every) {
   KG_CHECK(!crops_.empty(), "concurrent crop stream: no object crops");
   KG_CHECK(threads >= 1, "concurrent crop stream: threads must be >= 1, got ", threads);

@@ -91,7 +91,8 @@ class Distributed {
   bool any(bool flag) const;
 
   /// A StatReducer summing over this group, for synchronised BatchNorm (nn::set_batch_norm_stat_reducer).
-  /// It refers to this object: remove it from the network before Distributed goes away (SyncBatchNormScope does).
+  /// It refers to this object: remove it from the network before Distributed goes away (SyncBatchNormScope
+  /// does).
   std::shared_ptr<StatReducer> stat_reducer() const;
 
  private:

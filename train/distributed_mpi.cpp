@@ -3,8 +3,8 @@
 // Compiled instead of distributed_local.cpp when KG_WITH_MPI is on (train/CMakeLists.txt).
 //
 // A process that no MPI launcher started (none of the launchers' environment variables below is set) and in
-// which MPI is not initialised yet does not initialise it: it is a group of one with comm == MPI_COMM_NULL, and
-// every collective is the identity, as in distributed_local.cpp. Open MPI's singleton start (it spawns a
+// which MPI is not initialised yet does not initialise it: it is a group of one with comm == MPI_COMM_NULL,
+// and every collective is the identity, as in distributed_local.cpp. Open MPI's singleton start (it spawns a
 // daemon) costs seconds, which every plain `kgpose_train` run, `--help` included, would otherwise pay.
 #include <mpi.h>
 
@@ -28,7 +28,7 @@ using PendingMap = std::unordered_map<Distributed::Handle, std::vector<MPI_Reque
 
 struct Distributed::Impl {
   MPI_Comm comm = MPI_COMM_NULL;  // MPI_COMM_NULL: not started by a launcher, a group of one without MPI
-  bool owns_mpi = false;  // we called MPI_Init_thread, so we finalise
+  bool owns_mpi = false;          // we called MPI_Init_thread, so we finalise
   Handle next_handle = 1;
   PendingMap pending;
 };

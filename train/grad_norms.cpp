@@ -18,11 +18,14 @@ std::string parameter_group(const std::string& name) {
   return "fusion";
 }
 
-std::map<std::string, std::map<std::string, double>> term_gradient_norms(const LossTerms& terms, const LossWeights& w,
-                                                                         const std::vector<NamedParameter>& params) {
+std::map<std::string, std::map<std::string, double>> term_gradient_norms(
+    const LossTerms& terms, const LossWeights& w, const std::vector<NamedParameter>& params) {
   const std::vector<std::pair<std::string, std::pair<Tensor, double>>> weighted = {
-      {"seg", {terms.seg, w.alpha}}, {"kp", {terms.kp, w.beta}},       {"geom", {terms.geom, w.gamma}},
-      {"rot", {terms.rot, w.delta}}, {"t", {terms.t, w.delta * w.mu}}};
+      {"seg", {terms.seg, w.alpha}},
+      {"kp", {terms.kp, w.beta}},
+      {"geom", {terms.geom, w.gamma}},
+      {"rot", {terms.rot, w.delta}},
+      {"t", {terms.t, w.delta * w.mu}}};
   auto clear = [&] {
     for (const auto& np : params) {
       Tensor p = np.second;

@@ -15,8 +15,8 @@ namespace {
 
 void check_labels(const char* op, const Tensor& labels, int64_t B, int64_t N) {
   KG_CHECK(labels.dtype() == DType::i64, op, ": labels must be i64, got ", dtype_name(labels.dtype()));
-  KG_CHECK(labels.dim() == 2 && labels.size(0) == B && labels.size(1) == N, op, ": labels must be (", B, ", ", N,
-           "), got ", shape_str(labels.shape()));
+  KG_CHECK(labels.dim() == 2 && labels.size(0) == B && labels.size(1) == N, op, ": labels must be (", B, ", ",
+           N, "), got ", shape_str(labels.shape()));
 }
 
 void check_float(const char* op, const char* arg, const Tensor& t, DType dt) {
@@ -47,7 +47,8 @@ std::pair<Tensor, Tensor> foreground(const Tensor& labels, DType dt) {
 void check_offsets(const char* op, const Tensor& pred, const Tensor& target, const Tensor& labels) {
   check_float(op, "pred", pred, pred.defined() ? pred.dtype() : DType::f32);
   check_float(op, "target", target, pred.dtype());
-  KG_CHECK(pred.dim() == 4 && pred.size(3) == 3, op, ": pred must be (B, K, N, 3), got ", shape_str(pred.shape()));
+  KG_CHECK(pred.dim() == 4 && pred.size(3) == 3, op, ": pred must be (B, K, N, 3), got ",
+           shape_str(pred.shape()));
   KG_CHECK(target.shape() == pred.shape(), op, ": target must match pred ", shape_str(pred.shape()), ", got ",
            shape_str(target.shape()));
   check_labels(op, labels, pred.size(0), pred.size(2));
@@ -57,8 +58,8 @@ void check_rotations(const char* op, const Tensor& R_pred, const Tensor& R_gt, c
   check_float(op, "R_pred", R_pred, R_pred.defined() ? R_pred.dtype() : DType::f32);
   check_float(op, "R_gt", R_gt, R_pred.dtype());
   check_float(op, "points", pts, R_pred.dtype());
-  KG_CHECK(R_pred.dim() == 3 && R_pred.size(1) == 3 && R_pred.size(2) == 3, op, ": R_pred must be (O, 3, 3), got ",
-           shape_str(R_pred.shape()));
+  KG_CHECK(R_pred.dim() == 3 && R_pred.size(1) == 3 && R_pred.size(2) == 3, op,
+           ": R_pred must be (O, 3, 3), got ", shape_str(R_pred.shape()));
   KG_CHECK(R_gt.shape() == R_pred.shape(), op, ": R_gt must be ", shape_str(R_pred.shape()), ", got ",
            shape_str(R_gt.shape()));
   KG_CHECK(pts.dim() == 3 && pts.size(0) == R_pred.size(0) && pts.size(2) == 3 && pts.size(1) >= 1, op,
@@ -77,10 +78,10 @@ Tensor focal_loss(const Tensor& logits, const Tensor& labels, double gamma, bool
   KG_CHECK(class_balance >= 0, "focal_loss: class_balance must be >= 0, got ", class_balance);
   const std::vector<int64_t> lv = labels.to_vector<int64_t>();
   for (size_t i = 0; i < lv.size(); ++i)
-    KG_CHECK(lv[i] >= 0 && lv[i] < C, "focal_loss: label ", lv[i], " at (", i / N, ", ", i % N, ") is outside [0, ",
-             C, ")");
-  const Tensor logp = log_softmax(logits, 1);                             // (B, C, N)
-  const Tensor lp = gather(logp, 1, labels.contiguous().unsqueeze(1));    // (B, 1, N)
+    KG_CHECK(lv[i] >= 0 && lv[i] < C, "focal_loss: label ", lv[i], " at (", i / N, ", ", i % N,
+             ") is outside [0, ", C, ")");
+  const Tensor logp = log_softmax(logits, 1);                           // (B, C, N)
+  const Tensor lp = gather(logp, 1, labels.contiguous().unsqueeze(1));  // (B, 1, N)
   Tensor weight = pow(rsub(1.0, exp(lp)), gamma);
   if (detach_weight) weight = weight.detach();
   if (class_balance > 0) {
@@ -146,8 +147,8 @@ Tensor translation_loss(const Tensor& pred, const Tensor& target, const Tensor& 
   check_float("translation_loss", "target", target, pred.dtype());
   KG_CHECK(pred.dim() == 3 && pred.size(2) == 3, "translation_loss: pred must be (B, N, 3), got ",
            shape_str(pred.shape()));
-  KG_CHECK(target.shape() == pred.shape(), "translation_loss: target must match pred ", shape_str(pred.shape()),
-           ", got ", shape_str(target.shape()));
+  KG_CHECK(target.shape() == pred.shape(), "translation_loss: target must match pred ",
+           shape_str(pred.shape()), ", got ", shape_str(target.shape()));
   const int64_t B = pred.size(0), N = pred.size(1);
   check_labels("translation_loss", labels, B, N);
   auto [mask, inv] = foreground(labels, pred.dtype());
@@ -164,13 +165,14 @@ Tensor add_rotation_distance(const Tensor& R_pred, const Tensor& R_gt, const Ten
 
 Tensor adds_rotation_distance(const Tensor& R_pred, const Tensor& R_gt, const Tensor& pts) {
   check_rotations("adds_rotation_distance", R_pred, R_gt, pts);
-  const Tensor pr = matmul(pts, R_pred.transpose(1, 2));          // (O, P, 3)
-  const Tensor gt = matmul(pts, R_gt.transpose(1, 2));            // (O, P, 3)
+  const Tensor pr = matmul(pts, R_pred.transpose(1, 2));              // (O, P, 3)
+  const Tensor gt = matmul(pts, R_gt.transpose(1, 2));                // (O, P, 3)
   const Tensor d = norm(sub(gt.unsqueeze(2), pr.unsqueeze(1)), {3});  // (O, P_gt, P_pred)
   return mean(min(d, 2).values, {1});
 }
 
-Tensor rotation_loss(const Tensor& R_pred, const Tensor& R_gt, const Tensor& pts, const std::vector<bool>& symmetric) {
+Tensor rotation_loss(const Tensor& R_pred, const Tensor& R_gt, const Tensor& pts,
+                     const std::vector<bool>& symmetric) {
   check_rotations("rotation_loss", R_pred, R_gt, pts);
   const int64_t O = R_pred.size(0);
   KG_CHECK(static_cast<int64_t>(symmetric.size()) == O, "rotation_loss: ", symmetric.size(),
@@ -192,8 +194,9 @@ Tensor rotation_loss(const Tensor& R_pred, const Tensor& R_gt, const Tensor& pts
 }
 
 std::vector<bool> symmetric_flags(const Tensor& cls_ids, const std::vector<int64_t>& symmetric_ids) {
-  KG_CHECK(cls_ids.dtype() == DType::i64 && cls_ids.dim() == 1, "symmetric_flags: cls_ids must be (O) i64, got ",
-           dtype_name(cls_ids.dtype()), " ", shape_str(cls_ids.shape()));
+  KG_CHECK(cls_ids.dtype() == DType::i64 && cls_ids.dim() == 1,
+           "symmetric_flags: cls_ids must be (O) i64, got ", dtype_name(cls_ids.dtype()), " ",
+           shape_str(cls_ids.shape()));
   std::vector<bool> out;
   for (int64_t c : cls_ids.to_vector<int64_t>())
     out.push_back(std::find(symmetric_ids.begin(), symmetric_ids.end(), c) != symmetric_ids.end());
@@ -236,7 +239,7 @@ LossTerms compute_losses(const LossInputs& in, const LossWeights& w) {
 }
 
 std::map<std::string, double> LossTerms::values() const {
-  return {{"seg", seg.item()}, {"kp", kp.item()}, {"geom", geom.item()},
+  return {{"seg", seg.item()}, {"kp", kp.item()},   {"geom", geom.item()},
           {"t", t.item()},     {"rot", rot.item()}, {"total", total.item()}};
 }
 

@@ -23,9 +23,9 @@ namespace kg::train {
 ///   mean_n  -(1 - p_n)^gamma * log p_n,  p_n = softmax(logits)[label_n] at point n.
 /// logits: (B, C, N), labels: (B, N) i64 in [0, C). detach_weight = true stops the gradient through the
 /// (1 - p)^gamma factor, as FFB6D's implementation does (`Variable(logpt.data.exp())`); the default
-/// differentiates the whole expression. class_balance = q > 0 weights point n by c(label_n)^-q, c the count of
-/// that class over the B*N points, the weights scaled to mean 1 (q = 1: each class present in the batch weighs
-/// alike, whatever its size). Throws kg::Error on bad shapes/dtypes or a label outside [0, C).
+/// differentiates the whole expression. class_balance = q > 0 weights point n by c(label_n)^-q, c the count
+/// of that class over the B*N points, the weights scaled to mean 1 (q = 1: each class present in the batch
+/// weighs alike, whatever its size). Throws kg::Error on bad shapes/dtypes or a label outside [0, C).
 Tensor focal_loss(const Tensor& logits, const Tensor& labels, double gamma = 2.0, bool detach_weight = false,
                   double class_balance = 0.0);
 
@@ -41,7 +41,8 @@ Tensor keypoint_offset_loss(const Tensor& pred, const Tensor& target, const Tens
 Tensor keypoint_geometry_loss(const Tensor& pred, const Tensor& target, const Tensor& labels);
 
 /// L1 translation loss over points: sum_b sum_{n fg} |t_pred - t_true|_1 / (n_fg(b) + 1e-3).
-/// pred, target: (B, N, 3) (the per-point candidate translation and its object's true translation), labels (B, N).
+/// pred, target: (B, N, 3) (the per-point candidate translation and its object's true translation), labels
+/// (B, N).
 Tensor translation_loss(const Tensor& pred, const Tensor& target, const Tensor& labels);
 
 /// ADD of a rotation: mean_p |R_pred m_p - R_gt m_p|; R_pred, R_gt: (O, 3, 3), points: (O, P, 3) -> (O).
@@ -51,7 +52,8 @@ Tensor add_rotation_distance(const Tensor& R_pred, const Tensor& R_gt, const Ten
 Tensor adds_rotation_distance(const Tensor& R_pred, const Tensor& R_gt, const Tensor& points);
 /// Rotation loss over O objects: mean over objects of ADD-S where symmetric[o], else ADD. O = 0 gives 0.
 /// Throws when symmetric.size() != O or the shapes are wrong.
-Tensor rotation_loss(const Tensor& R_pred, const Tensor& R_gt, const Tensor& points, const std::vector<bool>& symmetric);
+Tensor rotation_loss(const Tensor& R_pred, const Tensor& R_gt, const Tensor& points,
+                     const std::vector<bool>& symmetric);
 /// symmetric[o] = cls_ids[o] is in symmetric_ids; cls_ids: (O) i64.
 std::vector<bool> symmetric_flags(const Tensor& cls_ids, const std::vector<int64_t>& symmetric_ids);
 
@@ -65,13 +67,13 @@ struct LossWeights {
 LossWeights loss_weights(const model::TrainConfig& t, int64_t epoch);
 
 struct LossInputs {
-  Tensor seg_logits;                         // (B, C, N)
-  Tensor labels;                             // (B, N) i64
-  Tensor kp_offsets_pred, kp_offsets_target; // (B, K, N, 3)
-  Tensor t_pred, t_target;                   // (B, N, 3)
-  Tensor R_pred, R_gt;                       // (O, 3, 3): the selected rotation of each object instance
-  Tensor model_points;                       // (O, P, 3)
-  std::vector<bool> symmetric;               // (O)
+  Tensor seg_logits;                          // (B, C, N)
+  Tensor labels;                              // (B, N) i64
+  Tensor kp_offsets_pred, kp_offsets_target;  // (B, K, N, 3)
+  Tensor t_pred, t_target;                    // (B, N, 3)
+  Tensor R_pred, R_gt;                        // (O, 3, 3): the selected rotation of each object instance
+  Tensor model_points;                        // (O, P, 3)
+  std::vector<bool> symmetric;                // (O)
 };
 
 /// Each term and total = alpha seg + beta kp + gamma geom + delta (rot + mu t).

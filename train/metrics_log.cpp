@@ -32,8 +32,8 @@ JsonlWriter::~JsonlWriter() {
 void JsonlWriter::write(const nlohmann::json& record) {
   // Non-finite doubles would become JSON null silently; dump() does that, which keeps lines parseable.
   const std::string line = record.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
-  KG_CHECK(std::fwrite(line.data(), 1, line.size(), f_) == line.size() && std::fflush(f_) == 0, "write error on ",
-           path_);
+  KG_CHECK(std::fwrite(line.data(), 1, line.size(), f_) == line.size() && std::fflush(f_) == 0,
+           "write error on ", path_);
 }
 
 // ---- CRC-32C ----
@@ -62,7 +62,9 @@ void put_varint(std::string& s, uint64_t v) {
   }
   s.push_back(static_cast<char>(v));
 }
-void put_tag(std::string& s, int field, int wire) { put_varint(s, (static_cast<uint64_t>(field) << 3) | wire); }
+void put_tag(std::string& s, int field, int wire) {
+  put_varint(s, (static_cast<uint64_t>(field) << 3) | wire);
+}
 void put_fixed64(std::string& s, uint64_t v) {
   for (int i = 0; i < 8; ++i) s.push_back(static_cast<char>(v >> (8 * i)));
 }
@@ -176,15 +178,16 @@ void TensorBoardWriter::write_record(const std::string& data) {
   put_fixed32(rec, masked_crc32c(rec.data(), 8));
   rec += data;
   put_fixed32(rec, masked_crc32c(data.data(), data.size()));
-  KG_CHECK(std::fwrite(rec.data(), 1, rec.size(), f_) == rec.size() && std::fflush(f_) == 0, "write error on ",
-           path_);
+  KG_CHECK(std::fwrite(rec.data(), 1, rec.size(), f_) == rec.size() && std::fflush(f_) == 0,
+           "write error on ", path_);
 }
 
 void TensorBoardWriter::add_scalar(const std::string& tag, double value, int64_t step, double wall_time) {
   add_scalars({{tag, value}}, step, wall_time);
 }
 
-void TensorBoardWriter::add_scalars(const std::map<std::string, double>& values, int64_t step, double wall_time) {
+void TensorBoardWriter::add_scalars(const std::map<std::string, double>& values, int64_t step,
+                                    double wall_time) {
   std::string summary;
   for (const auto& [tag, v] : values) {
     std::string val;
@@ -283,7 +286,9 @@ ProgressBar::ProgressBar(int64_t total_steps, std::ostream& out, int tty, int64_
   } else {
     tty_ = tty != 0;
   }
-  clock_ = [] { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); };
+  clock_ = [] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  };
 }
 
 std::string ProgressBar::format_duration(double s) {
@@ -291,8 +296,8 @@ std::string ProgressBar::format_duration(double s) {
   const int64_t t = static_cast<int64_t>(std::llround(s));
   std::ostringstream os;
   if (t >= 3600)
-    os << t / 3600 << "h" << std::setw(2) << std::setfill('0') << (t % 3600) / 60 << "m" << std::setw(2) << t % 60
-       << "s";
+    os << t / 3600 << "h" << std::setw(2) << std::setfill('0') << (t % 3600) / 60 << "m" << std::setw(2)
+       << t % 60 << "s";
   else if (t >= 60)
     os << t / 60 << "m" << std::setw(2) << std::setfill('0') << t % 60 << "s";
   else
@@ -300,8 +305,9 @@ std::string ProgressBar::format_duration(double s) {
   return os.str();
 }
 
-void ProgressBar::update(int64_t step, int64_t epoch, const std::vector<std::pair<std::string, double>>& terms,
-                         double lr, double samples_per_s) {
+void ProgressBar::update(int64_t step, int64_t epoch,
+                         const std::vector<std::pair<std::string, double>>& terms, double lr,
+                         double samples_per_s) {
   const double now = clock_();
   if (start_ < 0) {
     start_ = now;
@@ -312,12 +318,14 @@ void ProgressBar::update(int64_t step, int64_t epoch, const std::vector<std::pai
   if (!tty_ && !last && step % plain_every_ != 0) return;
   last_draw_ = now;
   const int64_t done = step - first_step_;
-  const double eta = done > 0 ? (now - start_) / static_cast<double>(done) * static_cast<double>(total_ - step) : -1;
+  const double eta =
+      done > 0 ? (now - start_) / static_cast<double>(done) * static_cast<double>(total_ - step) : -1;
   std::ostringstream os;
   os << "epoch " << epoch << " step " << step << "/" << total_;
   if (tty_) {
     const int width = 20;
-    const int fill = total_ > 0 ? static_cast<int>(width * std::min<double>(1.0, double(step) / double(total_))) : 0;
+    const int fill =
+        total_ > 0 ? static_cast<int>(width * std::min<double>(1.0, double(step) / double(total_))) : 0;
     os << " [" << std::string(fill, '#') << std::string(width - fill, '.') << "]";
   }
   os << " eta " << (done > 0 ? format_duration(eta) : std::string("?"));

@@ -35,11 +35,11 @@ class JsonlWriter {
 uint32_t crc32c(const void* data, size_t n, uint32_t crc = 0);
 uint32_t masked_crc32c(const void* data, size_t n);
 
-/// TensorBoard scalar event file "events.out.tfevents.<unix time>.<host>" in `log_dir`. Each record is TFRecord
-/// framed (u64 length, masked CRC of the length, the bytes, masked CRC of the bytes) and holds an Event
-/// protobuf written by hand: wall_time (1, double), step (2, int64), file_version (3, string) or summary
-/// (5: Summary{value (1): {tag (1, string), simple_value (2, float)}}). The first record is the file_version
-/// event "brain.Event:2". Every add_scalar is flushed.
+/// TensorBoard scalar event file "events.out.tfevents.<unix time>.<host>" in `log_dir`. Each record is
+/// TFRecord framed (u64 length, masked CRC of the length, the bytes, masked CRC of the bytes) and holds an
+/// Event protobuf written by hand: wall_time (1, double), step (2, int64), file_version (3, string) or
+/// summary (5: Summary{value (1): {tag (1, string), simple_value (2, float)}}). The first record is the
+/// file_version event "brain.Event:2". Every add_scalar is flushed.
 class TensorBoardWriter {
  public:
   explicit TensorBoardWriter(const std::filesystem::path& log_dir);
@@ -69,20 +69,20 @@ struct TfEvent {
 /// record index on a truncated record, a CRC mismatch or a malformed protobuf.
 std::vector<TfEvent> read_tfevents(const std::filesystem::path& path);
 
-/// A one-line progress display: step/total, bar, ETA, the loss terms, lr and samples/s. On a terminal it redraws
-/// one line in place (\r, at most every min_interval seconds); otherwise it prints a plain line every
+/// A one-line progress display: step/total, bar, ETA, the loss terms, lr and samples/s. On a terminal it
+/// redraws one line in place (\r, at most every min_interval seconds); otherwise it prints a plain line every
 /// `plain_every` updates (and on the last step), so logs stay readable.
 class ProgressBar {
  public:
   /// tty: -1 = detect from `out` being stdout/stderr attached to a terminal.
   ProgressBar(int64_t total_steps, std::ostream& out, int tty = -1, int64_t plain_every = 10);
   /// Reports step `step` (1-based count of finished steps) of total. `terms` are shown in order.
-  void update(int64_t step, int64_t epoch, const std::vector<std::pair<std::string, double>>& terms, double lr,
-              double samples_per_s);
+  void update(int64_t step, int64_t epoch, const std::vector<std::pair<std::string, double>>& terms,
+              double lr, double samples_per_s);
   /// Ends the in-place line (prints a newline on a terminal).
   void finish();
-  /// A line of its own between the progress lines (e.g. a validation result): on a terminal the in-place line is
-  /// cleared first and redrawn at the next update.
+  /// A line of its own between the progress lines (e.g. a validation result): on a terminal the in-place line
+  /// is cleared first and redrawn at the next update.
   void note(const std::string& line);
   /// Seconds since an arbitrary origin; replaceable for tests.
   void set_clock(std::function<double()> clock) { clock_ = std::move(clock); }

@@ -14,18 +14,21 @@ OneCycleLR::OneCycleLR(Optimizer& optimizer, const OneCycleOptions& opt) : optim
            opt.pct_start);
   KG_CHECK(opt.anneal_strategy == "cos" || opt.anneal_strategy == "linear",
            "OneCycleLR: anneal_strategy must be 'cos' or 'linear', got '", opt.anneal_strategy, "'");
-  KG_CHECK(opt.div_factor > 0 && opt.final_div_factor > 0, "OneCycleLR: div_factor and final_div_factor must be > 0");
+  KG_CHECK(opt.div_factor > 0 && opt.final_div_factor > 0,
+           "OneCycleLR: div_factor and final_div_factor must be > 0");
   const size_t ng = optimizer.groups().size();
   if (opt.max_lrs.empty()) {
     KG_CHECK(opt.max_lr > 0, "OneCycleLR: max_lr must be > 0, got ", opt.max_lr);
     max_lrs_.assign(ng, opt.max_lr);
   } else {
-    KG_CHECK(opt.max_lrs.size() == ng, "OneCycleLR: expected ", ng, " values for max_lrs, got ", opt.max_lrs.size());
+    KG_CHECK(opt.max_lrs.size() == ng, "OneCycleLR: expected ", ng, " values for max_lrs, got ",
+             opt.max_lrs.size());
     max_lrs_ = opt.max_lrs;
   }
   const double T = static_cast<double>(opt.total_steps);
   if (opt.three_phase) {
-    phases_ = {{opt.pct_start * T - 1, 0, 1, 0, 1}, {2 * opt.pct_start * T - 2, 1, 0, 1, 0}, {T - 1, 0, 2, 0, 0}};
+    phases_ = {
+        {opt.pct_start * T - 1, 0, 1, 0, 1}, {2 * opt.pct_start * T - 2, 1, 0, 1, 0}, {T - 1, 0, 2, 0, 0}};
   } else {
     phases_ = {{opt.pct_start * T - 1, 0, 1, 0, 1}, {T - 1, 1, 2, 1, 0}};
   }
@@ -50,8 +53,8 @@ const OneCycleLR::Phase* OneCycleLR::phase_for(int64_t s, double* pct) const {
     const Phase& ph = phases_[i];
     if (step <= ph.end_step || i + 1 == phases_.size()) {
       // torch divides by (end - start) even when it is 0 (Python raises then); guard to keep a clear error.
-      KG_CHECK(ph.end_step != start_step, "OneCycleLR: phase ", i, " is empty (total_steps ", opt_.total_steps,
-               ", pct_start ", opt_.pct_start, ")");
+      KG_CHECK(ph.end_step != start_step, "OneCycleLR: phase ", i, " is empty (total_steps ",
+               opt_.total_steps, ", pct_start ", opt_.pct_start, ")");
       *pct = (step - start_step) / (ph.end_step - start_step);
       return &ph;
     }
@@ -117,9 +120,11 @@ void OneCycleLR::load_state(const nlohmann::json& st) {
     KG_CHECK(st[key] == value, "scheduler state: '", key, "' is ", st[key].dump(), " in the checkpoint but ",
              value.dump(), " in this run (a resumed run must keep its schedule)");
   }
-  KG_CHECK(st.contains("last_step") && st["last_step"].is_number_integer(), "scheduler state: missing 'last_step'");
+  KG_CHECK(st.contains("last_step") && st["last_step"].is_number_integer(),
+           "scheduler state: missing 'last_step'");
   const int64_t k = st["last_step"].get<int64_t>();
-  KG_CHECK(k >= 0 && k <= opt_.total_steps, "scheduler state: last_step ", k, " outside [0, ", opt_.total_steps, "]");
+  KG_CHECK(k >= 0 && k <= opt_.total_steps, "scheduler state: last_step ", k, " outside [0, ",
+           opt_.total_steps, "]");
   last_step_ = k;
   apply();
 }

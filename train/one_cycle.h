@@ -2,13 +2,14 @@
 //
 // Per group: initial_lr = max_lr / div_factor, min_lr = initial_lr / final_div_factor. Two phases (three with
 // three_phase) over steps 0 .. total_steps - 1:
-//   phase 1: step 0 .. pct_start * total_steps - 1       lr initial_lr -> max_lr,  beta1 max_momentum -> base_momentum
-//   phase 2: .. total_steps - 1                           lr max_lr -> min_lr,      beta1 base_momentum -> max_momentum
-// (three_phase: max_lr -> initial_lr until 2 * pct_start * total_steps - 2, then initial_lr -> min_lr with beta1 held
-// at max_momentum), each annealed by cos (end + (start - end) / 2 * (cos(pi * pct) + 1)) or linearly, with
-// pct = (step - phase_start) / (phase_end - phase_start) exactly as torch (phase ends are fractional).
-// Like torch, constructing the schedule sets every group to step 0's lr (and beta1 when cycle_momentum), and
-// step() after each optimizer step advances by one. Stepping past total_steps throws.
+//   phase 1: step 0 .. pct_start * total_steps - 1       lr initial_lr -> max_lr,  beta1 max_momentum ->
+//   base_momentum phase 2: .. total_steps - 1                           lr max_lr -> min_lr,      beta1
+//   base_momentum -> max_momentum
+// (three_phase: max_lr -> initial_lr until 2 * pct_start * total_steps - 2, then initial_lr -> min_lr with
+// beta1 held at max_momentum), each annealed by cos (end + (start - end) / 2 * (cos(pi * pct) + 1)) or
+// linearly, with pct = (step - phase_start) / (phase_end - phase_start) exactly as torch (phase ends are
+// fractional). Like torch, constructing the schedule sets every group to step 0's lr (and beta1 when
+// cycle_momentum), and step() after each optimizer step advances by one. Stepping past total_steps throws.
 #pragma once
 
 #include <cstdint>

@@ -23,12 +23,15 @@ bool in_object_encoder(const std::string& name) { return name.rfind("object_enco
 
 }  // namespace
 
-std::unique_ptr<AdamW> make_optimizer(const model::TrainConfig& t, const std::vector<NamedParameter>& params) {
+std::unique_ptr<AdamW> make_optimizer(const model::TrainConfig& t,
+                                      const std::vector<NamedParameter>& params) {
   KG_CHECK(t.optimizer == "adamw", "train.optimizer: only adamw is implemented, got '", t.optimizer, "'");
-  KG_CHECK(t.object_encoder_lr >= 0, "train.object_encoder_lr must be >= 0 (0: train.lr), got ", t.object_encoder_lr);
+  KG_CHECK(t.object_encoder_lr >= 0, "train.object_encoder_lr must be >= 0 (0: train.lr), got ",
+           t.object_encoder_lr);
   if (t.object_encoder_lr <= 0)
     return std::make_unique<AdamW>(make_param_groups(params, adamw_options(t), t.no_decay_bn_bias));
-  // The object encoder's parameters in groups of their own ("object_encoder.decay" / ".no_decay") at their lr.
+  // The object encoder's parameters in groups of their own ("object_encoder.decay" / ".no_decay") at their
+  // lr.
   std::vector<NamedParameter> rest, encoder;
   for (const NamedParameter& np : params) (in_object_encoder(np.first) ? encoder : rest).push_back(np);
   std::vector<ParamGroup> groups = make_param_groups(rest, adamw_options(t), t.no_decay_bn_bias);
@@ -44,7 +47,8 @@ std::unique_ptr<AdamW> make_optimizer(const model::TrainConfig& t, const std::ve
 std::optional<OneCycleOptions> one_cycle_options(const model::TrainConfig& t, int64_t total_steps) {
   KG_CHECK(total_steps >= 1, "one-cycle schedule: total_steps must be >= 1, got ", total_steps);
   if (t.schedule == "constant") return std::nullopt;
-  KG_CHECK(t.schedule == "one_cycle", "train.schedule: expected one_cycle or constant, got '", t.schedule, "'");
+  KG_CHECK(t.schedule == "one_cycle", "train.schedule: expected one_cycle or constant, got '", t.schedule,
+           "'");
   OneCycleOptions o;
   o.max_lr = t.lr;
   o.total_steps = total_steps;

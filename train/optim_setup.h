@@ -6,8 +6,8 @@
 #include <optional>
 #include <vector>
 
-#include "train/adamw.h"
 #include "model/config.h"
+#include "train/adamw.h"
 #include "train/one_cycle.h"
 
 namespace kg::train {

@@ -41,9 +41,10 @@ class Optimizer {
   std::vector<ParamGroup>& groups() { return groups_; }
   const std::vector<ParamGroup>& groups() const { return groups_; }
 
-  /// Optimiser state as tensors (per-parameter buffers) and strings (step counts, group hyper-parameters), for
-  /// optimizer.safetensors in a checkpoint. load_state() throws kg::Error naming the parameter or key when the
-  /// state does not fit the parameters (missing/extra names, wrong shapes or dtypes, other group layout).
+  /// Optimiser state as tensors (per-parameter buffers) and strings (step counts, group hyper-parameters),
+  /// for optimizer.safetensors in a checkpoint. load_state() throws kg::Error naming the parameter or key
+  /// when the state does not fit the parameters (missing/extra names, wrong shapes or dtypes, other group
+  /// layout).
   virtual TensorMap state_tensors() const = 0;
   virtual MetadataMap state_metadata() const = 0;
   virtual void load_state(const TensorMap& tensors, const MetadataMap& metadata) = 0;

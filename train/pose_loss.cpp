@@ -42,8 +42,10 @@ void ModelPointTable::add(int64_t cls, const data::Points3& pts) {
 
 const Tensor& ModelPointTable::points(int64_t cls) const {
   auto it = points_.find(cls);
-  KG_CHECK(it != points_.end(), "rotation loss: class ", cls, " has no model points (models/<class>/points.xyz of ",
-           cls >= 1 && cls <= data::kNumYcbObjects ? std::string(data::ycb_class_name(static_cast<int>(cls))) : "?",
+  KG_CHECK(it != points_.end(), "rotation loss: class ", cls,
+           " has no model points (models/<class>/points.xyz of ",
+           cls >= 1 && cls <= data::kNumYcbObjects ? std::string(data::ycb_class_name(static_cast<int>(cls)))
+                                                   : "?",
            " missing from the dataset root?)");
   return it->second;
 }
@@ -66,8 +68,9 @@ ModelPointTable model_point_table(const data::YcbVideoDataset& ds, int64_t num_c
   return table;
 }
 
-LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& tg, const ModelPointTable& table,
-                            const std::vector<int64_t>& symmetric_ids, int64_t rot_candidates) {
+LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& tg,
+                            const ModelPointTable& table, const std::vector<int64_t>& symmetric_ids,
+                            int64_t rot_candidates) {
   KG_CHECK(rot_candidates >= 1, "pose loss: rot_candidates must be >= 1, got ", rot_candidates);
   KG_CHECK(out.R.defined() && out.R.dim() == 4, "pose loss: outputs.R must be (B, N, 3, 3)");
   const DType dt = out.R.dtype();
@@ -138,18 +141,19 @@ LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const model::B
   return in;
 }
 
-LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& targets, const ModelPointTable& table,
-                      const model::Config& cfg, int64_t epoch) {
-  return compute_losses(make_loss_inputs(out, targets, table, cfg.data.symmetric_ids, cfg.train.rot_candidates),
-                        loss_weights(cfg.train, epoch));
+LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& targets,
+                      const ModelPointTable& table, const model::Config& cfg, int64_t epoch) {
+  return compute_losses(
+      make_loss_inputs(out, targets, table, cfg.data.symmetric_ids, cfg.train.rot_candidates),
+      loss_weights(cfg.train, epoch));
 }
 
 Tensor object_crop_loss(const nn::kgpose::ObjectPoseEncoder& encoder, const data::CropBatch& crops,
                         const ModelPointTable& table, const std::vector<int64_t>& symmetric_ids, double mu,
                         std::map<std::string, double>& terms) {
   const int64_t K = crops.K, M = crops.M;
-  const nn::kgpose::ObjectPoseEncoder::Output out =
-      encoder.forward(from_vector<float>(crops.points, {K, M, 9}), from_vector<int64_t>(crops.labels, {K, M}));
+  const nn::kgpose::ObjectPoseEncoder::Output out = encoder.forward(
+      from_vector<float>(crops.points, {K, M, 9}), from_vector<int64_t>(crops.labels, {K, M}));
   // Every point of a crop has its segment's output; the first point's stands for the crop.
   const Tensor R = out.R.narrow(1, 0, 1).reshape({K, 3, 3});
   std::vector<Tensor> model_points;

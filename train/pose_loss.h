@@ -11,15 +11,15 @@
 #include "data/object_crops.h"
 #include "data/object_models.h"
 #include "data/ycb_video.h"
-#include "nn/kgpose/kgpose_net.h"
 #include "model/batch_tensors.h"
 #include "model/config.h"
+#include "nn/kgpose/kgpose_net.h"
 #include "train/losses.h"
 
 namespace kg::train {
 
-/// The fixed per-class subsample of model points the rotation loss uses (design.md: "a fixed subsample of model
-/// points"). Class c's subsample is drawn once with Generator::derive(seed, {c}), so it depends only on
+/// The fixed per-class subsample of model points the rotation loss uses (design.md: "a fixed subsample of
+/// model points"). Class c's subsample is drawn once with Generator::derive(seed, {c}), so it depends only on
 /// (seed, c, the model file) and not on the order in which classes are added.
 class ModelPointTable {
  public:
@@ -43,9 +43,9 @@ class ModelPointTable {
   std::map<int64_t, Tensor> points_;
 };
 
-/// The table of every class 1 .. num_classes-1 whose models/<class>/points.xyz exists under the dataset's root
-/// (cfg: data.n_model_points points, drawn from `seed`). Loads the models through ds.model(); throws kg::Error
-/// naming the file of a malformed model.
+/// The table of every class 1 .. num_classes-1 whose models/<class>/points.xyz exists under the dataset's
+/// root (cfg: data.n_model_points points, drawn from `seed`). Loads the models through ds.model(); throws
+/// kg::Error naming the file of a malformed model.
 ModelPointTable model_point_table(const data::YcbVideoDataset& ds, int64_t num_classes, int64_t num_points,
                                   uint64_t seed);
 
@@ -65,12 +65,12 @@ LossInputs make_loss_inputs(const nn::kgpose::KGposeOutputs& out, const model::B
                             int64_t rot_candidates = 1);
 
 /// make_loss_inputs + compute_losses with loss_weights(cfg.train, epoch) (the delta schedule by epoch).
-LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& targets, const ModelPointTable& table,
-                      const model::Config& cfg, int64_t epoch);
+LossTerms pose_losses(const nn::kgpose::KGposeOutputs& out, const model::BatchTargets& targets,
+                      const ModelPointTable& table, const model::Config& cfg, int64_t epoch);
 
 /// The pose loss of ground-truth object crops (train.object_crops): the object encoder on the crops (each a
-/// sample of one segment), ADD (ADD-S for symmetric_ids) of its rotation on table's model points, plus, when the
-/// encoder gives a translation, mu times the mean L1 (summed over x, y, z) of its translation error.
+/// sample of one segment), ADD (ADD-S for symmetric_ids) of its rotation on table's model points, plus, when
+/// the encoder gives a translation, mu times the mean L1 (summed over x, y, z) of its translation error.
 /// terms gets "crop_rot" and, with the translation, "crop_t". Throws kg::Error when a crop's class has no
 /// model points in table.
 Tensor object_crop_loss(const nn::kgpose::ObjectPoseEncoder& encoder, const data::CropBatch& crops,

@@ -1,14 +1,15 @@
-// kgpose_reference_dump: the C++ side of the PyTorch side-by-side (scripts/reference/kgpose_torch.py, issue 9).
-// Builds a KGposeNet at a preset with seeded weights and random valid inputs (dropout off), writes
-//   weights.safetensors  the state_dict (PyTorch-style keys) and the network config as metadata "config" (JSON)
-//   inputs.safetensors   every tensor of KGposeInputs and the loss targets, by name (see write_inputs)
+// kgpose_reference_dump: the C++ side of the PyTorch side-by-side (scripts/reference/kgpose_torch.py, issue
+// 9). Builds a KGposeNet at a preset with seeded weights and random valid inputs (dropout off), writes
+//   weights.safetensors  the state_dict (PyTorch-style keys) and the network config as metadata "config"
+//   (JSON) inputs.safetensors   every tensor of KGposeInputs and the loss targets, by name (see write_inputs)
 // and with --with-grads runs one training step (train mode, forward, losses, backward) and writes
 //   outputs.safetensors  seg_logits, kp_offsets, R, t, rgbd, every loss term, the selected candidate of every
 //                        object and the feature-space k-NN tables the local graph embedding used
 //   grads.safetensors    every parameter's gradient
 //   state_after.safetensors  the state_dict after the step's forward (BatchNorm running statistics)
 // --bench N times forward (network + losses), forward + backward and a full step with AdamW over N iterations
-// (after one warm-up each) and prints JSON: median / min wall seconds, median process CPU seconds, peak memory.
+// (after one warm-up each) and prints JSON: median / min wall seconds, median process CPU seconds, peak
+// memory.
 #include <sys/resource.h>
 
 #include <algorithm>
@@ -24,6 +25,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "../tests/nn/kgpose_test_inputs.h"
 #include "core/allocator.h"
 #include "core/autograd/grad_mode.h"
 #include "core/check.h"
@@ -31,16 +33,15 @@
 #include "core/parallel.h"
 #include "core/random.h"
 #include "core/serialize.h"
+#include "model/batch_tensors.h"
 #include "nn/kgpose/graph_embedding.h"
 #include "nn/kgpose/heads.h"
 #include "nn/kgpose/kgpose_net.h"
 #include "nn/kgpose/rotation.h"
 #include "nn/kgpose/segment_pool.h"
 #include "train/adamw.h"
-#include "model/batch_tensors.h"
 #include "train/losses.h"
 #include "train/pose_loss.h"
-#include "../tests/nn/kgpose_test_inputs.h"
 
 namespace fs = std::filesystem;
 using namespace kg;
@@ -97,28 +98,32 @@ std::string config_json(const KGposeConfig& c) {
   os << "{\"num_classes\": " << c.num_classes << ", \"num_keypoints\": " << c.num_keypoints
      << ", \"num_points\": " << c.num_points << ", \"image_height\": " << c.image_height
      << ", \"image_width\": " << c.image_width << ", \"rgb_width_mult\": " << c.rgb_width_mult
-     << ", \"randla\": {\"k_n\": " << c.randla.k_n << ", \"sub_sampling_ratio\": " << json_list(c.randla.sub_sampling_ratio)
+     << ", \"randla\": {\"k_n\": " << c.randla.k_n
+     << ", \"sub_sampling_ratio\": " << json_list(c.randla.sub_sampling_ratio)
      << ", \"d_out\": " << json_list(c.randla.d_out) << ", \"in_c\": " << c.randla.in_c
      << ", \"bn_eps\": " << c.randla.bn_eps << ", \"bn_momentum\": " << c.randla.bn_momentum << "}"
      << ", \"ds_rgbd_channels\": " << json_list(c.ds_rgbd_channels)
      << ", \"up_rgbd_channels\": " << json_list(c.up_rgbd_channels)
-     << ", \"final_rgbd_channels\": " << c.final_rgbd_channels << ", \"attention_reduction\": " << c.attention_reduction
+     << ", \"final_rgbd_channels\": " << c.final_rgbd_channels
+     << ", \"attention_reduction\": " << c.attention_reduction
      << ", \"attention_spatial_kernel\": " << c.attention_spatial_kernel
-     << ", \"short_skips\": " << (c.short_skips ? "true" : "false") << ", \"long_skips\": " << (c.long_skips ? "true" : "false")
-     << ", \"bn_momentum\": " << c.bn_momentum << ", \"seg_hidden\": " << json_list(c.seg_hidden)
-     << ", \"kp_hidden\": " << json_list(c.kp_hidden) << ", \"kp_graph_channels\": " << c.kp_graph_channels
-     << ", \"graph_width\": " << c.graph_width << ", \"graph_layers\": " << c.graph_layers << ", \"graph_k\": " << c.graph_k
+     << ", \"short_skips\": " << (c.short_skips ? "true" : "false")
+     << ", \"long_skips\": " << (c.long_skips ? "true" : "false") << ", \"bn_momentum\": " << c.bn_momentum
+     << ", \"seg_hidden\": " << json_list(c.seg_hidden) << ", \"kp_hidden\": " << json_list(c.kp_hidden)
+     << ", \"kp_graph_channels\": " << c.kp_graph_channels << ", \"graph_width\": " << c.graph_width
+     << ", \"graph_layers\": " << c.graph_layers << ", \"graph_k\": " << c.graph_k
      << ", \"graph_sparse_ratio\": " << c.graph_sparse_ratio << ", \"graph_out\": " << c.graph_out
      << ", \"pool_background\": " << (c.pool_background ? "true" : "false")
-     << ", \"rot_hidden\": " << json_list(c.rot_hidden) << ", \"trans_hidden\": " << json_list(c.trans_hidden) << "}";
+     << ", \"rot_hidden\": " << json_list(c.rot_hidden) << ", \"trans_hidden\": " << json_list(c.trans_hidden)
+     << "}";
   return os.str();
 }
 
 std::string weights_json(const train::LossWeights& w) {
   std::ostringstream os;
   os.precision(17);
-  os << "{\"alpha\": " << w.alpha << ", \"beta\": " << w.beta << ", \"gamma\": " << w.gamma << ", \"mu\": " << w.mu
-     << ", \"delta\": " << w.delta << ", \"focal_gamma\": " << w.focal_gamma
+  os << "{\"alpha\": " << w.alpha << ", \"beta\": " << w.beta << ", \"gamma\": " << w.gamma
+     << ", \"mu\": " << w.mu << ", \"delta\": " << w.delta << ", \"focal_gamma\": " << w.focal_gamma
      << ", \"focal_detach_weight\": " << (w.focal_detach_weight ? "true" : "false") << "}";
   return os.str();
 }
@@ -141,7 +146,8 @@ Problem make_problem(const KGposeConfig& cfg, int64_t B, int64_t model_points, G
   // One instance per object class and sample: slot i holds class kLabelClasses[i + 1].
   std::vector<int64_t> cls(static_cast<size_t>(B * I));
   for (int64_t b = 0; b < B; ++b)
-    for (int64_t i = 0; i < I; ++i) cls[static_cast<size_t>(b * I + i)] = kLabelClasses[static_cast<size_t>(i + 1)];
+    for (int64_t i = 0; i < I; ++i)
+      cls[static_cast<size_t>(b * I + i)] = kLabelClasses[static_cast<size_t>(i + 1)];
   p.tg.cls_ids = from_vector(cls, {B, I});
   const Tensor R = nn::kgpose::rotation_exp(mul(randn({B, I, 3}, gen), 1.5));  // (B, I, 3, 3)
   const Tensor t = add(mul(randn({B, I, 3, 1}, gen), 0.05), from_vector({0.f, 0.f, 0.85f}, {3, 1}));
@@ -156,7 +162,8 @@ Problem make_problem(const KGposeConfig& cfg, int64_t B, int64_t model_points, G
       if (c == 0) continue;
       const int64_t i = std::find(kLabelClasses.begin(), kLabelClasses.end(), c) - kLabelClasses.begin() - 1;
       inst[static_cast<size_t>(b * N + n)] = i;
-      for (int d = 0; d < 3; ++d) pt[static_cast<size_t>((b * N + n) * 3 + d)] = tv[static_cast<size_t>((b * I + i) * 3 + d)];
+      for (int d = 0; d < 3; ++d)
+        pt[static_cast<size_t>((b * N + n) * 3 + d)] = tv[static_cast<size_t>((b * I + i) * 3 + d)];
     }
   p.tg.point_t = from_vector(pt, {B, N, 3});
   p.tg.inst_idx = from_vector(inst, {B, N});
@@ -175,7 +182,10 @@ Problem make_problem(const KGposeConfig& cfg, int64_t B, int64_t model_points, G
 
 TensorMap input_tensors(const Problem& p) {
   const KGposeInputs& in = p.in;
-  TensorMap m{{"rgb", in.rgb}, {"points", in.points}, {"choose", in.choose}, {"features", in.randla.features},
+  TensorMap m{{"rgb", in.rgb},
+              {"points", in.points},
+              {"choose", in.choose},
+              {"features", in.randla.features},
               {"labels", in.labels}};
   for (size_t i = 0; i < 4; ++i) {
     const std::string s = std::to_string(i);
@@ -203,9 +213,9 @@ train::LossTerms losses(const KGposeOutputs& out, const Problem& p, const train:
 }
 
 // The k-NN tables of the local graph embedding, recomputed from the step's outputs exactly as
-// LocalGraphEmbedding::forward does (the same modules and ops on the same values), so that the PyTorch side can
-// use the very neighbours the C++ chose (float rounding decides near-ties differently). Also returns the rotation
-// candidates this recomputation gives, which must equal out.R bit for bit (checked by the caller).
+// LocalGraphEmbedding::forward does (the same modules and ops on the same values), so that the PyTorch side
+// can use the very neighbours the C++ chose (float rounding decides near-ties differently). Also returns the
+// rotation candidates this recomputation gives, which must equal out.R bit for bit (checked by the caller).
 // Runs BatchNorm in training mode again (running statistics move): call after the state was saved.
 Tensor recompute_knn(const KGposeNet& net, const KGposeOutputs& out, const KGposeInputs& in, TensorMap& dst) {
   NoGradGuard ng;
@@ -220,7 +230,8 @@ Tensor recompute_knn(const KGposeNet& net, const KGposeOutputs& out, const KGpos
     auto sparse = std::dynamic_pointer_cast<nn::kgpose::EdgeConv>(net.local_graph->submodule(pre + "sparse"));
     auto fuse = std::dynamic_pointer_cast<nn::Conv1d>(net.local_graph->submodule(pre + "fuse"));
     auto fuse_bn = std::dynamic_pointer_cast<nn::BatchNorm1d>(net.local_graph->submodule(pre + "fuse_bn"));
-    KG_CHECK(dense && sparse && fuse && fuse_bn, "kgpose_reference_dump: local_graph layer ", l, " has other modules");
+    KG_CHECK(dense && sparse && fuse && fuse_bn, "kgpose_reference_dump: local_graph layer ", l,
+             " has other modules");
     const Tensor kd = nn::kgpose::knn_feature_graph(h, c.graph_k);
     const Tensor hs = h.slice(2, 0, M);
     const Tensor ks = nn::kgpose::knn_feature_graph(hs, c.graph_k);
@@ -265,8 +276,8 @@ struct Timing {
     std::sort(c.begin(), c.end());
     std::ostringstream os;
     os.precision(6);
-    os << "{\"median_s\": " << w[w.size() / 2] << ", \"min_s\": " << w.front() << ", \"cpu_median_s\": " << c[c.size() / 2]
-       << ", \"n\": " << w.size() << "}";
+    os << "{\"median_s\": " << w[w.size() / 2] << ", \"min_s\": " << w.front()
+       << ", \"cpu_median_s\": " << c[c.size() / 2] << ", \"n\": " << w.size() << "}";
     return os.str();
   }
 };
@@ -306,8 +317,9 @@ void run_bench(KGposeNet& net, const Problem& p, int n, const Args& a, int64_t r
   });
   const AllocatorStats st = allocator_stats();
   std::cout << "{\"impl\": \"kgpose\", \"preset\": \"" << a.preset << "\", \"batch\": " << a.batch
-            << ", \"threads\": " << num_threads() << ", \"forward\": " << fwd.json() << ", \"forward_backward\": " << fb.json()
-            << ", \"train_step\": " << step.json() << ", \"peak_allocator_bytes\": " << st.peak_reserved_bytes
+            << ", \"threads\": " << num_threads() << ", \"forward\": " << fwd.json()
+            << ", \"forward_backward\": " << fb.json() << ", \"train_step\": " << step.json()
+            << ", \"peak_allocator_bytes\": " << st.peak_reserved_bytes
             << ", \"peak_in_use_bytes\": " << st.peak_in_use_bytes << ", \"maxrss_bytes\": " << maxrss_bytes()
             << ", \"rss_before_bytes\": " << rss_before << "}" << std::endl;
 }
@@ -323,9 +335,9 @@ int run(const Args& a) {
   const train::LossWeights w;
   if (!a.out.empty()) {
     fs::create_directories(a.out);
-    const MetadataMap meta{{"config", config_json(cfg)},     {"preset", a.preset},
+    const MetadataMap meta{{"config", config_json(cfg)},       {"preset", a.preset},
                            {"batch", std::to_string(a.batch)}, {"seed", std::to_string(a.seed)},
-                           {"loss_weights", weights_json(w)}, {"symmetric_ids", json_list(kSymmetricIds)}};
+                           {"loss_weights", weights_json(w)},  {"symmetric_ids", json_list(kSymmetricIds)}};
     save_safetensors(a.out / "weights.safetensors", net.state_dict(), meta);
     save_safetensors(a.out / "inputs.safetensors", input_tensors(p), meta);
   }
@@ -338,11 +350,18 @@ int run(const Args& a) {
     for (const auto& [k, v] : net.state_dict()) state_after[k] = v.clone();
     const train::LossTerms terms = losses(out, p, w);
     terms.total.backward();
-    TensorMap o{{"seg_logits", out.seg_logits}, {"kp_offsets", out.kp_offsets}, {"R", out.R},
-                {"t", out.t},                   {"rgbd", out.rgbd},             {"kp_votes", out.kp_votes}};
-    for (const auto& [k, v] : std::vector<std::pair<std::string, Tensor>>{{"seg", terms.seg}, {"kp", terms.kp},
-                                                                          {"geom", terms.geom}, {"t", terms.t},
-                                                                          {"rot", terms.rot}, {"total", terms.total}})
+    TensorMap o{{"seg_logits", out.seg_logits},
+                {"kp_offsets", out.kp_offsets},
+                {"R", out.R},
+                {"t", out.t},
+                {"rgbd", out.rgbd},
+                {"kp_votes", out.kp_votes}};
+    for (const auto& [k, v] : std::vector<std::pair<std::string, Tensor>>{{"seg", terms.seg},
+                                                                          {"kp", terms.kp},
+                                                                          {"geom", terms.geom},
+                                                                          {"t", terms.t},
+                                                                          {"rot", terms.rot},
+                                                                          {"total", terms.total}})
       o["loss." + k] = v;
     // The candidate each object's rotation loss used, in make_loss_inputs' order (sample, slot).
     std::vector<int64_t> sel_b, sel_slot, sel_idx;
@@ -350,7 +369,8 @@ int run(const Args& a) {
     const int64_t I = p.tg.cls_ids.size(1);
     for (int64_t b = 0; b < a.batch; ++b)
       for (int64_t i = 0; i < I; ++i) {
-        const auto pose = nn::kgpose::select_object_pose(out.R, out.t, p.in.labels, b, cls[static_cast<size_t>(b * I + i)]);
+        const auto pose =
+            nn::kgpose::select_object_pose(out.R, out.t, p.in.labels, b, cls[static_cast<size_t>(b * I + i)]);
         sel_b.push_back(b);
         sel_slot.push_back(i);
         sel_idx.push_back(pose.rotation_index);
@@ -364,13 +384,14 @@ int run(const Args& a) {
       grads[k] = v.grad().defined() ? v.grad() : zeros(v.shape(), v.dtype());
     const Tensor R_again = recompute_knn(net, out, p.in, o);
     const double diff = max(abs(sub(R_again, out.R))).item();
-    KG_CHECK(diff == 0.0, "kgpose_reference_dump: the recomputed local graph differs from the forward's (max |dR| = ",
+    KG_CHECK(diff == 0.0,
+             "kgpose_reference_dump: the recomputed local graph differs from the forward's (max |dR| = ",
              diff, "): the dumped k-NN tables would not be the ones the forward used");
     save_safetensors(a.out / "outputs.safetensors", o);
     save_safetensors(a.out / "grads.safetensors", grads);
     save_safetensors(a.out / "state_after.safetensors", state_after);
-    std::cerr << "kgpose_reference_dump: " << a.preset << " B=" << a.batch << " total loss " << terms.total.item()
-              << " -> " << a.out.string() << "\n";
+    std::cerr << "kgpose_reference_dump: " << a.preset << " B=" << a.batch << " total loss "
+              << terms.total.item() << " -> " << a.out.string() << "\n";
   }
   if (a.bench > 0) run_bench(net, p, a.bench, a, current_rss_bytes());
   return 0;
@@ -379,15 +400,19 @@ int run(const Args& a) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"Dumps a seeded KGposeNet, random inputs and one training step for the PyTorch reference "
-               "(scripts/reference/kgpose_torch.py), and times forward / backward / AdamW steps."};
+  CLI::App app{
+      "Dumps a seeded KGposeNet, random inputs and one training step for the PyTorch reference "
+      "(scripts/reference/kgpose_torch.py), and times forward / backward / AdamW steps."};
   Args a;
-  app.add_option("--preset", a.preset, "tiny, small or paper")->check(CLI::IsMember({"tiny", "small", "paper"}));
+  app.add_option("--preset", a.preset, "tiny, small or paper")
+      ->check(CLI::IsMember({"tiny", "small", "paper"}));
   app.add_option("--batch", a.batch, "samples per batch");
   app.add_option("--seed", a.seed, "seed of weights and inputs");
   app.add_option("--out", a.out, "directory for the .safetensors files");
-  app.add_flag("--with-grads", a.with_grads, "run one step and write outputs, grads, state_after, k-NN tables");
-  app.add_option("--bench", a.bench, "time N iterations of forward, forward+backward, full AdamW step (JSON)");
+  app.add_flag("--with-grads", a.with_grads,
+               "run one step and write outputs, grads, state_after, k-NN tables");
+  app.add_option("--bench", a.bench,
+                 "time N iterations of forward, forward+backward, full AdamW step (JSON)");
   app.add_option("--threads", a.threads, "compute threads")->check(CLI::PositiveNumber);
   app.add_option("--model-points", a.model_points, "model points per class for the rotation loss");
   CLI11_PARSE(app, argc, argv);

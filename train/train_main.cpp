@@ -1,7 +1,7 @@
-// kgpose_train: trains KGpose from a YAML config (train/trainer.h), with dotted --set overrides, a run directory
-// and exact resume. Exit codes: 0 finished or stopped at a limit, 130 interrupted by Ctrl-C (checkpoint saved;
-// 143 for SIGTERM, 129 for SIGHUP), 3 non-finite loss (last good checkpoint kept), 2 usage or config error (also
-// a run directory in use by another kgpose_train), 1 any other error.
+// kgpose_train: trains KGpose from a YAML config (train/trainer.h), with dotted --set overrides, a run
+// directory and exact resume. Exit codes: 0 finished or stopped at a limit, 130 interrupted by Ctrl-C
+// (checkpoint saved; 143 for SIGTERM, 129 for SIGHUP), 3 non-finite loss (last good checkpoint kept), 2 usage
+// or config error (also a run directory in use by another kgpose_train), 1 any other error.
 //
 // Under `mpirun -np W` it trains data-parallel (train/trainer.h): every process runs this main; the command
 // line, config and run directory are resolved on every rank and the ranks agree on failures before training
@@ -44,7 +44,9 @@ std::string g_rank_tag;
 void say(const std::string& msg) {
   if (g_main_rank) std::cerr << "kgpose_train: " << msg << "\n";
 }
-void say_error(const std::string& msg) { std::cerr << "kgpose_train" << g_rank_tag << ": error: " << msg << "\n"; }
+void say_error(const std::string& msg) {
+  std::cerr << "kgpose_train" << g_rank_tag << ": error: " << msg << "\n";
+}
 
 // A stream that drops everything (CLI11's help and parse errors on ranks other than 0).
 struct NullBuf : std::streambuf {
@@ -59,7 +61,8 @@ bool any_rank_failed(const Distributed& dist, const std::string& error) {
   char root_failed = dist.is_main() && failed;
   dist.broadcast_bytes(&root_failed, 1);
   if (failed && (dist.is_main() || !root_failed)) say_error(error);
-  if (dist.is_main() && !failed) say_error("another process failed to set up (its message follows or is above)");
+  if (dist.is_main() && !failed)
+    say_error("another process failed to set up (its message follows or is above)");
   return true;
 }
 
@@ -96,8 +99,9 @@ std::optional<fs::path> newest_run(const std::string& stem) {
 
 struct Plan {
   fs::path run_dir, checkpoint;  // checkpoint empty: a fresh run
-  // Damaged step checkpoints newer than `checkpoint` (`--resume auto` or a run directory): reported, and moved
-  // aside once this process holds the run directory's lock, so that the resumed run never overwrites them.
+  // Damaged step checkpoints newer than `checkpoint` (`--resume auto` or a run directory): reported, and
+  // moved aside once this process holds the run directory's lock, so that the resumed run never overwrites
+  // them.
   std::vector<model::SkippedCheckpoint> skipped;
 };
 
@@ -116,8 +120,9 @@ Plan resolve(const std::string& config, const std::string& run_dir, const std::o
     if (config.empty()) throw UsageError("--config FILE is required (or --resume to continue a run)");
     p.run_dir = run_dir.empty() ? fs::path("runs") / (stem + "-" + stamp) : fs::path(run_dir);
     if (model::find_latest_checkpoint(p.run_dir))
-      throw UsageError("run directory " + p.run_dir.string() +
-                       " already holds checkpoints: continue it with --resume auto, or choose another --run-dir");
+      throw UsageError(
+          "run directory " + p.run_dir.string() +
+          " already holds checkpoints: continue it with --resume auto, or choose another --run-dir");
     return p;
   }
   if (*resume == "auto") {
@@ -160,7 +165,8 @@ Plan resolve(const std::string& config, const std::string& run_dir, const std::o
     }
     p.checkpoint = *ck;
   } else {
-    throw UsageError("--resume " + dir.string() + ": neither a checkpoint directory (state.json) nor a run directory");
+    throw UsageError("--resume " + dir.string() +
+                     ": neither a checkpoint directory (state.json) nor a run directory");
   }
   model::verify_checkpoint(p.checkpoint);
   return p;
@@ -218,13 +224,15 @@ int main(int argc, char** argv) {
   app.add_option("--config", config, "YAML config file (configs/synthetic.yaml, configs/ycb.yaml, ...)");
   app.add_option("--set", sets, "override a config key: --set train.lr=0.001 (repeatable)")->take_all();
   app.add_option("--run-dir", run_dir, "run directory (default runs/<config stem>-<timestamp>)");
-  app.add_option("--resume", resume, "continue from the latest checkpoint (auto), a checkpoint or a run directory")
+  app.add_option("--resume", resume,
+                 "continue from the latest checkpoint (auto), a checkpoint or a run directory")
       ->expected(0, 1)
       ->default_str("auto");
   app.add_flag("--quiet", quiet, "no progress bar");
-  app.footer("Exit codes: 0 done or stopped at train.max_steps / max_minutes, 130 interrupted (Ctrl-C; a "
-             "checkpoint is saved; 143 SIGTERM, 129 SIGHUP, likewise), 3 non-finite loss, 2 usage or config error "
-             "(or the run directory is in use), 1 other error.");
+  app.footer(
+      "Exit codes: 0 done or stopped at train.max_steps / max_minutes, 130 interrupted (Ctrl-C; a "
+      "checkpoint is saved; 143 SIGTERM, 129 SIGHUP, likewise), 3 non-finite loss, 2 usage or config error "
+      "(or the run directory is in use), 1 other error.");
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

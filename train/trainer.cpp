@@ -1,13 +1,14 @@
 // The training loop (see trainer.h). One step: dropout reseed -> batch_to_tensors -> forward -> losses ->
-// (data-parallel: loss all-reduce) -> non-finite check -> backward -> (gradient all-reduce, after_backward hook)
+// (data-parallel: loss all-reduce) -> non-finite check -> backward -> (gradient all-reduce, after_backward
+// hook)
 // -> AdamW step -> one-cycle step -> (stop agreement) -> logs -> checkpoints.
 #include "train/trainer.h"
 
 #include <array>
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
-#include <cmath>
 #include <ctime>
 #include <fstream>
 #include <iostream>
@@ -22,18 +23,18 @@
 #include "core/parallel.h"
 #include "core/random.h"
 #include "data/dataloader.h"
-#include "nn/dropout.h"
 #include "model/batch_tensors.h"
 #include "model/checkpoint.h"
+#include "model/net_factory.h"
+#include "model/precise_bn.h"
+#include "nn/dropout.h"
 #include "train/crop_pretrain.h"
 #include "train/distributed.h"
 #include "train/distributed_grad.h"
 #include "train/grad_norms.h"
 #include "train/metrics_log.h"
-#include "model/net_factory.h"
 #include "train/optim_setup.h"
 #include "train/pose_loss.h"
-#include "model/precise_bn.h"
 
 namespace kg::train {
 
@@ -49,13 +50,13 @@ extern "C" void on_sigint(int sig) {
   g_stop = 1;
 }
 
-// Installs on_sigint for SIGINT, SIGTERM and SIGHUP with SA_RESETHAND (a second signal of the same kind gets the
-// default action and kills the process; the checkpoint writes are atomic, so that is safe) and restores the
-// previous handlers on destruction. SIGTERM is what a batch scheduler or `kill` sends before SIGKILL, SIGHUP what
-// a closed terminal sends: both save like Ctrl-C (unless the process started with them ignored, as under nohup).
-// With `usr1` (data-parallel runs) SIGUSR1 requests a stop too:
-// Open MPI's mpirun turns Ctrl-C into killing the job but forwards SIGUSR1 to every rank, so
-// `kill -USR1 <mpirun pid>` stops all ranks with a checkpoint.
+// Installs on_sigint for SIGINT, SIGTERM and SIGHUP with SA_RESETHAND (a second signal of the same kind gets
+// the default action and kills the process; the checkpoint writes are atomic, so that is safe) and restores
+// the previous handlers on destruction. SIGTERM is what a batch scheduler or `kill` sends before SIGKILL,
+// SIGHUP what a closed terminal sends: both save like Ctrl-C (unless the process started with them ignored,
+// as under nohup). With `usr1` (data-parallel runs) SIGUSR1 requests a stop too: Open MPI's mpirun turns
+// Ctrl-C into killing the job but forwards SIGUSR1 to every rank, so `kill -USR1 <mpirun pid>` stops all
+// ranks with a checkpoint.
 class SigintScope {
  public:
   SigintScope(bool on, bool usr1) : on_(on), usr1_(on && usr1) {
@@ -66,7 +67,8 @@ class SigintScope {
     sa.sa_flags = SA_RESETHAND;
     for (size_t i = 0; i < kSignals.size(); ++i) {
       sigaction(kSignals[i], nullptr, &old_[i]);
-      // An ignored SIGTERM / SIGHUP stays ignored (`nohup kgpose_train ...` must survive the terminal closing).
+      // An ignored SIGTERM / SIGHUP stays ignored (`nohup kgpose_train ...` must survive the terminal
+      // closing).
       installed_[i] = kSignals[i] == SIGINT || old_[i].sa_handler != SIG_IGN;
       if (installed_[i]) sigaction(kSignals[i], &sa, nullptr);
     }
@@ -84,8 +86,8 @@ class SigintScope {
  private:
   static constexpr std::array<int, 3> kSignals = {SIGINT, SIGTERM, SIGHUP};
   bool on_, usr1_;
-  std::array<struct sigaction, 3> old_ {};
-  std::array<bool, 3> installed_ {};
+  std::array<struct sigaction, 3> old_{};
+  std::array<bool, 3> installed_{};
   struct sigaction old_usr1_ {};
 };
 
@@ -143,7 +145,8 @@ double unix_time() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-// Keeps only the metrics.jsonl records of steps <= step (a resumed run rewrites what followed its checkpoint).
+// Keeps only the metrics.jsonl records of steps <= step (a resumed run rewrites what followed its
+// checkpoint).
 void truncate_metrics(const fs::path& path, int64_t step) {
   if (!fs::exists(path)) return;
   std::istringstream in(read_text_file(path));
@@ -151,7 +154,8 @@ void truncate_metrics(const fs::path& path, int64_t step) {
   while (std::getline(in, line)) {
     if (line.empty()) continue;
     nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
-    if (j.is_discarded() || !j.contains("step") || !j["step"].is_number_integer()) continue;  // a torn last line
+    if (j.is_discarded() || !j.contains("step") || !j["step"].is_number_integer())
+      continue;  // a torn last line
     if (j["step"].get<int64_t>() <= step) kept += line + "\n";
   }
   write_text_atomically(path, kept);
@@ -170,7 +174,8 @@ struct GlobalLosses {
 };
 
 // The loss terms beside the paper's (the object crops' pose loss, the pixel segmentation): each rank's own,
-// each weighted into `total`, which is added to the paper's total; `values` holds them unweighted for the log.
+// each weighted into `total`, which is added to the paper's total; `values` holds them unweighted for the
+// log.
 struct ExtraLosses {
   std::map<std::string, double> values;
   Tensor total;  // undefined when there is none
@@ -186,8 +191,8 @@ struct ExtraLosses {
   }
 };
 
-GlobalLosses reduce_losses(const Distributed& dist, const LossTerms& terms, int64_t objects, const LossWeights& w,
-                           const ExtraLosses& extra) {
+GlobalLosses reduce_losses(const Distributed& dist, const LossTerms& terms, int64_t objects,
+                           const LossWeights& w, const ExtraLosses& extra) {
   const std::map<std::string, double> local = terms.values();
   const bool bad = !terms.first_non_finite().empty() || !extra.first_non_finite().empty();
   std::vector<double> v = {local.at("seg"),
@@ -206,8 +211,13 @@ GlobalLosses reduce_losses(const Distributed& dist, const LossTerms& terms, int6
   g.bad_ranks = std::llround(v[6]);
   const double seg = v[0] / W, kp = v[1], geom = v[2], t = v[3];
   const double rot = g.objects > 0 ? v[4] / v[5] : 0.0;
-  g.values = {{"seg", seg}, {"kp", kp}, {"geom", geom}, {"t", t}, {"rot", rot},
-              {"total", w.alpha * seg + w.beta * kp + w.gamma * geom + w.delta * (rot + w.mu * t) + v[7] / W}};
+  g.values = {
+      {"seg", seg},
+      {"kp", kp},
+      {"geom", geom},
+      {"t", t},
+      {"rot", rot},
+      {"total", w.alpha * seg + w.beta * kp + w.gamma * geom + w.delta * (rot + w.mu * t) + v[7] / W}};
   size_t i = 8;
   for (const auto& [k, x] : extra.values) g.values[k] = v[i++] / W;  // each rank's mean: their average
   for (const char* k : {"seg", "kp", "geom", "t", "rot", "total"})
@@ -226,7 +236,8 @@ GlobalLosses reduce_losses(const Distributed& dist, const LossTerms& terms, int6
 Tensor surrogate_loss(const LossTerms& t, const LossWeights& w, int world_size, int64_t objects,
                       int64_t global_objects) {
   const double W = world_size;
-  const double rot_w = global_objects > 0 ? W * static_cast<double>(objects) / static_cast<double>(global_objects) : 0.0;
+  const double rot_w =
+      global_objects > 0 ? W * static_cast<double>(objects) / static_cast<double>(global_objects) : 0.0;
   return add(add(add(mul(t.seg, w.alpha), mul(t.kp, W * w.beta)), mul(t.geom, W * w.gamma)),
              mul(add(mul(t.rot, rot_w), mul(t.t, W * w.mu)), w.delta));
 }
@@ -246,9 +257,11 @@ void check_ranks_agree(const Distributed& dist, const model::Config& cfg, int64_
   const bool cfg_differs = dist.any(root[0] != mine[0]);
   const bool step_differs = dist.any(root[1] != mine[1]);
   KG_CHECK(!cfg_differs, "data-parallel run: the config differs between the processes (rank ", dist.rank(),
-           "'s merged config is ", root[0] == mine[0] ? "the same as" : "not", " rank 0's); every machine needs "
+           "'s merged config is ", root[0] == mine[0] ? "the same as" : "not",
+           " rank 0's); every machine needs "
            "the same config file, --set options and build");
-  KG_CHECK(!step_differs, "data-parallel run: the processes resume from different checkpoints (rank 0 at step ",
+  KG_CHECK(!step_differs,
+           "data-parallel run: the processes resume from different checkpoints (rank 0 at step ",
            static_cast<int64_t>(root[1]), ", rank ", dist.rank(), " at step ", resumed_step,
            "); the run directory must be the same (shared) on every machine");
 }
@@ -263,17 +276,18 @@ std::string validation_line(const ValidationResult& v, int64_t step, const std::
     return std::string(b);
   };
   char buf[400];
-  std::snprintf(buf, sizeof(buf),
-                "validation at step %lld on '%s' (%lld instances): ADD-S AUC %.2f, ADD(S) AUC %.2f, %lld missed; "
-                "segmentation mIoU %s %%; median translation error %s cm, rotation %s deg; pred yaw spread %s of "
-                "true %s deg%s",
-                static_cast<long long>(step), split.c_str(), static_cast<long long>(v.instances), v.adds_auc,
-                v.addsym_auc, static_cast<long long>(v.missed), num(v.seg_miou_pct, "%.1f").c_str(),
-                num(v.median_t_cm, "%.2f").c_str(),
-                num(v.median_r_deg, "%.1f").c_str(), num(v.pred_yaw_spread_deg, "%.1f").c_str(),
-                num(v.true_yaw_spread_deg, "%.1f").c_str(),
-                std::isfinite(v.crop_r_deg) ? ("; encoder on ground-truth crops " + num(v.crop_r_deg, "%.1f") + " deg").c_str()
-                                            : "");
+  std::snprintf(
+      buf, sizeof(buf),
+      "validation at step %lld on '%s' (%lld instances): ADD-S AUC %.2f, ADD(S) AUC %.2f, %lld missed; "
+      "segmentation mIoU %s %%; median translation error %s cm, rotation %s deg; pred yaw spread %s of "
+      "true %s deg%s",
+      static_cast<long long>(step), split.c_str(), static_cast<long long>(v.instances), v.adds_auc,
+      v.addsym_auc, static_cast<long long>(v.missed), num(v.seg_miou_pct, "%.1f").c_str(),
+      num(v.median_t_cm, "%.2f").c_str(), num(v.median_r_deg, "%.1f").c_str(),
+      num(v.pred_yaw_spread_deg, "%.1f").c_str(), num(v.true_yaw_spread_deg, "%.1f").c_str(),
+      std::isfinite(v.crop_r_deg)
+          ? ("; encoder on ground-truth crops " + num(v.crop_r_deg, "%.1f") + " deg").c_str()
+          : "");
   return buf;
 }
 
@@ -352,10 +366,10 @@ Trainer::Trainer(model::Config cfg, fs::path run_dir, TrainerOptions opt)
 
 Trainer::~Trainer() = default;
 
-// One call of run(): everything it builds (data, network, optimiser, outputs) and its stages, in the order run()
-// takes them: restore() a checkpoint, build() the rest, then per batch train_step() and per epoch end_epoch().
-// Members are declared in the order they are built, so they are destroyed in reverse (the concurrent crop stream
-// before the crops and the network it trains).
+// One call of run(): everything it builds (data, network, optimiser, outputs) and its stages, in the order
+// run() takes them: restore() a checkpoint, build() the rest, then per batch train_step() and per epoch
+// end_epoch(). Members are declared in the order they are built, so they are destroyed in reverse (the
+// concurrent crop stream before the crops and the network it trains).
 struct Trainer::State {
   Trainer& tr;
   const model::Config& cfg;
@@ -376,7 +390,7 @@ struct Trainer::State {
   int64_t steps_per_epoch = 0, total_steps = 0, max_steps = 0;
   std::vector<std::pair<std::string, Generator*>> dropouts;
   std::optional<ModelPointTable> table;  // model points of every class (the pose losses)
-  std::vector<data::ObjectCrop> crops;  // ground-truth crops of the training split (train.object_crops)
+  std::vector<data::ObjectCrop> crops;   // ground-truth crops of the training split (train.object_crops)
   std::vector<NamedParameter> params;
   std::optional<OptimizerSetup> os;
   std::vector<data::ObjectCrop> val_crops;  // the validation split's (the encoder's own rotation error)
@@ -415,22 +429,24 @@ struct Trainer::State {
     ck = model::load_checkpoint(opt.resume);
     extra = ck->state.extra;
     const int64_t ck_world = extra.value("world_size", int64_t(1));  // older checkpoints: one process
-    KG_CHECK(ck_world == opt.world_size, "resume from ", opt.resume.string(), ": the checkpoint was written by ",
-             ck_world, " process(es) (world_size ", ck_world, "), this run has ", opt.world_size,
-             "; resume with the same number of processes (mpirun -np ", ck_world, ")");
+    KG_CHECK(ck_world == opt.world_size, "resume from ", opt.resume.string(),
+             ": the checkpoint was written by ", ck_world, " process(es) (world_size ", ck_world,
+             "), this run has ", opt.world_size, "; resume with the same number of processes (mpirun -np ",
+             ck_world, ")");
   }
 
   /// Data, network, model points, crops, optimiser and schedule.
   void build() {
     // The data seed is taken from the checkpoint so that a resumed run keeps its streams.
-    ds = std::make_shared<const data::YcbVideoDataset>(model::dataset_options(cfg, cfg.data.train_split, true));
+    ds = std::make_shared<const data::YcbVideoDataset>(
+        model::dataset_options(cfg, cfg.data.train_split, true));
     data_seed = Generator::derive(seed, {model::kDataStream}).next_u64();
     if (ck && extra.contains("data_seed")) data_seed = extra["data_seed"].get<uint64_t>();
     loader.emplace(ds, loader_options(cfg, data_seed, opt.rank, opt.world_size));
     steps_per_epoch = loader->num_batches();
     KG_CHECK(steps_per_epoch >= 1, "training split '", cfg.data.train_split, "' of ", cfg.data.root, " has ",
-             ds->size(), " frames: fewer than one batch (train.batch_size = ", t.batch_size, ", ", opt.world_size,
-             " process(es))");
+             ds->size(), " frames: fewer than one batch (train.batch_size = ", t.batch_size, ", ",
+             opt.world_size, " process(es))");
     total_steps = t.epochs * steps_per_epoch;
     max_steps = t.max_steps > 0 ? t.max_steps : std::numeric_limits<int64_t>::max();
 
@@ -444,7 +460,8 @@ struct Trainer::State {
       int64_t crop_points = 0;
       for (const data::ObjectCrop& c : crops) crop_points += c.size();
       if (main_rank)
-        std::cout << "object crops: " << crops.size() << " instances of " << ds->size() << " training frames, "
+        std::cout << "object crops: " << crops.size() << " instances of " << ds->size()
+                  << " training frames, "
                   << crop_points / std::max<int64_t>(1, static_cast<int64_t>(crops.size()))
                   << " points each on average (" << now_seconds() - c0 << " s)" << std::endl;
     }
@@ -480,36 +497,38 @@ struct Trainer::State {
     res.last_checkpoint = opt.resume;
   }
 
-  /// The object encoder's crop stream: validation crops, stage one (a new run only: a checkpoint has it in its
-  /// weights; rank 0 alone, the broadcast gives the others its weights) and the concurrent stream
+  /// The object encoder's crop stream: validation crops, stage one (a new run only: a checkpoint has it in
+  /// its weights; rank 0 alone, the broadcast gives the others its weights) and the concurrent stream
   /// (train.object_crop_threads: its own thread and compute threads from here on, the network the rest).
   void start_crop_stream() {
     if (net().object_encoder && main_rank && opt.validate) {
       const data::YcbVideoDataset vds(model::dataset_options(cfg, cfg.eval.split, false));
-      val_crops = data::extract_object_crops(vds, {}, Generator::derive(seed, {model::kCropStream, 1}).next_u64());
+      val_crops =
+          data::extract_object_crops(vds, {}, Generator::derive(seed, {model::kCropStream, 1}).next_u64());
     }
     if (!ck && main_rank && t.object_crop_pretrain_steps > 0) {
       pretrain = pretrain_object_encoder(
-          *net().object_encoder, crops, *table, cfg, Generator::derive(seed, {model::kCropStream, 0}).next_u64(), 500,
-          [&](const CropPretrainRecord& r) {
+          *net().object_encoder, crops, *table, cfg,
+          Generator::derive(seed, {model::kCropStream, 0}).next_u64(), 500, [&](const CropPretrainRecord& r) {
             std::cout << "object encoder on crops: step " << r.step << "/" << t.object_crop_pretrain_steps
                       << " rot " << r.rot << " t " << r.t << " (" << r.seconds << " s)";
             if (!val_crops.empty() && (r.step % 2000 == 0 || r.step == t.object_crop_pretrain_steps))
               std::cout << "; on the validation crops "
-                        << crop_rotation_error(*net().object_encoder, val_crops, cfg.data.symmetric_ids) << " deg";
+                        << crop_rotation_error(*net().object_encoder, val_crops, cfg.data.symmetric_ids)
+                        << " deg";
             std::cout << std::endl;
           });
     }
     if (t.object_crop_threads > 0 && net().object_encoder && dist) {
       if (main_rank)
-        std::cout << "object crops: train.object_crop_threads runs in one process only; with " << opt.world_size
-                  << " processes the crops run inside each step (" << t.object_crops << " per step and process)"
-                  << std::endl;
+        std::cout << "object crops: train.object_crop_threads runs in one process only; with "
+                  << opt.world_size << " processes the crops run inside each step (" << t.object_crops
+                  << " per step and process)" << std::endl;
     } else if (t.object_crop_threads > 0 && net().object_encoder) {
       const int crop_threads = static_cast<int>(t.object_crop_threads);
-      crop_stream = std::make_unique<ConcurrentCropStream>(*net().object_encoder, std::move(crops), *table, cfg,
-                                                           Generator::derive(seed, {model::kCropStream, 2}).next_u64(),
-                                                           crop_threads);
+      crop_stream = std::make_unique<ConcurrentCropStream>(
+          *net().object_encoder, std::move(crops), *table, cfg,
+          Generator::derive(seed, {model::kCropStream, 2}).next_u64(), crop_threads);
       network_threads.emplace(std::max(1, num_threads() - crop_threads));
       if (main_rank)
         std::cout << "object crops: a stream of its own beside the network's steps (" << crop_threads << " + "
@@ -535,8 +554,11 @@ struct Trainer::State {
       tb = std::make_unique<TensorBoardWriter>(tr.run_dir_ / "tb");
       for (const CropPretrainRecord& r : pretrain)
         // "step" 0: before the network's first step (a resume keeps the records of steps up to its own).
-        metrics->write({{"type", "crop_pretrain"}, {"step", 0}, {"crop_step", r.step},
-                        {"loss", {{"crop_rot", r.rot}, {"crop_t", r.t}}}, {"seconds", r.seconds}});
+        metrics->write({{"type", "crop_pretrain"},
+                        {"step", 0},
+                        {"crop_step", r.step},
+                        {"loss", {{"crop_rot", r.rot}, {"crop_t", r.t}}},
+                        {"seconds", r.seconds}});
     }
     // Off a terminal the bar prints a line every log_every steps.
     if (main_rank && opt.progress)
@@ -552,8 +574,11 @@ struct Trainer::State {
   void write_crop_stream_records() {
     if (!crop_stream || !metrics) return;
     for (const CropPretrainRecord& r : crop_stream->take_records())
-      metrics->write({{"type", "crop_stream"}, {"step", step}, {"crop_step", r.step},
-                      {"loss", {{"crop_rot", r.rot}, {"crop_t", r.t}}}, {"seconds", r.seconds}});
+      metrics->write({{"type", "crop_stream"},
+                      {"step", step},
+                      {"crop_step", r.step},
+                      {"loss", {{"crop_rot", r.rot}, {"crop_t", r.t}}},
+                      {"seconds", r.seconds}});
   }
 
   /// A step checkpoint that continues at (next_epoch, next_batch); rank 0 only.
@@ -569,10 +594,10 @@ struct Trainer::State {
     c.state.scheduler = os->schedule ? os->schedule->state() : nlohmann::json();
     for (const auto& [name, gen] : dropouts) c.state.rngs["dropout." + name] = gen->to_string();
     c.state.config_yaml = model::config_to_yaml(cfg);
-    c.state.extra = {{"data_seed", data_seed},          {"batch_in_epoch", next_batch},
-                     {"steps_per_epoch", steps_per_epoch}, {"total_steps", total_steps},
-                     {"best_adds_auc", best},           {"best_step", best_step},
-                     {"world_size", opt.world_size}};
+    c.state.extra = {
+        {"data_seed", data_seed},      {"batch_in_epoch", next_batch}, {"steps_per_epoch", steps_per_epoch},
+        {"total_steps", total_steps},  {"best_adds_auc", best},        {"best_step", best_step},
+        {"world_size", opt.world_size}};
     res.last_checkpoint = ckpts->save(c);
   }
 
@@ -592,8 +617,8 @@ struct Trainer::State {
     return res;
   }
 
-  /// A run that cannot read its data stops: an epoch without a single batch, or more than half of the training
-  /// frames unreadable (the loader substitutes a bad frame, which hides a broken dataset otherwise).
+  /// A run that cannot read its data stops: an epoch without a single batch, or more than half of the
+  /// training frames unreadable (the loader substitutes a bad frame, which hides a broken dataset otherwise).
   void check_data_readable(int64_t epoch_steps, int64_t expected_steps) {
     const std::vector<std::string> bad = loader->bad_frame_messages();
     const size_t frames = ds->size();
@@ -607,7 +632,9 @@ struct Trainer::State {
             bad.empty() ? std::string("") : "First errors:" + examples);
   }
 
-  std::string where() const { return "step " + std::to_string(step) + " (epoch " + std::to_string(epoch) + ")"; }
+  std::string where() const {
+    return "step " + std::to_string(step) + " (epoch " + std::to_string(epoch) + ")";
+  }
 
   /// One optimiser step on `batch` (loader wait started at t_wait), its logging and the stop conditions after
   /// it. Returns the run's result when the run ends here.
@@ -617,9 +644,10 @@ struct Trainer::State {
     if (opt.before_step) opt.before_step(step + 1, net());
     for (size_t j = 0; j < dropouts.size(); ++j) {
       const uint64_t s1 = static_cast<uint64_t>(step + 1);
-      *dropouts[j].second = opt.rank == 0 ? Generator::derive(seed, {model::kDropoutStream, s1, j})
-                                          : Generator::derive(seed, {model::kDropoutStream, s1, j,
-                                                                     static_cast<uint64_t>(opt.rank)});
+      *dropouts[j].second =
+          opt.rank == 0
+              ? Generator::derive(seed, {model::kDropoutStream, s1, j})
+              : Generator::derive(seed, {model::kDropoutStream, s1, j, static_cast<uint64_t>(opt.rank)});
     }
 
     const model::BatchTensors bt = model::batch_to_tensors(batch);
@@ -636,8 +664,8 @@ struct Trainer::State {
     ExtraLosses more;
     if (!crops.empty() && !crop_stream) {
       // Each rank its own crops: the gradients are averaged over the ranks with the rest.
-      Generator cg = Generator::derive(seed, {model::kCropStream, static_cast<uint64_t>(step + 1),
-                                              static_cast<uint64_t>(opt.rank)});
+      Generator cg = Generator::derive(
+          seed, {model::kCropStream, static_cast<uint64_t>(step + 1), static_cast<uint64_t>(opt.rank)});
       const data::CropBatch cb =
           data::sample_object_crops(crops, t.object_crops, t.object_crop_points, cg, t.object_crop_cut);
       const Tensor crop =
@@ -660,7 +688,9 @@ struct Trainer::State {
     if (!bad.empty()) return non_finite_stop(bad, global, more, terms);
     if (metrics && t.grad_norm_every > 0 && (step + 1) % t.grad_norm_every == 0) {
       // This rank's terms, each on its own; the step's timing below leaves the diagnostic out.
-      metrics->write({{"type", "grad_norms"}, {"step", step + 1}, {"epoch", epoch},
+      metrics->write({{"type", "grad_norms"},
+                      {"step", step + 1},
+                      {"epoch", epoch},
                       {"norms", term_gradient_norms(terms, w, params)}});
       t1 = now_seconds();
     }
@@ -679,12 +709,13 @@ struct Trainer::State {
     os->schedule_step();
     ++step;
     // Past the schedule's peak the concurrent crop stream anneals with it (its lr is constant before).
-    if (crop_stream && os->schedule && static_cast<double>(step) >= t.pct_start * static_cast<double>(total_steps))
+    if (crop_stream && os->schedule &&
+        static_cast<double>(step) >= t.pct_start * static_cast<double>(total_steps))
       crop_stream->set_lr_scale(os->optimizer->groups().front().lr / t.lr);
     const double t3 = now_seconds();
     // Seconds of this step: waiting for the loader, forward + losses, backward, optimiser.
-    const nlohmann::json timing = {{"data", t0 - t_wait}, {"forward", t1 - t0}, {"backward", t2 - t1},
-                                   {"optimizer", t3 - t2}};
+    const nlohmann::json timing = {
+        {"data", t0 - t_wait}, {"forward", t1 - t0}, {"backward", t2 - t1}, {"optimizer", t3 - t2}};
     interval_samples += batch.size * opt.world_size;
     res.last_losses = global ? global->values : terms.values();
     if (!global)
@@ -697,7 +728,7 @@ struct Trainer::State {
   /// The result of a step whose loss term `bad` is not finite: stopped without saving.
   TrainResult non_finite_stop(const std::string& bad, const std::optional<GlobalLosses>& global,
                               const ExtraLosses& more, const LossTerms& terms) {
-    const double v = global                    ? global->values.at(bad)
+    const double v = global                   ? global->values.at(bad)
                      : more.values.count(bad) ? more.values.at(bad)
                      : bad == "extra"         ? more.total_value
                                               : terms.values().at(bad);
@@ -710,7 +741,8 @@ struct Trainer::State {
       m << "no checkpoint had been written yet";
     else
       m << "the last good checkpoint is " << res.last_checkpoint.string();
-    if (metrics) metrics->write({{"type", "error"}, {"step", step + 1}, {"epoch", epoch}, {"message", m.str()}});
+    if (metrics)
+      metrics->write({{"type", "error"}, {"step", step + 1}, {"epoch", epoch}, {"message", m.str()}});
     return finish(TrainStatus::non_finite, m.str());
   }
 
@@ -725,8 +757,14 @@ struct Trainer::State {
         loss[k] = v;
         scalars["train/loss_" + k] = v;
       }
-      metrics->write({{"type", "train"}, {"step", step}, {"epoch", epoch}, {"batch", batch_in_epoch},
-                      {"lr", lr}, {"samples_per_s", sps}, {"time", unix_time()}, {"loss", loss},
+      metrics->write({{"type", "train"},
+                      {"step", step},
+                      {"epoch", epoch},
+                      {"batch", batch_in_epoch},
+                      {"lr", lr},
+                      {"samples_per_s", sps},
+                      {"time", unix_time()},
+                      {"loss", loss},
                       {"seconds", timing}});
       tb->add_scalars(scalars, step);
       write_crop_stream_records();
@@ -762,12 +800,14 @@ struct Trainer::State {
     if (stop_now) {
       save(epoch, batch_in_epoch);
       return finish(TrainStatus::interrupted, "interrupted at " + where() + "; checkpoint " +
-                                                  res.last_checkpoint.string() + " (resume with --resume auto)");
+                                                  res.last_checkpoint.string() +
+                                                  " (resume with --resume auto)");
     }
     if (step >= max_steps) {
       save(epoch, batch_in_epoch);
-      return finish(TrainStatus::stopped, "train.max_steps = " + std::to_string(t.max_steps) + " reached at " +
-                                              where() + "; checkpoint " + res.last_checkpoint.string());
+      return finish(TrainStatus::stopped, "train.max_steps = " + std::to_string(t.max_steps) +
+                                              " reached at " + where() + "; checkpoint " +
+                                              res.last_checkpoint.string());
     }
     if (out_of_time) {
       save(epoch, batch_in_epoch);
@@ -779,8 +819,8 @@ struct Trainer::State {
     return std::nullopt;
   }
 
-  /// Rank 0's validation of the network after `epoch` (precise BN first when asked); returns whether it is the
-  /// best so far (then `best` and `best_step` are updated).
+  /// Rank 0's validation of the network after `epoch` (precise BN first when asked); returns whether it is
+  /// the best so far (then `best` and `best_step` are updated).
   bool validate() {
     if (t.precise_bn_batches > 0) {
       // The running statistics (RandLA-Net's are ~the last batch's: momentum 0.99) re-estimated over many
@@ -789,8 +829,13 @@ struct Trainer::State {
           net(), cfg, cfg.data.train_split, t.precise_bn_batches,
           Generator::derive(seed, {model::kPreciseBnStream, static_cast<uint64_t>(epoch)}).next_u64());
       if (metrics)
-        metrics->write({{"type", "precise_bn"}, {"step", step}, {"epoch", epoch}, {"batches", pb.batches},
-                        {"frames", pb.frames}, {"skipped", pb.skipped}, {"seconds", pb.seconds},
+        metrics->write({{"type", "precise_bn"},
+                        {"step", step},
+                        {"epoch", epoch},
+                        {"batches", pb.batches},
+                        {"frames", pb.frames},
+                        {"skipped", pb.skipped},
+                        {"seconds", pb.seconds},
                         {"time", unix_time()}});
     }
     ValidationResult v = opt.validate(net(), cfg);
@@ -824,7 +869,8 @@ struct Trainer::State {
     const int64_t every = cfg.eval.every_epochs;
     sync_crop_stream();  // the validated weights are the saved ones (save below without a new sync)
     bool improved = false;
-    if (opt.validate && main_rank && (last_epoch || (every > 0 && (epoch + 1) % every == 0))) improved = validate();
+    if (opt.validate && main_rank && (last_epoch || (every > 0 && (epoch + 1) % every == 0)))
+      improved = validate();
     save(epoch + 1, 0, /*sync=*/false);
     if (improved && main_rank) ckpts->mark_best(res.last_checkpoint);
     bool stop_now = stop_requested();
@@ -856,14 +902,16 @@ TrainResult Trainer::run() {
   st.start_crop_stream();
   st.open_outputs();
   if (st.step >= st.max_steps)
-    return st.finish(TrainStatus::stopped, "already at step " + std::to_string(st.step) + " >= train.max_steps");
+    return st.finish(TrainStatus::stopped,
+                     "already at step " + std::to_string(st.step) + " >= train.max_steps");
 
   st.interval_start = now_seconds();
   for (; st.epoch < t.epochs; ++st.epoch) {
     st.loader->start_epoch(st.epoch);
-    for (int64_t k = 0; k < st.batch_in_epoch; ++k)  // batches the checkpoint had consumed (deterministic order)
-      KG_CHECK(st.loader->next().has_value(), "resume: epoch ", st.epoch, " has fewer than ", st.batch_in_epoch,
-               " batches");
+    for (int64_t k = 0; k < st.batch_in_epoch;
+         ++k)  // batches the checkpoint had consumed (deterministic order)
+      KG_CHECK(st.loader->next().has_value(), "resume: epoch ", st.epoch, " has fewer than ",
+               st.batch_in_epoch, " batches");
     const LossWeights w = loss_weights(t, st.epoch);
     const int64_t epoch_first_step = st.step, epoch_expected_steps = st.steps_per_epoch - st.batch_in_epoch;
     double t_wait = now_seconds();

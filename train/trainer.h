@@ -4,21 +4,25 @@
 //
 // Run directory layout:
 //   <run>/config.yaml          the merged config (config_to_yaml), written atomically at start
-//   <run>/metrics.jsonl        one record per logged step ("type": "train": step, epoch, batch, lr, samples_per_s,
-//                              loss.{seg,kp,geom,t,rot,total}, seconds.{data,forward,backward,optimizer} of that
-//                              step), per validation ("type": "val": validation_json of ValidationResult) and
-//                              for a non-finite stop ("type": "error")
-//   <run>/tb/                  TensorBoard scalars (train/<term>, train/lr, train/samples_per_s, val/<metric>)
-//   <run>/checkpoints/step-NNNNNNNNN/, checkpoints/best/   (model/checkpoint.h)
+//   <run>/metrics.jsonl        one record per logged step ("type": "train": step, epoch, batch, lr,
+//   samples_per_s,
+//                              loss.{seg,kp,geom,t,rot,total}, seconds.{data,forward,backward,optimizer} of
+//                              that step), per validation ("type": "val": validation_json of
+//                              ValidationResult) and for a non-finite stop ("type": "error")
+//   <run>/tb/                  TensorBoard scalars (train/<term>, train/lr, train/samples_per_s,
+//   val/<metric>) <run>/checkpoints/step-NNNNNNNNN/, checkpoints/best/   (model/checkpoint.h)
 //
 // Random streams (all from train.seed; design.md: no hidden RNG):
 //   model init  Generator::derive(seed, {kInitStream})  -> make_net (each Dropout draws its own seed from it)
-//   data        Generator::derive(seed, {kDataStream}).next_u64() = the DataLoader seed: epoch order and every
+//   data        Generator::derive(seed, {kDataStream}).next_u64() = the DataLoader seed: epoch order and
+//   every
 //               sample's point sampling / augmentation (Generator::derive(data_seed, {epoch, slot, attempt}))
-//   dropout     before step s, dropout module j gets Generator::derive(seed, {kDropoutStream, s, j}), so a step's
+//   dropout     before step s, dropout module j gets Generator::derive(seed, {kDropoutStream, s, j}), so a
+//   step's
 //               masks depend only on (seed, s, j) and a resumed run draws the same masks
 //               (rank r > 0 of a data-parallel run: derive(seed, {kDropoutStream, s, j, r}), so ranks differ)
-//   precise BN  before the validation after epoch e: Generator::derive(seed, {kPreciseBnStream, e}).next_u64()
+//   precise BN  before the validation after epoch e: Generator::derive(seed, {kPreciseBnStream,
+//   e}).next_u64()
 //               seeds recalibrate_batch_norm's choice of frames (train.precise_bn_batches > 0)
 // The checkpoint stores the data seed, the epoch and the number of batches of that epoch already consumed
 // (state.extra) and the dropout streams (state.rngs); resuming restarts the epoch's loader and skips the
@@ -56,9 +60,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "nn/kgpose/kgpose_net.h"
 #include "model/config.h"
 #include "model/net_factory.h"
+#include "nn/kgpose/kgpose_net.h"
 #include "train/optimizer.h"
 
 namespace kg::train {
@@ -72,8 +76,8 @@ struct ValidationResult {
   double add_auc = 0;
   double adds_2cm = 0;
   int64_t instances = 0;
-  int64_t missed = 0;        // instances without a prediction of their class
-  double median_t_cm = 0;    // diagnostics of the found instances (eval::PoseErrorStats); NaN if none
+  int64_t missed = 0;      // instances without a prediction of their class
+  double median_t_cm = 0;  // diagnostics of the found instances (eval::PoseErrorStats); NaN if none
   double median_r_deg = 0;
   // Does the model learn orientation? eval::OrientationStats of the ALL row, degrees; NaN if none.
   double pred_yaw_spread_deg = std::numeric_limits<double>::quiet_NaN();  // mean over classes of the circular
@@ -103,32 +107,33 @@ const char* train_status_name(TrainStatus s);
 /// kgpose_train's exit code: 0 for completed / stopped, 130 for interrupted (128 + SIGINT, the shell
 /// convention), 3 for non_finite. (2 is a config/usage error, 1 any other error; see train_main.cpp.)
 int train_exit_code(TrainStatus s);
-/// The same, with interrupted mapped to 128 + `signal` (the signal that stopped the run: 143 for SIGTERM, 129 for
-/// SIGHUP); signal <= 0 (a stop requested by request_stop()) gives 130.
+/// The same, with interrupted mapped to 128 + `signal` (the signal that stopped the run: 143 for SIGTERM, 129
+/// for SIGHUP); signal <= 0 (a stop requested by request_stop()) gives 130.
 int train_exit_code(TrainStatus s, int signal);
 
 struct TrainResult {
   TrainStatus status = TrainStatus::completed;
-  int64_t step = 0;   // optimiser steps done (global, across resumes)
-  int64_t epoch = 0;  // epoch the run would continue in
-  std::string message;                         // one line for the user
-  std::filesystem::path last_checkpoint;       // newest checkpoint written or resumed from (may be empty)
-  std::map<std::string, double> last_losses;   // loss terms of the last finished step
+  int64_t step = 0;                           // optimiser steps done (global, across resumes)
+  int64_t epoch = 0;                          // epoch the run would continue in
+  std::string message;                        // one line for the user
+  std::filesystem::path last_checkpoint;      // newest checkpoint written or resumed from (may be empty)
+  std::map<std::string, double> last_losses;  // loss terms of the last finished step
   std::optional<ValidationResult> last_validation;
-  double best_adds_auc = -1;                   // < 0: no validation yet
-  int stop_signal = 0;  // interrupted: the signal that requested the stop (SIGINT, SIGTERM, ...); 0: request_stop()
+  double best_adds_auc = -1;  // < 0: no validation yet
+  int stop_signal =
+      0;  // interrupted: the signal that requested the stop (SIGINT, SIGTERM, ...); 0: request_stop()
 };
 
 struct TrainerOptions {
   /// Checkpoint directory to resume from (train_main resolves `--resume auto`); empty: a fresh run.
   std::filesystem::path resume;
-  ValidationFn validate;  // empty: no validation, no `best` checkpoint
+  ValidationFn validate;             // empty: no validation, no `best` checkpoint
   std::ostream* progress = nullptr;  // progress bar destination; nullptr: none
   int progress_tty = -1;             // ProgressBar's tty argument
   /// Installs a handler of SIGINT, SIGTERM and SIGHUP for the duration of run(): the first of them requests a
   /// stop with a checkpoint at the end of the current step (a batch scheduler sends SIGTERM before it kills a
-  /// job; closing the terminal sends SIGHUP), a second one kills. A SIGTERM or SIGHUP the process started with
-  /// ignored (nohup) stays ignored.
+  /// job; closing the terminal sends SIGHUP), a second one kills. A SIGTERM or SIGHUP the process started
+  /// with ignored (nohup) stays ignored.
   bool handle_sigint = true;
   /// The process group of a data-parallel run (see the file comment); must outlive run(). When set, rank and
   /// world_size are taken from it. nullptr: one process.
@@ -150,8 +155,8 @@ struct TrainerOptions {
 void request_stop();
 bool stop_requested();
 void clear_stop_request();
-/// The signal whose handler requested the current stop (SIGINT, SIGTERM, SIGHUP, SIGUSR1), 0 when the stop came
-/// from request_stop() or none was requested.
+/// The signal whose handler requested the current stop (SIGINT, SIGTERM, SIGHUP, SIGUSR1), 0 when the stop
+/// came from request_stop() or none was requested.
 int stop_signal();
 
 class Trainer {
@@ -182,6 +187,5 @@ class Trainer {
   TrainerOptions opt_;
   std::shared_ptr<nn::kgpose::KGposeNet> net_;
 };
-
 
 }  // namespace kg::train

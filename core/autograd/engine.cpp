@@ -99,8 +99,9 @@ void accumulate_leaf(TensorImpl& leaf, Tensor g) {
 }  // namespace
 
 void run_backward(const Tensor& root, const Tensor& grad_in, bool retain_graph) {
-  KG_CHECK(root.requires_grad(),
-           "backward(): the tensor does not require grad (no input of the computation had requires_grad set)");
+  KG_CHECK(
+      root.requires_grad(),
+      "backward(): the tensor does not require grad (no input of the computation had requires_grad set)");
   Tensor grad = grad_in;
   if (!grad.defined()) {
     KG_CHECK(root.numel() == 1, "backward(): a gradient must be given for a non-scalar output of shape ",

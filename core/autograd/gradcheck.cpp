@@ -34,7 +34,8 @@ GradcheckResult gradcheck(const std::function<Tensor(const std::vector<Tensor>&)
     const Tensor& x = inputs[i];
     if (!x.requires_grad()) continue;
     Tensor g = x.grad();
-    std::vector<double> ga = g.defined() ? g.to_vector<double>() : std::vector<double>(static_cast<size_t>(x.numel()), 0.0);
+    std::vector<double> ga =
+        g.defined() ? g.to_vector<double>() : std::vector<double>(static_cast<size_t>(x.numel()), 0.0);
     double* p = x.data<double>();
     for (int64_t j = 0; j < x.numel(); ++j) {
       const double orig = p[j];
@@ -49,8 +50,8 @@ GradcheckResult gradcheck(const std::function<Tensor(const std::vector<Tensor>&)
       if (!(err <= opt.atol + opt.rtol * std::fabs(num))) {
         res.ok = false;
         if (reported++ < 8)
-          rep << "input " << i << " element " << j << ": analytic " << ga[static_cast<size_t>(j)] << ", numeric "
-              << num << " (err " << err << ")\n";
+          rep << "input " << i << " element " << j << ": analytic " << ga[static_cast<size_t>(j)]
+              << ", numeric " << num << " (err " << err << ")\n";
       }
     }
   }

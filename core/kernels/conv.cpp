@@ -1,5 +1,5 @@
-// Convolution on the blocked GEMM driver (see conv.h for the algorithm). The ISA follows kernels() (detected_isa,
-// KG_ISA) through gemm_ukernel(); packing is the ISA's implicit-im2col packer.
+// Convolution on the blocked GEMM driver (see conv.h for the algorithm). The ISA follows kernels()
+// (detected_isa, KG_ISA) through gemm_ukernel(); packing is the ISA's implicit-im2col packer.
 #include "core/kernels/conv.h"
 
 #include <algorithm>
@@ -17,8 +17,8 @@
 
 namespace kg {
 using kernels_detail::GemmUkernel;
-using kernels_detail::WorkspaceSlot;
 using kernels_detail::workspace;
+using kernels_detail::WorkspaceSlot;
 
 namespace {
 
@@ -66,8 +66,8 @@ void pad_images(float* xp, const float* xb, int64_t n, const Conv2dShape& s, int
   });
 }
 
-// The same padding into row-interleaved order (H + 2 pad_h, C, W + 2 pad_w): padded row hp of channel c starts at
-// (hp * C + c) * Wp. Parallel over padded rows.
+// The same padding into row-interleaved order (H + 2 pad_h, C, W + 2 pad_w): padded row hp of channel c
+// starts at (hp * C + c) * Wp. Parallel over padded rows.
 void pad_image_rows(float* xp, const float* xb, const Conv2dShape& s) {
   const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w;
   parallel_for(0, Hp, 1, [&](int64_t h0, int64_t h1) {
@@ -96,32 +96,41 @@ std::vector<int64_t> depth_offsets(const Conv2dShape& s, int64_t c_stride, int64
   for (int64_t c = 0; c < s.C; ++c)
     for (int64_t kh = 0; kh < s.KH; ++kh)
       for (int64_t kw = 0; kw < s.KW; ++kw)
-        off[static_cast<size_t>((c * s.KH + kh) * s.KW + kw)] = c * c_stride + kh * s.dil_h * row_stride + kw * s.dil_w;
+        off[static_cast<size_t>((c * s.KH + kh) * s.KW + kw)] =
+            c * c_stride + kh * s.dil_h * row_stride + kw * s.dil_w;
   return off;
 }
 
 // Stride-1 convolutions whose output rows are at least about one tile wide run as a direct convolution: the
-// input is copied once into a zero-padded buffer, after which row k = (c, kh, kw) of the im2col matrix, for a tile
-// of NR consecutive outputs of one output row, is simply NR consecutive floats of that buffer at a fixed offset.
-// The indirect micro-kernel reads them in place, so the B operand is never packed (packing it cost about as
-// much as the FMAs at O = 64).
-// Depth block of the direct path (docs/kernels.md, "Direct convolution thresholds").
+// input is copied once into a zero-padded buffer, after which row k = (c, kh, kw) of the im2col matrix, for a
+// tile of NR consecutive outputs of one output row, is simply NR consecutive floats of that buffer at a fixed
+// offset. The indirect micro-kernel reads them in place, so the B operand is never packed (packing it cost
+// about as much as the FMAs at O = 64). Depth block of the direct path (docs/kernels.md, "Direct convolution
+// thresholds").
 constexpr int64_t kDirectKc = 384;
 // Largest weight tensor the direct path takes: beyond, the implicit GEMM's packing pays (docs/kernels.md,
 // "Direct convolution thresholds").
 constexpr int64_t kDirectMaxWeightBytes = int64_t{1} << 20;
 
-// Sizes shared by the two paths that read B in place (direct and grid). Wp, plane, xp_size and padded_buffer are
-// the direct path's padded layout; the grid path lays out its rows itself (grid_row_width).
+// Sizes shared by the two paths that read B in place (direct and grid). Wp, plane, xp_size and padded_buffer
+// are the direct path's padded layout; the grid path lays out its rows itself (grid_row_width).
 struct InPlaceGeom {
   int MR, NR;
   int64_t OH, OW, pixels, ckk, Wp, plane, opad, kc_block;
   // The padded copy (C planes) plus slack: the last tile reads up to NR floats past its row.
   size_t xp_size;
   InPlaceGeom(const Conv2dShape& s, const GemmUkernel& uk)
-      : MR(uk.mr), NR(uk.nr), OH(s.OH()), OW(s.OW()), pixels(OH * OW), ckk(s.C * s.KH * s.KW),
-        Wp(s.W + 2 * s.pad_w), plane((s.H + 2 * s.pad_h) * Wp), opad((s.O + MR - 1) / MR * MR),
-        kc_block(std::min<int64_t>(kDirectKc, ckk)), xp_size(static_cast<size_t>(s.C * plane + 2 * NR + Wp)) {}
+      : MR(uk.mr),
+        NR(uk.nr),
+        OH(s.OH()),
+        OW(s.OW()),
+        pixels(OH * OW),
+        ckk(s.C * s.KH * s.KW),
+        Wp(s.W + 2 * s.pad_w),
+        plane((s.H + 2 * s.pad_h) * Wp),
+        opad((s.O + MR - 1) / MR * MR),
+        kc_block(std::min<int64_t>(kDirectKc, ckk)),
+        xp_size(static_cast<size_t>(s.C * plane + 2 * NR + Wp)) {}
   // The padded buffer (workspace conv_col) with its slack zeroed; the C planes are the caller's to fill.
   float* padded_buffer(const Conv2dShape& s) const {
     float* xp = workspace(WorkspaceSlot::conv_col, xp_size);
@@ -132,7 +141,8 @@ struct InPlaceGeom {
 
 bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
   if (s.stride_h != 1 || s.stride_w != 1 || !uk.fn_indirect) return false;
-  // Each tile reads every packed weight: with more than fit in L2 the weights stream from memory once per tile.
+  // Each tile reads every packed weight: with more than fit in L2 the weights stream from memory once per
+  // tile.
   if (s.O * s.C * s.KH * s.KW * 4 > kDirectMaxWeightBytes) return false;
   const int64_t ow = s.OW(), tiles = (ow + uk.nr - 1) / uk.nr;
   return tiles * uk.nr * 4 <= ow * 5;  // at most 20% of the tile columns wasted
@@ -141,9 +151,11 @@ bool use_direct(const Conv2dShape& s, const GemmUkernel& uk) {
 void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmASource& wa, const float* bias,
                            const Conv2dShape& s, const GemmUkernel& uk) {
   const InPlaceGeom g(s, uk);
-  // Named copies, not a structured binding: lambdas may capture these (clang before 16 cannot capture bindings).
+  // Named copies, not a structured binding: lambdas may capture these (clang before 16 cannot capture
+  // bindings).
   const int MR = g.MR, NR = g.NR;
-  const int64_t OH = g.OH, OW = g.OW, pixels = g.pixels, ckk = g.ckk, Wp = g.Wp, opad = g.opad, kc_block = g.kc_block;
+  const int64_t OH = g.OH, OW = g.OW, pixels = g.pixels, ckk = g.ckk, Wp = g.Wp, opad = g.opad,
+                kc_block = g.kc_block;
   const int64_t tiles_w = (OW + NR - 1) / NR, tiles = OH * tiles_w;
   float* xp = g.padded_buffer(s);
   float* pa = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(opad * ckk));
@@ -174,18 +186,21 @@ void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmA
             for (int64_t ir = 0; ir < s.O; ir += MR) {
               const float* bi = bias && pc == 0 ? bias_pad.data() + ir : nullptr;
               if (ir + MR <= s.O) {
-                uk.fn_indirect(kc, ablk + ir * kc, base, off.data() + pc, ct + ir * pixels, pixels, bi, pc > 0);
+                uk.fn_indirect(kc, ablk + ir * kc, base, off.data() + pc, ct + ir * pixels, pixels, bi,
+                               pc > 0);
               } else if (uk.fn_indirect_rows[s.O - ir]) {
                 // Last, partial block of output channels: only its rows are computed, straight into y.
-                uk.fn_indirect_rows[s.O - ir](kc, ablk + ir * kc, base, off.data() + pc, ct + ir * pixels, pixels,
-                                              bi, pc > 0);
+                uk.fn_indirect_rows[s.O - ir](kc, ablk + ir * kc, base, off.data() + pc, ct + ir * pixels,
+                                              pixels, bi, pc > 0);
               } else {
                 // Last, partial block of output channels: through tmp, rows beyond O dropped.
                 const int64_t rows = s.O - ir;
                 if (pc > 0)
-                  for (int64_t i = 0; i < rows; ++i) std::memcpy(tmp + i * NR, ct + (ir + i) * pixels, sizeof(float) * NR);
+                  for (int64_t i = 0; i < rows; ++i)
+                    std::memcpy(tmp + i * NR, ct + (ir + i) * pixels, sizeof(float) * NR);
                 uk.fn_indirect(kc, ablk + ir * kc, base, off.data() + pc, tmp, NR, bi, pc > 0);
-                for (int64_t i = 0; i < rows; ++i) std::memcpy(ct + (ir + i) * pixels, tmp + i * NR, sizeof(float) * NR);
+                for (int64_t i = 0; i < rows; ++i)
+                  std::memcpy(ct + (ir + i) * pixels, tmp + i * NR, sizeof(float) * NR);
               }
             }
           }
@@ -198,7 +213,8 @@ void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmA
               uk.fn_indirect(kc, pa + pc * opad + ir * kc, base, off.data() + pc, tmp, NR, bi, pc > 0);
             }
             const int64_t rows = std::min<int64_t>(MR, s.O - ir);
-            for (int64_t i = 0; i < rows; ++i) std::memcpy(ct + (ir + i) * pixels, tmp + i * NR, sizeof(float) * nr);
+            for (int64_t i = 0; i < rows; ++i)
+              std::memcpy(ct + (ir + i) * pixels, tmp + i * NR, sizeof(float) * nr);
           }
         }
       }
@@ -210,16 +226,16 @@ void conv2d_forward_direct(float* y, const float* x, const kernels_detail::GemmA
 // 120x160) run on the padded grid instead: in the channel-major padded copy, output (oh, ow) of depth row
 // (c, kh, kw) is xp[c*plane + kh*dh*Wp + kw*dw + v] with v = oh*Wp + ow for every ow < Wp, so tiles of NR
 // consecutive v span output rows and read B in place like the direct path; columns ow >= OW are computed and
-// dropped (Wp - OW = 1 pad column of 21 at 15x20, see grid_row_width), and no im2col panel is packed. The loop
-// keeps one channel block's accumulators (MR x OH*Wp per image, in L1/L2) and its A panel (L1) while the tiles
-// stream B from L2, so the padded image must be small (kGridMaxImageBytes). Threads take equal shares of the
-// (channel block, tile) pairs. Faster than the implicit GEMM for 3x3 layers; 1x1 convolutions (no im2col to save)
-// keep the implicit GEMM (measured: docs/kernels.md, "padded grid").
+// dropped (Wp - OW = 1 pad column of 21 at 15x20, see grid_row_width), and no im2col panel is packed. The
+// loop keeps one channel block's accumulators (MR x OH*Wp per image, in L1/L2) and its A panel (L1) while the
+// tiles stream B from L2, so the padded image must be small (kGridMaxImageBytes). Threads take equal shares
+// of the (channel block, tile) pairs. Faster than the implicit GEMM for 3x3 layers; 1x1 convolutions (no
+// im2col to save) keep the implicit GEMM (measured: docs/kernels.md, "padded grid").
 constexpr int64_t kGridMaxImageBytes = int64_t{8} << 20;
-// Images of a batch share one grid pass, so that each A panel is packed once for all of them (a training batch
-// of 4 packed the 9.4 MB of 512->512 3x3 weights 4 times per call); their padded copies, kGridMaxGroupBytes
-// at most together, lie one after another in the buffer; a 5.5 MB image was slower two at a time, so the cap keeps
-// it to one (measured: docs/kernels.md, "padded grid").
+// Images of a batch share one grid pass, so that each A panel is packed once for all of them (a training
+// batch of 4 packed the 9.4 MB of 512->512 3x3 weights 4 times per call); their padded copies,
+// kGridMaxGroupBytes at most together, lie one after another in the buffer; a 5.5 MB image was slower two at
+// a time, so the cap keeps it to one (measured: docs/kernels.md, "padded grid").
 constexpr int64_t kGridMaxGroupBytes = int64_t{8} << 20;
 
 bool use_grid(const Conv2dShape& s, const GemmUkernel& uk) {
@@ -253,13 +269,14 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
   std::vector<float> bias_pad(static_cast<size_t>(opad), 0.f);
   if (bias) std::copy(bias, bias + s.O, bias_pad.begin());
   for (int64_t b0 = 0; b0 < s.B; b0 += group) {
-    const int64_t ng = std::min(group, s.B - b0), units = ng * tiles;  // unit u: tile u % tiles of image u / tiles
+    const int64_t ng = std::min(group, s.B - b0),
+                  units = ng * tiles;  // unit u: tile u % tiles of image u / tiles
     pad_images(xp, x + b0 * s.C * s.H * s.W, ng, s, Wp);
     std::fill(xp + ng * img, xp + ng * img + slack, 0.f);
-    // Work: (channel block, unit) pairs in block-major order, each weighing its block's rows; thread t takes the
-    // pairs starting in [t, t+1) * total / nt, so a short last block (512 = 36 x 14 + 8, 256 = 18 x 14 + 4 rows)
-    // does not leave a thread idle, as whole blocks per thread did (256: 140 against 116 rows). A block split
-    // between two threads has its A panels packed by both.
+    // Work: (channel block, unit) pairs in block-major order, each weighing its block's rows; thread t takes
+    // the pairs starting in [t, t+1) * total / nt, so a short last block (512 = 36 x 14 + 8, 256 = 18 x 14 +
+    // 4 rows) does not leave a thread idle, as whole blocks per thread did (256: 140 against 116 rows). A
+    // block split between two threads has its A panels packed by both.
     const int64_t total = s.O * units;
     const int nt = num_threads();
     const auto locate = [&](int64_t w) -> std::pair<int64_t, int64_t> {  // the first pair starting at >= w
@@ -272,7 +289,8 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
     parallel_for(0, nt, 1, [&](int64_t t0, int64_t t1) {
       alignas(64) float tmp[32 * 64];
       // The A panel of one (channel block, depth block), packed right before its tiles use it: packing all
-      // weights up front wrote them out of the caches and read them back (512->512 3x3: 9.4 MB, 16% of a call).
+      // weights up front wrote them out of the caches and read them back (512->512 3x3: 9.4 MB, 16% of a
+      // call).
       float* ap = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(MR * kc_block));
       for (int64_t t = t0; t < t1; ++t) {
         const auto [blk_begin, u_first] = locate(total * t / nt);
@@ -295,9 +313,11 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
                 uk.fn_indirect_rows[rows](kc, ap, base, off.data() + pc, ct, vpad, bi, pc > 0);
               } else {
                 if (pc > 0)
-                  for (int64_t i = 0; i < rows; ++i) std::memcpy(tmp + i * NR, ct + i * vpad, sizeof(float) * NR);
+                  for (int64_t i = 0; i < rows; ++i)
+                    std::memcpy(tmp + i * NR, ct + i * vpad, sizeof(float) * NR);
                 uk.fn_indirect(kc, ap, base, off.data() + pc, tmp, NR, bi, pc > 0);
-                for (int64_t i = 0; i < rows; ++i) std::memcpy(ct + i * vpad, tmp + i * NR, sizeof(float) * NR);
+                for (int64_t i = 0; i < rows; ++i)
+                  std::memcpy(ct + i * vpad, tmp + i * NR, sizeof(float) * NR);
               }
             }
           }
@@ -318,11 +338,13 @@ void conv2d_forward_grid(float* y, const float* x, const kernels_detail::GemmASo
 
 // Whether the forward path of s (direct or grid) packs each weight panel once per call; the implicit GEMM
 // re-packs them for every column block of every thread.
-bool packs_weights_once(const Conv2dShape& s, const GemmUkernel& uk) { return use_direct(s, uk) || use_grid(s, uk); }
+bool packs_weights_once(const Conv2dShape& s, const GemmUkernel& uk) {
+  return use_direct(s, uk) || use_grid(s, uk);
+}
 
-// The forward pass over a weight source: direct, grid or implicit GEMM by shape. A bias on the implicit GEMM is
-// folded in as one more depth step, A = [w | bias] (O x ckk+1) against a ones row of B, built from w, the plain
-// O x ckk weight matrix the source packs (needed only then).
+// The forward pass over a weight source: direct, grid or implicit GEMM by shape. A bias on the implicit GEMM
+// is folded in as one more depth step, A = [w | bias] (O x ckk+1) against a ones row of B, built from w, the
+// plain O x ckk weight matrix the source packs (needed only then).
 void conv2d_forward_with(float* y, const float* x, const kernels_detail::GemmASource& wa, const float* w,
                          const float* bias, const Conv2dShape& s, const GemmUkernel& uk) {
   if (use_direct(s, uk)) {
@@ -355,7 +377,8 @@ void conv2d_forward_with(float* y, const float* x, const kernels_detail::GemmASo
 
 // Backward input at stride 1 is the forward convolution of gy with A'(c, o*KK + t) = w[o][c][KK-1-t] (the
 // weights transposed and flipped). This source packs A' panels straight from w: writing a flipped copy first
-// and packing that cost 1.3-1.7 ms of a 7.1-7.8 ms 512 -> 512 3x3 backward input at 15x20 (9.4 MB out and back).
+// and packing that cost 1.3-1.7 ms of a 7.1-7.8 ms 512 -> 512 3x3 backward input at 15x20 (9.4 MB out and
+// back).
 class FlippedWeightSource final : public kernels_detail::GemmASource {
  public:
   FlippedWeightSource(const float* w, int64_t rows, int64_t kk, kernels_detail::GemmPackAFlippedFn fn)
@@ -374,13 +397,13 @@ class FlippedWeightSource final : public kernels_detail::GemmASource {
 
 void conv2d_check_shape(const Conv2dShape& s) {
   KG_CHECK(s.B >= 1 && s.C >= 1 && s.H >= 1 && s.W >= 1 && s.O >= 1 && s.KH >= 1 && s.KW >= 1,
-           "conv2d: sizes must be >= 1, got B=", s.B, " C=", s.C, " H=", s.H, " W=", s.W, " O=", s.O, " KH=", s.KH,
-           " KW=", s.KW);
+           "conv2d: sizes must be >= 1, got B=", s.B, " C=", s.C, " H=", s.H, " W=", s.W, " O=", s.O,
+           " KH=", s.KH, " KW=", s.KW);
   KG_CHECK(s.stride_h >= 1 && s.stride_w >= 1 && s.dil_h >= 1 && s.dil_w >= 1 && s.pad_h >= 0 && s.pad_w >= 0,
-           "conv2d: expected stride >= 1, dilation >= 1, padding >= 0; got stride=(", s.stride_h, ",", s.stride_w,
-           ") dilation=(", s.dil_h, ",", s.dil_w, ") padding=(", s.pad_h, ",", s.pad_w, ")");
-  KG_CHECK(s.OH() >= 1 && s.OW() >= 1, "conv2d: empty output for input ", s.H, "x", s.W, " with kernel ", s.KH,
-           "x", s.KW, " (padding ", s.pad_h, ",", s.pad_w, ", dilation ", s.dil_h, ",", s.dil_w, ")");
+           "conv2d: expected stride >= 1, dilation >= 1, padding >= 0; got stride=(", s.stride_h, ",",
+           s.stride_w, ") dilation=(", s.dil_h, ",", s.dil_w, ") padding=(", s.pad_h, ",", s.pad_w, ")");
+  KG_CHECK(s.OH() >= 1 && s.OW() >= 1, "conv2d: empty output for input ", s.H, "x", s.W, " with kernel ",
+           s.KH, "x", s.KW, " (padding ", s.pad_h, ",", s.pad_w, ", dilation ", s.dil_h, ",", s.dil_w, ")");
 }
 
 void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s) {
@@ -393,14 +416,16 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
   conv2d_backward_weight(gw, gbias, gy, x, s, detected_isa());
 }
 
-void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s, Isa isa) {
+void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
+                    Isa isa) {
   conv2d_check_shape(s);
   const GemmUkernel& uk = conv_ukernel(isa);
   if (kernels_detail::winograd_applies(s, uk)) {
     kernels_detail::conv2d_winograd(y, x, w, false, bias, s, uk);
     return;
   }
-  conv2d_forward_with(y, x, kernels_detail::MatrixASource(w, s.C * s.KH * s.KW, false, uk.pack_a), w, bias, s, uk);
+  conv2d_forward_with(y, x, kernels_detail::MatrixASource(w, s.C * s.KH * s.KW, false, uk.pack_a), w, bias, s,
+                      uk);
 }
 
 void conv2d_backward_input(float* gx, const float* gy, const float* w, const Conv2dShape& s, Isa isa) {
@@ -429,7 +454,8 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
     }
     if (packs_weights_once(f, uk)) {
       // Each A' panel is packed once per call (a few times at most): straight from w.
-      conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK, uk.pack_a_flipped), nullptr, nullptr, f, uk);
+      conv2d_forward_with(gx, gy, FlippedWeightSource(w, s.C, KK, uk.pack_a_flipped), nullptr, nullptr, f,
+                          uk);
       return;
     }
     // The implicit GEMM re-packs A for every column block of every thread (8 times at 512 channels, 60x80):
@@ -447,7 +473,8 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
           }
       }
     });
-    conv2d_forward_with(gx, gy, kernels_detail::MatrixASource(wf, s.O * KK, false, uk.pack_a), wf, nullptr, f, uk);
+    conv2d_forward_with(gx, gy, kernels_detail::MatrixASource(wf, s.O * KK, false, uk.pack_a), wf, nullptr, f,
+                        uk);
     return;
   }
   // General stride: col(ckk, n) = w^T gy over chunks of output pixels, then col2im (parallel over channels,
@@ -493,14 +520,14 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
 namespace {
 
 // Backward weight of a stride-1 convolution with at most 64 output channels, on a micro-kernel that reads the
-// im2col rows in place: gw^T (ckk x O) = col (ckk x pixels) * gy^T. Row k = (c, kh, kw) of col is a stretch of
-// the zero-padded image xp (C, Hp, Wp), xp[c*plane + kh*dh*Wp + kw*dw + q], once the pixels run over the padded
-// width (q = oh*Wp + ow, ow < Wp); gy is packed transposed over the same q with zeros at ow >= OW, so those
-// columns add nothing (but 0 * inf: an infinite input can turn entries of its channel's gw that the GEMM path
-// gives as +-inf or finite into NaN; that channel's gradient is not finite either way). Nothing is
-// im2col-packed: the old path gathered every column of col once per call, costly when O is small. Threads take
-// contiguous tile ranges; every tile's sum runs over the depth in the same order, so the result does not depend
-// on the thread count.
+// im2col rows in place: gw^T (ckk x O) = col (ckk x pixels) * gy^T. Row k = (c, kh, kw) of col is a stretch
+// of the zero-padded image xp (C, Hp, Wp), xp[c*plane + kh*dh*Wp + kw*dw + q], once the pixels run over the
+// padded width (q = oh*Wp + ow, ow < Wp); gy is packed transposed over the same q with zeros at ow >= OW, so
+// those columns add nothing (but 0 * inf: an infinite input can turn entries of its channel's gw that the
+// GEMM path gives as +-inf or finite into NaN; that channel's gradient is not finite either way). Nothing is
+// im2col-packed: the old path gathered every column of col once per call, costly when O is small. Threads
+// take contiguous tile ranges; every tile's sum runs over the depth in the same order, so the result does not
+// depend on the thread count.
 void conv2d_backward_weight_rows(float* gw, const float* gy, const float* x, const Conv2dShape& s,
                                  const GemmUkernel& uk, int v) {
   const kernels_detail::ConvRowsUkernel& rk = uk.conv_rows[v];
@@ -571,23 +598,25 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
   const GemmUkernel& uk = conv_ukernel(isa);
   const int64_t OH = s.OH(), OW = s.OW(), ckk = s.C * s.KH * s.KW, pixels = OH * OW;
   if (gbias) {
-    // Channels in parallel (each one's sum as in a serial loop, so the same bits): serial, this was 2.4 % of a
-    // 64 -> 64 3x3 backward weight at 240x320.
+    // Channels in parallel (each one's sum as in a serial loop, so the same bits): serial, this was 2.4 % of
+    // a 64 -> 64 3x3 backward weight at 240x320.
     const auto& kt = kernels_for(isa);
-    parallel_for(0, s.O, std::max<int64_t>(1, 32768 / std::max<int64_t>(1, s.B * pixels)), [&](int64_t o0, int64_t o1) {
-      for (int64_t o = o0; o < o1; ++o) {
-        float acc = 0.f;
-        for (int64_t b = 0; b < s.B; ++b) acc += kt.sum(gy + (b * s.O + o) * pixels, pixels);
-        gbias[o] = acc;
-      }
-    });
+    parallel_for(0, s.O, std::max<int64_t>(1, 32768 / std::max<int64_t>(1, s.B * pixels)),
+                 [&](int64_t o0, int64_t o1) {
+                   for (int64_t o = o0; o < o1; ++o) {
+                     float acc = 0.f;
+                     for (int64_t b = 0; b < s.B; ++b) acc += kt.sum(gy + (b * s.O + o) * pixels, pixels);
+                     gbias[o] = acc;
+                   }
+                 });
   }
   if (kernels_detail::winograd_backward_weight_applies(s, uk)) {
     kernels_detail::conv2d_winograd_backward_weight(gw, gy, x, s, uk);
     return;
   }
   const int rows_variant = s.O <= 16 ? 0 : s.O <= 32 ? 1 : 2;
-  if (s.O <= 64 && s.stride_h == 1 && s.stride_w == 1 && uk.conv_rows[rows_variant].fn && kernels_detail::kernel_tuning().conv_rows) {
+  if (s.O <= 64 && s.stride_h == 1 && s.stride_w == 1 && uk.conv_rows[rows_variant].fn &&
+      kernels_detail::kernel_tuning().conv_rows) {
     conv2d_backward_weight_rows(gw, gy, x, s, uk, rows_variant);
     return;
   }
@@ -595,8 +624,8 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
   // driver blocks the depth). colT_b(n, k) = xp[row_base[n] + col_off[k]] on the zero-padded image xp, so the
   // GEMM's B panels are gathered straight from the image: no column buffer, no extra pass.
   const int64_t Hp = s.H + 2 * s.pad_h, Wp = s.W + 2 * s.pad_w, plane = Hp * Wp;
-  KG_CHECK(s.C * plane < (int64_t(1) << 29), "conv2d_backward_weight: padded input of ", s.C, "x", Hp, "x", Wp,
-           " exceeds the 2^29-float gather range");
+  KG_CHECK(s.C * plane < (int64_t(1) << 29), "conv2d_backward_weight: padded input of ", s.C, "x", Hp, "x",
+           Wp, " exceeds the 2^29-float gather range");
   std::vector<int64_t> row_base(static_cast<size_t>(pixels));
   for (int64_t oh = 0; oh < OH; ++oh)
     for (int64_t ow = 0; ow < OW; ++ow)

@@ -5,10 +5,11 @@
 // indirect micro-kernel reads the zero-padded image in place, B is never packed); otherwise an implicit GEMM
 // per image, y_b(O, OH*OW) = w(O, C*KH*KW) * col_b, with the GEMM's B panels packed straight from x. Backward
 // input is, for stride 1, the forward convolution of gy with the flipped, transposed weight; for stride > 1 a
-// chunked col = w^T * gy followed by col2im. Backward weight is one GEMM per image, gw += gy_b * colT_b, whose B
-// panels are gathered (AVX-512: loaded along pixels and transposed in registers) from the padded image.
-// Large 3x3 stride-1 layers take Winograd F(2x2, 3x3) instead, in all three passes (winograd.h; AVX-512).
-// All entries are threaded internally (parallel_for) and use cached per-thread workspaces (no fresh pages per call).
+// chunked col = w^T * gy followed by col2im. Backward weight is one GEMM per image, gw += gy_b * colT_b,
+// whose B panels are gathered (AVX-512: loaded along pixels and transposed in registers) from the padded
+// image. Large 3x3 stride-1 layers take Winograd F(2x2, 3x3) instead, in all three passes (winograd.h;
+// AVX-512). All entries are threaded internally (parallel_for) and use cached per-thread workspaces (no fresh
+// pages per call).
 #pragma once
 
 #include <cstdint>
@@ -39,8 +40,10 @@ void conv2d_backward_input(float* gx, const float* gy, const float* w, const Con
 void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s);
 
 /// The same three entries on an explicit ISA (tests, benchmarks); throws kg::Error if it is unsupported.
-void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s, Isa isa);
+void conv2d_forward(float* y, const float* x, const float* w, const float* bias, const Conv2dShape& s,
+                    Isa isa);
 void conv2d_backward_input(float* gx, const float* gy, const float* w, const Conv2dShape& s, Isa isa);
-void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s, Isa isa);
+void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const float* x, const Conv2dShape& s,
+                            Isa isa);
 
 }  // namespace kg

@@ -1,8 +1,8 @@
-// The one dispatch point: runtime ISA selection (cpuid + xgetbv: the OS must save the wide registers), the KG_ISA
-// override, and every kernel table — per ISA the KernelTable (elementwise, activations, reductions, row kernels,
-// sgemm) and the GEMM micro-kernel with its packing, dot, conv-row and Winograd kernels — each filled once by the
-// ISA files' fill functions (kernel_abi.h; XNNPACK init_*_config style, no static registration, which a static
-// library could drop).
+// The one dispatch point: runtime ISA selection (cpuid + xgetbv: the OS must save the wide registers), the
+// KG_ISA override, and every kernel table — per ISA the KernelTable (elementwise, activations, reductions,
+// row kernels, sgemm) and the GEMM micro-kernel with its packing, dot, conv-row and Winograd kernels — each
+// filled once by the ISA files' fill functions (kernel_abi.h; XNNPACK init_*_config style, no static
+// registration, which a static library could drop).
 #include <cpuid.h>
 
 #include <cstdio>
@@ -32,8 +32,8 @@ Isa cpu_isa() {
   const bool osxsave = ecx & (1u << 27), avx = ecx & (1u << 28), fma = ecx & (1u << 12);
   if (!osxsave || !avx) return Isa::scalar;
   const uint64_t xcr0 = read_xcr0();
-  const bool os_ymm = (xcr0 & 0x6) == 0x6;             // SSE + AVX state
-  const bool os_zmm = (xcr0 & 0xe6) == 0xe6;           // + opmask, ZMM_Hi256, Hi16_ZMM
+  const bool os_ymm = (xcr0 & 0x6) == 0x6;    // SSE + AVX state
+  const bool os_zmm = (xcr0 & 0xe6) == 0xe6;  // + opmask, ZMM_Hi256, Hi16_ZMM
   if (__get_cpuid_max(0, nullptr) < 7) return Isa::scalar;
   __cpuid_count(7, 0, eax, ebx, ecx, edx);
   const bool avx2 = ebx & (1u << 5);
@@ -75,9 +75,12 @@ Isa compute_detected() {
   const char* env = std::getenv("KG_ISA");
   if (!env || !*env) return best;
   Isa want;
-  if (std::strcmp(env, "scalar") == 0) want = Isa::scalar;
-  else if (std::strcmp(env, "avx2") == 0) want = Isa::avx2;
-  else if (std::strcmp(env, "avx512") == 0) want = Isa::avx512;
+  if (std::strcmp(env, "scalar") == 0)
+    want = Isa::scalar;
+  else if (std::strcmp(env, "avx2") == 0)
+    want = Isa::avx2;
+  else if (std::strcmp(env, "avx512") == 0)
+    want = Isa::avx512;
   else {
     std::fprintf(stderr, "kgpose: ignoring KG_ISA=%s (expected scalar, avx2 or avx512); using %s\n", env,
                  isa_name(best));
@@ -99,8 +102,8 @@ struct Tables {
     using namespace kernels_detail;
     const int best = static_cast<int>(best_supported());
     (void)best;
-    // Elementwise, activation, reduction and row kernels: every table starts from ref and is overwritten by each
-    // ISA up to its own.
+    // Elementwise, activation, reduction and row kernels: every table starts from ref and is overwritten by
+    // each ISA up to its own.
     for (int i = 0; i < 3; ++i) {
       fill_elementwise_ref(t[i]);
       fill_norm_ref(t[i]);
@@ -172,8 +175,8 @@ bool isa_supported(Isa isa) {
 const KernelTable& kernels() { return tables().t[static_cast<int>(detected_isa())]; }
 
 const KernelTable& kernels_for(Isa isa) {
-  KG_CHECK(isa_supported(isa), "kernels_for: ISA ", isa_name(isa), " is not supported by this CPU or build (best: ",
-           isa_name(best_supported()), ")");
+  KG_CHECK(isa_supported(isa), "kernels_for: ISA ", isa_name(isa),
+           " is not supported by this CPU or build (best: ", isa_name(best_supported()), ")");
   return tables().t[static_cast<int>(isa)];
 }
 
@@ -182,8 +185,8 @@ namespace kernels_detail {
 const GemmUkernel& gemm_ukernel(Isa isa) { return mutable_gemm_ukernel(isa); }
 
 GemmUkernel& mutable_gemm_ukernel(Isa isa) {
-  KG_CHECK(isa_supported(isa), "gemm_ukernel: ISA ", isa_name(isa), " is not supported by this CPU or build (best: ",
-           isa_name(best_supported()), ")");
+  KG_CHECK(isa_supported(isa), "gemm_ukernel: ISA ", isa_name(isa),
+           " is not supported by this CPU or build (best: ", isa_name(best_supported()), ")");
   return tables().gemm[static_cast<int>(isa)];
 }
 

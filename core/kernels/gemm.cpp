@@ -41,8 +41,8 @@ void sgemm_ukernel_4x8_scalar(int64_t kc, const float* a, const float* b, float*
     }
 }
 
-void sgemm_ukernel_indirect_4x8_scalar(int64_t kc, const float* a, const float* b, const int64_t* b_off, float* c,
-                                       int64_t ldc, const float* bias, bool accumulate) {
+void sgemm_ukernel_indirect_4x8_scalar(int64_t kc, const float* a, const float* b, const int64_t* b_off,
+                                       float* c, int64_t ldc, const float* bias, bool accumulate) {
   float acc[kScalarMr][kScalarNr];
   for (int i = 0; i < kScalarMr; ++i)
     for (int j = 0; j < kScalarNr; ++j) acc[i][j] = bias ? bias[i] : 0.f;
@@ -71,10 +71,10 @@ void fill_gemm_scalar(GemmUkernel& uk) {
 
 namespace {
 
-// One MR-row panel of C (rows c, mr <= MR of them real) over the packed B block pb (nc columns, depth kc) from
-// the packed A micro-panel ap: the jr loop of the blocked loops. fetch_next: the next micro-panel of an A read in
-// place (ap + MR * kc) is fetched into L2 a slice per micro-kernel call (it comes from memory, not from a block
-// just packed into L2).
+// One MR-row panel of C (rows c, mr <= MR of them real) over the packed B block pb (nc columns, depth kc)
+// from the packed A micro-panel ap: the jr loop of the blocked loops. fetch_next: the next micro-panel of an
+// A read in place (ap + MR * kc) is fetched into L2 a slice per micro-kernel call (it comes from memory, not
+// from a block just packed into L2).
 void gemm_panel(const GemmUkernel& uk, int64_t mr, const float* ap, const float* pb, int64_t nc, int64_t kc,
                 float alpha, float beta, float* c, int64_t ldc, bool fetch_next) {
   const int MR = uk.mr, NR = uk.nr;
@@ -84,7 +84,8 @@ void gemm_panel(const GemmUkernel& uk, int64_t mr, const float* ap, const float*
     const int64_t nr = std::min<int64_t>(NR, nc - jr);
     if (fetch_next) {
       // Integer addresses: the last slice may reach past the buffer, which a prefetch never faults on.
-      const uintptr_t next = reinterpret_cast<uintptr_t>(ap + MR * kc) + static_cast<uintptr_t>(jr / NR * slice);
+      const uintptr_t next =
+          reinterpret_cast<uintptr_t>(ap + MR * kc) + static_cast<uintptr_t>(jr / NR * slice);
       for (int64_t q = 0; q < slice; q += 64)
         __builtin_prefetch(reinterpret_cast<const void*>(next + static_cast<uintptr_t>(q)), 0, 2);
     }
@@ -103,13 +104,13 @@ void gemm_panel(const GemmUkernel& uk, int64_t mr, const float* ap, const float*
   }
 }
 
-// Sharing the end of a threaded call. Each thread's range ends with one (jc, pc) block; the thread publishes it
-// here and computes its MR-row panels claimed one at a time from the top, while a thread that has finished its
-// own range claims them from the bottom, packing its own A panels and reading the owner's packed B block (which
-// the owner leaves untouched until the parallel region ends). Every C element still gets the same products in
-// the same depth order: results are bit-identical to the serial ones, whoever computes a panel. On this VM the
-// two threads of a split call finished 2-12 % of the call apart with equal work (a harness of the driver's
-// loops): that wait is what this recovers.
+// Sharing the end of a threaded call. Each thread's range ends with one (jc, pc) block; the thread publishes
+// it here and computes its MR-row panels claimed one at a time from the top, while a thread that has finished
+// its own range claims them from the bottom, packing its own A panels and reading the owner's packed B block
+// (which the owner leaves untouched until the parallel region ends). Every C element still gets the same
+// products in the same depth order: results are bit-identical to the serial ones, whoever computes a panel.
+// On this VM the two threads of a split call finished 2-12 % of the call apart with equal work (a harness of
+// the driver's loops): that wait is what this recovers.
 struct alignas(64) GemmTail {
   std::atomic<uint64_t> range{0};  // front << 32 | back, in panels from i_begin; empty when front >= back
   std::atomic<bool> published{false}, finished{false};
@@ -170,17 +171,17 @@ void help_tail(const GemmUkernel& uk, GemmTail& t, float alpha, const GemmASourc
 
 // One thread's share: rows [i_begin, i_end) x columns [j_begin, j_end) of C, all of K. With `tail`, its last
 // (jc, pc) block is published there and shared panel by panel (GemmTail); the caller marks it finished.
-void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t j_begin, int64_t j_end, int64_t K,
-                 float alpha, const GemmASource& a, const GemmBSource& b, float beta, float* C, int64_t ldc,
-                 GemmTail* tail = nullptr) {
+void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t j_begin, int64_t j_end,
+                 int64_t K, float alpha, const GemmASource& a, const GemmBSource& b, float beta, float* C,
+                 int64_t ldc, GemmTail* tail = nullptr) {
   const int MR = uk.mr, NR = uk.nr;
   const int64_t KC = std::min<int64_t>(uk.kc, K);
   const int64_t MC = std::min<int64_t>(uk.mc, round_up(i_end - i_begin, MR));
   const int64_t NC = std::min<int64_t>(uk.nc, round_up(j_end - j_begin, NR));
   float* pa = workspace(WorkspaceSlot::gemm_a, static_cast<size_t>(MC * KC));
   float* pb = workspace(WorkspaceSlot::gemm_b, static_cast<size_t>(NC * KC));
-  // Shared only when the last block is not the whole range: where it is, a helper would read all of the owner's
-  // B block for a panel or two, which costs more than it saves (docs/kernels.md, section 3).
+  // Shared only when the last block is not the whole range: where it is, a helper would read all of the
+  // owner's B block for a panel or two, which costs more than it saves (docs/kernels.md, section 3).
   GemmTail* share = (j_end - j_begin + NC - 1) / NC * ((K + KC - 1) / KC) >= 2 ? tail : nullptr;
   for (int64_t jc = j_begin; jc < j_end; jc += NC) {
     const int64_t nc = std::min(NC, j_end - jc);
@@ -218,15 +219,18 @@ void gemm_serial(const GemmUkernel& uk, int64_t i_begin, int64_t i_end, int64_t 
   }
 }
 
-// Operand A packed in full once, shared by the threads: the block of depth [p0, p0+kc) starts at buf + p0 * mpad
-// (every earlier block is KC deep) and holds round_up(M, MR) rows in MR-row panels, row i0's at + i0 * kc.
+// Operand A packed in full once, shared by the threads: the block of depth [p0, p0+kc) starts at buf + p0 *
+// mpad (every earlier block is KC deep) and holds round_up(M, MR) rows in MR-row panels, row i0's at + i0 *
+// kc.
 class PackedASource final : public GemmASource {
  public:
   PackedASource(const float* buf, int64_t mpad) : buf_(buf), mpad_(mpad) {}
   void pack(float* dst, int64_t i0, int64_t mc, int64_t p0, int64_t kc, int mr) const override {
     std::memcpy(dst, packed(i0, p0, kc), sizeof(float) * static_cast<size_t>(round_up(mc, mr) * kc));
   }
-  const float* packed(int64_t i0, int64_t p0, int64_t kc) const override { return buf_ + p0 * mpad_ + i0 * kc; }
+  const float* packed(int64_t i0, int64_t p0, int64_t kc) const override {
+    return buf_ + p0 * mpad_ + i0 * kc;
+  }
 
  private:
   const float* buf_;
@@ -234,8 +238,8 @@ class PackedASource final : public GemmASource {
 };
 
 // A is packed once per NC block of columns of each thread's share; when that adds up to three or more passes
-// over an A of at least kPrepackMinA floats, packing it once up front (in parallel) is cheaper; at two passes it
-// loses (measured: docs/kernels.md, section 3, KernelTuning::gemm_prepack).
+// over an A of at least kPrepackMinA floats, packing it once up front (in parallel) is cheaper; at two passes
+// it loses (measured: docs/kernels.md, section 3, KernelTuning::gemm_prepack).
 constexpr int64_t kPrepackMinA = int64_t{64} << 10;
 
 int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool split_n) {
@@ -252,18 +256,20 @@ int64_t a_pack_passes(const GemmUkernel& uk, int64_t N, int64_t chunk, bool spli
 // Whether the threads split N (each packs all of A and its share of B; the usual choice where N >= M) or M
 // (each packs its rows of A once per NC block, and all of B). A split over N gives each thread a range of the
 // columns of every row of C, which costs where
-// - rows of C are not a multiple of 64 bytes apart (or C is not 64-byte aligned): the threads' ranges then meet
+// - rows of C are not a multiple of 64 bytes apart (or C is not 64-byte aligned): the threads' ranges then
+// meet
 //   inside a cache line in some rows, and both threads write that line;
-// - rows are a multiple of a large power of two apart (4 KiB at 1024 floats): a thread's part of every row then
+// - rows are a multiple of a large power of two apart (4 KiB at 1024 floats): a thread's part of every row
+// then
 //   falls into the same fraction of the L2's sets (with rows S bytes apart and W bytes of each, all sets iff
 //   W >= gcd(S, kL2SetPeriod)), and its C tiles crowd the packed B block out of them.
 // There M is split instead, if it has at least kMinPanelsToSplitM panels a thread and N < 2M (beyond, each
-// thread's packing of all of B costs more) - for the set aliasing only where the split over N would pack A per
-// block. Where the split over N is kept although its ranges conflict (N >= 2M, or too few panels to split M), the
-// product runs into a staging copy of C whose rows are on lines and an odd number of lines apart, if the depth
-// is at least kStageMinK (one copy of M x N, two with beta != 0, against 2 M N K flops) and the ranges are whole
-// lines (else they would share lines in the copy too). The shapes and figures that set these rules:
-// docs/kernels.md, "Thread split of C".
+// thread's packing of all of B costs more) - for the set aliasing only where the split over N would pack A
+// per block. Where the split over N is kept although its ranges conflict (N >= 2M, or too few panels to split
+// M), the product runs into a staging copy of C whose rows are on lines and an odd number of lines apart, if
+// the depth is at least kStageMinK (one copy of M x N, two with beta != 0, against 2 M N K flops) and the
+// ranges are whole lines (else they would share lines in the copy too). The shapes and figures that set these
+// rules: docs/kernels.md, "Thread split of C".
 constexpr int64_t kL2SetPeriod = int64_t{64} << 10;  // bytes: this machine's 1 MiB, 16-way L2
 constexpr int64_t kMinPanelsToSplitM = 16;           // MR-row panels a thread, at least
 constexpr int64_t kStageMinK = 2048;
@@ -272,12 +278,13 @@ enum class GemmSplit { n, n_staged, m };
 // Whether the driver packs A once up front for a split over N (split_n) or M into `chunk`-wide ranges.
 bool prepacks_a(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, bool a_given_packed, bool split_n,
                 int64_t chunk) {
-  return kernel_tuning().gemm_prepack && !a_given_packed && M * K >= kPrepackMinA && a_pack_passes(uk, N, chunk, split_n) >= 3;
+  return kernel_tuning().gemm_prepack && !a_given_packed && M * K >= kPrepackMinA &&
+         a_pack_passes(uk, N, chunk, split_n) >= 3;
 }
 
-// Whether the threads' column ranges (range_bytes of each row) of a split over N conflict in C (both ways above);
-// the set aliasing only where the split over N would pack A per block (a_once_if_split_n: it reads A packed
-// once, given so or packed up front).
+// Whether the threads' column ranges (range_bytes of each row) of a split over N conflict in C (both ways
+// above); the set aliasing only where the split over N would pack A per block (a_once_if_split_n: it reads A
+// packed once, given so or packed up front).
 bool n_ranges_conflict(int64_t range_bytes, const float* C, int64_t ldc, bool a_once_if_split_n) {
   const int64_t row_bytes = ldc * static_cast<int64_t>(sizeof(float));
   const bool shared_lines = row_bytes % 64 != 0 || reinterpret_cast<uintptr_t>(C) % 64 != 0;
@@ -286,8 +293,8 @@ bool n_ranges_conflict(int64_t range_bytes, const float* C, int64_t ldc, bool a_
 }
 
 // The split of a threaded product (a_given_packed: A's source hands out packed blocks).
-GemmSplit split_for(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc, int threads,
-                    bool a_given_packed) {
+GemmSplit split_for(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, const float* C, int64_t ldc,
+                    int threads, bool a_given_packed) {
   const int64_t panels = (M + uk.mr - 1) / uk.mr;
   if (N < M && panels >= threads) return GemmSplit::m;
   const int64_t chunk_n = round_up((N + threads - 1) / threads, uk.nr);
@@ -326,8 +333,8 @@ void gemm_run(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alph
   const bool a_given_packed = a.packed(0, 0, std::min<int64_t>(uk.kc, K)) != nullptr;
   const GemmSplit how = serial ? GemmSplit::n : split_for(uk, M, N, K, C, ldc, threads, a_given_packed);
   if (how == GemmSplit::n_staged && may_stage) {
-    // Rows on lines and an odd number of lines apart: no conflict in the nested call. Each row is copied whole,
-    // so the result is the same bits as computed in place.
+    // Rows on lines and an odd number of lines apart: no conflict in the nested call. Each row is copied
+    // whole, so the result is the same bits as computed in place.
     int64_t ldt = round_up(N, 16);
     if (ldt / 16 % 2 == 0) ldt += 16;
     float* T = workspace(WorkspaceSlot::gemm_c, static_cast<size_t>(M * ldt));
@@ -354,14 +361,15 @@ void gemm_run(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alph
     }
     std::vector<GemmTail> tails(static_cast<size_t>(parts));
     parallel_for(0, parts, 1, [&](int64_t t0, int64_t t1) {
-      // Each part is marked finished as soon as it is done, and the rest of this chunk's when one throws (the later
-      // ones then never start), so that no helper waits for a block never published (parallel_for rethrows the
-      // exception on the calling thread).
+      // Each part is marked finished as soon as it is done, and the rest of this chunk's when one throws (the
+      // later ones then never start), so that no helper waits for a block never published (parallel_for
+      // rethrows the exception on the calling thread).
       struct Finisher {
         std::vector<GemmTail>& tails;
         int64_t next, end;
         void upto(int64_t t) {
-          for (; next < t; ++next) tails[static_cast<size_t>(next)].finished.store(true, std::memory_order_release);
+          for (; next < t; ++next)
+            tails[static_cast<size_t>(next)].finished.store(true, std::memory_order_release);
         }
         ~Finisher() { upto(end); }
       } finisher{tails, t0, t1};
@@ -429,11 +437,11 @@ void set_gemm_blocking(Isa isa, int64_t mc, int64_t kc, int64_t nc) {
 
 namespace {
 
-// C = alpha * A * B^T + beta * C on the dot kernel. Depth parts of a fixed length (not one per thread), summed
-// in order, so the result does not depend on the thread count; threads take (part, 4-row block) items.
+// C = alpha * A * B^T + beta * C on the dot kernel. Depth parts of a fixed length (not one per thread),
+// summed in order, so the result does not depend on the thread count; threads take (part, 4-row block) items.
 constexpr int64_t kDotPart = 4096;
-void gemm_dot(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alpha, const float* A, int64_t lda,
-              const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
+void gemm_dot(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
+              int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
   const int64_t parts = (K + kDotPart - 1) / kDotPart, row_blocks = (M + 3) / 4, mn = M * N;
   // The partial sums (at most parts * kDotMaxC floats) in the calling thread's packing workspace: the dot
   // kernel packs nothing, and the threads only write their own (part, row block) rows of it.
@@ -462,8 +470,8 @@ bool use_dot(const GemmUkernel& uk, bool trans_a, bool trans_b, int64_t M, int64
   return uk.dot && kernel_tuning().gemm_dot && !trans_a && trans_b && M * N <= kDotMaxC && K >= kDotMinK;
 }
 
-void sgemm_with(Isa isa, bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, const float* A,
-                int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
+void sgemm_with(Isa isa, bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha,
+                const float* A, int64_t lda, const float* B, int64_t ldb, float beta, float* C, int64_t ldc) {
   const GemmUkernel& uk = gemm_ukernel(isa);
   if (M > 0 && N > 0 && alpha != 0.f && use_dot(uk, trans_a, trans_b, M, N, K)) {
     gemm_dot(uk, M, N, K, alpha, A, lda, B, ldb, beta, C, ldc);

@@ -2,10 +2,12 @@
 // a micro-kernel and its tile size; packing and blocking live here, compiled without ISA flags.
 //
 // Packed layouts (zero padded to full tiles):
-//   A block (mc x kc): ceil(mc/MR) panels, each kc x MR floats: panel[p*MR + i] = op(A)(i0 + r*MR + i, p0 + p).
-//   B block (kc x nc): ceil(nc/NR) panels, each kc x NR floats: panel[p*NR + j] = op(B)(p0 + p, j0 + r*NR + j).
+//   A block (mc x kc): ceil(mc/MR) panels, each kc x MR floats: panel[p*MR + i] = op(A)(i0 + r*MR + i, p0 +
+//   p). B block (kc x nc): ceil(nc/NR) panels, each kc x NR floats: panel[p*NR + j] = op(B)(p0 + p, j0 + r*NR
+//   + j).
 // Loop order (BLIS with the roles of A and B swapped, because C is row-major and vectorised along N):
-//   jc (NC) -> pc (KC) -> pack B block (lives in L2) -> ic (MC) -> pack A block -> ir (MR) -> jr (NR) -> ukernel.
+//   jc (NC) -> pc (KC) -> pack B block (lives in L2) -> ic (MC) -> pack A block -> ir (MR) -> jr (NR) ->
+//   ukernel.
 // The MR x KC A micro-panel stays in L1 while the jr loop streams B micro-panels from L2.
 #pragma once
 
@@ -38,7 +40,8 @@ class GemmBSource {
 /// A plain row-major matrix as GEMM operand A (op = transpose when trans).
 class MatrixASource final : public GemmASource {
  public:
-  MatrixASource(const float* a, int64_t lda, bool trans, GemmPackAFn fn) : a_(a), lda_(lda), trans_(trans), fn_(fn) {}
+  MatrixASource(const float* a, int64_t lda, bool trans, GemmPackAFn fn)
+      : a_(a), lda_(lda), trans_(trans), fn_(fn) {}
   void pack(float* dst, int64_t i0, int64_t mc, int64_t p0, int64_t kc, int mr) const override;
 
  private:
@@ -50,7 +53,8 @@ class MatrixASource final : public GemmASource {
 /// A plain row-major matrix as GEMM operand B (op = transpose when trans).
 class MatrixBSource final : public GemmBSource {
  public:
-  MatrixBSource(const float* b, int64_t ldb, bool trans, GemmPackBFn fn) : b_(b), ldb_(ldb), trans_(trans), fn_(fn) {}
+  MatrixBSource(const float* b, int64_t ldb, bool trans, GemmPackBFn fn)
+      : b_(b), ldb_(ldb), trans_(trans), fn_(fn) {}
   void pack(float* dst, int64_t p0, int64_t kc, int64_t j0, int64_t nc, int nr) const override;
 
  private:
@@ -90,13 +94,13 @@ class GatherBSource final : public GemmBSource {
 };
 
 /// C(M,N) = alpha * A * B + beta * C over the given sources. When `threaded` and the problem is large enough,
-/// splits N (or M when N is narrow) across num_threads() threads with parallel_for; each thread packs into its
-/// own cached workspace. Serial when called inside a parallel region.
+/// splits N (or M when N is narrow) across num_threads() threads with parallel_for; each thread packs into
+/// its own cached workspace. Serial when called inside a parallel region.
 void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float alpha, const GemmASource& a,
                  const GemmBSource& b, float beta, float* C, int64_t ldc, bool threaded);
 
-/// The micro-kernel (with blocking) used for `isa`, from the kernel tables (dispatch.cpp); throws kg::Error if
-/// the build or this CPU lacks it. The switches and blocking tests and benchmarks change are in tuning.h.
+/// The micro-kernel (with blocking) used for `isa`, from the kernel tables (dispatch.cpp); throws kg::Error
+/// if the build or this CPU lacks it. The switches and blocking tests and benchmarks change are in tuning.h.
 const GemmUkernel& gemm_ukernel(Isa isa);
 
 /// The KernelTable::sgemm entries, one per ISA.

@@ -30,16 +30,18 @@ using ActBackwardFn = void (*)(float* gx, const float* s, const float* gy, int64
 using ScalarBackwardFn = void (*)(float* gx, const float* x, const float* gy, float s, int64_t n);
 using ReduceFn = float (*)(const float* x, int64_t n);
 /// One row of a k-smallest scan (want >= 1): list_d / list_j hold cnt <= want (distance, column) pairs sorted
-/// ascending by distance (equal distances in insertion order); d[q] for q < n is the distance of column j0 + q. Every
-/// column but `skip` whose distance is below the current worst (any finite one while cnt < want; never NaN) is
-/// inserted after its equals, in ascending column order, the worst dropping out when full. Returns the count.
+/// ascending by distance (equal distances in insertion order); d[q] for q < n is the distance of column j0 +
+/// q. Every column but `skip` whose distance is below the current worst (any finite one while cnt < want;
+/// never NaN) is inserted after its equals, in ascending column order, the worst dropping out when full.
+/// Returns the count.
 using TopkScanFn = int64_t (*)(float* list_d, int32_t* list_j, int64_t cnt, int64_t want, const float* d,
                                int64_t n, int64_t j0, int64_t skip);
 /// Softmax (log_softmax when log) of each of `rows` contiguous rows of length d: short rows (the K = 16
 /// neighbours of attentive pooling), one row at a time in a few vectors.
 using SoftmaxRowsFn = void (*)(float* y, const float* x, int64_t rows, int64_t d, bool log);
 /// Its backward from the saved output y: gx = y * (g - sum(g * y)), or g - e^y * sum(g) for log_softmax.
-using SoftmaxRowsBackwardFn = void (*)(float* gx, const float* y, const float* g, int64_t rows, int64_t d, bool log);
+using SoftmaxRowsBackwardFn = void (*)(float* gx, const float* y, const float* g, int64_t rows, int64_t d,
+                                       bool log);
 
 /// Two sums of one row, in double (the normalisation row kernels below). Trivial on purpose (no member
 /// initialisers): the ISA files return it, and must emit no inline special members the linker could share.
@@ -53,8 +55,8 @@ using NormGradStatsFn = NormSums (*)(const float* x, const float* gy, float m, i
 /// y = a * (x - m) + c.
 using NormAffineFn = void (*)(float* y, const float* x, float m, float a, float c, int64_t n);
 /// dx = k1 * gy + k2 * (x - m) + k3.
-using NormCombineFn = void (*)(float* dx, const float* x, const float* gy, float m, float k1, float k2, float k3,
-                               int64_t n);
+using NormCombineFn = void (*)(float* dx, const float* x, const float* gy, float m, float k1, float k2,
+                               float k3, int64_t n);
 
 struct KernelTable {
   Isa isa = Isa::scalar;
@@ -83,7 +85,8 @@ struct KernelTable {
   // Fused per-row passes of batch_norm / sync_batch_norm (core/ops/norm_rows.h), one sweep each. The sums
   // are returned in double; the SIMD versions add the terms in float vectors over blocks of 1024 values (32
   // or 64 terms per lane) and fold each block into double, so the error is that of a short float sum per
-  // block (the ref adds every term in double). affine/combine: in place (y == x, dx == x or dx == gy) allowed.
+  // block (the ref adds every term in double). affine/combine: in place (y == x, dx == x or dx == gy)
+  // allowed.
   NormStatsFn norm_stats = nullptr;
   NormGradStatsFn norm_grad_stats = nullptr;
   NormAffineFn norm_affine = nullptr;

@@ -1,10 +1,11 @@
-// Winograd F(2x2, 3x3) convolution driver (see winograd.h). Per chunk of tiles: the input transform writes V_xi
-// straight into packed B panels (32 tiles wide, depth = input channels), the ISA's micro-kernel runs the 16 GEMMs M_xi
-// = U_xi * V_xi against the transformed weights U (packed as A panels once per call), and the output transform turns
-// each tile's 16 values of M into its 2 x 2 outputs. Many chunks: each thread takes whole chunks, with V and M in its
-// own L2-sized buffers. Few (small images): the chunk's three phases each run in parallel (channels, then (xi, row
-// block) pairs, then output channels). Either way every output is computed by the same operations in the same order, so
-// the result does not depend on the thread count or the schedule.
+// Winograd F(2x2, 3x3) convolution driver (see winograd.h). Per chunk of tiles: the input transform writes
+// V_xi straight into packed B panels (32 tiles wide, depth = input channels), the ISA's micro-kernel runs the
+// 16 GEMMs M_xi = U_xi * V_xi against the transformed weights U (packed as A panels once per call), and the
+// output transform turns each tile's 16 values of M into its 2 x 2 outputs. Many chunks: each thread takes
+// whole chunks, with V and M in its own L2-sized buffers. Few (small images): the chunk's three phases each
+// run in parallel (channels, then (xi, row block) pairs, then output channels). Either way every output is
+// computed by the same operations in the same order, so the result does not depend on the thread count or the
+// schedule.
 #include "core/kernels/winograd.h"
 
 #include <algorithm>
@@ -22,28 +23,29 @@
 namespace kg::kernels_detail {
 namespace {
 
-
-constexpr int kXi = 16;         // transformed values per tile
-constexpr int kPanel = 32;      // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
-constexpr int64_t kXiPad = 32;  // floats between consecutive U_xi, V_xi and M_xi beyond their sizes (64-byte aligned)
+constexpr int kXi = 16;     // transformed values per tile
+constexpr int kPanel = 32;  // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
+constexpr int64_t kXiPad =
+    32;  // floats between consecutive U_xi, V_xi and M_xi beyond their sizes (64-byte aligned)
 // Depth block of the GEMMs: an MR x kKc A sub-panel stays in L1 while the chunk's B panels stream from L2.
 constexpr int64_t kKc = 384;
-// The chunked schedule (threads take whole chunks, each re-reading all of U): only while U fits in L2 next to one
-// thread's V and M of a chunk (kChunkBytes).
+// The chunked schedule (threads take whole chunks, each re-reading all of U): only while U fits in L2 next to
+// one thread's V and M of a chunk (kChunkBytes).
 constexpr int64_t kChunkedMaxWeightBytes = int64_t{512} << 10;
 constexpr int64_t kChunkBytes = int64_t{1} << 20;
-// The phase-parallel schedule (threads share a chunk; U is streamed once per chunk): each V_xi of the chunk, which one
-// thread's GEMMs of that xi re-read for every row block, at most 1.5 MiB (sized for the Intel VM's 2 MiB L2; on the
-// issues' Zen 5, 1 MiB L2, 768 KiB measured no better: docs/benchmarks.md); at most kSharedMaxBytes of V and M.
+// The phase-parallel schedule (threads share a chunk; U is streamed once per chunk): each V_xi of the chunk,
+// which one thread's GEMMs of that xi re-read for every row block, at most 1.5 MiB (sized for the Intel VM's
+// 2 MiB L2; on the issues' Zen 5, 1 MiB L2, 768 KiB measured no better: docs/benchmarks.md); at most
+// kSharedMaxBytes of V and M.
 constexpr int64_t kSharedVxiBytes = int64_t{3} << 19;
 constexpr int64_t kSharedMaxBytes = int64_t{32} << 20;
 // Fewest input and output channels for which the GEMMs outweigh the transforms (measured: docs/kernels.md).
 constexpr int64_t kMinChannels = 32;
-// Fewest tiles (over the batch): with fewer the GEMMs are too narrow and the padding of the last panel and of an odd
-// output height weighs too much (docs/kernels.md, "Winograd thresholds").
+// Fewest tiles (over the batch): with fewer the GEMMs are too narrow and the padding of the last panel and of
+// an odd output height weighs too much (docs/kernels.md, "Winograd thresholds").
 constexpr int64_t kMinTiles = 96;
-// Least work, tiles x C x O: below, the fixed costs (the weight transform, three or four parallel regions) outweigh
-// the GEMMs' saving (docs/kernels.md, "Winograd thresholds").
+// Least work, tiles x C x O: below, the fixed costs (the weight transform, three or four parallel regions)
+// outweigh the GEMMs' saving (docs/kernels.md, "Winograd thresholds").
 constexpr int64_t kMinWork = int64_t{1} << 20;
 // Backward weight, shared chunks: V and GY of one chunk of tiles (the GEMMs' depth), in L3.
 constexpr int64_t kGradChunkBytes = int64_t{16} << 20;
@@ -52,18 +54,21 @@ constexpr int64_t kGradChunkBytes = int64_t{16} << 20;
 constexpr int64_t kGradSliceChunkBytes = int64_t{1} << 20;
 constexpr int64_t kGradSliceMaxWeightBytes = int64_t{1} << 20;
 constexpr int64_t kGradMaxSlices = 8;
-// Fewest channels each way and tiles for the backward weight: below, packing V and GY (transposed: the GEMMs run
-// over the tiles) and the transforms cost about as much as the GEMMs save (docs/kernels.md, "Winograd thresholds").
+// Fewest channels each way and tiles for the backward weight: below, packing V and GY (transposed: the GEMMs
+// run over the tiles) and the transforms cost about as much as the GEMMs save (docs/kernels.md, "Winograd
+// thresholds").
 constexpr int64_t kGradMinChannels = 128;
 constexpr int64_t kGradMinTiles = 256;
 
-// Floats between consecutive U_xi: their size plus kXiPad (at 512 channels they were exactly 1 MiB apart, so the
-// weight transform's 16 stores per channel all fell into one L1 set; docs/kernels.md, "Winograd thresholds").
+// Floats between consecutive U_xi: their size plus kXiPad (at 512 channels they were exactly 1 MiB apart, so
+// the weight transform's 16 stores per channel all fell into one L1 set; docs/kernels.md, "Winograd
+// thresholds").
 int64_t u_xi_stride(int64_t nob, int64_t C, int64_t MR) { return nob * C * MR + kXiPad; }
 
-// U_xi(o, c) = (G g G^T)_xi of g = the 3x3 kernel of (o, c) into A panels: up[((xi * nob + o / MR) * C + c) * MR + o %
-// MR], rows o >= O zero. Each row block is first packed as rows of the (O x 9C) matrix w (or its flipped transpose) by
-// the ISA's transposing packers, which puts the 3x3 kernels of MR output channels in adjacent lanes.
+// U_xi(o, c) = (G g G^T)_xi of g = the 3x3 kernel of (o, c) into A panels: up[((xi * nob + o / MR) * C + c) *
+// MR + o % MR], rows o >= O zero. Each row block is first packed as rows of the (O x 9C) matrix w (or its
+// flipped transpose) by the ISA's transposing packers, which puts the 3x3 kernels of MR output channels in
+// adjacent lanes.
 void transform_weights(float* up, const float* w, bool flipped, const Conv2dShape& s, const GemmUkernel& uk,
                        int64_t nob) {
   const int64_t C = s.C, O = s.O, MR = uk.mr, depth = 9 * C;
@@ -88,10 +93,10 @@ WinoGeom geom_of(const Conv2dShape& s) {
 }
 int64_t tile_count(const WinoGeom& g) { return g.B * g.TY * g.TX; }
 
-// gw(o, c) = G^T W(o, c) G of the 4 x 4 values W_xi(o, c) = w[xi*xi_stride + o*C + c], G^T = [1 1/2 1/2 0; 0 1/2
-// -1/2 0; 0 1/2 1/2 1]: the adjoint of the weight transform. Blocks of 16 channels: 16 contiguous loads per xi,
-// and the block's 16 x 9 results are one contiguous stretch of gw (element by element over 16 planes 1 MiB
-// apart, this was 39 % of a 512->512 15x20 backward weight).
+// gw(o, c) = G^T W(o, c) G of the 4 x 4 values W_xi(o, c) = w[xi*xi_stride + o*C + c], G^T = [1 1/2 1/2 0; 0
+// 1/2 -1/2 0; 0 1/2 1/2 1]: the adjoint of the weight transform. Blocks of 16 channels: 16 contiguous loads
+// per xi, and the block's 16 x 9 results are one contiguous stretch of gw (element by element over 16 planes
+// 1 MiB apart, this was 39 % of a 512->512 15x20 backward weight).
 void untransform_weight_grad(float* gw, const float* w, int64_t xi_stride, const Conv2dShape& s) {
   constexpr int64_t kBlock = 16;
   parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
@@ -99,7 +104,8 @@ void untransform_weight_grad(float* gw, const float* w, int64_t xi_stride, const
       for (int64_t c0 = 0; c0 < s.C; c0 += kBlock) {
         const int64_t n = std::min(kBlock, s.C - c0);
         float u[kXi][kBlock], out[9][kBlock];
-        for (int xi = 0; xi < kXi; ++xi) std::memcpy(u[xi], w + xi * xi_stride + o * s.C + c0, sizeof(float) * n);
+        for (int xi = 0; xi < kXi; ++xi)
+          std::memcpy(u[xi], w + xi * xi_stride + o * s.C + c0, sizeof(float) * n);
         for (int64_t l = 0; l < n; ++l) {
           float r[3][4];  // G^T U
           for (int j = 0; j < 4; ++j) {
@@ -129,9 +135,10 @@ struct Plan {
   size_t v_size = 0, m_size = 0;
 };
 
-// GEMM items [i0, i1) of a chunk with np panels: item = (xi, row block); M_xi rows of the block over all panels.
-void chunk_gemm(const Plan& p, const GemmUkernel& uk, const float* up, const float* v, float* m, int64_t np, int64_t i0,
-                int64_t i1) {
+// GEMM items [i0, i1) of a chunk with np panels: item = (xi, row block); M_xi rows of the block over all
+// panels.
+void chunk_gemm(const Plan& p, const GemmUkernel& uk, const float* up, const float* v, float* m, int64_t np,
+                int64_t i0, int64_t i1) {
   const int64_t C = p.g.C;
   for (int64_t item = i0; item < i1; ++item) {
     const int64_t xi = item / p.nob, blk = item - xi * p.nob;
@@ -162,14 +169,15 @@ void zero_tail(const Plan& p, float* v, int64_t n) {
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk) {
   const int64_t tiles = tile_count(geom_of(s));
   const int64_t chunk_tiles = kernel_tuning().winograd_chunk_tiles;
-  return kernel_tuning().conv_winograd && uk.wino.input && uk.wino.output && uk.wino.weights && uk.wino.grad && uk.mr <= 16 &&
-         uk.nr == kPanel && s.KH == 3 && s.KW == 3 && s.stride_h == 1 && s.stride_w == 1 && s.dil_h == 1 &&
-         s.dil_w == 1 && s.pad_h <= 2 && s.pad_w <= 2 && s.C >= kMinChannels && s.O >= kMinChannels &&
+  return kernel_tuning().conv_winograd && uk.wino.input && uk.wino.output && uk.wino.weights &&
+         uk.wino.grad && uk.mr <= 16 && uk.nr == kPanel && s.KH == 3 && s.KW == 3 && s.stride_h == 1 &&
+         s.stride_w == 1 && s.dil_h == 1 && s.dil_w == 1 && s.pad_h <= 2 && s.pad_w <= 2 &&
+         s.C >= kMinChannels && s.O >= kMinChannels &&
          (chunk_tiles > 0 || (tiles >= kMinTiles && tiles * s.C * s.O >= kMinWork));
 }
 
-void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, const float* bias, const Conv2dShape& s,
-                     const GemmUkernel& uk) {
+void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, const float* bias,
+                     const Conv2dShape& s, const GemmUkernel& uk) {
   KG_CHECK(winograd_applies(s, uk), "conv2d_winograd: shape or ISA not supported");
   Plan p;
   p.g = geom_of(s);
@@ -186,7 +194,8 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
     chunked = p.tiles > kernel_tuning().winograd_chunk_tiles;
     chunk = kernel_tuning().winograd_chunk_tiles;
   } else if (!chunked) {
-    chunk = std::max<int64_t>(kPanel, std::min(kSharedVxiBytes / (4 * s.C), kSharedMaxBytes / per_tile_bytes));
+    chunk =
+        std::max<int64_t>(kPanel, std::min(kSharedVxiBytes / (4 * s.C), kSharedMaxBytes / per_tile_bytes));
     // As few chunks as that allows, of equal size (U is streamed once per chunk).
     const int64_t n = (p.tiles + chunk - 1) / chunk;
     chunk = round_up((p.tiles + n - 1) / n, kPanel);
@@ -238,19 +247,20 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
 
 bool winograd_backward_weight_applies(const Conv2dShape& s, const GemmUkernel& uk) {
   const int64_t tiles = tile_count(geom_of(s));
-  return winograd_applies(s, uk) &&
-         (kernel_tuning().winograd_chunk_tiles > 0 || (std::min(s.C, s.O) >= kGradMinChannels && tiles >= kGradMinTiles));
+  return winograd_applies(s, uk) && (kernel_tuning().winograd_chunk_tiles > 0 ||
+                                     (std::min(s.C, s.O) >= kGradMinChannels && tiles >= kGradMinTiles));
 }
 
 void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x, const Conv2dShape& s,
                                      const GemmUkernel& uk) {
-  KG_CHECK(winograd_backward_weight_applies(s, uk), "conv2d_winograd_backward_weight: shape or ISA not supported");
+  KG_CHECK(winograd_backward_weight_applies(s, uk),
+           "conv2d_winograd_backward_weight: shape or ISA not supported");
   const WinoGeom g = geom_of(s);
   // W_xi planes kXiPad floats further apart than their size (at 512 channels 1 MiB apart: one L1 set).
   const int64_t tiles = tile_count(g), w_xi = s.O * s.C + kXiPad, w_size = kXi * w_xi;
-  // W_xi (O x C) += GY_xi (O x n) * V_xi^T over chunks of n tiles (the GEMMs' depth), V and GY in plain rows of
-  // ld floats over the chunk's tiles. Chunk sizes and slices depend on the shape alone, so the sums' order (chunk
-  // after chunk, each in the GEMM's depth order, then the slices in order) does too.
+  // W_xi (O x C) += GY_xi (O x n) * V_xi^T over chunks of n tiles (the GEMMs' depth), V and GY in plain rows
+  // of ld floats over the chunk's tiles. Chunk sizes and slices depend on the shape alone, so the sums' order
+  // (chunk after chunk, each in the GEMM's depth order, then the slices in order) does too.
   const auto accumulate = [&](float* v, float* gt, int64_t ld, int64_t t0, int64_t n, float* wt, bool first,
                               bool parallel) {
     const auto transforms = [&](int64_t k0, int64_t k1) {  // input channels, then output channels
@@ -273,12 +283,14 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
     }
   };
   float* wt = nullptr;
-  const int64_t slice_chunk = kernel_tuning().winograd_chunk_tiles > 0
-                                  ? kernel_tuning().winograd_chunk_tiles
-                                  : std::max<int64_t>(64, kGradSliceChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16);
+  const int64_t slice_chunk =
+      kernel_tuning().winograd_chunk_tiles > 0
+          ? kernel_tuning().winograd_chunk_tiles
+          : std::max<int64_t>(64, kGradSliceChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16);
   const int64_t slices = std::min<int64_t>(kGradMaxSlices, tiles / (4 * slice_chunk));
   if (w_size * 4 <= kGradSliceMaxWeightBytes && slices >= 2) {
-    // Slices of the tiles, one thread each, every chunk in that thread's L2: per-slice sums W_k, added in order.
+    // Slices of the tiles, one thread each, every chunk in that thread's L2: per-slice sums W_k, added in
+    // order.
     const int64_t per_slice = (tiles + slices - 1) / slices;
     float* wk = workspace(WorkspaceSlot::conv_w, static_cast<size_t>(slices * w_size));
     parallel_for(0, slices, 1, [&](int64_t k0, int64_t k1) {
@@ -287,8 +299,8 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
       for (int64_t k = k0; k < k1; ++k) {
         const int64_t end = std::min(tiles, (k + 1) * per_slice);
         for (int64_t t0 = k * per_slice; t0 < end; t0 += slice_chunk)
-          accumulate(v, gt, slice_chunk, t0, std::min(slice_chunk, end - t0), wk + k * w_size, t0 == k * per_slice,
-                     false);
+          accumulate(v, gt, slice_chunk, t0, std::min(slice_chunk, end - t0), wk + k * w_size,
+                     t0 == k * per_slice, false);
       }
     });
     run_elementwise(w_size, [&](int64_t i0, int64_t i1) {
@@ -298,7 +310,9 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
     wt = wk;
   } else {
     // Shared chunks: both transforms split over the channels, then the 16 GEMMs over the threads.
-    int64_t chunk = kernel_tuning().winograd_chunk_tiles > 0 ? kernel_tuning().winograd_chunk_tiles : kGradChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16;
+    int64_t chunk = kernel_tuning().winograd_chunk_tiles > 0
+                        ? kernel_tuning().winograd_chunk_tiles
+                        : kGradChunkBytes / (kXi * (s.C + s.O) * 4) / 16 * 16;
     chunk = std::min(std::max<int64_t>(chunk, 64), round_up(tiles, 16));
     float* v = workspace(WorkspaceSlot::conv_col, static_cast<size_t>(kXi * s.C * chunk));
     float* gt = workspace(WorkspaceSlot::conv_acc, static_cast<size_t>(kXi * s.O * chunk));
@@ -310,4 +324,3 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
 }
 
 }  // namespace kg::kernels_detail
-

@@ -180,12 +180,14 @@ struct SoftplusBackward final : autograd::Node {
 Tensor leaky_relu(const Tensor& x, double slope) {
   Tensor xc = contig(x);
   Tensor y;
-  if (xc.dtype() == DType::f32) {  // the SIMD table entry (the plain loop below ran scalar: 16% of RandLA-Net)
+  if (xc.dtype() ==
+      DType::f32) {  // the SIMD table entry (the plain loop below ran scalar: 16% of RandLA-Net)
     y = empty(xc.shape(), DType::f32);
     float* o = y.data<float>();
     const float* p = xc.data<float>();
     const ScalarFn fn = kernels().leaky_relu;
-    run_elementwise(y.numel(), [&](int64_t b, int64_t e) { fn(o + b, p + b, static_cast<float>(slope), e - b); });
+    run_elementwise(y.numel(),
+                    [&](int64_t b, int64_t e) { fn(o + b, p + b, static_cast<float>(slope), e - b); });
   } else {
     y = map1(xc, "leaky_relu", [slope](auto v) { return v > 0 ? v : static_cast<decltype(v)>(slope) * v; });
   }

@@ -85,8 +85,8 @@ Conv2dShape conv2d_shape(const Tensor& x, const Tensor& w, const Conv2dOptions& 
 Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dOptions& opt) {
   KG_CHECK(x.dim() == 4, "conv2d: expected x (B, C, H, W), got ", shape_str(x.shape()));
   KG_CHECK(w.dim() == 4, "conv2d: expected w (O, C, KH, KW), got ", shape_str(w.shape()));
-  KG_CHECK(x.size(1) == w.size(1), "conv2d: x ", shape_str(x.shape()), " has ", x.size(1),
-           " channels but w ", shape_str(w.shape()), " expects ", w.size(1), " (groups = 1 only)");
+  KG_CHECK(x.size(1) == w.size(1), "conv2d: x ", shape_str(x.shape()), " has ", x.size(1), " channels but w ",
+           shape_str(w.shape()), " expects ", w.size(1), " (groups = 1 only)");
   KG_CHECK(x.dtype() == DType::f32 || x.dtype() == DType::f64, "conv2d: expected f32 or f64 x, got ",
            dtype_name(x.dtype()));
   check_same_dtype(w, x, "w", "conv2d");
@@ -152,14 +152,14 @@ struct Pointwise1dBackward final : autograd::Node {
       if (needs_grad(0)) {  // gx_b (C, N) = w^T (C, O) * gy_b (O, N)
         Tensor gx = empty({B, C, N}, gy.dtype());
         const std::vector<int64_t> off_c = offsets(B, C * N);
-        detail::batched_gemm<T>(B, C, N, O, T(1), w.data<T>(), flipped(ow), zeros_b.data(), gy.data<T>(), {false, N},
-                                off_g.data(), T(0), gx.data<T>(), N, off_c.data());
+        detail::batched_gemm<T>(B, C, N, O, T(1), w.data<T>(), flipped(ow), zeros_b.data(), gy.data<T>(),
+                                {false, N}, off_g.data(), T(0), gx.data<T>(), N, off_c.data());
         out[0] = gx;
       }
       if (needs_grad(1)) {  // gw (O, C) = sum_b gy_b (O, N) * x_b^T (N, C)
         Tensor gw = B == 0 ? zeros({O, C}, gy.dtype()) : empty({O, C}, gy.dtype());  // empty batch: 0
-        detail::batched_gemm<T>(B, O, C, N, T(1), gy.data<T>(), {false, N}, off_g.data(), x.data<T>(), flipped(ox),
-                                off_x.data(), T(0), gw.data<T>(), C, zeros_b.data());
+        detail::batched_gemm<T>(B, O, C, N, T(1), gy.data<T>(), {false, N}, off_g.data(), x.data<T>(),
+                                flipped(ox), off_x.data(), T(0), gw.data<T>(), C, zeros_b.data());
         out[1] = gw.view(w_shape);
       }
     });
@@ -174,10 +174,10 @@ struct Pointwise1dBackward final : autograd::Node {
 
 Tensor conv1d_1x1(const Tensor& x, const Tensor& w, const Tensor& bias) {
   KG_CHECK(x.dim() == 3, "conv1d_1x1: expected x (B, C, N), got ", shape_str(x.shape()));
-  KG_CHECK(w.dim() == 2 || (w.dim() == 3 && w.size(2) == 1), "conv1d_1x1: expected w (O, C, 1) or (O, C), got ",
-           shape_str(w.shape()));
-  KG_CHECK(x.size(1) == w.size(1), "conv1d_1x1: x ", shape_str(x.shape()), " has ", x.size(1), " channels but w ",
-           shape_str(w.shape()), " expects ", w.size(1));
+  KG_CHECK(w.dim() == 2 || (w.dim() == 3 && w.size(2) == 1),
+           "conv1d_1x1: expected w (O, C, 1) or (O, C), got ", shape_str(w.shape()));
+  KG_CHECK(x.size(1) == w.size(1), "conv1d_1x1: x ", shape_str(x.shape()), " has ", x.size(1),
+           " channels but w ", shape_str(w.shape()), " expects ", w.size(1));
   KG_CHECK(x.dtype() == DType::f32 || x.dtype() == DType::f64, "conv1d_1x1: expected f32 or f64 x, got ",
            dtype_name(x.dtype()));
   check_same_dtype(w, x, "w", "conv1d_1x1");
@@ -199,13 +199,14 @@ Tensor conv1d_1x1(const Tensor& x, const Tensor& w, const Tensor& bias) {
       const Tensor bc = bias.detach().contiguous();
       const T* pb = bc.data<T>();
       T* py = y.data<T>();
-      parallel_for(0, B * O, std::max<int64_t>(1, 8192 / std::max<int64_t>(N, 1)), [&](int64_t r0, int64_t r1) {
-        for (int64_t r = r0; r < r1; ++r) std::fill(py + r * N, py + (r + 1) * N, pb[r % O]);
-      });
+      parallel_for(0, B * O, std::max<int64_t>(1, 8192 / std::max<int64_t>(N, 1)),
+                   [&](int64_t r0, int64_t r1) {
+                     for (int64_t r = r0; r < r1; ++r) std::fill(py + r * N, py + (r + 1) * N, pb[r % O]);
+                   });
       beta = T(1);
     }
-    detail::batched_gemm<T>(B, O, N, C, T(1), wd.data<T>(), ow, zeros_b.data(), xd.data<T>(), ox, off_x.data(), beta,
-                            y.data<T>(), N, off_y.data());
+    detail::batched_gemm<T>(B, O, N, C, T(1), wd.data<T>(), ow, zeros_b.data(), xd.data<T>(), ox,
+                            off_x.data(), beta, y.data<T>(), N, off_y.data());
   });
   autograd::record<Pointwise1dBackward>(y, {x, w, bias}, [&](Pointwise1dBackward& n) {
     n.x = xd;

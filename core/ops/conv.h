@@ -24,7 +24,8 @@ Conv2dOptions conv2d_opts(int64_t stride = 1, int64_t padding = 0, int64_t dilat
 /// Throws kg::Error on wrong ranks, channel mismatch, bad stride/padding/dilation or an empty output.
 Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dOptions& opt);
 
-/// The kernel-level shape of conv2d(x, w, ..., opt): x (B, C, H, W), w (O, C, KH, KW). No checks (conv2d checks).
+/// The kernel-level shape of conv2d(x, w, ..., opt): x (B, C, H, W), w (O, C, KH, KW). No checks (conv2d
+/// checks).
 Conv2dShape conv2d_shape(const Tensor& x, const Tensor& w, const Conv2dOptions& opt);
 inline Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias = Tensor(), int64_t stride = 1,
                      int64_t padding = 0, int64_t dilation = 1) {

@@ -1,4 +1,5 @@
-// dropout / dropout2d: one mask draw per element (or per (b, c) plane) in row-major order, saved for backward.
+// dropout / dropout2d: one mask draw per element (or per (b, c) plane) in row-major order, saved for
+// backward.
 #include "core/ops/dropout.h"
 
 #include "core/autograd/node.h"

@@ -1,4 +1,5 @@
-// Dropout: inverted dropout of elements (dropout) or of whole channels (dropout2d), masks drawn from a Generator.
+// Dropout: inverted dropout of elements (dropout) or of whole channels (dropout2d), masks drawn from a
+// Generator.
 #pragma once
 
 #include "core/tensor.h"

@@ -130,7 +130,8 @@ struct EdgeBnMishMaxBackward final : autograd::Node {
       parallel_for(0, d.O, grain_for(d.B * d.M), [&](int64_t o0, int64_t o1) {
         std::vector<T> z(static_cast<size_t>(d.M));
         for (int64_t o = o0; o < o1; ++o) {
-          const T sc = static_cast<T>(scale[static_cast<size_t>(o)]), sh = static_cast<T>(shift[static_cast<size_t>(o)]);
+          const T sc = static_cast<T>(scale[static_cast<size_t>(o)]),
+                  sh = static_cast<T>(shift[static_cast<size_t>(o)]);
           const double mu = mean[static_cast<size_t>(o)], rs = rstd[static_cast<size_t>(o)];
           double s1 = 0, s2 = 0;
           for (int64_t b = 0; b < d.B; ++b) {
@@ -139,7 +140,8 @@ struct EdgeBnMishMaxBackward final : autograd::Node {
             const T* tr = pt + r * d.N;
             const int32_t* ir = pi + b * d.M * d.K;
             const int32_t* ar = pa + r * d.M;
-            for (int64_t m = 0; m < d.M; ++m) z[static_cast<size_t>(m)] = (cr[m] - tr[ir[m * d.K + ar[m]]]) * sc + sh;
+            for (int64_t m = 0; m < d.M; ++m)
+              z[static_cast<size_t>(m)] = (cr[m] - tr[ir[m * d.K + ar[m]]]) * sc + sh;
             mish_grad(ph + r * d.M, z.data(), pg + r * d.M, d.M);
             for (int64_t m = 0; m < d.M; ++m) {
               const double e = static_cast<double>(cr[m] - tr[ir[m * d.K + ar[m]]]);
@@ -217,15 +219,15 @@ void check_channel(const Tensor& t, int64_t O, DType dt, const char* what) {
   if (!t.defined()) return;
   KG_CHECK(t.dim() == 1 && t.size(0) == O, "edge_bn_mish_max: ", what, " must be (", O, "), got ",
            shape_str(t.shape()));
-  KG_CHECK(t.dtype() == dt, "edge_bn_mish_max: ", what, " dtype ", dtype_name(t.dtype()), " differs from feats' ",
-           dtype_name(dt));
+  KG_CHECK(t.dtype() == dt, "edge_bn_mish_max: ", what, " dtype ", dtype_name(t.dtype()),
+           " differs from feats' ", dtype_name(dt));
 }
 
 }  // namespace
 
 Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor& idx, const Tensor& weight,
-                        const Tensor& bias, const Tensor& running_mean, const Tensor& running_var, bool training,
-                        double momentum, double eps) {
+                        const Tensor& bias, const Tensor& running_mean, const Tensor& running_var,
+                        bool training, double momentum, double eps) {
   KG_CHECK(feats.defined() && feats.dim() == 3, "edge_bn_mish_max: expected feats (B, O, N), got ",
            feats.defined() ? shape_str(feats.shape()) : std::string("undefined"));
   KG_CHECK(feats.dtype() == DType::f32 || feats.dtype() == DType::f64,
@@ -234,15 +236,18 @@ Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor&
   d.B = feats.size(0);
   d.O = feats.size(1);
   d.N = feats.size(2);
-  KG_CHECK(idx.defined() && idx.dim() == 3 && idx.dtype() == DType::i64 && idx.size(0) == d.B && idx.size(2) >= 1,
-           "edge_bn_mish_max: expected idx (B = ", d.B, ", M, K >= 1) i64, got ",
-           idx.defined() ? shape_str(idx.shape()) + " " + dtype_name(idx.dtype()) : std::string("undefined"));
+  KG_CHECK(
+      idx.defined() && idx.dim() == 3 && idx.dtype() == DType::i64 && idx.size(0) == d.B && idx.size(2) >= 1,
+      "edge_bn_mish_max: expected idx (B = ", d.B, ", M, K >= 1) i64, got ",
+      idx.defined() ? shape_str(idx.shape()) + " " + dtype_name(idx.dtype()) : std::string("undefined"));
   d.M = idx.size(1);
   d.K = idx.size(2);
   KG_CHECK(centre.defined() && centre.dim() == 3 && centre.size(0) == d.B && centre.size(1) == d.O &&
                centre.size(2) == d.M && centre.dtype() == feats.dtype(),
            "edge_bn_mish_max: expected centre (", d.B, ", ", d.O, ", ", d.M, ") ", dtype_name(feats.dtype()),
-           ", got ", centre.defined() ? shape_str(centre.shape()) + " " + dtype_name(centre.dtype()) : std::string("undefined"));
+           ", got ",
+           centre.defined() ? shape_str(centre.shape()) + " " + dtype_name(centre.dtype())
+                            : std::string("undefined"));
   KG_CHECK(d.N <= INT32_MAX, "edge_bn_mish_max: N = ", d.N, " points is more than the 2^31 - 1 supported");
   check_channel(weight, d.O, feats.dtype(), "weight");
   check_channel(bias, d.O, feats.dtype(), "bias");
@@ -254,8 +259,10 @@ Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor&
   KG_CHECK(!have_running || (!running_mean.requires_grad() && !running_var.requires_grad()),
            "edge_bn_mish_max: running stats must not require grad (they are buffers updated in place)");
   const bool batch_stats = training || !have_running;
-  KG_CHECK(!batch_stats || d.edges() > 1, "edge_bn_mish_max: expected more than 1 edge per channel for batch "
-           "statistics, got idx ", shape_str(idx.shape()));
+  KG_CHECK(!batch_stats || d.edges() > 1,
+           "edge_bn_mish_max: expected more than 1 edge per channel for batch "
+           "statistics, got idx ",
+           shape_str(idx.shape()));
   KG_CHECK(eps >= 0, "edge_bn_mish_max: eps must be >= 0, got ", eps);
 
   // i32 copy of idx, validated (half the bytes of i64 in the passes over the edges).
@@ -279,7 +286,8 @@ Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor&
     const T* pc = cc.data<T>();
     const T* pt = tc.data<T>();
     const int32_t* pi = idx32.data<int32_t>();
-    const Tensor wc = weight.defined() ? contig(weight) : Tensor(), bc = bias.defined() ? contig(bias) : Tensor();
+    const Tensor wc = weight.defined() ? contig(weight) : Tensor(),
+                 bc = bias.defined() ? contig(bias) : Tensor();
     const T* pw = wc.defined() ? wc.data<T>() : nullptr;
     const T* pb = bc.defined() ? bc.data<T>() : nullptr;
     if (batch_stats && d.M > 0) {
@@ -297,7 +305,8 @@ Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor&
       }
     } else if (!batch_stats) {
       for (int64_t o = 0; o < d.O; ++o) {
-        mean[static_cast<size_t>(o)] = static_cast<double>(running_mean.data<T>()[o * running_mean.stride(0)]);
+        mean[static_cast<size_t>(o)] =
+            static_cast<double>(running_mean.data<T>()[o * running_mean.stride(0)]);
         var[static_cast<size_t>(o)] = static_cast<double>(running_var.data<T>()[o * running_var.stride(0)]);
       }
     }
@@ -320,7 +329,8 @@ Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor&
       int32_t bi[kMChunk];
       for (int64_t r = r0; r < r1; ++r) {
         const int64_t b = r / d.O, o = r % d.O;
-        const T sc = static_cast<T>(scale[static_cast<size_t>(o)]), sh = static_cast<T>(shift[static_cast<size_t>(o)]);
+        const T sc = static_cast<T>(scale[static_cast<size_t>(o)]),
+                sh = static_cast<T>(shift[static_cast<size_t>(o)]);
         const T* cr = pc + r * d.M;
         const T* tr = pt + r * d.N;
         const int32_t* ir = pi + b * d.M * d.K;
@@ -343,7 +353,8 @@ Tensor edge_bn_mish_max(const Tensor& centre, const Tensor& feats, const Tensor&
             }
           for (int64_t m = 0; m < mc; ++m) bi[m] = 0;
           for (int64_t k = d.K; k-- > 0;)
-            for (int64_t m = 0; m < mc; ++m) bi[m] = zp[k * mc + m] == best[m] ? static_cast<int32_t>(k) : bi[m];
+            for (int64_t m = 0; m < mc; ++m)
+              bi[m] = zp[k * mc + m] == best[m] ? static_cast<int32_t>(k) : bi[m];
           for (int64_t m = 0; m < mc; ++m) {
             int32_t a = bi[m];
             if (nan) {  // rare: NaN features; the scalar rule makes the first NaN the maximum

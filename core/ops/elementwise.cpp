@@ -53,20 +53,20 @@ void binary_rows(const Tensor& out, const Tensor& a, const Tensor& b, Row row) {
 
 template <class TO, class TA, class TB, class F>
 void binary_map(const Tensor& out, const Tensor& a, const Tensor& b, F f) {
-  binary_rows<TO, TA, TB>(out, a, b, [&](TO* o, const TA* x, const TB* y, const std::array<int64_t, 3>& st,
-                                         int64_t len) {
-    if (st[0] == 1 && st[1] == 1 && st[2] == 1) {
-      for (int64_t i = 0; i < len; ++i) o[i] = f(x[i], y[i]);
-    } else if (st[0] == 1 && st[1] == 1 && st[2] == 0) {
-      const TB yv = *y;
-      for (int64_t i = 0; i < len; ++i) o[i] = f(x[i], yv);
-    } else if (st[0] == 1 && st[1] == 0 && st[2] == 1) {
-      const TA xv = *x;
-      for (int64_t i = 0; i < len; ++i) o[i] = f(xv, y[i]);
-    } else {
-      for (int64_t i = 0; i < len; ++i) o[i * st[0]] = f(x[i * st[1]], y[i * st[2]]);
-    }
-  });
+  binary_rows<TO, TA, TB>(
+      out, a, b, [&](TO* o, const TA* x, const TB* y, const std::array<int64_t, 3>& st, int64_t len) {
+        if (st[0] == 1 && st[1] == 1 && st[2] == 1) {
+          for (int64_t i = 0; i < len; ++i) o[i] = f(x[i], y[i]);
+        } else if (st[0] == 1 && st[1] == 1 && st[2] == 0) {
+          const TB yv = *y;
+          for (int64_t i = 0; i < len; ++i) o[i] = f(x[i], yv);
+        } else if (st[0] == 1 && st[1] == 0 && st[2] == 1) {
+          const TA xv = *x;
+          for (int64_t i = 0; i < len; ++i) o[i] = f(xv, y[i]);
+        } else {
+          for (int64_t i = 0; i < len; ++i) o[i * st[0]] = f(x[i * st[1]], y[i * st[2]]);
+        }
+      });
 }
 
 /// out[i] = f(x[i]); out contiguous with x's shape.
@@ -134,21 +134,23 @@ Tensor binary_forward(Bin op, const Tensor& a, const Tensor& b, const char* name
     // training step).
     const BinaryFn fn = table_fn(op);
     const KernelTable& k = kernels();
-    const ScalarFn by_scalar =
-        op == Bin::add || op == Bin::sub ? k.add_scalar : op == Bin::mul ? k.mul_scalar : nullptr;
+    const ScalarFn by_scalar = op == Bin::add || op == Bin::sub ? k.add_scalar
+                               : op == Bin::mul                 ? k.mul_scalar
+                                                                : nullptr;
     const bool commutes = op == Bin::add || op == Bin::mul;
-    binary_rows<float, float, float>(out, a, b, [&](float* o, const float* x, const float* y,
-                                                    const std::array<int64_t, 3>& st, int64_t len) {
-      if (st[0] == 1 && st[1] == 1 && st[2] == 1) {
-        fn(o, x, y, len);
-      } else if (by_scalar && st[0] == 1 && st[1] == 1 && st[2] == 0) {
-        by_scalar(o, x, op == Bin::sub ? -*y : *y, len);
-      } else if (by_scalar && commutes && st[0] == 1 && st[1] == 0 && st[2] == 1) {
-        by_scalar(o, y, *x, len);
-      } else {
-        for (int64_t i = 0; i < len; ++i) o[i * st[0]] = apply_bin(op, x[i * st[1]], y[i * st[2]]);
-      }
-    });
+    binary_rows<float, float, float>(
+        out, a, b,
+        [&](float* o, const float* x, const float* y, const std::array<int64_t, 3>& st, int64_t len) {
+          if (st[0] == 1 && st[1] == 1 && st[2] == 1) {
+            fn(o, x, y, len);
+          } else if (by_scalar && st[0] == 1 && st[1] == 1 && st[2] == 0) {
+            by_scalar(o, x, op == Bin::sub ? -*y : *y, len);
+          } else if (by_scalar && commutes && st[0] == 1 && st[1] == 0 && st[2] == 1) {
+            by_scalar(o, y, *x, len);
+          } else {
+            for (int64_t i = 0; i < len; ++i) o[i * st[0]] = apply_bin(op, x[i * st[1]], y[i * st[2]]);
+          }
+        });
     return out;
   }
   visit_dtype(a.dtype(), [&]<class T>() {
@@ -168,9 +170,7 @@ struct AddBackward final : autograd::Node {
   const char* name() const override { return "AddBackward"; }
 };
 struct SubBackward final : autograd::Node {
-  std::vector<Tensor> apply(const Tensor& g) override {
-    return {g, needs_grad(1) ? neg(g) : Tensor()};
-  }
+  std::vector<Tensor> apply(const Tensor& g) override { return {g, needs_grad(1) ? neg(g) : Tensor()}; }
   const char* name() const override { return "SubBackward"; }
 };
 struct MulBackward final : autograd::Node {
@@ -360,22 +360,26 @@ Tensor unary_float(const Tensor& x, UnaryFn KernelTable::*entry, Scalar f, const
 }  // namespace
 
 Tensor exp(const Tensor& x) {
-  Tensor y = unary_float(x, &KernelTable::exp, [](auto v) { return std::exp(v); }, "exp");
+  Tensor y = unary_float(
+      x, &KernelTable::exp, [](auto v) { return std::exp(v); }, "exp");
   autograd::record<ExpBackward>(y, {x}, [&](ExpBackward& n) { n.y = y.detach(); });
   return y;
 }
 Tensor log(const Tensor& x) {
-  Tensor y = unary_float(x, &KernelTable::log, [](auto v) { return std::log(v); }, "log");
+  Tensor y = unary_float(
+      x, &KernelTable::log, [](auto v) { return std::log(v); }, "log");
   autograd::record<LogBackward>(y, {x}, [&](LogBackward& n) { n.x = x.detach(); });
   return y;
 }
 Tensor sqrt(const Tensor& x) {
-  Tensor y = unary_float(x, &KernelTable::sqrt, [](auto v) { return std::sqrt(v); }, "sqrt");
+  Tensor y = unary_float(
+      x, &KernelTable::sqrt, [](auto v) { return std::sqrt(v); }, "sqrt");
   autograd::record<SqrtBackward>(y, {x}, [&](SqrtBackward& n) { n.y = y.detach(); });
   return y;
 }
 Tensor abs(const Tensor& x) {
-  Tensor y = unary_float(x, &KernelTable::abs, [](auto v) { return std::fabs(v); }, "abs");
+  Tensor y = unary_float(
+      x, &KernelTable::abs, [](auto v) { return std::fabs(v); }, "abs");
   autograd::record<AbsBackward>(y, {x}, [&](AbsBackward& n) { n.x = x.detach(); });
   return y;
 }
@@ -414,9 +418,8 @@ Tensor clamp(const Tensor& x, double lo, double hi) {
   });
   autograd::record<MaskBackward>(y, {x}, [&](MaskBackward& n) {
     Tensor m = empty(x.shape(), DType::b8);
-    visit_float(x.dtype(), "clamp", [&]<class T>() {
-      unary_map<bool, T>(m, x, [lo, hi](T v) { return v >= lo && v <= hi; });
-    });
+    visit_float(x.dtype(), "clamp",
+                [&]<class T>() { unary_map<bool, T>(m, x, [lo, hi](T v) { return v >= lo && v <= hi; }); });
     n.mask = m;
   });
   return y;
@@ -429,7 +432,8 @@ struct WhereBackward final : autograd::Node {
   Tensor cond;
   std::vector<Tensor> apply(const Tensor& g) override {
     Tensor z = zeros({}, g.dtype());
-    return {Tensor(), needs_grad(1) ? where(cond, g, z) : Tensor(), needs_grad(2) ? where(cond, z, g) : Tensor()};
+    return {Tensor(), needs_grad(1) ? where(cond, g, z) : Tensor(),
+            needs_grad(2) ? where(cond, z, g) : Tensor()};
   }
   void release_saved() override { cond = Tensor(); }
   const char* name() const override { return "WhereBackward"; }
@@ -437,11 +441,13 @@ struct WhereBackward final : autograd::Node {
 }  // namespace
 
 Tensor where(const Tensor& cond, const Tensor& a, const Tensor& b) {
-  KG_CHECK(cond.dtype() == DType::b8, "where: condition must be a bool tensor, got ", dtype_name(cond.dtype()));
+  KG_CHECK(cond.dtype() == DType::b8, "where: condition must be a bool tensor, got ",
+           dtype_name(cond.dtype()));
   check_same_dtype(a, b, "where");
   const Shape shape = broadcast_shapes(cond.shape(), broadcast_shapes(a.shape(), b.shape()));
   Tensor out = empty(shape, a.dtype());
-  const Shape sc = broadcast_strides(cond, shape), sa = broadcast_strides(a, shape), sb = broadcast_strides(b, shape);
+  const Shape sc = broadcast_strides(cond, shape), sa = broadcast_strides(a, shape),
+              sb = broadcast_strides(b, shape);
   StridedLoop<4> loop(shape, {&out.strides(), &sc, &sa, &sb});
   visit_dtype(a.dtype(), [&]<class T>() {
     T* po = out.data<T>();
@@ -464,23 +470,43 @@ template <class F>
 Tensor compare(const Tensor& a, const Tensor& b, F f, const char* name) {
   check_same_dtype(a, b, name);
   Tensor out = empty(broadcast_shapes(a.shape(), b.shape()), DType::b8);
-  visit_dtype(a.dtype(), [&]<class T>() { binary_map<bool, T, T>(out, a, b, [&](T x, T y) { return f(x, y); }); });
+  visit_dtype(a.dtype(),
+              [&]<class T>() { binary_map<bool, T, T>(out, a, b, [&](T x, T y) { return f(x, y); }); });
   return out;
 }
 }  // namespace
 
-Tensor gt(const Tensor& a, const Tensor& b) { return compare(a, b, [](auto x, auto y) { return x > y; }, "gt"); }
-Tensor ge(const Tensor& a, const Tensor& b) { return compare(a, b, [](auto x, auto y) { return x >= y; }, "ge"); }
-Tensor lt(const Tensor& a, const Tensor& b) { return compare(a, b, [](auto x, auto y) { return x < y; }, "lt"); }
-Tensor le(const Tensor& a, const Tensor& b) { return compare(a, b, [](auto x, auto y) { return x <= y; }, "le"); }
-Tensor eq(const Tensor& a, const Tensor& b) { return compare(a, b, [](auto x, auto y) { return x == y; }, "eq"); }
-Tensor ne(const Tensor& a, const Tensor& b) { return compare(a, b, [](auto x, auto y) { return x != y; }, "ne"); }
+Tensor gt(const Tensor& a, const Tensor& b) {
+  return compare(
+      a, b, [](auto x, auto y) { return x > y; }, "gt");
+}
+Tensor ge(const Tensor& a, const Tensor& b) {
+  return compare(
+      a, b, [](auto x, auto y) { return x >= y; }, "ge");
+}
+Tensor lt(const Tensor& a, const Tensor& b) {
+  return compare(
+      a, b, [](auto x, auto y) { return x < y; }, "lt");
+}
+Tensor le(const Tensor& a, const Tensor& b) {
+  return compare(
+      a, b, [](auto x, auto y) { return x <= y; }, "le");
+}
+Tensor eq(const Tensor& a, const Tensor& b) {
+  return compare(
+      a, b, [](auto x, auto y) { return x == y; }, "eq");
+}
+Tensor ne(const Tensor& a, const Tensor& b) {
+  return compare(
+      a, b, [](auto x, auto y) { return x != y; }, "ne");
+}
 Tensor gt(const Tensor& a, double s) { return gt(a, scalar_tensor(s, a.dtype())); }
 Tensor lt(const Tensor& a, double s) { return lt(a, scalar_tensor(s, a.dtype())); }
 Tensor eq(const Tensor& a, double s) { return eq(a, scalar_tensor(s, a.dtype())); }
 Tensor logical_and(const Tensor& a, const Tensor& b) {
   KG_CHECK(a.dtype() == DType::b8 && b.dtype() == DType::b8, "logical_and: expected bool tensors");
-  return compare(a, b, [](auto x, auto y) { return x && y; }, "logical_and");
+  return compare(
+      a, b, [](auto x, auto y) { return x && y; }, "logical_and");
 }
 Tensor logical_not(const Tensor& a) {
   KG_CHECK(a.dtype() == DType::b8, "logical_not: expected a bool tensor, got ", dtype_name(a.dtype()));
@@ -490,7 +516,8 @@ Tensor logical_not(const Tensor& a) {
 }
 Tensor isfinite(const Tensor& x) {
   Tensor out = empty(x.shape(), DType::b8);
-  visit_float(x.dtype(), "isfinite", [&]<class T>() { unary_map<bool, T>(out, x, [](T v) { return std::isfinite(v); }); });
+  visit_float(x.dtype(), "isfinite",
+              [&]<class T>() { unary_map<bool, T>(out, x, [](T v) { return std::isfinite(v); }); });
   return out;
 }
 
@@ -523,7 +550,8 @@ void add_(const Tensor& a, const Tensor& b) {
 void add_scaled_(const Tensor& a, const Tensor& b, double s) {
   check_inplace(a, "add_scaled_");
   check_same_dtype(a, b, "add_scaled_");
-  KG_CHECK(a.shape() == b.shape(), "add_scaled_: shapes differ: ", shape_str(a.shape()), " vs ", shape_str(b.shape()));
+  KG_CHECK(a.shape() == b.shape(), "add_scaled_: shapes differ: ", shape_str(a.shape()), " vs ",
+           shape_str(b.shape()));
   if (a.dtype() == DType::f32 && a.is_contiguous() && b.is_contiguous()) {
     float* o = a.data<float>();
     const float* y = b.data<float>();

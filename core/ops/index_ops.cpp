@@ -1,6 +1,7 @@
-// gather / index_select / scatter_add along a dim, neighbour and point gathers, masked_select / masked_fill, one_hot.
-// The dim-wise ops iterate "lines": every coordinate except `dim` fixed, `dim` innermost. Two lines never
-// address the same element of the indexed tensor, so lines run in parallel and scatter-add is race free.
+// gather / index_select / scatter_add along a dim, neighbour and point gathers, masked_select / masked_fill,
+// one_hot. The dim-wise ops iterate "lines": every coordinate except `dim` fixed, `dim` innermost. Two lines
+// never address the same element of the indexed tensor, so lines run in parallel and scatter-add is race
+// free.
 #include "core/ops/index_ops.h"
 
 #include <algorithm>

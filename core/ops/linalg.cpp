@@ -59,7 +59,8 @@ void batched_gemm(int64_t nb, int64_t M, int64_t N, int64_t K, T alpha, const T*
                   int64_t ldc, const int64_t* off_c) {
   if (nb <= 0) return;
   auto one = [&](int64_t i, T bt) {
-    gemm1<T>(oa.trans, ob.trans, M, N, K, alpha, A + off_a[i], oa.ld, B + off_b[i], ob.ld, bt, C + off_c[i], ldc);
+    gemm1<T>(oa.trans, ob.trans, M, N, K, alpha, A + off_a[i], oa.ld, B + off_b[i], ob.ld, bt, C + off_c[i],
+             ldc);
   };
   if (nb == 1) return one(0, beta);
   const bool same_c = uniform_steps(nb, off_c, 0);
@@ -87,7 +88,8 @@ void batched_gemm(int64_t nb, int64_t M, int64_t N, int64_t K, T alpha, const T*
   // Every product lands in the same C: a sum over the batch. When the depth dim of both operands is stacked
   // in memory, the sum is one GEMM with depth nb * K.
   if (oa.trans && !ob.trans && uniform_steps(nb, off_a, K * oa.ld) && uniform_steps(nb, off_b, K * ob.ld)) {
-    gemm1<T>(true, false, M, N, K * nb, alpha, A + off_a[0], oa.ld, B + off_b[0], ob.ld, beta, C + off_c[0], ldc);
+    gemm1<T>(true, false, M, N, K * nb, alpha, A + off_a[0], oa.ld, B + off_b[0], ob.ld, beta, C + off_c[0],
+             ldc);
     return;
   }
   one(0, beta);
@@ -98,8 +100,8 @@ template void batched_gemm<float>(int64_t, int64_t, int64_t, int64_t, float, con
                                   const int64_t*, const float*, GemmOperand, const int64_t*, float, float*,
                                   int64_t, const int64_t*);
 template void batched_gemm<double>(int64_t, int64_t, int64_t, int64_t, double, const double*, GemmOperand,
-                                   const int64_t*, const double*, GemmOperand, const int64_t*, double, double*,
-                                   int64_t, const int64_t*);
+                                   const int64_t*, const double*, GemmOperand, const int64_t*, double,
+                                   double*, int64_t, const int64_t*);
 
 }  // namespace detail
 
@@ -194,8 +196,8 @@ struct MatmulBackward final : autograd::Node {
 };
 
 void check_float_pair(const Tensor& a, const Tensor& b, const char* op) {
-  KG_CHECK(a.dtype() == b.dtype(), op, ": dtypes differ (", dtype_name(a.dtype()), " vs ", dtype_name(b.dtype()),
-           ")");
+  KG_CHECK(a.dtype() == b.dtype(), op, ": dtypes differ (", dtype_name(a.dtype()), " vs ",
+           dtype_name(b.dtype()), ")");
   KG_CHECK(a.dtype() == DType::f32 || a.dtype() == DType::f64, op, ": expected f32 or f64 tensors, got ",
            dtype_name(a.dtype()));
 }
@@ -203,8 +205,8 @@ void check_float_pair(const Tensor& a, const Tensor& b, const char* op) {
 /// a: (..., M, K), b: (..., K, N), both at least 2-D.
 Tensor matmul_nd(const Tensor& a, const Tensor& b, const char* op) {
   const int64_t M = a.size(-2), K = a.size(-1), N = b.size(-1);
-  KG_CHECK(b.size(-2) == K, op, ": inner sizes differ: a ", shape_str(a.shape()), " and b ", shape_str(b.shape()),
-           " (expected a (..., M, K) and b (..., K, N))");
+  KG_CHECK(b.size(-2) == K, op, ": inner sizes differ: a ", shape_str(a.shape()), " and b ",
+           shape_str(b.shape()), " (expected a (..., M, K) and b (..., K, N))");
   Shape bs;
   {
     const Shape ba = batch_shape(a), bb = batch_shape(b);
@@ -228,8 +230,8 @@ Tensor matmul_nd(const Tensor& a, const Tensor& b, const char* op) {
   const std::vector<int64_t> off_a = batch_offsets(ad, bs), off_b = batch_offsets(bd, bs),
                              off_c = stacked_offsets(nb, M * N);
   detail::visit_float(a.dtype(), op, [&]<class T>() {
-    detail::batched_gemm<T>(nb, M, N, K, T(1), ad.data<T>(), oa, off_a.data(), bd.data<T>(), ob, off_b.data(), T(0),
-                            out.data<T>(), N, off_c.data());
+    detail::batched_gemm<T>(nb, M, N, K, T(1), ad.data<T>(), oa, off_a.data(), bd.data<T>(), ob, off_b.data(),
+                            T(0), out.data<T>(), N, off_c.data());
   });
   autograd::record<MatmulBackward>(out, {a, b}, [&](MatmulBackward& n) {
     n.a = ad;
@@ -257,8 +259,9 @@ Tensor matmul(const Tensor& a, const Tensor& b) {
 
 Tensor bmm(const Tensor& a, const Tensor& b) {
   check_float_pair(a, b, "bmm");
-  KG_CHECK(a.dim() == 3 && b.dim() == 3 && a.size(0) == b.size(0), "bmm: expected a (B, M, K) and b (B, K, N), got ",
-           shape_str(a.shape()), " and ", shape_str(b.shape()));
+  KG_CHECK(a.dim() == 3 && b.dim() == 3 && a.size(0) == b.size(0),
+           "bmm: expected a (B, M, K) and b (B, K, N), got ", shape_str(a.shape()), " and ",
+           shape_str(b.shape()));
   return matmul_nd(a, b, "bmm");
 }
 
@@ -278,14 +281,14 @@ struct LinearBackward final : autograd::Node {
     detail::visit_float(g.dtype(), "linear backward", [&]<class T>() {
       if (needs_grad(0)) {  // gx = g (rows, out) * W (out, in)
         Tensor gx = empty({rows, in}, g.dtype());
-        detail::batched_gemm<T>(1, rows, in, outf, T(1), g.data<T>(), {false, outf}, &zero, w.data<T>(), ow, &zero,
-                                T(0), gx.data<T>(), in, &zero);
+        detail::batched_gemm<T>(1, rows, in, outf, T(1), g.data<T>(), {false, outf}, &zero, w.data<T>(), ow,
+                                &zero, T(0), gx.data<T>(), in, &zero);
         out[0] = gx.view(x_shape);
       }
       if (needs_grad(1)) {  // gW = g^T (out, rows) * x (rows, in)
         Tensor gw = empty({outf, in}, g.dtype());
-        detail::batched_gemm<T>(1, outf, in, rows, T(1), g.data<T>(), {true, outf}, &zero, x.data<T>(), ox, &zero,
-                                T(0), gw.data<T>(), in, &zero);
+        detail::batched_gemm<T>(1, outf, in, rows, T(1), g.data<T>(), {true, outf}, &zero, x.data<T>(), ox,
+                                &zero, T(0), gw.data<T>(), in, &zero);
         out[1] = gw;
       }
     });
@@ -302,8 +305,8 @@ Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias) {
   check_float_pair(x, weight, "linear");
   KG_CHECK(weight.dim() == 2, "linear: weight must be (out, in), got ", shape_str(weight.shape()));
   const int64_t in = weight.size(1), outf = weight.size(0);
-  KG_CHECK(x.dim() >= 1 && x.size(-1) == in, "linear: x ", shape_str(x.shape()), " does not end in in_features ",
-           in, " of weight ", shape_str(weight.shape()));
+  KG_CHECK(x.dim() >= 1 && x.size(-1) == in, "linear: x ", shape_str(x.shape()),
+           " does not end in in_features ", in, " of weight ", shape_str(weight.shape()));
   if (bias.defined()) {
     KG_CHECK(bias.dtype() == x.dtype(), "linear: bias dtype ", dtype_name(bias.dtype()), " differs from x's ",
              dtype_name(x.dtype()));
@@ -323,13 +326,15 @@ Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias) {
       const Tensor bc = bias.detach().contiguous();
       const T* pb = bc.data<T>();
       T* py = y.data<T>();
-      parallel_for(0, rows, std::max<int64_t>(1, 8192 / std::max<int64_t>(outf, 1)), [&](int64_t b, int64_t e) {
-        for (int64_t r = b; r < e; ++r) std::memcpy(py + r * outf, pb, sizeof(T) * static_cast<size_t>(outf));
-      });
+      parallel_for(0, rows, std::max<int64_t>(1, 8192 / std::max<int64_t>(outf, 1)),
+                   [&](int64_t b, int64_t e) {
+                     for (int64_t r = b; r < e; ++r)
+                       std::memcpy(py + r * outf, pb, sizeof(T) * static_cast<size_t>(outf));
+                   });
       beta = T(1);
     }
-    detail::batched_gemm<T>(1, rows, outf, in, T(1), xd.data<T>(), ox, &zero, wd.data<T>(), flipped(ow), &zero, beta,
-                            y.data<T>(), outf, &zero);
+    detail::batched_gemm<T>(1, rows, outf, in, T(1), xd.data<T>(), ox, &zero, wd.data<T>(), flipped(ow),
+                            &zero, beta, y.data<T>(), outf, &zero);
   });
   Shape os(x.shape().begin(), x.shape().end() - 1);
   os.push_back(outf);

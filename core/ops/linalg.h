@@ -1,6 +1,6 @@
 // Matrix products: matmul (torch.matmul semantics, batch dims broadcast), bmm, linear; the cross product.
-// f32 runs through kernels().sgemm, f64 through ref::gemm_ref<double>. Transposed views are passed to the GEMM
-// as transpose flags (no copies); other layouts are made contiguous first. Backward is two GEMMs with
+// f32 runs through kernels().sgemm, f64 through ref::gemm_ref<double>. Transposed views are passed to the
+// GEMM as transpose flags (no copies); other layouts are made contiguous first. Backward is two GEMMs with
 // transposes; gradients of broadcast batch dims are summed inside the GEMM (beta = 1) where the operand is
 // a single matrix, else by the engine.
 #pragma once

@@ -21,8 +21,8 @@ using namespace norm_detail;
 
 constexpr int64_t kLongRow = 512;  // rows at least this long are processed channel by channel
 
-/// In parallel over channel blocks: phase1(b, c) on every row of the block, then finish(c), then phase2(b, c).
-/// Long rows go channel by channel, so phase 2 re-reads the channel from L2; short rows ((B, C) or (B, C,
+/// In parallel over channel blocks: phase1(b, c) on every row of the block, then finish(c), then phase2(b,
+/// c). Long rows go channel by channel, so phase 2 re-reads the channel from L2; short rows ((B, C) or (B, C,
 /// small N)) go batch-major, so each phase streams the rows once instead of touching every cache line once
 /// per channel.
 template <class P1, class Fin, class P2>
@@ -78,7 +78,8 @@ struct BatchNormBackward final : autograd::Node, BnSaved {
             const double sgxc = centred_sgx(s, dm);  // sum(gy (x - mean))
             if (need_w) gw.data<T>()[c] = static_cast<T>(sgxc * pr[c]);
             if (need_b) gb.data<T>()[c] = static_cast<T>(s.s1);
-            k[static_cast<size_t>(c)] = bn_dx_coeffs<T>(pw ? pw[c] : 1.0, pr[c], s.s1, sgxc, dm, n, batch_stats);
+            k[static_cast<size_t>(c)] =
+                bn_dx_coeffs<T>(pw ? pw[c] : 1.0, pr[c], s.s1, sgxc, dm, n, batch_stats);
           },
           [&](int64_t b, int64_t c) {
             if (!need_x) return;
@@ -122,7 +123,8 @@ Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, con
     const T* pb = bc.defined() ? bc.data<T>() : nullptr;
     T* prm = have_running ? running_mean.data<T>() : nullptr;
     T* prv = have_running ? running_var.data<T>() : nullptr;
-    const int64_t srm = have_running ? running_mean.stride(0) : 0, srv = have_running ? running_var.stride(0) : 0;
+    const int64_t srm = have_running ? running_mean.stride(0) : 0,
+                  srv = have_running ? running_var.stride(0) : 0;
     const double n = static_cast<double>(d.n());
     const size_t C = static_cast<size_t>(d.C);
     std::vector<NormSums> sums(C, NormSums{0, 0});  // about the channel's first value px[c * S]
@@ -139,7 +141,8 @@ Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, con
           if (batch_stats) {
             m = px[c * d.S] + s.s1 / n;
             var = std::max(0.0, (s.s2 - s.s1 * s.s1 / n) / n);
-            if (training && have_running) update_running_stats(prm + c * srm, prv + c * srv, momentum, m, var, n);
+            if (training && have_running)
+              update_running_stats(prm + c * srm, prv + c * srv, momentum, m, var, n);
           } else {
             m = prm[c * srm];
             var = prv[c * srv];
@@ -239,18 +242,19 @@ struct LayerNormBackward final : autograd::Node {
 
 }  // namespace
 
-Tensor layer_norm(const Tensor& x, int64_t normalized_ndim, const Tensor& weight, const Tensor& bias, double eps) {
+Tensor layer_norm(const Tensor& x, int64_t normalized_ndim, const Tensor& weight, const Tensor& bias,
+                  double eps) {
   KG_CHECK(x.dtype() == DType::f32 || x.dtype() == DType::f64, "layer_norm: expected f32 or f64 x, got ",
            dtype_name(x.dtype()));
-  KG_CHECK(normalized_ndim >= 1 && normalized_ndim <= x.dim(), "layer_norm: normalized_ndim ", normalized_ndim,
-           " must be in [1, ", x.dim(), "] for x ", shape_str(x.shape()));
+  KG_CHECK(normalized_ndim >= 1 && normalized_ndim <= x.dim(), "layer_norm: normalized_ndim ",
+           normalized_ndim, " must be in [1, ", x.dim(), "] for x ", shape_str(x.shape()));
   const Shape w_shape(x.shape().end() - normalized_ndim, x.shape().end());
   for (const Tensor* t : {&weight, &bias}) {
     if (!t->defined()) continue;
     KG_CHECK(t->shape() == w_shape, "layer_norm: weight/bias must be ", shape_str(w_shape), " for x ",
              shape_str(x.shape()), ", got ", shape_str(t->shape()));
-    KG_CHECK(t->dtype() == x.dtype(), "layer_norm: weight/bias dtype ", dtype_name(t->dtype()), " differs from x's ",
-             dtype_name(x.dtype()));
+    KG_CHECK(t->dtype() == x.dtype(), "layer_norm: weight/bias dtype ", dtype_name(t->dtype()),
+             " differs from x's ", dtype_name(x.dtype()));
   }
   const int64_t N = numel_of(w_shape);
   KG_CHECK(N > 0, "layer_norm: normalising over an empty shape ", shape_str(w_shape));

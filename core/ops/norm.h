@@ -21,7 +21,6 @@ namespace kg {
 Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, const Tensor& running_mean,
                   const Tensor& running_var, bool training, double momentum = 0.1, double eps = 1e-5);
 
-
 /// torch.nn.functional.layer_norm over the last `normalized_ndim` dims of x (biased variance).
 /// weight, bias: x's last normalized_ndim dims, or undefined. Backward saves x, mean and 1/std per row.
 /// Throws kg::Error when normalized_ndim is not in [1, x.dim()] or weight/bias have another shape or dtype.

@@ -30,7 +30,9 @@ struct BnDims {
 };
 
 /// Channels per parallel chunk: small tensors stay on one thread (waking threads costs more than the work).
-inline int64_t channel_grain(const BnDims& d) { return std::max<int64_t>(1, 32768 / std::max<int64_t>(d.n(), 1)); }
+inline int64_t channel_grain(const BnDims& d) {
+  return std::max<int64_t>(1, 32768 / std::max<int64_t>(d.n(), 1));
+}
 
 /// What both batch-norm backward nodes save (BatchNormBackward, SyncBatchNormBackward derive from it).
 struct BnSaved {
@@ -98,8 +100,10 @@ void row_combine(T* dx, const T* x, const T* gy, T m, T k1, T k2, T k3, int64_t 
   ref::norm_combine_ref(dx, x, gy, m, k1, k2, k3, n);
 }
 
-/// A (C) tensor argument (weight, bias, running stats): undefined, or (C) of x's dtype. `op` names the caller.
-inline void check_channel_tensor(const Tensor& t, const Tensor& x, int64_t C, const char* what, const char* op) {
+/// A (C) tensor argument (weight, bias, running stats): undefined, or (C) of x's dtype. `op` names the
+/// caller.
+inline void check_channel_tensor(const Tensor& t, const Tensor& x, int64_t C, const char* what,
+                                 const char* op) {
   if (!t.defined()) return;
   KG_CHECK(t.dim() == 1 && t.size(0) == C, op, ": ", what, " must be (", C, ") for x ", shape_str(x.shape()),
            ", got ", shape_str(t.shape()));
@@ -140,8 +144,9 @@ struct BnAffine {
   T centre, scale, shift;
 };
 
-/// For y = w r (x - m) + b (r = 1/sqrt(var + eps)): centre = m rounded to T, and the rounding m - centre folded
-/// into shift in double, so that nothing cancels between w r x and w r m when |m| is large against the spread.
+/// For y = w r (x - m) + b (r = 1/sqrt(var + eps)): centre = m rounded to T, and the rounding m - centre
+/// folded into shift in double, so that nothing cancels between w r x and w r m when |m| is large against the
+/// spread.
 template <class T>
 BnAffine<T> bn_affine_coeffs(double m, double r, double w, double b) {
   const T centre = static_cast<T>(m);

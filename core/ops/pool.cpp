@@ -48,26 +48,30 @@ Geometry pool_geometry(const Tensor& x, const Pool2dOptions& o, const char* op) 
   g.sw = o.stride_w == 0 ? o.kernel_w : o.stride_w;
   g.ph = o.pad_h;
   g.pw = o.pad_w;
-  KG_CHECK(g.kh >= 1 && g.kw >= 1 && g.sh >= 1 && g.sw >= 1, op, ": kernel (", g.kh, ", ", g.kw, ") and stride (",
-           g.sh, ", ", g.sw, ") must be >= 1");
-  KG_CHECK(g.ph >= 0 && g.pw >= 0 && 2 * g.ph <= g.kh && 2 * g.pw <= g.kw, op, ": padding (", g.ph, ", ", g.pw,
-           ") must be >= 0 and at most half the kernel (", g.kh, ", ", g.kw, ")");
+  KG_CHECK(g.kh >= 1 && g.kw >= 1 && g.sh >= 1 && g.sw >= 1, op, ": kernel (", g.kh, ", ", g.kw,
+           ") and stride (", g.sh, ", ", g.sw, ") must be >= 1");
+  KG_CHECK(g.ph >= 0 && g.pw >= 0 && 2 * g.ph <= g.kh && 2 * g.pw <= g.kw, op, ": padding (", g.ph, ", ",
+           g.pw, ") must be >= 0 and at most half the kernel (", g.kh, ", ", g.kw, ")");
   g.OH = pooled_size(g.H, g.kh, g.sh, g.ph, o.ceil_mode);
   g.OW = pooled_size(g.W, g.kw, g.sw, g.pw, o.ceil_mode);
-  KG_CHECK(g.OH >= 1 && g.OW >= 1, op, ": output would be empty for input ", shape_str(x.shape()), " with kernel (",
-           g.kh, ", ", g.kw, "), stride (", g.sh, ", ", g.sw, "), padding (", g.ph, ", ", g.pw, ")");
+  KG_CHECK(g.OH >= 1 && g.OW >= 1, op, ": output would be empty for input ", shape_str(x.shape()),
+           " with kernel (", g.kh, ", ", g.kw, "), stride (", g.sh, ", ", g.sw, "), padding (", g.ph, ", ",
+           g.pw, ")");
   return g;
 }
 
 /// Runs a 4-D implementation on 3-D input by adding a batch dim of 1 (views, so autograd follows).
 template <class F>
 Tensor with_batch_dim(const Tensor& x, const char* op, F&& f) {
-  KG_CHECK(x.dim() == 3 || x.dim() == 4, op, ": expected x (B, C, H, W) or (C, H, W), got ", shape_str(x.shape()));
+  KG_CHECK(x.dim() == 3 || x.dim() == 4, op, ": expected x (B, C, H, W) or (C, H, W), got ",
+           shape_str(x.shape()));
   if (x.dim() == 4) return f(x);
   return f(x.unsqueeze(0)).squeeze(0);
 }
 
-int64_t plane_grain(int64_t plane_elems) { return std::max<int64_t>(1, 16384 / std::max<int64_t>(plane_elems, 1)); }
+int64_t plane_grain(int64_t plane_elems) {
+  return std::max<int64_t>(1, 16384 / std::max<int64_t>(plane_elems, 1));
+}
 
 // ---- max ----
 
@@ -107,9 +111,11 @@ PoolWithIndices max_pool4d(const Tensor& x, const Pool2dOptions& opt) {
       for (int64_t p = b; p < e; ++p) {
         const T* in = px + p * g.H * g.W;
         for (int64_t oh = 0; oh < g.OH; ++oh) {
-          const int64_t h0 = std::max<int64_t>(oh * g.sh - g.ph, 0), h1 = std::min(oh * g.sh - g.ph + g.kh, g.H);
+          const int64_t h0 = std::max<int64_t>(oh * g.sh - g.ph, 0),
+                        h1 = std::min(oh * g.sh - g.ph + g.kh, g.H);
           for (int64_t ow = 0; ow < g.OW; ++ow) {
-            const int64_t w0 = std::max<int64_t>(ow * g.sw - g.pw, 0), w1 = std::min(ow * g.sw - g.pw + g.kw, g.W);
+            const int64_t w0 = std::max<int64_t>(ow * g.sw - g.pw, 0),
+                          w1 = std::min(ow * g.sw - g.pw + g.kw, g.W);
             T best = -std::numeric_limits<T>::infinity();
             int64_t arg = h0 * g.W + w0;
             for (int64_t h = h0; h < h1; ++h)
@@ -166,12 +172,13 @@ struct AvgPoolBackward final : autograd::Node {
           T* out = px + p * g.H * g.W;
           for (int64_t oh = 0; oh < g.OH; ++oh)
             for (int64_t ow = 0; ow < g.OW; ++ow)
-              avg_window(g, include_pad, oh, ow, [&](int64_t h0, int64_t h1, int64_t w0, int64_t w1, int64_t div) {
-                if (div == 0) return;
-                const T v = pg[(p * g.OH + oh) * g.OW + ow] / static_cast<T>(div);
-                for (int64_t h = h0; h < h1; ++h)
-                  for (int64_t w = w0; w < w1; ++w) out[h * g.W + w] += v;
-              });
+              avg_window(g, include_pad, oh, ow,
+                         [&](int64_t h0, int64_t h1, int64_t w0, int64_t w1, int64_t div) {
+                           if (div == 0) return;
+                           const T v = pg[(p * g.OH + oh) * g.OW + ow] / static_cast<T>(div);
+                           for (int64_t h = h0; h < h1; ++h)
+                             for (int64_t w = w0; w < w1; ++w) out[h * g.W + w] += v;
+                         });
         }
       });
     });
@@ -284,14 +291,17 @@ PoolWithIndices max_pool2d_with_indices(const Tensor& x, const Pool2dOptions& op
   return {r.values.squeeze(0), r.indices.squeeze(0)};
 }
 
-Tensor max_pool2d(const Tensor& x, const Pool2dOptions& opt) { return max_pool2d_with_indices(x, opt).values; }
+Tensor max_pool2d(const Tensor& x, const Pool2dOptions& opt) {
+  return max_pool2d_with_indices(x, opt).values;
+}
 
 Tensor avg_pool2d(const Tensor& x, const Pool2dOptions& opt) {
   return with_batch_dim(x, "avg_pool2d", [&](const Tensor& x4) { return avg_pool4d(x4, opt); });
 }
 
 Tensor adaptive_avg_pool2d(const Tensor& x, int64_t out_h, int64_t out_w) {
-  return with_batch_dim(x, "adaptive_avg_pool2d", [&](const Tensor& x4) { return adaptive_avg4d(x4, out_h, out_w); });
+  return with_batch_dim(x, "adaptive_avg_pool2d",
+                        [&](const Tensor& x4) { return adaptive_avg4d(x4, out_h, out_w); });
 }
 
 }  // namespace kg

@@ -12,8 +12,8 @@ struct Pool2dOptions {
   int64_t kernel_h = 2, kernel_w = 2;
   int64_t stride_h = 0, stride_w = 0;  // 0 = the kernel size (torch's default)
   int64_t pad_h = 0, pad_w = 0;        // at most half the kernel size
-  bool ceil_mode = false;              // ceil instead of floor for the output size (last window starts inside)
-  bool count_include_pad = true;       // avg_pool2d only: divide by the window size including padding
+  bool ceil_mode = false;         // ceil instead of floor for the output size (last window starts inside)
+  bool count_include_pad = true;  // avg_pool2d only: divide by the window size including padding
 };
 /// Square kernel; stride 0 means the kernel size.
 Pool2dOptions pool2d(int64_t kernel, int64_t stride = 0, int64_t padding = 0, bool ceil_mode = false);

@@ -27,7 +27,8 @@ Tensor min(const Tensor& x);
 /// Index (i64) of the first max / min over dim; not differentiable.
 Tensor argmax(const Tensor& x, int64_t dim, bool keepdim = false);
 Tensor argmin(const Tensor& x, int64_t dim, bool keepdim = false);
-/// Variance over dims; `correction` 1 is the unbiased (Bessel) estimate as in torch.var, 0 the population one.
+/// Variance over dims; `correction` 1 is the unbiased (Bessel) estimate as in torch.var, 0 the population
+/// one.
 Tensor var(const Tensor& x, const std::vector<int64_t>& dims, int64_t correction = 1, bool keepdim = false);
 /// p-norm over dims (p = 2: sqrt of the sum of squares; its gradient at 0 is taken as 0).
 Tensor norm(const Tensor& x, const std::vector<int64_t>& dims, double p = 2.0, bool keepdim = false);

@@ -82,9 +82,10 @@ std::vector<char> rows_used(const LinearAxis<T>& ah, int64_t H) {
   return used;
 }
 
-// Bilinear interpolation is separable: both passes below first interpolate along W for the input rows that are
-// used (H x OW values per plane, in a per-thread buffer), then blend pairs of those rows along H with vector
-// kernels. Same arithmetic as torch's h0 (w0 a + w1 b) + h1 (w0 c + w1 d), with about half the gathers.
+// Bilinear interpolation is separable: both passes below first interpolate along W for the input rows that
+// are used (H x OW values per plane, in a per-thread buffer), then blend pairs of those rows along H with
+// vector kernels. Same arithmetic as torch's h0 (w0 a + w1 b) + h1 (w0 c + w1 d), with about half the
+// gathers.
 
 struct BilinearBackward final : autograd::Node {
   Dims d;

@@ -1,5 +1,6 @@
-// Spatial resampling of (B, C, H, W) tensors to a given output size, matching torch.nn.functional.interpolate.
-// f32 and f64; any strides (made contiguous). Work is split over the B*C planes.
+// Spatial resampling of (B, C, H, W) tensors to a given output size, matching
+// torch.nn.functional.interpolate. f32 and f64; any strides (made contiguous). Work is split over the B*C
+// planes.
 #pragma once
 
 #include <cstdint>

@@ -223,7 +223,8 @@ Tensor Tensor::expand(const Shape& shape_in) const {
     }
     const int64_t cur = shape()[i - lead];
     const int64_t want = shape_in[i] == -1 ? cur : shape_in[i];
-    KG_CHECK(cur == want || cur == 1, "expand: cannot expand ", shape_str(shape()), " to ", shape_str(shape_in));
+    KG_CHECK(cur == want || cur == 1, "expand: cannot expand ", shape_str(shape()), " to ",
+             shape_str(shape_in));
     s[i] = want;
     st[i] = (cur == want) ? strides()[i - lead] : 0;
   }
@@ -283,8 +284,8 @@ Tensor cat(const std::vector<Tensor>& ts, int64_t dim_in) {
   std::vector<int64_t> sizes;
   for (size_t i = 0; i < ts.size(); ++i) {
     const Tensor& t = ts[i];
-    KG_CHECK(t.dtype() == t0.dtype(), "cat: tensor ", i, " has dtype ", dtype_name(t.dtype()), ", tensor 0 has ",
-             dtype_name(t0.dtype()));
+    KG_CHECK(t.dtype() == t0.dtype(), "cat: tensor ", i, " has dtype ", dtype_name(t.dtype()),
+             ", tensor 0 has ", dtype_name(t0.dtype()));
     KG_CHECK(t.dim() == t0.dim(), "cat: tensor ", i, " has shape ", shape_str(t.shape()), ", tensor 0 has ",
              shape_str(t0.shape()));
     for (int64_t k = 0; k < t.dim(); ++k)

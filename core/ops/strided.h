@@ -15,15 +15,14 @@ namespace kg::detail {
 /// dropping size-1 dims. inner() is the last (fastest) dim.
 template <int NOps>
 struct StridedLoop {
-  std::vector<int64_t> sizes;                            // outer ... inner
-  std::array<std::vector<int64_t>, NOps> strides;        // same length as sizes
+  std::vector<int64_t> sizes;                      // outer ... inner
+  std::array<std::vector<int64_t>, NOps> strides;  // same length as sizes
 
   StridedLoop(const Shape& shape, const std::array<const Shape*, NOps>& op_strides) {
     for (size_t d = 0; d < shape.size(); ++d) {
       if (shape[d] == 1) continue;
       bool merge = !sizes.empty();
-      for (int k = 0; k < NOps && merge; ++k)
-        merge = strides[k].back() == (*op_strides[k])[d] * shape[d];
+      for (int k = 0; k < NOps && merge; ++k) merge = strides[k].back() == (*op_strides[k])[d] * shape[d];
       if (merge) {
         sizes.back() *= shape[d];
         for (int k = 0; k < NOps; ++k) strides[k].back() = (*op_strides[k])[d];

@@ -27,7 +27,7 @@ NormSums channel_sums(const BnDims& d, int64_t c, F&& f) {
 }
 
 struct SyncBatchNormBackward final : autograd::Node, BnSaved {  // mean, mean64: the global mean
-  double count = 0;  // values per channel over all processes
+  double count = 0;                                             // values per channel over all processes
   std::shared_ptr<StatReducer> reducer;
 
   std::vector<Tensor> apply(const Tensor& g_in) override {
@@ -45,7 +45,8 @@ struct SyncBatchNormBackward final : autograd::Node, BnSaved {  // mean, mean64:
       // Local sums about pm, laid out [sum(gy) | sum(gy (x - pm))] so one reduction covers both.
       std::vector<double> local(2 * C, 0.0);
       for_channels(d, [&](int64_t c) {
-        const NormSums s = channel_sums(d, c, [&](int64_t o) { return row_grad_stats(px + o, pg + o, pm[c], d.S); });
+        const NormSums s =
+            channel_sums(d, c, [&](int64_t o) { return row_grad_stats(px + o, pg + o, pm[c], d.S); });
         local[static_cast<size_t>(c)] = s.s1;
         local[C + static_cast<size_t>(c)] = s.s2;
       });
@@ -63,7 +64,8 @@ struct SyncBatchNormBackward final : autograd::Node, BnSaved {  // mean, mean64:
       for_channels(d, [&](int64_t c) {
         const size_t i = static_cast<size_t>(c);
         const NormSums g{global[i], global[C + i]};
-        const BnDx<T> k = bn_dx_coeffs<T>(pw ? pw[c] : 1.0, pr[c], g.s1, centred_sgx(g, dm(i)), dm(i), count, true);
+        const BnDx<T> k =
+            bn_dx_coeffs<T>(pw ? pw[c] : 1.0, pr[c], g.s1, centred_sgx(g, dm(i)), dm(i), count, true);
         for (int64_t b = 0; b < d.B; ++b) {
           const int64_t o = d.row(b, c);
           row_combine(pgx + o, px + o, pg + o, pm[c], k.k1, k.k2, k.k3, d.S);
@@ -139,8 +141,8 @@ Tensor sync_batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias
       const double var = std::max(0.0, s2[c] / count - dm * dm);
       if (have_running)
         update_running_stats(running_mean.data<T>() + static_cast<int64_t>(c) * running_mean.stride(0),
-                             running_var.data<T>() + static_cast<int64_t>(c) * running_var.stride(0), momentum, m,
-                             var, count);
+                             running_var.data<T>() + static_cast<int64_t>(c) * running_var.stride(0),
+                             momentum, m, var, count);
       const double r = 1.0 / std::sqrt(var + eps);
       pr[c] = static_cast<T>(r);
       aff[c] = bn_affine_coeffs<T>(m, r, pw ? pw[c] : 1.0, pb ? pb[c] : 0.0);  // centre == pm[c]

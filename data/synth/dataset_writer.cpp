@@ -12,10 +12,10 @@
 #include <set>
 #include <thread>
 
+#include "core/atomic_file.h"
 #include "core/check.h"
 #include "core/parallel.h"
 #include "core/thread_limit.h"
-#include "core/atomic_file.h"
 #include "data/image_io.h"
 #include "data/object_models.h"
 #include "data/synth/mesh_io.h"
@@ -67,11 +67,12 @@ void validate_options(const SynthOptions& o) {
   KG_CHECK(o.frames >= 1 && o.frames <= 999999, "--frames: expected 1..999999, got ", o.frames);
   KG_CHECK(o.width >= 32 && o.height >= 32 && o.width <= 4096 && o.height <= 4096,
            "--width/--height: expected 32..4096, got ", o.width, "x", o.height);
-  KG_CHECK(o.test_sequences >= -1 && o.test_sequences <= o.sequences, "--test-sequences: expected 0..", o.sequences,
-           " (at most --sequences), got ", o.test_sequences);
+  KG_CHECK(o.test_sequences >= -1 && o.test_sequences <= o.sequences, "--test-sequences: expected 0..",
+           o.sequences, " (at most --sequences), got ", o.test_sequences);
   KG_CHECK(o.val_sequences >= 0, "--val-sequences: expected >= 0, got ", o.val_sequences);
   {
-    const int T = o.test_sequences >= 0 ? o.test_sequences : (o.sequences >= 2 ? std::max(1, o.sequences / 4) : 0);
+    const int T =
+        o.test_sequences >= 0 ? o.test_sequences : (o.sequences >= 2 ? std::max(1, o.sequences / 4) : 0);
     KG_CHECK(o.val_sequences + T < o.sequences || o.val_sequences == 0, "--val-sequences: ", o.val_sequences,
              " validation + ", T, " test sequences leave no training sequence of ", o.sequences);
   }
@@ -82,16 +83,20 @@ void validate_options(const SynthOptions& o) {
   }
   KG_CHECK(o.objects_per_frame >= 0 && o.objects_per_frame <= 21, "--objects-per-frame: expected 0..21, got ",
            o.objects_per_frame);
-  KG_CHECK(o.mesh_scale > 0 && std::isfinite(o.mesh_scale), "--mesh-scale: expected a positive number, got ", o.mesh_scale);
-  KG_CHECK(o.mesh_dir.empty() || fs::is_directory(o.mesh_dir), "--mesh-dir: ", o.mesh_dir, " is not a folder");
+  KG_CHECK(o.mesh_scale > 0 && std::isfinite(o.mesh_scale), "--mesh-scale: expected a positive number, got ",
+           o.mesh_scale);
+  KG_CHECK(o.mesh_dir.empty() || fs::is_directory(o.mesh_dir), "--mesh-dir: ", o.mesh_dir,
+           " is not a folder");
   check_thread_count(o.threads, "--threads");
-  KG_CHECK(std::isfinite(o.min_distance) && o.min_distance >= 0.1, "--min-distance: expected >= 0.1 (m), got ",
-           o.min_distance);
+  KG_CHECK(std::isfinite(o.min_distance) && o.min_distance >= 0.1,
+           "--min-distance: expected >= 0.1 (m), got ", o.min_distance);
   KG_CHECK(std::isfinite(o.max_distance) && o.max_distance >= o.min_distance + 0.05,
-           "--max-distance: expected at least --min-distance + 0.05 (m), got ", o.max_distance, " with --min-distance ",
-           o.min_distance);
-  // The objects must stay within the depth sensor's range (DepthSensorModel::max_range, 3 m), cluster included.
-  KG_CHECK(o.max_distance <= 2.5, "--max-distance: expected <= 2.5 (m; the simulated depth sensor reads up to 3 m), got ",
+           "--max-distance: expected at least --min-distance + 0.05 (m), got ", o.max_distance,
+           " with --min-distance ", o.min_distance);
+  // The objects must stay within the depth sensor's range (DepthSensorModel::max_range, 3 m), cluster
+  // included.
+  KG_CHECK(o.max_distance <= 2.5,
+           "--max-distance: expected <= 2.5 (m; the simulated depth sensor reads up to 3 m), got ",
            o.max_distance);
 }
 
@@ -108,17 +113,21 @@ std::array<fs::path, 21> find_user_meshes(const fs::path& dir) {
       name = e.path().filename().string();
     } else if (e.is_regular_file()) {
       const std::string ext = e.path().extension().string();
-      if (ext == ".mtl" || ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".txt" || ext == ".md") continue;
+      if (ext == ".mtl" || ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".txt" || ext == ".md")
+        continue;
       file = e.path();
       name = e.path().stem().string();
     } else {
       continue;
     }
     int id = ycb_class_id(name);
-    if (id < 0 && !name.empty() && name.find_first_not_of("0123456789") == std::string::npos && name.size() <= 2)
+    if (id < 0 && !name.empty() && name.find_first_not_of("0123456789") == std::string::npos &&
+        name.size() <= 2)
       id = std::stoi(name);
-    KG_CHECK(id >= 1 && id <= 21, "--mesh-dir: ", file, " is not named after a YCB class (e.g. 025_mug.ply or 14.ply)");
-    KG_CHECK(found[id - 1].empty(), "--mesh-dir: class ", ycb_class_name(id), " has two meshes: ", found[id - 1], " and ", file);
+    KG_CHECK(id >= 1 && id <= 21, "--mesh-dir: ", file,
+             " is not named after a YCB class (e.g. 025_mug.ply or 14.ply)");
+    KG_CHECK(found[id - 1].empty(), "--mesh-dir: class ", ycb_class_name(id),
+             " has two meshes: ", found[id - 1], " and ", file);
     found[id - 1] = file;
   }
   return found;
@@ -140,8 +149,8 @@ ObjectLibrary build_library(const SynthOptions& opt, std::vector<int>& classes) 
   ObjectLibrary lib{};
   run_parallel(static_cast<int>(classes.size()), opt.threads > 0 ? opt.threads : num_threads(), [&](int i) {
     const int c = classes[i];
-    lib[c - 1] = std::make_shared<const TexturedMesh>(user[c - 1].empty() ? make_ycb_object(c)
-                                                                          : load_user_mesh(user[c - 1], opt.mesh_scale, 1000u + c));
+    lib[c - 1] = std::make_shared<const TexturedMesh>(
+        user[c - 1].empty() ? make_ycb_object(c) : load_user_mesh(user[c - 1], opt.mesh_scale, 1000u + c));
   });
   return lib;
 }
@@ -171,7 +180,8 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
     kp_info[i] = name + " " + kp.method + " detections=" + std::to_string(kp.detections) +
                  " views=" + std::to_string(kp.views_used);
   });
-  std::string info = "# class method pooled-3D-SIFT-detections usable-views (surface-fps = fallback: too few SIFT points)\n";
+  std::string info =
+      "# class method pooled-3D-SIFT-detections usable-views (surface-fps = fallback: too few SIFT points)\n";
   for (const auto& s : kp_info) info += s + "\n";
   write_text_atomically(opt.out / "keypoints" / "keypoints_info.txt", info);
   summary.keypoint_methods = kp_info;
@@ -211,7 +221,8 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
   const auto t2 = std::chrono::steady_clock::now();
 
   // Splits: the last T sequences are the test / keyframe set, the V before them the validation set.
-  const int T = opt.test_sequences >= 0 ? opt.test_sequences : (opt.sequences >= 2 ? std::max(1, opt.sequences / 4) : 0);
+  const int T = opt.test_sequences >= 0 ? opt.test_sequences
+                                        : (opt.sequences >= 2 ? std::max(1, opt.sequences / 4) : 0);
   const int V = opt.val_sequences;
   std::vector<FrameId> train, val, test, all;
   for (int s = 0; s < opt.sequences; ++s)

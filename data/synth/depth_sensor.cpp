@@ -8,8 +8,8 @@
 
 namespace kg::data::synth {
 
-cv::Mat simulate_depth(const std::vector<float>& depth, const std::vector<float>& cos_incidence, int width, int height,
-                       const DepthSensorModel& model, Generator& gen) {
+cv::Mat simulate_depth(const std::vector<float>& depth, const std::vector<float>& cos_incidence, int width,
+                       int height, const DepthSensorModel& model, Generator& gen) {
   const size_t n = static_cast<size_t>(width) * height;
   KG_CHECK(depth.size() == n && cos_incidence.size() == n, "simulate_depth: expected ", n, " pixels, got ",
            depth.size(), " depths and ", cos_incidence.size(), " cosines");
@@ -42,9 +42,12 @@ cv::Mat simulate_depth(const std::vector<float>& depth, const std::vector<float>
   const double scale = width / 640.0;
   for (int h = 0; h < holes; ++h) {
     const double cx = gen.uniform(0, width), cy = gen.uniform(0, height);
-    const double rx = scale * gen.uniform(2, model.hole_radius), ry = scale * gen.uniform(2, model.hole_radius);
-    for (int y = std::max(0, static_cast<int>(cy - ry)); y <= std::min(height - 1, static_cast<int>(cy + ry)); ++y)
-      for (int x = std::max(0, static_cast<int>(cx - rx)); x <= std::min(width - 1, static_cast<int>(cx + rx)); ++x) {
+    const double rx = scale * gen.uniform(2, model.hole_radius),
+                 ry = scale * gen.uniform(2, model.hole_radius);
+    for (int y = std::max(0, static_cast<int>(cy - ry)); y <= std::min(height - 1, static_cast<int>(cy + ry));
+         ++y)
+      for (int x = std::max(0, static_cast<int>(cx - rx));
+           x <= std::min(width - 1, static_cast<int>(cx + rx)); ++x) {
         const double dx = (x - cx) / rx, dy = (y - cy) / ry;
         if (dx * dx + dy * dy <= 1.0) keep[static_cast<size_t>(y) * width + x] = 0;
       }

@@ -34,7 +34,7 @@ struct DepthSensorModel {
 /// Simulates the sensor: depth (H×W metres, 0 = no surface) and cos_incidence (H×W, |cos| of the angle
 /// between surface normal and viewing ray) → CV_16UC1 in factor_depth units, 0 = no reading. The draws
 /// come from `gen` in a fixed order, so the output depends only on the inputs and gen's state.
-cv::Mat simulate_depth(const std::vector<float>& depth, const std::vector<float>& cos_incidence, int width, int height,
-                       const DepthSensorModel& model, Generator& gen);
+cv::Mat simulate_depth(const std::vector<float>& depth, const std::vector<float>& cos_incidence, int width,
+                       int height, const DepthSensorModel& model, Generator& gen);
 
 }  // namespace kg::data::synth

@@ -22,7 +22,8 @@ Points3 bbox_corners(const TexturedMesh& mesh) {
   for (int ix = 0; ix < 2; ++ix)
     for (int iy = 0; iy < 2; ++iy)
       for (int iz = 0; iz < 2; ++iz, ++i)
-        c.row(i) << (ix ? b.max().x() : b.min().x()), (iy ? b.max().y() : b.min().y()), (iz ? b.max().z() : b.min().z());
+        c.row(i) << (ix ? b.max().x() : b.min().x()), (iy ? b.max().y() : b.min().y()),
+            (iz ? b.max().z() : b.min().z());
   return c;
 }
 
@@ -62,8 +63,9 @@ Points3 sift_points_3d(const TexturedMesh& mesh, const KeypointOptions& opt, int
   for (int a = 0; a < opt.n_polar; ++a)
     for (int b = 0; b < opt.n_azimuth; ++b) {
       const double theta = 0.1 + (pi - 0.1) * a / opt.n_polar, phi = 2 * pi * b / opt.n_azimuth;
-      const Eigen::Vector3d eye = centre + dist * Eigen::Vector3d(std::sin(theta) * std::cos(phi),
-                                                                  std::sin(theta) * std::sin(phi), std::cos(theta));
+      const Eigen::Vector3d eye =
+          centre + dist * Eigen::Vector3d(std::sin(theta) * std::cos(phi), std::sin(theta) * std::sin(phi),
+                                          std::cos(theta));
       const Eigen::Vector3d f = (centre - eye).normalized();
       Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
       if (std::abs(f.dot(up)) > 0.99) up = Eigen::Vector3d::UnitY();
@@ -76,7 +78,8 @@ Points3 sift_points_3d(const TexturedMesh& mesh, const KeypointOptions& opt, int
       const std::vector<DrawItem> items = {{&mesh, T.cast<float>(), 0}};
       GBuffer gb;
       rasterize(cam, items, gb, 0.001f);
-      const int fg = static_cast<int>(std::count_if(gb.item.begin(), gb.item.end(), [](int v) { return v >= 0; }));
+      const int fg =
+          static_cast<int>(std::count_if(gb.item.begin(), gb.item.end(), [](int v) { return v >= 0; }));
       if (fg < opt.min_foreground) continue;
       ++used;
       Lighting light;  // head light
@@ -90,7 +93,8 @@ Points3 sift_points_3d(const TexturedMesh& mesh, const KeypointOptions& opt, int
       int x0 = opt.width, y0 = opt.height, x1 = -1, y1 = -1;
       for (int p = 0; p < opt.width * opt.height; ++p) {
         const float* c = &rgb[static_cast<size_t>(p) * 3];
-        grey.data[p] = static_cast<uint8_t>(std::lround(std::clamp(0.299f * c[0] + 0.587f * c[1] + 0.114f * c[2], 0.f, 1.f) * 255.f));
+        grey.data[p] = static_cast<uint8_t>(
+            std::lround(std::clamp(0.299f * c[0] + 0.587f * c[1] + 0.114f * c[2], 0.f, 1.f) * 255.f));
         if (gb.item[p] >= 0) {
           x0 = std::min(x0, p % opt.width);
           x1 = std::max(x1, p % opt.width);
@@ -109,7 +113,8 @@ Points3 sift_points_3d(const TexturedMesh& mesh, const KeypointOptions& opt, int
       sift->detect(grey(cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1)), kps);
       const Eigen::Isometry3d Tinv = T.inverse();
       for (const auto& kp : kps) {
-        const int x = x0 + static_cast<int>(std::lround(kp.pt.x)), y = y0 + static_cast<int>(std::lround(kp.pt.y));
+        const int x = x0 + static_cast<int>(std::lround(kp.pt.x)),
+                  y = y0 + static_cast<int>(std::lround(kp.pt.y));
         if (x < 0 || y < 0 || x >= opt.width || y >= opt.height) continue;
         const size_t p = static_cast<size_t>(y) * opt.width + x;
         if (gb.item[p] < 0) continue;  // detections on the silhouette's background side

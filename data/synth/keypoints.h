@@ -1,6 +1,7 @@
 // SIFT-FPS object keypoints as FFB6D generates them (reference/facts.md §1.8), but reproducible: render views
-// on a sphere with our rasteriser, detect SIFT keypoints (OpenCV), back-project them through the z-buffer into
-// the object frame, pool, and pick 8 by farthest point sampling from a FIXED seed. Also the 8 box corners.
+// on a sphere with our rasteriser, detect SIFT keypoints (OpenCV), back-project them through the z-buffer
+// into the object frame, pool, and pick 8 by farthest point sampling from a FIXED seed. Also the 8 box
+// corners.
 #pragma once
 
 #include <filesystem>
@@ -14,8 +15,8 @@ namespace kg::data::synth {
 
 struct KeypointOptions {
   int num_keypoints = 8;
-  /// Views: polar angles linspace(0.1, π, n_polar + 1) without the last, azimuths linspace(0, 2π, n_azimuth + 1)
-  /// without the last (FFB6D's default 3 × 3 = 9 views).
+  /// Views: polar angles linspace(0.1, π, n_polar + 1) without the last, azimuths linspace(0, 2π, n_azimuth +
+  /// 1) without the last (FFB6D's default 3 × 3 = 9 views).
   int n_polar = 3, n_azimuth = 3;
   /// Render camera: K = [focal 0 w/2; 0 focal h/2; 0 0 1] at width × height (FFB6D: 700, 640×480); distance
   /// r / 0.035 × 0.18 with r = half the bounding-box diagonal (FFB6D's formula).
@@ -31,11 +32,11 @@ struct KeypointOptions {
 };
 
 struct KeypointResult {
-  Points3 keypoints;   ///< (num_keypoints, 3) object frame, metres
-  Points3 corners;     ///< (8, 3) axis-aligned box corners, FFB6D's order (see bbox_corners)
+  Points3 keypoints;  ///< (num_keypoints, 3) object frame, metres
+  Points3 corners;    ///< (8, 3) axis-aligned box corners, FFB6D's order (see bbox_corners)
   Eigen::Vector3d center = Eigen::Vector3d::Zero();  ///< mean of the corners
-  std::string method;  ///< "sift-fps" or "surface-fps" (fallback)
-  int detections = 0;  ///< pooled 3-D SIFT points
+  std::string method;                                ///< "sift-fps" or "surface-fps" (fallback)
+  int detections = 0;                                ///< pooled 3-D SIFT points
   int views_used = 0;
 };
 

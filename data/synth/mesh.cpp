@@ -1,4 +1,5 @@
-// Primitive builders (lathe, box, prism, tube, ellipsoid) and the atlas assembly of parts into a TexturedMesh.
+// Primitive builders (lathe, box, prism, tube, ellipsoid) and the atlas assembly of parts into a
+// TexturedMesh.
 #include "data/synth/mesh.h"
 
 #include <algorithm>
@@ -46,11 +47,12 @@ float TexturedMesh::area() const {
 void TexturedMesh::validate(const std::string& what) const {
   KG_CHECK(!positions.empty() && !triangles.empty(), what, ": mesh has no vertices or no triangles");
   KG_CHECK(normals.size() == positions.size() && uvs.size() == positions.size(), what,
-           ": expected one normal and one uv per vertex, got ", positions.size(), " vertices, ", normals.size(),
-           " normals, ", uvs.size(), " uvs");
+           ": expected one normal and one uv per vertex, got ", positions.size(), " vertices, ",
+           normals.size(), " normals, ", uvs.size(), " uvs");
   const int n = static_cast<int>(positions.size());
   for (const auto& t : triangles)
-    for (int k = 0; k < 3; ++k) KG_CHECK(t[k] >= 0 && t[k] < n, what, ": triangle index ", t[k], " out of range [0, ", n, ")");
+    for (int k = 0; k < 3; ++k)
+      KG_CHECK(t[k] >= 0 && t[k] < n, what, ": triangle index ", t[k], " out of range [0, ", n, ")");
   for (const auto& p : positions) KG_CHECK(p.allFinite(), what, ": vertex position is not finite");
   KG_CHECK(!texture.empty(), what, ": mesh has no texture");
 }
@@ -187,16 +189,18 @@ std::vector<Eigen::Vector2f> rounded_rect(float sx, float sy, float rad, int per
   return out;
 }
 
-MeshPart tube(const std::vector<Eigen::Vector3f>& path, const std::vector<float>& radius, int segments, bool caps,
-              bool loop) {
-  KG_CHECK(path.size() >= 2 && radius.size() == path.size(), "tube: expected >= 2 path points and one radius each");
+MeshPart tube(const std::vector<Eigen::Vector3f>& path, const std::vector<float>& radius, int segments,
+              bool caps, bool loop) {
+  KG_CHECK(path.size() >= 2 && radius.size() == path.size(),
+           "tube: expected >= 2 path points and one radius each");
   MeshPart m;
   const int n = static_cast<int>(path.size());
   const int rows = loop ? n + 1 : n;
   std::vector<Eigen::Vector3f> T(rows), N(rows);
   auto pt = [&](int i) { return path[((i % n) + n) % n]; };
   for (int i = 0; i < rows; ++i) {
-    Eigen::Vector3f d = loop ? (pt(i + 1) - pt(i - 1)) : (pt(std::min(i + 1, n - 1)) - pt(std::max(i - 1, 0)));
+    Eigen::Vector3f d =
+        loop ? (pt(i + 1) - pt(i - 1)) : (pt(std::min(i + 1, n - 1)) - pt(std::max(i - 1, 0)));
     T[i] = d.normalized();
   }
   N[0] = any_perpendicular(T[0]);

@@ -41,7 +41,9 @@ struct MeshPart {
 
   /// Applies a rigid/affine transform (normals by the inverse transpose, renormalised).
   MeshPart& transform(const Eigen::Affine3f& T);
-  MeshPart& translate(float x, float y, float z) { return transform(Eigen::Affine3f(Eigen::Translation3f(x, y, z))); }
+  MeshPart& translate(float x, float y, float z) {
+    return transform(Eigen::Affine3f(Eigen::Translation3f(x, y, z)));
+  }
   MeshPart& paint(Painter p) {
     painter = std::move(p);
     return *this;
@@ -68,8 +70,8 @@ MeshPart prism(const std::vector<Eigen::Vector2f>& polygon, float z0, float z1);
 std::vector<Eigen::Vector2f> rounded_rect(float sx, float sy, float rad, int per_corner = 6);
 /// Tube of circular cross-section swept along `path` (≥ 2 points) with per-point radius; closed with caps
 /// when `caps`. `loop` joins the last point to the first (a torus-like ring; no caps then).
-MeshPart tube(const std::vector<Eigen::Vector3f>& path, const std::vector<float>& radius, int segments, bool caps,
-              bool loop = false);
+MeshPart tube(const std::vector<Eigen::Vector3f>& path, const std::vector<float>& radius, int segments,
+              bool caps, bool loop = false);
 /// Sphere-like ellipsoid with semi-axes (rx, ry, rz) centred at the origin.
 MeshPart ellipsoid(float rx, float ry, float rz, int segments);
 

@@ -5,8 +5,8 @@
 #include <cmath>
 #include <cstdio>
 
-#include "core/check.h"
 #include "core/atomic_file.h"
+#include "core/check.h"
 #include "data/image_io.h"
 
 namespace kg::data::synth {
@@ -25,29 +25,35 @@ TexturedMesh load_user_mesh(const fs::path& path, double scale, uint32_t texture
   }
   for (Eigen::Index f = 0; f < tm.faces.rows(); ++f) {
     const Eigen::Vector3i t = tm.faces.row(f).transpose();
-    KG_CHECK(t.minCoeff() >= 0 && t.maxCoeff() < nv, "mesh ", path, ": face ", f, " indexes a missing vertex");
+    KG_CHECK(t.minCoeff() >= 0 && t.maxCoeff() < nv, "mesh ", path, ": face ", f,
+             " indexes a missing vertex");
     m.triangles.push_back(t);
   }
   const Eigen::AlignedBox3f bb = m.bounds();
   const double diam = bb.diagonal().norm();
   KG_CHECK(diam >= 0.005 && diam <= 2.0, "mesh ", path, ": bounding-box diagonal is ", diam,
-           " m after scale ", scale, "; expected 0.005..2 m (for a file in millimetres use --mesh-scale 0.001)");
+           " m after scale ", scale,
+           "; expected 0.005..2 m (for a file in millimetres use --mesh-scale 0.001)");
   // Area-weighted vertex normals.
   m.normals.assign(m.positions.size(), Eigen::Vector3f::Zero());
   for (const auto& t : m.triangles) {
-    const Eigen::Vector3f n = (m.positions[t[1]] - m.positions[t[0]]).cross(m.positions[t[2]] - m.positions[t[0]]);
+    const Eigen::Vector3f n =
+        (m.positions[t[1]] - m.positions[t[0]]).cross(m.positions[t[2]] - m.positions[t[0]]);
     for (int k = 0; k < 3; ++k) m.normals[t[k]] += n;
   }
   for (auto& n : m.normals) n = n.norm() > 0 ? Eigen::Vector3f(n.normalized()) : Eigen::Vector3f::UnitZ();
   if (tm.uv.rows() == nv && !tm.texture.empty()) {
-    for (Eigen::Index i = 0; i < nv; ++i) m.uvs.emplace_back(static_cast<float>(tm.uv(i, 0)), static_cast<float>(tm.uv(i, 1)));
+    for (Eigen::Index i = 0; i < nv; ++i)
+      m.uvs.emplace_back(static_cast<float>(tm.uv(i, 0)), static_cast<float>(tm.uv(i, 1)));
     const cv::Mat img = read_color_png(tm.texture);
     m.texture = Texture(img.cols, img.rows);
     for (int y = 0; y < img.rows; ++y)
-      std::copy(img.ptr<uint8_t>(y), img.ptr<uint8_t>(y) + 3 * img.cols, &m.texture.rgb[static_cast<size_t>(y) * img.cols * 3]);
+      std::copy(img.ptr<uint8_t>(y), img.ptr<uint8_t>(y) + 3 * img.cols,
+                &m.texture.rgb[static_cast<size_t>(y) * img.cols * 3]);
     m.texture.repeat = true;  // user uvs may leave [0, 1]
   } else {
-    // Spherical uvs about the box centre and a procedural texture: the seam is harmless for SIFT and training.
+    // Spherical uvs about the box centre and a procedural texture: the seam is harmless for SIFT and
+    // training.
     const Eigen::Vector3f c = bb.center();
     for (const auto& p : m.positions) {
       const Eigen::Vector3f d = (p - c).normalized();
@@ -57,9 +63,10 @@ TexturedMesh load_user_mesh(const fs::path& path, double scale, uint32_t texture
     }
     m.texture = Texture(512, 512);
     const float h = static_cast<float>(texture_seed % 97) / 97.f;
-    paint_rect(m.texture, 0, 0, 512, 512,
-               with_logo(label_pattern(hsv(h, 0.6f, 0.8f), hsv(h + 0.5f, 0.7f, 0.6f), 0.3f, 0.5f, texture_seed),
-                         hsv(h + 0.25f, 0.8f, 0.9f), 0.7f, 0.7f, 0.08f));
+    paint_rect(
+        m.texture, 0, 0, 512, 512,
+        with_logo(label_pattern(hsv(h, 0.6f, 0.8f), hsv(h + 0.5f, 0.7f, 0.6f), 0.3f, 0.5f, texture_seed),
+                  hsv(h + 0.25f, 0.8f, 0.9f), 0.7f, 0.7f, 0.08f));
   }
   m.validate("mesh " + path.string());
   return m;
@@ -90,9 +97,11 @@ void write_textured_obj(const fs::path& dir, const TexturedMesh& mesh) {
     obj += buf;
   }
   write_text_atomically(dir / "textured.obj", obj);
-  write_text_atomically(dir / "textured.mtl",
-                        "newmtl material_0\nKa 0.2 0.2 0.2\nKd 0.8 0.8 0.8\nKs 0 0 0\nmap_Kd texture_map.png\n");
-  cv::Mat img(mesh.texture.height, mesh.texture.width, CV_8UC3, const_cast<uint8_t*>(mesh.texture.rgb.data()));
+  write_text_atomically(
+      dir / "textured.mtl",
+      "newmtl material_0\nKa 0.2 0.2 0.2\nKd 0.8 0.8 0.8\nKs 0 0 0\nmap_Kd texture_map.png\n");
+  cv::Mat img(mesh.texture.height, mesh.texture.width, CV_8UC3,
+              const_cast<uint8_t*>(mesh.texture.rgb.data()));
   write_color_png(dir / "texture_map.png", img);
 }
 
@@ -102,14 +111,18 @@ Points3 sample_surface_points(const TexturedMesh& mesh, int n, Generator& gen) {
   cdf.reserve(mesh.triangles.size());
   double acc = 0;
   for (const auto& t : mesh.triangles) {
-    acc += 0.5 * (mesh.positions[t[1]] - mesh.positions[t[0]]).cross(mesh.positions[t[2]] - mesh.positions[t[0]]).cast<double>().norm();
+    acc += 0.5 * (mesh.positions[t[1]] - mesh.positions[t[0]])
+                     .cross(mesh.positions[t[2]] - mesh.positions[t[0]])
+                     .cast<double>()
+                     .norm();
     cdf.push_back(acc);
   }
   KG_CHECK(acc > 0, "sample_surface_points: mesh has zero area");
   Points3 out(n, 3);
   for (int i = 0; i < n; ++i) {
     const double r = gen.uniform() * acc;
-    const size_t k = std::min(cdf.size() - 1, static_cast<size_t>(std::upper_bound(cdf.begin(), cdf.end(), r) - cdf.begin()));
+    const size_t k = std::min(cdf.size() - 1,
+                              static_cast<size_t>(std::upper_bound(cdf.begin(), cdf.end(), r) - cdf.begin()));
     const auto& t = mesh.triangles[k];
     double a = gen.uniform(), b = gen.uniform();
     if (a + b > 1) {
@@ -125,8 +138,8 @@ Points3 sample_surface_points(const TexturedMesh& mesh, int n, Generator& gen) {
 
 namespace {
 // Closest point on triangle (a, b, c) to p (Ericson, Real-Time Collision Detection §5.1.5, region tests).
-Eigen::Vector3d closest_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
-                                    const Eigen::Vector3d& c) {
+Eigen::Vector3d closest_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                                    const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
   const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
   const double d1 = ab.dot(ap), d2 = ac.dot(ap);
   if (d1 <= 0 && d2 <= 0) return a;
@@ -150,8 +163,9 @@ Eigen::Vector3d closest_on_triangle(const Eigen::Vector3d& p, const Eigen::Vecto
 double distance_to_surface(const TexturedMesh& mesh, const Eigen::Vector3d& p) {
   double best = 1e30;
   for (const auto& t : mesh.triangles) {
-    const Eigen::Vector3d q = closest_on_triangle(p, mesh.positions[t[0]].cast<double>(), mesh.positions[t[1]].cast<double>(),
-                                                  mesh.positions[t[2]].cast<double>());
+    const Eigen::Vector3d q =
+        closest_on_triangle(p, mesh.positions[t[0]].cast<double>(), mesh.positions[t[1]].cast<double>(),
+                            mesh.positions[t[2]].cast<double>());
     best = std::min(best, (q - p).squaredNorm());
   }
   return std::sqrt(best);

@@ -11,11 +11,11 @@
 namespace kg::data::synth {
 
 /// Loads any mesh assimp reads, multiplies positions by `scale` (e.g. 0.001 for millimetre files) and
-/// computes area-weighted vertex normals. When the file has uvs and a readable diffuse texture, that texture is
-/// used; otherwise the mesh gets spherical uvs and a procedural texture chosen by `texture_seed`.
-/// The object frame is the file's own (not re-centred): poses refer to it.
-/// Throws kg::Error naming the file when it is missing, unreadable, has no triangles, has non-finite
-/// vertices, or, after scaling, a diameter outside [5 mm, 2 m] (the message suggests the --mesh-scale to use).
+/// computes area-weighted vertex normals. When the file has uvs and a readable diffuse texture, that texture
+/// is used; otherwise the mesh gets spherical uvs and a procedural texture chosen by `texture_seed`. The
+/// object frame is the file's own (not re-centred): poses refer to it. Throws kg::Error naming the file when
+/// it is missing, unreadable, has no triangles, has non-finite vertices, or, after scaling, a diameter
+/// outside [5 mm, 2 m] (the message suggests the --mesh-scale to use).
 TexturedMesh load_user_mesh(const std::filesystem::path& path, double scale, uint32_t texture_seed);
 
 /// Writes `dir/textured.obj` (v, vt, vn, f v/vt/vn; 7 significant digits), `dir/textured.mtl` (map_Kd

@@ -35,8 +35,8 @@ int clip_near(const ClipVertex in[3], float near, ClipVertex out[4]) {
   return n;
 }
 
-void raster_triangle(const ScreenVertex& v0, const ScreenVertex& v1, const ScreenVertex& v2, int item, int tri,
-                     GBuffer& gb) {
+void raster_triangle(const ScreenVertex& v0, const ScreenVertex& v1, const ScreenVertex& v2, int item,
+                     int tri, GBuffer& gb) {
   const double area = (v1.x - v0.x) * (v2.y - v0.y) - (v1.y - v0.y) * (v2.x - v0.x);
   if (std::abs(area) < 1e-12) return;
   const double inv_area = 1.0 / area;
@@ -124,7 +124,8 @@ void rasterize(const PinholeCamera& cam, const std::vector<DrawItem>& items, GBu
       ScreenVertex sv[4];
       for (int k = 0; k < n; ++k) {
         const double z = poly[k].p.z();
-        sv[k] = {cam.fx * poly[k].p.x() / z + cam.cx, cam.fy * poly[k].p.y() / z + cam.cy, 1.0 / z, poly[k].w};
+        sv[k] = {cam.fx * poly[k].p.x() / z + cam.cx, cam.fy * poly[k].p.y() / z + cam.cy, 1.0 / z,
+                 poly[k].w};
       }
       for (int k = 1; k + 1 < n; ++k)
         raster_triangle(sv[0], sv[k], sv[k + 1], static_cast<int>(it), static_cast<int>(t), gb);
@@ -143,8 +144,8 @@ Eigen::Vector3f gbuffer_normal(const std::vector<DrawItem>& items, const GBuffer
   return n;
 }
 
-void shade(const PinholeCamera& cam, const std::vector<DrawItem>& items, const GBuffer& gb, const Lighting& light,
-           const Eigen::Vector3f& background, std::vector<float>& rgb) {
+void shade(const PinholeCamera& cam, const std::vector<DrawItem>& items, const GBuffer& gb,
+           const Lighting& light, const Eigen::Vector3f& background, std::vector<float>& rgb) {
   const int W = gb.width, H = gb.height;
   rgb.assign(static_cast<size_t>(W) * H * 3, 0.f);
   const Eigen::Vector3f L = light.to_light.normalized();
@@ -163,14 +164,16 @@ void shade(const PinholeCamera& cam, const std::vector<DrawItem>& items, const G
       const Eigen::Vector2f uv = w0 * m.uvs[f[0]] + w1 * m.uvs[f[1]] + w2 * m.uvs[f[2]];
       const Eigen::Vector3f albedo = m.texture.sample(uv.x(), uv.y());
       const float z = gb.depth[p];
-      const Eigen::Vector3f P(static_cast<float>((x - cam.cx) / cam.fx) * z, static_cast<float>((y - cam.cy) / cam.fy) * z, z);
+      const Eigen::Vector3f P(static_cast<float>((x - cam.cx) / cam.fx) * z,
+                              static_cast<float>((y - cam.cy) / cam.fy) * z, z);
       const Eigen::Vector3f V = -P.normalized();
       Eigen::Vector3f n = gbuffer_normal(items, gb, p);
       if (n.dot(V) < 0) n = -n;
       const float diff = std::max(0.f, n.dot(L));
       const Eigen::Vector3f Hh = (L + V).normalized();
       const float spec = diff > 0 ? std::pow(std::max(0.f, n.dot(Hh)), light.shininess) : 0.f;
-      const Eigen::Vector3f c = albedo.cwiseProduct(Eigen::Vector3f::Constant(light.ambient) + light.diffuse * diff * light.colour) +
+      const Eigen::Vector3f c = albedo.cwiseProduct(Eigen::Vector3f::Constant(light.ambient) +
+                                                    light.diffuse * diff * light.colour) +
                                 light.specular * spec * light.colour;
       for (int k = 0; k < 3; ++k) out[k] = std::clamp(c[k], 0.f, 1.f);
     }

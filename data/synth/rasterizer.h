@@ -13,8 +13,8 @@
 
 namespace kg::data::synth {
 
-/// Pinhole camera: K (fx, fy, cx, cy in pixels), image width × height. Pixel (x, y) samples the ray through the
-/// integer coordinate (x, y), the convention under which FFB6D back-projects depth: X = (x - cx) Z / fx.
+/// Pinhole camera: K (fx, fy, cx, cy in pixels), image width × height. Pixel (x, y) samples the ray through
+/// the integer coordinate (x, y), the convention under which FFB6D back-projects depth: X = (x - cx) Z / fx.
 struct PinholeCamera {
   double fx = 0, fy = 0, cx = 0, cy = 0;
   int width = 0, height = 0;
@@ -60,8 +60,8 @@ struct Lighting {
 /// Shades the G-buffer: albedo from the item's texture at the interpolated uv, normal from the interpolated
 /// vertex normals (flipped to face the camera). rgb: (height, width, 3) floats in [0, 1]; pixels with no
 /// surface get `background`.
-void shade(const PinholeCamera& cam, const std::vector<DrawItem>& items, const GBuffer& gb, const Lighting& light,
-           const Eigen::Vector3f& background, std::vector<float>& rgb);
+void shade(const PinholeCamera& cam, const std::vector<DrawItem>& items, const GBuffer& gb,
+           const Lighting& light, const Eigen::Vector3f& background, std::vector<float>& rgb);
 
 /// Camera-frame unit normal (facing the camera) at pixel p of the G-buffer; p must be covered.
 Eigen::Vector3f gbuffer_normal(const std::vector<DrawItem>& items, const GBuffer& gb, int p);

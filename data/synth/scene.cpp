@@ -41,10 +41,11 @@ bool overlap(const Footprint& a, const Footprint& b) {
 std::shared_ptr<const TexturedMesh> make_plane(Generator& g) {
   auto m = std::make_shared<TexturedMesh>();
   const float half = 2.0f, repeat = 0.5f;  // 4 m × 4 m, texture repeats every 0.5 m
-  const int n = 8;                          // subdivided so near-plane clipping stays local
+  const int n = 8;                         // subdivided so near-plane clipping stays local
   for (int j = 0; j <= n; ++j)
     for (int i = 0; i <= n; ++i) {
-      const float x = -half + 2 * half * static_cast<float>(i) / n, y = -half + 2 * half * static_cast<float>(j) / n;
+      const float x = -half + 2 * half * static_cast<float>(i) / n,
+                  y = -half + 2 * half * static_cast<float>(j) / n;
       m->positions.emplace_back(x, y, 0.f);
       m->normals.emplace_back(0.f, 0.f, 1.f);
       m->uvs.emplace_back(x / repeat, y / repeat);
@@ -59,7 +60,8 @@ std::shared_ptr<const TexturedMesh> make_plane(Generator& g) {
   m->texture.repeat = true;
   const float h = static_cast<float>(g.uniform()), s = static_cast<float>(g.uniform(0.1, 0.5));
   const Rgb a = hsv(h, s, static_cast<float>(g.uniform(0.45, 0.85)));
-  const Rgb b = hsv(h + static_cast<float>(g.uniform(-0.08, 0.08)), s, static_cast<float>(g.uniform(0.2, 0.5)));
+  const Rgb b =
+      hsv(h + static_cast<float>(g.uniform(-0.08, 0.08)), s, static_cast<float>(g.uniform(0.2, 0.5)));
   const uint32_t seed = g.next_u32();
   Painter p;
   switch (g.randint(4)) {
@@ -90,11 +92,11 @@ Iso look_at(const V3& eye, const V3& target, double roll) {
 }
 
 /// Cast shadows of the objects (on the plane and on each other) from a shadow map: the objects rendered from
-/// a distant camera along the light direction (nearly orthographic), 3×3 percentage-closer filtering. A pixel in
-/// shadow keeps only the ambient part of its shading: colour × ambient / (ambient + diffuse · cos).
-void apply_shadows(const PinholeCamera& cam, const std::vector<DrawItem>& items, const GBuffer& gb, const Lighting& light,
-                   const Iso& T_cw, const V3& to_light_world, const SceneLayout& L, const ObjectLibrary& lib,
-                   std::vector<float>& rgb) {
+/// a distant camera along the light direction (nearly orthographic), 3×3 percentage-closer filtering. A pixel
+/// in shadow keeps only the ambient part of its shading: colour × ambient / (ambient + diffuse · cos).
+void apply_shadows(const PinholeCamera& cam, const std::vector<DrawItem>& items, const GBuffer& gb,
+                   const Lighting& light, const Iso& T_cw, const V3& to_light_world, const SceneLayout& L,
+                   const ObjectLibrary& lib, std::vector<float>& rgb) {
   constexpr int kSize = 512;
   constexpr double kDistance = 8.0, kHalfExtent = 0.6, kBias = 0.004;
   const Iso T_lw = look_at(L.target + kDistance * to_light_world, L.target, 0.0);
@@ -104,7 +106,8 @@ void apply_shadows(const PinholeCamera& cam, const std::vector<DrawItem>& items,
   lc.cx = lc.cy = 0.5 * kSize;
   std::vector<DrawItem> casters;
   for (size_t i = 0; i < L.objects.size(); ++i)
-    casters.push_back({lib[L.objects[i].cls - 1].get(), (T_lw * L.objects[i].world_from_object).cast<float>(), 0});
+    casters.push_back(
+        {lib[L.objects[i].cls - 1].get(), (T_lw * L.objects[i].world_from_object).cast<float>(), 0});
   GBuffer sm;
   rasterize(lc, casters, sm, 1.0f);
   const Iso T_lc = T_lw * T_cw.inverse();
@@ -142,8 +145,8 @@ void apply_shadows(const PinholeCamera& cam, const std::vector<DrawItem>& items,
 Eigen::Matrix3d rest_rotation(int k) {
   KG_CHECK(k >= 0 && k < 6, "rest_rotation: face ", k, " outside 0..5");
   switch (k) {
-    case 0: return Eigen::Matrix3d::Identity();                              // natural: -z down
-    case 1: return Eigen::AngleAxisd(kPi, V3::UnitX()).toRotationMatrix();   // +z down
+    case 0: return Eigen::Matrix3d::Identity();                             // natural: -z down
+    case 1: return Eigen::AngleAxisd(kPi, V3::UnitX()).toRotationMatrix();  // +z down
     case 2: return Eigen::AngleAxisd(kPi / 2, V3::UnitX()).toRotationMatrix();
     case 3: return Eigen::AngleAxisd(-kPi / 2, V3::UnitX()).toRotationMatrix();
     case 4: return Eigen::AngleAxisd(kPi / 2, V3::UnitY()).toRotationMatrix();
@@ -177,7 +180,8 @@ std::vector<int> stable_rest_faces(const TexturedMesh& m) {
     // narrow supports (a handle, a rim edge) do not count.
     const Eigen::Vector2d c = (R * com).head<2>();
     const Eigen::Vector2d margin = 0.1 * extent.sizes();
-    if ((c.array() >= (contact.min() + margin).array()).all() && (c.array() <= (contact.max() - margin).array()).all())
+    if ((c.array() >= (contact.min() + margin).array()).all() &&
+        (c.array() <= (contact.max() - margin).array()).all())
       out.push_back(k);
   }
   return out;
@@ -202,8 +206,8 @@ SceneLayout make_layout(const ObjectLibrary& lib, const SceneOptions& opt, uint6
   };
   Generator g = Generator::derive(seed, {0x5ce4e, static_cast<uint64_t>(sequence)});
   const int k = objects_of(g);
-  // Classes come from a stream of independent seeded shuffles of opt.classes (round r = shuffle r); sequence s
-  // takes the next k distinct classes from position sum_{t<s} k_t. Every class thus appears about equally
+  // Classes come from a stream of independent seeded shuffles of opt.classes (round r = shuffle r); sequence
+  // s takes the next k distinct classes from position sum_{t<s} k_t. Every class thus appears about equally
   // often over consecutive sequences, and which classes share a scene changes from round to round.
   int64_t pos = 0;
   for (int t = 0; t < sequence; ++t) {
@@ -293,8 +297,8 @@ Eigen::Isometry3d camera_from_world(const SceneLayout& L, int frame) {
   return look_at(eye, L.target, roll);
 }
 
-SynthFrame render_frame(const ObjectLibrary& lib, const SceneLayout& L, const SceneOptions& opt, uint64_t seed,
-                        int sequence, int frame) {
+SynthFrame render_frame(const ObjectLibrary& lib, const SceneLayout& L, const SceneOptions& opt,
+                        uint64_t seed, int sequence, int frame) {
   Generator g = Generator::derive(seed, {static_cast<uint64_t>(sequence), static_cast<uint64_t>(frame)});
   const PinholeCamera cam = PinholeCamera::from_K(opt.K, opt.width, opt.height);
   const Iso T_cw = camera_from_world(L, frame);
@@ -346,7 +350,9 @@ SynthFrame render_frame(const ObjectLibrary& lib, const SceneLayout& L, const Sc
     if (gb.item[p] < 0) continue;
     if (gb.item[p] < n) out.label.data[p] = static_cast<uint8_t>(L.objects[gb.item[p]].cls);
     const int x = p % W, y = p / W;
-    const Eigen::Vector3f ray = Eigen::Vector3f(static_cast<float>((x - cam.cx) / cam.fx), static_cast<float>((y - cam.cy) / cam.fy), 1.f).normalized();
+    const Eigen::Vector3f ray = Eigen::Vector3f(static_cast<float>((x - cam.cx) / cam.fx),
+                                                static_cast<float>((y - cam.cy) / cam.fy), 1.f)
+                                    .normalized();
     cosine[p] = std::abs(gbuffer_normal(items, gb, p).dot(ray));
   }
   out.depth = simulate_depth(gb.depth, cosine, W, H, opt.sensor, g);

@@ -24,22 +24,30 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--width", opt.width, "image width (K1 is scaled from 640x480)")->capture_default_str();
   app.add_option("--height", opt.height, "image height")->capture_default_str();
-  app.add_option("--classes", opt.classes, "class ids 1..21 to use, comma separated (default: all, or those in --mesh-dir)")
+  app.add_option("--classes", opt.classes,
+                 "class ids 1..21 to use, comma separated (default: all, or those in --mesh-dir)")
       ->delimiter(',');
-  app.add_option("--test-sequences", opt.test_sequences, "the last T sequences form the test/keyframe split (default max(1, N/4))");
+  app.add_option("--test-sequences", opt.test_sequences,
+                 "the last T sequences form the test/keyframe split (default max(1, N/4))");
   app.add_option("--val-sequences", opt.val_sequences,
                  "the V sequences before the test ones form the val split, kept out of train (0: val = test)")
       ->capture_default_str();
-  app.add_option("--mesh-dir", mesh_dir, "folder of user meshes named by class: <class>.<ext>, <id>.<ext> or <class>/textured.obj");
-  app.add_option("--mesh-scale", opt.mesh_scale, "factor from mesh file units to metres (0.001 for mm)")->capture_default_str();
-  app.add_option("--objects-per-frame", opt.objects_per_frame, "objects per sequence (0 = random 3..6)")->capture_default_str();
-  app.add_option("--min-distance", opt.min_distance, "closest camera-to-cluster distance (m)")->capture_default_str();
-  app.add_option("--max-distance", opt.max_distance,
-                 "farthest camera-to-cluster distance (m); each sequence draws from [fit, max - 0.05], fit (clamped "
-                 "to the range) being the distance at which the objects fill the view")
+  app.add_option("--mesh-dir", mesh_dir,
+                 "folder of user meshes named by class: <class>.<ext>, <id>.<ext> or <class>/textured.obj");
+  app.add_option("--mesh-scale", opt.mesh_scale, "factor from mesh file units to metres (0.001 for mm)")
+      ->capture_default_str();
+  app.add_option("--objects-per-frame", opt.objects_per_frame, "objects per sequence (0 = random 3..6)")
+      ->capture_default_str();
+  app.add_option("--min-distance", opt.min_distance, "closest camera-to-cluster distance (m)")
+      ->capture_default_str();
+  app.add_option(
+         "--max-distance", opt.max_distance,
+         "farthest camera-to-cluster distance (m); each sequence draws from [fit, max - 0.05], fit (clamped "
+         "to the range) being the distance at which the objects fill the view")
       ->capture_default_str();
   app.add_option("--threads", opt.threads, "worker threads (0 = all cores)")->capture_default_str();
-  app.add_option("--kp-views", opt.keypoints.n_azimuth, "keypoint views per polar ring (FFB6D: 3)")->capture_default_str();
+  app.add_option("--kp-views", opt.keypoints.n_azimuth, "keypoint views per polar ring (FFB6D: 3)")
+      ->capture_default_str();
   app.add_flag("--quiet", quiet, "no progress output");
   try {
     app.parse(argc, argv);
@@ -56,18 +64,22 @@ int main(int argc, char** argv) {
     opt.progress = [start](int done, int total) {
       const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
       if (done == total || done % 4 == 0)
-        std::fprintf(stderr, "\r[kgpose_synth] frame %d/%d  (%.1f s)%s", done, total, s, done == total ? "\n" : "");
+        std::fprintf(stderr, "\r[kgpose_synth] frame %d/%d  (%.1f s)%s", done, total, s,
+                     done == total ? "\n" : "");
     };
   }
   try {
     if (!quiet)
-      std::fprintf(stderr, "[kgpose_synth] %d sequences x %d frames at %dx%d on %d threads -> %s\n", opt.sequences,
-                   opt.frames, opt.width, opt.height, threads, out.c_str());
+      std::fprintf(stderr, "[kgpose_synth] %d sequences x %d frames at %dx%d on %d threads -> %s\n",
+                   opt.sequences, opt.frames, opt.width, opt.height, threads, out.c_str());
     const auto sum = kg::data::synth::generate_dataset(opt);
     if (!quiet) {
-      for (const auto& k : sum.keypoint_methods) std::fprintf(stderr, "[kgpose_synth] keypoints: %s\n", k.c_str());
-      std::fprintf(stderr, "[kgpose_synth] %d frames in %.2f s (%.2f frames/s); total %.2f s with models and keypoints\n",
-                   sum.frames, sum.seconds_frames, sum.frames / std::max(1e-9, sum.seconds_frames), sum.seconds_total);
+      for (const auto& k : sum.keypoint_methods)
+        std::fprintf(stderr, "[kgpose_synth] keypoints: %s\n", k.c_str());
+      std::fprintf(
+          stderr,
+          "[kgpose_synth] %d frames in %.2f s (%.2f frames/s); total %.2f s with models and keypoints\n",
+          sum.frames, sum.seconds_frames, sum.frames / std::max(1e-9, sum.seconds_frames), sum.seconds_total);
     }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "\nkgpose_synth: error: %s\n", e.what());

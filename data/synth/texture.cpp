@@ -152,7 +152,8 @@ Painter label_pattern(Rgb background, Rgb band, float v0, float v1, uint32_t see
 
 Painter checker(Rgb a, Rgb b, int n, int m) {
   return [=](float u, float v) {
-    const int i = static_cast<int>(u * static_cast<float>(n)), j = static_cast<int>(v * static_cast<float>(m));
+    const int i = static_cast<int>(u * static_cast<float>(n)),
+              j = static_cast<int>(v * static_cast<float>(m));
     return ((i + j) % 2 == 0) ? a : b;
   };
 }
@@ -185,7 +186,8 @@ Painter tiles(Rgb tile, Rgb grout, int n) {
   return [=](float u, float v) {
     const float fu = frac(u * static_cast<float>(n)), fv = frac(v * static_cast<float>(n));
     if (fu < 0.04f || fv < 0.04f) return grout;
-    const int i = static_cast<int>(u * static_cast<float>(n)), j = static_cast<int>(v * static_cast<float>(n));
+    const int i = static_cast<int>(u * static_cast<float>(n)),
+              j = static_cast<int>(v * static_cast<float>(n));
     const float shade = 0.9f + 0.2f * static_cast<float>(hash3(i, j, 17u) & 255u) / 255.f;
     return Rgb(tile * shade);
   };

@@ -1,5 +1,5 @@
-// Texture: an 8-bit RGB image sampled by (u, v), plus the procedural patterns that paint the built-in objects.
-// Does not read or write files (dataset_writer.cpp and mesh_io.cpp do).
+// Texture: an 8-bit RGB image sampled by (u, v), plus the procedural patterns that paint the built-in
+// objects. Does not read or write files (dataset_writer.cpp and mesh_io.cpp do).
 #pragma once
 
 #include <cstdint>

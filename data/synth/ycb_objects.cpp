@@ -71,7 +71,8 @@ Rgb ink_on(const Rgb& bg) { return bg.dot(V3(0.3f, 0.59f, 0.11f)) > 0.5f ? kInkD
 /// onto itself turned; so opposite faces take corners k and k' with k' neither k nor k turned (tl: tr or bl).
 Painter box_face(Rgb bg, Rgb c, Corner k, uint32_t seed, std::vector<Block> extra = {}) {
   const bool top = k == Corner::tl || k == Corner::tr;
-  std::vector<Block> b = text_lines(ink_on(bg), 0.12f, top ? 0.12f : 0.6f, 0.88f, top ? 0.4f : 0.88f, 2, seed);
+  std::vector<Block> b =
+      text_lines(ink_on(bg), 0.12f, top ? 0.12f : 0.6f, 0.88f, top ? 0.4f : 0.88f, 2, seed);
   b.push_back(corner_block(c, k, 0.45f));
   b.insert(b.end(), extra.begin(), extra.end());
   return with_blocks(solid(bg), std::move(b));
@@ -80,7 +81,8 @@ Painter box_face(Rgb bg, Rgb c, Corner k, uint32_t seed, std::vector<Block> extr
 /// Box faces in faces6() order (+x, -x, +y, -y, +z, -z) from (background, corner colour) pairs; the corners
 /// follow box_face()'s rule for each opposite pair. `front` is painted over the +x face (a logo).
 Painter box_art(const std::array<std::pair<Rgb, Rgb>, 6>& f, uint32_t seed, std::vector<Block> front = {}) {
-  constexpr std::array<Corner, 6> k = {Corner::tl, Corner::tr, Corner::bl, Corner::tl, Corner::tr, Corner::br};
+  constexpr std::array<Corner, 6> k = {Corner::tl, Corner::tr, Corner::bl,
+                                       Corner::tl, Corner::tr, Corner::br};
   std::array<Painter, 6> faces;
   for (size_t i = 0; i < 6; ++i) {
     const uint32_t face_seed = seed + static_cast<uint32_t>(i);
@@ -107,11 +109,12 @@ Painter master_chef_label() {
                             std::vector<Block>{{rgb(0.85f, 0.12f, 0.1f), 0.31f, 0.35f, 0.53f, 0.95f, true},
                                                {kInkLight, 0.56f, 0.05f, 0.8f, 0.6f}} +
                             text_lines(kInkDark, 0.59f, 0.12f, 0.77f, 0.52f, 3, 11) +
-                            std::vector<Block>{{yellow, 0.83f, 0.05f, 0.99f, 0.3f},  // low band
-                                               {kInkLight, 0.9f, 0.f, 0.93f, 1.f}});    // seam
+                            std::vector<Block>{{yellow, 0.83f, 0.05f, 0.99f, 0.3f},   // low band
+                                               {kInkLight, 0.9f, 0.f, 0.93f, 1.f}});  // seam
 }
 
-/// Pull ring of an easy-open lid (can()'s lid_blocks): a dark patch about 2 cm across beside the rim at u = 0.
+/// Pull ring of an easy-open lid (can()'s lid_blocks): a dark patch about 2 cm across beside the rim at u =
+/// 0.
 Block pull_ring() { return {rgb(0.15f, 0.15f, 0.17f), 0.94f, 0.25f, 0.1f, 0.62f}; }
 
 /// 005_tomato_soup_can (circumference 21 cm, label 9.4 cm): red over white; a gold medallion and white script
@@ -162,16 +165,18 @@ struct BottleColours {
 /// with the seamed -x side.
 Painter bottle_label(const BottleColours& c, float v0, float v1, uint32_t seed) {
   const float h = v1 - v0;
-  return wall_art(c.bg, std::vector<Block>{{c.panel, 0.95f, v0, 0.37f, v1},
-                                           {c.logo, 0.16f, v0 + 0.5f * h, 0.3f, v0 + 0.92f * h, true},
-                                           {c.seam, 0.46f, v0, 0.54f, v1},
-                                           {c.back, 0.6f, v0 + 0.05f * h, 0.9f, v0 + 0.8f * h}} +
-                            text_lines(ink_on(c.panel), 0.1f, v0 + 0.1f * h, 0.34f, v0 + 0.4f * h, 2, seed) +
-                            text_lines(ink_on(c.back), 0.63f, v0 + 0.12f * h, 0.87f, v0 + 0.72f * h, 3, seed + 1));
+  return wall_art(c.bg,
+                  std::vector<Block>{{c.panel, 0.95f, v0, 0.37f, v1},
+                                     {c.logo, 0.16f, v0 + 0.5f * h, 0.3f, v0 + 0.92f * h, true},
+                                     {c.seam, 0.46f, v0, 0.54f, v1},
+                                     {c.back, 0.6f, v0 + 0.05f * h, 0.9f, v0 + 0.8f * h}} +
+                      text_lines(ink_on(c.panel), 0.1f, v0 + 0.1f * h, 0.34f, v0 + 0.4f * h, 2, seed) +
+                      text_lines(ink_on(c.back), 0.63f, v0 + 0.12f * h, 0.87f, v0 + 0.72f * h, 3, seed + 1));
 }
 
 /// 040_large_marker barrel (u = angle about the long axis from the side it lies on, 0.25 = +y; v = length):
-/// black with a white label with text over the +y side, 40 % of the way round, and a grey band on the -y side.
+/// black with a white label with text over the +y side, 40 % of the way round, and a grey band on the -y
+/// side.
 Painter marker_barrel() {
   const Rgb black = rgb(0.06f, 0.06f, 0.07f);
   return wall_art(black, std::vector<Block>{{kInkLight, 0.05f, 0.25f, 0.45f, 0.85f}} +
@@ -192,13 +197,18 @@ std::vector<MeshPart> clamp(float L, float W, float T, bool extra) {
   std::vector<MeshPart> p;
   p.push_back(box(0.13f * L, W, 0.85f * T).translate(0.43f * L, 0, 0).paint(solid(black)));  // jaw bar
   for (float s : {-1.f, 1.f}) {
-    p.push_back(box(0.1f * L, 0.16f * W, T).translate(0.3f * L, s * 0.42f * W, 0).paint(solid(orange)));  // pads
-    p.push_back(box(0.68f * L, 0.17f * W, 0.8f * T).translate(-0.06f * L, s * 0.26f * W, 0).paint(solid(orange)));
+    p.push_back(
+        box(0.1f * L, 0.16f * W, T).translate(0.3f * L, s * 0.42f * W, 0).paint(solid(orange)));  // pads
+    p.push_back(
+        box(0.68f * L, 0.17f * W, 0.8f * T).translate(-0.06f * L, s * 0.26f * W, 0).paint(solid(orange)));
   }
-  p.push_back(cylinder(0.07f * L, -0.5f * T, 0.5f * T, 32).translate(0.05f * L, 0, 0).paint(solid(black)));  // pivot
-  p.push_back(box(0.09f * L, 0.7f * W, 0.7f * T).translate(-0.45f * L, 0, 0).paint(solid(black)));        // grip end
+  p.push_back(
+      cylinder(0.07f * L, -0.5f * T, 0.5f * T, 32).translate(0.05f * L, 0, 0).paint(solid(black)));  // pivot
+  p.push_back(
+      box(0.09f * L, 0.7f * W, 0.7f * T).translate(-0.45f * L, 0, 0).paint(solid(black)));  // grip end
   if (extra)
-    p.push_back(box(0.06f * L, 0.55f * W, 0.6f * T).translate(-0.2f * L, 0, 0).paint(solid(black)));  // crossbar
+    p.push_back(
+        box(0.06f * L, 0.55f * W, 0.6f * T).translate(-0.2f * L, 0, 0).paint(solid(black)));  // crossbar
   return p;
 }
 
@@ -210,27 +220,39 @@ std::vector<MeshPart> build(int id) {
     case 2: {  // 003_cracker_box: red and yellow, a white logo on the front
       const Rgb red = rgb(0.8f, 0.1f, 0.08f), yellow = rgb(0.98f, 0.85f, 0.15f), white = rgb(1, 1, 1);
       p.push_back(box(0.060f, 0.158f, 0.210f)
-                      .paint(box_art({{{red, yellow}, {red, white}, {yellow, red}, {red, yellow}, {yellow, red},
-                                      {red * 0.8f, white}}},
+                      .paint(box_art({{{red, yellow},
+                                       {red, white},
+                                       {yellow, red},
+                                       {red, yellow},
+                                       {yellow, red},
+                                       {red * 0.8f, white}}},
                                      2, {{white, 0.06f, 0.62f, 0.36f, 0.94f, true}})));
       return p;
     }
     case 3: {  // 004_sugar_box: white, blue and yellow
       const Rgb w = rgb(0.96f, 0.95f, 0.85f), blue = rgb(0.1f, 0.2f, 0.7f), yel = rgb(0.95f, 0.8f, 0.1f);
-      p.push_back(box(0.038f, 0.089f, 0.175f)
-                      .paint(box_art({{{w, blue}, {yel, blue}, {w, yel}, {blue, w}, {blue, yel}, {w * 0.9f, blue}}}, 3,
-                                     {{yel, 0.06f, 0.62f, 0.38f, 0.9f, true}})));
+      p.push_back(
+          box(0.038f, 0.089f, 0.175f)
+              .paint(box_art({{{w, blue}, {yel, blue}, {w, yel}, {blue, w}, {blue, yel}, {w * 0.9f, blue}}},
+                             3, {{yel, 0.06f, 0.62f, 0.38f, 0.9f, true}})));
       return p;
     }
     case 4:  // 005_tomato_soup_can
       return can(0.0335f, 0.1016f, tomato_soup_label(), rgb(0.8f, 0.78f, 0.7f), 41, {pull_ring()});
     case 5: {  // 006_mustard_bottle: elliptic yellow bottle, red cap
-      const Rgb yel = rgb(0.97f, 0.82f, 0.05f), red = rgb(0.85f, 0.15f, 0.1f);  // label over the wall (v < 0.75)
-      p.push_back(scaled(lathe({{{0, 0}, {0.045f, 0}, {0.048f, 0.01f}, {0.048f, 0.13f}, {0.04f, 0.158f},
-                                 {0.02f, 0.17f}, {0.015f, 0.175f}}},
-                               kSeg),
-                         1.f, 0.6f, 1.f)
-                      .paint(bottle_label({yel, red, kInkLight, rgb(0.1f, 0.3f, 0.75f), red}, 0.26f, 0.9f, 5)));
+      const Rgb yel = rgb(0.97f, 0.82f, 0.05f),
+                red = rgb(0.85f, 0.15f, 0.1f);  // label over the wall (v < 0.75)
+      p.push_back(
+          scaled(lathe({{{0, 0},
+                         {0.045f, 0},
+                         {0.048f, 0.01f},
+                         {0.048f, 0.13f},
+                         {0.04f, 0.158f},
+                         {0.02f, 0.17f},
+                         {0.015f, 0.175f}}},
+                       kSeg),
+                 1.f, 0.6f, 1.f)
+              .paint(bottle_label({yel, red, kInkLight, rgb(0.1f, 0.3f, 0.75f), red}, 0.26f, 0.9f, 5)));
       p.push_back(lathe({{{0.015f, 0.175f}, {0.015f, 0.19f}, {0.004f, 0.205f}, {0, 0.205f}}}, 32)
                       .paint(solid(rgb(0.85f, 0.2f, 0.1f))));
       return p;
@@ -240,21 +262,24 @@ std::vector<MeshPart> build(int id) {
     case 7: {  // 008_pudding_box: brown and white, a red logo
       const Rgb br = rgb(0.45f, 0.25f, 0.12f), wh = rgb(0.95f, 0.92f, 0.85f), red = rgb(0.9f, 0.2f, 0.2f);
       p.push_back(box(0.035f, 0.110f, 0.089f)
-                      .paint(box_art({{{br, wh}, {wh, br}, {br, wh}, {wh, br}, {br, red}, {br * 0.8f, wh}}}, 7,
-                                     {{red, 0.06f, 0.6f, 0.38f, 0.94f, true}})));
+                      .paint(box_art({{{br, wh}, {wh, br}, {br, wh}, {wh, br}, {br, red}, {br * 0.8f, wh}}},
+                                     7, {{red, 0.06f, 0.6f, 0.38f, 0.94f, true}})));
       return p;
     }
     case 8: {  // 009_gelatin_box: red and white, a blue logo
       const Rgb red = rgb(0.85f, 0.1f, 0.2f), wh = rgb(1, 1, 1), blue = rgb(0.1f, 0.1f, 0.6f);
-      p.push_back(box(0.028f, 0.085f, 0.073f)
-                      .paint(box_art({{{red, wh}, {wh, red}, {red, blue}, {wh, red}, {red, wh}, {red * 0.7f, wh}}}, 8,
-                                     {{blue, 0.06f, 0.6f, 0.38f, 0.94f, true}})));
+      p.push_back(
+          box(0.028f, 0.085f, 0.073f)
+              .paint(box_art({{{red, wh}, {wh, red}, {red, blue}, {wh, red}, {red, wh}, {red * 0.7f, wh}}}, 8,
+                             {{blue, 0.06f, 0.6f, 0.38f, 0.94f, true}})));
       return p;
     }
     case 9: {  // 010_potted_meat_can: rounded rectangle can, a key tab at the +x end of the lid
-      const Block tab{rgb(0.15f, 0.15f, 0.17f), 0.33f, 0.6f, 0.48f, 0.9f};  // top cap: u = x / 2, v = 0.5 + y / 2
+      const Block tab{rgb(0.15f, 0.15f, 0.17f), 0.33f, 0.6f, 0.48f,
+                      0.9f};  // top cap: u = x / 2, v = 0.5 + y / 2
       const Painter lids = with_blocks(metal(rgb(0.72f, 0.72f, 0.75f), 91), {tab});
-      p.push_back(prism(rounded_rect(0.097f, 0.051f, 0.014f), 0, 0.083f).paint(sides_caps(potted_meat_side(), lids)));
+      p.push_back(
+          prism(rounded_rect(0.097f, 0.051f, 0.014f), 0, 0.083f).paint(sides_caps(potted_meat_side(), lids)));
       return p;
     }
     case 10: {  // 011_banana: curved tapering tube lying flat, stem at one end only
@@ -265,11 +290,14 @@ std::vector<MeshPart> build(int id) {
         const float t = static_cast<float>(i) / static_cast<float>(n - 1);
         const float a = (-0.5f + t) * 1.6f;  // arc of 1.6 rad on a 0.12 m circle
         path.emplace_back(0.12f * std::sin(a), 0.12f * (1.f - std::cos(a)), 0.f);
-        rad.push_back(t < 0.08f ? 0.0045f : 0.004f + 0.0145f * std::pow(std::max(0.f, std::sin(kPi * (t - 0.08f) / 0.92f)), 0.6f));
+        rad.push_back(t < 0.08f
+                          ? 0.0045f
+                          : 0.004f +
+                                0.0145f * std::pow(std::max(0.f, std::sin(kPi * (t - 0.08f) / 0.92f)), 0.6f));
       }
       const Rgb yel = rgb(0.95f, 0.85f, 0.2f), brown = rgb(0.35f, 0.25f, 0.1f);
       p.push_back(tube(path, rad, 24, true).paint([=](float u, float v) -> Rgb {
-        if (v < 0.08f) return rgb(0.45f, 0.5f, 0.2f);  // stem
+        if (v < 0.08f) return rgb(0.45f, 0.5f, 0.2f);   // stem
         if (v > 0.97f) return rgb(0.1f, 0.08f, 0.05f);  // dark tip
         const float spot = value_noise(u * 12.f, v * 40.f, 10u);
         return spot > 0.8f ? Rgb(brown) : Rgb(yel * (0.9f + 0.1f * std::sin(u * 2.f * kPi)));
@@ -278,11 +306,12 @@ std::vector<MeshPart> build(int id) {
     }
     case 11: {  // 019_pitcher_base: blue jug with cavity, handle and spout
       const Rgb blue = rgb(0.15f, 0.35f, 0.78f);
-      p.push_back(lathe({{{0, 0}, {0.07f, 0}, {0.072f, 0.01f}, {0.074f, 0.12f}, {0.068f, 0.2f}, {0.062f, 0.235f}},
-                         {{0.062f, 0.235f}, {0.058f, 0.235f}},
-                         {{0.058f, 0.235f}, {0.064f, 0.2f}, {0.068f, 0.12f}, {0.064f, 0.02f}, {0, 0.02f}}},
-                        kSeg)
-                      .paint(rings_v(blue, blue * 0.7f, 2, false)));
+      p.push_back(
+          lathe({{{0, 0}, {0.07f, 0}, {0.072f, 0.01f}, {0.074f, 0.12f}, {0.068f, 0.2f}, {0.062f, 0.235f}},
+                 {{0.062f, 0.235f}, {0.058f, 0.235f}},
+                 {{0.058f, 0.235f}, {0.064f, 0.2f}, {0.068f, 0.12f}, {0.064f, 0.02f}, {0, 0.02f}}},
+                kSeg)
+              .paint(rings_v(blue, blue * 0.7f, 2, false)));
       std::vector<V3> h;
       std::vector<float> r;
       for (int i = 0; i <= 16; ++i) {
@@ -291,26 +320,38 @@ std::vector<MeshPart> build(int id) {
         r.push_back(0.011f);
       }
       p.push_back(tube(h, r, 20, true).paint(solid(blue * 0.55f)));  // handle darker than the jug
-      p.push_back(prism({{-0.085f, -0.012f}, {-0.06f, -0.025f}, {-0.06f, 0.025f}, {-0.085f, 0.012f}}, 0.205f, 0.232f)
-                      .paint(solid(blue * 0.9f)));
+      p.push_back(
+          prism({{-0.085f, -0.012f}, {-0.06f, -0.025f}, {-0.06f, 0.025f}, {-0.085f, 0.012f}}, 0.205f, 0.232f)
+              .paint(solid(blue * 0.9f)));
       return p;
     }
     case 12: {  // 021_bleach_cleanser: white bottle, blue label, orange cap
       const Rgb white = rgb(0.95f, 0.95f, 0.97f);
-      const BottleColours colours{white, rgb(0.1f, 0.3f, 0.8f), white, rgb(0.9f, 0.1f, 0.1f), rgb(0.1f, 0.6f, 0.3f)};
-      p.push_back(scaled(lathe({{{0, 0}, {0.049f, 0}, {0.051f, 0.01f}, {0.051f, 0.17f}, {0.04f, 0.2f}, {0.017f, 0.215f}}},
-                               kSeg),
-                         1.f, 0.66f, 1.f)
-                      .paint(bottle_label(colours, 0.23f, 0.86f, 12)));  // the wall is v < 0.79
-      p.push_back(cylinder(0.017f, 0.215f, 0.25f, 32).paint(checker(rgb(0.95f, 0.45f, 0.1f), rgb(0.85f, 0.35f, 0.05f), 16, 1)));
+      const BottleColours colours{white, rgb(0.1f, 0.3f, 0.8f), white, rgb(0.9f, 0.1f, 0.1f),
+                                  rgb(0.1f, 0.6f, 0.3f)};
+      p.push_back(
+          scaled(
+              lathe(
+                  {{{0, 0}, {0.049f, 0}, {0.051f, 0.01f}, {0.051f, 0.17f}, {0.04f, 0.2f}, {0.017f, 0.215f}}},
+                  kSeg),
+              1.f, 0.66f, 1.f)
+              .paint(bottle_label(colours, 0.23f, 0.86f, 12)));  // the wall is v < 0.79
+      p.push_back(cylinder(0.017f, 0.215f, 0.25f, 32)
+                      .paint(checker(rgb(0.95f, 0.45f, 0.1f), rgb(0.85f, 0.35f, 0.05f), 16, 1)));
       return p;
     }
     case 13:  // 024_bowl (symmetric): red plastic bowl; texture depends on the profile coordinate only
-      p.push_back(lathe({{{0, 0}, {0.03f, 0}, {0.05f, 0.012f}, {0.068f, 0.03f}, {0.078f, 0.046f}, {0.0805f, 0.055f}},
-                         {{0.0805f, 0.055f}, {0.0745f, 0.055f}},
-                         {{0.0745f, 0.055f}, {0.072f, 0.045f}, {0.062f, 0.028f}, {0.045f, 0.014f}, {0.025f, 0.0055f}, {0, 0.005f}}},
-                        kSeg)
-                      .paint(rings_v(rgb(0.8f, 0.12f, 0.1f), rgb(0.55f, 0.05f, 0.05f), 3, false)));
+      p.push_back(
+          lathe({{{0, 0}, {0.03f, 0}, {0.05f, 0.012f}, {0.068f, 0.03f}, {0.078f, 0.046f}, {0.0805f, 0.055f}},
+                 {{0.0805f, 0.055f}, {0.0745f, 0.055f}},
+                 {{0.0745f, 0.055f},
+                  {0.072f, 0.045f},
+                  {0.062f, 0.028f},
+                  {0.045f, 0.014f},
+                  {0.025f, 0.0055f},
+                  {0, 0.005f}}},
+                kSeg)
+              .paint(rings_v(rgb(0.8f, 0.12f, 0.1f), rgb(0.55f, 0.05f, 0.05f), 3, false)));
       return p;
     case 14: {  // 025_mug: red mug with cavity, handle and a white logo opposite the handle
       const Rgb red = rgb(0.75f, 0.1f, 0.12f);
@@ -331,25 +372,29 @@ std::vector<MeshPart> build(int id) {
     }
     case 15: {  // 035_power_drill: motor housing, chuck, grip, battery, trigger
       const Rgb teal = rgb(0.1f, 0.5f, 0.5f), black = rgb(0.07f, 0.07f, 0.08f);
-      p.push_back(cylinder(0.03f, -0.06f, 0.07f, 32).transform(Eigen::Affine3f(Eigen::Translation3f(0, 0, 0.15f)) * rot(90, V3::UnitY()))
-                      .paint(with_logo(label_pattern(teal, rgb(0.95f, 0.8f, 0.1f), 0.55f, 0.7f, 15), rgb(0.95f, 0.8f, 0.1f), 0.3f, 0.4f, 0.08f)));
+      p.push_back(cylinder(0.03f, -0.06f, 0.07f, 32)
+                      .transform(Eigen::Affine3f(Eigen::Translation3f(0, 0, 0.15f)) * rot(90, V3::UnitY()))
+                      .paint(with_logo(label_pattern(teal, rgb(0.95f, 0.8f, 0.1f), 0.55f, 0.7f, 15),
+                                       rgb(0.95f, 0.8f, 0.1f), 0.3f, 0.4f, 0.08f)));
       p.push_back(lathe({{{0.016f, 0.07f}, {0.016f, 0.09f}, {0.011f, 0.115f}, {0, 0.115f}}}, 24)
                       .transform(Eigen::Affine3f(Eigen::Translation3f(0, 0, 0.15f)) * rot(90, V3::UnitY()))
                       .paint(metal(rgb(0.3f, 0.3f, 0.32f), 151)));
       p.push_back(prism({{-0.045f, 0.03f}, {-0.012f, 0.03f}, {0.0f, 0.13f}, {-0.05f, 0.13f}}, -0.018f, 0.018f)
                       .transform(rot(90, V3::UnitX()))
                       .paint(sides_caps(cloth(black, teal * 0.5f, 152), solid(black))));
-      p.push_back(box(0.095f, 0.062f, 0.035f).translate(-0.03f, 0, 0.0175f)
-                      .paint(faces6({solid(black), solid(black), label_pattern(black, teal, 0.4f, 0.6f, 153), solid(black),
-                                     checker(black, teal * 0.6f, 2, 4), solid(black)})));
-      p.push_back(box(0.012f, 0.012f, 0.022f).translate(0.004f, 0, 0.112f).paint(solid(rgb(0.6f, 0.55f, 0.1f))));
+      p.push_back(box(0.095f, 0.062f, 0.035f)
+                      .translate(-0.03f, 0, 0.0175f)
+                      .paint(faces6({solid(black), solid(black), label_pattern(black, teal, 0.4f, 0.6f, 153),
+                                     solid(black), checker(black, teal * 0.6f, 2, 4), solid(black)})));
+      p.push_back(
+          box(0.012f, 0.012f, 0.022f).translate(0.004f, 0, 0.112f).paint(solid(rgb(0.6f, 0.55f, 0.1f))));
       return p;
     }
     case 16: {  // 036_wood_block (symmetric): bands that depend on |z| only, plain end grain
       const Rgb a = rgb(0.82f, 0.65f, 0.42f), b = rgb(0.62f, 0.45f, 0.26f), endg = rgb(0.7f, 0.55f, 0.35f);
       p.push_back(box(0.085f, 0.085f, 0.2f)
-                      .paint(faces6({bands(a, b, false), bands(a, b, false), bands(a, b, true), bands(a, b, true), solid(endg),
-                                     solid(endg)})));
+                      .paint(faces6({bands(a, b, false), bands(a, b, false), bands(a, b, true),
+                                     bands(a, b, true), solid(endg), solid(endg)})));
       return p;
     }
     case 17: {  // 037_scissors: two blades, two handle loops of different size, lying flat
@@ -373,7 +418,8 @@ std::vector<MeshPart> build(int id) {
       }
       return p;
     }
-    case 18: {  // 040_large_marker: lying along x; black barrel with a label on one side, grey cap with a clip
+    case 18: {  // 040_large_marker: lying along x; black barrel with a label on one side, grey cap with a
+                // clip
       const Rgb cap = rgb(0.3f, 0.3f, 0.32f);
       p.push_back(lathe({{{0, 0}, {0.0095f, 0}, {0.0095f, 0.105f}}}, 32)
                       .transform(rot(90, V3::UnitY()))
@@ -391,8 +437,7 @@ std::vector<MeshPart> build(int id) {
     case 21:  // 061_foam_brick (symmetric): plain red foam
       p.push_back(box(0.05f, 0.075f, 0.05f).paint(solid(rgb(0.85f, 0.15f, 0.12f))));
       return p;
-    default:
-      KG_FAIL("make_ycb_object: class id ", id, " outside 1..21");
+    default: KG_FAIL("make_ycb_object: class id ", id, " outside 1..21");
   }
 }
 

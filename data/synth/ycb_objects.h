@@ -1,5 +1,6 @@
 // The 21 built-in YCB-Video objects as procedural textured meshes with roughly the real objects' dimensions.
-// Not the real scanned models: shapes are composites of lathes, boxes, prisms and tubes (see the README section).
+// Not the real scanned models: shapes are composites of lathes, boxes, prisms and tubes (see the README
+// section).
 #pragma once
 
 #include <vector>
@@ -16,9 +17,10 @@ namespace kg::data::synth {
 /// The five symmetric classes {13, 16, 19, 20, 21} are symmetric in geometry AND texture under the transforms
 /// of ycb_object_symmetries(), so their poses are truly ambiguous. The asymmetric classes whose bare shape
 /// has a symmetry (the cans 1, 4, 6 under any turn about z; boxes 2, 3, 7, 8, 9 and the bottles 5, 12 under
-/// 180° turns, the marker 18 under turns about its barrel) show their orientation in the texture: label panels and logos over part of
-/// the circumference, seams, a different corner block on each box face, pull rings on easy-open lids, all a
-/// few cm across so that they stay legible at 160×120. Throws kg::Error for an id outside 1..21.
+/// 180° turns, the marker 18 under turns about its barrel) show their orientation in the texture: label
+/// panels and logos over part of the circumference, seams, a different corner block on each box face, pull
+/// rings on easy-open lids, all a few cm across so that they stay legible at 160×120. Throws kg::Error for an
+/// id outside 1..21.
 TexturedMesh make_ycb_object(int class_id, int atlas_size = 1024);
 
 /// Non-identity object-frame transforms S with mesh(S x) == mesh(x) (geometry and texture) for the built-in

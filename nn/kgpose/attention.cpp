@@ -15,11 +15,13 @@ namespace kg::nn::kgpose {
 namespace {
 
 int64_t expected_rank(FeatureKind kind) { return kind == FeatureKind::image ? 4 : 3; }
-const char* kind_name(FeatureKind kind) { return kind == FeatureKind::image ? "image (B, C, H, W)" : "point (B, C, N)"; }
+const char* kind_name(FeatureKind kind) {
+  return kind == FeatureKind::image ? "image (B, C, H, W)" : "point (B, C, N)";
+}
 
 void check_rank(const Tensor& t, FeatureKind kind, const char* what) {
-  KG_CHECK(t.defined() && t.dim() == expected_rank(kind), "attention: expected ", what, " to be ", kind_name(kind),
-           ", got ", t.defined() ? shape_str(t.shape()) : std::string("undefined"));
+  KG_CHECK(t.defined() && t.dim() == expected_rank(kind), "attention: expected ", what, " to be ",
+           kind_name(kind), ", got ", t.defined() ? shape_str(t.shape()) : std::string("undefined"));
 }
 
 }  // namespace
@@ -29,8 +31,8 @@ Tensor channel_gate(const Tensor& z, const Tensor& mlp0_w, const Tensor& mlp0_b,
   KG_CHECK(z.dim() >= 3, "channel_gate: expected z (B, C, ...), got ", shape_str(z.shape()));
   const int64_t B = z.size(0), C = z.size(1);
   const Tensor flat = z.reshape({B, C, -1});
-  const Tensor avg = mean(flat, {2});            // (B, C)
-  const Tensor mx = max(flat, 2).values;          // (B, C)
+  const Tensor avg = mean(flat, {2});     // (B, C)
+  const Tensor mx = max(flat, 2).values;  // (B, C)
   auto mlp = [&](const Tensor& d) { return linear(relu(linear(d, mlp0_w, mlp0_b)), mlp2_w, mlp2_b); };
   Shape gshape(static_cast<size_t>(z.dim()), 1);
   gshape[0] = B;
@@ -38,20 +40,21 @@ Tensor channel_gate(const Tensor& z, const Tensor& mlp0_w, const Tensor& mlp0_b,
   return sigmoid(add(mlp(avg), mlp(mx))).reshape(gshape);
 }
 
-Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t, bool training, double momentum,
-                    const BatchNormHooks& hooks) {
+Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t, bool training,
+                    double momentum, const BatchNormHooks& hooks) {
   check_rank(z, kind, "z");
   // [mean, max] over channels: (B, 2, spatial...).
   const Tensor maps = cat({mean(z, {1}, true), max(z, 1, true).values}, 1);
   Tensor s;
   if (kind == FeatureKind::image) {
-    KG_CHECK(t.sa_w.dim() == 4 && t.sa_w.size(2) % 2 == 1, "spatial_gate: expected sa_w (1, 2, k, k) with odd k, got ",
-             shape_str(t.sa_w.shape()));
+    KG_CHECK(t.sa_w.dim() == 4 && t.sa_w.size(2) % 2 == 1,
+             "spatial_gate: expected sa_w (1, 2, k, k) with odd k, got ", shape_str(t.sa_w.shape()));
     s = conv2d(maps, t.sa_w, Tensor(), 1, t.sa_w.size(2) / 2);
   } else {
     s = pointwise_conv(maps, t.sa_w, Tensor());
   }
-  s = hooks.batch_norm(s, t.sa_bn_w, t.sa_bn_b, t.sa_bn_running_mean, t.sa_bn_running_var, training, momentum);
+  s = hooks.batch_norm(s, t.sa_bn_w, t.sa_bn_b, t.sa_bn_running_mean, t.sa_bn_running_var, training,
+                       momentum);
   return sigmoid(s);
 }
 
@@ -74,8 +77,8 @@ Attention::Attention(FeatureKind kind, const AttentionOptions& opt, Generator& g
   KG_CHECK(opt.x_channels > 0 && opt.y_channels > 0, "Attention: channel counts must be positive, got x ",
            opt.x_channels, ", y ", opt.y_channels);
   KG_CHECK(opt.reduction > 0, "Attention: reduction must be positive, got ", opt.reduction);
-  KG_CHECK(opt.spatial_kernel > 0 && opt.spatial_kernel % 2 == 1, "Attention: spatial_kernel must be odd, got ",
-           opt.spatial_kernel);
+  KG_CHECK(opt.spatial_kernel > 0 && opt.spatial_kernel % 2 == 1,
+           "Attention: spatial_kernel must be odd, got ", opt.spatial_kernel);
   const int64_t C = opt.x_channels, Cin = opt.x_channels + opt.y_channels;
   const int64_t hidden = std::max<int64_t>(C / opt.reduction, 1);
   BatchNormBase::Options bn_opt;
@@ -86,7 +89,8 @@ Attention::Attention(FeatureKind kind, const AttentionOptions& opt, Generator& g
 
   std::shared_ptr<BatchNormBase> bn, sbn;
   if (kind == FeatureKind::image) {
-    auto conv = register_module("conv", std::make_shared<Conv2d>(Conv2d::Options{Cin, C, 1, 1, 0, 1, false}, gen));
+    auto conv =
+        register_module("conv", std::make_shared<Conv2d>(Conv2d::Options{Cin, C, 1, 1, 0, 1, false}, gen));
     t_.conv_w = conv->weight;
     bn = register_module("bn", std::make_shared<BatchNorm2d>(bn_opt));
   } else {
@@ -114,7 +118,8 @@ Attention::Attention(FeatureKind kind, const AttentionOptions& opt, Generator& g
   auto sg = register_module("spatial_gate", std::make_shared<Module>());
   if (kind == FeatureKind::image) {
     const int64_t k = opt.spatial_kernel;
-    auto conv = sg->register_module("conv", std::make_shared<Conv2d>(Conv2d::Options{2, 1, k, 1, k / 2, 1, false}, gen));
+    auto conv = sg->register_module(
+        "conv", std::make_shared<Conv2d>(Conv2d::Options{2, 1, k, 1, k / 2, 1, false}, gen));
     t_.sa_w = conv->weight;
     sbn = sg->register_module("bn", std::make_shared<BatchNorm2d>(sbn_opt));
   } else {

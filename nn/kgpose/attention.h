@@ -30,12 +30,14 @@ struct AttentionTensors {
   Tensor conv_w, bn_w, bn_b, bn_running_mean, bn_running_var;
   Tensor mlp0_w, mlp0_b, mlp2_w, mlp2_b;
   Tensor sa_w, sa_bn_w, sa_bn_b, sa_bn_running_mean, sa_bn_running_var;
-  // The two BatchNorms' num_batches_tracked buffers (i64 scalars; Attention::forward counts them in training).
+  // The two BatchNorms' num_batches_tracked buffers (i64 scalars; Attention::forward counts them in
+  // training).
   Tensor bn_num_batches_tracked, sa_bn_num_batches_tracked;
 };
 
-/// CBAM channel gate of z: (B, C, ...) -> gate (B, C, 1, ...) (z's rank, trailing dims 1) with values in (0, 1):
-/// sigmoid(MLP(avg_L z) + MLP(max_L z)), L = all trailing positions. Differentiable in z and the MLP tensors.
+/// CBAM channel gate of z: (B, C, ...) -> gate (B, C, 1, ...) (z's rank, trailing dims 1) with values in (0,
+/// 1): sigmoid(MLP(avg_L z) + MLP(max_L z)), L = all trailing positions. Differentiable in z and the MLP
+/// tensors.
 Tensor channel_gate(const Tensor& z, const Tensor& mlp0_w, const Tensor& mlp0_b, const Tensor& mlp2_w,
                     const Tensor& mlp2_b);
 
@@ -43,20 +45,20 @@ Tensor channel_gate(const Tensor& z, const Tensor& mlp0_w, const Tensor& mlp0_b,
 /// sa_w (1, 2, 1)) -> gate (B, 1, H, W) / (B, 1, N) in (0, 1): sigmoid(BN(conv([mean_C z, max_C z]))).
 /// BatchNorm uses batch statistics (updating the running ones) when `training`. Throws kg::Error on a rank
 /// that does not match `kind`.
-Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t, bool training, double momentum,
-                    const BatchNormHooks& hooks = {});
+Tensor spatial_gate(const Tensor& z, FeatureKind kind, const AttentionTensors& t, bool training,
+                    double momentum, const BatchNormHooks& hooks = {});
 
 /// The whole block: x: (B, C, spatial...), y: (B, Cy, same spatial...) -> (B, C, spatial...).
 /// Throws kg::Error naming both shapes when the batch or spatial sizes of x and y differ, or the ranks do not
-/// match `kind`. `hooks`: the reducer and momentum override of both batch norms (Attention passes those of its
-/// "bn" layer; a walk over the network sets the same on every layer).
+/// match `kind`. `hooks`: the reducer and momentum override of both batch norms (Attention passes those of
+/// its "bn" layer; a walk over the network sets the same on every layer).
 Tensor attention_forward(const Tensor& x, const Tensor& y, FeatureKind kind, const AttentionTensors& t,
                          bool training, double momentum, const BatchNormHooks& hooks = {});
 
 struct AttentionOptions {
-  int64_t x_channels = 1;   // C: channels of X and of the output
-  int64_t y_channels = 1;   // Cy: channels of Y (any count)
-  int64_t reduction = 16;   // CBAM's MLP reduction
+  int64_t x_channels = 1;      // C: channels of X and of the output
+  int64_t y_channels = 1;      // Cy: channels of Y (any count)
+  int64_t reduction = 16;      // CBAM's MLP reduction
   int64_t spatial_kernel = 7;  // image spatial-gate conv size (odd); points always use 1
   double bn_momentum = 0.1;    // PyTorch convention
 };

@@ -8,15 +8,17 @@
 namespace kg::nn::kgpose {
 namespace {
 
-std::string shape_or_undef(const Tensor& t) { return t.defined() ? shape_str(t.shape()) : std::string("undefined"); }
+std::string shape_or_undef(const Tensor& t) {
+  return t.defined() ? shape_str(t.shape()) : std::string("undefined");
+}
 
 void check_index_table(const Tensor& idx, const char* fn, const char* name, int64_t B, int64_t M,
                        const char* m_meaning) {
   KG_CHECK(idx.defined() && idx.dim() == 3, fn, ": expected ", name, " (B, ", m_meaning, ", K) i64, got ",
            shape_or_undef(idx));
   KG_CHECK(idx.dtype() == DType::i64, fn, ": expected ", name, " to be i64, got ", dtype_name(idx.dtype()));
-  KG_CHECK(idx.size(0) == B && idx.size(1) == M && idx.size(2) >= 1, fn, ": expected ", name, " (", B, ", ", M,
-           ", K >= 1) (", m_meaning, "), got ", shape_str(idx.shape()));
+  KG_CHECK(idx.size(0) == B && idx.size(1) == M && idx.size(2) >= 1, fn, ": expected ", name, " (", B, ", ",
+           M, ", K >= 1) (", m_meaning, "), got ", shape_str(idx.shape()));
 }
 
 }  // namespace
@@ -25,8 +27,8 @@ Tensor pixel_to_point_max(const Tensor& rgb, const Tensor& r2p_idx) {
   KG_CHECK(rgb.defined() && rgb.dim() == 4, "pixel_to_point_max: expected rgb (B, C, H, W), got ",
            shape_or_undef(rgb));
   const int64_t B = rgb.size(0), C = rgb.size(1), HW = rgb.size(2) * rgb.size(3);
-  KG_CHECK(r2p_idx.defined() && r2p_idx.dim() == 3, "pixel_to_point_max: expected r2p_idx (B, N, K) i64, got ",
-           shape_or_undef(r2p_idx));
+  KG_CHECK(r2p_idx.defined() && r2p_idx.dim() == 3,
+           "pixel_to_point_max: expected r2p_idx (B, N, K) i64, got ", shape_or_undef(r2p_idx));
   check_index_table(r2p_idx, "pixel_to_point_max", "r2p_idx", B, r2p_idx.size(1), "N points");
   // gather_neighbors bounds-checks every value against H·W and throws kg::Error.
   const Tensor nbr = gather_neighbors(rgb.reshape({B, C, HW}), r2p_idx);  // (B, C, N, K)
@@ -34,7 +36,8 @@ Tensor pixel_to_point_max(const Tensor& rgb, const Tensor& r2p_idx) {
 }
 
 Tensor point_to_pixel_max(const Tensor& pt, const Tensor& p2r_idx, int64_t H, int64_t W) {
-  KG_CHECK(pt.defined() && pt.dim() == 3, "point_to_pixel_max: expected pt (B, C, N), got ", shape_or_undef(pt));
+  KG_CHECK(pt.defined() && pt.dim() == 3, "point_to_pixel_max: expected pt (B, C, N), got ",
+           shape_or_undef(pt));
   KG_CHECK(H > 0 && W > 0, "point_to_pixel_max: expected positive H and W, got ", H, " x ", W);
   const int64_t B = pt.size(0), C = pt.size(1);
   check_index_table(p2r_idx, "point_to_pixel_max", "p2r_idx", B, H * W, "H·W pixels");
@@ -80,8 +83,8 @@ FusionOutput FusionStage::forward(const Tensor& rgb, const Tensor& pt, const Ten
            "FusionStage: expected rgb (B, ", opt_.rgb_channels, ", H, W), got ", shape_or_undef(rgb));
   KG_CHECK(pt.defined() && pt.dim() == 3 && pt.size(1) == opt_.point_channels,
            "FusionStage: expected pt (B, ", opt_.point_channels, ", N), got ", shape_or_undef(pt));
-  KG_CHECK(rgb.size(0) == pt.size(0), "FusionStage: batch sizes differ: rgb ", shape_str(rgb.shape()), ", pt ",
-           shape_str(pt.shape()));
+  KG_CHECK(rgb.size(0) == pt.size(0), "FusionStage: batch sizes differ: rgb ", shape_str(rgb.shape()),
+           ", pt ", shape_str(pt.shape()));
   const int64_t B = rgb.size(0), H = rgb.size(2), W = rgb.size(3), N = pt.size(2);
   check_index_table(r2p_idx, "FusionStage", "r2p_idx", B, N, "N points");
 

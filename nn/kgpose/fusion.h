@@ -20,8 +20,8 @@
 
 namespace kg::nn::kgpose {
 
-/// Pixel->point max-gather: out[b, c, n] = max_k rgb[b, c, r2p_idx[b, n, k]] with the flat pixel index v·W + u.
-/// rgb: (B, C, H, W) f32/f64, r2p_idx: (B, N, K) i64, K >= 1, values in [0, H·W) -> (B, C, N).
+/// Pixel->point max-gather: out[b, c, n] = max_k rgb[b, c, r2p_idx[b, n, k]] with the flat pixel index v·W +
+/// u. rgb: (B, C, H, W) f32/f64, r2p_idx: (B, N, K) i64, K >= 1, values in [0, H·W) -> (B, C, N).
 /// Differentiable in rgb (gradient to the first maximal neighbour). Throws kg::Error on bad ranks, dtype,
 /// batch mismatch, K = 0 or an index outside [0, H·W).
 Tensor pixel_to_point_max(const Tensor& rgb, const Tensor& r2p_idx);
@@ -58,9 +58,10 @@ class FusionStage : public Module {
   FusionStage(const FusionStageOptions& opt, Generator& gen);
   /// rgb (B, Cr, H, W), pt (B, Cp, N), r2p_idx (B, N, K1) i64 into [0, H·W), p2r_idx (B, H·W, K2) i64 into
   /// [0, N) -> {rgb' (B, Cr, H, W), pt' (B, Cp, N), rgbd (B, rgbd_channels, N)}. The indices are constants
-  /// for autograd. Throws kg::Error naming the shapes when channels or batch sizes do not match the options or
-  /// each other, or on any bad index (see the max-gather helpers).
-  FusionOutput forward(const Tensor& rgb, const Tensor& pt, const Tensor& r2p_idx, const Tensor& p2r_idx) const;
+  /// for autograd. Throws kg::Error naming the shapes when channels or batch sizes do not match the options
+  /// or each other, or on any bad index (see the max-gather helpers).
+  FusionOutput forward(const Tensor& rgb, const Tensor& pt, const Tensor& r2p_idx,
+                       const Tensor& p2r_idx) const;
   const FusionStageOptions& options() const { return opt_; }
 
   std::shared_ptr<Conv1d> r2p_conv, p2r_conv, rgbd_conv;

@@ -17,8 +17,8 @@ namespace kg::nn::kgpose {
 namespace {
 
 void check_bn_tensors(const Tensor& w, int64_t O, const char* who) {
-  KG_CHECK(!w.defined() || (w.dim() == 1 && w.size(0) == O), who, ": expected BatchNorm tensors of shape (", O,
-           "), got ", shape_str(w.shape()));
+  KG_CHECK(!w.defined() || (w.dim() == 1 && w.size(0) == O), who, ": expected BatchNorm tensors of shape (",
+           O, "), got ", shape_str(w.shape()));
 }
 
 }  // namespace
@@ -45,7 +45,8 @@ Tensor edge_conv_forward(const Tensor& x, const Tensor& idx, const EdgeConvTenso
   // statistics from this process alone, so take the composite path, whose BatchNorm is reduced.
   if (hooks.synchronises(training)) {
     const Tensor e = sub(centre.unsqueeze(3), gather_neighbors(tx, idx));  // (B, O, M, K)
-    return max(mish(hooks.batch_norm(e, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, true, momentum)), 3)
+    return max(mish(hooks.batch_norm(e, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, true, momentum)),
+               3)
         .values;
   }
   return edge_bn_mish_max(centre, tx, idx, t.bn_w, t.bn_b, t.bn_running_mean, t.bn_running_var, training,
@@ -53,9 +54,12 @@ Tensor edge_conv_forward(const Tensor& x, const Tensor& idx, const EdgeConvTenso
 }
 
 EdgeConv::EdgeConv(const Options& opt, Generator& gen) : opt_(opt) {
-  KG_CHECK(opt.in > 0 && opt.out > 0, "EdgeConv: channel counts must be positive, got in ", opt.in, ", out ", opt.out);
-  auto theta = register_module("theta", std::make_shared<Conv2d>(Conv2d::Options{opt.in, opt.out, 1, 1, 0, 1, false}, gen));
-  auto phi = register_module("phi", std::make_shared<Conv2d>(Conv2d::Options{opt.in, opt.out, 1, 1, 0, 1, false}, gen));
+  KG_CHECK(opt.in > 0 && opt.out > 0, "EdgeConv: channel counts must be positive, got in ", opt.in, ", out ",
+           opt.out);
+  auto theta = register_module(
+      "theta", std::make_shared<Conv2d>(Conv2d::Options{opt.in, opt.out, 1, 1, 0, 1, false}, gen));
+  auto phi = register_module(
+      "phi", std::make_shared<Conv2d>(Conv2d::Options{opt.in, opt.out, 1, 1, 0, 1, false}, gen));
   BatchNormBase::Options bo;
   bo.num_features = opt.out;
   bo.momentum = opt.bn_momentum;
@@ -65,8 +69,8 @@ EdgeConv::EdgeConv(const Options& opt, Generator& gen) : opt_(opt) {
 }
 
 Tensor EdgeConv::forward(const Tensor& x, const Tensor& idx) const {
-  KG_CHECK(x.defined() && x.dim() == 3 && x.size(1) == opt_.in, "EdgeConv: expected x (B, ", opt_.in, ", N), got ",
-           x.defined() ? shape_str(x.shape()) : std::string("undefined"));
+  KG_CHECK(x.defined() && x.dim() == 3 && x.size(1) == opt_.in, "EdgeConv: expected x (B, ", opt_.in,
+           ", N), got ", x.defined() ? shape_str(x.shape()) : std::string("undefined"));
   return edge_conv_forward(x, idx, t_, is_training(), opt_.bn_momentum, bn_->hooks());
 }
 
@@ -76,7 +80,8 @@ Tensor model_keypoints_per_point(const Tensor& model_kps, const Tensor& labels) 
            model_kps.defined() ? shape_str(model_kps.shape()) : std::string("undefined"));
   KG_CHECK(labels.defined() && labels.dim() == 2 && labels.dtype() == DType::i64,
            "model_keypoints_per_point: expected labels (B, N) i64, got ",
-           labels.defined() ? shape_str(labels.shape()) + " " + dtype_name(labels.dtype()) : std::string("undefined"));
+           labels.defined() ? shape_str(labels.shape()) + " " + dtype_name(labels.dtype())
+                            : std::string("undefined"));
   const Tensor rows = index_select(model_kps, 0, labels.reshape({-1}));  // (B*N, K, 3), label range checked
   return rows.reshape({labels.size(0), labels.size(1), model_kps.size(1), 3});
 }
@@ -93,10 +98,10 @@ Tensor KeypointGraphEmbedding::forward(const Tensor& kp, const Tensor& model) co
            "KeypointGraphEmbedding: expected kp and model of one shape (B, N, K, 3), got ",
            kp.defined() ? shape_str(kp.shape()) : std::string("undefined"), " and ",
            model.defined() ? shape_str(model.shape()) : std::string("undefined"));
-  const Tensor v = cat({kp, model}, 3);                 // p̄_i: (B, N, K, 6)
-  const Tensor c = mean(v, {2}, true);                  // p̄_c: (B, N, 1, 6)
-  const Tensor e = cat({sub(v, c), v}, 3);              // (B, N, K, 12)
-  const Tensor h = mish(linear(e, weight_, bias_));     // (B, N, K, out)
+  const Tensor v = cat({kp, model}, 3);                     // p̄_i: (B, N, K, 6)
+  const Tensor c = mean(v, {2}, true);                      // p̄_c: (B, N, 1, 6)
+  const Tensor e = cat({sub(v, c), v}, 3);                  // (B, N, K, 12)
+  const Tensor h = mish(linear(e, weight_, bias_));         // (B, N, K, out)
   return max(h, 2).values.permute({0, 2, 1}).contiguous();  // (B, out, N)
 }
 
@@ -111,35 +116,40 @@ LocalGraphEmbedding::LocalGraphEmbedding(const Options& opt, Generator& gen) : o
     auto m = list->push_back(std::make_shared<Module>());
     const int64_t in = l == 0 ? opt.in : opt.width;
     Layer L;
-    L.dense = m->register_module("dense", std::make_shared<EdgeConv>(EdgeConv::Options{in, opt.width, opt.bn_momentum}, gen));
-    L.sparse = m->register_module("sparse", std::make_shared<EdgeConv>(EdgeConv::Options{in, opt.width, opt.bn_momentum}, gen));
-    L.fuse = m->register_module("fuse", std::make_shared<Conv1d>(Conv1d::Options{2 * opt.width, opt.width, 1, false}, gen));
+    L.dense = m->register_module(
+        "dense", std::make_shared<EdgeConv>(EdgeConv::Options{in, opt.width, opt.bn_momentum}, gen));
+    L.sparse = m->register_module(
+        "sparse", std::make_shared<EdgeConv>(EdgeConv::Options{in, opt.width, opt.bn_momentum}, gen));
+    L.fuse = m->register_module(
+        "fuse", std::make_shared<Conv1d>(Conv1d::Options{2 * opt.width, opt.width, 1, false}, gen));
     L.fuse_bn = m->register_module("fuse_bn", std::make_shared<BatchNorm1d>(bo));
     layers_.push_back(L);
   }
-  mlp_ = register_module("mlp", std::make_shared<Conv1d>(Conv1d::Options{opt.layers * opt.width, opt.out, 1, false}, gen));
+  mlp_ = register_module(
+      "mlp", std::make_shared<Conv1d>(Conv1d::Options{opt.layers * opt.width, opt.out, 1, false}, gen));
   BatchNormBase::Options mo = bo;
   mo.num_features = opt.out;
   mlp_bn_ = register_module("mlp_bn", std::make_shared<BatchNorm1d>(mo));
 }
 
 Tensor LocalGraphEmbedding::forward(const Tensor& x, const Tensor& up_idx) const {
-  KG_CHECK(x.defined() && x.dim() == 3 && x.size(1) == opt_.in, "LocalGraphEmbedding: expected x (B, ", opt_.in,
-           ", N), got ", x.defined() ? shape_str(x.shape()) : std::string("undefined"));
+  KG_CHECK(x.defined() && x.dim() == 3 && x.size(1) == opt_.in, "LocalGraphEmbedding: expected x (B, ",
+           opt_.in, ", N), got ", x.defined() ? shape_str(x.shape()) : std::string("undefined"));
   const int64_t B = x.size(0), N = x.size(2), M = N / opt_.sparse_ratio;
-  KG_CHECK(M >= opt_.k, "LocalGraphEmbedding: the sparse graph needs N / sparse_ratio = ", M, " >= k = ", opt_.k,
-           " points (N = ", N, ")");
+  KG_CHECK(M >= opt_.k, "LocalGraphEmbedding: the sparse graph needs N / sparse_ratio = ", M,
+           " >= k = ", opt_.k, " points (N = ", N, ")");
   KG_CHECK(up_idx.defined() && up_idx.dim() == 3 && up_idx.dtype() == DType::i64 && up_idx.size(0) == B &&
                up_idx.size(1) == N && up_idx.size(2) == 1,
            "LocalGraphEmbedding: expected up_idx (", B, ", ", N, ", 1) i64, got ",
-           up_idx.defined() ? shape_str(up_idx.shape()) + " " + dtype_name(up_idx.dtype()) : std::string("undefined"));
+           up_idx.defined() ? shape_str(up_idx.shape()) + " " + dtype_name(up_idx.dtype())
+                            : std::string("undefined"));
   std::vector<Tensor> outs;
   Tensor h = x;
   for (const Layer& L : layers_) {
-    const Tensor dense = L.dense->forward(h, knn_feature_graph(h, opt_.k));           // (B, W, N)
+    const Tensor dense = L.dense->forward(h, knn_feature_graph(h, opt_.k));  // (B, W, N)
     const Tensor hs = h.slice(2, 0, M);
-    const Tensor sparse = L.sparse->forward(hs, knn_feature_graph(hs, opt_.k));      // (B, W, M)
-    const Tensor up = gather_neighbors(sparse, up_idx).squeeze(3);                   // (B, W, N); checks [0, M)
+    const Tensor sparse = L.sparse->forward(hs, knn_feature_graph(hs, opt_.k));  // (B, W, M)
+    const Tensor up = gather_neighbors(sparse, up_idx).squeeze(3);               // (B, W, N); checks [0, M)
     h = mish(L.fuse_bn->forward(L.fuse->forward(cat({dense, up}, 1))));
     outs.push_back(h);
   }

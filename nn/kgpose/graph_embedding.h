@@ -23,8 +23,9 @@ namespace kg::nn::kgpose {
 /// under rounding and duplicates); the rest are sorted by distance, ties broken by the lower index.
 /// Distances |x_i|² − 2 x_iᵀx_j + |x_j|² come from GEMM tiles of min(chunk, 224) rows × 512 columns, each
 /// scanned for the k best while it is in cache (nn/kgpose/knn_graph.cpp), so memory is O(threads · tile) plus
-/// a (C + 2) × N copy per sample; the result does not depend on chunk. Points with NaN/inf features fall back to
-/// an exact per-row sort (NaN last). Throws kg::Error unless 1 <= k <= N, feats is 3-D floating, chunk >= 1.
+/// a (C + 2) × N copy per sample; the result does not depend on chunk. Points with NaN/inf features fall back
+/// to an exact per-row sort (NaN last). Throws kg::Error unless 1 <= k <= N, feats is 3-D floating, chunk
+/// >= 1.
 Tensor knn_feature_graph(const Tensor& feats, int64_t k, int64_t chunk = 512);
 
 /// Tensors of one EdgeConv layer (module handles or test copies): theta_w, phi_w (O, C, 1, 1) (1x1 Conv2d
@@ -86,7 +87,8 @@ class KeypointGraphEmbedding : public Module {
 
 /// Local graph embedding (design.md): `layers` layers; layer l takes x_l (B, C_l, N) and
 ///   dense  = EdgeConv_dense(x_l, knn(x_l, k))                     over all N points,
-///   sparse = EdgeConv_sparse(x_l[:, :, :M], knn(x_l[:, :, :M], k)) over the first M = N / sparse_ratio points
+///   sparse = EdgeConv_sparse(x_l[:, :, :M], knn(x_l[:, :, :M], k)) over the first M = N / sparse_ratio
+///   points
 ///            (RandLA's random subsample), copied back to all points with the upsampling table,
 ///   x_{l+1} = Mish(BN(Conv1d(dense ⊕ sparse_up)))                 (1x1 fusion),
 /// then the outputs x_1..x_L are concatenated -> Mish(BN(Conv1d(L·width -> out))).
@@ -96,7 +98,7 @@ class LocalGraphEmbedding : public Module {
  public:
   struct Options {
     int64_t in = 1;
-    int64_t width = 64;   // channels of every layer's output
+    int64_t width = 64;  // channels of every layer's output
     int64_t layers = 3;
     int64_t k = 16;
     int64_t sparse_ratio = 4;  // M = N / sparse_ratio

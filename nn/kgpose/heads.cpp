@@ -31,7 +31,8 @@ class ConvBnMish : public UnaryModule {
 }  // namespace
 
 PointHead::PointHead(const Options& opt, Generator& gen) : opt_(opt) {
-  KG_CHECK(opt.in >= 1 && opt.out >= 1, "PointHead: in and out must be >= 1, got in=", opt.in, " out=", opt.out);
+  KG_CHECK(opt.in >= 1 && opt.out >= 1, "PointHead: in and out must be >= 1, got in=", opt.in,
+           " out=", opt.out);
   layers = register_module("layers", std::make_shared<Sequential>());
   int64_t c = opt.in;
   for (size_t i = 0; i < opt.hidden.size(); ++i) {
@@ -43,8 +44,8 @@ PointHead::PointHead(const Options& opt, Generator& gen) : opt_(opt) {
 }
 
 Tensor PointHead::forward(const Tensor& x) const {
-  KG_CHECK(x.defined() && x.dim() == 3 && x.size(1) == opt_.in, "PointHead: expected x of shape (B, ", opt_.in,
-           ", N), got ", x.defined() ? shape_str(x.shape()) : std::string("undefined"));
+  KG_CHECK(x.defined() && x.dim() == 3 && x.size(1) == opt_.in, "PointHead: expected x of shape (B, ",
+           opt_.in, ", N), got ", x.defined() ? shape_str(x.shape()) : std::string("undefined"));
   return layers->forward(x);
 }
 
@@ -58,31 +59,33 @@ Tensor keypoint_offsets_from_head(const Tensor& head, int64_t num_keypoints) {
 }
 
 Tensor rotations_from_head(const Tensor& head) {
-  KG_CHECK(head.defined() && head.dim() == 3 && head.size(1) == 6, "rotations_from_head: expected (B, 6, N), got ",
+  KG_CHECK(head.defined() && head.dim() == 3 && head.size(1) == 6,
+           "rotations_from_head: expected (B, 6, N), got ",
            head.defined() ? shape_str(head.shape()) : std::string("undefined"));
   return rotation_from_6d(head.permute({0, 2, 1}));
 }
 
 Tensor translation_from_residual(const Tensor& kp_center, const Tensor& delta) {
   KG_CHECK(kp_center.defined() && delta.defined(), "translation_from_residual: undefined input");
-  KG_CHECK(kp_center.dim() == 3 && kp_center.size(2) == 3, "translation_from_residual: kp_center must be (B, N, 3), got ",
-           shape_str(kp_center.shape()));
+  KG_CHECK(kp_center.dim() == 3 && kp_center.size(2) == 3,
+           "translation_from_residual: kp_center must be (B, N, 3), got ", shape_str(kp_center.shape()));
   KG_CHECK(delta.dim() == 3 && delta.size(1) == 3 && delta.size(0) == kp_center.size(0) &&
                delta.size(2) == kp_center.size(1),
-           "translation_from_residual: delta must be (B, 3, N) = (", kp_center.size(0), ", 3, ", kp_center.size(1),
-           "), got ", shape_str(delta.shape()));
+           "translation_from_residual: delta must be (B, 3, N) = (", kp_center.size(0), ", 3, ",
+           kp_center.size(1), "), got ", shape_str(delta.shape()));
   return add(kp_center, delta.permute({0, 2, 1}));
 }
 
 ObjectPose select_object_pose(const Tensor& R, const Tensor& t, const Tensor& labels, int64_t b, int64_t c) {
   KG_CHECK(R.defined() && t.defined() && labels.defined(), "select_object_pose: undefined input");
-  KG_CHECK(R.dim() == 4 && R.size(2) == 3 && R.size(3) == 3, "select_object_pose: R must be (B, N, 3, 3), got ",
-           shape_str(R.shape()));
+  KG_CHECK(R.dim() == 4 && R.size(2) == 3 && R.size(3) == 3,
+           "select_object_pose: R must be (B, N, 3, 3), got ", shape_str(R.shape()));
   const int64_t B = R.size(0), N = R.size(1);
   KG_CHECK(t.shape() == (Shape{B, N, 3}), "select_object_pose: t must be (", B, ", ", N, ", 3), got ",
            shape_str(t.shape()));
-  KG_CHECK(labels.dtype() == DType::i64 && labels.shape() == (Shape{B, N}), "select_object_pose: labels must be i64 (",
-           B, ", ", N, "), got ", dtype_name(labels.dtype()), " ", shape_str(labels.shape()));
+  KG_CHECK(labels.dtype() == DType::i64 && labels.shape() == (Shape{B, N}),
+           "select_object_pose: labels must be i64 (", B, ", ", N, "), got ", dtype_name(labels.dtype()), " ",
+           shape_str(labels.shape()));
   KG_CHECK(is_floating(R.dtype()) && is_floating(t.dtype()), "select_object_pose: R and t must be f32/f64");
   KG_CHECK(b >= 0 && b < B, "select_object_pose: batch index ", b, " outside [0, ", B, ")");
 

@@ -19,7 +19,8 @@ namespace kg::nn::kgpose {
 /// running_mean,running_var,num_batches_tracked}"; the final conv is "layers.<H>.weight", "layers.<H>.bias"
 /// with H = hidden.size().
 /// Uses: segmentation (out = 22 classes), keypoint offsets (out = 8*3, see keypoint_offsets_from_head),
-/// rotation (out = 6, see rotations_from_head), translation residual (out = 3, see translation_from_residual).
+/// rotation (out = 6, see rotations_from_head), translation residual (out = 3, see
+/// translation_from_residual).
 class PointHead : public UnaryModule {
  public:
   struct Options {
@@ -63,10 +64,10 @@ struct ObjectPose {
 
 /// Paper §"Selecting": the candidates of object c in sample b are the points of b with labels == c (ground
 /// truth in training, predicted at inference); select_candidates picks the rotation nearest to the chordal
-/// mean (Frobenius norm) and the translation nearest to the mean translation (not differentiable). R/t of the chosen
-/// points are returned as views of R/t, so gradients flow into the chosen candidates only.
-/// R: (B, N, 3, 3), t: (B, N, 3) f32/f64, labels: (B, N) i64. Throws kg::Error on bad shapes/dtypes, b outside
-/// [0, B), or when sample b has no point with label c (the message names b and c).
+/// mean (Frobenius norm) and the translation nearest to the mean translation (not differentiable). R/t of the
+/// chosen points are returned as views of R/t, so gradients flow into the chosen candidates only. R: (B, N,
+/// 3, 3), t: (B, N, 3) f32/f64, labels: (B, N) i64. Throws kg::Error on bad shapes/dtypes, b outside [0, B),
+/// or when sample b has no point with label c (the message names b and c).
 ObjectPose select_object_pose(const Tensor& R, const Tensor& t, const Tensor& labels, int64_t b, int64_t c);
 
 }  // namespace kg::nn::kgpose

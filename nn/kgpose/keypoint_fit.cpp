@@ -14,8 +14,8 @@ RigidFit fit_rigid(const double* model, const double* votes, int64_t K) {
   Eigen::Vector3d mc = Eigen::Vector3d::Zero(), vc = Eigen::Vector3d::Zero();
   for (int64_t k = 0; k < K; ++k) {
     for (int d = 0; d < 3; ++d) {
-      KG_CHECK(std::isfinite(model[k * 3 + d]) && std::isfinite(votes[k * 3 + d]),
-               "fit_rigid: keypoint ", k, " is not finite");
+      KG_CHECK(std::isfinite(model[k * 3 + d]) && std::isfinite(votes[k * 3 + d]), "fit_rigid: keypoint ", k,
+               " is not finite");
       mc[d] += model[k * 3 + d];
       vc[d] += votes[k * 3 + d];
     }

@@ -1,5 +1,5 @@
-// Pose from keypoints (FFB6D's solver, an option beside the paper's regression): the rigid transform that best
-// maps an object's model keypoints onto its voted camera-frame keypoints.
+// Pose from keypoints (FFB6D's solver, an option beside the paper's regression): the rigid transform that
+// best maps an object's model keypoints onto its voted camera-frame keypoints.
 #pragma once
 
 #include <array>

@@ -14,7 +14,9 @@
 namespace kg::nn::kgpose {
 namespace {
 
-std::string shape_or_undef(const Tensor& t) { return t.defined() ? shape_str(t.shape()) : std::string("undefined"); }
+std::string shape_or_undef(const Tensor& t) {
+  return t.defined() ? shape_str(t.shape()) : std::string("undefined");
+}
 
 void check_positive(int64_t v, const char* name) {
   KG_CHECK(v >= 1, "KGposeConfig: ", name, " must be >= 1, got ", v);
@@ -26,9 +28,9 @@ void check_widths(const std::vector<int64_t>& w, const char* name) {
 
 // Checks a (B, rows, cols) i64 table; cols = 0 accepts any column count >= 1.
 void check_table(const Tensor& t, const std::string& name, int64_t B, int64_t rows, int64_t cols) {
-  KG_CHECK(t.defined() && t.dim() == 3 && t.dtype() == DType::i64, "KGposeNet: expected ", name, " (", B, ", ",
-           rows, ", ", cols > 0 ? std::to_string(cols) : std::string("K"), ") i64, got ", shape_or_undef(t),
-           t.defined() ? std::string(" ") + dtype_name(t.dtype()) : std::string());
+  KG_CHECK(t.defined() && t.dim() == 3 && t.dtype() == DType::i64, "KGposeNet: expected ", name, " (", B,
+           ", ", rows, ", ", cols > 0 ? std::to_string(cols) : std::string("K"), ") i64, got ",
+           shape_or_undef(t), t.defined() ? std::string(" ") + dtype_name(t.dtype()) : std::string());
   KG_CHECK(t.size(0) == B && t.size(1) == rows && (cols > 0 ? t.size(2) == cols : t.size(2) >= 1),
            "KGposeNet: expected ", name, " (", B, ", ", rows, ", ", cols > 0 ? std::to_string(cols) : "K",
            "), got ", shape_str(t.shape()));
@@ -65,14 +67,16 @@ KGposeConfig KGposeConfig::small() {
 }
 
 void KGposeConfig::validate() const {
-  KG_CHECK(num_classes >= 2, "KGposeConfig: num_classes must be >= 2 (background + objects), got ", num_classes);
+  KG_CHECK(num_classes >= 2, "KGposeConfig: num_classes must be >= 2 (background + objects), got ",
+           num_classes);
   check_positive(num_keypoints, "num_keypoints");
   check_positive(image_height, "image_height");
   check_positive(image_width, "image_width");
-  KG_CHECK(image_height % 8 == 0 && image_width % 8 == 0, "KGposeConfig: image_height and image_width must be ",
+  KG_CHECK(image_height % 8 == 0 && image_width % 8 == 0,
+           "KGposeConfig: image_height and image_width must be ",
            "multiples of 8 (the RGB branch's output stride), got ", image_height, "x", image_width);
-  KG_CHECK(rgb_width_mult > 0 && rgb_width_mult * 64 >= 1, "KGposeConfig: rgb_width_mult must give at least one ",
-           "channel (> 1/64), got ", rgb_width_mult);
+  KG_CHECK(rgb_width_mult > 0 && rgb_width_mult * 64 >= 1,
+           "KGposeConfig: rgb_width_mult must give at least one ", "channel (> 1/64), got ", rgb_width_mult);
   KG_CHECK(rgb_drop_1 >= 0 && rgb_drop_1 <= 1 && rgb_drop_2 >= 0 && rgb_drop_2 <= 1,
            "KGposeConfig: rgb_drop_1/rgb_drop_2 must be in [0, 1], got ", rgb_drop_1, ", ", rgb_drop_2);
   KG_CHECK(randla.num_layers == 4 && randla.d_out.size() == 4 && randla.sub_sampling_ratio.size() == 4,
@@ -111,9 +115,8 @@ void KGposeConfig::validate() const {
   check_positive(graph_layers, "graph_layers");
   check_positive(graph_k, "graph_k");
   check_positive(graph_out, "graph_out");
-  KG_CHECK(graph_sparse_ratio == randla.sub_sampling_ratio[0],
-           "KGposeConfig: graph_sparse_ratio (", graph_sparse_ratio,
-           ") must equal randla.sub_sampling_ratio[0] (", randla.sub_sampling_ratio[0],
+  KG_CHECK(graph_sparse_ratio == randla.sub_sampling_ratio[0], "KGposeConfig: graph_sparse_ratio (",
+           graph_sparse_ratio, ") must equal randla.sub_sampling_ratio[0] (", randla.sub_sampling_ratio[0],
            "): the sparse graph reuses RandLA's first sub-sample and its upsampling table");
   KG_CHECK(num_points / graph_sparse_ratio >= graph_k, "KGposeConfig: the sparse graph has ",
            num_points / graph_sparse_ratio, " points, fewer than graph_k = ", graph_k);
@@ -156,14 +159,16 @@ KGposeNet::KGposeNet(const KGposeConfig& cfg_in, Generator& gen) : cfg_(cfg_in) 
   ds_fusion = register_module("ds_fusion", std::make_shared<ModuleList>());
   ds_short = register_module("ds_short", std::make_shared<ModuleList>());
   for (size_t i = 0; i < 4; ++i) {
-    ds_fusion->push_back(std::make_shared<FusionStage>(fusion_opt(rgb_ds[i], pt_ds[i], c.ds_rgbd_channels[i]), gen));
+    ds_fusion->push_back(
+        std::make_shared<FusionStage>(fusion_opt(rgb_ds[i], pt_ds[i], c.ds_rgbd_channels[i]), gen));
     if (i > 0) ds_short->push_back(point_att(c.ds_rgbd_channels[i], c.ds_rgbd_channels[i - 1]));
   }
   up_fusion = register_module("up_fusion", std::make_shared<ModuleList>());
   up_short = register_module("up_short", std::make_shared<ModuleList>());
   up_long = register_module("up_long", std::make_shared<ModuleList>());
   for (size_t j = 0; j < 3; ++j) {
-    up_fusion->push_back(std::make_shared<FusionStage>(fusion_opt(rgb_up[j], pt_up[j], c.up_rgbd_channels[j]), gen));
+    up_fusion->push_back(
+        std::make_shared<FusionStage>(fusion_opt(rgb_up[j], pt_up[j], c.up_rgbd_channels[j]), gen));
     const int64_t prev = j == 0 ? c.ds_rgbd_channels[3] : c.up_rgbd_channels[j - 1];
     up_short->push_back(point_att(c.up_rgbd_channels[j], prev));
     // Decoder stage j runs at level 3 - j, the level of encoder stage 2 - j's output.
@@ -192,8 +197,8 @@ KGposeNet::KGposeNet(const KGposeConfig& cfg_in, Generator& gen) : cfg_(cfg_in) 
   // The paper's pose branch (keypoint graph, local graph, heads) is built where it feeds an output: always,
   // unless the object-level encoder gives both the rotation and the translation.
   if (!c.object_translation) {
-    kp_graph = register_module(
-        "kp_graph", std::make_shared<KeypointGraphEmbedding>(KeypointGraphEmbedding::Options{c.kp_graph_channels}, gen));
+    kp_graph = register_module("kp_graph", std::make_shared<KeypointGraphEmbedding>(
+                                               KeypointGraphEmbedding::Options{c.kp_graph_channels}, gen));
     LocalGraphEmbedding::Options lo;
     lo.in = c.final_rgbd_channels + c.kp_graph_channels;
     lo.width = c.graph_width;
@@ -203,7 +208,8 @@ KGposeNet::KGposeNet(const KGposeConfig& cfg_in, Generator& gen) : cfg_(cfg_in) 
     lo.out = c.graph_out;
     lo.bn_momentum = c.bn_momentum;
     local_graph = register_module("local_graph", std::make_shared<LocalGraphEmbedding>(lo, gen));
-    if (c.object_encoder.empty()) rot_head = register_module("rot_head", head(3 * c.graph_out, c.rot_hidden, 6));
+    if (c.object_encoder.empty())
+      rot_head = register_module("rot_head", head(3 * c.graph_out, c.rot_hidden, 6));
     trans_head = register_module("trans_head", head(3 * c.graph_out, c.trans_hidden, 3));
   }
   if (!c.object_encoder.empty()) {
@@ -226,8 +232,8 @@ KGposeNet::KGposeNet(const KGposeConfig& cfg_in, Generator& gen) : cfg_(cfg_in) 
 void KGposeNet::set_model_keypoints(const Tensor& kps) {
   KG_CHECK(kps.defined() && kps.dim() == 3 && kps.size(0) == cfg_.num_classes &&
                kps.size(1) == cfg_.num_keypoints && kps.size(2) == 3,
-           "KGposeNet::set_model_keypoints: expected (", cfg_.num_classes, ", ", cfg_.num_keypoints, ", 3), got ",
-           shape_or_undef(kps));
+           "KGposeNet::set_model_keypoints: expected (", cfg_.num_classes, ", ", cfg_.num_keypoints,
+           ", 3), got ", shape_or_undef(kps));
   NoGradGuard ng;
   copy_into(model_keypoints_, kps.to(DType::f32));
 }
@@ -277,7 +283,8 @@ ObjectPoseEncoder::Output dense_object_pose(const ObjectPoseEncoder& enc, const 
       need_sparse = need_sparse || (it == first.end() && l[b * N + n] > 0);
     }
   }
-  const ObjectPoseEncoder::Output d = enc.forward(in.dense_points, from_vector<int64_t>(dense_labels, {B, P}));
+  const ObjectPoseEncoder::Output d =
+      enc.forward(in.dense_points, from_vector<int64_t>(dense_labels, {B, P}));
   ObjectPoseEncoder::Output sp;
   if (need_sparse) sp = enc.forward(in.points, labels);
   const Tensor rows = from_vector<int64_t>(row, {B, N});
@@ -314,8 +321,9 @@ KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
            shape_or_undef(in.randla.features));
   KG_CHECK(in.randla.xyz.size() == 4 && in.randla.neigh_idx.size() == 4 && in.randla.sub_idx.size() == 4 &&
                in.randla.interp_idx.size() == 4,
-           "KGposeNet: expected 4 levels of xyz / neigh_idx / sub_idx / interp_idx, got ", in.randla.xyz.size(), " / ",
-           in.randla.neigh_idx.size(), " / ", in.randla.sub_idx.size(), " / ", in.randla.interp_idx.size());
+           "KGposeNet: expected 4 levels of xyz / neigh_idx / sub_idx / interp_idx, got ",
+           in.randla.xyz.size(), " / ", in.randla.neigh_idx.size(), " / ", in.randla.sub_idx.size(), " / ",
+           in.randla.interp_idx.size());
   std::array<int64_t, 5> n_lvl{};
   n_lvl[0] = N;
   for (size_t i = 0; i < 4; ++i) n_lvl[i + 1] = n_lvl[i] / c.randla.sub_sampling_ratio[i];
@@ -323,7 +331,8 @@ KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
     const std::string s = std::to_string(i);
     KG_CHECK(in.randla.xyz[i].defined() && in.randla.xyz[i].dim() == 3 && in.randla.xyz[i].size(0) == B &&
                  in.randla.xyz[i].size(1) == n_lvl[i] && in.randla.xyz[i].size(2) == 3,
-             "KGposeNet: expected xyz[", i, "] (", B, ", ", n_lvl[i], ", 3), got ", shape_or_undef(in.randla.xyz[i]));
+             "KGposeNet: expected xyz[", i, "] (", B, ", ", n_lvl[i], ", 3), got ",
+             shape_or_undef(in.randla.xyz[i]));
     check_table(in.randla.neigh_idx[i], "neigh_idx[" + s + "]", B, n_lvl[i], c.randla.k_n);
     check_table(in.randla.sub_idx[i], "sub_idx[" + s + "]", B, n_lvl[i + 1], 0);
     check_table(in.randla.interp_idx[i], "interp_idx[" + s + "]", B, n_lvl[i], 1);
@@ -348,9 +357,9 @@ KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
   // ---- Encoder: RGB stage, point stage + max-pool sample, fusion, short skip. ----
   Tensor rgb = cnn->pre(in.rgb);
   Tensor pt = rndla->pre(in.randla.features);
-  Tensor pt_enc0;                   // layer-0 encoder output (the last decoder block's skip)
-  std::array<Tensor, 4> pt_skip;    // fused point features at level i + 1
-  std::array<Tensor, 4> rgbd_ds;    // RGB-D features at level i + 1
+  Tensor pt_enc0;                 // layer-0 encoder output (the last decoder block's skip)
+  std::array<Tensor, 4> pt_skip;  // fused point features at level i + 1
+  std::array<Tensor, 4> rgbd_ds;  // RGB-D features at level i + 1
   for (size_t i = 0; i < 4; ++i) {
     const int ii = static_cast<int>(i);
     const Tensor rgb0 = cnn->ds_stage(ii, rgb);
@@ -391,7 +400,8 @@ KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
   // ---- Last stage (no fusion, as FFB6D): full-resolution RGB and point features at all N points. ----
   const Tensor rgb_full = cnn->up_stage(3, rgb);  // (B, C, H', W')
   KG_CHECK(rgb_full.size(2) == H && rgb_full.size(3) == W, "KGposeNet: image size ", H, "x", W,
-           " must be a multiple of 8 (the RGB decoder returns ", rgb_full.size(2), "x", rgb_full.size(3), ")");
+           " must be a multiple of 8 (the RGB decoder returns ", rgb_full.size(2), "x", rgb_full.size(3),
+           ")");
   const Tensor pt_full = rndla->up_stage(3, pt_enc0, pt, in.randla.interp_idx[0]);  // (B, 64, N)
   const Tensor rgb_at_pts = gather_points(rgb_full.reshape({B, rgb_full.size(1), H * W}), in.choose);
   Tensor rgbd = mish((*final_bn)((*final_conv)(cat({pt_full, rgb_at_pts}, 1))));
@@ -403,10 +413,11 @@ KGposeOutputs KGposeNet::forward(const KGposeInputs& in) const {
   KGposeOutputs out;
   out.rgbd = rgbd;
   out.seg_logits = seg_head->forward(rgbd);
-  if (pixel_seg_head) out.pixel_seg_logits = pixel_seg_head->forward(rgb_full.reshape({B, rgb_full.size(1), H * W}));
+  if (pixel_seg_head)
+    out.pixel_seg_logits = pixel_seg_head->forward(rgb_full.reshape({B, rgb_full.size(1), H * W}));
   const Tensor offsets = keypoint_offsets_from_head(kp_head->forward(rgbd), c.num_keypoints);  // (B, N, K, 3)
   out.kp_offsets = offsets.permute({0, 2, 1, 3});
-  const Tensor xyz = in.points.narrow(2, 0, 3);  // (B, N, 3), constant
+  const Tensor xyz = in.points.narrow(2, 0, 3);   // (B, N, 3), constant
   out.kp_votes = sub(xyz.unsqueeze(2), offsets);  // kp = p − offset (FFB6D's sign)
   out.kp_center = mean(out.kp_votes, {2});
 
@@ -459,12 +470,13 @@ PoseSolver parse_pose_solver(const std::string& name) {
 }
 
 std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out,
-                                                                     const PredictOptions& opt) {
+                                                         const PredictOptions& opt) {
   NoGradGuard ng;
   KG_CHECK(out.seg_logits.defined() && out.pose_labels.defined() && out.R.defined() && out.t.defined(),
            "select_detections: the outputs lack seg_logits, pose_labels, R or t");
   KG_CHECK(out.seg_logits.dim() == 3 && out.pose_labels.dim() == 2 &&
-               out.pose_labels.size(0) == out.seg_logits.size(0) && out.pose_labels.size(1) == out.seg_logits.size(2),
+               out.pose_labels.size(0) == out.seg_logits.size(0) &&
+               out.pose_labels.size(1) == out.seg_logits.size(2),
            "select_detections: seg_logits ", shape_str(out.seg_logits.shape()), " and pose_labels ",
            shape_str(out.pose_labels.shape()), " are not (B, C, N) and (B, N)");
   const int64_t B = out.seg_logits.size(0), C = out.seg_logits.size(1), N = out.seg_logits.size(2);
@@ -482,8 +494,9 @@ std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& ou
              "select_detections: the keypoint solver needs kp_votes (B, N, K, 3), got ",
              out.kp_votes.defined() ? shape_str(out.kp_votes.shape()) : std::string("none"));
     K = out.kp_votes.size(2);
-    KG_CHECK(opt.model_keypoints.defined() && opt.model_keypoints.dim() == 3 && opt.model_keypoints.size(0) == C &&
-                 opt.model_keypoints.size(1) == K && opt.model_keypoints.size(2) == 3,
+    KG_CHECK(opt.model_keypoints.defined() && opt.model_keypoints.dim() == 3 &&
+                 opt.model_keypoints.size(0) == C && opt.model_keypoints.size(1) == K &&
+                 opt.model_keypoints.size(2) == 3,
              "select_detections: the keypoint solver needs model keypoints (", C, ", ", K, ", 3), got ",
              opt.model_keypoints.defined() ? shape_str(opt.model_keypoints.shape()) : std::string("none"));
     votes = out.kp_votes.contiguous().to(DType::f64);

@@ -1,12 +1,12 @@
 // The assembled KGpose network (paper §II, design.md "Data flow" and "Decisions"):
 //   RGB branch (ResNet34-PSP) <-> attentional bidirectional fusion at FFB6D's 4 encoder and 3 decoder stages
 //   <-> point branch (RandLA-Net); every stage's RGB-D feature with attentional short skips (previous stage,
-//   resampled with the RandLA tables) and long skips (decoder stage <-> encoder stage of the same point count);
-//   the final RGB-D feature at all N points -> segmentation head and keypoint-offset head
+//   resampled with the RandLA tables) and long skips (decoder stage <-> encoder stage of the same point
+//   count); the final RGB-D feature at all N points -> segmentation head and keypoint-offset head
 //   -> keypoint-graph embedding (voted keypoints ⊕ the class's model keypoints) ⊕ final RGB-D feature
 //   -> local graph embedding (dense + sparse k-NN graphs in feature space) -> per-segment avg/max pooling
-//   -> rotation head (6D -> R) and translation head (residual on the voted keypoint centre): one pose candidate
-//   per point -> per-object selection (paper §"Selecting").
+//   -> rotation head (6D -> R) and translation head (residual on the voted keypoint centre): one pose
+//   candidate per point -> per-object selection (paper §"Selecting").
 #pragma once
 
 #include <array>
@@ -31,7 +31,7 @@ namespace kg::nn::kgpose {
 /// Every width, k, layer count and size of the network. The defaults are the paper's setting (paper());
 /// small() is the preset of the tests and the built-in synthetic demo.
 struct KGposeConfig {
-  int64_t num_classes = 22;    // segmentation classes including background
+  int64_t num_classes = 22;  // segmentation classes including background
   int64_t num_keypoints = 8;
   int64_t num_points = 12800;  // N (the network checks the inputs against it)
   int64_t image_height = 480, image_width = 640;
@@ -51,7 +51,7 @@ struct KGposeConfig {
   int64_t attention_reduction = 16;
   int64_t attention_spatial_kernel = 7;
   bool short_skips = true, long_skips = true;  // ablation switches
-  double bn_momentum = 0.1;  // every BatchNorm outside RandLA-Net (PyTorch convention)
+  double bn_momentum = 0.1;                    // every BatchNorm outside RandLA-Net (PyTorch convention)
 
   // Heads (shared MLPs: hidden 1x1 conv + BN + Mish, then a linear 1x1 conv).
   std::vector<int64_t> seg_hidden{128, 128, 128};
@@ -67,11 +67,13 @@ struct KGposeConfig {
   // from the encoder's pooled feature of each segment and the class (its MLP's hidden widths: rot_hidden),
   // and rot_head is not built.
   std::vector<int64_t> object_encoder;
-  bool object_translation = false;  // with object_encoder: t from it too (segment mean + offset), not trans_head
+  bool object_translation =
+      false;  // with object_encoder: t from it too (segment mean + offset), not trans_head
   bool object_inplane_augment = false;  // with object_encoder: its in-plane rotation augmentation in training
   double object_outlier_factor = 0;     // with object_encoder: ObjectPoseEncoder::Options::outlier_factor
-  bool object_dense = false;  // with object_encoder: at inference it reads every pixel of a segment (KGposeInputs)
-  bool object_normals = true; // with object_encoder: ObjectPoseEncoder::Options::normals
+  bool object_dense =
+      false;  // with object_encoder: at inference it reads every pixel of a segment (KGposeInputs)
+  bool object_normals = true;  // with object_encoder: ObjectPoseEncoder::Options::normals
   // Not the paper's: a segmentation head on the RGB branch's full-resolution feature map (every pixel, hidden
   // widths seg_hidden), an auxiliary loss that gives the RGB features the labels of all H·W pixels, not only
   // of the N sampled points. KGposeOutputs::pixel_seg_logits; the point segmentation is unchanged.
@@ -95,35 +97,35 @@ struct KGposeInputs {
   std::array<Tensor, 4> p2r_ds;  // (B, H_i·W_i, 1) nearest sub point of each pixel of that map
   std::array<Tensor, 3> r2p_up;  // (B, N_{3-j}, K) pixels of decoder stage j's map
   std::array<Tensor, 3> p2r_up;  // (B, H_j·W_j, 1) nearest level-(3-j) point of each pixel
-  /// (B, N) i64 ground-truth labels; when defined, the pose branch (model keypoints, segment pooling) uses them
-  /// (training); when undefined, the predicted labels (argmax of the segmentation) are used (inference).
+  /// (B, N) i64 ground-truth labels; when defined, the pose branch (model keypoints, segment pooling) uses
+  /// them (training); when undefined, the predicted labels (argmax of the segmentation) are used (inference).
   Tensor labels;
-  /// Optional (data::Sample::dense_points / dense_nearest): every pixel as a point (B, H·W, 9) and its nearest
-  /// sampled point (B, H·W) i64, −1 without measured depth. When defined and the network has an object encoder
-  /// with object_dense, the encoder reads each segment's pixels at inference (eval mode); a segment without a
-  /// measured pixel keeps the encoding of its sampled points.
+  /// Optional (data::Sample::dense_points / dense_nearest): every pixel as a point (B, H·W, 9) and its
+  /// nearest sampled point (B, H·W) i64, −1 without measured depth. When defined and the network has an
+  /// object encoder with object_dense, the encoder reads each segment's pixels at inference (eval mode); a
+  /// segment without a measured pixel keeps the encoding of its sampled points.
   Tensor dense_points, dense_nearest;
 };
 
 struct KGposeOutputs {
-  Tensor seg_logits;   // (B, num_classes, N)
-  Tensor kp_offsets;   // (B, num_keypoints, N, 3): point − keypoint (the loss layout)
-  Tensor kp_votes;     // (B, N, num_keypoints, 3): voted camera-frame keypoints, point − offset
-  Tensor kp_center;    // (B, N, 3): mean of each point's voted keypoints
-  Tensor R;            // (B, N, 3, 3): rotation candidate of every point
-  Tensor t;            // (B, N, 3): translation candidate of every point (m)
-  Tensor pose_labels;  // (B, N) i64: the labels the pose branch used (ground truth or predicted)
-  Tensor rgbd;         // (B, final_rgbd_channels, N): the final RGB-D feature
+  Tensor seg_logits;        // (B, num_classes, N)
+  Tensor kp_offsets;        // (B, num_keypoints, N, 3): point − keypoint (the loss layout)
+  Tensor kp_votes;          // (B, N, num_keypoints, 3): voted camera-frame keypoints, point − offset
+  Tensor kp_center;         // (B, N, 3): mean of each point's voted keypoints
+  Tensor R;                 // (B, N, 3, 3): rotation candidate of every point
+  Tensor t;                 // (B, N, 3): translation candidate of every point (m)
+  Tensor pose_labels;       // (B, N) i64: the labels the pose branch used (ground truth or predicted)
+  Tensor rgbd;              // (B, final_rgbd_channels, N): the final RGB-D feature
   Tensor pixel_seg_logits;  // (B, num_classes, H·W) with pixel_seg_head, else undefined
 };
 
 /// One detected object of one sample.
 struct DetectedPose {
-  int64_t cls = 0;               // class id in [1, num_classes)
-  std::array<double, 9> R{};     // row-major 3x3 object -> camera rotation
-  std::array<double, 3> t{};     // metres
-  double score = 0;              // mean predicted probability of cls over the segment's points
-  int64_t num_points = 0;        // points predicted as cls
+  int64_t cls = 0;            // class id in [1, num_classes)
+  std::array<double, 9> R{};  // row-major 3x3 object -> camera rotation
+  std::array<double, 3> t{};  // metres
+  double score = 0;           // mean predicted probability of cls over the segment's points
+  int64_t num_points = 0;     // points predicted as cls
 };
 
 /// How an object's pose is taken from the network's outputs.
@@ -152,7 +154,8 @@ struct PredictOptions {
 /// out.pose_labels, pose by opt.solver, score = mean softmax probability of the class over its points.
 /// Returns [b] = detections of sample b by class id. Throws kg::Error when the tensors are missing or not
 /// (B, C, N) / (B, N), or a label is outside [0, C).
-std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out, const PredictOptions& opt = {});
+std::vector<std::vector<DetectedPose>> select_detections(const KGposeOutputs& out,
+                                                         const PredictOptions& opt = {});
 
 class KGposeNet : public Module {
  public:
@@ -166,11 +169,12 @@ class KGposeNet : public Module {
 
   /// Inference: eval mode is the caller's (module.eval()); runs forward without autograd on the predicted
   /// labels, then select_detections -> [b] = the detections of sample b, by class id.
-  std::vector<std::vector<DetectedPose>> predict(const KGposeInputs& in, const PredictOptions& opt = {}) const;
+  std::vector<std::vector<DetectedPose>> predict(const KGposeInputs& in,
+                                                 const PredictOptions& opt = {}) const;
 
   /// The model keypoints of every class (num_classes, num_keypoints, 3) f32 in the object frame (metres);
-  /// row 0 (background) is any value (zeros). Stored as the buffer "model_keypoints" so that checkpoints carry
-  /// them. Throws kg::Error on a wrong shape.
+  /// row 0 (background) is any value (zeros). Stored as the buffer "model_keypoints" so that checkpoints
+  /// carry them. Throws kg::Error on a wrong shape.
   void set_model_keypoints(const Tensor& kps);
   const Tensor& model_keypoints() const { return model_keypoints_; }
   bool has_model_keypoints() const;
@@ -181,18 +185,19 @@ class KGposeNet : public Module {
   std::shared_ptr<RgbBranch> cnn;                    // "cnn."
   std::shared_ptr<RandlaNet> rndla;                  // "rndla."
   std::shared_ptr<ModuleList> ds_fusion, up_fusion;  // "ds_fusion.<i>.", "up_fusion.<j>." (FusionStage)
-  std::shared_ptr<ModuleList> ds_short, up_short;    // "ds_short.<i-1>." (i = 1..3), "up_short.<j>." (PointAttention)
-  std::shared_ptr<ModuleList> up_long;               // "up_long.<j>." (PointAttention)
-  std::shared_ptr<Conv1d> final_conv;                // "final_conv." (rndla dec ⊕ rgb at choose -> final rgbd)
-  std::shared_ptr<BatchNorm1d> final_bn;             // "final_bn."
-  std::shared_ptr<PointAttention> final_short;       // "final_short." (final <- last decoder stage)
-  std::shared_ptr<PointHead> seg_head, kp_head;      // "seg_head.", "kp_head."
+  std::shared_ptr<ModuleList> ds_short,
+      up_short;                           // "ds_short.<i-1>." (i = 1..3), "up_short.<j>." (PointAttention)
+  std::shared_ptr<ModuleList> up_long;    // "up_long.<j>." (PointAttention)
+  std::shared_ptr<Conv1d> final_conv;     // "final_conv." (rndla dec ⊕ rgb at choose -> final rgbd)
+  std::shared_ptr<BatchNorm1d> final_bn;  // "final_bn."
+  std::shared_ptr<PointAttention> final_short;   // "final_short." (final <- last decoder stage)
+  std::shared_ptr<PointHead> seg_head, kp_head;  // "seg_head.", "kp_head."
   // The paper's pose branch: null when object_translation (the object encoder then gives R and t).
-  std::shared_ptr<KeypointGraphEmbedding> kp_graph;  // "kp_graph."
-  std::shared_ptr<LocalGraphEmbedding> local_graph;  // "local_graph."
-  std::shared_ptr<PointHead> rot_head, trans_head;   // "rot_head." (null with object_encoder), "trans_head."
+  std::shared_ptr<KeypointGraphEmbedding> kp_graph;   // "kp_graph."
+  std::shared_ptr<LocalGraphEmbedding> local_graph;   // "local_graph."
+  std::shared_ptr<PointHead> rot_head, trans_head;    // "rot_head." (null with object_encoder), "trans_head."
   std::shared_ptr<ObjectPoseEncoder> object_encoder;  // "object_encoder." (null unless configured)
-  std::shared_ptr<PointHead> pixel_seg_head;         // "pixel_seg_head." (null unless configured)
+  std::shared_ptr<PointHead> pixel_seg_head;          // "pixel_seg_head." (null unless configured)
 
  private:
   KGposeConfig cfg_;

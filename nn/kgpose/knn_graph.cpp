@@ -1,8 +1,9 @@
-// knn_feature_graph (declared in nn/kgpose/graph_embedding.h): exact k-NN in feature space by blocked GEMM and
-// a fused per-row top-k. Each work item is a block of rows of one sample; it computes the distances of those
-// rows one column tile at a time (the project's SGEMM over augmented features, serial inside parallel_for,
-// into a tile that stays in L2) and scans the tile while it is hot, keeping a small sorted list of the k-1
-// best (distance, index) pairs per row. No (rows × N) matrix is stored and no row is ever sorted in full.
+// knn_feature_graph (declared in nn/kgpose/graph_embedding.h): exact k-NN in feature space by blocked GEMM
+// and a fused per-row top-k. Each work item is a block of rows of one sample; it computes the distances of
+// those rows one column tile at a time (the project's SGEMM over augmented features, serial inside
+// parallel_for, into a tile that stays in L2) and scans the tile while it is hot, keeping a small sorted list
+// of the k-1 best (distance, index) pairs per row. No (rows × N) matrix is stored and no row is ever sorted
+// in full.
 #include <algorithm>
 #include <string>
 #include <type_traits>
@@ -32,9 +33,9 @@ struct RowBest {
 };
 
 // Scans one tile row of distances d (columns [j0, j0 + n)), skipping j = i, into the sorted list: the kernel
-// table's topk_scan for f32 (AVX-512: one vector compare per 16 distances against the worst, the sorted list in
-// registers; a plain loop compiled to SSE was 60% of the k-NN), its ref (the same rule and visiting order, so
-// the same neighbours) for f64.
+// table's topk_scan for f32 (AVX-512: one vector compare per 16 distances against the worst, the sorted list
+// in registers; a plain loop compiled to SSE was 60% of the k-NN), its ref (the same rule and visiting order,
+// so the same neighbours) for f64.
 template <typename T>
 void scan_row(RowBest<T>& b, int64_t want, int64_t i, const T* d, int64_t j0, int64_t n) {
   if constexpr (std::is_same_v<T, float>)
@@ -125,7 +126,8 @@ void knn_impl(const Tensor& x, int64_t k, int64_t chunk, const Tensor& out) {
       const int64_t b = w / row_blocks, r0 = (w % row_blocks) * R, rows = std::min(R, N - r0);
       const T* xb = xp + b * C * N;
       const T* sb = sq.data() + b * N;
-      for (int64_t r = 0; r < rows; ++r) best[static_cast<size_t>(r)] = RowBest<T>{bd.data() + r * want, bj.data() + r * want, 0};
+      for (int64_t r = 0; r < rows; ++r)
+        best[static_cast<size_t>(r)] = RowBest<T>{bd.data() + r * want, bj.data() + r * want, 0};
       if (want > 0) {
         for (int64_t j0 = 0; j0 < N; j0 += cols) {
           const int64_t n = std::min(cols, N - j0);

@@ -182,9 +182,11 @@ ObjectPoseEncoder::ObjectPoseEncoder(const Options& opt, Generator& gen) : opt_(
   KG_CHECK(!opt.widths.empty(), "ObjectPoseEncoder: widths must not be empty");
   KG_CHECK(opt.num_classes >= 2, "ObjectPoseEncoder: num_classes must be >= 2, got ", opt.num_classes);
   for (int64_t w : opt.widths) KG_CHECK(w >= 1, "ObjectPoseEncoder: every width must be >= 1, got ", w);
-  for (int64_t w : opt.hidden) KG_CHECK(w >= 1, "ObjectPoseEncoder: every hidden width must be >= 1, got ", w);
+  for (int64_t w : opt.hidden)
+    KG_CHECK(w >= 1, "ObjectPoseEncoder: every hidden width must be >= 1, got ", w);
   point_mlp = register_module("point_mlp", mlp(opt.normals ? 9 : 6, opt.widths, 0, gen));
-  head = register_module("head", mlp(opt.widths.back() + opt.num_classes, opt.hidden, opt.translation ? 9 : 6, gen));
+  head = register_module("head",
+                         mlp(opt.widths.back() + opt.num_classes, opt.hidden, opt.translation ? 9 : 6, gen));
 }
 
 ObjectPoseEncoder::Output ObjectPoseEncoder::forward(const Tensor& points, const Tensor& labels) const {
@@ -198,17 +200,19 @@ ObjectPoseEncoder::Output ObjectPoseEncoder::forward(const Tensor& points, const
   const int64_t C = opt_.num_classes;
   const bool augment = opt_.inplane_augment && is_training();
   Tensor input, centre, cls, At;  // At: (B, N, 3, 3) the augmentation's A^T per point
-  Tensor inlier_labels = labels, source;  // source: (B, N) an inlier of each point's segment (outlier_factor > 0)
+  Tensor inlier_labels = labels,
+         source;  // source: (B, N) an inlier of each point's segment (outlier_factor > 0)
   {
     NoGradGuard ng;  // the inputs are constants
     const Tensor p = points.narrow(2, 0, kObjectEncoderInputs).to(DType::f32).permute({0, 2, 1}).contiguous();
-    const Tensor xyz = p.narrow(1, 0, 3);                                   // (B, 3, N)
+    const Tensor xyz = p.narrow(1, 0, 3);  // (B, 3, N)
     if (opt_.outlier_factor > 0 && !is_training()) {
       const Inliers in = segment_inliers(xyz.contiguous(), labels, C, opt_.outlier_factor);
       inlier_labels = in.labels;
       source = in.source;
     }
-    centre = segment_pool(xyz, inlier_labels, C, false).narrow(1, 3, 3).contiguous();  // means; 0 for background
+    centre =
+        segment_pool(xyz, inlier_labels, C, false).narrow(1, 3, 3).contiguous();  // means; 0 for background
     Tensor offsets = sub(xyz, centre), normals = p.narrow(1, 6, 3);
     if (augment) {
       const std::vector<float> A = inplane_rotations(centre, inlier_labels);
@@ -228,15 +232,16 @@ ObjectPoseEncoder::Output ObjectPoseEncoder::forward(const Tensor& points, const
     pooled = gather_points(pooled, source);
     NoGradGuard ng;
     centre = gather_points(centre, source).contiguous();
-    if (augment) At = gather_points(At.reshape({At.size(0), At.size(1), 9}).permute({0, 2, 1}), source)
-                          .permute({0, 2, 1})
-                          .reshape(At.shape());
+    if (augment)
+      At = gather_points(At.reshape({At.size(0), At.size(1), 9}).permute({0, 2, 1}), source)
+               .permute({0, 2, 1})
+               .reshape(At.shape());
   }
   // Every point of a segment (and every background point) has the same pooled feature and class, so the head
   // runs once per segment, on a representative point of it, and its output is gathered back to the points.
   const Groups g = label_groups(labels);
-  const Tensor o = gather_points(head->forward(cat({gather_points(pooled, g.rep), gather_points(cls, g.rep)}, 1)),
-                                 g.slot);
+  const Tensor o =
+      gather_points(head->forward(cat({gather_points(pooled, g.rep), gather_points(cls, g.rep)}, 1)), g.slot);
   Output out;
   out.R = rotations_from_head(o.narrow(1, 0, 6));  // (B, N, 3, 3), of the (turned) input
   // Turned back: R = A^T R', as the sum over k of A^T[i][k] R'[k][j].

@@ -1,9 +1,9 @@
 // Object-level pose branch (an option beside the paper's pose branch; docs/decisions.md "Object-level pose
-// encoder"): a PointNet over each segment's own points in segment-centred coordinates, max-pooled per segment,
-// and a head that sees only that pooled feature and the class. It gives the rotation and, optionally, the
-// translation as the segment's mean point plus a regressed offset. Every point of a segment gets the same
-// candidate, so the per-object selection is exact and the loss of the selected candidate trains the whole
-// segment's encoder through its max-pool.
+// encoder"): a PointNet over each segment's own points in segment-centred coordinates, max-pooled per
+// segment, and a head that sees only that pooled feature and the class. It gives the rotation and,
+// optionally, the translation as the segment's mean point plus a regressed offset. Every point of a segment
+// gets the same candidate, so the per-object selection is exact and the loss of the selected candidate trains
+// the whole segment's encoder through its max-pool.
 #pragma once
 
 #include <cstdint>
@@ -17,9 +17,9 @@
 
 namespace kg::nn::kgpose {
 
-/// Columns the encoder reads per point (KGposeInputs::points): xyz, rgb, normal. Its input channels are xyz minus
-/// the segment's mean xyz, times 10 (decimetres: unit-scale for objects of 5-30 cm), rgb - 0.5 and, with
-/// Options::normals, the normal.
+/// Columns the encoder reads per point (KGposeInputs::points): xyz, rgb, normal. Its input channels are xyz
+/// minus the segment's mean xyz, times 10 (decimetres: unit-scale for objects of 5-30 cm), rgb - 0.5 and,
+/// with Options::normals, the normal.
 constexpr int64_t kObjectEncoderInputs = 9;
 
 class ObjectPoseEncoder : public Module {
@@ -32,13 +32,13 @@ class ObjectPoseEncoder : public Module {
     /// Training only: each segment's centred points and normals are turned by a random angle about the
     /// camera ray through the segment's mean point, and the output turned back. A turn about that ray keeps
     /// what the camera sees (the same surface, turned in the image), so it is an exact augmentation of the
-    /// geometry that makes every object seen at new in-plane angles. The angle is a hash of the segment's mean
-    /// point, so it needs no RNG state (the points are resampled each epoch, and with them the angle).
+    /// geometry that makes every object seen at new in-plane angles. The angle is a hash of the segment's
+    /// mean point, so it needs no RNG state (the points are resampled each epoch, and with them the angle).
     bool inplane_augment = false;
-    /// > 0, at inference (eval mode) only: a segment's points farther than this many times the median distance
-    /// from its coordinate-wise median point are left out of its encoding and its mean (points of other objects
-    /// or the table that the predicted segmentation labelled as this class); they still get the segment's
-    /// candidate. Training segments are the true ones. 0: all points.
+    /// > 0, at inference (eval mode) only: a segment's points farther than this many times the median
+    /// distance from its coordinate-wise median point are left out of its encoding and its mean (points of
+    /// other objects or the table that the predicted segmentation labelled as this class); they still get the
+    /// segment's candidate. Training segments are the true ones. 0: all points.
     double outlier_factor = 0;
     /// The normals as input channels. Off, the encoder learnt faster on the synthetic frames (their normals,
     /// from noisy 160x120 depth, are mostly noise at an object's scale; docs/benchmarks.md).

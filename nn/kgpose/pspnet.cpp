@@ -72,31 +72,21 @@ Tensor RgbBranch::pre(const Tensor& x) const { return feats->stem(x); }
 
 Tensor RgbBranch::ds_stage(int i, const Tensor& x) const {
   switch (i) {
-    case 0:
-      return feats->layers[0]->forward(x);
-    case 1:
-      return feats->layers[1]->forward(x);
-    case 2:
-      return feats->layers[3]->forward(feats->layers[2]->forward(x));
-    case 3:
-      return drop_1->forward(psp->forward(x));
-    default:
-      KG_FAIL("RgbBranch::ds_stage: stage ", i, " out of range [0, 4)");
+    case 0: return feats->layers[0]->forward(x);
+    case 1: return feats->layers[1]->forward(x);
+    case 2: return feats->layers[3]->forward(feats->layers[2]->forward(x));
+    case 3: return drop_1->forward(psp->forward(x));
+    default: KG_FAIL("RgbBranch::ds_stage: stage ", i, " out of range [0, 4)");
   }
 }
 
 Tensor RgbBranch::up_stage(int i, const Tensor& x) const {
   switch (i) {
-    case 0:
-      return drop_2->forward(up_1->forward(x));
-    case 1:
-      return drop_2->forward(up_2->forward(x));
-    case 2:
-      return final_->forward(x);
-    case 3:
-      return final_->forward(up_3->forward(x));
-    default:
-      KG_FAIL("RgbBranch::up_stage: stage ", i, " out of range [0, 4)");
+    case 0: return drop_2->forward(up_1->forward(x));
+    case 1: return drop_2->forward(up_2->forward(x));
+    case 2: return final_->forward(x);
+    case 3: return final_->forward(up_3->forward(x));
+    default: KG_FAIL("RgbBranch::up_stage: stage ", i, " out of range [0, 4)");
   }
 }
 

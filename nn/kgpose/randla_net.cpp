@@ -57,12 +57,9 @@ Tensor SharedMlp::forward(const Tensor& x) const {
       y = norm->forward(y);
   }
   switch (opt_.act) {
-    case Act::leaky_relu:
-      return leaky_relu(y, 0.2);
-    case Act::relu:
-      return relu(y);
-    case Act::none:
-      break;
+    case Act::leaky_relu: return leaky_relu(y, 0.2);
+    case Act::relu: return relu(y);
+    case Act::none: break;
   }
   return y;
 }

@@ -21,7 +21,8 @@ Tensor axis_constant(int axis, const Tensor& like) {
 }  // namespace
 
 Tensor rotation_from_6d(const Tensor& r6, double eps) {
-  KG_CHECK(r6.dim() >= 1 && r6.size(-1) == 6, "rotation_from_6d: expected (..., 6), got ", shape_str(r6.shape()));
+  KG_CHECK(r6.dim() >= 1 && r6.size(-1) == 6, "rotation_from_6d: expected (..., 6), got ",
+           shape_str(r6.shape()));
   const Tensor r1 = r6.slice(-1, 0, 3), r2 = r6.slice(-1, 3, 6);
 
   Tensor small1;
@@ -68,7 +69,8 @@ Tensor rotation_log(const Tensor& R) {
     if (angle < 1e-6) {
       o[0] = 0.5 * vx, o[1] = 0.5 * vy, o[2] = 0.5 * vz;  // first order: R ≈ I + [w]x
     } else if (M_PI - angle < 1e-3) {
-      // Near π, sin(a) -> 0: take the axis from the largest diagonal entry of (R + I) / 2 = a a^T (+ O(π - a)).
+      // Near π, sin(a) -> 0: take the axis from the largest diagonal entry of (R + I) / 2 = a a^T (+ O(π -
+      // a)).
       int k = 0;
       if (r[4] > r[0]) k = 1;
       if (r[8] > r[k * 4]) k = 2;
@@ -114,7 +116,8 @@ Tensor rotation_exp(const Tensor& wt) {
 }
 
 namespace {
-// Index of the row of v (p rows of d values) nearest (Euclidean) to the rows' mean; ties go to the lowest index.
+// Index of the row of v (p rows of d values) nearest (Euclidean) to the rows' mean; ties go to the lowest
+// index.
 int64_t nearest_to_mean(const std::vector<double>& v, int64_t p, int64_t d) {
   std::vector<double> mean(static_cast<size_t>(d), 0.0);
   for (int64_t i = 0; i < p; ++i)
@@ -140,8 +143,8 @@ int64_t nearest_to_mean(const std::vector<double>& v, int64_t p, int64_t d) {
 CandidateSelection select_candidates(const Tensor& R, const Tensor& t) {
   KG_CHECK(R.dim() == 3 && R.size(1) == 3 && R.size(2) == 3, "select_candidates: R must be (P, 3, 3), got ",
            shape_str(R.shape()));
-  KG_CHECK(t.dim() == 2 && t.size(1) == 3 && t.size(0) == R.size(0), "select_candidates: t must be (P, 3) with P = ",
-           R.size(0), ", got ", shape_str(t.shape()));
+  KG_CHECK(t.dim() == 2 && t.size(1) == 3 && t.size(0) == R.size(0),
+           "select_candidates: t must be (P, 3) with P = ", R.size(0), ", got ", shape_str(t.shape()));
   const int64_t p = R.size(0);
   KG_CHECK(p > 0, "select_candidates: no candidates (empty segment)");
   CandidateSelection s;

@@ -47,14 +47,17 @@ void fill_tables(const Tensor& feats, const int64_t* lab, int64_t C, bool includ
 }  // namespace
 
 Tensor segment_pool(const Tensor& feats, const Tensor& labels, int64_t num_classes, bool include_background) {
-  KG_CHECK(feats.defined() && feats.dim() == 3 && (feats.dtype() == DType::f32 || feats.dtype() == DType::f64),
-           "segment_pool: expected feats (B, D, N) f32/f64, got ",
-           feats.defined() ? shape_str(feats.shape()) + " " + dtype_name(feats.dtype()) : std::string("undefined"));
+  KG_CHECK(
+      feats.defined() && feats.dim() == 3 && (feats.dtype() == DType::f32 || feats.dtype() == DType::f64),
+      "segment_pool: expected feats (B, D, N) f32/f64, got ",
+      feats.defined() ? shape_str(feats.shape()) + " " + dtype_name(feats.dtype())
+                      : std::string("undefined"));
   const int64_t B = feats.size(0), N = feats.size(2), C = num_classes;
   KG_CHECK(labels.defined() && labels.dtype() == DType::i64 && labels.dim() == 2 && labels.size(0) == B &&
                labels.size(1) == N,
            "segment_pool: expected labels (", B, ", ", N, ") i64, got ",
-           labels.defined() ? shape_str(labels.shape()) + " " + dtype_name(labels.dtype()) : std::string("undefined"));
+           labels.defined() ? shape_str(labels.shape()) + " " + dtype_name(labels.dtype())
+                            : std::string("undefined"));
   KG_CHECK(C >= 1, "segment_pool: num_classes must be >= 1, got ", C);
   const Tensor lab = labels.contiguous();
   const int64_t* lp = lab.data<int64_t>();

@@ -15,7 +15,9 @@ namespace kg::nn::kgpose {
 /// points get zeros in the pooled channels (their own features are kept).
 /// Differentiable in feats: the mean's gradient goes to every member of the segment, the max's to the
 /// arg-max point (first occurrence) of each channel. Labels are constants.
-/// Throws kg::Error on bad shapes or dtypes, num_classes < 1, or a label outside [0, num_classes) (naming it).
-Tensor segment_pool(const Tensor& feats, const Tensor& labels, int64_t num_classes, bool include_background = true);
+/// Throws kg::Error on bad shapes or dtypes, num_classes < 1, or a label outside [0, num_classes) (naming
+/// it).
+Tensor segment_pool(const Tensor& feats, const Tensor& labels, int64_t num_classes,
+                    bool include_background = true);
 
 }  // namespace kg::nn::kgpose

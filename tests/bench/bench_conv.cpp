@@ -12,11 +12,11 @@
 #include <string>
 #include <vector>
 
+#include "bench_cpu_time.h"
 #include "core/kernels/conv.h"
 #include "core/kernels/kernels.h"
 #include "core/kernels/tuning.h"
 #include "core/parallel.h"
-#include "bench_cpu_time.h"
 
 namespace {
 
@@ -78,19 +78,22 @@ void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass, bool win
     const auto w0 = std::chrono::steady_clock::now();
     run();
     benchmark::ClobberMemory();
-    min_wall = std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
+    min_wall =
+        std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
     min_thread = std::min(min_thread, thread_cpu_seconds() - t0);
   }
   const double cpu = kg::bench::process_cpu_seconds() - cpu0;
   const double flops = s.flops() * (pass == 1 ? 3.0 : 1.0);
-  // Best single call: flops per CPU-second of the calling thread (= the whole call with one thread), and wall.
+  // Best single call: flops per CPU-second of the calling thread (= the whole call with one thread), and
+  // wall.
   state.counters["min_thread_GFLOP/s"] = flops / 1e9 / min_thread;
   state.counters["best_wall_GFLOP/s"] = flops / 1e9 / min_wall;
   // Uncontended estimate: flops per process CPU-second times the thread count.
   state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * kg::num_threads();
-  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
-  state.counters["pct_peak"] =
-      benchmark::Counter(flops * state.iterations() / 1e9 / peak_gflops() * 100.0, benchmark::Counter::kIsRate);
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["pct_peak"] = benchmark::Counter(flops * state.iterations() / 1e9 / peak_gflops() * 100.0,
+                                                  benchmark::Counter::kIsRate);
   state.counters["maxrss_MB"] = max_rss_mb();
   state.counters["threads"] = kg::num_threads();
   state.SetLabel(kg::isa_name(kg::detected_isa()));
@@ -101,17 +104,21 @@ void bm_conv_pass(benchmark::State& state, kg::Conv2dShape s, int pass, bool win
   BENCHMARK_CAPTURE(bm_conv_pass, name##_fwd, shape, 0)->Unit(benchmark::kMillisecond)->UseRealTime(); \
   BENCHMARK_CAPTURE(bm_conv_pass, name##_fwdbwd, shape, 1)->Unit(benchmark::kMillisecond)->UseRealTime()
 // The two backward passes alone.
-#define KG_CONV_BENCH_BWD(name, shape)                                                                     \
-  BENCHMARK_CAPTURE(bm_conv_pass, name##_bwd_input_only, shape, 2)->Unit(benchmark::kMillisecond)->UseRealTime(); \
-  BENCHMARK_CAPTURE(bm_conv_pass, name##_bwd_weight_only, shape, 3)->Unit(benchmark::kMillisecond)->UseRealTime()
+#define KG_CONV_BENCH_BWD(name, shape)                              \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_bwd_input_only, shape, 2)  \
+      ->Unit(benchmark::kMillisecond)                               \
+      ->UseRealTime();                                              \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_bwd_weight_only, shape, 3) \
+      ->Unit(benchmark::kMillisecond)                               \
+      ->UseRealTime()
 
 // The same passes with Winograd switched off (the direct / grid paths), for comparison.
-#define KG_CONV_BENCH_NO_WINOGRAD(name, shape)                                                                     \
-  BENCHMARK_CAPTURE(bm_conv_pass, name##_fwd_no_winograd, shape, 0, false)                                        \
-      ->Unit(benchmark::kMillisecond)                                                                              \
-      ->UseRealTime();                                                                                             \
-  BENCHMARK_CAPTURE(bm_conv_pass, name##_fwdbwd_no_winograd, shape, 1, false)                                     \
-      ->Unit(benchmark::kMillisecond)                                                                              \
+#define KG_CONV_BENCH_NO_WINOGRAD(name, shape)                                \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_fwd_no_winograd, shape, 0, false)    \
+      ->Unit(benchmark::kMillisecond)                                         \
+      ->UseRealTime();                                                        \
+  BENCHMARK_CAPTURE(bm_conv_pass, name##_fwdbwd_no_winograd, shape, 1, false) \
+      ->Unit(benchmark::kMillisecond)                                         \
       ->UseRealTime()
 
 KG_CONV_BENCH(target_64x240x320_3x3, make(64, 240, 320, 64, 3, 1, 1, 1));
@@ -123,8 +130,8 @@ KG_CONV_BENCH(layer2_128x60x80_3x3, make(128, 60, 80, 128, 3, 1, 1, 1));
 KG_CONV_BENCH(layer3_256x60x80_3x3d2, make(256, 60, 80, 256, 3, 1, 2, 2));
 KG_CONV_BENCH(layer4_512x60x80_3x3d4, make(512, 60, 80, 512, 3, 1, 4, 4));
 KG_CONV_BENCH_BWD(layer4, make(512, 60, 80, 512, 3, 1, 4, 4));
-// The decoder and PSP bottleneck at a 480x640 input: with layer4 they are most of the branch's time (up_1 alone
-// is 90 GFLOP forward).
+// The decoder and PSP bottleneck at a 480x640 input: with layer4 they are most of the branch's time (up_1
+// alone is 90 GFLOP forward).
 KG_CONV_BENCH(up1_1024x120x160_3x3, make(1024, 120, 160, 256, 3, 1, 1, 1));
 KG_CONV_BENCH_BWD(up1, make(1024, 120, 160, 256, 3, 1, 1, 1));
 KG_CONV_BENCH(up2_256x240x320_3x3, make(256, 240, 320, 64, 3, 1, 1, 1));
@@ -133,9 +140,9 @@ KG_CONV_BENCH(up3_64x480x640_3x3, make(64, 480, 640, 64, 3, 1, 1, 1));
 KG_CONV_BENCH_BWD(up3, make(64, 480, 640, 64, 3, 1, 1, 1));
 KG_CONV_BENCH(psp_2560x60x80_1x1, make(2560, 60, 80, 1024, 1, 1, 0, 1));
 KG_CONV_BENCH(final_64x480x640_1x1, make(64, 480, 640, 64, 1, 1, 0, 1));
-// The largest convolutions of the RGB branch at a 120x160 input (the 242 ms fwd+bwd target): layer1 at
-// 30x40, layer3/layer4 at 15x20, the decoder's up_1 (1024->256 at 30x40) and up_3 (64->64 at 120x160), and the
-// PSP bottleneck (1x1 2560->1024 at 15x20).
+// The largest convolutions of the RGB branch at a 120x160 input (the 242 ms fwd+bwd target): layer1
+// at 30x40, layer3/layer4 at 15x20, the decoder's up_1 (1024->256 at 30x40) and up_3 (64->64 at 120x160), and
+// the PSP bottleneck (1x1 2560->1024 at 15x20).
 KG_CONV_BENCH(small_layer1_64x30x40_3x3, make(64, 30, 40, 64, 3, 1, 1, 1));
 KG_CONV_BENCH(small_layer3_256x15x20_3x3, make(256, 15, 20, 256, 3, 1, 1, 1));
 KG_CONV_BENCH(small_layer4_512x15x20_3x3, make(512, 15, 20, 512, 3, 1, 1, 1));

@@ -40,8 +40,10 @@ struct BenchData {
     sc.width = 640, sc.height = 480;
     sc.fx = 1066.778, sc.fy = 1067.487, sc.cx = 312.9869, sc.cy = 241.3109;
     sc.background_z = 1.1;
-    sc.objects = {{2, 0.3, -0.12, 0.0, 0.7, 0.08}, {5, -0.5, 0.14, 0.05, 0.8, 0.06},
-                  {10, 1.0, 0.0, -0.1, 0.9, 0.07}, {14, 0.1, -0.05, 0.12, 0.75, 0.05}};
+    sc.objects = {{2, 0.3, -0.12, 0.0, 0.7, 0.08},
+                  {5, -0.5, 0.14, 0.05, 0.8, 0.06},
+                  {10, 1.0, 0.0, -0.1, 0.9, 0.07},
+                  {14, 0.1, -0.05, 0.12, 0.75, 0.05}};
     root = testing::make_tiny_root("bench", 8, 0, sc);
     kg::Generator g(1);
     for (int f = 1; f <= 8; ++f) {
@@ -69,7 +71,8 @@ void BM_FullPreprocessOneFrame(benchmark::State& st) {
     Sample s = d.ds->get(i++ % d.ds->size(), 0, 0);
     benchmark::DoNotOptimize(s.points.data());
   }
-  st.counters["frames/s"] = benchmark::Counter(static_cast<double>(st.iterations()), benchmark::Counter::kIsRate);
+  st.counters["frames/s"] =
+      benchmark::Counter(static_cast<double>(st.iterations()), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_FullPreprocessOneFrame)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(3);
 
@@ -120,7 +123,8 @@ BENCHMARK(BM_DepthFill)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_Normals(benchmark::State& st) {
   auto& m = maps();
-  for (auto _ : st) benchmark::DoNotOptimize(compute_normals(m.filled, m.K(0, 0), m.K(1, 1), m.K(0, 2), m.K(1, 2)).data);
+  for (auto _ : st)
+    benchmark::DoNotOptimize(compute_normals(m.filled, m.K(0, 0), m.K(1, 1), m.K(0, 2), m.K(1, 2)).data);
 }
 BENCHMARK(BM_Normals)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -137,9 +141,7 @@ BENCHMARK(BM_NeighbourTables)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Us
 
 // The two largest searches of the workload with each library: 16-NN of 3,200 points among the 76,800
 // stride-2 pixels, and 1-NN of those pixels among the 3,200 points.
-std::vector<float> stride2_pixels() {
-  return xyz_pyramid_level(maps().xyz, 2);
-}
+std::vector<float> stride2_pixels() { return xyz_pyramid_level(maps().xyz, 2); }
 
 void BM_KnnGrid(benchmark::State& st) {  // data::knn: GridKnn
   auto& m = maps();
@@ -159,9 +161,12 @@ struct CloudView {
   size_t kdtree_get_point_count() const { return n; }
   float kdtree_get_pt(size_t i, size_t d) const { return p[3 * i + d]; }
   template <class BBox>
-  bool kdtree_get_bbox(BBox&) const { return false; }
+  bool kdtree_get_bbox(BBox&) const {
+    return false;
+  }
 };
-using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, CloudView>, CloudView, 3, uint32_t>;
+using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, CloudView>, CloudView, 3,
+                                                 uint32_t>;
 void nanoflann_knn(const float* s, size_t ns, const float* q, size_t nq, int k) {
   const CloudView view{s, ns};
   Tree tree(3, view, nanoflann::KDTreeSingleIndexAdaptorParams(10));

@@ -1,6 +1,6 @@
 // Elementwise throughput in GB/s (bytes read + written) against the ~83 GB/s two-thread memory bandwidth,
-// split over threads with kg::run_elementwise exactly as the op layer does. 16 Mi floats per operand (64 MiB),
-// far beyond the caches, so this measures the memory-bound regime.
+// split over threads with kg::run_elementwise exactly as the op layer does. 16 Mi floats per operand (64
+// MiB), far beyond the caches, so this measures the memory-bound regime.
 //   kg_bench_elementwise [--benchmark_filter=...]   (threads: OMP_NUM_THREADS; ISA: KG_ISA)
 #include <benchmark/benchmark.h>
 
@@ -9,9 +9,9 @@
 #include <string>
 #include <vector>
 
+#include "bench_cpu_time.h"
 #include "core/kernels/kernels.h"
 #include "core/parallel.h"
-#include "bench_cpu_time.h"
 
 namespace {
 
@@ -33,7 +33,9 @@ void bm_elementwise(benchmark::State& state, Op op) {
   auto run = [&] {
     if (op == Op::sum) {
       std::vector<float> part(64, 0.f);
-      kg::parallel_for(0, n, n / 2 + 1, [&](int64_t b0, int64_t e0) { part[b0 == 0 ? 0 : 1] = t.sum(a.data() + b0, e0 - b0); });
+      kg::parallel_for(0, n, n / 2 + 1, [&](int64_t b0, int64_t e0) {
+        part[b0 == 0 ? 0 : 1] = t.sum(a.data() + b0, e0 - b0);
+      });
       sink += part[0] + part[1];
       return;
     }
@@ -59,7 +61,8 @@ void bm_elementwise(benchmark::State& state, Op op) {
   const int streams = op == Op::add || op == Op::mul ? 3 : op == Op::sum ? 1 : 2;
   const double bytes = 4.0 * n * streams * state.iterations();
   state.counters["GB/s"] = benchmark::Counter(bytes / 1e9, benchmark::Counter::kIsRate);
-  state.counters["pct_bw"] = benchmark::Counter(bytes / 1e9 / bandwidth_gbs() * 100.0, benchmark::Counter::kIsRate);
+  state.counters["pct_bw"] =
+      benchmark::Counter(bytes / 1e9 / bandwidth_gbs() * 100.0, benchmark::Counter::kIsRate);
   state.counters["cpu_est_GB/s"] = bytes / 1e9 / cpu * kg::num_threads();
   state.counters["threads"] = kg::num_threads();
   state.SetLabel(kg::isa_name(kg::detected_isa()));

@@ -62,12 +62,14 @@ Problem make_problem(double error_scale) {
       GtObject o;
       o.class_id = 1 + (f * 7 + k * 3) % 21;
       o.pose.R = random_rotation(g, M_PI);
-      o.pose.t = Eigen::Vector3d(0.3 * (g.uniform() - 0.5), 0.2 * (g.uniform() - 0.5), 0.7 + 0.4 * g.uniform());
+      o.pose.t =
+          Eigen::Vector3d(0.3 * (g.uniform() - 0.5), 0.2 * (g.uniform() - 0.5), 0.7 + 0.4 * g.uniform());
       p.gt[static_cast<size_t>(f)].objects.push_back(o);
       PosePrediction pr;
       pr.class_id = o.class_id;
       pr.pose.R = o.pose.R * random_rotation(g, error_scale * 5.0 * M_PI / 180.0);
-      pr.pose.t = o.pose.t + error_scale * 0.01 * Eigen::Vector3d(g.normal(), g.normal(), g.normal()) / std::sqrt(3.0);
+      pr.pose.t = o.pose.t +
+                  error_scale * 0.01 * Eigen::Vector3d(g.normal(), g.normal(), g.normal()) / std::sqrt(3.0);
       p.preds[static_cast<size_t>(f)].push_back(pr);
     }
   }

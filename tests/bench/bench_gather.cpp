@@ -125,18 +125,12 @@ void bm_hot(benchmark::State& state, Hot op) {
   kg::NoGradGuard ng;
   auto run = [&]() -> Tensor {
     switch (op) {
-      case Hot::softmax_k:
-        return kg::softmax(x, -1);
-      case Hot::softmax_c:
-        return kg::softmax(x, 1);
-      case Hot::log_softmax_c:
-        return kg::log_softmax(x, 1);
-      case Hot::mish_fwd:
-        return kg::mish(x);
-      case Hot::mish_bwd:
-        return node->apply(grad)[0];
-      case Hot::max_k:
-        return kg::max(x, -1).values;
+      case Hot::softmax_k: return kg::softmax(x, -1);
+      case Hot::softmax_c: return kg::softmax(x, 1);
+      case Hot::log_softmax_c: return kg::log_softmax(x, 1);
+      case Hot::mish_fwd: return kg::mish(x);
+      case Hot::mish_bwd: return node->apply(grad)[0];
+      case Hot::max_k: return kg::max(x, -1).values;
     }
     return Tensor();
   };

@@ -1,6 +1,6 @@
-// SGEMM throughput: GFLOP/s and % of the machine's peak for square sizes and the conv-shaped 64 x 76800 x 576,
-// per ISA. pct_peak is against 455 GFLOP/s (the issues' figure for two AVX-512 cores); override with KG_PEAK_GFLOPS,
-// e.g. with the GFLOP/s of bm_fma_peak, which measures this machine's register-only FMA rate.
+// SGEMM throughput: GFLOP/s and % of the machine's peak for square sizes and the conv-shaped 64 x 76800 x
+// 576, per ISA. pct_peak is against 455 GFLOP/s (the issues' figure for two AVX-512 cores); override with
+// KG_PEAK_GFLOPS, e.g. with the GFLOP/s of bm_fma_peak, which measures this machine's register-only FMA rate.
 //   kg_bench_gemm [--benchmark_filter=...]   (threads: OMP_NUM_THREADS, default all cores)
 #include <benchmark/benchmark.h>
 #include <immintrin.h>
@@ -13,12 +13,12 @@
 #include <string>
 #include <vector>
 
+#include "bench_cpu_time.h"
 #include "core/allocator.h"
 #include "core/kernels/gemm.h"
 #include "core/kernels/kernels.h"
 #include "core/kernels/tuning.h"
 #include "core/parallel.h"
-#include "bench_cpu_time.h"
 #include "gemm_candidates.h"
 
 namespace {
@@ -44,8 +44,8 @@ std::vector<float> random_vec(int64_t n, unsigned seed) {
   return v;
 }
 
-// n floats in tensor storage (kg::allocate: 64-byte aligned, 2 MiB aligned with huge pages from 2 MiB), as the
-// operands of kgpose's own GEMMs are; or, with `plain`, in a std::vector (16-byte aligned here).
+// n floats in tensor storage (kg::allocate: 64-byte aligned, 2 MiB aligned with huge pages from 2 MiB), as
+// the operands of kgpose's own GEMMs are; or, with `plain`, in a std::vector (16-byte aligned here).
 class Operand {
  public:
   Operand(int64_t n, unsigned seed, bool plain) : bytes_(sizeof(float) * static_cast<size_t>(n)) {
@@ -89,20 +89,23 @@ void bm_sgemm(benchmark::State& state, kg::Isa isa, bool ta, bool tb, bool plain
     const auto w0 = std::chrono::steady_clock::now();
     t.sgemm(ta, tb, M, N, K, 1.f, a.data(), lda, b.data(), ldb, 0.f, c.data(), N);
     benchmark::ClobberMemory();
-    min_wall = std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
+    min_wall =
+        std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
     min_thread = std::min(min_thread, thread_cpu_seconds() - t0);
   }
   const double cpu = kg::bench::process_cpu_seconds() - cpu0;
   const double flops = 2.0 * M * N * K;
-  // Best single call: flops per CPU-second of the calling thread (= the whole call with one thread), and wall.
+  // Best single call: flops per CPU-second of the calling thread (= the whole call with one thread), and
+  // wall.
   state.counters["min_thread_GFLOP/s"] = flops / 1e9 / min_thread;
   state.counters["best_wall_GFLOP/s"] = flops / 1e9 / min_wall;
   // Uncontended estimate: flops per process CPU-second times the thread count used.
   const int used = M * N * K >= 64 * 64 * 64 ? kg::num_threads() : 1;
   state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * used;
-  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
-  state.counters["pct_peak"] =
-      benchmark::Counter(flops * state.iterations() / 1e9 / peak_gflops() * 100.0, benchmark::Counter::kIsRate);
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["pct_peak"] = benchmark::Counter(flops * state.iterations() / 1e9 / peak_gflops() * 100.0,
+                                                  benchmark::Counter::kIsRate);
   state.counters["threads"] = kg::num_threads();
   state.SetLabel(std::string(kg::isa_name(isa)) + " peak " + std::to_string(static_cast<int>(peak_gflops())));
 }
@@ -112,14 +115,16 @@ void shapes(benchmark::internal::Benchmark* b) {
   b->Unit(benchmark::kMillisecond)->UseRealTime();
 }
 
-// The micro-kernel alone on L1/L2-resident packed panels: the ceiling the blocked driver can reach (1 thread).
+// The micro-kernel alone on L1/L2-resident packed panels: the ceiling the blocked driver can reach (1
+// thread).
 void bm_ukernel(benchmark::State& state, kg::Isa isa) {
   if (!kg::isa_supported(isa)) {
     state.SkipWithError("ISA not supported");
     return;
   }
   kg::kernels_detail::GemmUkernel uk = kg::kernels_detail::gemm_ukernel(isa);
-  if (state.range(2) > 0 && !kg::kernels_detail::gemm_ukernel_candidate_avx512(static_cast<int>(state.range(2)), uk)) {
+  if (state.range(2) > 0 &&
+      !kg::kernels_detail::gemm_ukernel_candidate_avx512(static_cast<int>(state.range(2)), uk)) {
     state.SkipWithError("no such candidate");
     return;
   }
@@ -142,7 +147,8 @@ void bm_ukernel(benchmark::State& state, kg::Isa isa) {
   }
   const double flops = 16 * 2.0 * uk.mr * uk.nr * kc * panels;
   state.counters["min_thread_GFLOP/s"] = flops / 1e9 / min_thread;
-  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
   state.SetLabel(std::string(kg::isa_name(isa)) + " " + std::to_string(uk.mr) + "x" + std::to_string(uk.nr));
   std::free(ap);
   std::free(bp);
@@ -174,8 +180,10 @@ void bm_blocking(benchmark::State& state) {
   }
   const double cpu = kg::bench::process_cpu_seconds() - cpu0;
   const double flops = 2.0 * M * N * K;
-  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
-  state.counters["cpu_est_GFLOP/s"] = flops * state.iterations() / 1e9 / cpu * (M * N * K >= 64 * 64 * 64 ? kg::num_threads() : 1);
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["cpu_est_GFLOP/s"] =
+      flops * state.iterations() / 1e9 / cpu * (M * N * K >= 64 * 64 * 64 ? kg::num_threads() : 1);
   table_uk = saved;  // the kernel table's tile and blocking again
 }
 
@@ -191,8 +199,8 @@ void bm_pack_b(benchmark::State& state) {
   for (auto _ : state) {
     for (int64_t jc = 0; jc < N; jc += uk.nc)
       for (int64_t pc = 0; pc < K; pc += uk.kc)
-        uk.pack_b(dst, b.data(), trans ? K : N, trans, pc, std::min(uk.kc, K - pc), jc, std::min(uk.nc, N - jc),
-                  uk.nr);
+        uk.pack_b(dst, b.data(), trans ? K : N, trans, pc, std::min(uk.kc, K - pc), jc,
+                  std::min(uk.nc, N - jc), uk.nr);
     benchmark::ClobberMemory();
   }
   const double cpu = kg::bench::process_cpu_seconds() - cpu0;
@@ -202,7 +210,11 @@ void bm_pack_b(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(bm_pack_b)->Args({576, 76800, 0})->Args({576, 4096, 0})->Args({1024, 1024, 1})->Args({1024, 1024, 0})
+BENCHMARK(bm_pack_b)
+    ->Args({576, 76800, 0})
+    ->Args({576, 4096, 0})
+    ->Args({1024, 1024, 1})
+    ->Args({1024, 1024, 0})
     ->Unit(benchmark::kMillisecond);
 
 // Args: mc (in MR tiles), kc, nc (in NR tiles), then M, N, K, then the AVX-512 micro-kernel candidate.
@@ -217,7 +229,8 @@ BENCHMARK(bm_blocking)
     ->Unit(benchmark::kMillisecond);
 
 // C = A * B^T with a small C over a long depth: the weight gradients gy * x^T of KGpose's narrow point and
-// attention layers (shapes seen in the small preset's training step). Args: M, N, K, dot path on (1) / off (0).
+// attention layers (shapes seen in the small preset's training step). Args: M, N, K, dot path on (1) / off
+// (0).
 void bm_sgemm_small_c(benchmark::State& state) {
   if (!kg::isa_supported(kg::Isa::avx512)) {
     state.SkipWithError("needs AVX-512");
@@ -234,7 +247,8 @@ void bm_sgemm_small_c(benchmark::State& state) {
     const auto w0 = std::chrono::steady_clock::now();
     t.sgemm(false, true, M, N, K, 1.f, a.data(), K, b.data(), K, 0.f, c.data(), N);
     benchmark::ClobberMemory();
-    min_wall = std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
+    min_wall =
+        std::min(min_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count());
   }
   kg::kernels_detail::kernel_tuning().gemm_dot = true;
   state.counters["best_wall_GFLOP/s"] = 2.0 * M * N * K / 1e9 / min_wall;
@@ -252,11 +266,12 @@ BENCHMARK(bm_sgemm_small_c)
     ->Unit(benchmark::kMicrosecond)
     ->UseRealTime();
 
-// The machine's f32 FMA peak, measured: each thread runs 12 independent chains of register-only AVX-512 FMAs (no
-// loads, enough chains to cover the FMA latency on two ports), all threads in one parallel region. This is the
-// ceiling every GFLOP/s figure here is bounded by (the issues' 455 GFLOP/s is a nominal figure; this VM measured
-// 407-423 at quiet moments). Reports the rate of all threads together (wall) and the best thread's (CPU time).
-// GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics.
+// The machine's f32 FMA peak, measured: each thread runs 12 independent chains of register-only AVX-512 FMAs
+// (no loads, enough chains to cover the FMA latency on two ports), all threads in one parallel region. This
+// is the ceiling every GFLOP/s figure here is bounded by (the issues' 455 GFLOP/s is a nominal figure; this
+// VM measured 407-423 at quiet moments). Reports the rate of all threads together (wall) and the best
+// thread's (CPU time). GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512
+// intrinsics.
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wuninitialized"
 __attribute__((target("avx512f"))) float fma_chains(int64_t iters) {
@@ -298,7 +313,8 @@ void bm_fma_peak(benchmark::State& state) {
   }
   benchmark::DoNotOptimize(sink);
   const double flops = 2.0 * 12 * 16 * iters * threads;
-  state.counters["GFLOP/s"] = benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
   state.counters["best_thread_GFLOP/s"] = best_thread_rate;
   state.counters["threads"] = threads;
 }
@@ -306,14 +322,21 @@ BENCHMARK(bm_fma_peak)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.
 
 // Args: kc, number of B panels (1: all in L1; 8: B streams from L2), AVX-512 candidate index (0 = default).
 BENCHMARK_CAPTURE(bm_ukernel, avx512, kg::Isa::avx512)
-    ->ArgsProduct({{384}, {1, 8}, {0, 1, 2, 3, 4, 5, 6, 7}})->UseRealTime();
+    ->ArgsProduct({{384}, {1, 8}, {0, 1, 2, 3, 4, 5, 6, 7}})
+    ->UseRealTime();
 BENCHMARK_CAPTURE(bm_ukernel, avx2, kg::Isa::avx2)->Args({256, 8, 0})->UseRealTime();
 BENCHMARK_CAPTURE(bm_sgemm, avx512_nn, kg::Isa::avx512, false, false)->Apply(shapes);
 BENCHMARK_CAPTURE(bm_sgemm, avx512_nn_plain, kg::Isa::avx512, false, false, true)
-    ->Args({1024, 1024, 1024})->Args({2048, 2048, 2048})->Unit(benchmark::kMillisecond)->UseRealTime();
+    ->Args({1024, 1024, 1024})
+    ->Args({2048, 2048, 2048})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 BENCHMARK_CAPTURE(bm_sgemm, avx512_tn, kg::Isa::avx512, true, false)->Apply(shapes);
 BENCHMARK_CAPTURE(bm_sgemm, avx512_nt, kg::Isa::avx512, false, true)->Apply(shapes);
 BENCHMARK_CAPTURE(bm_sgemm, avx2_nn, kg::Isa::avx2, false, false)->Apply(shapes);
-BENCHMARK_CAPTURE(bm_sgemm, scalar_nn, kg::Isa::scalar, false, false)->Args({256, 256, 256})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(bm_sgemm, scalar_nn, kg::Isa::scalar, false, false)
+    ->Args({256, 256, 256})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -1,9 +1,9 @@
 // Feature-space k-NN graph and local graph embedding of KGpose (nn/kgpose/graph_embedding.h), batch 1:
 //   knn/<N>/<C>      knn_feature_graph(feats (1, C, N), k = 16)
 //   edgeconv/<N>/... one EdgeConv (in 64 -> 64, k = 16) on a precomputed graph, forward or forward+backward
-//   lge_<N>_fwd      LocalGraphEmbedding (in 192, width 64, 3 layers, k 16, out 128) inference (eval, no grad)
-//   lge_<N>_fwdbwd   the same in train mode, forward + backward of sum(out * g) to every parameter and x
-//   kg_bench_graph [--benchmark_filter=...]     threads: OMP_NUM_THREADS (the report uses 2)
+//   lge_<N>_fwd      LocalGraphEmbedding (in 192, width 64, 3 layers, k 16, out 128) inference (eval, no
+//   grad) lge_<N>_fwdbwd   the same in train mode, forward + backward of sum(out * g) to every parameter and
+//   x kg_bench_graph [--benchmark_filter=...]     threads: OMP_NUM_THREADS (the report uses 2)
 // Counters: cpu_est_ms = process CPU time / threads per iteration (the uncontended estimate on a shared
 // machine), peak_MB = peak bytes held by live tensors during one pass (core/allocator.h).
 #include <benchmark/benchmark.h>
@@ -111,9 +111,18 @@ BENCHMARK(bm_edgeconv)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime()
     ->MinTime(0.5);
-BENCHMARK_CAPTURE(bm_lge, lge_2048_fwd, 2048, false)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(5);
-BENCHMARK_CAPTURE(bm_lge, lge_2048_fwdbwd, 2048, true)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(5);
-BENCHMARK_CAPTURE(bm_lge, lge_12800_fwd, 12800, false)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK_CAPTURE(bm_lge, lge_2048_fwd, 2048, false)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(5);
+BENCHMARK_CAPTURE(bm_lge, lge_2048_fwdbwd, 2048, true)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(5);
+BENCHMARK_CAPTURE(bm_lge, lge_12800_fwd, 12800, false)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(3);
 BENCHMARK_CAPTURE(bm_lge, lge_12800_fwdbwd, 12800, true)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime()

@@ -1,7 +1,8 @@
-// Inference latency of one RGB-D frame (kgpose_infer's chain: preprocess -> KGposeNet::forward -> selection) at
-// the small preset (KGposeConfig::small(): 120x160, 2,048 points) and the paper preset (480x640, 12,800 points),
-// random weights (latency does not depend on them). Frames come from kg_synth, rendered once at each size.
-// Counters: per-stage wall time (mean and minimum over the iterations) and process CPU seconds per frame.
+// Inference latency of one RGB-D frame (kgpose_infer's chain: preprocess -> KGposeNet::forward -> selection)
+// at the small preset (KGposeConfig::small(): 120x160, 2,048 points) and the paper preset (480x640, 12,800
+// points), random weights (latency does not depend on them). Frames come from kg_synth, rendered once at each
+// size. Counters: per-stage wall time (mean and minimum over the iterations) and process CPU seconds per
+// frame.
 //   kg_bench_infer [--benchmark_filter=small|paper]
 #include <benchmark/benchmark.h>
 
@@ -41,7 +42,8 @@ const Setup& setup(bool paper) {
   auto& slot = cache[paper];
   if (slot) return *slot;
   auto s = std::make_unique<Setup>();
-  const nn::kgpose::KGposeConfig cfg = paper ? nn::kgpose::KGposeConfig::paper() : nn::kgpose::KGposeConfig::small();
+  const nn::kgpose::KGposeConfig cfg =
+      paper ? nn::kgpose::KGposeConfig::paper() : nn::kgpose::KGposeConfig::small();
   const fs::path root = fs::temp_directory_path() /
                         ("kg_bench_infer_" + std::to_string(::getpid()) + (paper ? "_paper" : "_small"));
   data::synth::SynthOptions so;
@@ -83,7 +85,8 @@ void BM_InferFrame(benchmark::State& state, bool paper) {
   int64_t n = 0;
   for (auto _ : state) {
     const double c0 = bench::process_cpu_seconds();
-    const InferResult r = infer_frame(*s.net, s.images, s.K, s.depth_scale, s.opt, {}, static_cast<uint64_t>(n));
+    const InferResult r =
+        infer_frame(*s.net, s.images, s.K, s.depth_scale, s.opt, {}, static_cast<uint64_t>(n));
     cpu += bench::process_cpu_seconds() - c0;
     benchmark::DoNotOptimize(r.detections.data());
     pre += r.times.preprocess, net += r.times.network, sel += r.times.selection;

@@ -64,13 +64,21 @@ void bm_kgpose(benchmark::State& state, KGposeConfig cfg, bool backward) {
 }
 
 BENCHMARK_CAPTURE(bm_kgpose, small_infer, KGposeConfig::small(), false)
-    ->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(5);
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(5);
 BENCHMARK_CAPTURE(bm_kgpose, small_fwdbwd, KGposeConfig::small(), true)
-    ->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(5);
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(5);
 BENCHMARK_CAPTURE(bm_kgpose, paper_infer, KGposeConfig::paper(), false)
-    ->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(2);
 BENCHMARK_CAPTURE(bm_kgpose, paper_fwdbwd, KGposeConfig::paper(), true)
-    ->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(2);
 
 }  // namespace
 

@@ -1,8 +1,9 @@
 // Op-level throughput (the ops of core/ops, i.e. checks + kernels + autograd node, not the bare kernels):
-//   conv2d 3x3 pad 1, 64 -> 64 on 1x64x240x320: forward and forward + backward (both backward passes), GFLOP/s;
-//   batch_norm (training) on (1, 64, 240, 320) and (51200, 64), and at the network's shapes (the bn_* cases:
-//   RGB branch (B, C, H, W), RandLA-Net-like (B, C, N, K)): forward and forward + backward, GB/s of the
-//   minimum traffic (forward reads x and writes y: 8 bytes per element; backward reads x, gy, writes gx: 12).
+//   conv2d 3x3 pad 1, 64 -> 64 on 1x64x240x320: forward and forward + backward (both backward passes),
+//   GFLOP/s; batch_norm (training) on (1, 64, 240, 320) and (51200, 64), and at the network's shapes (the
+//   bn_* cases: RGB branch (B, C, H, W), RandLA-Net-like (B, C, N, K)): forward and forward + backward, GB/s
+//   of the minimum traffic (forward reads x and writes y: 8 bytes per element; backward reads x, gy, writes
+//   gx: 12).
 // Backward runs the op's node directly (y.grad_fn()->apply(gy)), without the engine's copy into .grad.
 // "cpu_est" = work per process CPU-second times the thread count: the uncontended rate on a shared machine.
 //   kg_bench_ops [--benchmark_filter=...]   (threads: OMP_NUM_THREADS, default all cores)
@@ -151,7 +152,9 @@ BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_4x64x512x16, false, Shape{4, 64, 512, 16
 BENCHMARK_CAPTURE(bm_batch_norm, bn_fwd_bwd_4x64x512x16, true, Shape{4, 64, 512, 16})
     ->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(bm_bilinear, fwd_256x60x80_to_240x320, false)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(bm_bilinear, fwd_bwd_256x60x80_to_240x320, true)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(bm_bilinear, fwd_bwd_256x60x80_to_240x320, true)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 BENCHMARK(bm_mul_scalar_reference)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace

@@ -1,5 +1,6 @@
 // STREAM-style memory bandwidth (copy, scale, add, triad) over kg::parallel_for, to know what the elementwise
-// kernels' GB/s should be compared with on this machine. Arrays of 64 Mi floats (256 MiB each) defeat the caches.
+// kernels' GB/s should be compared with on this machine. Arrays of 64 Mi floats (256 MiB each) defeat the
+// caches.
 #include <benchmark/benchmark.h>
 
 #include <cstring>
@@ -21,12 +22,14 @@ void run(benchmark::State& state, int arrays, void (*body)(float*, const float*,
     benchmark::ClobberMemory();
   }
   const double bytes = static_cast<double>(arrays) * kN * sizeof(float);
-  state.counters["GB/s"] = benchmark::Counter(bytes * static_cast<double>(state.iterations()) / 1e9,
-                                              benchmark::Counter::kIsRate);
+  state.counters["GB/s"] =
+      benchmark::Counter(bytes * static_cast<double>(state.iterations()) / 1e9, benchmark::Counter::kIsRate);
   state.counters["threads"] = kg::num_threads();
 }
 
-void copy_body(float* y, const float* x, const float*, int64_t n) { std::memcpy(y, x, static_cast<size_t>(n) * 4); }
+void copy_body(float* y, const float* x, const float*, int64_t n) {
+  std::memcpy(y, x, static_cast<size_t>(n) * 4);
+}
 void scale_body(float* y, const float* x, const float*, int64_t n) {
   for (int64_t i = 0; i < n; ++i) y[i] = 3.0f * x[i];
 }

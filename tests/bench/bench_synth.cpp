@@ -1,6 +1,6 @@
 // Synthetic data generation speed: runs the real kgpose_synth program (next to this binary) and reports
-// frames per second at 640×480 on 2 threads. The per-frame rate is the marginal one (two runs that differ only
-// in the number of frames), so the fixed cost of building models and SIFT keypoints is excluded; the
+// frames per second at 640×480 on 2 threads. The per-frame rate is the marginal one (two runs that differ
+// only in the number of frames), so the fixed cost of building models and SIFT keypoints is excluded; the
 // DefaultDemoDataset benchmark times the whole demo dataset (8 sequences × 20 frames) including that cost.
 #include <benchmark/benchmark.h>
 
@@ -28,7 +28,8 @@ double children_cpu_seconds() {
 double run_synth(const std::string& args, double* cpu = nullptr) {
   const fs::path out = fs::temp_directory_path() / ("kg_bench_synth_" + std::to_string(::getpid()));
   fs::remove_all(out);
-  const std::string cmd = (bin_dir() / "kgpose_synth").string() + " --out " + out.string() + " --threads 2 --quiet " + args;
+  const std::string cmd =
+      (bin_dir() / "kgpose_synth").string() + " --out " + out.string() + " --threads 2 --quiet " + args;
   const double c0 = children_cpu_seconds();
   const auto t0 = std::chrono::steady_clock::now();
   const int rc = std::system(cmd.c_str());

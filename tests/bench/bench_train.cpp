@@ -76,7 +76,12 @@ void BM_LossesFwdBwd(benchmark::State& state) {
   const double cpu = bench::process_cpu_seconds() - c0;
   state.counters["cpu_est_ms"] = cpu * 1e3 / state.iterations() / num_threads();
 }
-BENCHMARK(BM_LossesFwdBwd)->Args({12800, 500})->Args({2048, 200})->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2.0);
+BENCHMARK(BM_LossesFwdBwd)
+    ->Args({12800, 500})
+    ->Args({2048, 200})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MinTime(2.0);
 
 // One term forward + backward at the paper preset. Arg: 0 focal, 1 keypoint L1, 2 geometry, 3 translation,
 // 4 rotation (12 objects, 500 points, 2 of them ADD-S).

@@ -62,12 +62,12 @@ TEST(Autograd, SecondBackwardThroughFreedGraphThrows) {
 TEST(Autograd, MisuseErrors) {
   Tensor x = from_vector({1.f, 2.f}, {2}).set_requires_grad();
   Tensor y = mul(x, 2.0);
-  EXPECT_THROW(y.backward(), Error);                   // non-scalar without gradient
-  EXPECT_THROW(y.backward(ones({3})), Error);          // gradient of the wrong shape
+  EXPECT_THROW(y.backward(), Error);                    // non-scalar without gradient
+  EXPECT_THROW(y.backward(ones({3})), Error);           // gradient of the wrong shape
   EXPECT_THROW(zeros({2}).backward(ones({2})), Error);  // does not require grad
-  EXPECT_THROW(y.set_requires_grad(), Error);          // not a leaf
-  EXPECT_THROW(arange(3).set_requires_grad(), Error);  // integer leaf
-  EXPECT_THROW(add_(x, ones({2})), Error);             // in-place on a leaf that requires grad
+  EXPECT_THROW(y.set_requires_grad(), Error);           // not a leaf
+  EXPECT_THROW(arange(3).set_requires_grad(), Error);   // integer leaf
+  EXPECT_THROW(add_(x, ones({2})), Error);              // in-place on a leaf that requires grad
 }
 
 TEST(Autograd, NoGradGuardAndDetach) {

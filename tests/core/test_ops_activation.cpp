@@ -16,7 +16,6 @@ using test::gradcheck_ok;
 using test::leaf64;
 using Fn = std::function<Tensor(const std::vector<Tensor>&)>;
 
-
 /// Applies f to every element of x (computed in double) -> f64 tensor of x's shape.
 Tensor naive_map(const Tensor& x, const std::function<double(double)>& f) {
   std::vector<double> v = x.to_vector<double>();

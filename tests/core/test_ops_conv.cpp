@@ -14,8 +14,6 @@ using test::gradcheck_ok;
 using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-
-
 struct Case {
   Shape x, w;
   Conv2dOptions o;
@@ -63,7 +61,8 @@ TEST(OpsConv, ValuesAndGradsMatchReferenceLoops) {
     Tensor gy = randn(y.shape(), g);
     y.backward(gy);
     const Tensor gy64 = gy.to(DType::f64);
-    Tensor gx = empty(x.shape(), DType::f64), gw = empty(w.shape(), DType::f64), gb = empty({s.O}, DType::f64);
+    Tensor gx = empty(x.shape(), DType::f64), gw = empty(w.shape(), DType::f64),
+           gb = empty({s.O}, DType::f64);
     ref::conv2d_backward_input_ref<double>(gx.data<double>(), gy64.data<double>(), w64.data<double>(), s);
     ref::conv2d_backward_weight_ref<double>(gw.data<double>(), gb.data<double>(), gy64.data<double>(),
                                             x64.data<double>(), s);
@@ -88,9 +87,16 @@ TEST(OpsConv, HandComputedValue) {
 TEST(OpsConv, Gradchecks) {
   Tensor x = normal_leaf64({2, 5, 3, 2}, 1);  // permuted to a non-contiguous (2, 3, 5, 2) below
   Tensor w = normal_leaf64({2, 3, 3, 2}, 2), b = normal_leaf64({2}, 3);
-  EXPECT_TRUE(gradcheck_ok([](V t) { return conv2d(t[0].permute({0, 2, 1, 3}), t[1], t[2], 1, 1); }, {x, w, b}));
-  EXPECT_TRUE(gradcheck_ok([](V t) { return conv2d(t[0].permute({0, 2, 1, 3}), t[1], t[2], opts(2, 1, 1, 2, 1, 2)); },
-                           {x, w, b}));
+  EXPECT_TRUE(gradcheck_ok(
+      [](V t) {
+        return conv2d(t[0].permute({0, 2, 1, 3}), t[1], t[2], 1, 1);
+      },
+      {x, w, b}));
+  EXPECT_TRUE(gradcheck_ok(
+      [](V t) {
+        return conv2d(t[0].permute({0, 2, 1, 3}), t[1], t[2], opts(2, 1, 1, 2, 1, 2));
+      },
+      {x, w, b}));
   Tensor w1 = normal_leaf64({3, 3, 1, 1}, 4);
   EXPECT_TRUE(gradcheck_ok([](V t) { return conv2d(t[0].permute({0, 2, 1, 3}), t[1]); }, {x, w1}));
 }
@@ -106,17 +112,19 @@ TEST(OpsConv, Pointwise1d) {
   Tensor xt = x.transpose(1, 2).contiguous().transpose(1, 2);
   EXPECT_TRUE(all_close(conv1d_1x1(xt, w.view({4, 6}), b), ref, 1e-5, 1e-5));
   Tensor x64 = normal_leaf64({2, 7, 3}, 6), w64 = normal_leaf64({4, 3, 1}, 7), b64 = normal_leaf64({4}, 8);
-  EXPECT_TRUE(gradcheck_ok([](V t) { return conv1d_1x1(t[0].transpose(1, 2), t[1], t[2]); }, {x64, w64, b64}));
+  EXPECT_TRUE(
+      gradcheck_ok([](V t) { return conv1d_1x1(t[0].transpose(1, 2), t[1], t[2]); }, {x64, w64, b64}));
   Tensor w2 = normal_leaf64({3, 4}, 9);
-  EXPECT_TRUE(gradcheck_ok([](V t) { return conv1d_1x1(t[0].transpose(1, 2), t[1].transpose(0, 1)); }, {x64, w2}));
+  EXPECT_TRUE(
+      gradcheck_ok([](V t) { return conv1d_1x1(t[0].transpose(1, 2), t[1].transpose(0, 1)); }, {x64, w2}));
 }
 
 TEST(OpsConv, Errors) {
   Tensor x = ones({1, 3, 5, 5});
   EXPECT_THROW(conv2d(ones({3, 5, 5}), ones({2, 3, 3, 3})), Error);
-  EXPECT_THROW(conv2d(x, ones({2, 4, 3, 3})), Error);              // channels
-  EXPECT_THROW(conv2d(x, ones({2, 3, 7, 7})), Error);              // empty output
-  EXPECT_THROW(conv2d(x, ones({2, 3, 3, 3}), ones({3})), Error);   // bias size
+  EXPECT_THROW(conv2d(x, ones({2, 4, 3, 3})), Error);               // channels
+  EXPECT_THROW(conv2d(x, ones({2, 3, 7, 7})), Error);               // empty output
+  EXPECT_THROW(conv2d(x, ones({2, 3, 3, 3}), ones({3})), Error);    // bias size
   EXPECT_THROW(conv2d(x, ones({2, 3, 3, 3}), Tensor(), 0), Error);  // stride 0
   EXPECT_THROW(conv2d(x, ones({2, 3, 3, 3}, DType::f64)), Error);
   EXPECT_THROW(conv1d_1x1(ones({2, 3, 4}), ones({5, 2, 1})), Error);

@@ -1,4 +1,5 @@
-// dropout / dropout2d: train/eval behaviour, scaling, whole-channel masks, determinism with a seed, gradchecks.
+// dropout / dropout2d: train/eval behaviour, scaling, whole-channel masks, determinism with a seed,
+// gradchecks.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -15,7 +16,6 @@ namespace {
 using test::all_close;
 using test::gradcheck_ok;
 using test::leaf64;
-
 
 TEST(OpsDropout, DropoutTrainEvalAndScale) {
   Generator g(3);

@@ -1,5 +1,6 @@
 // edge_bn_mish_max: forward, running stats and gradients against the composite gather -> sub -> batch_norm ->
-// mish -> max (training and eval, with repeated neighbours), f64 gradchecks with a non-contiguous input, errors.
+// mish -> max (training and eval, with repeated neighbours), f64 gradchecks with a non-contiguous input,
+// errors.
 #include <gtest/gtest.h>
 
 #include <functional>
@@ -15,7 +16,6 @@ namespace {
 using test::all_close;
 using test::gradcheck_ok;
 using test::rand_index;
-
 
 Tensor composite(const Tensor& c, const Tensor& t, const Tensor& idx, const Tensor& w, const Tensor& b,
                  const Tensor& rm, const Tensor& rv, bool training) {
@@ -121,9 +121,12 @@ TEST(OpsGatherMax, EdgeBnMishMaxBadInputsThrow) {
     msg = e.what();
   }
   EXPECT_NE(msg.find("out of range"), std::string::npos) << msg;
-  EXPECT_THROW(edge_bn_mish_max(randn({1, 2, 4}, gen), t, idx, Tensor(), Tensor(), Tensor(), Tensor(), true), Error);
-  EXPECT_THROW(edge_bn_mish_max(c, t.to(DType::f64), idx, Tensor(), Tensor(), Tensor(), Tensor(), true), Error);
-  EXPECT_THROW(edge_bn_mish_max(c, t, idx.to(DType::i32), Tensor(), Tensor(), Tensor(), Tensor(), true), Error);
+  EXPECT_THROW(edge_bn_mish_max(randn({1, 2, 4}, gen), t, idx, Tensor(), Tensor(), Tensor(), Tensor(), true),
+               Error);
+  EXPECT_THROW(edge_bn_mish_max(c, t.to(DType::f64), idx, Tensor(), Tensor(), Tensor(), Tensor(), true),
+               Error);
+  EXPECT_THROW(edge_bn_mish_max(c, t, idx.to(DType::i32), Tensor(), Tensor(), Tensor(), Tensor(), true),
+               Error);
   EXPECT_THROW(edge_bn_mish_max(c, t, idx, randn({3}, gen), Tensor(), Tensor(), Tensor(), true), Error);
   EXPECT_THROW(edge_bn_mish_max(c, t, idx, Tensor(), Tensor(), zeros({2}), Tensor(), false), Error);
   // One edge per channel cannot give a batch variance.

@@ -37,8 +37,8 @@ TEST(OpsElementwise, BroadcastValues) {
 TEST(OpsElementwise, TablePathMatchesStridedPath) {
   Generator g(5);
   Tensor a = randn({37, 41}, g), b = randn({41, 37}, g);
-  Tensor bt = b.transpose(0, 1);                    // strided
-  Tensor btc = bt.contiguous();                     // table path
+  Tensor bt = b.transpose(0, 1);  // strided
+  Tensor btc = bt.contiguous();   // table path
   EXPECT_TRUE(all_close(add(a, bt), add(a, btc), 0, 0));
   EXPECT_TRUE(all_close(mul(a, bt), mul(a, btc), 0, 0));
   EXPECT_TRUE(all_close(exp(bt), exp(btc), 1e-6, 0));
@@ -56,15 +56,24 @@ TEST(OpsElementwise, BroadcastRowsMatchPerElement) {
     for (size_t i = 0; i < gv.size(); ++i) ASSERT_EQ(gv[i], f(xv[i], yv[i])) << what << " at " << i;
   };
   for (const Tensor* y : {&col, &row}) {
-    expect_same(add(x, *y), x, *y, [](float u, float v) { return u + v; }, "x + y");
-    expect_same(add(*y, x), *y, x, [](float u, float v) { return u + v; }, "y + x");
-    expect_same(sub(x, *y), x, *y, [](float u, float v) { return u - v; }, "x - y");
-    expect_same(sub(*y, x), *y, x, [](float u, float v) { return u - v; }, "y - x");
-    expect_same(mul(x, *y), x, *y, [](float u, float v) { return u * v; }, "x * y");
-    expect_same(mul(*y, x), *y, x, [](float u, float v) { return u * v; }, "y * x");
-    expect_same(div(x, *y), x, *y, [](float u, float v) { return u / v; }, "x / y");
-    expect_same(div(*y, x), *y, x, [](float u, float v) { return u / v; }, "y / x");
-    expect_same(maximum(x, *y), x, *y, [](float u, float v) { return std::max(u, v); }, "max");
+    expect_same(
+        add(x, *y), x, *y, [](float u, float v) { return u + v; }, "x + y");
+    expect_same(
+        add(*y, x), *y, x, [](float u, float v) { return u + v; }, "y + x");
+    expect_same(
+        sub(x, *y), x, *y, [](float u, float v) { return u - v; }, "x - y");
+    expect_same(
+        sub(*y, x), *y, x, [](float u, float v) { return u - v; }, "y - x");
+    expect_same(
+        mul(x, *y), x, *y, [](float u, float v) { return u * v; }, "x * y");
+    expect_same(
+        mul(*y, x), *y, x, [](float u, float v) { return u * v; }, "y * x");
+    expect_same(
+        div(x, *y), x, *y, [](float u, float v) { return u / v; }, "x / y");
+    expect_same(
+        div(*y, x), *y, x, [](float u, float v) { return u / v; }, "y / x");
+    expect_same(
+        maximum(x, *y), x, *y, [](float u, float v) { return std::max(u, v); }, "max");
   }
 }
 

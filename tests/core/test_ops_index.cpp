@@ -16,8 +16,6 @@ using test::leaf64;
 using test::rand_index;
 using Fn = std::function<Tensor(const std::vector<Tensor>&)>;
 
-
-
 std::string error_of(const std::function<void()>& f) {
   try {
     f();
@@ -250,7 +248,6 @@ TEST(OpsIndex, OneHot) {
   EXPECT_THROW(one_hot(zeros({2}), 3), Error);
   EXPECT_THROW(one_hot(zeros({0}, DType::i64)), Error);
 }
-
 
 }  // namespace
 }  // namespace kg

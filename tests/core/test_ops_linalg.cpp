@@ -13,7 +13,6 @@ using test::gradcheck_ok;
 using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-
 /// Naive (M, K) x (K, N) in double on the last two dims of contiguous 2-D tensors.
 Tensor naive_mm(const Tensor& a, const Tensor& b) {
   const int64_t M = a.size(0), K = a.size(1), N = b.size(1);
@@ -36,8 +35,8 @@ TEST(OpsLinalg, MatmulMatchesNaiveLoops) {
     EXPECT_TRUE(all_close(matmul(at, bt), naive_mm(a, b), 1e-4, 1e-4));
     // A sliced operand (row stride larger than its width) and a stepped one (needs a copy).
     Tensor big = randn({37, 80}, g, 0, 1, dt);
-    EXPECT_TRUE(all_close(matmul(big.slice(1, 10, 63), b), naive_mm(big.slice(1, 10, 63).contiguous(), b), 1e-4,
-                          1e-4));
+    EXPECT_TRUE(all_close(matmul(big.slice(1, 10, 63), b), naive_mm(big.slice(1, 10, 63).contiguous(), b),
+                          1e-4, 1e-4));
     Tensor stepped = randn({53, 58}, g, 0, 1, dt).slice(1, 0, 58, 2);
     EXPECT_TRUE(all_close(matmul(a, stepped), naive_mm(a, stepped.contiguous()), 1e-4, 1e-4));
   }
@@ -56,25 +55,28 @@ TEST(OpsLinalg, BatchBroadcastAndVectors) {
   ASSERT_EQ(c.shape(), (Shape{2, 3, 4, 6}));
   for (int64_t i = 0; i < 2; ++i)
     for (int64_t j = 0; j < 3; ++j)
-      EXPECT_TRUE(all_close(c.select(0, i).select(0, j), naive_mm(a.select(0, i).select(0, 0), b.select(0, j)),
-                            1e-5, 1e-5));
+      EXPECT_TRUE(all_close(c.select(0, i).select(0, j),
+                            naive_mm(a.select(0, i).select(0, 0), b.select(0, j)), 1e-5, 1e-5));
   Tensor v = randn({5}, g), w = randn({5}, g), m = randn({4, 5}, g);
   EXPECT_EQ(matmul(v, w).dim(), 0);
   EXPECT_NEAR(matmul(v, w).item(), naive_mm(v.view({1, 5}), w.view({5, 1})).item(), 1e-5);
   EXPECT_EQ(matmul(m, v).shape(), (Shape{4}));
   EXPECT_EQ(matmul(v, b).shape(), (Shape{3, 6}));
-  EXPECT_TRUE(all_close(matmul(v, b).select(0, 1), naive_mm(v.view({1, 5}), b.select(0, 1)).view({6}), 1e-5, 1e-5));
+  EXPECT_TRUE(
+      all_close(matmul(v, b).select(0, 1), naive_mm(v.view({1, 5}), b.select(0, 1)).view({6}), 1e-5, 1e-5));
   // (B, M, K) x (K, N) folds into one tall GEMM: same values as per-batch products.
   Tensor x = randn({3, 7, 5}, g), y = randn({5, 4}, g);
   Tensor xy = matmul(x, y);
-  for (int64_t i = 0; i < 3; ++i) EXPECT_TRUE(all_close(xy.select(0, i), naive_mm(x.select(0, i), y), 1e-5, 1e-5));
+  for (int64_t i = 0; i < 3; ++i)
+    EXPECT_TRUE(all_close(xy.select(0, i), naive_mm(x.select(0, i), y), 1e-5, 1e-5));
 }
 
 TEST(OpsLinalg, BmmAndLinearValues) {
   Generator g(4);
   Tensor a = randn({4, 3, 6}, g), b = randn({4, 6, 2}, g);
   Tensor c = bmm(a, b);
-  for (int64_t i = 0; i < 4; ++i) EXPECT_TRUE(all_close(c.select(0, i), naive_mm(a.select(0, i), b.select(0, i))));
+  for (int64_t i = 0; i < 4; ++i)
+    EXPECT_TRUE(all_close(c.select(0, i), naive_mm(a.select(0, i), b.select(0, i))));
   Tensor x = randn({2, 5, 6}, g), w = randn({3, 6}, g), bias = randn({3}, g);
   Tensor y = linear(x, w, bias);
   ASSERT_EQ(y.shape(), (Shape{2, 5, 3}));
@@ -85,21 +87,23 @@ TEST(OpsLinalg, BmmAndLinearValues) {
 }
 
 TEST(OpsLinalg, Gradchecks) {
-  Tensor a = normal_leaf64({3, 4}, 1), b = normal_leaf64({5, 4}, 2), c = normal_leaf64({2, 1, 3, 4}, 3), d = normal_leaf64({3, 4, 2}, 4);
+  Tensor a = normal_leaf64({3, 4}, 1), b = normal_leaf64({5, 4}, 2), c = normal_leaf64({2, 1, 3, 4}, 3),
+         d = normal_leaf64({3, 4, 2}, 4);
   Tensor v = normal_leaf64({4}, 5);
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[1].transpose(0, 1)); }, {a, b}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[1]); }, {c, d}));  // batch broadcast both ways
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[1]); }, {a, d}));  // 2-D a batched by b
   Tensor v2 = normal_leaf64({2}, 11), v6 = normal_leaf64({6}, 12);
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[1]); }, {d, v2}));
-  EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0].transpose(0, 1), t[1].slice(0, 0, 6, 2)); }, {a, v6}));
+  EXPECT_TRUE(
+      gradcheck_ok([](V t) { return matmul(t[0].transpose(0, 1), t[1].slice(0, 0, 6, 2)); }, {a, v6}));
   EXPECT_TRUE(gradcheck_ok([](V t) { return matmul(t[0], t[0]); }, {v}));
   Tensor e = normal_leaf64({3, 4, 5}, 6);
   EXPECT_TRUE(gradcheck_ok([](V t) { return bmm(t[0].transpose(1, 2), t[1]); }, {d, e}));
   Tensor x = normal_leaf64({4, 2, 4}, 7), w = normal_leaf64({3, 4}, 8), bias = normal_leaf64({3}, 9);
   EXPECT_TRUE(gradcheck_ok([](V t) { return linear(t[0].transpose(0, 1), t[1], t[2]); }, {x, w, bias}));
-  EXPECT_TRUE(gradcheck_ok([](V t) { return linear(t[0], t[1].transpose(0, 1).contiguous().transpose(0, 1)); },
-                           {x, w}));
+  EXPECT_TRUE(gradcheck_ok(
+      [](V t) { return linear(t[0], t[1].transpose(0, 1).contiguous().transpose(0, 1)); }, {x, w}));
 }
 
 /// Gradients of the f32 GEMM path (folded batches, accumulated broadcast grads) against the f64 path.
@@ -128,7 +132,8 @@ TEST(OpsLinalg, Float32GradientsMatchFloat64) {
   for (size_t i = 0; i < cases.size(); ++i) {
     const auto g32 = run(DType::f32, cases[i].first, cases[i].second);
     const auto g64 = run(DType::f64, cases[i].first, cases[i].second);
-    for (size_t k = 0; k < g32.size(); ++k) EXPECT_TRUE(all_close(g32[k], g64[k], 1e-4, 1e-4)) << i << " " << k;
+    for (size_t k = 0; k < g32.size(); ++k)
+      EXPECT_TRUE(all_close(g32[k], g64[k], 1e-4, 1e-4)) << i << " " << k;
   }
 }
 
@@ -192,7 +197,6 @@ TEST(OpsLinalg, CrossGradcheck) {
   EXPECT_TRUE(gradcheck_ok([](const std::vector<Tensor>& v) { return cross(v[0].transpose(0, 1), v[1], 0); },
                            {a, b}));
 }
-
 
 }  // namespace
 }  // namespace kg

@@ -1,5 +1,6 @@
 // batch_norm / layer_norm: values against naive per-channel statistics, running-stat updates (unbiased
-// variance, momentum), eval mode, f32 gradients against f64, gradchecks in f64 with non-contiguous input, errors.
+// variance, momentum), eval mode, f32 gradients against f64, gradchecks in f64 with non-contiguous input,
+// errors.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -15,7 +16,6 @@ using test::all_close;
 using test::gradcheck_ok;
 using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
-
 
 /// Naive per-channel mean and biased variance of x (B, C, ...).
 void channel_stats(const Tensor& x, std::vector<double>* m, std::vector<double>* v) {
@@ -44,7 +44,8 @@ TEST(OpsNorm, BatchNormTrainValuesAndRunningStats) {
     channel_stats(x, &m, &v);
     const int64_t C = 3, S = x.numel() / (shape[0] * C), n = shape[0] * S;
     std::vector<double> expect(static_cast<size_t>(x.numel()));
-    const std::vector<double> xd = x.to_vector<double>(), wd = w.to_vector<double>(), bd = b.to_vector<double>();
+    const std::vector<double> xd = x.to_vector<double>(), wd = w.to_vector<double>(),
+                              bd = b.to_vector<double>();
     for (int64_t i = 0; i < x.numel(); ++i) {
       const int64_t c = (i / S) % C;
       expect[i] = (xd[i] - m[c]) / std::sqrt(v[c] + 1e-5) * wd[c] + bd[c];
@@ -79,13 +80,13 @@ TEST(OpsNorm, BatchNormGradchecks) {
   Tensor x = normal_leaf64({3, 2, 4}, 1, 3.0), w = normal_leaf64({2}, 2), b = normal_leaf64({2}, 3);
   Tensor rm = zeros({2}, DType::f64), rv = ones({2}, DType::f64);
   // x (3, 2, 4) viewed as a non-contiguous (4, 2, 3): batch dims 4, channels 2, points 3.
-  EXPECT_TRUE(gradcheck_ok([](V t) { return batch_norm(t[0].transpose(0, 2), t[1], t[2], Tensor(), Tensor(), true); },
-                           {x, w, b}));
+  EXPECT_TRUE(gradcheck_ok(
+      [](V t) { return batch_norm(t[0].transpose(0, 2), t[1], t[2], Tensor(), Tensor(), true); }, {x, w, b}));
   EXPECT_TRUE(gradcheck_ok([&](V t) { return batch_norm(t[0].transpose(0, 2), t[1], t[2], rm, rv, false); },
                            {x, w, b}));
   EXPECT_TRUE(gradcheck_ok(
       [](V t) { return batch_norm(t[0].transpose(0, 2), Tensor(), Tensor(), Tensor(), Tensor(), true); },
-                           {x}));
+      {x}));
   // Rows of >= 512 values take the channel-by-channel path.
   Tensor xl = normal_leaf64({1, 2, 520}, 6, -2.0);
   EXPECT_TRUE(gradcheck_ok([](V t) { return batch_norm(t[0], t[1], Tensor(), Tensor(), Tensor(), true); },
@@ -149,8 +150,8 @@ double max_rel_diff(const Tensor& got, const Tensor& want) {
   return max(abs(sub(got.to(DType::f64), w64))).item<double>() / max(abs(w64)).item<double>();
 }
 
-// Data whose mean is large against its spread (here 4000 vs 1): computing y = a x + c or dx = k1 gy + k2 x + k3
-// directly cancels two terms of size ~|mean| / std and loses ~eps * 4000 relative accuracy (about 5e-4);
+// Data whose mean is large against its spread (here 4000 vs 1): computing y = a x + c or dx = k1 gy + k2 x +
+// k3 directly cancels two terms of size ~|mean| / std and loses ~eps * 4000 relative accuracy (about 5e-4);
 // centring on the rounded mean and correcting in double keeps f32 within a few ulps of f64.
 TEST(OpsNorm, BatchNormFloat32AccurateForLargeMeans) {
   Generator g(5);
@@ -205,7 +206,8 @@ TEST(OpsNorm, BatchNormErrors) {
   EXPECT_THROW(batch_norm(x, ones({4}), Tensor(), Tensor(), Tensor(), true), Error);
   EXPECT_THROW(batch_norm(x, Tensor(), Tensor(), ones({3}), Tensor(), true), Error);
   EXPECT_THROW(batch_norm(x, ones({3}, DType::f64), Tensor(), Tensor(), Tensor(), true), Error);
-  EXPECT_THROW(batch_norm(ones({1, 3}), Tensor(), Tensor(), Tensor(), Tensor(), true), Error);  // 1 value/channel
+  EXPECT_THROW(batch_norm(ones({1, 3}), Tensor(), Tensor(), Tensor(), Tensor(), true),
+               Error);  // 1 value/channel
   EXPECT_NO_THROW(batch_norm(ones({1, 3}), Tensor(), Tensor(), zeros({3}), ones({3}), false));
   Tensor rm = zeros({3}).set_requires_grad();
   EXPECT_THROW(batch_norm(x, Tensor(), Tensor(), rm, ones({3}), true), Error);
@@ -222,8 +224,10 @@ TEST(OpsNorm, LayerNorm) {
     EXPECT_TRUE(all_close(y.select(0, r), expect, 1e-4, 1e-5));
   }
   Tensor x64 = normal_leaf64({4, 3, 2}, 6), w64 = normal_leaf64({4}, 7), b64 = normal_leaf64({4}, 8);
-  EXPECT_TRUE(gradcheck_ok([](V t) { return layer_norm(t[0].transpose(0, 2), 1, t[1], t[2]); }, {x64, w64, b64}));
-  EXPECT_TRUE(gradcheck_ok([](V t) { return layer_norm(t[0].transpose(1, 2), 2, Tensor(), Tensor()); }, {x64}));
+  EXPECT_TRUE(
+      gradcheck_ok([](V t) { return layer_norm(t[0].transpose(0, 2), 1, t[1], t[2]); }, {x64, w64, b64}));
+  EXPECT_TRUE(
+      gradcheck_ok([](V t) { return layer_norm(t[0].transpose(1, 2), 2, Tensor(), Tensor()); }, {x64}));
   EXPECT_THROW(layer_norm(x, 0, Tensor(), Tensor()), Error);
   EXPECT_THROW(layer_norm(x, 1, ones({4}), Tensor()), Error);
 }

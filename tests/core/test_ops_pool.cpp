@@ -15,7 +15,6 @@ using test::gradcheck_ok;
 using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-
 TEST(OpsPool, MaxPoolValuesAndIndices) {
   Tensor x = from_vector({1, 5, 2, 0,  //
                           3, 4, 8, 7,  //
@@ -96,7 +95,8 @@ TEST(OpsPool, Gradchecks) {
   o.count_include_pad = false;
   EXPECT_TRUE(gradcheck_ok([o](V t) { return avg_pool2d(t[0], o); }, {x}));
   for (int64_t bins : {1, 2, 3, 4})
-    EXPECT_TRUE(gradcheck_ok([bins](V t) { return adaptive_avg_pool2d(t[0].transpose(2, 3), bins, bins + 1); }, {x}));
+    EXPECT_TRUE(
+        gradcheck_ok([bins](V t) { return adaptive_avg_pool2d(t[0].transpose(2, 3), bins, bins + 1); }, {x}));
 }
 
 TEST(OpsPool, Errors) {

@@ -16,7 +16,6 @@ using test::gradcheck_ok;
 using test::leaf64;
 using Fn = std::function<Tensor(const std::vector<Tensor>&)>;
 
-
 TEST(OpsReduceExtra, MaxMinOverEachDimMatchNaive) {
   Generator g(1);
   Tensor x = randn({3, 5, 7}, g);

@@ -15,11 +15,11 @@ using test::gradcheck_ok;
 using test::normal_leaf64;
 using V = const std::vector<Tensor>&;
 
-
 TEST(OpsResample, BilinearHandValues) {
   Tensor row = from_vector({0, 1}, {1, 1, 1, 2});
   // align_corners=false: src = (i + 0.5) / 2 - 0.5, clamped at 0 below and at the last pixel above.
-  EXPECT_EQ(upsample_bilinear2d(row, 1, 4, false).to_vector<float>(), (std::vector<float>{0, 0.25f, 0.75f, 1}));
+  EXPECT_EQ(upsample_bilinear2d(row, 1, 4, false).to_vector<float>(),
+            (std::vector<float>{0, 0.25f, 0.75f, 1}));
   // align_corners=true: the end pixels map onto each other.
   Tensor r3 = upsample_bilinear2d(row, 1, 3, true);
   EXPECT_EQ(r3.to_vector<float>(), (std::vector<float>{0, 0.5f, 1}));

@@ -10,7 +10,6 @@ namespace {
 using test::gradcheck_ok;
 using test::normal_leaf64;
 
-
 TEST(OpsShape, CatStackSplitValues) {
   Tensor a = from_vector({1, 2, 3, 4}, {2, 2}), b = from_vector({5, 6}, {2, 1});
   Tensor c = cat({a, b}, 1);

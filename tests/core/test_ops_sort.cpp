@@ -16,7 +16,6 @@ using test::all_close;
 using test::gradcheck_ok;
 using test::leaf64;
 
-
 TEST(OpsSort, ArgsortStableAndNanLast) {
   Tensor x = from_vector({3, 1, 2, 1, NAN, 0}, {6});
   EXPECT_EQ(argsort(x).to_vector<int64_t>(), (std::vector<int64_t>{5, 1, 3, 2, 0, 4}));

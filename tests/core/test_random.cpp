@@ -75,7 +75,8 @@ TEST(Random, RandintInRangeAndCoversAll) {
 }
 
 // kg::shuffle must keep the draw order of the hand-written loops it replaced (so datasets, batch orders and
-// point samples stay as they were): swap(v[i-1], v[randint(i)]) for i = n .. 2, and randperm(n) is it on 0..n-1.
+// point samples stay as they were): swap(v[i-1], v[randint(i)]) for i = n .. 2, and randperm(n) is it on
+// 0..n-1.
 TEST(Random, ShuffleKeepsTheFisherYatesDrawOrderOfRandperm) {
   for (int n : {0, 1, 2, 5, 33}) {
     std::vector<int64_t> ref(static_cast<size_t>(n)), got(static_cast<size_t>(n));

@@ -50,11 +50,15 @@ TEST(Serialize, RoundTripAllDtypesAndMetadata) {
 
 TEST(Serialize, TruncatedFile) {
   const std::string bytes = safetensors_bytes({{"x", ones({100})}});
-  EXPECT_NE(error_message([&] { parse_safetensors(bytes.substr(0, bytes.size() - 4), "t.st"); }).find("outside the data section"),
+  EXPECT_NE(error_message([&] {
+              parse_safetensors(bytes.substr(0, bytes.size() - 4), "t.st");
+            }).find("outside the data section"),
             std::string::npos);
-  EXPECT_NE(error_message([&] { parse_safetensors(bytes.substr(0, 5), "t.st"); }).find("truncated"), std::string::npos);
-  EXPECT_NE(error_message([&] { parse_safetensors(bytes.substr(0, 20), "t.st"); }).find("exceeds the file size"),
+  EXPECT_NE(error_message([&] { parse_safetensors(bytes.substr(0, 5), "t.st"); }).find("truncated"),
             std::string::npos);
+  EXPECT_NE(
+      error_message([&] { parse_safetensors(bytes.substr(0, 20), "t.st"); }).find("exceeds the file size"),
+      std::string::npos);
 }
 
 std::string with_header(const std::string& json, size_t data_bytes) {
@@ -65,10 +69,12 @@ std::string with_header(const std::string& json, size_t data_bytes) {
 }
 
 TEST(Serialize, BadHeaderDtypeAndShape) {
-  EXPECT_NE(error_message([] { parse_safetensors(with_header("{not json", 0), "h.st"); }).find("not valid JSON"),
-            std::string::npos);
+  EXPECT_NE(
+      error_message([] { parse_safetensors(with_header("{not json", 0), "h.st"); }).find("not valid JSON"),
+      std::string::npos);
   EXPECT_NE(error_message([] {
-              parse_safetensors(with_header(R"({"x":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}})", 4), "h.st");
+              parse_safetensors(with_header(R"({"x":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}})", 4),
+                                "h.st");
             }).find("unsupported dtype"),
             std::string::npos);
   const std::string msg = error_message([] {
@@ -76,7 +82,9 @@ TEST(Serialize, BadHeaderDtypeAndShape) {
   });
   EXPECT_NE(msg.find("'x'"), std::string::npos);
   EXPECT_NE(msg.find("needs 12"), std::string::npos);
-  EXPECT_NE(error_message([] { load_safetensors("/nonexistent/file.safetensors"); }).find("/nonexistent/file.safetensors"),
+  EXPECT_NE(error_message([] {
+              load_safetensors("/nonexistent/file.safetensors");
+            }).find("/nonexistent/file.safetensors"),
             std::string::npos);
 }
 

@@ -64,7 +64,8 @@ TEST(Tensor, ContiguousOfPermutedMatchesIndexing) {
   const auto xv = x.to_vector<float>(), pv = p.to_vector<float>();
   for (int a = 0; a < 3; ++a)
     for (int b = 0; b < 4; ++b)
-      for (int c = 0; c < 5; ++c) EXPECT_EQ(pv[static_cast<size_t>((c * 3 + a) * 4 + b)], xv[static_cast<size_t>((a * 4 + b) * 5 + c)]);
+      for (int c = 0; c < 5; ++c)
+        EXPECT_EQ(pv[static_cast<size_t>((c * 3 + a) * 4 + b)], xv[static_cast<size_t>((a * 4 + b) * 5 + c)]);
 }
 
 TEST(Tensor, DtypeConversion) {

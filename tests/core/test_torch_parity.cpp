@@ -90,8 +90,9 @@ TEST(TorchParity, Conv2d) {
     o.pad_w = p[3];
     o.dil_h = p[4];
     o.dil_w = p[5];
-    check_case(n, {"x", "w", "b"}, [&](const Leaves& l) { return conv2d(l["x"], l["w"], l["b"], o); }, 1e-4, 1e-5,
-               1e-4);
+    check_case(
+        n, {"x", "w", "b"}, [&](const Leaves& l) { return conv2d(l["x"], l["w"], l["b"], o); }, 1e-4, 1e-5,
+        1e-4);
   }
 }
 
@@ -178,12 +179,14 @@ TEST(TorchParity, MatmulLinearConv1dLayerNorm) {
   check_case("matmul_broadcast", {"a", "b"}, [](const Leaves& l) { return matmul(l["a"], l["b"]); });
   check_case("matmul_vector", {"a", "b"}, [](const Leaves& l) { return matmul(l["a"], l["b"]); });
   check_case("linear_3d", {"x", "w", "b"}, [](const Leaves& l) { return linear(l["x"], l["w"], l["b"]); });
-  check_case("conv1d_1x1", {"x", "w", "b"}, [](const Leaves& l) { return conv1d_1x1(l["x"], l["w"], l["b"]); });
+  check_case("conv1d_1x1", {"x", "w", "b"},
+             [](const Leaves& l) { return conv1d_1x1(l["x"], l["w"], l["b"]); });
   const auto ln = cases("layernorm_");
   EXPECT_GE(ln.size(), 2u);
   for (const std::string& n : ln) {
     const int64_t k = params(n)[0];
-    check_case(n, {"x", "w", "b"}, [&](const Leaves& l) { return layer_norm(l["x"], k, l["w"], l["b"], 1e-5); });
+    check_case(n, {"x", "w", "b"},
+               [&](const Leaves& l) { return layer_norm(l["x"], k, l["w"], l["b"], 1e-5); });
   }
 }
 

@@ -46,17 +46,20 @@ TEST(BopFormat, ModelsInfoInMetresWithSymmetries) {
     return kg::test::error_message([&] { read_bop_models_info(write(dir, "bad.json", text)); });
   };
   EXPECT_NE(bad(R"({"x": {"diameter": 1}})").find("'x' is not an integer id"), std::string::npos);
-  EXPECT_NE(bad(R"({"2": {"diameter": 0, "min_x": 0, "min_y": 0, "min_z": 0, "size_x": 1, "size_y": 1, "size_z": 1}})")
-                .find("diameter must be > 0"),
-            std::string::npos);
+  EXPECT_NE(
+      bad(R"({"2": {"diameter": 0, "min_x": 0, "min_y": 0, "min_z": 0, "size_x": 1, "size_y": 1, "size_z": 1}})")
+          .find("diameter must be > 0"),
+      std::string::npos);
   EXPECT_NE(bad(R"({"2": {"diameter": 10, "min_x": 0, "size_x": 1}})").find("'min_y'"), std::string::npos);
-  EXPECT_NE(bad(R"({"2": {"diameter": 10, "min_x": 0, "min_y": 0, "min_z": 0, "size_x": 1, "size_y": 1, "size_z": 1,
+  EXPECT_NE(
+      bad(R"({"2": {"diameter": 10, "min_x": 0, "min_y": 0, "min_z": 0, "size_x": 1, "size_y": 1, "size_z": 1,
                    "symmetries_discrete": [[2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]]}})")
-                .find("not a rotation matrix"),
-            std::string::npos);
+          .find("not a rotation matrix"),
+      std::string::npos);
   EXPECT_NE(bad("{not json").find("not valid JSON"), std::string::npos);
-  EXPECT_NE(kg::test::error_message([&] { read_bop_models_info(dir.path / "missing.json"); }).find("missing.json"),
-            std::string::npos);
+  EXPECT_NE(
+      kg::test::error_message([&] { read_bop_models_info(dir.path / "missing.json"); }).find("missing.json"),
+      std::string::npos);
 }
 
 TEST(BopFormat, SceneGtCameraInfoAndTargets) {
@@ -88,23 +91,26 @@ TEST(BopFormat, SceneGtCameraInfoAndTargets) {
   EXPECT_EQ(info.at(0)[0].px_count_visib, 1000);
   EXPECT_DOUBLE_EQ(info.at(0)[0].visib_fract, 0.8333);
 
-  const auto targets = read_bop_targets(write(dir, "test_targets_bop19.json",
-                                              R"([{"im_id": 1, "inst_count": 1, "obj_id": 2, "scene_id": 48}])"));
+  const auto targets = read_bop_targets(write(
+      dir, "test_targets_bop19.json", R"([{"im_id": 1, "inst_count": 1, "obj_id": 2, "scene_id": 48}])"));
   ASSERT_EQ(targets.size(), 1u);
   EXPECT_EQ(targets[0].scene_id, 48);
   EXPECT_EQ(targets[0].inst_count, 1);
 
-  EXPECT_NE(kg::test::error_message([&] {
-              read_bop_scene_gt(write(dir, "g.json", R"({"3": [{"cam_R_m2c": [1, 0, 0], "cam_t_m2c": [0, 0, 1],
+  EXPECT_NE(
+      kg::test::error_message([&] {
+        read_bop_scene_gt(write(dir, "g.json", R"({"3": [{"cam_R_m2c": [1, 0, 0], "cam_t_m2c": [0, 0, 1],
                                                                 "obj_id": 1}]})"));
-            }).find("image 3, instance 0: expected 'cam_R_m2c' as 9 numbers"),
-            std::string::npos);
+      }).find("image 3, instance 0: expected 'cam_R_m2c' as 9 numbers"),
+      std::string::npos);
   EXPECT_NE(kg::test::error_message([&] {
-              read_bop_scene_camera(write(dir, "c.json", R"({"0": {"cam_K": [1, 0, 0, 0, 1, 0, 0, 0, 1], "depth_scale": -1}})"));
+              read_bop_scene_camera(write(
+                  dir, "c.json", R"({"0": {"cam_K": [1, 0, 0, 0, 1, 0, 0, 0, 1], "depth_scale": -1}})"));
             }).find("depth_scale must be > 0"),
             std::string::npos);
   EXPECT_NE(kg::test::error_message([&] {
-              read_bop_targets(write(dir, "t.json", R"([{"im_id": 1, "inst_count": 0, "obj_id": 2, "scene_id": 48}])"));
+              read_bop_targets(
+                  write(dir, "t.json", R"([{"im_id": 1, "inst_count": 0, "obj_id": 2, "scene_id": 48}])"));
             }).find("inst_count >= 1"),
             std::string::npos);
 }

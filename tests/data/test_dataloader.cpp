@@ -164,9 +164,7 @@ TEST_F(DataLoaderTest, RejectsImpossibleOptionsAndMismatchedBatches) {
 TEST_F(DataLoaderTest, BadFramesAreReportedCountedAndSkipped) {
   const auto root = testing::make_tiny_root("loader_bad", 4, 0);
   fs::remove(frame_paths(root, {1, 2}).depth);
-  {
-    std::ofstream(frame_paths(root, {1, 3}).meta) << "garbage";
-  }
+  { std::ofstream(frame_paths(root, {1, 3}).meta) << "garbage"; }
   auto ds = tiny_dataset(root, false);
   LoaderOptions o;
   o.batch_size = 2;

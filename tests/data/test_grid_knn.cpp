@@ -33,7 +33,8 @@ void expect_exact(const GridKnn& g, const std::vector<float>& s, const std::vect
     for (int j = 0; j < k; ++j) {
       const int64_t a = got[static_cast<size_t>(i * k + j)];
       ASSERT_TRUE(a >= 0 && a < ns) << what << ": query " << i << " rank " << j << " index " << a;
-      for (int j2 = 0; j2 < j; ++j2) ASSERT_NE(got[static_cast<size_t>(i * k + j2)], a) << what << ": repeated";
+      for (int j2 = 0; j2 < j; ++j2)
+        ASSERT_NE(got[static_cast<size_t>(i * k + j2)], a) << what << ": repeated";
       ASSERT_EQ(d2(&s[3 * a], &q[3 * i]), d2(&s[3 * ref.at(i, j)], &q[3 * i]))
           << what << ": query " << i << " rank " << j << " (k = " << k << ")";
     }
@@ -102,8 +103,9 @@ TEST(GridKnn, HardCloudsMatchBruteForce) {
   expect_exact(GridKnn(outlier.data(), 401, 16), outlier, uniform(80, 0.8f, 1.2f), 16, "outlier");
   // Identical points (all ties), some at the origin, k = n; and a single point.
   std::vector<float> same;
-  for (int i = 0; i < 40; ++i) same.insert(same.end(), i % 4 ? std::initializer_list<float>{0.3f, 0.2f, 1.f}
-                                                             : std::initializer_list<float>{0.f, 0.f, 0.f});
+  for (int i = 0; i < 40; ++i)
+    same.insert(same.end(), i % 4 ? std::initializer_list<float>{0.3f, 0.2f, 1.f}
+                                  : std::initializer_list<float>{0.f, 0.f, 0.f});
   expect_exact(GridKnn(same.data(), 40, 16), same, uniform(20, -1.f, 1.f), 40, "identical, k = n");
   expect_exact(GridKnn(same.data(), 40, 16), same, uniform(20, -1.f, 1.f), 7, "identical");
   const std::vector<float> one = {0.4f, -0.1f, 0.9f};
@@ -113,13 +115,14 @@ TEST(GridKnn, HardCloudsMatchBruteForce) {
   expect_exact(GridKnn(zeros.data(), 10, 4), zeros, uniform(5, -1.f, 1.f), 4, "all at the origin");
 }
 
-// Random clouds of every size and spread, far from the origin (where a float's ulp is a good part of the spacing:
-// the stop test's rounding margins), with duplicates and origin points, against brute force.
+// Random clouds of every size and spread, far from the origin (where a float's ulp is a good part of the
+// spacing: the stop test's rounding margins), with duplicates and origin points, against brute force.
 TEST(GridKnn, RandomCloudsMatchBruteForce) {
   Generator g(13);
   for (int trial = 0; trial < 60; ++trial) {
     const int64_t n = 1 + static_cast<int64_t>(g.randint(400));
-    const double scale = std::pow(10.0, g.uniform(-3, 2)), offset = trial % 3 == 0 ? 0 : std::pow(10.0, g.uniform(0, 3));
+    const double scale = std::pow(10.0, g.uniform(-3, 2)),
+                 offset = trial % 3 == 0 ? 0 : std::pow(10.0, g.uniform(0, 3));
     const bool flat = trial % 2 == 0;  // a surface (z from x and y) or a volume
     std::vector<float> s;
     for (int64_t i = 0; i < n; ++i) {
@@ -134,7 +137,8 @@ TEST(GridKnn, RandomCloudsMatchBruteForce) {
     std::vector<float> q(s.begin(), s.begin() + 3 * std::min<int64_t>(n, 50));
     for (int i = 0; i < 30; ++i) {
       const double r = i < 20 ? 1.5 : 50.0;  // near the cloud, and far outside it
-      q.insert(q.end(), {static_cast<float>(offset + scale * g.uniform(-r, r)), static_cast<float>(offset + scale * g.uniform(-r, r)),
+      q.insert(q.end(), {static_cast<float>(offset + scale * g.uniform(-r, r)),
+                         static_cast<float>(offset + scale * g.uniform(-r, r)),
                          static_cast<float>(offset + scale * g.uniform(-r, r))});
     }
     q.insert(q.end(), {0.f, 0.f, 0.f});

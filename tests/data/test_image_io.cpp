@@ -1,8 +1,8 @@
 // PNG reading/writing: round trips, RGBA, and the size / bit-depth / truncation / missing-file messages.
 #include <fstream>
 
-#include <gtest/gtest.h>
 #include <OpenImageIO/imageio.h>
+#include <gtest/gtest.h>
 
 #include "core/check.h"
 #include "data/image_io.h"
@@ -95,9 +95,7 @@ TEST(ImageIoBadInput, TruncatedAndMissing) {
   EXPECT_NE(e.find("depth image"), std::string::npos) << e;
   e = error_message([&] { read_color_png(dir / "none.png"); });
   EXPECT_NE(e.find("missing colour image"), std::string::npos) << e;
-  {
-    std::ofstream(dir / "junk.png") << "not a png";
-  }
+  { std::ofstream(dir / "junk.png") << "not a png"; }
   e = error_message([&] { read_label_png(dir / "junk.png"); });
   EXPECT_NE(e.find("cannot read label image"), std::string::npos) << e;
 }

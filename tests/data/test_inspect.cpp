@@ -51,25 +51,30 @@ TEST(InspectCommand, PrintsJsonFactsAndWritesOverlay) {
   // Model points in millimetres (a common unit mistake) are flagged.
   Points3 pts = read_xyz_file(root / "models" / "003_cracker_box" / "points.xyz");
   write_xyz_file(root / "models" / "003_cracker_box" / "points.xyz", pts * 1000.0);
-  const auto j2 = nlohmann::json::parse(run(std::string(KG_BIN_DIR) + "/kgpose_data inspect " + root.string() +
-                                                " 0001/000001 --json --points 1024", &st));
+  const auto j2 = nlohmann::json::parse(run(
+      std::string(KG_BIN_DIR) + "/kgpose_data inspect " + root.string() + " 0001/000001 --json --points 1024",
+      &st));
   ASSERT_EQ(j2["warnings"].size(), 1u) << j2.dump();
   EXPECT_NE(j2["warnings"][0].get<std::string>().find("003_cracker_box"), std::string::npos);
-  // Depth written 10x too small for its factor_depth (centimetres for YCB's 0.1 mm, say): the median depth says so.
+  // Depth written 10x too small for its factor_depth (centimetres for YCB's 0.1 mm, say): the median depth
+  // says so.
   const auto depth_path = frame_paths(root, {1, 1}).depth;
   const cv::Mat d = read_depth_png(depth_path);
   cv::Mat small;
   d.convertTo(small, CV_16UC1, 0.1);
   write_depth_png(depth_path, small);
-  const auto j3 = nlohmann::json::parse(run(std::string(KG_BIN_DIR) + "/kgpose_data inspect " + root.string() +
-                                                " 0001/000001 --json --points 1024", &st));
+  const auto j3 = nlohmann::json::parse(run(
+      std::string(KG_BIN_DIR) + "/kgpose_data inspect " + root.string() + " 0001/000001 --json --points 1024",
+      &st));
   ASSERT_EQ(st, 0);
   EXPECT_NEAR(j3["median_depth_m"].get<double>(), median / 10, 1e-3);
   bool named = false;
-  for (const auto& w : j3["warnings"]) named = named || w.get<std::string>().find("depth scale is wrong") != std::string::npos;
+  for (const auto& w : j3["warnings"])
+    named = named || w.get<std::string>().find("depth scale is wrong") != std::string::npos;
   EXPECT_TRUE(named) << j3["warnings"].dump();
   // A bad frame id gives an error naming it and a non-zero status.
-  const std::string err = run(std::string(KG_BIN_DIR) + "/kgpose_data inspect " + root.string() + " 0001/000009 2>&1", &st);
+  const std::string err =
+      run(std::string(KG_BIN_DIR) + "/kgpose_data inspect " + root.string() + " 0001/000009 2>&1", &st);
   EXPECT_NE(st, 0);
   EXPECT_NE(err.find("000009-color.png"), std::string::npos) << err;
 }

@@ -34,8 +34,8 @@ void expect_same_knn(const IndexTable& got, const IndexTable& ref, const float* 
 
 TEST(Neighbours, KnnMatchesBruteForceIncludingDuplicates) {
   const auto s = random_cloud(2000, 1, 0.2), q = random_cloud(500, 2);
-  expect_same_knn(knn(s.data(), 2000, q.data(), 500, 16), knn_brute_force(s.data(), 2000, q.data(), 500, 16), s.data(),
-                  q.data());
+  expect_same_knn(knn(s.data(), 2000, q.data(), 500, 16), knn_brute_force(s.data(), 2000, q.data(), 500, 16),
+                  s.data(), q.data());
   // Self-query: each point is its own nearest neighbour (distance 0).
   const auto t = knn(s.data(), 2000, s.data(), 2000, 1);
   for (int64_t i = 0; i < 2000; ++i) EXPECT_EQ(d2(s.data() + 3 * t.at(i, 0), s.data() + 3 * i), 0.0f);
@@ -59,14 +59,18 @@ TEST(Neighbours, TablesMatchBruteForceAndFfb6dShapes) {
     // The layer's points are the prefix of the sampled points.
     for (int64_t k = 0; k < 3 * expect_points[i]; ++k) ASSERT_EQ(t.cld_xyz[i][k], pts[k]);
     const float* cur = t.cld_xyz[i].data();
-    expect_same_knn(t.cld_nei_idx[i], knn_brute_force(cur, expect_points[i], cur, expect_points[i], 16), cur, cur);
-    expect_same_knn(t.cld_interp_idx[i], knn_brute_force(cur, expect_points[i] / 4, cur, expect_points[i], 1), cur, cur);
-    for (int64_t k = 0; k < t.cld_sub_idx[i].rows * 16; ++k) ASSERT_EQ(t.cld_sub_idx[i].idx[k], t.cld_nei_idx[i].idx[k]);
+    expect_same_knn(t.cld_nei_idx[i], knn_brute_force(cur, expect_points[i], cur, expect_points[i], 16), cur,
+                    cur);
+    expect_same_knn(t.cld_interp_idx[i], knn_brute_force(cur, expect_points[i] / 4, cur, expect_points[i], 1),
+                    cur, cur);
+    for (int64_t k = 0; k < t.cld_sub_idx[i].rows * 16; ++k)
+      ASSERT_EQ(t.cld_sub_idx[i].idx[k], t.cld_nei_idx[i].idx[k]);
     // Pixel tables at stride s: the map keeps pixel (s·r, s·c).
     const int s = opt.ds_rgb_stride[i], h = H / s, w = W / s;
     std::vector<float> pix;
     for (int r = 0; r < h; ++r)
-      for (int c = 0; c < w; ++c) pix.insert(pix.end(), &xyz[3 * (r * s * W + c * s)], &xyz[3 * (r * s * W + c * s)] + 3);
+      for (int c = 0; c < w; ++c)
+        pix.insert(pix.end(), &xyz[3 * (r * s * W + c * s)], &xyz[3 * (r * s * W + c * s)] + 3);
     const int64_t ns = expect_points[i] / 4;
     expect_same_knn(t.r2p_ds_nei_idx[i], knn_brute_force(pix.data(), h * w, cur, ns, 16), pix.data(), cur);
     expect_same_knn(t.p2r_ds_nei_idx[i], knn_brute_force(cur, ns, pix.data(), h * w, 1), cur, pix.data());
@@ -77,7 +81,8 @@ TEST(Neighbours, TablesMatchBruteForceAndFfb6dShapes) {
     const int s = opt.up_rgb_stride[j], h = H / s, w = W / s;
     std::vector<float> pix;
     for (int r = 0; r < h; ++r)
-      for (int c = 0; c < w; ++c) pix.insert(pix.end(), &xyz[3 * (r * s * W + c * s)], &xyz[3 * (r * s * W + c * s)] + 3);
+      for (int c = 0; c < w; ++c)
+        pix.insert(pix.end(), &xyz[3 * (r * s * W + c * s)], &xyz[3 * (r * s * W + c * s)] + 3);
     EXPECT_EQ(t.p2r_up_nei_idx[j].rows, h * w);
     expect_same_knn(t.r2p_up_nei_idx[j], knn_brute_force(pix.data(), h * w, cur, np, 16), pix.data(), cur);
     expect_same_knn(t.p2r_up_nei_idx[j], knn_brute_force(cur, np, pix.data(), h * w, 1), cur, pix.data());

@@ -50,14 +50,10 @@ TEST(ObjectModelsBadInput, MissingAndMalformedFiles) {
   fs::remove(root / "keypoints" / "005_tomato_soup_can_8_kps.txt");
   e = error_message([&] { load_object_model({root, {}}, 4); });
   EXPECT_NE(e.find("005_tomato_soup_can_8_kps.txt"), std::string::npos) << e;
-  {
-    std::ofstream(root / "keypoints" / "005_tomato_soup_can_8_kps.txt") << "0 0 0\n1 1 1\n";
-  }
+  { std::ofstream(root / "keypoints" / "005_tomato_soup_can_8_kps.txt") << "0 0 0\n1 1 1\n"; }
   e = error_message([&] { load_object_model({root, {}}, 4); });
   EXPECT_NE(e.find("holds 2 points, expected 8"), std::string::npos) << e;
-  {
-    std::ofstream(root / "bad.xyz") << "0 0 0\n1 x 1\n";
-  }
+  { std::ofstream(root / "bad.xyz") << "0 0 0\n1 x 1\n"; }
   e = error_message([&] { read_xyz_file(root / "bad.xyz"); });
   EXPECT_NE(e.find("bad.xyz:2: expected 3 numbers"), std::string::npos) << e;
 }
@@ -66,8 +62,9 @@ TEST(ObjectModels, ReadsObjMeshWithTexture) {
   const auto dir = fresh_dir("mesh");
   {
     std::ofstream(dir / "m.mtl") << "newmtl mat\nmap_Kd texture_map.png\n";
-    std::ofstream(dir / "m.obj") << "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
-                                    "usemtl mat\nf 1/1 2/2 3/3 4/4\n";
+    std::ofstream(dir / "m.obj")
+        << "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+           "usemtl mat\nf 1/1 2/2 3/3 4/4\n";
   }
   const TriMesh m = read_mesh(dir / "m.obj");
   EXPECT_EQ(m.faces.rows(), 2);  // the quad is triangulated
@@ -98,7 +95,8 @@ TEST(YcbSplit, ReadsListsAndResolvesNames) {
   fs::create_directories(root / "image_sets");
   {
     std::ofstream(root / "image_sets" / "keyframe.txt") << "0048/000001\n0059/000010\n\n";
-    std::ofstream(root / "train_data_list.txt") << "data/0000/000001\ndata_syn/000000";  // no trailing newline
+    std::ofstream(root / "train_data_list.txt")
+        << "data/0000/000001\ndata_syn/000000";  // no trailing newline
   }
   EXPECT_EQ(read_split_list(resolve_split(root, "keyframe")).size(), 2u);
   EXPECT_EQ(resolve_split(root, "test"), root / "image_sets" / "keyframe.txt");
@@ -113,9 +111,7 @@ TEST(YcbSplit, ReadsListsAndResolvesNames) {
   EXPECT_EQ(read_split_list(root / "out.txt"), train);
   std::string e = error_message([&] { resolve_split(root, "val"); });
   EXPECT_NE(e.find("split \"val\" not found"), std::string::npos) << e;
-  {
-    std::ofstream(root / "bad.txt") << "0048/000001\n48-1\n";
-  }
+  { std::ofstream(root / "bad.txt") << "0048/000001\n48-1\n"; }
   e = error_message([&] { read_split_list(root / "bad.txt"); });
   EXPECT_NE(e.find("bad.txt:2"), std::string::npos) << e;
   EXPECT_NE(e.find("\"48-1\""), std::string::npos) << e;
@@ -128,9 +124,7 @@ TEST(YcbSplit, BoxFileRoundTripAndErrors) {
   ASSERT_EQ(b.size(), 2u);
   EXPECT_EQ(b[1].cls, 21);
   EXPECT_DOUBLE_EQ(b[0].x1, 1.5);
-  {
-    std::ofstream(dir / "x-box.txt") << "999_nothing 1 2 3 4\n";
-  }
+  { std::ofstream(dir / "x-box.txt") << "999_nothing 1 2 3 4\n"; }
   const std::string e = error_message([&] { read_box_file(dir / "x-box.txt"); });
   EXPECT_NE(e.find("unknown class name \"999_nothing\""), std::string::npos) << e;
 }

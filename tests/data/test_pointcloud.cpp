@@ -122,7 +122,7 @@ TEST(Normals, FrontoParallelAndTiltedPlanes) {
   cv::Mat flat(48, 64, CV_32FC1, cv::Scalar(1.0f));
   cv::Mat n = compute_normals(flat, fx, fy, cx, cy);
   cv::Vec3f c = n.at<cv::Vec3f>(24, 32);
-  EXPECT_NEAR(c[2], -1.0f, 1e-5);  // faces the camera
+  EXPECT_NEAR(c[2], -1.0f, 1e-5);                        // faces the camera
   EXPECT_EQ(n.at<cv::Vec3f>(2, 2), cv::Vec3f(0, 0, 0));  // border of `ring` pixels
   // Plane z = 1 + 0.5·x (x in metres): normal ∝ (0.5, 0, -1). Depth per pixel: z = 1 / (1 - 0.5 (u-cx)/fx).
   cv::Mat tilt(48, 64, CV_32FC1);

@@ -30,12 +30,14 @@ YcbMeta example_meta(int n) {
 }
 
 // Writes a .mat with the given double arrays (name, dims, data) using matio directly.
-void write_raw_mat(const fs::path& p, const std::vector<std::tuple<std::string, std::vector<size_t>, std::vector<double>>>& vars) {
+void write_raw_mat(
+    const fs::path& p,
+    const std::vector<std::tuple<std::string, std::vector<size_t>, std::vector<double>>>& vars) {
   mat_t* mat = Mat_CreateVer(p.c_str(), nullptr, MAT_FT_MAT5);
   ASSERT_NE(mat, nullptr);
   for (auto [name, dims, data] : vars) {
-    matvar_t* v = Mat_VarCreate(name.c_str(), MAT_C_DOUBLE, MAT_T_DOUBLE, static_cast<int>(dims.size()), dims.data(),
-                                data.data(), 0);
+    matvar_t* v = Mat_VarCreate(name.c_str(), MAT_C_DOUBLE, MAT_T_DOUBLE, static_cast<int>(dims.size()),
+                                dims.data(), data.data(), 0);
     ASSERT_EQ(Mat_VarWrite(mat, v, MAT_COMPRESSION_NONE), 0);
     Mat_VarFree(v);
   }
@@ -149,9 +151,7 @@ TEST(YcbMetaBadInput, TruncatedOrGarbageFile) {
   fs::resize_file(dir / "u-meta.mat", 140);
   e = error_of(dir / "u-meta.mat");
   EXPECT_NE(e.find("truncated"), std::string::npos) << e;
-  {
-    std::ofstream(dir / "g-meta.mat") << "this is not a mat file at all";
-  }
+  { std::ofstream(dir / "g-meta.mat") << "this is not a mat file at all"; }
   e = error_of(dir / "g-meta.mat");
   EXPECT_NE(e.find("g-meta.mat"), std::string::npos) << e;
   EXPECT_NE(e.find("not a readable MATLAB"), std::string::npos) << e;
@@ -167,11 +167,15 @@ TEST(YcbMetaBadInput, UnexpectedShapesAndValues) {
   const auto dir = fresh_dir("meta");
   std::vector<double> poses(12, 0.0), fd = {10000};
   const auto p = dir / "s-meta.mat";
-  write_raw_mat(p, {{"cls_indexes", {1, 1}, {2}}, {"poses", {3, 3}, std::vector<double>(9, 0.0)}, {"factor_depth", {1, 1}, fd}});
+  write_raw_mat(p, {{"cls_indexes", {1, 1}, {2}},
+                    {"poses", {3, 3}, std::vector<double>(9, 0.0)},
+                    {"factor_depth", {1, 1}, fd}});
   std::string e = error_of(p);
   EXPECT_NE(e.find("'poses' has shape 3x3"), std::string::npos) << e;
 
-  write_raw_mat(p, {{"cls_indexes", {2, 1}, {2, 30}}, {"poses", {3, 4, 2}, std::vector<double>(24, 0.0)}, {"factor_depth", {1, 1}, fd}});
+  write_raw_mat(p, {{"cls_indexes", {2, 1}, {2, 30}},
+                    {"poses", {3, 4, 2}, std::vector<double>(24, 0.0)},
+                    {"factor_depth", {1, 1}, fd}});
   e = error_of(p);
   EXPECT_NE(e.find("class id 30"), std::string::npos) << e;
 
@@ -183,7 +187,9 @@ TEST(YcbMetaBadInput, UnexpectedShapesAndValues) {
   e = error_of(p);
   EXPECT_NE(e.find("required field 'factor_depth' is missing"), std::string::npos) << e;
 
-  write_raw_mat(p, {{"cls_indexes", {1, 1}, {2}}, {"poses", {3, 4}, poses}, {"factor_depth", {1, 1}, fd},
+  write_raw_mat(p, {{"cls_indexes", {1, 1}, {2}},
+                    {"poses", {3, 4}, poses},
+                    {"factor_depth", {1, 1}, fd},
                     {"intrinsic_matrix", {3, 4}, std::vector<double>(12, 1.0)}});
   e = error_of(p);
   EXPECT_NE(e.find("'intrinsic_matrix' has shape 3x4, expected 3x3"), std::string::npos) << e;

@@ -74,7 +74,8 @@ TEST(YcbVideo, GroundTruthPosesProjectModelPointsOntoTheLabelMask) {
     for (Eigen::Index k = 0; k < m.points.rows(); ++k) {
       const Eigen::Vector3d q = f.meta.K * (R * m.points.row(k).transpose() + t);
       // Pixel centres: pixel u covers [u - 0.5, u + 0.5).
-      const int u = static_cast<int>(std::lround(q.x() / q.z())), v = static_cast<int>(std::lround(q.y() / q.z()));
+      const int u = static_cast<int>(std::lround(q.x() / q.z())),
+                v = static_cast<int>(std::lround(q.y() / q.z()));
       if (u < 0 || v < 0 || u >= 64 || v >= 48) continue;
       ++visible;
       inside += f.label.at<uint8_t>(v, u) == cls;
@@ -105,7 +106,8 @@ TEST(YcbVideo, TargetsUseFfb6dSignAndPerPointPoses) {
     ASSERT_EQ(t.cls_ids[static_cast<size_t>(slot)], lab);
     for (int k = 0; k < 8; ++k)
       for (int c = 0; c < 3; ++c)
-        ASSERT_FLOAT_EQ(t.kp_targ_ofst[p * 24 + k * 3 + c], s.points[9 * p + c] - t.kp_3ds[slot * 24 + k * 3 + c]);
+        ASSERT_FLOAT_EQ(t.kp_targ_ofst[p * 24 + k * 3 + c],
+                        s.points[9 * p + c] - t.kp_3ds[slot * 24 + k * 3 + c]);
     EXPECT_FLOAT_EQ(t.point_t[p * 3 + 2], t.RTs[slot * 12 + 11]);
     // The point lies on its plate: in the object frame R^T (p - t) has z = 0. IP-Basic's median and
     // bilateral steps (FFB6D uses the filled depth everywhere) blend depths at the plate's edge, so only
@@ -130,8 +132,8 @@ TEST(YcbVideo, InputScaleScalesImagesAndIntrinsicsConsistently) {
   const auto root = testing::make_tiny_root("ds");
   DatasetOptions o = tiny_options(root);
   o.input_scale = 0.5;
-  o.num_points = 512;  // 32x24 = 768 pixels
-  o.neighbours.k = 4;  // 512 points leave 8 at the last layer
+  o.num_points = 512;    // 32x24 = 768 pixels
+  o.neighbours.k = 4;    // 512 points leave 8 at the last layer
   o.fill_holes = false;  // compare against the raw depth (IP-Basic would blend the plates' edges)
   o.neighbours.ds_rgb_stride = {2, 2, 2, 2};
   o.neighbours.up_rgb_stride = {2, 2, 1};
@@ -167,7 +169,8 @@ TEST(YcbVideo, AugmentationIsSeededAndPastesRealBackgrounds) {
   EXPECT_EQ(a.tables.cld_nei_idx[0].idx, b.tables.cld_nei_idx[0].idx);
   EXPECT_NE(a.rgb, c.rgb);
   // Background paste: a synthetic frame's label-0 pixels take a real frame's colour (object pixels black).
-  cv::Mat rgb(2, 2, CV_8UC3, cv::Scalar(9, 9, 9)), depth(2, 2, CV_32FC1, cv::Scalar(0)), lab(2, 2, CV_8UC1, cv::Scalar(0));
+  cv::Mat rgb(2, 2, CV_8UC3, cv::Scalar(9, 9, 9)), depth(2, 2, CV_32FC1, cv::Scalar(0)),
+      lab(2, 2, CV_8UC1, cv::Scalar(0));
   lab.at<uint8_t>(0, 0) = 3;
   depth.at<float>(0, 0) = 0.5f;
   cv::Mat brgb(2, 2, CV_8UC3, cv::Scalar(100, 110, 120)), bdepth(2, 2, CV_32FC1, cv::Scalar(0.9f)),
@@ -240,7 +243,8 @@ TEST(YcbVideoBadInput, EachCaseNamesTheFile) {
   DatasetOptions o = tiny_options(root);
   o.min_valid_points = 100000;
   o.frames = {ds.frame(5)};
-  fs::copy_file(root / "keypoints" / "006_mustard_bottle_8_kps.txt", root / "keypoints" / "006_mustard_bottle_corners.txt");
+  fs::copy_file(root / "keypoints" / "006_mustard_bottle_8_kps.txt",
+                root / "keypoints" / "006_mustard_bottle_corners.txt");
   YcbVideoDataset ds2(o);
   e = error_of(ds2, 0);
   EXPECT_NE(e.find("fewer than min_valid_points"), std::string::npos) << e;

@@ -1,6 +1,6 @@
 // Hand-made tiny YCB-layout datasets for the data tests, written with kg_data's own writers.
-// Scene: a background plane at z = 1 m and fronto-parallel square plates (model = a 0.2 m grid at z = 0 in the
-// object frame, rotated about the optical axis), so depth, labels and poses are exact by construction.
+// Scene: a background plane at z = 1 m and fronto-parallel square plates (model = a 0.2 m grid at z = 0 in
+// the object frame, rotated about the optical axis), so depth, labels and poses are exact by construction.
 #pragma once
 
 #include <atomic>
@@ -100,7 +100,8 @@ inline YcbMeta write_tiny_frame(const std::filesystem::path& root, const FrameId
                                 int colour_seed = 0) {
   const FramePaths fp = frame_paths(root, id);
   std::filesystem::create_directories(fp.color.parent_path());
-  cv::Mat rgb(sc.height, sc.width, CV_8UC3), depth(sc.height, sc.width, CV_16UC1), label(sc.height, sc.width, CV_8UC1);
+  cv::Mat rgb(sc.height, sc.width, CV_8UC3), depth(sc.height, sc.width, CV_16UC1),
+      label(sc.height, sc.width, CV_8UC1);
   for (int v = 0; v < sc.height; ++v)
     for (int u = 0; u < sc.width; ++u) {
       double z = sc.background_z;
@@ -108,13 +109,15 @@ inline YcbMeta write_tiny_frame(const std::filesystem::path& root, const FrameId
       for (const auto& o : sc.objects) {
         // Ray through the pixel meets the plate plane z = tz; object-frame coords by the inverse rotation.
         const double x = (u - sc.cx) * o.tz / sc.fx - o.tx, y = (v - sc.cy) * o.tz / sc.fy - o.ty;
-        const double xo = std::cos(o.angle) * x + std::sin(o.angle) * y, yo = -std::sin(o.angle) * x + std::cos(o.angle) * y;
+        const double xo = std::cos(o.angle) * x + std::sin(o.angle) * y,
+                     yo = -std::sin(o.angle) * x + std::cos(o.angle) * y;
         if (std::abs(xo) <= o.half && std::abs(yo) <= o.half && o.tz < z) z = o.tz, lab = o.cls;
       }
       depth.at<uint16_t>(v, u) = static_cast<uint16_t>(std::lround(z * sc.factor));
       label.at<uint8_t>(v, u) = static_cast<uint8_t>(lab);
-      rgb.at<cv::Vec3b>(v, u) = cv::Vec3b(static_cast<uint8_t>((u * 4 + colour_seed) % 256),
-                                          static_cast<uint8_t>((v * 5 + lab * 40) % 256), static_cast<uint8_t>(lab * 10));
+      rgb.at<cv::Vec3b>(v, u) =
+          cv::Vec3b(static_cast<uint8_t>((u * 4 + colour_seed) % 256),
+                    static_cast<uint8_t>((v * 5 + lab * 40) % 256), static_cast<uint8_t>(lab * 10));
     }
   if (sc.holes) {
     for (int v = 20; v < 22; ++v)

@@ -15,11 +15,11 @@
 #include "core/random.h"
 #include "data/synth/dataset_writer.h"
 #include "data/ycb_video.h"
-#include "test_util.h"
 #include "model/checkpoint.h"
-#include "tiny_synth_dataset.h"
 #include "model/config.h"
 #include "model/net_factory.h"
+#include "test_util.h"
+#include "tiny_synth_dataset.h"
 
 namespace kg::eval::model_test {
 
@@ -55,7 +55,8 @@ inline const TinyModel& tiny_model() {
     Generator gen(5);
     t.net = model::make_net(t.cfg, gen);
     const data::YcbVideoDataset ds(model::dataset_options(t.cfg, "val", false));
-    t.net->set_model_keypoints(model::model_keypoints_tensor(ds, t.cfg.model.n_classes, t.cfg.model.n_keypoints));
+    t.net->set_model_keypoints(
+        model::model_keypoints_tensor(ds, t.cfg.model.n_classes, t.cfg.model.n_keypoints));
     t.net->eval();
     model::Checkpoint ck;
     ck.model = t.net->state_dict();

@@ -25,8 +25,8 @@ TEST(Baseline, CentroidOfLabelledDepthPixels) {
   depth(cv::Rect(10, 20, 30, 10)).setTo(8000);  // 0.8 m
   label(cv::Rect(100, 50, 11, 11)).setTo(5);    // u 100..110, v 50..60, depth 1.0 m except a hole
   depth(cv::Rect(100, 50, 11, 11)).setTo(10000);
-  depth.at<uint16_t>(50, 100) = 0;              // a hole is ignored
-  label(cv::Rect(0, 100, 5, 5)).setTo(7);       // class 7 has no valid depth: no row
+  depth.at<uint16_t>(50, 100) = 0;         // a hole is ignored
+  label(cv::Rect(0, 100, 5, 5)).setTo(7);  // class 7 has no valid depth: no row
   data::write_label_png(p.label, label);
   data::write_depth_png(p.depth, depth);
   data::write_split_list(dir.path / "list.txt", {id}, true);

@@ -35,7 +35,8 @@ void expect_error(const std::string& text, const std::vector<std::string>& needl
     FAIL() << "no error for:\n" << text;
   } catch (const kg::Error& e) {
     const std::string msg = e.what();
-    for (const std::string& n : needles) EXPECT_NE(msg.find(n), std::string::npos) << "missing '" << n << "' in: " << msg;
+    for (const std::string& n : needles)
+      EXPECT_NE(msg.find(n), std::string::npos) << "missing '" << n << "' in: " << msg;
   }
 }
 
@@ -90,10 +91,12 @@ TEST(BopCsv, WrongColumnCountNamesLine) {
 TEST(BopCsv, NonNumericFieldNamesLineAndField) {
   expect_error(std::string(kGood) + kGood + "48,x,1,0.9,1 0 0 0 1 0 0 0 1,10 20 800,0.08\n",
                {"preds.csv:3:", "im_id", "'x'"});
-  expect_error(std::string(kGood) + "48,1,2,high,1 0 0 0 1 0 0 0 1,10 20 800,0.08\n", {"preds.csv:2:", "score"});
+  expect_error(std::string(kGood) + "48,1,2,high,1 0 0 0 1 0 0 0 1,10 20 800,0.08\n",
+               {"preds.csv:2:", "score"});
   expect_error(std::string(kGood) + "48,1,2,0.5,1 0 0 0 1 0 0 0,10 20 800,0.08\n",
                {"preds.csv:2:", "field R", "expected 9", "got 8"});
-  expect_error(std::string(kGood) + "48,1,2,0.5,1 0 0 0 1 0 0 0 1,10 20 8o0,0.08\n", {"preds.csv:2:", "field t"});
+  expect_error(std::string(kGood) + "48,1,2,0.5,1 0 0 0 1 0 0 0 1,10 20 8o0,0.08\n",
+               {"preds.csv:2:", "field t"});
   expect_error(std::string(kGood) + "48,1,2,nan,1 0 0 0 1 0 0 0 1,10 20 800,0.08\n",
                {"preds.csv:2:", "not a finite number"});
   expect_error(std::string(kGood) + "48,1.5,2,1,1 0 0 0 1 0 0 0 1,10 20 800,0.08\n",

@@ -19,10 +19,12 @@ using kg::eval::test::turn;
 
 namespace {
 
-// An asymmetric-looking set of points with a 180 deg symmetry about z: (x, y, z) and (-x, -y, z) both present.
+// An asymmetric-looking set of points with a 180 deg symmetry about z: (x, y, z) and (-x, -y, z) both
+// present.
 ModelCloud symmetric_about_z() {
   ModelCloud m(6, 3);
-  m << 0.05, 0.01, 0.02, -0.05, -0.01, 0.02, 0.02, -0.03, -0.01, -0.02, 0.03, -0.01, 0.0, 0.04, 0.03, 0.0, -0.04, 0.03;
+  m << 0.05, 0.01, 0.02, -0.05, -0.01, 0.02, 0.02, -0.03, -0.01, -0.02, 0.03, -0.01, 0.0, 0.04, 0.03, 0.0,
+      -0.04, 0.03;
   return m;
 }
 
@@ -89,7 +91,7 @@ TEST(BopMetrics, MssdAndMspdOfASymmetryAndOfAKnownTranslation) {
 
 TEST(BopMetrics, DistanceImage) {
   cv::Mat d(480, 640, CV_32F, cv::Scalar(0));
-  d.at<float>(240, 320) = 1.0f;  // at the principal point: distance = depth
+  d.at<float>(240, 320) = 1.0f;        // at the principal point: distance = depth
   d.at<float>(240, 820 - 320) = 2.0f;  // u = 500: x = (500 - 320) / 500 * 2 = 0.72
   const cv::Mat dist = depth_to_distance(d, camera());
   EXPECT_DOUBLE_EQ(dist.at<double>(240, 320), 1.0);
@@ -113,8 +115,8 @@ TEST(BopMetrics, VsdOfKnownVisibleSurfaces) {
   cv::Mat shifted(20, 20, CV_64F, cv::Scalar(0));
   shifted(cv::Rect(5, 0, 10, 10)).setTo(1.0);
   for (double e : vsd(test, shifted, gt, K, 0.015, taus, 0.1)) EXPECT_NEAR(e, 100.0 / 150.0, 1e-12);
-  // 1 cm farther on the same pixels (within delta: still visible): the distance differences are 1.0-1.0001 cm,
-  // 0.10 of the 10 cm diameter: a cost at taus 0.05 and 0.10, none from 0.15 on.
+  // 1 cm farther on the same pixels (within delta: still visible): the distance differences are 1.0-1.0001
+  // cm, 0.10 of the 10 cm diameter: a cost at taus 0.05 and 0.10, none from 0.15 on.
   cv::Mat farther = gt * 1.01;
   const std::vector<double> ef = vsd(test, farther, gt, K, 0.015, taus, 0.1);
   EXPECT_NEAR(ef[0], 1.0, 1e-12);
@@ -123,7 +125,8 @@ TEST(BopMetrics, VsdOfKnownVisibleSurfaces) {
   // Behind the measured surface by more than delta (occluded) and not where the truth is: invisible.
   cv::Mat behind(20, 20, CV_64F, cv::Scalar(0));
   behind(cv::Rect(10, 10, 5, 5)).setTo(2.5);
-  for (double e : vsd(test, behind, gt, K, 0.015, taus, 0.1)) EXPECT_NEAR(e, 1.0, 1e-12) << "only the truth's";
+  for (double e : vsd(test, behind, gt, K, 0.015, taus, 0.1))
+    EXPECT_NEAR(e, 1.0, 1e-12) << "only the truth's";
   // Nothing visible at all scores 1.
   const cv::Mat none(20, 20, CV_64F, cv::Scalar(0));
   for (double e : vsd(test, none, none, K, 0.015, taus, 0.1)) EXPECT_EQ(e, 1.0);
@@ -135,7 +138,8 @@ TEST(BopMetrics, AverageRecall) {
   EXPECT_DOUBLE_EQ(average_recall({0.01, 0.2, inf}, {0.05, 0.3}), (1.0 / 3 + 2.0 / 3) / 2);
   EXPECT_DOUBLE_EQ(average_recall({0.05}, {0.05}), 0.0) << "correct means strictly below the threshold";
   EXPECT_DOUBLE_EQ(average_recall({}, {0.05}), 0.0);
-  EXPECT_DOUBLE_EQ(average_recall_vsd({{0.01, 0.4}, {inf, inf}}, {0.05, 0.5}), ((0.5 + 0.5) / 2 + (0 + 0.5) / 2) / 2);
+  EXPECT_DOUBLE_EQ(average_recall_vsd({{0.01, 0.4}, {inf, inf}}, {0.05, 0.5}),
+                   ((0.5 + 0.5) / 2 + (0 + 0.5) / 2) / 2);
   EXPECT_THROW(average_recall_vsd({{0.1}, {0.1, 0.2}}, {0.3}), kg::Error);
   EXPECT_EQ(bop19_fraction_thresholds().size(), 10u);
   EXPECT_DOUBLE_EQ(bop19_fraction_thresholds().back(), 0.5);

@@ -1,4 +1,5 @@
-// kgpose_eval end to end, as a subprocess on a tiny YCB-Video-layout root built with the data layer's writers.
+// kgpose_eval end to end, as a subprocess on a tiny YCB-Video-layout root built with the data layer's
+// writers.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -98,8 +99,9 @@ TEST_F(EvalMain, PredictionsFileMatchesInMemoryScoring) {
       if (f == 1 && k == 1) continue;  // 0048/000002 class 5: missed
       PosePrediction p;
       p.class_id = o.class_id;
-      p.pose.R = o.pose.R * Eigen::AngleAxisd(0.05 * (1 + static_cast<double>(k)), Eigen::Vector3d::UnitY())
-                                .toRotationMatrix();
+      p.pose.R =
+          o.pose.R *
+          Eigen::AngleAxisd(0.05 * (1 + static_cast<double>(k)), Eigen::Vector3d::UnitY()).toRotationMatrix();
       p.pose.t = o.pose.t + Eigen::Vector3d(0.004 * static_cast<double>(f), 0.002, 0.0);
       p.score = 0.9;
       expected[f].push_back(p);
@@ -184,19 +186,23 @@ TEST_F(EvalMain, MissingDatasetPartsAreNamed) {
 // Model evaluation itself is tested in test_model_predict.cpp; here only the mode checks.
 TEST_F(EvalMain, MissingCheckpointAndNoModeAreErrors) {
   const fs::path missing = dir.path / "runs" / "x";
-  const RunResult r = run_eval("--config configs/ycb.yaml --checkpoint " + q(missing) + " --dataset " + q(root));
+  const RunResult r =
+      run_eval("--config configs/ycb.yaml --checkpoint " + q(missing) + " --dataset " + q(root));
   EXPECT_EQ(r.rc, 1);
   EXPECT_NE(r.output.find(missing.string()), std::string::npos) << r.output;
   const RunResult none = run_eval("--dataset " + q(root));
   EXPECT_EQ(none.rc, 1);
-  EXPECT_NE(none.output.find("exactly one of --checkpoint DIR, --untrained, --predictions"), std::string::npos) << none.output;
+  EXPECT_NE(none.output.find("exactly one of --checkpoint DIR, --untrained, --predictions"),
+            std::string::npos)
+      << none.output;
   // The oracle changes the network's input: with a predictions file it would be silently ignored.
   const RunResult oracle = run_eval("--gt --gt-segments --dataset " + q(root));
   EXPECT_EQ(oracle.rc, 1);
   EXPECT_NE(oracle.output.find("--gt-segments needs --checkpoint DIR"), std::string::npos) << oracle.output;
 }
 
-// The trainer's path: models already loaded as data::ObjectModelSet, ground truth in memory, no files written.
+// The trainer's path: models already loaded as data::ObjectModelSet, ground truth in memory, no files
+// written.
 TEST_F(EvalMain, InMemoryScoringFromObjectModelSet) {
   const DatasetGt gt = load_dataset_gt(root, "keyframe");
   kg::data::ModelPaths paths;

@@ -1,5 +1,6 @@
-// ICP refinement of a pose on a segment's depth points: convergence from a wrong start on a partial, noisy view
-// with outliers, its stopping rules and errors, the segment's points from the dense pixels, and the config keys.
+// ICP refinement of a pose on a segment's depth points: convergence from a wrong start on a partial, noisy
+// view with outliers, its stopping rules and errors, the segment's points from the dense pixels, and the
+// config keys.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -9,14 +10,14 @@
 
 #include "core/check.h"
 #include "core/tensor.h"
+#include "data/synth/dataset_writer.h"
 #include "eval/baseline.h"
 #include "eval/dataset_gt.h"
 #include "eval/icp.h"
 #include "eval/model_predict.h"
-#include "data/synth/dataset_writer.h"
+#include "model/config.h"
 #include "test_util.h"
 #include "tiny_root.h"
-#include "model/config.h"
 
 using namespace kg::eval;
 using Eigen::Matrix3d;
@@ -29,7 +30,8 @@ double angle_deg(const Matrix3d& a, const Matrix3d& b) {
   return Eigen::AngleAxisd(a * b.transpose()).angle() * 180.0 / M_PI;
 }
 
-// The surface of an asymmetric object: a 12 x 8 x 5 cm box with a 3 x 3 x 4 cm block on one corner of its top.
+// The surface of an asymmetric object: a 12 x 8 x 5 cm box with a 3 x 3 x 4 cm block on one corner of its
+// top.
 ModelCloud lumpy_box(int n, uint32_t seed) {
   std::mt19937 g(seed);
   std::uniform_real_distribution<double> u(0, 1);
@@ -143,29 +145,35 @@ TEST(Icp, ErrorsNameTheBadInput) {
   const ModelPoints model(lumpy_box(200, 8));
   const Pose ok = true_pose();
   const std::vector<Vector3d> scene = visible_side(model.points(), ok, 9);
-  EXPECT_NE(kg::test::error_message([&] { refine_icp(ModelPoints(), scene, ok, thirty_iterations()); })
-                .find("no points"),
+  EXPECT_NE(kg::test::error_message([&] {
+              refine_icp(ModelPoints(), scene, ok, thirty_iterations());
+            }).find("no points"),
             std::string::npos);
   Pose bad = ok;
   bad.t.x() = std::nan("");
-  EXPECT_NE(kg::test::error_message([&] { refine_icp(model, scene, bad, thirty_iterations()); }).find("initial pose"),
+  EXPECT_NE(kg::test::error_message([&] {
+              refine_icp(model, scene, bad, thirty_iterations());
+            }).find("initial pose"),
             std::string::npos);
   std::vector<Vector3d> nan_scene = scene;
   nan_scene[3].y() = INFINITY;
-  EXPECT_NE(kg::test::error_message([&] { refine_icp(model, nan_scene, ok, thirty_iterations()); })
-                .find("scene point 3"),
+  EXPECT_NE(kg::test::error_message([&] {
+              refine_icp(model, nan_scene, ok, thirty_iterations());
+            }).find("scene point 3"),
             std::string::npos);
   IcpOptions o = thirty_iterations();
   o.max_distance = 0.001;  // below min_distance
-  EXPECT_NE(kg::test::error_message([&] { refine_icp(model, scene, ok, o); }).find("max_distance"), std::string::npos);
+  EXPECT_NE(kg::test::error_message([&] { refine_icp(model, scene, ok, o); }).find("max_distance"),
+            std::string::npos);
 }
 
 TEST(Icp, SegmentPointsAreTheDensePixelsOfTheClass) {
-  // B = 1, N = 3 sampled points labelled {2, 0, 2}; P = 4 pixels, nearest {0, 1, -1, 2}: pixels 0 and 3 belong to
-  // class 2 (pixel 2 has no depth).
+  // B = 1, N = 3 sampled points labelled {2, 0, 2}; P = 4 pixels, nearest {0, 1, -1, 2}: pixels 0 and 3
+  // belong to class 2 (pixel 2 has no depth).
   kg::nn::kgpose::KGposeInputs in;
   in.points = kg::from_vector<float>({1, 1, 1, 0, 0, 0, 2, 2, 2}, {1, 3, 3});
-  in.dense_points = kg::from_vector<float>({10, 11, 12, 1, 20, 21, 22, 1, 30, 31, 32, 1, 40, 41, 42, 1}, {1, 4, 4});
+  in.dense_points =
+      kg::from_vector<float>({10, 11, 12, 1, 20, 21, 22, 1, 30, 31, 32, 1, 40, 41, 42, 1}, {1, 4, 4});
   in.dense_nearest = kg::from_vector<int64_t>({0, 1, -1, 2}, {1, 4});
   const kg::Tensor labels = kg::from_vector<int64_t>({2, 0, 2}, {1, 3});
   const std::vector<Vector3d> d = segment_points(in, labels, 0, 2);
@@ -179,7 +187,8 @@ TEST(Icp, SegmentPointsAreTheDensePixelsOfTheClass) {
   ASSERT_EQ(s.size(), 2u);
   EXPECT_EQ(s[1], Vector3d(2, 2, 2));
   EXPECT_TRUE(segment_points(in, labels, 0, 5).empty());
-  EXPECT_NE(kg::test::error_message([&] { segment_points(in, labels, 1, 2); }).find("0 <= b < B"), std::string::npos);
+  EXPECT_NE(kg::test::error_message([&] { segment_points(in, labels, 1, 2); }).find("0 <= b < B"),
+            std::string::npos);
 }
 
 TEST(Icp, RefineDetectionsMovesTheDetectionsAndCountsThoseWithoutModel) {
@@ -220,16 +229,19 @@ TEST(Icp, RefineDetectionsMovesTheDetectionsAndCountsThoseWithoutModel) {
 }
 
 TEST(Icp, ConfigKeysAreReadAndChecked) {
-  const kg::model::Config c = kg::model::parse_config("", "<t>", {"eval.icp_iterations=20", "eval.icp_max_distance=0.03"});
+  const kg::model::Config c =
+      kg::model::parse_config("", "<t>", {"eval.icp_iterations=20", "eval.icp_max_distance=0.03"});
   const IcpOptions o = icp_options(c);
   EXPECT_EQ(o.iterations, 20);
   EXPECT_DOUBLE_EQ(o.max_distance, 0.03);
   EXPECT_EQ(icp_options(kg::model::Config{}).iterations, 0) << "the paper's pipeline has no refinement";
-  EXPECT_NE(kg::test::error_message([] { kg::model::parse_config("", "<t>", {"eval.icp_iterations=-1"}); })
-                .find("eval.icp_iterations"),
+  EXPECT_NE(kg::test::error_message([] {
+              kg::model::parse_config("", "<t>", {"eval.icp_iterations=-1"});
+            }).find("eval.icp_iterations"),
             std::string::npos);
-  EXPECT_NE(kg::test::error_message([] { kg::model::parse_config("", "<t>", {"eval.icp_max_distance=0.001"}); })
-                .find("eval.icp_max_distance"),
+  EXPECT_NE(kg::test::error_message([] {
+              kg::model::parse_config("", "<t>", {"eval.icp_max_distance=0.001"});
+            }).find("eval.icp_max_distance"),
             std::string::npos);
 }
 
@@ -255,9 +267,9 @@ double mean_adds(const std::vector<BopEstimate>& rows, const DatasetGt& gt, cons
 }  // namespace
 
 TEST(Icp, TheBaselineRefinedOnRenderedDepthLiesOnTheSurfaces) {
-  // Rendered frames of the generator (12 objects at 160 x 120): the centroid of an object's visible pixels lies
-  // in front of its centre and the identity is any rotation; ICP on the same pixels brings the model onto the
-  // surface seen, which ADD-S measures.
+  // Rendered frames of the generator (12 objects at 160 x 120): the centroid of an object's visible pixels
+  // lies in front of its centre and the identity is any rotation; ICP on the same pixels brings the model
+  // onto the surface seen, which ADD-S measures.
   kg::test::TempDir dir("icp_baseline");
   kg::data::synth::SynthOptions o;
   o.out = dir.path / "root";

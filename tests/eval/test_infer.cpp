@@ -14,12 +14,12 @@
 #include "data/sample.h"
 #include "data/ycb_meta.h"
 #include "data/ycb_split.h"
-#include "nn/kgpose/kgpose_net.h"
 #include "eval/frame_preprocess.h"
 #include "eval/infer_runner.h"
 #include "eval/overlay.h"
-#include "model_fixture.h"
 #include "model/batch_tensors.h"
+#include "model_fixture.h"
+#include "nn/kgpose/kgpose_net.h"
 
 using namespace kg;
 using namespace kg::eval;
@@ -48,7 +48,8 @@ void expect_same_sample(const data::Sample& a, const data::Sample& b) {
     EXPECT_EQ(a.tables.r2p_ds_nei_idx[i].idx, b.tables.r2p_ds_nei_idx[i].idx) << i;
     EXPECT_EQ(a.tables.p2r_ds_nei_idx[i].idx, b.tables.p2r_ds_nei_idx[i].idx) << i;
   }
-  for (size_t j = 0; j < 3; ++j) EXPECT_EQ(a.tables.r2p_up_nei_idx[j].idx, b.tables.r2p_up_nei_idx[j].idx) << j;
+  for (size_t j = 0; j < 3; ++j)
+    EXPECT_EQ(a.tables.r2p_up_nei_idx[j].idx, b.tables.r2p_up_nei_idx[j].idx) << j;
 }
 
 }  // namespace
@@ -83,17 +84,20 @@ TEST(FramePreprocess, IntrinsicsAndScaleParsing) {
   EXPECT_DOUBLE_EQ(K(1, 2), 241.3109);
   EXPECT_DOUBLE_EQ(K(2, 2), 1.0);
   for (const char* bad : {"1,2,3", "1,2,3,4,5", "a,2,3,4", "0,1,2,3", "1,2,3,4x"})
-    EXPECT_NE(kg::test::error_message([&] { parse_intrinsics(bad); }).find("--intrinsics"), std::string::npos) << bad;
+    EXPECT_NE(kg::test::error_message([&] { parse_intrinsics(bad); }).find("--intrinsics"), std::string::npos)
+        << bad;
 
   EXPECT_DOUBLE_EQ(fit_input_scale(640, 480, 160, 120, 0.25, "c.png"), 0.25);
   EXPECT_DOUBLE_EQ(fit_input_scale(320, 240, 160, 120, 0.25, "c.png"), 0.5);  // same aspect, other size
   EXPECT_DOUBLE_EQ(fit_input_scale(160, 120, 160, 120, 0.25, "c.png"), 1.0);
-  const std::string msg = kg::test::error_message([] { fit_input_scale(640, 360, 160, 120, 0.25, "cam.png"); });
+  const std::string msg =
+      kg::test::error_message([] { fit_input_scale(640, 360, 160, 120, 0.25, "cam.png"); });
   EXPECT_NE(msg.find("cam.png"), std::string::npos) << msg;
   EXPECT_NE(msg.find("640x360"), std::string::npos) << msg;
   EXPECT_NE(msg.find("640x480"), std::string::npos) << msg;
-  EXPECT_NE(kg::test::error_message([] { fit_input_scale(80, 60, 160, 120, 1.0, "small.png"); }).find("small.png"),
-            std::string::npos);
+  EXPECT_NE(
+      kg::test::error_message([] { fit_input_scale(80, 60, 160, 120, 1.0, "small.png"); }).find("small.png"),
+      std::string::npos);
 }
 
 TEST(FramePreprocess, CentreCropToTheModelsAspectRatio) {
@@ -105,10 +109,10 @@ TEST(FramePreprocess, CentreCropToTheModelsAspectRatio) {
   };
   expect_rect(centre_crop_to_aspect(1280, 720, 640, 480), 160, 0, 960, 720);  // 16:9 RealSense colour
   expect_rect(centre_crop_to_aspect(848, 480, 640, 480), 104, 0, 640, 480);
-  expect_rect(centre_crop_to_aspect(640, 480, 640, 480), 0, 0, 640, 480);     // already 4:3: whole image
+  expect_rect(centre_crop_to_aspect(640, 480, 640, 480), 0, 0, 640, 480);  // already 4:3: whole image
   expect_rect(centre_crop_to_aspect(1280, 960, 640, 480), 0, 0, 1280, 960);
-  expect_rect(centre_crop_to_aspect(480, 640, 640, 480), 0, 140, 480, 360);   // portrait: rows cut
-  expect_rect(centre_crop_to_aspect(641, 480, 640, 480), 0, 0, 640, 480);     // one column too many: cut
+  expect_rect(centre_crop_to_aspect(480, 640, 640, 480), 0, 140, 480, 360);  // portrait: rows cut
+  expect_rect(centre_crop_to_aspect(641, 480, 640, 480), 0, 0, 640, 480);    // one column too many: cut
   // The crop then fits the model's input exactly.
   const CropRect r = centre_crop_to_aspect(1920, 1080, 640, 480);
   EXPECT_NO_THROW(fit_input_scale(r.width, r.height, 640, 480, 1.0, "frame"));
@@ -175,8 +179,8 @@ class InferMain : public ::testing::Test {
 
 TEST_F(InferMain, WritesJsonAndOverlay) {
   const fs::path out = dir.path / "out";
-  const mt::ProgramResult r = mt::run_program("kgpose_infer", base() + " --meta " + mt::quoted(paths.meta) +
-                                                                     " --out " + mt::quoted(out));
+  const mt::ProgramResult r = mt::run_program(
+      "kgpose_infer", base() + " --meta " + mt::quoted(paths.meta) + " --out " + mt::quoted(out));
   ASSERT_EQ(r.rc, 0) << r.output;
   const auto j = nlohmann::json::parse(read_text_file(out / "poses.json"));
   EXPECT_EQ(j["depth_scale"].get<double>(), 10000.0);  // the synthetic meta's factor_depth
@@ -222,7 +226,8 @@ TEST_F(InferMain, WritesJsonAndOverlay) {
 TEST_F(InferMain, IcpRefinementIsSwitchedOnByTheConfigKey) {
   const std::string meta = " --meta " + mt::quoted(paths.meta);
   const mt::ProgramResult plain = mt::run_program("kgpose_infer", base() + meta);
-  const mt::ProgramResult icp = mt::run_program("kgpose_infer", base() + meta + " --set eval.icp_iterations=20");
+  const mt::ProgramResult icp =
+      mt::run_program("kgpose_infer", base() + meta + " --set eval.icp_iterations=20");
   ASSERT_EQ(plain.rc, 0) << plain.output;
   ASSERT_EQ(icp.rc, 0) << icp.output;
   auto json_of = [](const std::string& out) {
@@ -239,15 +244,16 @@ TEST_F(InferMain, IcpRefinementIsSwitchedOnByTheConfigKey) {
   EXPECT_GE(b["unrefined_detections"].get<int64_t>(), 0);
   // A root without any model points is named (--models must hold models/).
   fs::create_directories(dir.path / "empty" / "models");
-  const mt::ProgramResult no_models = mt::run_program(
-      "kgpose_infer", base() + meta + " --set eval.icp_iterations=20 --models " + mt::quoted(dir.path / "empty"));
+  const mt::ProgramResult no_models =
+      mt::run_program("kgpose_infer", base() + meta + " --set eval.icp_iterations=20 --models " +
+                                          mt::quoted(dir.path / "empty"));
   EXPECT_NE(no_models.rc, 0);
   EXPECT_NE(no_models.output.find("points.xyz"), std::string::npos) << no_models.output;
 }
 
 // A frame of another aspect ratio: the model's 80x64 frame inside a 120x64 canvas of other content, with the
-// principal point 20 pixels further right. --crop center cuts exactly the frame back out, so the poses are the
-// same to the last bit as the frame's own; without --crop the error points to it.
+// principal point 20 pixels further right. --crop center cuts exactly the frame back out, so the poses are
+// the same to the last bit as the frame's own; without --crop the error points to it.
 TEST_F(InferMain, CropCenterFindsTheSamePosesInAWiderFrame) {
   const cv::Mat color = data::read_color_png(paths.color);
   const cv::Mat depth = data::read_depth_png(paths.depth, {color.cols, color.rows});
@@ -286,7 +292,8 @@ TEST_F(InferMain, CropCenterFindsTheSamePosesInAWiderFrame) {
 
 // A depth scale 10x off: too small a scale (a YCB-Video PNG read as millimetres) puts the scene beyond hole
 // filling's 3 m, and the error says what the median depth was and which scales are usual; too large a scale
-// (millimetres read as YCB's 10000) still runs, with a warning in the JSON and on stderr. The right scale warns not.
+// (millimetres read as YCB's 10000) still runs, with a warning in the JSON and on stderr. The right scale
+// warns not.
 TEST_F(InferMain, DepthScaleMistakesAreNamed) {
   const std::string args = base() + " --intrinsics 100,100,40,32";
   const auto json_of = [](const mt::ProgramResult& r) {
@@ -323,8 +330,8 @@ TEST_F(InferMain, BadInputsNameTheFile) {
   // Missing checkpoint.
   const fs::path nock = dir.path / "missing_ck";
   mt::ProgramResult r = mt::run_program(
-      "kgpose_infer", "--checkpoint " + mt::quoted(nock) + " --color " + mt::quoted(paths.color) + " --depth " +
-                          mt::quoted(paths.depth) + " --intrinsics 100,100,40,32");
+      "kgpose_infer", "--checkpoint " + mt::quoted(nock) + " --color " + mt::quoted(paths.color) +
+                          " --depth " + mt::quoted(paths.depth) + " --intrinsics 100,100,40,32");
   EXPECT_EQ(r.rc, 1);
   EXPECT_NE(r.output.find(nock.string()), std::string::npos) << r.output;
 
@@ -332,8 +339,8 @@ TEST_F(InferMain, BadInputsNameTheFile) {
   const fs::path d8 = dir.path / "depth8.png";
   data::write_color_png(d8, cv::Mat(64, 80, CV_8UC3, cv::Scalar(1, 2, 3)));
   r = mt::run_program("kgpose_infer", "--checkpoint " + mt::quoted(m.checkpoint) + " --color " +
-                                            mt::quoted(paths.color) + " --depth " + mt::quoted(d8) +
-                                            " --intrinsics 100,100,40,32");
+                                          mt::quoted(paths.color) + " --depth " + mt::quoted(d8) +
+                                          " --intrinsics 100,100,40,32");
   EXPECT_EQ(r.rc, 1);
   EXPECT_NE(r.output.find(d8.string()), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("16"), std::string::npos) << r.output;
@@ -342,16 +349,16 @@ TEST_F(InferMain, BadInputsNameTheFile) {
   const fs::path dsmall = dir.path / "depth_small.png";
   data::write_depth_png(dsmall, cv::Mat(32, 40, CV_16UC1, cv::Scalar(5000)));
   r = mt::run_program("kgpose_infer", "--checkpoint " + mt::quoted(m.checkpoint) + " --color " +
-                                            mt::quoted(paths.color) + " --depth " + mt::quoted(dsmall) +
-                                            " --intrinsics 100,100,40,32");
+                                          mt::quoted(paths.color) + " --depth " + mt::quoted(dsmall) +
+                                          " --intrinsics 100,100,40,32");
   EXPECT_EQ(r.rc, 1);
   EXPECT_NE(r.output.find(dsmall.string()), std::string::npos) << r.output;
 
   // Missing colour file.
   const fs::path nocolor = dir.path / "no_color.png";
   r = mt::run_program("kgpose_infer", "--checkpoint " + mt::quoted(m.checkpoint) + " --color " +
-                                            mt::quoted(nocolor) + " --depth " + mt::quoted(paths.depth) +
-                                            " --intrinsics 100,100,40,32");
+                                          mt::quoted(nocolor) + " --depth " + mt::quoted(paths.depth) +
+                                          " --intrinsics 100,100,40,32");
   EXPECT_EQ(r.rc, 1);
   EXPECT_NE(r.output.find(nocolor.string()), std::string::npos) << r.output;
 
@@ -359,16 +366,16 @@ TEST_F(InferMain, BadInputsNameTheFile) {
   const fs::path dzero = dir.path / "depth_zero.png";
   data::write_depth_png(dzero, cv::Mat::zeros(64, 80, CV_16UC1));
   r = mt::run_program("kgpose_infer", "--checkpoint " + mt::quoted(m.checkpoint) + " --color " +
-                                            mt::quoted(paths.color) + " --depth " + mt::quoted(dzero) +
-                                            " --intrinsics 100,100,40,32");
+                                          mt::quoted(paths.color) + " --depth " + mt::quoted(dzero) +
+                                          " --intrinsics 100,100,40,32");
   EXPECT_EQ(r.rc, 1);
   EXPECT_NE(r.output.find(dzero.string()), std::string::npos) << r.output;
   const fs::path wide = dir.path / "wide.png", wide_d = dir.path / "wide_d.png";
   data::write_color_png(wide, cv::Mat(64, 120, CV_8UC3, cv::Scalar(9, 9, 9)));
   data::write_depth_png(wide_d, cv::Mat(64, 120, CV_16UC1, cv::Scalar(8000)));
   r = mt::run_program("kgpose_infer", "--checkpoint " + mt::quoted(m.checkpoint) + " --color " +
-                                            mt::quoted(wide) + " --depth " + mt::quoted(wide_d) +
-                                            " --intrinsics 100,100,60,32");
+                                          mt::quoted(wide) + " --depth " + mt::quoted(wide_d) +
+                                          " --intrinsics 100,100,60,32");
   EXPECT_EQ(r.rc, 1);
   EXPECT_NE(r.output.find(wide.string()), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("80x64"), std::string::npos) << r.output;

@@ -93,7 +93,8 @@ TEST(PredictSplit, MaxFramesBatchesAndEvaluateModel) {
   opt.batch_size = 2;  // a full batch and a final batch of one
   const SplitPredictions p = predict_split(*m.net, m.cfg, "train", opt);
   ASSERT_EQ(p.ids.size(), 3u);
-  const std::vector<data::FrameId> train = data::read_split_list(mt::synth_root() / "image_sets" / "train.txt");
+  const std::vector<data::FrameId> train =
+      data::read_split_list(mt::synth_root() / "image_sets" / "train.txt");
   for (size_t i = 0; i < 3; ++i) EXPECT_EQ(p.ids[i], train[i]);
 
   const EvalSummary s = evaluate_model(*m.net, m.cfg, "train", opt);
@@ -121,7 +122,8 @@ TEST(PredictSplit, FrameWithoutDepthCountsAsMisses) {
   ASSERT_EQ(p.ids.size(), val.size());
   EXPECT_EQ(p.depth_failures, 1);
   ASSERT_EQ(p.depth_failure_messages.size(), 1u);
-  EXPECT_NE(p.depth_failure_messages[0].find(depth.string()), std::string::npos) << p.depth_failure_messages[0];
+  EXPECT_NE(p.depth_failure_messages[0].find(depth.string()), std::string::npos)
+      << p.depth_failure_messages[0];
   EXPECT_TRUE(p.predictions[0].empty());
   EXPECT_EQ(p.seconds[0], 0.0);
   const std::vector<InstanceScore> scores = score_frames(p.gt, p.predictions, p.models);
@@ -190,7 +192,8 @@ TEST(EvalCheckpoint, EndToEndAndCsvRoundTrip) {
   const std::vector<BopEstimate> rows = read_bop_csv(out / "predictions.csv");
   std::map<std::tuple<int, int, int>, const PosePrediction*> expect;
   for (size_t i = 0; i < p.ids.size(); ++i)
-    for (const PosePrediction& d : p.predictions[i]) expect[{p.ids[i].sequence, p.ids[i].frame, d.class_id}] = &d;
+    for (const PosePrediction& d : p.predictions[i])
+      expect[{p.ids[i].sequence, p.ids[i].frame, d.class_id}] = &d;
   ASSERT_EQ(rows.size(), expect.size());
   for (const BopEstimate& e : rows) {
     auto it = expect.find({e.scene_id, e.im_id, e.obj_id});
@@ -216,10 +219,9 @@ TEST(EvalCheckpoint, EndToEndAndCsvRoundTrip) {
 
   // Scoring the written CSV through --predictions gives the same report.
   const fs::path again = dir.path / "again.json";
-  const mt::ProgramResult r2 =
-      mt::run_program("kgpose_eval", "--predictions " + mt::quoted(out / "predictions.csv") + " --dataset " +
-                                           mt::quoted(mt::synth_root()) + " --split val --out " +
-                                           mt::quoted(again));
+  const mt::ProgramResult r2 = mt::run_program(
+      "kgpose_eval", "--predictions " + mt::quoted(out / "predictions.csv") + " --dataset " +
+                         mt::quoted(mt::synth_root()) + " --split val --out " + mt::quoted(again));
   ASSERT_EQ(r2.rc, 0) << r2.output;
   const auto a = nlohmann::json::parse(read_text_file(out / "report.json"));
   const auto b = nlohmann::json::parse(read_text_file(again));
@@ -259,25 +261,27 @@ TEST(EvalCheckpoint, UntrainedIsTheNetworkTrainingStartsFrom) {
   ck.state.config_yaml = model::config_to_yaml(cfg);
   model::save_checkpoint(dir.path / "ck", ck);
   const fs::path a = dir.path / "untrained.json", b = dir.path / "ck.json";
-  const mt::ProgramResult ru =
-      mt::run_program("kgpose_eval", "--untrained --config " + mt::quoted(yaml) + " --split val --out " + mt::quoted(a));
+  const mt::ProgramResult ru = mt::run_program(
+      "kgpose_eval", "--untrained --config " + mt::quoted(yaml) + " --split val --out " + mt::quoted(a));
   ASSERT_EQ(ru.rc, 0) << ru.output;
   EXPECT_NE(ru.output.find("untrained network of"), std::string::npos) << ru.output;
-  const mt::ProgramResult rc =
-      mt::run_program("kgpose_eval", "--checkpoint " + mt::quoted(dir.path / "ck") + " --split val --out " + mt::quoted(b));
+  const mt::ProgramResult rc = mt::run_program(
+      "kgpose_eval", "--checkpoint " + mt::quoted(dir.path / "ck") + " --split val --out " + mt::quoted(b));
   ASSERT_EQ(rc.rc, 0) << rc.output;
   const auto ja = nlohmann::json::parse(read_text_file(a)), jb = nlohmann::json::parse(read_text_file(b));
   expect_same_metrics(ja["all"], jb["all"], "all");
   expect_same_metrics(ja["mean"], jb["mean"], "mean");
   EXPECT_EQ(ja["protocol"]["instances"], jb["protocol"]["instances"]);
   // A different seed is a different network.
-  const model::LoadedModel other = model::untrained_model(mt::tiny_config({"train.seed=" + std::to_string(cfg.train.seed + 1)}));
+  const model::LoadedModel other =
+      model::untrained_model(mt::tiny_config({"train.seed=" + std::to_string(cfg.train.seed + 1)}));
   bool differs = false;
   const auto om = other.net->state_dict();
   for (const auto& [k, t] : ck.model) {
     if (t.dtype() != kg::DType::f32 || differs) continue;
     const kg::Tensor x = t.contiguous(), y = om.at(k).contiguous();
-    differs = std::memcmp(x.data<float>(), y.data<float>(), sizeof(float) * static_cast<size_t>(x.numel())) != 0;
+    differs =
+        std::memcmp(x.data<float>(), y.data<float>(), sizeof(float) * static_cast<size_t>(x.numel())) != 0;
   }
   EXPECT_TRUE(differs) << "another train.seed should initialise other weights";
 
@@ -285,8 +289,9 @@ TEST(EvalCheckpoint, UntrainedIsTheNetworkTrainingStartsFrom) {
       mt::run_program("kgpose_eval", "--untrained --dataset " + mt::quoted(mt::synth_root()));
   EXPECT_EQ(no_cfg.rc, 1);
   EXPECT_NE(no_cfg.output.find("--untrained needs --config"), std::string::npos) << no_cfg.output;
-  const mt::ProgramResult both = mt::run_program(
-      "kgpose_eval", "--untrained --config " + mt::quoted(yaml) + " --checkpoint " + mt::quoted(dir.path / "ck"));
+  const mt::ProgramResult both =
+      mt::run_program("kgpose_eval", "--untrained --config " + mt::quoted(yaml) + " --checkpoint " +
+                                         mt::quoted(dir.path / "ck"));
   EXPECT_EQ(both.rc, 1);
   EXPECT_NE(both.output.find("exactly one of"), std::string::npos) << both.output;
 }
@@ -298,15 +303,16 @@ TEST(EvalCheckpoint, MaxFramesConfigAndErrors) {
   const fs::path cfg_file = dir.path / "eval.yaml";
   write_text_atomically(cfg_file, "data:\n  root: " + mt::synth_root().string() + "\neval:\n  split: val\n");
   const fs::path json = dir.path / "one.json";
-  const mt::ProgramResult r =
-      mt::run_program("kgpose_eval", "--config " + mt::quoted(cfg_file) + " --checkpoint " +
-                                           mt::quoted(m.checkpoint) + " --max-frames 1 --out " + mt::quoted(json));
+  const mt::ProgramResult r = mt::run_program("kgpose_eval", "--config " + mt::quoted(cfg_file) +
+                                                                 " --checkpoint " + mt::quoted(m.checkpoint) +
+                                                                 " --max-frames 1 --out " + mt::quoted(json));
   ASSERT_EQ(r.rc, 0) << r.output;
   const std::vector<data::FrameId> val = data::read_split_list(mt::synth_root() / "image_sets" / "val.txt");
   const data::YcbMeta meta = data::read_ycb_meta(data::frame_paths(mt::synth_root(), val[0]).meta);
   const auto j = nlohmann::json::parse(read_text_file(json));
   EXPECT_EQ(j["protocol"]["instances"].get<size_t>(), meta.cls_indexes.size()) << j.dump();
-  EXPECT_NE(r.output.find("note: "), std::string::npos) << "the tiny network differs from the defaults\n" << r.output;
+  EXPECT_NE(r.output.find("note: "), std::string::npos) << "the tiny network differs from the defaults\n"
+                                                        << r.output;
 
   const fs::path missing = dir.path / "no_such_checkpoint";
   const mt::ProgramResult e = mt::run_program("kgpose_eval", "--checkpoint " + mt::quoted(missing));
@@ -314,8 +320,9 @@ TEST(EvalCheckpoint, MaxFramesConfigAndErrors) {
   EXPECT_NE(e.output.find(missing.string()), std::string::npos) << e.output;
   EXPECT_EQ(e.output.find("not available"), std::string::npos) << e.output;
 
-  const mt::ProgramResult two = mt::run_program(
-      "kgpose_eval", "--checkpoint " + mt::quoted(m.checkpoint) + " --gt --dataset " + mt::quoted(mt::synth_root()));
+  const mt::ProgramResult two =
+      mt::run_program("kgpose_eval", "--checkpoint " + mt::quoted(m.checkpoint) + " --gt --dataset " +
+                                         mt::quoted(mt::synth_root()));
   EXPECT_EQ(two.rc, 1);
   EXPECT_NE(two.output.find("exactly one of"), std::string::npos) << two.output;
 }

@@ -104,8 +104,8 @@ TEST(OrientationStats, ConstantPredictionHasNoYawSpread) {
 
   // A correct model: the predicted spread is the true one, no yaw error.
   const EvalSummary right = score_class(15, yaws, [](size_t, const Matrix3d& R) { return R; });
-  EXPECT_NEAR(right.classes[0].orientation.pred_yaw_spread_deg, right.classes[0].orientation.true_yaw_spread_deg,
-              1e-6);
+  EXPECT_NEAR(right.classes[0].orientation.pred_yaw_spread_deg,
+              right.classes[0].orientation.true_yaw_spread_deg, 1e-6);
   EXPECT_NEAR(right.classes[0].orientation.median_yaw_err_deg, 0.0, 1e-6);
 }
 
@@ -134,7 +134,8 @@ TEST(ShapeSymmetry, BoxTurnedHalfAboutASymmetryAxisIsRightModuloItsShape) {
   // The elliptic bottles: only the half turn about their axis.
   for (int cls : {5, 12}) {
     EXPECT_NEAR(rotation_error_modulo_shape_deg(cls, R, R * turn(180, Vector3d::UnitZ())), 0.0, 1e-5) << cls;
-    EXPECT_NEAR(rotation_error_modulo_shape_deg(cls, R, R * turn(180, Vector3d::UnitX())), 180.0, 1e-6) << cls;
+    EXPECT_NEAR(rotation_error_modulo_shape_deg(cls, R, R * turn(180, Vector3d::UnitX())), 180.0, 1e-6)
+        << cls;
   }
   // The square prisms: a quarter turn about the square's axis.
   EXPECT_NEAR(rotation_error_modulo_shape_deg(16, R, R * turn(90, Vector3d::UnitZ())), 0.0, 1e-5);
@@ -198,8 +199,8 @@ TEST(KeypointOffsets, MeanErrorPerKeypointOverTheClassPoints) {
   const KeypointOffsetStats& k = acc.at(5);
   EXPECT_EQ(k.points, 4);
   ASSERT_EQ(k.mean_cm().size(), 2u);
-  EXPECT_NEAR(k.mean_cm()[0], 2.0, 1e-5);   // (3 + 1) / 2 cm
-  EXPECT_NEAR(k.mean_cm()[1], 2.5, 1e-5);   // (5 + 0) / 2 cm
+  EXPECT_NEAR(k.mean_cm()[0], 2.0, 1e-5);  // (3 + 1) / 2 cm
+  EXPECT_NEAR(k.mean_cm()[1], 2.5, 1e-5);  // (5 + 0) / 2 cm
   EXPECT_NEAR(k.mean_over_keypoints_cm(), 2.25, 1e-5);
 
   EvalSummary s = summarize({});

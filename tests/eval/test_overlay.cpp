@@ -1,5 +1,5 @@
-// Readable overlays: the upscale factor and the intrinsics that go with it, the 3D box, axes and name of a pose
-// on an upscaled panel, prediction beside ground truth, and the contact sheet's grid.
+// Readable overlays: the upscale factor and the intrinsics that go with it, the 3D box, axes and name of a
+// pose on an upscaled panel, prediction beside ground truth, and the contact sheet's grid.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -28,7 +28,8 @@ int near_colour(const cv::Mat& img, std::array<unsigned char, 3> c, int tol = 40
 
 ModelSet cube_model(int cls) {
   ModelCloud m(8, 3);
-  for (int k = 0; k < 8; ++k) m.row(k) << ((k & 1) ? 0.03 : -0.03), ((k & 2) ? 0.03 : -0.03), ((k & 4) ? 0.03 : -0.03);
+  for (int k = 0; k < 8; ++k)
+    m.row(k) << ((k & 1) ? 0.03 : -0.03), ((k & 2) ? 0.03 : -0.03), ((k & 4) ? 0.03 : -0.03);
   ModelSet s;
   s.emplace(cls, ModelPoints(m));
   return s;

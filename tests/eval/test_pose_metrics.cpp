@@ -153,7 +153,8 @@ TEST(PoseSymmetric, SetsDiffer) {
 }
 
 // Class 1: three instances at 1 cm → AUC 93.33; class 2: one miss → 0. Mean of classes = 46.67.
-// Pooled (n = 4): rec' = [0, .01, .01, .01, .1], prec' = [0, .25, .5, .75, .75] → .01·.25 + .09·.75 = .07 → 70.
+// Pooled (n = 4): rec' = [0, .01, .01, .01, .1], prec' = [0, .25, .5, .75, .75] → .01·.25 + .09·.75 = .07
+// → 70.
 TEST(PoseSummary, PooledAndMeanOfClassesDiffer) {
   const std::vector<InstanceScore> s = {inst(1, 0.01, 0.01), inst(1, 0.01, 0.01), inst(1, 0.01, 0.01),
                                         inst(2, kInf, kInf)};
@@ -196,11 +197,12 @@ TEST(PoseSummary, RejectsUnknownClass) {
 // 0.03 m and r_err 10 degrees; a missed object has infinite errors and is left out of the medians, and the
 // rotation median takes only the asymmetric classes.
 TEST(PoseErrors, TranslationAndRotationErrorsAndTheirMedians) {
-  EXPECT_NEAR(rotation_error_deg(Eigen::Matrix3d::Identity(), make_pose(1, 2, 3, M_PI / 2, {0, 0, 0}).R), 90.0,
-              1e-9);
-  EXPECT_NEAR(rotation_error_deg(make_pose(0, 1, 0, 0.3, {0, 0, 0}).R, make_pose(0, 1, 0, 0.3, {0, 0, 0}).R), 0.0,
+  EXPECT_NEAR(rotation_error_deg(Eigen::Matrix3d::Identity(), make_pose(1, 2, 3, M_PI / 2, {0, 0, 0}).R),
+              90.0, 1e-9);
+  EXPECT_NEAR(rotation_error_deg(make_pose(0, 1, 0, 0.3, {0, 0, 0}).R, make_pose(0, 1, 0, 0.3, {0, 0, 0}).R),
+              0.0, 1e-6);
+  EXPECT_NEAR(rotation_error_deg(Eigen::Matrix3d::Identity(), make_pose(1, 0, 0, M_PI, {0, 0, 0}).R), 180.0,
               1e-6);
-  EXPECT_NEAR(rotation_error_deg(Eigen::Matrix3d::Identity(), make_pose(1, 0, 0, M_PI, {0, 0, 0}).R), 180.0, 1e-6);
 
   ModelSet models;
   for (int c : {1, 5, 13}) models.emplace(c, ModelPoints(tiny_model(c)));
@@ -233,9 +235,9 @@ TEST(PoseErrors, TranslationAndRotationErrorsAndTheirMedians) {
   const EvalSummary sum = summarize(sc);
   EXPECT_EQ(sum.missed, 1);
   EXPECT_EQ(sum.errors.found, 3);
-  EXPECT_NEAR(sum.errors.median_t_cm, 3.0, 1e-9);          // {1, 3, 5} cm
+  EXPECT_NEAR(sum.errors.median_t_cm, 3.0, 1e-9);           // {1, 3, 5} cm
   EXPECT_NEAR(sum.errors.p90_t_cm, 3.0 + 0.8 * 2.0, 1e-9);  // linear between order statistics
   EXPECT_EQ(sum.errors.asymmetric_found, 2);
-  EXPECT_NEAR(sum.errors.median_r_deg, 5.0, 1e-5);          // {0, 10}
+  EXPECT_NEAR(sum.errors.median_r_deg, 5.0, 1e-5);  // {0, 10}
   EXPECT_TRUE(std::isnan(summarize({inst(1, kInf, kInf)}).errors.median_t_cm));
 }

@@ -59,7 +59,7 @@ TEST(Report, JsonHasTheDocumentedShape) {
   EXPECT_EQ(j["errors"]["found"], 0);
   EXPECT_TRUE(j["errors"]["median_t_cm"].is_null());
   // The orientation diagnostics per class and for ALL; no network outputs, so no keypoint offsets.
-  const char* orientation_keys[] = {"yaw_found",         "pred_yaw_spread_deg", "true_yaw_spread_deg",
+  const char* orientation_keys[] = {"yaw_found",          "pred_yaw_spread_deg", "true_yaw_spread_deg",
                                     "median_yaw_err_deg", "rotation_found",      "median_r_full_deg",
                                     "median_r_shape_deg"};
   for (const char* k : orientation_keys) {
@@ -123,12 +123,12 @@ TEST(Segmentation, StatsOfAHandCountedConfusion) {
   const SegmentationStats g = hand_segmentation();
   EXPECT_EQ(g.points(), 6);
   EXPECT_DOUBLE_EQ(g.accuracy_pct(), 100.0 * 4 / 6);
-  EXPECT_DOUBLE_EQ(g.iou_pct(0), 50.0);            // 1 of {truth 2, predicted 1}
-  EXPECT_DOUBLE_EQ(g.iou_pct(1), 50.0);            // 2 of {truth 3, predicted 3} = 4 points
-  EXPECT_DOUBLE_EQ(g.iou_pct(2), 50.0);            // 1 of {truth 1, predicted 2}
+  EXPECT_DOUBLE_EQ(g.iou_pct(0), 50.0);  // 1 of {truth 2, predicted 1}
+  EXPECT_DOUBLE_EQ(g.iou_pct(1), 50.0);  // 2 of {truth 3, predicted 3} = 4 points
+  EXPECT_DOUBLE_EQ(g.iou_pct(2), 50.0);  // 1 of {truth 1, predicted 2}
   EXPECT_DOUBLE_EQ(g.recall_pct(1), 100.0 * 2 / 3);
   EXPECT_DOUBLE_EQ(g.precision_pct(2), 50.0);
-  EXPECT_DOUBLE_EQ(g.mean_iou_pct(), 50.0);        // classes 1 and 2, not the background
+  EXPECT_DOUBLE_EQ(g.mean_iou_pct(), 50.0);  // classes 1 and 2, not the background
   SegmentationStats twice = g;
   twice.merge(g);
   EXPECT_EQ(twice.points(), 12);
@@ -190,9 +190,10 @@ TEST(Report, TableAndJsonCarryThePoseErrorDiagnostics) {
   }
   const EvalSummary s = summarize(sc);
   const std::string table = format_table(s);
-  EXPECT_NE(table.find("pose errors of the 3 found instances: translation median 2.00 cm, 90% 3.60 cm; rotation "
-                       "(2 asymmetric) median 6.0 deg, 90% 7.6 deg"),
-            std::string::npos)
+  EXPECT_NE(
+      table.find("pose errors of the 3 found instances: translation median 2.00 cm, 90% 3.60 cm; rotation "
+                 "(2 asymmetric) median 6.0 deg, 90% 7.6 deg"),
+      std::string::npos)
       << table;
   const auto j = report_json(s);
   EXPECT_DOUBLE_EQ(j["errors"]["median_t_cm"].get<double>(), 2.0);
@@ -277,7 +278,7 @@ TEST(Overlay, ProjectsModelPointsInClassColour) {
   Eigen::Matrix3d K;
   K << 1000, 0, 320, 0, 1000, 240, 0, 0, 1;
   PosePrediction p;
-  p.class_id = 4;  // colour without a zero channel
+  p.class_id = 4;                               // colour without a zero channel
   p.pose.t = Eigen::Vector3d(0.1, -0.05, 1.0);  // → u = 420, v = 190
   PosePrediction behind = p;
   behind.pose.t.z() = -1.0;

@@ -1,5 +1,5 @@
-// Test helper: a tiny YCB-Video-layout root (meta.mat, points.xyz, colour PNGs, split list) in a fresh temp folder,
-// written with the data layer's own writers.
+// Test helper: a tiny YCB-Video-layout root (meta.mat, points.xyz, colour PNGs, split list) in a fresh temp
+// folder, written with the data layer's own writers.
 #pragma once
 
 #include <atomic>

@@ -1,5 +1,5 @@
-// The candidate tiles of gemm_candidates.h, on the kernel table's micro-kernel template. Compiled with AVX-512
-// flags when the build has AVX-512 kernels (tests/CMakeLists.txt); otherwise there are no candidates.
+// The candidate tiles of gemm_candidates.h, on the kernel table's micro-kernel template. Compiled with
+// AVX-512 flags when the build has AVX-512 kernels (tests/CMakeLists.txt); otherwise there are no candidates.
 #include "gemm_candidates.h"
 
 #if defined(__AVX512F__)

@@ -1,4 +1,5 @@
-// Config: defaults, YAML reading, errors that name the key, --set overrides, dump round trip, shipped configs.
+// Config: defaults, YAML reading, errors that name the key, --set overrides, dump round trip, shipped
+// configs.
 #include <gtest/gtest.h>
 
 #include <string>
@@ -14,9 +15,9 @@ namespace {
 // The message of the kg::Error thrown by fn ("" when nothing is thrown).
 using kg::test::error_message;
 
-#define EXPECT_ERROR_HAS(expr, text)                                          \
-  do {                                                                        \
-    const std::string msg_ = error_message([&] { (void)(expr); });                 \
+#define EXPECT_ERROR_HAS(expr, text)                                              \
+  do {                                                                            \
+    const std::string msg_ = error_message([&] { (void)(expr); });                \
     EXPECT_NE(msg_.find(text), std::string::npos) << "message: '" << msg_ << "'"; \
   } while (0)
 
@@ -34,17 +35,20 @@ TEST(Config, DefaultsArePaperSetting) {
 }
 
 TEST(Config, SyncBatchNormKey) {
-  EXPECT_TRUE(model::Config().train.sync_bn);  // data-parallel runs synchronise BatchNorm unless told otherwise
+  EXPECT_TRUE(
+      model::Config().train.sync_bn);  // data-parallel runs synchronise BatchNorm unless told otherwise
   EXPECT_FALSE(model::parse_config("train:\n  sync_bn: false\n", "x.yaml").train.sync_bn);
   EXPECT_FALSE(model::parse_config("", "x.yaml", {"train.sync_bn=false"}).train.sync_bn);
-  EXPECT_ERROR_HAS(model::parse_config("train:\n  sync_bn: 2\n", "x.yaml"), "x.yaml:2: train.sync_bn: expected true or false");
+  EXPECT_ERROR_HAS(model::parse_config("train:\n  sync_bn: 2\n", "x.yaml"),
+                   "x.yaml:2: train.sync_bn: expected true or false");
   EXPECT_NE(model::config_to_yaml(model::Config()).find("sync_bn: true"), std::string::npos);
 }
 
 TEST(Config, ParsesPartialFileOverDefaults) {
-  model::Config c = model::parse_config("train:\n  lr: 0.002\n  cycle_momentum: false\ndata:\n  symmetric_ids: [1, 2]\n"
-                          "  root: /tmp/ds\n",
-                          "x.yaml");
+  model::Config c = model::parse_config(
+      "train:\n  lr: 0.002\n  cycle_momentum: false\ndata:\n  symmetric_ids: [1, 2]\n"
+      "  root: /tmp/ds\n",
+      "x.yaml");
   EXPECT_EQ(c.train.lr, 0.002);
   EXPECT_FALSE(c.train.cycle_momentum);
   EXPECT_EQ(c.data.symmetric_ids, (std::vector<int64_t>{1, 2}));
@@ -54,16 +58,20 @@ TEST(Config, ParsesPartialFileOverDefaults) {
 }
 
 TEST(Config, TypeErrorsNameFileLineAndKey) {
-  EXPECT_ERROR_HAS(model::parse_config("train:\n  lr: abc\n", "x.yaml"), "x.yaml:2: train.lr: expected a number, got 'abc'");
-  EXPECT_ERROR_HAS(model::parse_config("train:\n  epochs: 2.5\n", "x.yaml"), "train.epochs: expected an integer, got '2.5'");
+  EXPECT_ERROR_HAS(model::parse_config("train:\n  lr: abc\n", "x.yaml"),
+                   "x.yaml:2: train.lr: expected a number, got 'abc'");
+  EXPECT_ERROR_HAS(model::parse_config("train:\n  epochs: 2.5\n", "x.yaml"),
+                   "train.epochs: expected an integer, got '2.5'");
   EXPECT_ERROR_HAS(model::parse_config("train:\n  deterministic: maybe\n", "x.yaml"),
                    "train.deterministic: expected true or false, got 'maybe'");
   EXPECT_ERROR_HAS(model::parse_config("data:\n  symmetric_ids: [1, x]\n", "x.yaml"),
                    "data.symmetric_ids[1]: expected an integer, got 'x'");
   EXPECT_ERROR_HAS(model::parse_config("data:\n  symmetric_ids: 5\n", "x.yaml"),
                    "data.symmetric_ids: expected a list of integers, got '5'");
-  EXPECT_ERROR_HAS(model::parse_config("data:\n  root: [a]\n", "x.yaml"), "data.root: expected a string, got a list");
-  EXPECT_ERROR_HAS(model::parse_config("train:\n  lr:\n", "x.yaml"), "train.lr: expected a number, got nothing");
+  EXPECT_ERROR_HAS(model::parse_config("data:\n  root: [a]\n", "x.yaml"),
+                   "data.root: expected a string, got a list");
+  EXPECT_ERROR_HAS(model::parse_config("train:\n  lr:\n", "x.yaml"),
+                   "train.lr: expected a number, got nothing");
   EXPECT_ERROR_HAS(model::parse_config("train: 5\n", "x.yaml"), "train: expected a mapping of keys");
 }
 
@@ -72,37 +80,44 @@ TEST(Config, UnknownKeysAreErrorsWithSuggestions) {
                    "x.yaml:2: train.lrr: unknown key (did you mean train.lr?)");
   EXPECT_ERROR_HAS(model::parse_config("train:\n  n_points: 10\n", "x.yaml"),
                    "train.n_points: unknown key (did you mean data.n_points?)");
-  const std::string far = error_message([] { model::parse_config("train:\n  completely_unrelated: 1\n", "x.yaml"); });
+  const std::string far =
+      error_message([] { model::parse_config("train:\n  completely_unrelated: 1\n", "x.yaml"); });
   EXPECT_NE(far.find("train.completely_unrelated: unknown key"), std::string::npos) << far;
   EXPECT_EQ(far.find("did you mean"), std::string::npos) << far;
   EXPECT_ERROR_HAS(model::parse_config("optim:\n  lr: 1\n", "x.yaml"), "optim: unknown section");
-  EXPECT_ERROR_HAS(model::parse_config("train:\n  lr: 0.1\n  lr: 0.2\n", "x.yaml"), "train.lr: duplicate key");
+  EXPECT_ERROR_HAS(model::parse_config("train:\n  lr: 0.1\n  lr: 0.2\n", "x.yaml"),
+                   "train.lr: duplicate key");
   EXPECT_ERROR_HAS(model::parse_config("train: [\n", "bad.yaml"), "bad.yaml:");
 }
 
 TEST(Config, SetOverrides) {
-  model::Config c = model::parse_config("train:\n  lr: 0.002\n", "x.yaml",
-                          {"train.lr=0.01", "data.symmetric_ids=[3, 4]", "data.root=/a/b=c", "data.augment=false"});
+  model::Config c = model::parse_config(
+      "train:\n  lr: 0.002\n", "x.yaml",
+      {"train.lr=0.01", "data.symmetric_ids=[3, 4]", "data.root=/a/b=c", "data.augment=false"});
   EXPECT_EQ(c.train.lr, 0.01);
   EXPECT_EQ(c.data.symmetric_ids, (std::vector<int64_t>{3, 4}));
   EXPECT_EQ(c.data.root, "/a/b=c");  // only the first '=' splits
   EXPECT_FALSE(c.data.augment);
   model::Config d;
   EXPECT_ERROR_HAS(model::apply_override(d, "train.lr=abc"), "--set train.lr: expected a number, got 'abc'");
-  EXPECT_ERROR_HAS(model::apply_override(d, "train.lrr=1"), "--set train.lrr: unknown key (did you mean train.lr?)");
+  EXPECT_ERROR_HAS(model::apply_override(d, "train.lrr=1"),
+                   "--set train.lrr: unknown key (did you mean train.lr?)");
   EXPECT_ERROR_HAS(model::apply_override(d, "train.lr"), "expected key=value");
   // Overrides are validated with the rest.
-  EXPECT_ERROR_HAS(model::parse_config("", "x.yaml", {"train.batch_size=0"}), "x.yaml: train.batch_size: expected >= 1, got 0");
+  EXPECT_ERROR_HAS(model::parse_config("", "x.yaml", {"train.batch_size=0"}),
+                   "x.yaml: train.batch_size: expected >= 1, got 0");
 }
 
 TEST(Config, ValidationNamesKeyAndRange) {
   EXPECT_ERROR_HAS(model::parse_config("train:\n  schedule: step\n", "x.yaml"),
                    "train.schedule: expected one_cycle or constant, got 'step'");
   EXPECT_ERROR_HAS(model::parse_config("data:\n  symmetric_ids: [13, 40]\n", "x.yaml"), "data.symmetric_ids");
-  EXPECT_ERROR_HAS(model::parse_config("train:\n  pct_start: 1.5\n", "x.yaml"), "train.pct_start: expected in (0, 1)");
+  EXPECT_ERROR_HAS(model::parse_config("train:\n  pct_start: 1.5\n", "x.yaml"),
+                   "train.pct_start: expected in (0, 1)");
   EXPECT_ERROR_HAS(model::parse_config("train:\n  lr: -1\n", "x.yaml"), "train.lr: expected > 0");
-  EXPECT_ERROR_HAS(model::parse_config("eval:\n  pose_solver: ransac\n", "x.yaml"),
-                   "eval.pose_solver: expected regression (the paper's) or keypoints (least-squares fit), got 'ransac'");
+  EXPECT_ERROR_HAS(
+      model::parse_config("eval:\n  pose_solver: ransac\n", "x.yaml"),
+      "eval.pose_solver: expected regression (the paper's) or keypoints (least-squares fit), got 'ransac'");
   EXPECT_EQ(model::parse_config("eval:\n  pose_solver: keypoints\n", "x.yaml").eval.pose_solver, "keypoints");
 }
 
@@ -121,7 +136,8 @@ TEST(Config, DumpRoundTripsEveryKey) {
   EXPECT_EQ(back.train.lr, 0.1 + 0.2);
   EXPECT_EQ(back.eval.split, "true");
   for (const std::string& key : model::config_keys())
-    EXPECT_NE(y.find(key.substr(key.find('.') + 1) + ":"), std::string::npos) << key << " missing in the dump";
+    EXPECT_NE(y.find(key.substr(key.find('.') + 1) + ":"), std::string::npos)
+        << key << " missing in the dump";
 }
 
 TEST(Config, ShippedConfigsLoad) {

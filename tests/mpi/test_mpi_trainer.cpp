@@ -20,12 +20,12 @@
 
 #include <nlohmann/json.hpp>
 
+#include "model/checkpoint.h"
+#include "model/config.h"
 #include "mpi_test_group.h"
+#include "nn/batch_norm.h"
 #include "test_util.h"
 #include "tiny_synth_dataset.h"
-#include "model/checkpoint.h"
-#include "nn/batch_norm.h"
-#include "model/config.h"
 #include "train/trainer.h"
 
 namespace kg::train {
@@ -82,8 +82,9 @@ const fs::path& tiny_dataset() {
 /// ranks draw their own masks, so a comparison with one process needs it off).
 model::Config tiny_config(const std::vector<std::string>& extra) {
   const int W = mpi_group().world_size();
-  std::vector<std::string> sets = {"data.root=" + tiny_dataset().string(), "train.batch_size=" + std::to_string(W),
-                                   "model.rgb_drop_1=0", "model.rgb_drop_2=0", "eval.every_epochs=0"};
+  std::vector<std::string> sets = {"data.root=" + tiny_dataset().string(),
+                                   "train.batch_size=" + std::to_string(W), "model.rgb_drop_1=0",
+                                   "model.rgb_drop_2=0", "eval.every_epochs=0"};
   sets.insert(sets.end(), extra.begin(), extra.end());
   return model::load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml", sets);
 }
@@ -97,8 +98,8 @@ struct RunOutput {
 
 /// One Trainer run; `dist` nullptr: this process alone.
 // `reducer`: set on every batch norm of the network once it is built (a one-process run with the ranks' ops).
-RunOutput train(const model::Config& cfg, const fs::path& run_dir, const Distributed* dist, const fs::path& resume = {},
-                std::shared_ptr<StatReducer> reducer = nullptr) {
+RunOutput train(const model::Config& cfg, const fs::path& run_dir, const Distributed* dist,
+                const fs::path& resume = {}, std::shared_ptr<StatReducer> reducer = nullptr) {
   TrainerOptions o;
   o.dist = dist;
   o.resume = resume;
@@ -146,7 +147,8 @@ std::string differences_from_rank0(const TensorMap& state) {
   for (size_t i = 0; i < mine.size(); ++i) {
     const Tensor a = mine[i].contiguous(), b = root[i].contiguous();
     const size_t bytes = static_cast<size_t>(a.numel()) * size_of(a.dtype());
-    if (bytes && std::memcmp(a.raw_data(), b.raw_data(), bytes) != 0) out += (out.empty() ? "" : ", ") + names[i];
+    if (bytes && std::memcmp(a.raw_data(), b.raw_data(), bytes) != 0)
+      out += (out.empty() ? "" : ", ") + names[i];
   }
   return out;
 }
@@ -158,91 +160,96 @@ TEST(MpiTrainer, OneStepEqualsOneProcessWithTheGlobalBatch) {
   const RunOutput dp = train(cfg, dir.path / "dp", &d);
   EXPECT_EQ(dp.result.status, TrainStatus::stopped) << dp.result.message;
   EXPECT_EQ(dp.result.step, 1);
-  EXPECT_EQ(differences_from_rank0(dp.state), "") << "rank " << d.rank() << "'s tensors that differ from rank 0's";
+  EXPECT_EQ(differences_from_rank0(dp.state), "")
+      << "rank " << d.rank() << "'s tensors that differ from rank 0's";
 
   // The reference: rank 0 alone, the same global batch; the others wait. (A lambda, so that an ASSERT on
   // rank 0 returns from it and not from the test, which would skip the barrier the others wait in.)
-  if (d.is_main()) [&] {
-    // The one process runs the same ops as the ranks: with a stat reducer installed (a sum over one process),
-    // the EdgeConv BatchNorm takes the composite path instead of the fused op. The two differ in float
-    // rounding, which the feature-space k-NN and the candidate selection can turn into discrete flips.
-    struct OneProcess final : StatReducer {
-      void sum(double*, int64_t) override {}
-    };
-    const RunOutput ref = train(cfg, dir.path / "ref", nullptr, {}, std::make_shared<OneProcess>());
-    ASSERT_EQ(ref.losses.size(), 1u);
-    ASSERT_EQ(dp.losses.size(), 1u);
-    // 1e-4: summation order differs (per-rank partial sums); wrong loss scaling or unsynchronised BatchNorm
-    // give errors of 1e-2 to 1. (3 ranks measured 1.5e-5 on rot, the mean over the batch's objects.)
-    for (const auto& [k, v] : ref.losses[0])
-      EXPECT_LE(rel_diff(dp.losses[0].at(k), v), 1e-4)
-          << "term " << k << ": " << d.world_size() << " ranks " << dp.losses[0].at(k) << ", one process " << v;
-    // Gradients, relative to the largest of the whole network (a tensor whose gradient is float noise, e.g.
-    // a bias before BatchNorm, has no meaningful relative error of its own).
-    ASSERT_EQ(dp.grads.size(), ref.grads.size());
-    double gmax = 0;
-    for (const auto& [k, g] : ref.grads)
-      for (double v : g.to_vector<double>()) gmax = std::max(gmax, std::fabs(v));
-    double gworst = 0;
-    std::string gwhere;
-    for (const auto& [k, g] : ref.grads) {
-      const double e = rel_err(dp.grads.at(k), g, gmax);
-      if (e > gworst) gworst = e, gwhere = k;
-    }
-    // float32 through a deep network whose BatchNorm sums are taken in another order, and whose discrete
-    // choices (feature-space k-NN, max over edges, the pose candidate nearest to the mean) can flip on such
-    // differences: seen 4e-4 (2 ranks) and 8e-3 (3 ranks) of the largest. A wrong loss scaling or an
-    // unsynchronised BatchNorm gives errors of the order of the gradients (with the EdgeConv BatchNorm left
-    // local the loss alone differed by 3-5 %).
-    EXPECT_LE(gworst, 2e-2) << "gradients differ most at " << gwhere;
-    // Parameters after the AdamW step. Its first update is lr * g / (|g| + eps) ~ lr * sign(g): where the two
-    // gradients differ by more than a tenth of the gradient itself (float noise on a near-zero gradient),
-    // the weights may differ by up to 2 lr; elsewhere by at most what a tenth of |g| can change in
-    // lr * g / (|g| + eps), 0.1 lr (at |g| near eps; far less for larger gradients).
-    const double lr0 = [&] {  // the lr of step 1 as logged (one-cycle's first)
-      std::ifstream in(dir.path / "ref" / "metrics.jsonl");
-      std::string line;
-      std::getline(in, line);
-      return nlohmann::json::parse(line).at("lr").get<double>();
-    }();
-    double pworst = 0;
-    std::string pwhere;
-    int64_t noise = 0, total = 0;
-    for (const auto& [k, g] : ref.grads) {
-      const auto gr = g.to_vector<double>(), gd = dp.grads.at(k).to_vector<double>(),
-                 a = dp.state.at(k).to_vector<double>(), b = ref.state.at(k).to_vector<double>();
-      for (size_t i = 0; i < a.size(); ++i, ++total) {
-        const double diff = std::fabs(a[i] - b[i]) / lr0;
-        if (std::fabs(gr[i]) < 10 * std::fabs(gd[i] - gr[i])) {
-          ++noise;
-          EXPECT_LE(diff, 2.0 + 1e-3) << k << "[" << i << "]: weights " << a[i] << " vs " << b[i] << ", gradients "
-                                      << gd[i] << " vs " << gr[i];
-        } else if (diff > pworst) {
-          pworst = diff, pwhere = k;
+  if (d.is_main())
+    [&] {
+      // The one process runs the same ops as the ranks: with a stat reducer installed (a sum over one
+      // process), the EdgeConv BatchNorm takes the composite path instead of the fused op. The two differ in
+      // float rounding, which the feature-space k-NN and the candidate selection can turn into discrete
+      // flips.
+      struct OneProcess final : StatReducer {
+        void sum(double*, int64_t) override {}
+      };
+      const RunOutput ref = train(cfg, dir.path / "ref", nullptr, {}, std::make_shared<OneProcess>());
+      ASSERT_EQ(ref.losses.size(), 1u);
+      ASSERT_EQ(dp.losses.size(), 1u);
+      // 1e-4: summation order differs (per-rank partial sums); wrong loss scaling or unsynchronised BatchNorm
+      // give errors of 1e-2 to 1. (3 ranks measured 1.5e-5 on rot, the mean over the batch's objects.)
+      for (const auto& [k, v] : ref.losses[0])
+        EXPECT_LE(rel_diff(dp.losses[0].at(k), v), 1e-4)
+            << "term " << k << ": " << d.world_size() << " ranks " << dp.losses[0].at(k) << ", one process "
+            << v;
+      // Gradients, relative to the largest of the whole network (a tensor whose gradient is float noise, e.g.
+      // a bias before BatchNorm, has no meaningful relative error of its own).
+      ASSERT_EQ(dp.grads.size(), ref.grads.size());
+      double gmax = 0;
+      for (const auto& [k, g] : ref.grads)
+        for (double v : g.to_vector<double>()) gmax = std::max(gmax, std::fabs(v));
+      double gworst = 0;
+      std::string gwhere;
+      for (const auto& [k, g] : ref.grads) {
+        const double e = rel_err(dp.grads.at(k), g, gmax);
+        if (e > gworst) gworst = e, gwhere = k;
+      }
+      // float32 through a deep network whose BatchNorm sums are taken in another order, and whose discrete
+      // choices (feature-space k-NN, max over edges, the pose candidate nearest to the mean) can flip on such
+      // differences: seen 4e-4 (2 ranks) and 8e-3 (3 ranks) of the largest. A wrong loss scaling or an
+      // unsynchronised BatchNorm gives errors of the order of the gradients (with the EdgeConv BatchNorm left
+      // local the loss alone differed by 3-5 %).
+      EXPECT_LE(gworst, 2e-2) << "gradients differ most at " << gwhere;
+      // Parameters after the AdamW step. Its first update is lr * g / (|g| + eps) ~ lr * sign(g): where the
+      // two gradients differ by more than a tenth of the gradient itself (float noise on a near-zero
+      // gradient), the weights may differ by up to 2 lr; elsewhere by at most what a tenth of |g| can change
+      // in lr * g / (|g| + eps), 0.1 lr (at |g| near eps; far less for larger gradients).
+      const double lr0 = [&] {  // the lr of step 1 as logged (one-cycle's first)
+        std::ifstream in(dir.path / "ref" / "metrics.jsonl");
+        std::string line;
+        std::getline(in, line);
+        return nlohmann::json::parse(line).at("lr").get<double>();
+      }();
+      double pworst = 0;
+      std::string pwhere;
+      int64_t noise = 0, total = 0;
+      for (const auto& [k, g] : ref.grads) {
+        const auto gr = g.to_vector<double>(), gd = dp.grads.at(k).to_vector<double>(),
+                   a = dp.state.at(k).to_vector<double>(), b = ref.state.at(k).to_vector<double>();
+        for (size_t i = 0; i < a.size(); ++i, ++total) {
+          const double diff = std::fabs(a[i] - b[i]) / lr0;
+          if (std::fabs(gr[i]) < 10 * std::fabs(gd[i] - gr[i])) {
+            ++noise;
+            EXPECT_LE(diff, 2.0 + 1e-3) << k << "[" << i << "]: weights " << a[i] << " vs " << b[i]
+                                        << ", gradients " << gd[i] << " vs " << gr[i];
+          } else if (diff > pworst) {
+            pworst = diff, pwhere = k;
+          }
         }
       }
-    }
-    EXPECT_LE(pworst, 0.1) << "parameters differ most at " << pwhere << " (in units of the lr)";
-    for (const auto& [k, t] : ref.state) {
-      if (!is_floating(t.dtype())) {
-        EXPECT_EQ(t.to_vector<double>(), dp.state.at(k).to_vector<double>()) << k;
+      EXPECT_LE(pworst, 0.1) << "parameters differ most at " << pwhere << " (in units of the lr)";
+      for (const auto& [k, t] : ref.state) {
+        if (!is_floating(t.dtype())) {
+          EXPECT_EQ(t.to_vector<double>(), dp.state.at(k).to_vector<double>()) << k;
+        }
       }
-    }
-    // Buffers (BatchNorm running statistics, synchronised): as one process.
-    double bworst = 0;
-    std::string bwhere;
-    for (const auto& [k, t] : ref.state)
-      if (is_floating(t.dtype()) && !ref.grads.count(k)) {
-        const double e = rel_err(dp.state.at(k), t, 1e-6);
-        if (e > bworst) bworst = e, bwhere = k;
-      }
-    EXPECT_LE(bworst, 1e-4) << "buffers differ most at " << bwhere;
-    std::printf("  %d ranks vs one process, one step: total loss %.9g vs %.9g; max gradient error %.2g of the "
-                "largest (%s); max weight difference %.2g lr (%s); %lld of %lld weights with noise-level "
-                "gradients; buffers %.2g\n",
-                d.world_size(), dp.losses[0].at("total"), ref.losses[0].at("total"), gworst, gwhere.c_str(), pworst,
-                pwhere.c_str(), static_cast<long long>(noise), static_cast<long long>(total), bworst);
-  }();
+      // Buffers (BatchNorm running statistics, synchronised): as one process.
+      double bworst = 0;
+      std::string bwhere;
+      for (const auto& [k, t] : ref.state)
+        if (is_floating(t.dtype()) && !ref.grads.count(k)) {
+          const double e = rel_err(dp.state.at(k), t, 1e-6);
+          if (e > bworst) bworst = e, bwhere = k;
+        }
+      EXPECT_LE(bworst, 1e-4) << "buffers differ most at " << bwhere;
+      std::printf(
+          "  %d ranks vs one process, one step: total loss %.9g vs %.9g; max gradient error %.2g of the "
+          "largest (%s); max weight difference %.2g lr (%s); %lld of %lld weights with noise-level "
+          "gradients; buffers %.2g\n",
+          d.world_size(), dp.losses[0].at("total"), ref.losses[0].at("total"), gworst, gwhere.c_str(), pworst,
+          pwhere.c_str(), static_cast<long long>(noise), static_cast<long long>(total), bworst);
+    }();
   d.idle_barrier();
 }
 
@@ -250,16 +257,19 @@ TEST(MpiTrainer, CheckpointOfARankGroupResumesUnderTheSameWorldSize) {
   const Distributed& d = mpi_group();
   SharedDir dir("mpi_trainer_resume");
   // 2 epochs of 4 / W steps; with 2 ranks the split after step 1 falls inside the first epoch.
-  const RunOutput full = train(tiny_config({"train.max_steps=2", "train.checkpoint_every=0"}), dir.path / "full", &d);
+  const RunOutput full =
+      train(tiny_config({"train.max_steps=2", "train.checkpoint_every=0"}), dir.path / "full", &d);
   ASSERT_EQ(full.result.step, 2) << full.result.message;
-  const RunOutput first = train(tiny_config({"train.max_steps=1", "train.checkpoint_every=0"}), dir.path / "split", &d);
+  const RunOutput first =
+      train(tiny_config({"train.max_steps=1", "train.checkpoint_every=0"}), dir.path / "split", &d);
   ASSERT_EQ(first.result.status, TrainStatus::stopped) << first.result.message;
   // Only rank 0 writes; every rank reads the same directory.
   const fs::path ck = broadcast_string(first.result.last_checkpoint.string());
   EXPECT_EQ(d.is_main(), !first.result.last_checkpoint.empty());
   ASSERT_TRUE(fs::exists(ck / "state.json")) << ck;
   EXPECT_EQ(model::load_checkpoint(ck).state.extra.at("world_size").get<int64_t>(), d.world_size());
-  const RunOutput second = train(tiny_config({"train.max_steps=2", "train.checkpoint_every=0"}), dir.path / "split", &d, ck);
+  const RunOutput second =
+      train(tiny_config({"train.max_steps=2", "train.checkpoint_every=0"}), dir.path / "split", &d, ck);
   ASSERT_EQ(second.result.step, 2) << second.result.message;
   ASSERT_EQ(second.losses.size(), 1u);
   for (const auto& [k, v] : full.losses[1])
@@ -300,8 +310,8 @@ TEST(MpiTrainer, ResumingWithAnotherWorldSizeFailsOnEveryRank) {
   if (d.is_main()) train(cfg, dir.path / "single", nullptr);
   d.barrier();
   const fs::path single_ck = dir.path / "single" / "checkpoints" / "step-000000001";
-  const std::string msg =
-      kg::test::error_message([&] { train(tiny_config({"train.max_steps=2"}), dir.path / "single", &d, single_ck); });
+  const std::string msg = kg::test::error_message(
+      [&] { train(tiny_config({"train.max_steps=2"}), dir.path / "single", &d, single_ck); });
   EXPECT_NE(msg.find("written by 1 process(es)"), std::string::npos) << msg;
   EXPECT_NE(msg.find("this run has " + std::to_string(W)), std::string::npos) << msg;
   EXPECT_TRUE(d.any(msg.empty()) == false);  // every rank got the error

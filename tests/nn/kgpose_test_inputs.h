@@ -9,7 +9,8 @@
 
 namespace kg::test {
 
-inline kg::Tensor random_index_table(int64_t B, int64_t rows, int64_t cols, int64_t range, kg::Generator& gen) {
+inline kg::Tensor random_index_table(int64_t B, int64_t rows, int64_t cols, int64_t range,
+                                     kg::Generator& gen) {
   std::vector<int64_t> v(static_cast<size_t>(B * rows * cols));
   for (auto& x : v) x = static_cast<int64_t>(gen.randint(static_cast<uint64_t>(range)));
   return kg::from_vector(v, {B, rows, cols});
@@ -64,8 +65,8 @@ inline kg::nn::kgpose::KGposeInputs random_kgpose_inputs(const kg::nn::kgpose::K
   return in;
 }
 
-/// A tiny network config for fast tests: 64x80 images, 1024 points; attention reduction 2 so that the 8-channel
-/// gates keep 4 hidden units (one unit can be a dead ReLU from initialisation).
+/// A tiny network config for fast tests: 64x80 images, 1024 points; attention reduction 2 so that the
+/// 8-channel gates keep 4 hidden units (one unit can be a dead ReLU from initialisation).
 inline kg::nn::kgpose::KGposeConfig tiny_kgpose_config() {
   auto c = kg::nn::kgpose::KGposeConfig::small();
   c.num_points = 1024;

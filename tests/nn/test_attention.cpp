@@ -84,7 +84,8 @@ TEST(KgAttention, GatesLieInOpenUnitInterval) {
   for (FeatureKind kind : {FeatureKind::image, FeatureKind::point}) {
     Attention m(kind, o, gen);
     const AttentionTensors t = m.tensors();
-    const Tensor z = kind == FeatureKind::image ? randn({2, 16, 6, 5}, gen, 0.0, 3.0) : randn({2, 16, 50}, gen, 0.0, 3.0);
+    const Tensor z =
+        kind == FeatureKind::image ? randn({2, 16, 6, 5}, gen, 0.0, 3.0) : randn({2, 16, 50}, gen, 0.0, 3.0);
     const Tensor cg = channel_gate(z, t.mlp0_w, t.mlp0_b, t.mlp2_w, t.mlp2_b);
     const Tensor sg = spatial_gate(z, kind, t, true, 0.1);
     EXPECT_EQ(cg.size(1), 16);
@@ -111,14 +112,24 @@ void gradcheck_kind(FeatureKind kind) {
   // x stored channels-last, permuted inside fn -> a non-contiguous input to the op chain.
   const Tensor x_cl = as_leaf64(img ? randn({2, 3, 4, 4}, gen) : randn({2, 5, 4}, gen));
   const Tensor y = as_leaf64(img ? randn({2, 2, 3, 4}, gen) : randn({2, 2, 5}, gen));
-  std::vector<Tensor> in = {x_cl, y, as_leaf64(h.conv_w), as_leaf64(randn({4}, gen, 1.0, 0.2)), as_leaf64(randn({4}, gen)),
-                            as_leaf64(h.mlp0_w), as_leaf64(h.mlp0_b), as_leaf64(h.mlp2_w), as_leaf64(h.mlp2_b), as_leaf64(h.sa_w),
-                            as_leaf64(randn({1}, gen, 1.0, 0.2)), as_leaf64(randn({1}, gen))};
+  std::vector<Tensor> in = {x_cl,
+                            y,
+                            as_leaf64(h.conv_w),
+                            as_leaf64(randn({4}, gen, 1.0, 0.2)),
+                            as_leaf64(randn({4}, gen)),
+                            as_leaf64(h.mlp0_w),
+                            as_leaf64(h.mlp0_b),
+                            as_leaf64(h.mlp2_w),
+                            as_leaf64(h.mlp2_b),
+                            as_leaf64(h.sa_w),
+                            as_leaf64(randn({1}, gen, 1.0, 0.2)),
+                            as_leaf64(randn({1}, gen))};
   const Tensor rm = as_leaf64(h.bn_running_mean, false), rv = as_leaf64(h.bn_running_var, false);
   const Tensor srm = as_leaf64(h.sa_bn_running_mean, false), srv = as_leaf64(h.sa_bn_running_var, false);
   auto fn = [&](const std::vector<Tensor>& v) {
-    AttentionTensors t{v[2], v[3], v[4], rm.clone(), rv.clone(), v[5], v[6], v[7], v[8], v[9], v[10], v[11],
-                       srm.clone(), srv.clone(), Tensor(), Tensor()};  // no num_batches_tracked counters
+    AttentionTensors t{
+        v[2], v[3],  v[4],  rm.clone(),  rv.clone(),  v[5],     v[6],    v[7], v[8],
+        v[9], v[10], v[11], srm.clone(), srv.clone(), Tensor(), Tensor()};  // no num_batches_tracked counters
     const Tensor x = img ? v[0].permute({0, 3, 1, 2}) : v[0].permute({0, 2, 1});
     return attention_forward(x, v[1], kind, t, true, 0.1);
   };

@@ -232,14 +232,15 @@ TEST(BatchNormHook, DefaultIsPlainBatchNormBitForBit) {
   EXPECT_EQ(bn.running_var.to_vector<float>(), rv.to_vector<float>());
 }
 
-// The reducer is set layer by layer by a walk over the network (no process-wide state): every batch norm under
-// the root, nested or not, and the scope puts each layer's previous reducer back.
+// The reducer is set layer by layer by a walk over the network (no process-wide state): every batch norm
+// under the root, nested or not, and the scope puts each layer's previous reducer back.
 TEST(BatchNormHook, ReducerUsedOnlyInTrainingAndScopeRestores) {
   auto red = std::make_shared<IdentityReducer>();
   nn::Sequential net;
   auto bn = net.push_back(std::make_shared<nn::BatchNorm1d>(nn::BatchNormBase::Options{.num_features = 3}));
   auto inner = net.push_back(std::make_shared<nn::Sequential>());
-  auto bn2 = inner->push_back(std::make_shared<nn::BatchNorm1d>(nn::BatchNormBase::Options{.num_features = 3}));
+  auto bn2 =
+      inner->push_back(std::make_shared<nn::BatchNorm1d>(nn::BatchNormBase::Options{.num_features = 3}));
   nn::BatchNorm1d outside({.num_features = 3});
   Generator g(2);
   const Tensor x = randn({4, 3, 6}, g).set_requires_grad();
@@ -281,7 +282,8 @@ TEST(BatchNormHook, MomentumOverrideReplacesEachLayersMomentum) {
   const std::vector<float> xv = x.to_vector<float>();
   for (int b = 0; b < 4; ++b)
     for (int c = 0; c < 2; ++c)
-      for (int i = 0; i < 9; ++i) m[static_cast<size_t>(c)] += xv[static_cast<size_t>((b * 2 + c) * 9 + i)] / 36.0;
+      for (int i = 0; i < 9; ++i)
+        m[static_cast<size_t>(c)] += xv[static_cast<size_t>((b * 2 + c) * 9 + i)] / 36.0;
   nn::Sequential net;
   auto bn = net.push_back(std::make_shared<nn::BatchNorm1d>(nn::BatchNormBase::Options{.num_features = 2}));
   EXPECT_EQ(nn::set_batch_norm_momentum_override(net, 1.0), 1);
@@ -292,7 +294,8 @@ TEST(BatchNormHook, MomentumOverrideReplacesEachLayersMomentum) {
   for (int c = 0; c < 2; ++c) EXPECT_NEAR(bn->running_mean.to_vector<double>()[c], 1.5 * m[c], 1e-5);
   nn::set_batch_norm_momentum_override(net, -1.0);  // back to the layer's own 0.1
   bn->forward(x);
-  for (int c = 0; c < 2; ++c) EXPECT_NEAR(bn->running_mean.to_vector<double>()[c], 0.9 * 1.5 * m[c] + 0.1 * m[c], 1e-5);
+  for (int c = 0; c < 2; ++c)
+    EXPECT_NEAR(bn->running_mean.to_vector<double>()[c], 0.9 * 1.5 * m[c] + 0.1 * m[c], 1e-5);
 }
 
 }  // namespace

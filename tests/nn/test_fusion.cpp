@@ -47,8 +47,7 @@ TEST(KgFusion, PixelToPointMaxMatchesNaiveLoop) {
   const int64_t B = 2, C = 3, H = 2, W = 3, N = 4, K = 3;
   const Tensor rgb = randn({B, C, H, W}, gen, 0.0, 1.0, DType::f64);
   // Hand-made: repeats, corners (0 and H·W-1), and a row with a single distinct pixel.
-  const std::vector<int64_t> t = {0, 5, 2,  1, 1, 1,  3, 4, 0,  5, 5, 2,
-                                  2, 3, 4,  0, 0, 5,  1, 2, 3,  4, 4, 4};
+  const std::vector<int64_t> t = {0, 5, 2, 1, 1, 1, 3, 4, 0, 5, 5, 2, 2, 3, 4, 0, 0, 5, 1, 2, 3, 4, 4, 4};
   const Tensor idx = idx_tensor(t, {B, N, K});
   const Tensor out = pixel_to_point_max(rgb, idx);
   ASSERT_EQ(out.shape(), (Shape{B, C, N}));
@@ -70,8 +69,7 @@ TEST(KgFusion, PointToPixelMaxMatchesNaiveLoop) {
   Generator gen(4);
   const int64_t B = 2, C = 2, N = 5, H = 2, W = 2, K = 2;
   const Tensor pt = randn({B, C, N}, gen, 0.0, 1.0, DType::f64);
-  const std::vector<int64_t> t = {0, 4,  3, 3,  1, 2,  4, 0,
-                                  2, 2,  0, 1,  4, 3,  1, 4};
+  const std::vector<int64_t> t = {0, 4, 3, 3, 1, 2, 4, 0, 2, 2, 0, 1, 4, 3, 1, 4};
   const Tensor idx = idx_tensor(t, {B, H * W, K});
   const Tensor out = point_to_pixel_max(pt, idx, H, W);
   ASSERT_EQ(out.shape(), (Shape{B, C, H, W}));
@@ -85,7 +83,8 @@ TEST(KgFusion, PointToPixelMaxMatchesNaiveLoop) {
             const int64_t p = t[static_cast<size_t>((b * H * W + v * W + u) * K + k)];
             m = std::max(m, x[static_cast<size_t>((b * C + c) * N + p)]);
           }
-          EXPECT_EQ(y[static_cast<size_t>(((b * C + c) * H + v) * W + u)], m) << b << " " << c << " " << v << " " << u;
+          EXPECT_EQ(y[static_cast<size_t>(((b * C + c) * H + v) * W + u)], m)
+              << b << " " << c << " " << v << " " << u;
         }
 }
 
@@ -102,7 +101,8 @@ TEST(KgFusion, ShapesAndNames) {
   FusionStage stage(small_options(), gen);
   const int64_t B = 2, H = 3, W = 4, N = 7;
   const Tensor rgb = randn({B, 8, H, W}, gen), pt = randn({B, 6, N}, gen);
-  const FusionOutput out = stage.forward(rgb, pt, random_table(B, N, 5, H * W, gen), random_table(B, H * W, 1, N, gen));
+  const FusionOutput out =
+      stage.forward(rgb, pt, random_table(B, N, 5, H * W, gen), random_table(B, H * W, 1, N, gen));
   EXPECT_EQ(out.rgb.shape(), (Shape{B, 8, H, W}));
   EXPECT_EQ(out.pt.shape(), (Shape{B, 6, N}));
   EXPECT_EQ(out.rgbd.shape(), (Shape{B, 10, N}));
@@ -145,9 +145,11 @@ TEST(KgFusion, GradientsReachEveryParameterAndBothInputs) {
   const int64_t B = 2, H = 4, W = 5, N = 9;
   Tensor rgb = randn({B, 8, H, W}, gen).set_requires_grad(true);
   Tensor pt = randn({B, 6, N}, gen).set_requires_grad(true);
-  const FusionOutput out = stage.forward(rgb, pt, random_table(B, N, 4, H * W, gen), random_table(B, H * W, 2, N, gen));
-  Tensor loss = add(add(sum(mul(out.rgb, randn(out.rgb.shape(), gen))), sum(mul(out.pt, randn(out.pt.shape(), gen)))),
-                    sum(mul(out.rgbd, randn(out.rgbd.shape(), gen))));
+  const FusionOutput out =
+      stage.forward(rgb, pt, random_table(B, N, 4, H * W, gen), random_table(B, H * W, 2, N, gen));
+  Tensor loss =
+      add(add(sum(mul(out.rgb, randn(out.rgb.shape(), gen))), sum(mul(out.pt, randn(out.pt.shape(), gen)))),
+          sum(mul(out.rgbd, randn(out.rgbd.shape(), gen))));
   loss.backward();
   ASSERT_TRUE(rgb.grad().defined());
   ASSERT_TRUE(pt.grad().defined());

@@ -23,8 +23,8 @@ using test::as_leaf64;
 
 double mish_ref(double v) { return v * std::tanh(std::log1p(std::exp(v))); }
 
-// Checks idx (B, N, k) against exact distances of feats (B, C, N): self first, distinct, and the m-th returned
-// distance equals the m-th smallest distance (so ties may be broken either way).
+// Checks idx (B, N, k) against exact distances of feats (B, C, N): self first, distinct, and the m-th
+// returned distance equals the m-th smallest distance (so ties may be broken either way).
 void expect_knn_matches_brute_force(const Tensor& feats, const Tensor& idx, int64_t k) {
   const int64_t B = feats.size(0), C = feats.size(1), N = feats.size(2);
   ASSERT_EQ(idx.shape(), (Shape{B, N, k}));
@@ -62,13 +62,14 @@ TEST(KgKnnFeatureGraph, MatchesBruteForceAcrossChunks) {
   const Tensor f = randn({2, 5, 300}, gen);
   expect_knn_matches_brute_force(f, knn_feature_graph(f, 16, 64), 16);  // 64 does not divide 300: tail chunk
   expect_knn_matches_brute_force(f, knn_feature_graph(f, 16, 1000), 16);
-  EXPECT_EQ(knn_feature_graph(f, 16, 64).to_vector<int64_t>(), knn_feature_graph(f, 16, 7).to_vector<int64_t>());
+  EXPECT_EQ(knn_feature_graph(f, 16, 64).to_vector<int64_t>(),
+            knn_feature_graph(f, 16, 7).to_vector<int64_t>());
 }
 
 TEST(KgKnnFeatureGraph, F64AndNonContiguousInput) {
   Generator gen(2);
   const Tensor stored = randn({2, 90, 4}, gen, 0.0, 1.0, DType::f64);  // (B, N, C)
-  const Tensor f = stored.permute({0, 2, 1});                       // (B, C, N) view
+  const Tensor f = stored.permute({0, 2, 1});                          // (B, C, N) view
   expect_knn_matches_brute_force(f, knn_feature_graph(f, 5, 32), 5);
   expect_knn_matches_brute_force(f, knn_feature_graph(f, 1), 1);
   expect_knn_matches_brute_force(f, knn_feature_graph(f, 90), 90);
@@ -124,7 +125,8 @@ TEST(KgEdgeConv, MatchesNaiveLoopInEval) {
           const int64_t j = id[static_cast<size_t>((b * 10 + i) * 4 + m)];
           double v = 0;
           for (int64_t c = 0; c < 3; ++c) {
-            const double xi = xv[static_cast<size_t>((b * 3 + c) * 10 + i)], xj = xv[static_cast<size_t>((b * 3 + c) * 10 + j)];
+            const double xi = xv[static_cast<size_t>((b * 3 + c) * 10 + i)],
+                         xj = xv[static_cast<size_t>((b * 3 + c) * 10 + j)];
             v += th[static_cast<size_t>(o * 3 + c)] * (xi - xj) + ph[static_cast<size_t>(o * 3 + c)] * xi;
           }
           best = std::max(best, mish_ref(v / std::sqrt(1.0 + 1e-5)));
@@ -134,7 +136,8 @@ TEST(KgEdgeConv, MatchesNaiveLoopInEval) {
   EXPECT_TRUE(test::all_close(out, from_vector(ref, {2, 4, 10}).to(DType::f32), 1e-4, 1e-5));
   std::set<std::string> keys;
   for (const auto& [k, v] : ec.state_dict()) keys.insert(k);
-  for (const char* k : {"theta.weight", "phi.weight", "bn.weight", "bn.bias", "bn.running_mean", "bn.running_var"})
+  for (const char* k :
+       {"theta.weight", "phi.weight", "bn.weight", "bn.bias", "bn.running_mean", "bn.running_var"})
     EXPECT_TRUE(keys.count(k)) << k;
   EXPECT_EQ(ec.tensors().theta_w.shape(), (Shape{4, 3, 1, 1}));
 }
@@ -146,11 +149,11 @@ TEST(KgEdgeConv, GradcheckF64) {
   const Tensor x_cl = as_leaf64(randn({2, 7, 3}, gen));  // (B, N, C), permuted inside: non-contiguous
   const Tensor idx = knn_feature_graph(x_cl.permute({0, 2, 1}), 3);
   const Tensor rm = as_leaf64(h.bn_running_mean, false), rv = as_leaf64(h.bn_running_var, false);
-  std::vector<Tensor> in = {x_cl, as_leaf64(h.theta_w), as_leaf64(h.phi_w), as_leaf64(randn({2}, gen, 1.0, 0.2)),
-                            as_leaf64(randn({2}, gen))};
+  std::vector<Tensor> in = {x_cl, as_leaf64(h.theta_w), as_leaf64(h.phi_w),
+                            as_leaf64(randn({2}, gen, 1.0, 0.2)), as_leaf64(randn({2}, gen))};
   auto fn = [&](const std::vector<Tensor>& v) {
-    return edge_conv_forward(v[0].permute({0, 2, 1}), idx, EdgeConvTensors{v[1], v[2], v[3], v[4], rm.clone(), rv.clone()},
-                             true, 0.1);
+    return edge_conv_forward(v[0].permute({0, 2, 1}), idx,
+                             EdgeConvTensors{v[1], v[2], v[3], v[4], rm.clone(), rv.clone()}, true, 0.1);
   };
   autograd::GradcheckOptions go;
   go.atol = 1e-5;
@@ -161,9 +164,9 @@ TEST(KgEdgeConv, BadIndicesThrow) {
   Generator gen(7);
   EdgeConv ec(EdgeConv::Options{3, 2, 0.1}, gen);
   const Tensor x = randn({1, 3, 5}, gen);
-  EXPECT_THROW(ec.forward(x, full({1, 5, 2}, 5.0, DType::i64)), Error);   // index out of range
-  EXPECT_THROW(ec.forward(x, zeros({1, 6, 2}, DType::i64)), Error);       // M > N
-  EXPECT_THROW(ec.forward(x, zeros({1, 5, 2}, DType::f32)), Error);       // dtype
+  EXPECT_THROW(ec.forward(x, full({1, 5, 2}, 5.0, DType::i64)), Error);                  // index out of range
+  EXPECT_THROW(ec.forward(x, zeros({1, 6, 2}, DType::i64)), Error);                      // M > N
+  EXPECT_THROW(ec.forward(x, zeros({1, 5, 2}, DType::f32)), Error);                      // dtype
   EXPECT_THROW(ec.forward(randn({1, 4, 5}, gen), zeros({1, 5, 2}, DType::i64)), Error);  // channels
 }
 
@@ -193,7 +196,8 @@ TEST(KgKeypointGraph, MatchesNaiveLoopAndPassesGradients) {
         for (int i = 0; i < 8; ++i) {
           double s = bb[static_cast<size_t>(o)];
           for (int d = 0; d < 6; ++d)
-            s += w[static_cast<size_t>(o * 12 + d)] * (v[i][d] - c[d]) + w[static_cast<size_t>(o * 12 + 6 + d)] * v[i][d];
+            s += w[static_cast<size_t>(o * 12 + d)] * (v[i][d] - c[d]) +
+                 w[static_cast<size_t>(o * 12 + 6 + d)] * v[i][d];
           best = std::max(best, mish_ref(s));
         }
         worst = std::max(worst, std::fabs(best - ov[static_cast<size_t>((b * 5 + o) * 3 + n)]));
@@ -214,8 +218,10 @@ TEST(KgKeypointGraph, ModelKeypointsPerPoint) {
   const Tensor labels = from_vector(std::vector<int64_t>{0, 3, 2, 3, 1, 0}, {2, 3});
   const Tensor per = model_keypoints_per_point(model, labels);
   ASSERT_EQ(per.shape(), (Shape{2, 3, 8, 3}));
-  EXPECT_TRUE(test::all_close(per.select(0, 1).select(0, 0).contiguous(), model.select(0, 3).contiguous(), 0, 0));
-  EXPECT_TRUE(test::all_close(per.select(0, 0).select(0, 2).contiguous(), model.select(0, 2).contiguous(), 0, 0));
+  EXPECT_TRUE(
+      test::all_close(per.select(0, 1).select(0, 0).contiguous(), model.select(0, 3).contiguous(), 0, 0));
+  EXPECT_TRUE(
+      test::all_close(per.select(0, 0).select(0, 2).contiguous(), model.select(0, 2).contiguous(), 0, 0));
   EXPECT_THROW(model_keypoints_per_point(model, from_vector(std::vector<int64_t>{4}, {1, 1})), Error);
 }
 
@@ -256,8 +262,8 @@ TEST(KgLocalGraph, BadInputsThrow) {
   o.out = 4;
   LocalGraphEmbedding lg(o, gen);
   const Tensor x = randn({1, 3, 32}, gen);
-  EXPECT_THROW(lg.forward(x, full({1, 32, 1}, 8.0, DType::i64)), Error);  // index >= M = 8
-  EXPECT_THROW(lg.forward(x, zeros({1, 31, 1}, DType::i64)), Error);      // wrong N
+  EXPECT_THROW(lg.forward(x, full({1, 32, 1}, 8.0, DType::i64)), Error);                   // index >= M = 8
+  EXPECT_THROW(lg.forward(x, zeros({1, 31, 1}, DType::i64)), Error);                       // wrong N
   EXPECT_THROW(lg.forward(randn({1, 3, 12}, gen), zeros({1, 12, 1}, DType::i64)), Error);  // M = 3 < k
   EXPECT_THROW(lg.forward(randn({1, 2, 32}, gen), zeros({1, 32, 1}, DType::i64)), Error);  // channels
 }

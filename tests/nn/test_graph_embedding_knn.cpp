@@ -29,7 +29,8 @@ std::vector<int64_t> brute_force_knn(const Tensor& feats, int64_t k) {
         if (j == i) continue;
         double s = 0;
         for (int64_t c = 0; c < C; ++c) {
-          const double t = f[static_cast<size_t>((b * C + c) * N + i)] - f[static_cast<size_t>((b * C + c) * N + j)];
+          const double t =
+              f[static_cast<size_t>((b * C + c) * N + i)] - f[static_cast<size_t>((b * C + c) * N + j)];
           s += t * t;
         }
         row.emplace_back(s, j);
@@ -77,14 +78,16 @@ TEST(KgKnnFeatureGraph, RandomF32MatchesBruteForceDistances) {
   const std::vector<double> x = f.to_vector<double>();
   auto dist = [&](int64_t i, int64_t j) {
     double s = 0;
-    for (int64_t c = 0; c < 64; ++c) s += (x[c * 700 + i] - x[c * 700 + j]) * (x[c * 700 + i] - x[c * 700 + j]);
+    for (int64_t c = 0; c < 64; ++c)
+      s += (x[c * 700 + i] - x[c * 700 + j]) * (x[c * 700 + i] - x[c * 700 + j]);
     return s;
   };
   int bad = 0;
   for (int64_t i = 0; i < 700; ++i) {
     if (got[static_cast<size_t>(i * 16)] != i) ++bad;
     for (int64_t m = 1; m < 16; ++m)
-      if (std::fabs(dist(i, got[static_cast<size_t>(i * 16 + m)]) - dist(i, want[static_cast<size_t>(i * 16 + m)])) > 1e-3)
+      if (std::fabs(dist(i, got[static_cast<size_t>(i * 16 + m)]) -
+                    dist(i, want[static_cast<size_t>(i * 16 + m)])) > 1e-3)
         ++bad;
   }
   EXPECT_EQ(bad, 0);
@@ -94,7 +97,7 @@ TEST(KgKnnFeatureGraph, NanFeaturesRankLastAndRowsStayValid) {
   Generator gen(23);
   Tensor f = randn({1, 4, 40}, gen);
   f.data<float>()[2 * 40 + 5] = NAN;  // point 5 has a NaN channel: its distances are all NaN
-  const int64_t k = 40;              // every row must list all points: NaN ones last
+  const int64_t k = 40;               // every row must list all points: NaN ones last
   const std::vector<int64_t> id = knn_feature_graph(f, k).to_vector<int64_t>();
   for (int64_t i = 0; i < 40; ++i) {
     const int64_t* row = id.data() + i * k;

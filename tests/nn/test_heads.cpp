@@ -1,6 +1,7 @@
-// Pose heads: PointHead shapes, parameter names, gradients to every parameter, eval-mode independence of batch
-// composition; head-output helpers (layout, orthonormal rotations); translation residual values; per-object
-// candidate selection (index agreement with select_candidates, gradient routing, empty-segment error).
+// Pose heads: PointHead shapes, parameter names, gradients to every parameter, eval-mode independence of
+// batch composition; head-output helpers (layout, orthonormal rotations); translation residual values;
+// per-object candidate selection (index agreement with select_candidates, gradient routing, empty-segment
+// error).
 #include "nn/kgpose/heads.h"
 
 #include <gtest/gtest.h>
@@ -53,7 +54,8 @@ TEST(KgHeads, OutputShapes) {
   const Tensor R = rotations_from_head(rot(x));
   ASSERT_EQ(R.shape(), (Shape{2, 50, 3, 3}));
   const Tensor RtR = matmul(R.transpose(2, 3), R);
-  EXPECT_TRUE(test::all_close(RtR, from_vector({1, 0, 0, 0, 1, 0, 0, 0, 1}, {3, 3}).expand({2, 50, 3, 3}).contiguous(), 1e-4, 1e-4));
+  EXPECT_TRUE(test::all_close(
+      RtR, from_vector({1, 0, 0, 0, 1, 0, 0, 0, 1}, {3, 3}).expand({2, 50, 3, 3}).contiguous(), 1e-4, 1e-4));
   EXPECT_EQ(tr(x).shape(), (Shape{2, 3, 50}));
   EXPECT_NE(test::error_message([&] { seg(randn({2, 19, 50}, gen)); }).find("(B, 20, N)"), std::string::npos);
   EXPECT_NE(test::error_message([&] { keypoint_offsets_from_head(randn({2, 23, 5}, gen)); }), "");
@@ -90,10 +92,14 @@ TEST(KgHeads, GradientsReachEveryParameter) {
     PointHead h(head_opts(12, out), gen);
     const Tensor raw = h(x);
     Tensor y;
-    if (out == 24) y = keypoint_offsets_from_head(raw);
-    else if (out == 6) y = rotations_from_head(raw);
-    else if (out == 3) y = translation_from_residual(kp_center, raw);
-    else y = raw;
+    if (out == 24)
+      y = keypoint_offsets_from_head(raw);
+    else if (out == 6)
+      y = rotations_from_head(raw);
+    else if (out == 3)
+      y = translation_from_residual(kp_center, raw);
+    else
+      y = raw;
     sum(mul(y, randn(y.shape(), gen))).backward();
     for (const auto& [name, p] : h.named_parameters()) {
       ASSERT_TRUE(p.grad().defined()) << "out " << out << " " << name;
@@ -129,11 +135,16 @@ TEST(KgHeads, TranslationFromResidualValues) {
   for (int64_t b = 0; b < 2; ++b)
     for (int64_t n = 0; n < 7; ++n)
       for (int64_t k = 0; k < 3; ++k)
-        EXPECT_FLOAT_EQ(tv[static_cast<size_t>((b * 7 + n) * 3 + k)],
-                        cv[static_cast<size_t>((b * 7 + n) * 3 + k)] + dv[static_cast<size_t>((b * 3 + k) * 7 + n)]);
-  EXPECT_NE(test::error_message([&] { translation_from_residual(c, randn({2, 3, 6}, gen)); }).find("delta"),
+        EXPECT_FLOAT_EQ(
+            tv[static_cast<size_t>((b * 7 + n) * 3 + k)],
+            cv[static_cast<size_t>((b * 7 + n) * 3 + k)] + dv[static_cast<size_t>((b * 3 + k) * 7 + n)]);
+  EXPECT_NE(test::error_message([&] {
+              translation_from_residual(c, randn({2, 3, 6}, gen));
+            }).find("delta"),
             std::string::npos);
-  EXPECT_NE(test::error_message([&] { translation_from_residual(randn({2, 7, 2}, gen), d); }).find("kp_center"),
+  EXPECT_NE(test::error_message([&] {
+              translation_from_residual(randn({2, 7, 2}, gen), d);
+            }).find("kp_center"),
             std::string::npos);
 }
 
@@ -154,8 +165,8 @@ TEST(KgHeads, SelectObjectPoseMatchesSelectCandidatesAndRoutesGradient) {
 
   const ObjectPose pose = select_object_pose(R, t, labels, b, c);
   const Tensor idx = from_vector(members, {static_cast<int64_t>(members.size())});
-  const CandidateSelection ref =
-      select_candidates(index_select(R.detach().select(0, b), 0, idx), index_select(t.detach().select(0, b), 0, idx));
+  const CandidateSelection ref = select_candidates(index_select(R.detach().select(0, b), 0, idx),
+                                                   index_select(t.detach().select(0, b), 0, idx));
   EXPECT_EQ(pose.num_candidates, static_cast<int64_t>(members.size()));
   EXPECT_EQ(pose.rotation_index, members[static_cast<size_t>(ref.rotation_index)]);
   EXPECT_EQ(pose.translation_index, members[static_cast<size_t>(ref.translation_index)]);
@@ -170,7 +181,8 @@ TEST(KgHeads, SelectObjectPoseMatchesSelectCandidatesAndRoutesGradient) {
   const auto gR = R.grad().contiguous().to_vector<float>(), gt = t.grad().contiguous().to_vector<float>();
   for (int64_t bb = 0; bb < B; ++bb)
     for (int64_t n = 0; n < N; ++n) {
-      const bool chosenR = bb == b && n == pose.rotation_index, chosenT = bb == b && n == pose.translation_index;
+      const bool chosenR = bb == b && n == pose.rotation_index,
+                 chosenT = bb == b && n == pose.translation_index;
       for (int64_t k = 0; k < 9; ++k)
         ASSERT_EQ(gR[static_cast<size_t>((bb * N + n) * 9 + k)], chosenR ? 1.0f : 0.0f) << bb << " " << n;
       for (int64_t k = 0; k < 3; ++k)
@@ -189,8 +201,8 @@ TEST(KgHeads, SelectObjectPoseErrors) {
   EXPECT_NE(test::error_message([&] { select_object_pose(R, t, labels.to(DType::f32), 0, 0); }), "");
   EXPECT_NE(test::error_message([&] { select_object_pose(R, randn({2, 9, 3}, gen), labels, 0, 0); }), "");
   // A single-point segment selects that point.
-  const Tensor one = from_vector(std::vector<int64_t>{0, 0, 0, 4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0},
-                                 {2, 10});
+  const Tensor one =
+      from_vector(std::vector<int64_t>{0, 0, 0, 4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0}, {2, 10});
   const ObjectPose p = select_object_pose(R, t, one, 0, 4);
   EXPECT_EQ(p.rotation_index, 3);
   EXPECT_EQ(p.translation_index, 3);

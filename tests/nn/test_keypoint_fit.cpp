@@ -36,8 +36,9 @@ Vec3 apply(const Mat3& R, const Vec3& t, const double* m) {
 }
 
 // 8 keypoints of an elongated object, metres.
-const std::vector<double> kModel = {0.05,  0.01,  0.02,  -0.04, 0.03, 0.01,  0.02,  -0.03, -0.02, -0.01, -0.02, 0.04,
-                                    0.03,  0.02,  -0.04, -0.05, 0.0,  -0.01, 0.0,   0.04,  0.03,  0.01,  -0.04, 0.0};
+const std::vector<double> kModel = {0.05,  0.01,  0.02,  -0.04, 0.03, 0.01, 0.02,  -0.03,
+                                    -0.02, -0.01, -0.02, 0.04,  0.03, 0.02, -0.04, -0.05,
+                                    0.0,   -0.01, 0.0,   0.04,  0.03, 0.01, -0.04, 0.0};
 
 std::vector<double> posed(const Mat3& R, const Vec3& t, const std::vector<double>& model) {
   std::vector<double> out;
@@ -91,7 +92,8 @@ TEST(KeypointFit, Errors) {
             std::string::npos);
   EXPECT_EQ(parse_pose_solver("keypoints"), PoseSolver::keypoints);
   EXPECT_EQ(parse_pose_solver("regression"), PoseSolver::regression);
-  EXPECT_NE(test::error_message([] { parse_pose_solver("ransac"); }).find("expected regression"), std::string::npos);
+  EXPECT_NE(test::error_message([] { parse_pose_solver("ransac"); }).find("expected regression"),
+            std::string::npos);
 }
 
 // Hand-built outputs: B = 1, N = 6, C = 3, K = 8. Points 0-2 are class 1, 3-4 class 2, 5 background. Each
@@ -114,12 +116,15 @@ TEST(KeypointSolver, SelectDetectionsFitsEachSegmentsAveragedVotes) {
     }
   std::vector<float> mk(static_cast<size_t>(C * K * 3), 0.f);
   for (int64_t c = 1; c < C; ++c)
-    for (int64_t i = 0; i < K * 3; ++i) mk[static_cast<size_t>(c * K * 3 + i)] = static_cast<float>(kModel[i]);
+    for (int64_t i = 0; i < K * 3; ++i)
+      mk[static_cast<size_t>(c * K * 3 + i)] = static_cast<float>(kModel[i]);
   KGposeOutputs out;
   out.seg_logits = zeros({1, C, N});
   out.pose_labels = from_vector(labels, {1, N});
   out.kp_votes = from_vector(votes, {1, N, K, 3});
-  out.R = from_vector(std::vector<float>{1, 0, 0, 0, 1, 0, 0, 0, 1}, {1, 1, 3, 3}).expand({1, N, 3, 3}).contiguous();
+  out.R = from_vector(std::vector<float>{1, 0, 0, 0, 1, 0, 0, 0, 1}, {1, 1, 3, 3})
+              .expand({1, N, 3, 3})
+              .contiguous();
   out.t = zeros({1, N, 3});
   PredictOptions opt;
   opt.solver = PoseSolver::keypoints;
@@ -147,7 +152,8 @@ TEST(KeypointSolver, SelectDetectionsFitsEachSegmentsAveragedVotes) {
   EXPECT_NE(test::error_message([&] { select_detections(out, opt); }).find("needs model keypoints (3, 8, 3)"),
             std::string::npos);
   opt.model_keypoints = zeros({C, 4, 3});
-  EXPECT_NE(test::error_message([&] { select_detections(out, opt); }).find("got (3, 4, 3)"), std::string::npos);
+  EXPECT_NE(test::error_message([&] { select_detections(out, opt); }).find("got (3, 4, 3)"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -63,8 +63,8 @@ TEST(KGposeNet, ForwardShapesTinyTraining) {
   EXPECT_TRUE(test::all_close(out.pose_labels.to(DType::f64), in.labels.to(DType::f64), 0, 0));
   // kp = p − offset.
   const Tensor xyz = in.points.narrow(2, 0, 3).unsqueeze(2);
-  EXPECT_TRUE(test::all_close(add(out.kp_votes, out.kp_offsets.permute({0, 2, 1, 3})), xyz.expand(out.kp_votes.shape()),
-                              1e-5, 1e-6));
+  EXPECT_TRUE(test::all_close(add(out.kp_votes, out.kp_offsets.permute({0, 2, 1, 3})),
+                              xyz.expand(out.kp_votes.shape()), 1e-5, 1e-6));
 }
 
 TEST(KGposeNet, PixelSegmentationHeadLabelsEveryPixelAndLeavesTheRestAlone) {
@@ -105,7 +105,8 @@ TEST(KGposeNet, ForwardShapesSmallPresetInference) {
   const KGposeOutputs out = t.infer_one();
   expect_output_shapes(out, t.c, 1);
   // Predicted labels = argmax of the segmentation logits.
-  EXPECT_TRUE(test::all_close(out.pose_labels.to(DType::f64), argmax(out.seg_logits, 1).to(DType::f64), 0, 0));
+  EXPECT_TRUE(
+      test::all_close(out.pose_labels.to(DType::f64), argmax(out.seg_logits, 1).to(DType::f64), 0, 0));
 }
 
 TEST(KGposeNet, ForwardShapesPaperPresetInference) {
@@ -134,7 +135,8 @@ TEST(KGposeNet, PoseBranchGradientReachesKeypointHead) {
     if (max(abs(p.grad())).item() > 0) ++with_grad;
   }
   EXPECT_GT(total, 0);
-  EXPECT_EQ(with_grad, total) << "every kp_head parameter is reached through the keypoint graph and the centre";
+  EXPECT_EQ(with_grad, total)
+      << "every kp_head parameter is reached through the keypoint graph and the centre";
   // The segmentation head is not on that path (the labels are the ground truth).
   for (const auto& [name, p] : net.seg_head->named_parameters())
     EXPECT_TRUE(!p.grad().defined() || max(abs(p.grad())).item() == 0) << "seg_head." << name;
@@ -156,7 +158,8 @@ TEST(KGposeNet, PredictReturnsOrthonormalPosesPerPredictedClass) {
   }
   for (int64_t b = 0; b < 2; ++b) {
     std::vector<int64_t> count(static_cast<size_t>(c.num_classes), 0);
-    for (int64_t n = 0; n < c.num_points; ++n) ++count[static_cast<size_t>(labels.data<int64_t>()[b * c.num_points + n])];
+    for (int64_t n = 0; n < c.num_points; ++n)
+      ++count[static_cast<size_t>(labels.data<int64_t>()[b * c.num_points + n])];
     size_t expected = 0;
     for (int64_t cls = 1; cls < c.num_classes; ++cls) expected += count[static_cast<size_t>(cls)] > 0;
     EXPECT_EQ(det[static_cast<size_t>(b)].size(), expected);
@@ -171,7 +174,8 @@ TEST(KGposeNet, PredictReturnsOrthonormalPosesPerPredictedClass) {
       for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j) {
           double dot = 0;
-          for (int k = 0; k < 3; ++k) dot += R[static_cast<size_t>(k * 3 + i)] * R[static_cast<size_t>(k * 3 + j)];
+          for (int k = 0; k < 3; ++k)
+            dot += R[static_cast<size_t>(k * 3 + i)] * R[static_cast<size_t>(k * 3 + j)];
           EXPECT_NEAR(dot, i == j ? 1.0 : 0.0, 1e-5);
         }
       const double det3 = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
@@ -217,7 +221,9 @@ TEST(KGposeNet, ModelKeypointsAreABufferOfTheStateDict) {
   KGposeNet other(c, gen2);
   other.load_state_dict(sd);
   EXPECT_TRUE(test::all_close(other.model_keypoints(), kps, 0, 0));
-  EXPECT_NE(test::error_message([&] { net.set_model_keypoints(zeros({3, 8, 3})); }).find("(22, 8, 3)"),
+  EXPECT_NE(test::error_message([&] {
+              net.set_model_keypoints(zeros({3, 8, 3}));
+            }).find("(22, 8, 3)"),
             std::string::npos);
 }
 

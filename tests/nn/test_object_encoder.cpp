@@ -1,7 +1,7 @@
-// The object-level pose encoder (nn/kgpose/object_encoder.h): one candidate per segment, its translation as the
-// segment's mean point plus the offset, and the in-plane augmentation turned back exactly: with a head that
-// always answers "identity, offset d", the output in training is A^T and centre + A^T d, where A must be a
-// turn about the camera ray through the segment's mean point.
+// The object-level pose encoder (nn/kgpose/object_encoder.h): one candidate per segment, its translation as
+// the segment's mean point plus the offset, and the in-plane augmentation turned back exactly: with a head
+// that always answers "identity, offset d", the output in training is A^T and centre + A^T d, where A must be
+// a turn about the camera ray through the segment's mean point.
 #include "nn/kgpose/object_encoder.h"
 
 #include <gtest/gtest.h>
@@ -23,7 +23,7 @@ struct Frame {
   Tensor points, labels;
   std::array<std::array<double, 3>, 3> centre{};  // by class 0..2
   Frame() {
-    const double p[N][3] = {{0.12, 0.01, 0.8}, {0.09, -0.02, 0.81}, {0.09, 0.01, 0.79}, {-0.2, 0.12, 1.0},
+    const double p[N][3] = {{0.12, 0.01, 0.8},   {0.09, -0.02, 0.81}, {0.09, 0.01, 0.79}, {-0.2, 0.12, 1.0},
                             {-0.22, 0.09, 1.02}, {-0.18, 0.09, 0.98}, {0.5, 0.5, 1.5}};
     std::vector<float> v;
     for (int64_t n = 0; n < N; ++n) {
@@ -78,7 +78,8 @@ TEST(ObjectPoseEncoder, OneCandidatePerSegmentAndTheAugmentationTurnsBack) {
     }
     ASSERT_EQ(out.R.shape(), (Shape{1, N, 3, 3}));
     ASSERT_EQ(out.t.shape(), (Shape{1, N, 3}));
-    const std::vector<float> R = out.R.contiguous().to_vector<float>(), t = out.t.contiguous().to_vector<float>();
+    const std::vector<float> R = out.R.contiguous().to_vector<float>(),
+                             t = out.t.contiguous().to_vector<float>();
     std::vector<double> angle(3, 0.0);
     for (int64_t n = 0; n < 6; ++n) {
       const int c = n < 3 ? 1 : 2;
@@ -130,7 +131,8 @@ TEST(ObjectPoseEncoder, OutliersLeaveTheSegmentMeanAndShareItsCandidate) {
     for (int k = 0; k < 3; ++k) {
       const double with_outlier = (f.centre[1][k] * 3 + pts[6 * 9 + k]) / 4;
       const double want = factor > 0 ? f.centre[1][k] : with_outlier;
-      for (int64_t n : {0, 1, 2, 6}) EXPECT_NEAR(t[n * 3 + k], want, 1e-5) << "factor " << factor << ", point " << n;
+      for (int64_t n : {0, 1, 2, 6})
+        EXPECT_NEAR(t[n * 3 + k], want, 1e-5) << "factor " << factor << ", point " << n;
     }
     // In training (the true segments) every point counts.
     enc->train();

@@ -71,11 +71,12 @@ TEST(NnResnet34, TrainingStepGradientsMatchTorchvision) {
   Tensor y = net.forward(x);  // training mode: batch statistics
   EXPECT_LT(test::rel_max_err(y, fx.at("train_features")), kParityTol);
   sum(mul(y, fx.at("train_g"))).backward();
-  // The reference is torch's f64 step. Torch's own f32 gradients are up to 5e-4 off, ours up to 5e-3 (the same
-  // graph run with our f64 ops matches torch's f64 to 1e-14, and each f32 conv / BatchNorm alone is within
-  // 2-6e-7 of f64). The gap is a discontinuity at this fixture's input, not accumulated rounding: scaling the
-  // input by (1 + 1e-7 noise) brings every gradient to 2-6e-6 with one seed, so some pre-activation sits within
-  // f32 rounding of a ReLU kink in layer4.0/4.1 and our rounding falls on the other side. Hence the bound 1e-2.
+  // The reference is torch's f64 step. Torch's own f32 gradients are up to 5e-4 off, ours up to 5e-3 (the
+  // same graph run with our f64 ops matches torch's f64 to 1e-14, and each f32 conv / BatchNorm alone is
+  // within 2-6e-7 of f64). The gap is a discontinuity at this fixture's input, not accumulated rounding:
+  // scaling the input by (1 + 1e-7 noise) brings every gradient to 2-6e-6 with one seed, so some
+  // pre-activation sits within f32 rounding of a ReLU kink in layer4.0/4.1 and our rounding falls on the
+  // other side. Hence the bound 1e-2.
   auto check = [&](const Tensor& ours, const std::string& key) {
     const double e_ours = test::rel_max_err(ours, fx.at("train_grad64" + key));
     const double e_torch = test::rel_max_err(fx.at("train_grad32" + key), fx.at("train_grad64" + key));

@@ -50,10 +50,10 @@ TEST(Rotation6d, ColumnConvention) {
 }
 
 TEST(Rotation6d, DegenerateInputsAreDefined) {
-  Tensor r6 = from_vector({0, 0, 0, 1, 2, 3,      // r1 = 0
-                           1, 2, 3, 2, 4, 6,      // r2 parallel to r1
-                           1, 0, 0, 0, 0, 0,      // r2 = 0
-                           0, 0, 0, 0, 0, 0},     // both zero
+  Tensor r6 = from_vector({0, 0, 0, 1, 2, 3,   // r1 = 0
+                           1, 2, 3, 2, 4, 6,   // r2 parallel to r1
+                           1, 0, 0, 0, 0, 0,   // r2 = 0
+                           0, 0, 0, 0, 0, 0},  // both zero
                           {4, 6})
                   .set_requires_grad();
   Tensor R = rotation_from_6d(r6);
@@ -65,10 +65,12 @@ TEST(Rotation6d, DegenerateInputsAreDefined) {
 TEST(Rotation6d, Gradcheck) {
   Generator g(2);
   Tensor r6 = randn({5, 6}, g, 0, 1, DType::f64).set_requires_grad();
-  EXPECT_TRUE(test::gradcheck_ok([](const std::vector<Tensor>& v) { return rotation_from_6d(v[0].transpose(0, 1).transpose(0, 1)); },
-                                 {r6}));
+  EXPECT_TRUE(test::gradcheck_ok(
+      [](const std::vector<Tensor>& v) { return rotation_from_6d(v[0].transpose(0, 1).transpose(0, 1)); },
+      {r6}));
   Tensor r6t = randn({6, 5}, g, 0, 1, DType::f64).set_requires_grad();  // non-contiguous input
-  EXPECT_TRUE(test::gradcheck_ok([](const std::vector<Tensor>& v) { return rotation_from_6d(v[0].transpose(0, 1)); }, {r6t}));
+  EXPECT_TRUE(test::gradcheck_ok(
+      [](const std::vector<Tensor>& v) { return rotation_from_6d(v[0].transpose(0, 1)); }, {r6t}));
 }
 
 // Rotation matrix of a rotation vector through a unit quaternion (independent of rotation_exp).
@@ -82,8 +84,8 @@ std::vector<double> quat_matrix(double x, double y, double z) {
 }
 
 TEST(RotationLog, InvertsQuaternionRotationsIncludingNearZeroAndPi) {
-  std::vector<std::array<double, 3>> ws = {{0.3, -0.2, 0.1}, {1e-9, 0, 0}, {0, 0, 0}, {0, 3.1415, 0},
-                                           {2.0, 1.0, -1.5}, {-1.7, 2.2, 0.4}};
+  std::vector<std::array<double, 3>> ws = {{0.3, -0.2, 0.1}, {1e-9, 0, 0},     {0, 0, 0},
+                                           {0, 3.1415, 0},   {2.0, 1.0, -1.5}, {-1.7, 2.2, 0.4}};
   std::vector<double> mats;
   for (auto& w : ws) {
     auto m = quat_matrix(w[0], w[1], w[2]);
@@ -94,8 +96,10 @@ TEST(RotationLog, InvertsQuaternionRotationsIncludingNearZeroAndPi) {
   for (size_t i = 0; i < ws.size(); ++i) {
     double nrm = std::sqrt(ws[i][0] * ws[i][0] + ws[i][1] * ws[i][1] + ws[i][2] * ws[i][2]);
     std::array<double, 3> want = ws[i];
-    if (nrm > M_PI) for (auto& v : want) v *= (nrm - 2 * M_PI) / nrm;  // the principal value
-    for (int j = 0; j < 3; ++j) EXPECT_NEAR(got[i * 3 + j], want[static_cast<size_t>(j)], 2e-4) << "case " << i;
+    if (nrm > M_PI)
+      for (auto& v : want) v *= (nrm - 2 * M_PI) / nrm;  // the principal value
+    for (int j = 0; j < 3; ++j)
+      EXPECT_NEAR(got[i * 3 + j], want[static_cast<size_t>(j)], 2e-4) << "case " << i;
   }
   EXPECT_TRUE(test::all_close(rotation_exp(rotation_log(R)), R, 0, 1e-9));
 }
@@ -120,12 +124,14 @@ TEST(SelectCandidates, MatchesBruteForce) {
     double bd = 1e300;
     for (int i = 0; i < P; ++i) {
       double dist = 0;
-      for (int j = 0; j < d; ++j) dist += std::pow(v[static_cast<size_t>(i * d + j)] - mean[static_cast<size_t>(j)], 2);
+      for (int j = 0; j < d; ++j)
+        dist += std::pow(v[static_cast<size_t>(i * d + j)] - mean[static_cast<size_t>(j)], 2);
       if (dist < bd) bd = dist, best = i;
     }
     return best;
   };
-  CandidateSelection s = select_candidates(from_vector(mats, {P, 3, 3}).to(DType::f32), from_vector(tv, {P, 3}).to(DType::f32));
+  CandidateSelection s =
+      select_candidates(from_vector(mats, {P, 3, 3}).to(DType::f32), from_vector(tv, {P, 3}).to(DType::f32));
   EXPECT_EQ(s.rotation_index, brute(mats, 9));
   EXPECT_EQ(s.translation_index, brute(tv, 3));
   EXPECT_THROW(select_candidates(zeros({0, 3, 3}), zeros({0, 3})), Error);
@@ -140,9 +146,9 @@ double angle_deg(const double* a, const double* b) {
   return std::acos(std::clamp((tr - 1) / 2, -1.0, 1.0)) * 180.0 / M_PI;
 }
 
-// Truths near 180° (where rotation vectors flip sign), candidates spread ~15° around each: the candidate chosen
-// by the chordal mean stays near the truth, where the one nearest to the mean rotation vector (the old rule) is
-// at times an outlier. The test checks both, so that it shows the case it guards against.
+// Truths near 180° (where rotation vectors flip sign), candidates spread ~15° around each: the candidate
+// chosen by the chordal mean stays near the truth, where the one nearest to the mean rotation vector (the old
+// rule) is at times an outlier. The test checks both, so that it shows the case it guards against.
 TEST(SelectCandidates, ChordalMeanHoldsNear180Degrees) {
   Generator g(11);
   const int P = 40, trials = 60;
@@ -159,7 +165,8 @@ TEST(SelectCandidates, ChordalMeanHoldsNear180Degrees) {
       for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) {
           double v = 0;
-          for (int k = 0; k < 3; ++k) v += truth[static_cast<size_t>(r * 3 + k)] * d[static_cast<size_t>(k * 3 + c)];
+          for (int k = 0; k < 3; ++k)
+            v += truth[static_cast<size_t>(r * 3 + k)] * d[static_cast<size_t>(k * 3 + c)];
           mats.push_back(v);
         }
     }

@@ -56,14 +56,15 @@ TEST(KgSegmentPool, MatchesNaiveLoop) {
   for (bool bg : {true, false}) {
     const Tensor out = segment_pool(f, l, 22, bg);
     ASSERT_EQ(out.shape(), (Shape{2, 15, 60}));
-    EXPECT_TRUE(test::all_close(out.to(DType::f64), naive_segment_pool(f, l, 22, bg), 1e-5, 1e-6)) << "bg " << bg;
+    EXPECT_TRUE(test::all_close(out.to(DType::f64), naive_segment_pool(f, l, 22, bg), 1e-5, 1e-6))
+        << "bg " << bg;
   }
 }
 
 TEST(KgSegmentPool, GradcheckF64NonContiguous) {
   Generator gen(2);
   const Tensor stored = randn({2, 12, 3}, gen, 0.0, 1.0, DType::f64).set_requires_grad(true);  // (B, N, D)
-  const Tensor l = from_vector(std::vector<int64_t>{0, 1, 1, 2, 2, 2, 0, 3, 1, 3, 0, 2,   //
+  const Tensor l = from_vector(std::vector<int64_t>{0, 1, 1, 2, 2, 2, 0, 3, 1, 3, 0, 2,        //
                                                     2, 2, 0, 0, 1, 1, 1, 3, 3, 0, 2, 1},
                                {2, 12});
   for (bool bg : {true, false}) {
@@ -81,14 +82,16 @@ TEST(KgSegmentPool, MaxGradientGoesToArgMax) {
   sum(out.slice(1, 2, 3)).backward();
   EXPECT_EQ(f.grad().to_vector<float>(), (std::vector<float>{0, 3, 0, 0}));
   EXPECT_EQ(out.slice(1, 2, 3).contiguous().to_vector<float>(), (std::vector<float>{5, 5, 5, 0}));
-  EXPECT_EQ(out.slice(1, 1, 2).contiguous().to_vector<float>(), (std::vector<float>{8.f / 3, 8.f / 3, 8.f / 3, 0}));
+  EXPECT_EQ(out.slice(1, 1, 2).contiguous().to_vector<float>(),
+            (std::vector<float>{8.f / 3, 8.f / 3, 8.f / 3, 0}));
 }
 
 TEST(KgSegmentPool, BadInputsThrow) {
   Generator gen(3);
   const Tensor f = randn({1, 2, 4}, gen);
-  EXPECT_THROW(segment_pool(f, from_vector(std::vector<int64_t>{0, 1, 5, 1}, {1, 4}), 5), Error);   // label 5
-  EXPECT_THROW(segment_pool(f, from_vector(std::vector<int64_t>{0, -1, 1, 1}, {1, 4}), 5), Error);  // label -1
+  EXPECT_THROW(segment_pool(f, from_vector(std::vector<int64_t>{0, 1, 5, 1}, {1, 4}), 5), Error);  // label 5
+  EXPECT_THROW(segment_pool(f, from_vector(std::vector<int64_t>{0, -1, 1, 1}, {1, 4}), 5),
+               Error);  // label -1
   EXPECT_THROW(segment_pool(f, zeros({1, 3}, DType::i64), 5), Error);
   EXPECT_THROW(segment_pool(f, zeros({1, 4}, DType::f32), 5), Error);
   EXPECT_THROW(segment_pool(randn({2, 4}, gen), zeros({2, 4}, DType::i64), 5), Error);

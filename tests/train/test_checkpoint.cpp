@@ -10,10 +10,10 @@
 #include "core/atomic_file.h"
 #include "core/ops.h"
 #include "core/random.h"
-#include "test_util.h"
-#include "train/adamw.h"
 #include "model/checkpoint.h"
 #include "model/config.h"
+#include "test_util.h"
+#include "train/adamw.h"
 #include "train/one_cycle.h"
 
 namespace kg::train {
@@ -68,7 +68,8 @@ TEST(Checkpoint, RoundTrip) {
   EXPECT_EQ(back.state.epoch, 2);
   EXPECT_EQ(back.state.scheduler, ck.state.scheduler);
   EXPECT_EQ(back.state.rngs, ck.state.rngs);
-  EXPECT_TRUE(Generator::from_string(back.state.rngs.at("train")) == Generator::from_string(ck.state.rngs.at("train")));
+  EXPECT_TRUE(Generator::from_string(back.state.rngs.at("train")) ==
+              Generator::from_string(ck.state.rngs.at("train")));
   EXPECT_EQ(back.state.config_yaml, ck.state.config_yaml);
   EXPECT_TRUE(model::parse_config(back.state.config_yaml, "state.json") == model::Config{});
   EXPECT_EQ(back.state.kgpose_version, model::kgpose_version());

@@ -61,7 +61,8 @@ void expect_gradients_everywhere(const KGposeConfig& c, int64_t min_parameters) 
   EXPECT_GT(count, min_parameters);
   std::string list;
   for (const auto& n : no_grad) list += n + " ";
-  EXPECT_TRUE(no_grad.empty()) << no_grad.size() << " of " << count << " parameters without gradient: " << list;
+  EXPECT_TRUE(no_grad.empty()) << no_grad.size() << " of " << count
+                               << " parameters without gradient: " << list;
 }
 
 TEST(KGposeNetLoss, EveryParameterGetsANonZeroGradientFromTheTotalLoss) {

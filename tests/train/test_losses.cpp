@@ -5,8 +5,8 @@
 
 #include "core/ops.h"
 #include "core/random.h"
-#include "test_util.h"
 #include "model/config.h"
+#include "test_util.h"
 #include "train/losses.h"
 
 namespace kg::train {
@@ -54,12 +54,14 @@ TEST(Losses, FocalGradcheckNonContiguous) {
   Generator g(3);
   Tensor x = leaf(randn({2, 5, 4}, g, 0, 1, DType::f64));  // (B, N, C), transposed to (B, C, N) below
   const Tensor labels = i64({0, 3, 1, 2, 3, 0, 0, 1, 2, 3}, {2, 5});
-  EXPECT_TRUE(test::gradcheck_ok([&](const std::vector<Tensor>& in) { return focal_loss(in[0].transpose(1, 2), labels); },
-                                 {x}));
+  EXPECT_TRUE(test::gradcheck_ok(
+      [&](const std::vector<Tensor>& in) { return focal_loss(in[0].transpose(1, 2), labels); }, {x}));
   EXPECT_TRUE(test::gradcheck_ok(
       [&](const std::vector<Tensor>& in) { return focal_loss(in[0].transpose(1, 2), labels, 1.5); }, {x}));
   EXPECT_TRUE(test::gradcheck_ok(
-      [&](const std::vector<Tensor>& in) { return focal_loss(in[0].transpose(1, 2), labels, 2.0, false, 0.7); },
+      [&](const std::vector<Tensor>& in) {
+        return focal_loss(in[0].transpose(1, 2), labels, 2.0, false, 0.7);
+      },
       {x}));
 }
 
@@ -81,7 +83,8 @@ TEST(Losses, FocalErrors) {
     focal_loss(logits, i64({0, 3}, {1, 2}));
     FAIL();
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("label 3 at (0, 1) is outside [0, 3)"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("label 3 at (0, 1) is outside [0, 3)"), std::string::npos)
+        << e.what();
   }
   EXPECT_THROW(focal_loss(logits, i64({0, 1, 2}, {1, 3})), Error);
   EXPECT_THROW(focal_loss(zeros({3, 2}, DType::f64), i64({0, 1}, {1, 2})), Error);
@@ -95,7 +98,8 @@ TEST(Losses, KeypointOffsetHandComputed) {
   p[0 * 12 + 0 * 6 + 1 * 3 + 0] = 1, p[0 * 12 + 0 * 6 + 1 * 3 + 1] = -2, p[0 * 12 + 0 * 6 + 1 * 3 + 2] = 0.5;
   p[0 * 12 + 1 * 6 + 1 * 3 + 0] = 0, p[0 * 12 + 1 * 6 + 1 * 3 + 1] = 0, p[0 * 12 + 1 * 6 + 1 * 3 + 2] = -1;
   const Tensor labels = i64({0, 5, 0, 0}, {2, 2});
-  EXPECT_NEAR(keypoint_offset_loss(f64(p, {2, 2, 2, 3}), target, labels).item(), (3.5 + 1.0) / (1 + 1e-3), 1e-12);
+  EXPECT_NEAR(keypoint_offset_loss(f64(p, {2, 2, 2, 3}), target, labels).item(), (3.5 + 1.0) / (1 + 1e-3),
+              1e-12);
 }
 
 TEST(Losses, KeypointOffsetGradcheck) {
@@ -124,7 +128,8 @@ TEST(Losses, KeypointGeometryHandComputed) {
 TEST(Losses, KeypointGeometryMatchesNaiveLoop) {
   Generator g(21);
   const int64_t B = 2, K = 4, N = 5;
-  const Tensor pred = randn({B, K, N, 3}, g, 0, 1, DType::f64), target = randn({B, K, N, 3}, g, 0, 1, DType::f64);
+  const Tensor pred = randn({B, K, N, 3}, g, 0, 1, DType::f64),
+               target = randn({B, K, N, 3}, g, 0, 1, DType::f64);
   const std::vector<int64_t> lab = {1, 0, 2, 2, 0, 0, 0, 3, 0, 0};  // 3 and 1 foreground points
   const auto pv = pred.to_vector<double>(), tv = target.to_vector<double>();
   auto at = [&](const std::vector<double>& v, int64_t b, int64_t k, int64_t n, int64_t c) {
@@ -141,7 +146,8 @@ TEST(Losses, KeypointGeometryMatchesNaiveLoop) {
         for (int64_t j = i + 1; j < K; ++j) {
           double dot = 0, na = 0, nb = 0;
           for (int64_t c = 0; c < 3; ++c) {
-            const double a = at(pv, b, i, n, c) - at(pv, b, j, n, c), t = at(tv, b, i, n, c) - at(tv, b, j, n, c);
+            const double a = at(pv, b, i, n, c) - at(pv, b, j, n, c),
+                         t = at(tv, b, i, n, c) - at(tv, b, j, n, c);
             dot += a * t, na += a * a, nb += t * t;
           }
           s += 1 - dot / (std::sqrt(na) * std::sqrt(nb));
@@ -178,11 +184,14 @@ TEST(Losses, TranslationHandComputedAndGradcheck) {
   const Tensor t = randn({2, 5, 3}, g, 0, 1, DType::f64);
   const Tensor labels = i64({1, 1, 0, 2, 0, 0, 3, 3, 3, 0}, {2, 5});
   EXPECT_TRUE(test::gradcheck_ok(
-      [&](const std::vector<Tensor>& in) { return translation_loss(in[0].transpose(1, 2), t, labels); }, {x}));
+      [&](const std::vector<Tensor>& in) { return translation_loss(in[0].transpose(1, 2), t, labels); },
+      {x}));
 }
 
 // Rotation by angle a about z.
-std::vector<double> rot_z(double a) { return {std::cos(a), -std::sin(a), 0, std::sin(a), std::cos(a), 0, 0, 0, 1}; }
+std::vector<double> rot_z(double a) {
+  return {std::cos(a), -std::sin(a), 0, std::sin(a), std::cos(a), 0, 0, 0, 1};
+}
 
 TEST(Losses, RotationAddAndAddsHandComputed) {
   const double pi = std::acos(-1.0);
@@ -201,11 +210,13 @@ TEST(Losses, RotationAddAndAddsHandComputed) {
   EXPECT_NEAR(adds[1], 0.0, 1e-12);
   EXPECT_NEAR(rotation_loss(R_pred, R_gt, pts, {false, true}).item(), std::sqrt(2.0) / 2, 1e-12);
   EXPECT_NEAR(rotation_loss(R_pred, R_gt, pts, {true, false}).item(), (std::sqrt(2.0) / 2 + 2.0) / 2, 1e-12);
-  EXPECT_EQ(rotation_loss(zeros({0, 3, 3}, DType::f64), zeros({0, 3, 3}, DType::f64), zeros({0, 4, 3}, DType::f64), {})
+  EXPECT_EQ(rotation_loss(zeros({0, 3, 3}, DType::f64), zeros({0, 3, 3}, DType::f64),
+                          zeros({0, 4, 3}, DType::f64), {})
                 .item(),
             0.0);
   EXPECT_THROW(rotation_loss(R_pred, R_gt, pts, {true}), Error);
-  EXPECT_EQ(symmetric_flags(i64({13, 1, 21}, {3}), {13, 16, 19, 20, 21}), (std::vector<bool>{true, false, true}));
+  EXPECT_EQ(symmetric_flags(i64({13, 1, 21}, {3}), {13, 16, 19, 20, 21}),
+            (std::vector<bool>{true, false, true}));
 }
 
 TEST(Losses, RotationGradcheck) {
@@ -214,7 +225,9 @@ TEST(Losses, RotationGradcheck) {
   const Tensor R_gt = randn({3, 3, 3}, g, 0, 1, DType::f64);
   const Tensor pts = randn({3, 6, 3}, g, 0, 0.1, DType::f64);
   EXPECT_TRUE(test::gradcheck_ok(
-      [&](const std::vector<Tensor>& in) { return rotation_loss(in[0].transpose(1, 2), R_gt, pts, {true, false, true}); },
+      [&](const std::vector<Tensor>& in) {
+        return rotation_loss(in[0].transpose(1, 2), R_gt, pts, {true, false, true});
+      },
       {R}));
 }
 
@@ -236,11 +249,13 @@ TEST(Losses, CombinedTotalUsesWeights) {
   EXPECT_EQ(w.delta, 0.01);
   const LossTerms r = compute_losses(in, w);
   const auto v = r.values();
-  EXPECT_NEAR(v.at("total"), 2 * v.at("seg") + v.at("kp") + v.at("geom") + 0.01 * (v.at("rot") + 2 * v.at("t")), 1e-12);
+  EXPECT_NEAR(v.at("total"),
+              2 * v.at("seg") + v.at("kp") + v.at("geom") + 0.01 * (v.at("rot") + 2 * v.at("t")), 1e-12);
   EXPECT_NEAR(v.at("seg"), focal_loss(in.seg_logits, in.labels).item(), 0);
   EXPECT_EQ(r.first_non_finite(), "");
   const LossTerms late = compute_losses(in, loss_weights(tc, 30));
-  EXPECT_NEAR(late.total.item(), 2 * v.at("seg") + v.at("kp") + v.at("geom") + (v.at("rot") + 2 * v.at("t")), 1e-12);
+  EXPECT_NEAR(late.total.item(), 2 * v.at("seg") + v.at("kp") + v.at("geom") + (v.at("rot") + 2 * v.at("t")),
+              1e-12);
   in.t_pred = full({2, 6, 3}, std::nan(""), DType::f64);
   EXPECT_EQ(compute_losses(in, w).first_non_finite(), "t");
 }
@@ -266,7 +281,7 @@ TEST(Losses, ATermOfWeightZeroIsLoggedButHasNoGraph) {
   const LossTerms off = compute_losses(in, w);
   EXPECT_FALSE(off.kp.requires_grad());
   EXPECT_FALSE(off.geom.requires_grad());
-  EXPECT_DOUBLE_EQ(off.kp.item(), on.kp.item());    // the same value for the log
+  EXPECT_DOUBLE_EQ(off.kp.item(), on.kp.item());  // the same value for the log
   EXPECT_DOUBLE_EQ(off.geom.item(), on.geom.item());
   EXPECT_TRUE(off.total.requires_grad());
   off.total.backward();

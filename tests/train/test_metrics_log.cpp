@@ -138,10 +138,12 @@ TEST(ProgressBar, NotesGetALineOfTheirOwn) {
     p->note("validation at step 1: ADD-S AUC 50.0");
     p->update(2, 0, {{"total", 1.0}}, 1e-3, 5.0);
   }
-  EXPECT_NE(plain.str().find("samples/s\nvalidation at step 1: ADD-S AUC 50.0\nepoch 0 step 2"), std::string::npos)
+  EXPECT_NE(plain.str().find("samples/s\nvalidation at step 1: ADD-S AUC 50.0\nepoch 0 step 2"),
+            std::string::npos)
       << plain.str();
   // On a terminal: the in-place line is cleared, the note printed, and the bar redrawn right away.
-  EXPECT_NE(tty.str().find("\r\x1b[Kvalidation at step 1: ADD-S AUC 50.0\n\repoch 0 step 2"), std::string::npos)
+  EXPECT_NE(tty.str().find("\r\x1b[Kvalidation at step 1: ADD-S AUC 50.0\n\repoch 0 step 2"),
+            std::string::npos)
       << tty.str();
 }
 

@@ -1,11 +1,16 @@
-// The object-crop side stream of the object encoder (data/object_crops.h, train/crop_pretrain.h) and its dense
-// inference path (DatasetOptions::dense_pixels, model.object_dense), on frames of the synthetic generator:
+// The object-crop side stream of the object encoder (data/object_crops.h, train/crop_pretrain.h) and its
+// dense inference path (DatasetOptions::dense_pixels, model.object_dense), on frames of the synthetic
+// generator:
 //  - crops are an instance's own pixels under its mask, in the camera frame of its pose;
 //  - the dense pixel table names each pixel's nearest sampled point and each sampled point's own pixel;
-//  - the encoder on the dense pixels equals the encoder on the sampled points when the pixels are those points;
-//  - the learning test: encoder-only steps on crops of one class learn the orientation of held-out frames, and
-//    the outputs of two renders of the object differ as the renders' poses do (they hardly do at initialisation);
-//  - the concurrent crop stream (train.object_crop_threads) learns on its own thread while the caller goes on,
+//  - the encoder on the dense pixels equals the encoder on the sampled points when the pixels are those
+//  points;
+//  - the learning test: encoder-only steps on crops of one class learn the orientation of held-out frames,
+//  and
+//    the outputs of two renders of the object differ as the renders' poses do (they hardly do at
+//    initialisation);
+//  - the concurrent crop stream (train.object_crop_threads) learns on its own thread while the caller goes
+//  on,
 //    hands its weights over between two of its steps and reports its errors.
 #include <gtest/gtest.h>
 
@@ -25,15 +30,15 @@
 #include "data/sample.h"
 #include "data/synth/dataset_writer.h"
 #include "data/ycb_video.h"
+#include "model/batch_tensors.h"
+#include "model/config.h"
+#include "model/net_factory.h"
 #include "nn/kgpose/kgpose_net.h"
 #include "nn/kgpose/object_encoder.h"
 #include "test_trainer_util.h"
 #include "test_util.h"
-#include "model/batch_tensors.h"
-#include "model/config.h"
 #include "train/crop_pretrain.h"
 #include "train/losses.h"
-#include "model/net_factory.h"
 #include "train/pose_loss.h"
 
 namespace kg::train {
@@ -43,9 +48,11 @@ namespace fs = std::filesystem;
 
 // A one-frame-per-sequence synthetic dataset at 160x120 and the tiny config on it.
 model::Config make_dataset(const fs::path& root, const std::vector<int>& classes, int sequences, int held_out,
-                    int objects_per_frame, uint64_t seed, const std::vector<std::string>& overrides = {}) {
+                           int objects_per_frame, uint64_t seed,
+                           const std::vector<std::string>& overrides = {}) {
   test::write_one_frame_scenes(root, classes, sequences, held_out, objects_per_frame, seed);
-  std::vector<std::string> ov = {"data.root=" + root.string(), "data.image_width=160", "data.image_height=120"};
+  std::vector<std::string> ov = {"data.root=" + root.string(), "data.image_width=160",
+                                 "data.image_height=120"};
   ov.insert(ov.end(), overrides.begin(), overrides.end());
   return model::load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml", ov);
 }
@@ -91,7 +98,8 @@ TEST(ObjectCrops, AreTheInstancesPixelsInTheCameraFrameOfTheirPose) {
       const float* x = c.points.data() + 9 * p;
       const Eigen::Vector3d q = R.transpose() * (Eigen::Vector3d(x[0], x[1], x[2]) - t);
       double best = 1e9;
-      for (Eigen::Index m = 0; m < model.rows(); ++m) best = std::min(best, (model.row(m).transpose() - q).norm());
+      for (Eigen::Index m = 0; m < model.rows(); ++m)
+        best = std::min(best, (model.row(m).transpose() - q).norm());
       near += best < 0.015;
       EXPECT_GE(x[3], 0.f);  // rgb / 255
       EXPECT_LE(x[3], 1.f);
@@ -151,7 +159,8 @@ TEST(ObjectCrops, SampleWithACutKeepsOneSideOfALine) {
   int cut = 0, whole = 0;
   for (int64_t k = 0; k < K; ++k) {
     std::vector<int> seen(P, 0);
-    for (int64_t m = 0; m < P; ++m) seen[static_cast<size_t>(b.points[static_cast<size_t>((k * P + m) * 9 + 3)])] = 1;
+    for (int64_t m = 0; m < P; ++m)
+      seen[static_cast<size_t>(b.points[static_cast<size_t>((k * P + m) * 9 + 3)])] = 1;
     int n = 0, first = P, last = -1;
     for (int p = 0; p < P; ++p)
       if (seen[static_cast<size_t>(p)]) ++n, first = std::min(first, p), last = std::max(last, p);
@@ -174,11 +183,12 @@ TEST(ObjectCrops, SampleWithACutKeepsOneSideOfALine) {
 
 TEST(DensePixels, NameTheNearestSampledPointAndEachPointsOwnPixel) {
   kg::test::TempDir dir("dense_pixels");
-  const model::Config cfg = make_dataset(dir.path / "root", {15}, 2, 1, 1, 6, {"model.object_encoder=[8]",
-                                                                          "model.object_dense=true"});
+  const model::Config cfg = make_dataset(dir.path / "root", {15}, 2, 1, 1, 6,
+                                         {"model.object_encoder=[8]", "model.object_dense=true"});
   const data::DatasetOptions opt = model::dataset_options(cfg, "keyframe", false);
   ASSERT_TRUE(opt.dense_pixels);
-  EXPECT_FALSE(model::dataset_options(cfg, "train", true).dense_pixels) << "training frames need no dense pixels";
+  EXPECT_FALSE(model::dataset_options(cfg, "train", true).dense_pixels)
+      << "training frames need no dense pixels";
   const data::YcbVideoDataset ds(opt);
   const data::Sample s = ds.get(0);
   const int64_t HW = s.height * s.width, N = s.num_points;
@@ -197,7 +207,8 @@ TEST(DensePixels, NameTheNearestSampledPointAndEachPointsOwnPixel) {
     for (int k = 3; k < 9; ++k)
       EXPECT_EQ(s.dense_points[static_cast<size_t>(pix * 9 + k)], s.points[static_cast<size_t>(n * 9 + k)]);
     for (int k = 0; k < 3; ++k)
-      EXPECT_NEAR(s.dense_points[static_cast<size_t>(pix * 9 + k)], s.points[static_cast<size_t>(n * 9 + k)], 0.1);
+      EXPECT_NEAR(s.dense_points[static_cast<size_t>(pix * 9 + k)], s.points[static_cast<size_t>(n * 9 + k)],
+                  0.1);
   }
   std::vector<char> sampled(static_cast<size_t>(HW), 0);
   for (int64_t c : s.choose) sampled[static_cast<size_t>(c)] = 1;
@@ -226,11 +237,12 @@ TEST(DensePixels, NameTheNearestSampledPointAndEachPointsOwnPixel) {
 TEST(DensePixels, EncoderOnThePixelsOfTheSampledPointsEqualsTheEncoderOnThePoints) {
   kg::test::TempDir dir("dense_equal");
   const model::Config cfg = make_dataset(dir.path / "root", {10, 15}, 2, 1, 2, 8,
-                                  {"model.object_encoder=[16,16]", "model.object_translation=true",
-                                   "model.object_dense=true", "data.n_points=1024"});
+                                         {"model.object_encoder=[16,16]", "model.object_translation=true",
+                                          "model.object_dense=true", "data.n_points=1024"});
   const data::YcbVideoDataset ds(model::dataset_options(cfg, "keyframe", false));
   data::Sample s = ds.get(0);
-  // Dense pixels that are exactly the sampled points, each pixel once: the segments then have the same points.
+  // Dense pixels that are exactly the sampled points, each pixel once: the segments then have the same
+  // points.
   const int64_t HW = s.height * s.width;
   std::fill(s.dense_points.begin(), s.dense_points.end(), 0.f);
   std::fill(s.dense_nearest.begin(), s.dense_nearest.end(), -1);
@@ -286,10 +298,10 @@ std::vector<Eigen::Matrix3d> predict_crops(const nn::kgpose::ObjectPoseEncoder& 
 }
 
 struct CropScores {
-  double error = 0;       // median angle to the truth, degrees
-  double out_spread = 0;  // median angle between the outputs of two held-out renders
-  double true_spread = 0; // median angle between their true rotations
-  double agreement = 0;   // median |angle(R̂_i, R̂_j) - angle(R_i, R_j)| over the pairs
+  double error = 0;        // median angle to the truth, degrees
+  double out_spread = 0;   // median angle between the outputs of two held-out renders
+  double true_spread = 0;  // median angle between their true rotations
+  double agreement = 0;    // median |angle(R̂_i, R̂_j) - angle(R_i, R_j)| over the pairs
 };
 
 CropScores score(const nn::kgpose::ObjectPoseEncoder& enc, const std::vector<data::ObjectCrop>& crops) {
@@ -329,16 +341,16 @@ struct EncoderOnCrops {
 };
 
 // The suite's learning test: one class (the drill, whose shape shows its orientation), one object a frame,
-// encoder-only steps on ground-truth crops of the training frames (train.object_crop_pretrain_steps). Judged on
-// the crops of held-out frames: the rotation error falls clearly, and the outputs for two different renders
-// differ as their true rotations do (sensitivity); at initialisation they hardly differ.
+// encoder-only steps on ground-truth crops of the training frames (train.object_crop_pretrain_steps). Judged
+// on the crops of held-out frames: the rotation error falls clearly, and the outputs for two different
+// renders differ as their true rotations do (sensitivity); at initialisation they hardly differ.
 TEST(CropPretraining, LearnsTheOrientationOfHeldOutFramesOfOneClass) {
   kg::test::TempDir dir("crop_pretrain");
-  model::Config cfg = make_dataset(dir.path / "root", {15}, 240, 24, 1, 9,
-                            {"model.object_encoder=[32,64,128]", "model.rot_hidden=[64,64]",
-                             "model.object_translation=true", "train.object_crops=32",
-                             "train.object_crop_points=128", "train.object_crop_pretrain_steps=1500",
-                             "train.object_encoder_lr=1e-3"});
+  model::Config cfg =
+      make_dataset(dir.path / "root", {15}, 240, 24, 1, 9,
+                   {"model.object_encoder=[32,64,128]", "model.rot_hidden=[64,64]",
+                    "model.object_translation=true", "train.object_crops=32", "train.object_crop_points=128",
+                    "train.object_crop_pretrain_steps=1500", "train.object_encoder_lr=1e-3"});
   EncoderOnCrops e(cfg);
   const std::vector<data::ObjectCrop> train = data::extract_object_crops(e.train_ds, {}, 1);
   const std::vector<data::ObjectCrop>& held_out = e.held_out;
@@ -351,13 +363,15 @@ TEST(CropPretraining, LearnsTheOrientationOfHeldOutFramesOfOneClass) {
   enc.eval();
   const CropScores after = score(enc, held_out);
   ASSERT_EQ(rec.size(), 5u);
-  std::printf("held-out median rotation error %.1f -> %.1f deg; output spread %.1f -> %.1f deg (true %.1f), "
-              "pairwise disagreement %.1f -> %.1f deg; crop loss %.4f -> %.4f; %.1f s\n",
-              before.error, after.error, before.out_spread, after.out_spread, after.true_spread, before.agreement,
-              after.agreement, rec.front().rot, rec.back().rot, rec.back().seconds);
+  std::printf(
+      "held-out median rotation error %.1f -> %.1f deg; output spread %.1f -> %.1f deg (true %.1f), "
+      "pairwise disagreement %.1f -> %.1f deg; crop loss %.4f -> %.4f; %.1f s\n",
+      before.error, after.error, before.out_spread, after.out_spread, after.true_spread, before.agreement,
+      after.agreement, rec.front().rot, rec.back().rot, rec.back().seconds);
   EXPECT_GT(before.error, 80.0) << "the untrained encoder should be far off";
   EXPECT_LT(after.error, 40.0);
-  EXPECT_LT(before.out_spread, 0.5 * before.true_spread) << "untrained outputs should hardly depend on the render";
+  EXPECT_LT(before.out_spread, 0.5 * before.true_spread)
+      << "untrained outputs should hardly depend on the render";
   EXPECT_GT(after.out_spread, 0.6 * after.true_spread);
   EXPECT_LT(after.agreement, 0.5 * before.agreement);
   EXPECT_LT(rec.back().rot, 0.7 * rec.front().rot);
@@ -367,10 +381,10 @@ TEST(CropPretraining, LearnsTheOrientationOfHeldOutFramesOfOneClass) {
 // stream's weights of that moment; it has then learnt (held-out error falls), one record per `every` steps.
 TEST(ConcurrentCropStream, LearnsOnItsOwnThreadAndHandsOverItsWeights) {
   kg::test::TempDir dir("crop_stream");
-  model::Config cfg = make_dataset(dir.path / "root", {15}, 120, 16, 1, 11,
-                            {"model.object_encoder=[32,64,128]", "model.rot_hidden=[64,64]",
-                             "model.object_translation=true", "train.object_crops=32",
-                             "train.object_crop_points=128", "train.object_encoder_lr=1e-3"});
+  model::Config cfg = make_dataset(
+      dir.path / "root", {15}, 120, 16, 1, 11,
+      {"model.object_encoder=[32,64,128]", "model.rot_hidden=[64,64]", "model.object_translation=true",
+       "train.object_crops=32", "train.object_crop_points=128", "train.object_encoder_lr=1e-3"});
   EncoderOnCrops e(cfg);
   const std::vector<data::ObjectCrop>& held_out = e.held_out;
   ASSERT_GE(held_out.size(), 12u);
@@ -386,10 +400,12 @@ TEST(ConcurrentCropStream, LearnsOnItsOwnThreadAndHandsOverItsWeights) {
     ConcurrentCropStream stream(enc, data::extract_object_crops(e.train_ds, {}, 1), e.table, cfg, 5, 1, 200);
     const auto start = std::chrono::steady_clock::now();
     while (stream.steps() < kSteps) {
-      ASSERT_LT(std::chrono::steady_clock::now() - start, std::chrono::minutes(3)) << stream.steps() << " steps";
+      ASSERT_LT(std::chrono::steady_clock::now() - start, std::chrono::minutes(3))
+          << stream.steps() << " steps";
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
-    EXPECT_TRUE(test::same_tensors(enc.state_dict(), initial_copy)) << "the caller's encoder changed before sync_into";
+    EXPECT_TRUE(test::same_tensors(enc.state_dict(), initial_copy))
+        << "the caller's encoder changed before sync_into";
     stream.sync_into(enc);
     const int64_t at_sync = stream.steps();
     stream.stop();
@@ -410,8 +426,9 @@ TEST(ConcurrentCropStream, LearnsOnItsOwnThreadAndHandsOverItsWeights) {
 
 TEST(ConcurrentCropStream, ReportsTheErrorOfItsThread) {
   kg::test::TempDir dir("crop_stream_error");
-  model::Config cfg = make_dataset(dir.path / "root", {15}, 8, 2, 1, 12,
-                            {"model.object_encoder=[8]", "train.object_crops=4", "train.object_crop_points=16"});
+  model::Config cfg =
+      make_dataset(dir.path / "root", {15}, 8, 2, 1, 12,
+                   {"model.object_encoder=[8]", "train.object_crops=4", "train.object_crop_points=16"});
   const data::YcbVideoDataset train_ds(model::dataset_options(cfg, "train", true));
   std::vector<data::ObjectCrop> crops = data::extract_object_crops(train_ds, {}, 1);
   ASSERT_FALSE(crops.empty());
@@ -440,15 +457,18 @@ TEST(ObjectCropConfig, NeedsTheEncoderAndPositiveCounts) {
   const fs::path cfg = fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml";
   EXPECT_THROW(model::load_config(cfg, {"train.object_crops=8"}), Error);  // no model.object_encoder
   EXPECT_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=-1"}), Error);
-  EXPECT_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=8", "train.object_crop_points=0"}),
+  EXPECT_THROW(model::load_config(
+                   cfg, {"model.object_encoder=[8]", "train.object_crops=8", "train.object_crop_points=0"}),
                Error);
-  EXPECT_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crop_pretrain_steps=10"}), Error);
-  EXPECT_NO_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=8",
-                                    "train.object_crop_pretrain_steps=10", "model.object_dense=true"}));
+  EXPECT_THROW(model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crop_pretrain_steps=10"}),
+               Error);
+  EXPECT_NO_THROW(
+      model::load_config(cfg, {"model.object_encoder=[8]", "train.object_crops=8",
+                               "train.object_crop_pretrain_steps=10", "model.object_dense=true"}));
   // The concurrent stream: crops, no pose loss into the encoder, not deterministic.
-  const std::vector<std::string> stream = {"model.object_encoder=[8]", "train.object_crops=8",
+  const std::vector<std::string> stream = {"model.object_encoder=[8]",    "train.object_crops=8",
                                            "train.object_crop_threads=1", "train.delta_first=0",
-                                           "train.delta_second=0", "train.deterministic=false"};
+                                           "train.delta_second=0",        "train.deterministic=false"};
   EXPECT_NO_THROW(model::load_config(cfg, stream));
   auto with = [&](const std::string& more) {
     std::vector<std::string> v = stream;
@@ -456,12 +476,13 @@ TEST(ObjectCropConfig, NeedsTheEncoderAndPositiveCounts) {
     return v;
   };
   for (const char* bad : {"train.object_crops=0", "train.delta_second=1", "train.deterministic=true",
-                                 "train.object_crop_threads=-1"}) {
+                          "train.object_crop_threads=-1"}) {
     try {
       model::load_config(cfg, with(bad));
       ADD_FAILURE() << bad << " was accepted";
     } catch (const Error& e) {
-      EXPECT_NE(std::string(e.what()).find("train.object_crop"), std::string::npos) << bad << ": " << e.what();
+      EXPECT_NE(std::string(e.what()).find("train.object_crop"), std::string::npos)
+          << bad << ": " << e.what();
     }
   }
   // The segmentation loss's class balance is a power in [0, 1].
@@ -469,7 +490,8 @@ TEST(ObjectCropConfig, NeedsTheEncoderAndPositiveCounts) {
   EXPECT_THROW(model::load_config(cfg, {"train.seg_class_balance=-0.1"}), Error);
   EXPECT_THROW(model::load_config(cfg, {"train.object_crop_cut=1"}), Error);
   EXPECT_NO_THROW(model::load_config(cfg, {"train.object_crop_cut=0.3"}));
-  EXPECT_EQ(loss_weights(model::load_config(cfg, {"train.seg_class_balance=0.5"}).train, 0).seg_class_balance, 0.5);
+  EXPECT_EQ(loss_weights(model::load_config(cfg, {"train.seg_class_balance=0.5"}).train, 0).seg_class_balance,
+            0.5);
 }
 
 }  // namespace

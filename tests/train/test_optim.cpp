@@ -61,7 +61,8 @@ void quadratic_backward(const std::vector<NamedParameter>& ps, const Fixture& fx
   total.backward();
 }
 
-// Largest |a - b| / |b| over elements with |b| >= 0.01 (printed for the report; smaller ones are covered by atol).
+// Largest |a - b| / |b| over elements with |b| >= 0.01 (printed for the report; smaller ones are covered by
+// atol).
 double max_rel_err(const Tensor& a, const Tensor& b) {
   const auto x = a.to_vector<double>(), y = b.to_vector<double>();
   double m = 0;
@@ -288,7 +289,8 @@ TEST(AdamW, StateTensorsHoldStepAndRejectStrangers) {
     opt.load_state(t, opt.state_metadata());
     FAIL();
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("'ghost.exp_avg' belongs to no parameter"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("'ghost.exp_avg' belongs to no parameter"), std::string::npos)
+        << e.what();
   }
 }
 
@@ -332,7 +334,8 @@ TEST(OptimSetup, ObjectEncoderGroupsCycleToTheirOwnLr) {
   t.lr = 0.02;
   t.object_encoder_lr = 0.005;
   std::vector<NamedParameter> params;
-  for (const char* n : {"seg_head.layers.0.weight", "object_encoder.head.0.conv.weight", "object_encoder.head.0.conv.bias"}) {
+  for (const char* n :
+       {"seg_head.layers.0.weight", "object_encoder.head.0.conv.weight", "object_encoder.head.0.conv.bias"}) {
     Tensor p = zeros({2, 2});
     if (std::string(n).find("bias") != std::string::npos) p = zeros({2});
     p.set_requires_grad(true);

@@ -32,9 +32,10 @@ std::array<double, 9> rotation(double x, double y, double z, double angle) {
 struct Fixture {
   std::vector<int64_t> labels = {1, 1, 1, 2, 2, 0, 3, 3, 0, 0, 0, 0};
   std::vector<int64_t> cls = {1, 2, 3, 2};
-  std::array<std::array<double, 9>, 4> R = {rotation(0, 0, 1, 0.4), rotation(1, 1, 0, 1.2), rotation(1, 0, 1, -0.8),
-                                            rotation(0, 1, 0, 2.0)};
-  std::array<std::array<double, 3>, 4> t = {{{0.1, 0.0, 0.8}, {-0.1, 0.05, 0.9}, {0.0, 0.1, 1.0}, {0.2, 0.2, 1.2}}};
+  std::array<std::array<double, 9>, 4> R = {rotation(0, 0, 1, 0.4), rotation(1, 1, 0, 1.2),
+                                            rotation(1, 0, 1, -0.8), rotation(0, 1, 0, 2.0)};
+  std::array<std::array<double, 3>, 4> t = {
+      {{0.1, 0.0, 0.8}, {-0.1, 0.05, 0.9}, {0.0, 0.1, 1.0}, {0.2, 0.2, 1.2}}};
   ModelPointTable table{P, 11};
 
   Fixture() {
@@ -121,7 +122,8 @@ TEST(PoseLoss, PerfectPredictionsGiveZeroPoseLosses) {
   EXPECT_EQ(terms.kp.item(), 0.0);
   EXPECT_NEAR(terms.geom.item(), 0.0, 1e-5);
   EXPECT_GT(terms.seg.item(), 0.0);  // random logits
-  EXPECT_NEAR(terms.total.item(), cfg.train.alpha * terms.seg.item() + cfg.train.gamma * terms.geom.item(), 1e-5);
+  EXPECT_NEAR(terms.total.item(), cfg.train.alpha * terms.seg.item() + cfg.train.gamma * terms.geom.item(),
+              1e-5);
 }
 
 TEST(PoseLoss, SlotsSymmetryAndTargets) {
@@ -165,8 +167,9 @@ TEST(PoseLoss, GradientReachesOnlyTheChosenCandidates) {
   }
 }
 
-// train.rot_candidates = 3: each object's selected row, then up to 2 more of its points (evenly spaced over the
-// points other than the selected one), all with the object's ground truth; the gradient reaches exactly those.
+// train.rot_candidates = 3: each object's selected row, then up to 2 more of its points (evenly spaced over
+// the points other than the selected one), all with the object's ground truth; the gradient reaches exactly
+// those.
 TEST(PoseLoss, ExtraRotationCandidatesAddRowsAndGradients) {
   Fixture f;
   const model::BatchTargets tg = f.targets();
@@ -184,8 +187,10 @@ TEST(PoseLoss, ExtraRotationCandidatesAddRowsAndGradients) {
       if (f.labels[b * N + n] == c && n != pose.rotation_index) points.push_back(n);
     for (int64_t n : points) {
       expected.insert(b * N + n);
-      EXPECT_TRUE(test::all_close(in.R_pred.select(0, row), out.R.select(0, b).select(0, n), 0, 0)) << "row " << row;
-      EXPECT_TRUE(test::all_close(in.R_gt.select(0, row), tg.RTs.select(0, b).select(0, slot).slice(1, 0, 3), 0, 0));
+      EXPECT_TRUE(test::all_close(in.R_pred.select(0, row), out.R.select(0, b).select(0, n), 0, 0))
+          << "row " << row;
+      EXPECT_TRUE(
+          test::all_close(in.R_gt.select(0, row), tg.RTs.select(0, b).select(0, slot).slice(1, 0, 3), 0, 0));
       ++row;
     }
   }

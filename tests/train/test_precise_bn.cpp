@@ -1,6 +1,7 @@
-// Precise BN: recalibrate_batch_norm re-estimates every running statistic from its batches alone (the previous
-// values do not matter), deterministically, without touching parameters or the mode; the trainer runs it before
-// each validation and a run interrupted and resumed with it on still equals the uninterrupted one.
+// Precise BN: recalibrate_batch_norm re-estimates every running statistic from its batches alone (the
+// previous values do not matter), deterministically, without touching parameters or the mode; the trainer
+// runs it before each validation and a run interrupted and resumed with it on still equals the uninterrupted
+// one.
 #include "model/precise_bn.h"
 
 #include <gtest/gtest.h>
@@ -8,10 +9,10 @@
 #include <string>
 
 #include "core/ops.h"
-#include "test_trainer_util.h"
-#include "test_util.h"
 #include "model/checkpoint.h"
 #include "model/net_factory.h"
+#include "test_trainer_util.h"
+#include "test_util.h"
 #include "train/trainer.h"
 
 namespace kg::train {
@@ -70,8 +71,9 @@ TEST(PreciseBn, ReestimatesEveryRunningStatisticFromItsBatchesAlone) {
   // Another seed draws other frames.
   model::recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 1, 12);
   EXPECT_FALSE(same_tensors(running_stats(*net), a));
-  EXPECT_NE(kg::test::error_message([&] { model::recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 0, 1); })
-                .find("expected batches >= 1"),
+  EXPECT_NE(kg::test::error_message([&] {
+              model::recalibrate_batch_norm(*net, cfg, cfg.data.train_split, 0, 1);
+            }).find("expected batches >= 1"),
             std::string::npos);
 }
 
@@ -87,8 +89,8 @@ TEST(PreciseBn, TrainerRecalibratesBeforeValidationAndResumesExactly) {
     v.adds_auc = 10.0 * calls;
     return v;
   };
-  const std::vector<std::string> base = {"train.epochs=3", "train.checkpoint_every=0", "train.precise_bn_batches=2",
-                                         "eval.every_epochs=1"};
+  const std::vector<std::string> base = {"train.epochs=3", "train.checkpoint_every=0",
+                                         "train.precise_bn_batches=2", "eval.every_epochs=1"};
   auto with = [&](std::vector<std::string> more) {
     more.insert(more.begin(), base.begin(), base.end());
     return tiny_config(more);

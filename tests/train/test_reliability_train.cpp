@@ -16,9 +16,9 @@
 #include "core/ops.h"
 #include "core/random.h"
 #include "core/serialize.h"
-#include "test_trainer_util.h"
 #include "model/checkpoint.h"
 #include "model/net_factory.h"
+#include "test_trainer_util.h"
 #include "train/run_lock.h"
 #include "train/trainer.h"
 
@@ -148,10 +148,12 @@ TEST(ReliabilityCheckpoint, FindLatestListsTheSkippedCheckpointsWithReasons) {
   EXPECT_NE(skipped[1].reason.find("optimizer.safetensors is missing"), std::string::npos)
       << skipped[1].reason;
   // Set aside twice: the second gets its own name; neither is listed or pruned as a step checkpoint.
-  EXPECT_EQ(model::set_aside_damaged_checkpoint(mgr.dir_for_step(3)), mgr.dir_for_step(3).string() + ".damaged");
+  EXPECT_EQ(model::set_aside_damaged_checkpoint(mgr.dir_for_step(3)),
+            mgr.dir_for_step(3).string() + ".damaged");
   write_small_checkpoint(mgr.dir_for_step(3), 3);
   std::ofstream(mgr.dir_for_step(3) / "state.json", std::ios::trunc) << "{ garbage";
-  EXPECT_EQ(model::set_aside_damaged_checkpoint(mgr.dir_for_step(3)), mgr.dir_for_step(3).string() + ".damaged-2");
+  EXPECT_EQ(model::set_aside_damaged_checkpoint(mgr.dir_for_step(3)),
+            mgr.dir_for_step(3).string() + ".damaged-2");
   EXPECT_EQ(mgr.list().size(), 2u);
 }
 

@@ -10,9 +10,9 @@
 
 #include "core/ops.h"
 #include "core/random.h"
-#include "train/adamw.h"
 #include "model/checkpoint.h"
 #include "model/config.h"
+#include "train/adamw.h"
 #include "train/losses.h"
 #include "train/one_cycle.h"
 
@@ -116,7 +116,7 @@ TEST(Resume, InterruptedEqualsUninterruptedBitForBit) {
     for (int64_t s = 0; s < 5; ++s) resumed.push_back(b.step(s / 5));
     model::CheckpointManager mgr(dir, 1);
     mgr.save(b.checkpoint(5));
-  }  // the first process ends
+  }                // the first process ends
   TinyRun c(123);  // different init and data seed: everything must come from the checkpoint
   auto latest = model::find_latest_checkpoint(dir);
   ASSERT_TRUE(latest.has_value());
@@ -126,7 +126,8 @@ TEST(Resume, InterruptedEqualsUninterruptedBitForBit) {
   ASSERT_EQ(full.size(), resumed.size());
   for (size_t i = 0; i < full.size(); ++i) EXPECT_EQ(full[i], resumed[i]) << "step " << i;
   for (size_t i = 0; i < a.params.size(); ++i)
-    EXPECT_EQ(a.params[i].second.to_vector<float>(), c.params[i].second.to_vector<float>()) << a.params[i].first;
+    EXPECT_EQ(a.params[i].second.to_vector<float>(), c.params[i].second.to_vector<float>())
+        << a.params[i].first;
   EXPECT_LT(full.back(), full.front());  // and it learned something
   std::error_code ec;
   fs::remove_all(dir, ec);

@@ -1,8 +1,11 @@
-// Oracle tests of orientation learning (the learning issue's split of the problem), on frames of the project's
-// synthetic generator through the real data pipeline, targets, candidate selection, rotation loss and AdamW:
-//  - the answer given: a rotation head fed each point's ground-truth R must drive the rotation loss to ~0 (the
+// Oracle tests of orientation learning (the learning issue's split of the problem), on frames of the
+// project's synthetic generator through the real data pipeline, targets, candidate selection, rotation loss
+// and AdamW:
+//  - the answer given: a rotation head fed each point's ground-truth R must drive the rotation loss to ~0
+//  (the
 //    path head -> 6D map -> selection -> loss -> targets -> optimiser is sound);
-//  - the paper's pose branch (keypoint-graph embedding, local graph embedding, segment pooling, rotation head)
+//  - the paper's pose branch (keypoint-graph embedding, local graph embedding, segment pooling, rotation
+//  head)
 //    fed the ground-truth keypoint votes and labels: does it learn R when its input carries all of it?
 //  - the object-level encoder (nn/kgpose/object_encoder.h) on one class must learn orientation from the
 //    segment's geometry alone, judged by the rotation error on held-out frames.
@@ -18,25 +21,23 @@
 #include "data/sample.h"
 #include "data/synth/dataset_writer.h"
 #include "data/ycb_video.h"
+#include "model/batch_tensors.h"
+#include "model/config.h"
+#include "model/net_factory.h"
 #include "nn/kgpose/graph_embedding.h"
 #include "nn/kgpose/heads.h"
-#include "nn/kgpose/segment_pool.h"
 #include "nn/kgpose/object_encoder.h"
+#include "nn/kgpose/segment_pool.h"
 #include "test_trainer_util.h"
 #include "test_util.h"
 #include "train/adamw.h"
-#include "model/batch_tensors.h"
-#include "model/config.h"
 #include "train/losses.h"
-#include "model/net_factory.h"
 #include "train/pose_loss.h"
 
 namespace kg::train {
 namespace {
 
 namespace fs = std::filesystem;
-
-
 
 // A one-frame-per-sequence synthetic dataset at 160x120 (the demo's size), its frames preprocessed once.
 struct OracleData {
@@ -51,7 +52,7 @@ OracleData make_data(const fs::path& root, const std::vector<int>& classes, int 
 
   OracleData d;
   d.cfg = model::load_config(fs::path(KG_SOURCE_DIR) / "configs/tiny.yaml",
-                      {"data.root=" + root.string(), "data.image_width=160", "data.image_height=120"});
+                             {"data.root=" + root.string(), "data.image_width=160", "data.image_height=120"});
   auto batches = [&](const std::string& split) {
     const data::YcbVideoDataset ds(model::dataset_options(d.cfg, split, false));
     std::vector<model::BatchTensors> out;
@@ -69,8 +70,8 @@ OracleData make_data(const fs::path& root, const std::vector<int>& classes, int 
   return d;
 }
 
-// The rotation loss of one batch's selected candidates (ADD; the classes used here are all asymmetric) and the
-// angle (degrees) of each object's selected candidate to its truth.
+// The rotation loss of one batch's selected candidates (ADD; the classes used here are all asymmetric) and
+// the angle (degrees) of each object's selected candidate to its truth.
 struct RotationStep {
   Tensor loss;
   std::vector<double> angles;
@@ -124,8 +125,8 @@ TEST(RotationOracle, AnswerGivenTheRotationLossCollapses) {
   std::vector<double> losses;
   for (int step = 0; step < 300; ++step) {
     const model::BatchTensors& b = d.train[static_cast<size_t>(step) % d.train.size()];
-    const RotationStep s = rotation_step(nn::kgpose::rotations_from_head(head.forward(answer_features(b.targets))),
-                                         b.targets, d.table);
+    const RotationStep s = rotation_step(
+        nn::kgpose::rotations_from_head(head.forward(answer_features(b.targets))), b.targets, d.table);
     opt.zero_grad();
     s.loss.backward();
     opt.step();
@@ -141,8 +142,8 @@ TEST(RotationOracle, AnswerGivenTheRotationLossCollapses) {
   std::vector<double> angles;
   for (const model::BatchTensors& b : d.held_out) {
     NoGradGuard ng;
-    const RotationStep s = rotation_step(nn::kgpose::rotations_from_head(head.forward(answer_features(b.targets))),
-                                         b.targets, d.table);
+    const RotationStep s = rotation_step(
+        nn::kgpose::rotations_from_head(head.forward(answer_features(b.targets))), b.targets, d.table);
     angles.insert(angles.end(), s.angles.begin(), s.angles.end());
   }
   ASSERT_GE(angles.size(), 8u);
@@ -181,7 +182,8 @@ TEST(RotationOracle, ObjectEncoderLearnsOrientationOfHeldOutFrames) {
   enc.train();
   for (int step = 0; step < 1600; ++step) {
     const model::BatchTensors& b = d.train[static_cast<size_t>(step) % d.train.size()];
-    const RotationStep s = rotation_step(enc.forward(b.inputs.points, b.targets.labels).R, b.targets, d.table);
+    const RotationStep s =
+        rotation_step(enc.forward(b.inputs.points, b.targets.labels).R, b.targets, d.table);
     opt.zero_grad();
     s.loss.backward();
     opt.step();
@@ -192,9 +194,9 @@ TEST(RotationOracle, ObjectEncoderLearnsOrientationOfHeldOutFrames) {
   EXPECT_LT(after, 50.0) << "held-out median rotation error " << before << " -> " << after << " deg";
 }
 
-// The paper's pose branch at the small preset's widths on exact keypoint votes (every point of an object votes
-// its true keypoints: point - true offset) and true labels; no RGB-D feature. Returns the held-out median
-// rotation error (degrees) before and after `steps` steps.
+// The paper's pose branch at the small preset's widths on exact keypoint votes (every point of an object
+// votes its true keypoints: point - true offset) and true labels; no RGB-D feature. Returns the held-out
+// median rotation error (degrees) before and after `steps` steps.
 struct PoseBranch : nn::Module {
   PoseBranch(int64_t classes, Generator& gen) : num_classes(classes) {
     kp_graph = register_module("kp_graph", std::make_shared<nn::kgpose::KeypointGraphEmbedding>(
@@ -213,7 +215,7 @@ struct PoseBranch : nn::Module {
     head = register_module("head", std::make_shared<nn::kgpose::PointHead>(ho, gen));
   }
   Tensor forward(const model::BatchTensors& b, const Tensor& model_kps) const {
-    const Tensor xyz = b.inputs.points.narrow(2, 0, 3);                                  // (B, N, 3)
+    const Tensor xyz = b.inputs.points.narrow(2, 0, 3);                                      // (B, N, 3)
     const Tensor votes = sub(xyz.unsqueeze(2), b.targets.kp_offsets.permute({0, 2, 1, 3}));  // (B, N, K, 3)
     const Tensor model = nn::kgpose::model_keypoints_per_point(model_kps, b.targets.labels);
     const Tensor h = local->forward(kp_graph->forward(votes, model), b.inputs.randla.interp_idx[0]);

@@ -1,16 +1,18 @@
-// Issue 28 ("Harder guarantees"), the SIGKILL fault test: kgpose_train killed with SIGKILL at random moments (at
-// least 20 kills, many of them inside checkpoint writes, some before the first checkpoint exists) and restarted
-// each time (--resume auto once a checkpoint exists) must end with the same final checkpoint as an uninterrupted
-// run in deterministic mode: model weights, optimiser state and training state bit for bit, and the same `best`.
+// Issue 28 ("Harder guarantees"), the SIGKILL fault test: kgpose_train killed with SIGKILL at random moments
+// (at least 20 kills, many of them inside checkpoint writes, some before the first checkpoint exists) and
+// restarted each time (--resume auto once a checkpoint exists) must end with the same final checkpoint as an
+// uninterrupted run in deterministic mode: model weights, optimiser state and training state bit for bit, and
+// the same `best`.
 //
-// The kill moments come from a seeded RNG, scaled by the timings of the reference run on this machine: a short
-// delay (start-up, the resume, the first step and checkpoint write), a delay spread over the next few steps, or
-// "at the next checkpoint write" (the checkpoints folder is polled for the process's <dir>.tmp-<pid>-<n> folder,
-// and the kill follows within the write's duration). The first attempt in a run directory is killed inside the
-// very first checkpoint write, the second (or third, after a kill in the start-up) inside the first write of
-// checkpoints/best (end of epoch 0). A kill that lands after the final checkpoint is complete does not count
-// toward the 20; when a run finishes before enough kills, another run directory follows. Once enough kills
-// landed, the run is let finish. Any other end of an attempt (an exit code, another signal) fails the test.
+// The kill moments come from a seeded RNG, scaled by the timings of the reference run on this machine: a
+// short delay (start-up, the resume, the first step and checkpoint write), a delay spread over the next few
+// steps, or "at the next checkpoint write" (the checkpoints folder is polled for the process's
+// <dir>.tmp-<pid>-<n> folder, and the kill follows within the write's duration). The first attempt in a run
+// directory is killed inside the very first checkpoint write, the second (or third, after a kill in the
+// start-up) inside the first write of checkpoints/best (end of epoch 0). A kill that lands after the final
+// checkpoint is complete does not count toward the 20; when a run finishes before enough kills, another run
+// directory follows. Once enough kills landed, the run is let finish. Any other end of an attempt (an exit
+// code, another signal) fails the test.
 //
 // A second test is the regression test of the fault the first one found (a kill inside mark_best()).
 #include <gtest/gtest.h>
@@ -33,8 +35,8 @@
 #include <thread>
 #include <vector>
 
-#include "test_trainer_util.h"
 #include "model/checkpoint.h"
+#include "test_trainer_util.h"
 
 extern char** environ;
 
@@ -48,12 +50,14 @@ using test::tiny_dataset;
 
 constexpr int64_t kEpochs = 10;  // 2 steps an epoch: 20 steps, a few seconds
 constexpr int64_t kTotalSteps = 2 * kEpochs;
-constexpr int kKills = 24;                // counted kills wanted (>= 20)
-constexpr int kMaxRounds = 6;             // run directories at most
-constexpr double kWindowSteps = 3;        // random delays spread over the attempt's start-up and this many steps
-constexpr double kAttemptTimeout = 180;   // seconds; a hung kgpose_train fails the test
+constexpr int kKills = 24;          // counted kills wanted (>= 20)
+constexpr int kMaxRounds = 6;       // run directories at most
+constexpr double kWindowSteps = 3;  // random delays spread over the attempt's start-up and this many steps
+constexpr double kAttemptTimeout = 180;  // seconds; a hung kgpose_train fails the test
 
-double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+double now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
 
 std::string read_all(const fs::path& p) {
   std::ifstream in(p);
@@ -123,7 +127,8 @@ struct KillPlan {
     if (kind == after_delay)
       std::snprintf(buf, sizeof buf, "kill after %.3f s", delay);
     else if (kind == at_checkpoint_write)
-      std::snprintf(buf, sizeof buf, "kill %.3f s into the first checkpoint write after %.3f s", within, delay);
+      std::snprintf(buf, sizeof buf, "kill %.3f s into the first checkpoint write after %.3f s", within,
+                    delay);
     else if (kind == at_best_write)
       std::snprintf(buf, sizeof buf, "kill inside the first write of checkpoints/best");
     else
@@ -139,7 +144,7 @@ struct Attempt {
   int other_signal = 0;  // when another signal ended it
   double seconds = 0;
   bool timed_out = false;
-  double first_write = -1;  // when a checkpoint write of this process was first seen (-1: never)
+  double first_write = -1;       // when a checkpoint write of this process was first seen (-1: never)
   double first_checkpoint = -1;  // plan none: when step-000000001 was complete
 };
 
@@ -155,7 +160,8 @@ Attempt run_attempt(const std::vector<std::string>& args, const fs::path& run, c
     return a;
   }
   double write_seen = -1;
-  bool best_missed = false;  // at_best_write: best/ was written between two polls; take the next write instead
+  bool best_missed =
+      false;  // at_best_write: best/ was written between two polls; take the next write instead
   int status = 0;
   for (;;) {
     const pid_t r = ::waitpid(pid, &status, WNOHANG);
@@ -164,9 +170,7 @@ Attempt run_attempt(const std::vector<std::string>& args, const fs::path& run, c
     if (a.first_write < 0 && has_write_of(ckdir, pid)) a.first_write = t;
     bool fire = false;
     switch (plan.kind) {
-      case KillPlan::after_delay:
-        fire = t >= plan.delay;
-        break;
+      case KillPlan::after_delay: fire = t >= plan.delay; break;
       case KillPlan::at_best_write:
         if (!best_missed && has_write_of(ckdir, pid, "best.")) {
           fire = true;
@@ -176,11 +180,13 @@ Attempt run_attempt(const std::vector<std::string>& args, const fs::path& run, c
         if (best_missed && has_write_of(ckdir, pid)) fire = true;
         break;
       case KillPlan::at_checkpoint_write:
-        if (t >= plan.delay && write_seen < 0 && a.first_write >= 0 && has_write_of(ckdir, pid)) write_seen = t;
+        if (t >= plan.delay && write_seen < 0 && a.first_write >= 0 && has_write_of(ckdir, pid))
+          write_seen = t;
         fire = write_seen >= 0 && t >= write_seen + plan.within;
         break;
       case KillPlan::none:
-        if (a.first_checkpoint < 0 && fs::exists(ckdir / "step-000000001" / "state.json")) a.first_checkpoint = t;
+        if (a.first_checkpoint < 0 && fs::exists(ckdir / "step-000000001" / "state.json"))
+          a.first_checkpoint = t;
         break;
     }
     if (t > kAttemptTimeout) {
@@ -256,12 +262,14 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
   ASSERT_EQ(model::find_latest_checkpoint(ref), ref_final) << listing(ref);
   const bool ref_best = fs::exists(ref / "checkpoints" / "best" / "state.json");
   const double first_ck = r0.first_checkpoint > 0 ? r0.first_checkpoint : 0.3 * r0.seconds;
-  const double first_write = r0.first_write > 0 && r0.first_write < first_ck ? r0.first_write : 0.9 * first_ck;
+  const double first_write =
+      r0.first_write > 0 && r0.first_write < first_ck ? r0.first_write : 0.9 * first_ck;
   const double write_s = first_ck - first_write;
   const double step_s = std::max(1e-3, (r0.seconds - first_ck) / (kTotalSteps - 1));
-  std::printf("[ sigkill ] reference: %lld steps in %.2f s (first checkpoint write seen at %.3f s, complete at "
-              "%.3f s; then %.3f s a step)\n",
-              static_cast<long long>(kTotalSteps), r0.seconds, first_write, first_ck, step_s);
+  std::printf(
+      "[ sigkill ] reference: %lld steps in %.2f s (first checkpoint write seen at %.3f s, complete at "
+      "%.3f s; then %.3f s a step)\n",
+      static_cast<long long>(kTotalSteps), r0.seconds, first_write, first_ck, step_s);
 
   std::mt19937_64 rng(20260528);
   std::uniform_real_distribution<double> u01(0, 1);
@@ -269,8 +277,8 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
       attempts = 0, fresh_restarts = 0, resumes = 0, damaged_reported = 0, damaged_after_kill = 0, rounds = 0;
   std::string kill_steps;  // the newest complete checkpoint's step after each counted kill
   // Seconds from the start of a resumed attempt to its first checkpoint write (loading the checkpoint and
-  // skipping the epoch's consumed batches make it longer than a fresh start's): the last one seen, or more when
-  // a later attempt was killed before writing.
+  // skipping the epoch's consumed batches make it longer than a fresh start's): the last one seen, or more
+  // when a later attempt was killed before writing.
   double resume_first_write = first_write;
   for (int round = 0; round < kMaxRounds && counted < kKills; ++round) {
     ++rounds;
@@ -282,8 +290,8 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
       const bool resume = latest_step >= 0;
       // The kill plan of this attempt (none once enough kills landed: the run then finishes).
       KillPlan plan;
-      // Random delays cover the start-up, or the next kWindowSteps steps after it (beyond the end near the end of
-      // the run: such an attempt finishes, and the next run directory starts).
+      // Random delays cover the start-up, or the next kWindowSteps steps after it (beyond the end near the
+      // end of the run: such an attempt finishes, and the next run directory starts).
       const double startup = (resume ? resume_first_write : first_write) + write_s;
       if (counted < kKills) {
         const double p = u01(rng);
@@ -311,8 +319,10 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
       const fs::path log = dir.path / ("run" + std::to_string(round) + "-" + std::to_string(k) + ".log");
       const Attempt a = run_attempt(train_args(run, resume), run, log, plan);
       ++attempts;
-      if (resume && a.first_write > 0) resume_first_write = a.first_write;
-      else if (resume && a.killed) resume_first_write = std::max(resume_first_write, a.seconds);  // not yet there
+      if (resume && a.first_write > 0)
+        resume_first_write = a.first_write;
+      else if (resume && a.killed)
+        resume_first_write = std::max(resume_first_write, a.seconds);  // not yet there
       if (k > 0) ++(resume ? resumes : fresh_restarts);
       const std::string out = read_all(log);
       for (size_t at = out.find("skipped damaged checkpoint"); at != std::string::npos;
@@ -348,17 +358,18 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
         }
       }
       damaged_after_kill += static_cast<int>(skipped.size());
-      std::printf("[ sigkill ] run %d attempt %2d (%s): %s: %s after %.3f s, newest checkpoint step %lld%s%s\n",
-                  round, k, resume ? "--resume auto" : "fresh", plan.describe().c_str(),
-                  a.killed ? "killed" : "exited", a.seconds, static_cast<long long>(step_now),
-                  note.empty() ? "" : "; ", note.c_str());
+      std::printf(
+          "[ sigkill ] run %d attempt %2d (%s): %s: %s after %.3f s, newest checkpoint step %lld%s%s\n",
+          round, k, resume ? "--resume auto" : "fresh", plan.describe().c_str(),
+          a.killed ? "killed" : "exited", a.seconds, static_cast<long long>(step_now),
+          note.empty() ? "" : "; ", note.c_str());
       for (const model::SkippedCheckpoint& s : skipped)
         std::printf("[ sigkill ]   damaged: %s: %s\n", s.dir.string().c_str(), s.reason.c_str());
       std::fflush(stdout);
-      const std::string context = "attempt " + std::to_string(k) + (resume ? " (--resume auto)" : " (fresh)") +
-                                  " of run directory " + std::to_string(round) + ", " + plan.describe() +
-                                  "; newest complete checkpoint step " + std::to_string(step_now) +
-                                  "; checkpoints:" + listing(run) + "\noutput of the attempt:\n" + out;
+      const std::string context =
+          "attempt " + std::to_string(k) + (resume ? " (--resume auto)" : " (fresh)") + " of run directory " +
+          std::to_string(round) + ", " + plan.describe() + "; newest complete checkpoint step " +
+          std::to_string(step_now) + "; checkpoints:" + listing(run) + "\noutput of the attempt:\n" + out;
       ASSERT_FALSE(a.timed_out) << "ran for more than " << kAttemptTimeout << " s (killed): " << context;
       if (!a.killed) {
         ASSERT_EQ(a.other_signal, 0) << "died of signal " << a.other_signal << ": " << context;
@@ -366,18 +377,20 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
         finished = true;
       }
       // A kill never loses a complete checkpoint.
-      EXPECT_GE(step_now, latest_step) << "the newest complete checkpoint went back from step " << latest_step
-                                       << ": " << context;
+      EXPECT_GE(step_now, latest_step)
+          << "the newest complete checkpoint went back from step " << latest_step << ": " << context;
       latest_step = step_now;
     }
     // The finished run: the reference's final checkpoint and best/, bit for bit.
     const auto final_ck = model::find_latest_checkpoint(run);
     ASSERT_TRUE(final_ck.has_value()) << listing(run);
     EXPECT_EQ(final_ck->filename(), ref_final.filename()) << listing(run);
-    expect_same_checkpoint(*final_ck, ref_final, "final checkpoint of run directory " + std::to_string(round));
+    expect_same_checkpoint(*final_ck, ref_final,
+                           "final checkpoint of run directory " + std::to_string(round));
     if (ref_best) {
       EXPECT_TRUE(fs::exists(run / "checkpoints" / "best" / "state.json"))
-          << "run directory " << round << ": the reference has checkpoints/best, the killed and resumed run has "
+          << "run directory " << round
+          << ": the reference has checkpoints/best, the killed and resumed run has "
           << "not; checkpoints:" << listing(run);
       if (fs::exists(run / "checkpoints" / "best" / "state.json"))
         expect_same_checkpoint(run / "checkpoints" / "best", ref / "checkpoints" / "best",
@@ -389,7 +402,8 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
       const auto got = test::read_metrics(run), want = test::read_metrics(ref);
       std::string steps;
       for (const auto& r : got) steps += " " + std::to_string(r["step"].get<int64_t>());
-      ASSERT_EQ(got.size(), want.size()) << "run directory " << round << ": training records of steps" << steps;
+      ASSERT_EQ(got.size(), want.size())
+          << "run directory " << round << ": training records of steps" << steps;
       for (size_t i = 0; i < got.size(); ++i) {
         EXPECT_EQ(got[i]["step"], want[i]["step"]) << "record " << i << "; steps" << steps;
         EXPECT_EQ(got[i]["loss"], want[i]["loss"]) << "record " << i;
@@ -397,31 +411,36 @@ TEST(SigkillResume, RandomKillsAndResumeAutoEndWithTheUninterruptedWeights) {
     }
     for (const auto& e : fs::directory_iterator(run / "checkpoints"))
       if (e.path().filename().string().find(".damaged") != std::string::npos)
-        std::printf("[ sigkill ] run %d: set aside as damaged: %s\n", round, e.path().filename().string().c_str());
-    // Reported, not checked: what else the kills left in the run directory (temporary files of atomic writes).
+        std::printf("[ sigkill ] run %d: set aside as damaged: %s\n", round,
+                    e.path().filename().string().c_str());
+    // Reported, not checked: what else the kills left in the run directory (temporary files of atomic
+    // writes).
     std::string other;
     for (const auto& e : fs::directory_iterator(run)) {
       const std::string n = e.path().filename().string();
-      if (n != "checkpoints" && n != "config.yaml" && n != "metrics.jsonl" && n != "tb" && n != ".kgpose_train.lock")
+      if (n != "checkpoints" && n != "config.yaml" && n != "metrics.jsonl" && n != "tb" &&
+          n != ".kgpose_train.lock")
         other += " " + n;
     }
-    if (!other.empty()) std::printf("[ sigkill ] run %d: other files in the run directory:%s\n", round, other.c_str());
+    if (!other.empty())
+      std::printf("[ sigkill ] run %d: other files in the run directory:%s\n", round, other.c_str());
   }
-  std::printf("[ sigkill ] %d kills counted in %d run directories, %d attempts (%d fresh restarts, %d resumes); "
-              "%d before the first checkpoint (%d inside the first checkpoint write); %d inside a checkpoint "
-              "write in all (%d inside best/'s); %d after the run finished (not counted); damaged checkpoints: %d "
-              "found after a kill, %d reported by a restart; %.1f s\n",
-              counted, rounds, attempts, fresh_restarts, resumes, before_first, in_first_write, in_write,
-              in_best_write, after_finish, damaged_after_kill, damaged_reported, now() - t_test);
+  std::printf(
+      "[ sigkill ] %d kills counted in %d run directories, %d attempts (%d fresh restarts, %d resumes); "
+      "%d before the first checkpoint (%d inside the first checkpoint write); %d inside a checkpoint "
+      "write in all (%d inside best/'s); %d after the run finished (not counted); damaged checkpoints: %d "
+      "found after a kill, %d reported by a restart; %.1f s\n",
+      counted, rounds, attempts, fresh_restarts, resumes, before_first, in_first_write, in_write,
+      in_best_write, after_finish, damaged_after_kill, damaged_reported, now() - t_test);
   std::printf("[ sigkill ] newest checkpoint step after each counted kill:%s\n", kill_steps.c_str());
   EXPECT_GE(counted, 20) << "too few kills landed before the runs finished";
   EXPECT_GT(before_first, 0);
   EXPECT_GT(in_write, 0);
 }
 
-// The fault the test above found, in isolation: a process killed inside CheckpointManager::mark_best() (after the
-// epoch checkpoint that recorded a new best_step) left checkpoints/best missing or at the previous best, and the
-// resumed run never wrote it again. The next CheckpointManager completes it from the recorded step.
+// The fault the test above found, in isolation: a process killed inside CheckpointManager::mark_best() (after
+// the epoch checkpoint that recorded a new best_step) left checkpoints/best missing or at the previous best,
+// and the resumed run never wrote it again. The next CheckpointManager completes it from the recorded step.
 model::Checkpoint small_checkpoint(int64_t step, int64_t best_step, float value) {
   model::Checkpoint ck;
   ck.model = {{"w", full({2, 2}, value)}};

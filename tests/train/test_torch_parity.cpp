@@ -1,8 +1,8 @@
-// KGposeNet vs its PyTorch statement (scripts/reference/kgpose_torch.py) at the tiny preset: one training step's
-// outputs, loss terms, parameter gradients and BatchNorm running statistics agree within the script's stated
-// tolerances; and the check does fail when one gradient is off by 5%.
-// Needs /usr/bin/python3 with torch (Debian python3-torch, scripts/install_deps.sh --with-torch): without it the
-// tests fail with a message saying so, unless KG_SKIP_TORCH=1 is set.
+// KGposeNet vs its PyTorch statement (scripts/reference/kgpose_torch.py) at the tiny preset: one training
+// step's outputs, loss terms, parameter gradients and BatchNorm running statistics agree within the script's
+// stated tolerances; and the check does fail when one gradient is off by 5%. Needs /usr/bin/python3 with
+// torch (Debian python3-torch, scripts/install_deps.sh --with-torch): without it the tests fail with a
+// message saying so, unless KG_SKIP_TORCH=1 is set.
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
@@ -61,8 +61,9 @@ bool torch_available(const fs::path& dir) {
 void dump_tiny(const fs::path& dir) {
   const fs::path prog = fs::path(KG_BIN_DIR) / "kgpose_reference_dump";
   ASSERT_TRUE(fs::exists(prog)) << prog << " is not built (ninja kgpose_reference_dump)";
-  const CmdResult r = run(prog.string() + " --preset tiny --batch 2 --seed 3 --with-grads --out '" + dir.string() + "'",
-                    dir / "dump.log");
+  const CmdResult r =
+      run(prog.string() + " --preset tiny --batch 2 --seed 3 --with-grads --out '" + dir.string() + "'",
+          dir / "dump.log");
   ASSERT_EQ(r.status, 0) << r.log;
   for (const char* f : {"weights", "inputs", "outputs", "grads", "state_after"})
     ASSERT_TRUE(fs::exists(dir / (std::string(f) + ".safetensors"))) << f;

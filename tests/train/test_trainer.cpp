@@ -1,18 +1,18 @@
-// The Trainer on a tiny synthetic dataset: checkpoint round trip, interrupted + resumed == uninterrupted (bit for
-// bit), non-finite loss, Ctrl-C, the `best` checkpoint, and kgpose_train's command line.
+// The Trainer on a tiny synthetic dataset: checkpoint round trip, interrupted + resumed == uninterrupted (bit
+// for bit), non-finite loss, Ctrl-C, the `best` checkpoint, and kgpose_train's command line.
 #include <gtest/gtest.h>
 
-#include <csignal>
 #include <cmath>
+#include <csignal>
 #include <limits>
 #include <sstream>
 
 #include "core/ops.h"
-#include "test_trainer_util.h"
 #include "model/checkpoint.h"
+#include "model/net_factory.h"
+#include "test_trainer_util.h"
 #include "train/distributed.h"
 #include "train/grad_norms.h"
-#include "model/net_factory.h"
 #include "train/trainer.h"
 
 namespace kg::train {
@@ -31,8 +31,9 @@ model::Config tiny_config_plus(const std::vector<std::string>& base, const std::
   return tiny_config(all);
 }
 
-// An uninterrupted run of `steps` steps in dir/full, and a run stopped after `stop` steps and resumed to `steps`
-// in dir/split; configs from with({"train.max_steps=..."}). Returns the full run's and the resumed run's results.
+// An uninterrupted run of `steps` steps in dir/full, and a run stopped after `stop` steps and resumed to
+// `steps` in dir/split; configs from with({"train.max_steps=..."}). Returns the full run's and the resumed
+// run's results.
 template <typename With>
 std::pair<TrainResult, TrainResult> full_and_resumed(const With& with, const fs::path& dir, int64_t stop,
                                                      int64_t steps) {
@@ -83,7 +84,8 @@ TEST(Trainer, CheckpointRoundTrip) {
   // Two logged steps with every term.
   const auto recs = read_metrics(dir.path / "run");
   ASSERT_EQ(recs.size(), 2u);
-  for (const char* k : {"seg", "kp", "geom", "t", "rot", "total"}) EXPECT_TRUE(recs[1]["loss"].contains(k)) << k;
+  for (const char* k : {"seg", "kp", "geom", "t", "rot", "total"})
+    EXPECT_TRUE(recs[1]["loss"].contains(k)) << k;
   EXPECT_GT(recs[1]["lr"].get<double>(), 0.0);
   EXPECT_FALSE(fs::is_empty(dir.path / "run" / "tb"));
 }
@@ -101,20 +103,26 @@ TEST(Trainer, InterruptedAndResumedEqualsUninterrupted) {
   ASSERT_EQ(a.size(), 6u);
   ASSERT_EQ(b.size(), 6u);
   expect_same_records(a, b);
-  const model::Checkpoint ca = model::load_checkpoint(full.last_checkpoint), cb = model::load_checkpoint(second.last_checkpoint);
+  const model::Checkpoint ca = model::load_checkpoint(full.last_checkpoint),
+                          cb = model::load_checkpoint(second.last_checkpoint);
   EXPECT_TRUE(same_tensors(ca.model, cb.model));
   EXPECT_TRUE(same_tensors(ca.optimizer, cb.optimizer));
   EXPECT_EQ(ca.state.scheduler, cb.state.scheduler);
 }
 
-// The object encoder's crop stream (train.object_crops, its pretraining) keeps the resume exact: the crops of a
-// step come from the step's own stream, and a resumed run does not pretrain again.
+// The object encoder's crop stream (train.object_crops, its pretraining) keeps the resume exact: the crops of
+// a step come from the step's own stream, and a resumed run does not pretrain again.
 TEST(Trainer, InterruptedAndResumedWithObjectCropsAndPixelSegmentationEqualsUninterrupted) {
   TempDir dir("trainer_resume_crops");
-  const std::vector<std::string> base = {"train.epochs=3", "train.checkpoint_every=0", "model.object_encoder=[8,8]",
-                                         "model.object_translation=true", "train.object_crops=4",
-                                         "train.object_crop_points=16", "train.object_crop_pretrain_steps=3",
-                                         "model.pixel_seg_head=true", "train.pixel_seg_weight=2"};
+  const std::vector<std::string> base = {"train.epochs=3",
+                                         "train.checkpoint_every=0",
+                                         "model.object_encoder=[8,8]",
+                                         "model.object_translation=true",
+                                         "train.object_crops=4",
+                                         "train.object_crop_points=16",
+                                         "train.object_crop_pretrain_steps=3",
+                                         "model.pixel_seg_head=true",
+                                         "train.pixel_seg_weight=2"};
   auto with = [&](const std::vector<std::string>& more) { return tiny_config_plus(base, more); };
   const auto [full, second] = full_and_resumed(with, dir.path, 3, 4);
   ASSERT_EQ(full.step, 4) << full.message;
@@ -130,20 +138,23 @@ TEST(Trainer, InterruptedAndResumedWithObjectCropsAndPixelSegmentationEqualsUnin
     EXPECT_TRUE(std::isfinite(a[i]["loss"]["pixel_seg"].get<double>())) << a[i].dump();
   }
   expect_same_records(a, b);
-  EXPECT_TRUE(same_tensors(model::load_checkpoint(full.last_checkpoint).model, model::load_checkpoint(second.last_checkpoint).model));
+  EXPECT_TRUE(same_tensors(model::load_checkpoint(full.last_checkpoint).model,
+                           model::load_checkpoint(second.last_checkpoint).model));
   // One pretraining record (the 3 steps), written by the first run of each directory only.
   EXPECT_EQ(read_metrics(dir.path / "full", "crop_pretrain").size(), 1u);
   EXPECT_EQ(read_metrics(dir.path / "split", "crop_pretrain").size(), 1u);
 }
 
 // train.object_crop_threads: the crops train the encoder on a thread of their own, not inside the network's
-// steps; each validation and checkpoint sees the stream's weights of that moment, and the run reports its steps.
+// steps; each validation and checkpoint sees the stream's weights of that moment, and the run reports its
+// steps.
 TEST(Trainer, ConcurrentCropStreamTrainsTheEncoderBesideTheSteps) {
   TempDir dir("trainer_crop_stream");
-  const model::Config cfg = tiny_config({"train.epochs=3", "train.checkpoint_every=0", "model.object_encoder=[8,8]",
-                                  "model.object_translation=true", "train.object_crops=4",
-                                  "train.object_crop_points=16", "train.object_crop_threads=1",
-                                  "train.delta_first=0", "train.delta_second=0", "train.deterministic=false"});
+  const model::Config cfg =
+      tiny_config({"train.epochs=3", "train.checkpoint_every=0", "model.object_encoder=[8,8]",
+                   "model.object_translation=true", "train.object_crops=4", "train.object_crop_points=16",
+                   "train.object_crop_threads=1", "train.delta_first=0", "train.delta_second=0",
+                   "train.deterministic=false"});
   auto encoder_of = [](const TensorMap& m) {
     TensorMap e;
     for (const auto& [k, v] : m)
@@ -174,23 +185,28 @@ TEST(Trainer, ConcurrentCropStreamTrainsTheEncoderBesideTheSteps) {
 
 TEST(Trainer, PixelSegmentationLossFallsAndOnlyItsWeightMovesTheTotal) {
   TempDir dir("trainer_pixel_seg");
-  const std::vector<std::string> base = {"train.epochs=6", "train.checkpoint_every=0", "model.pixel_seg_head=true"};
+  const std::vector<std::string> base = {"train.epochs=6", "train.checkpoint_every=0",
+                                         "model.pixel_seg_head=true"};
   auto with = [&](const std::vector<std::string>& more) { return tiny_config_plus(base, more); };
   const TrainResult r = Trainer(with({"train.pixel_seg_weight=50"}), dir.path / "a").run();
   ASSERT_EQ(r.step, 12) << r.message;
   const auto a = read_metrics(dir.path / "a");
   ASSERT_EQ(a.size(), 12u);
-  const double first = a.front()["loss"]["pixel_seg"].get<double>(), last = a.back()["loss"]["pixel_seg"].get<double>();
+  const double first = a.front()["loss"]["pixel_seg"].get<double>(),
+               last = a.back()["loss"]["pixel_seg"].get<double>();
   EXPECT_LT(last, 0.85 * first) << first << " -> " << last;  // 3.13 -> 2.39 in 12 steps of the warm-up
   // total = the paper's terms + weight · pixel_seg at the first step (same network, same batch).
-  const TrainResult r0 = Trainer(with({"train.pixel_seg_weight=0", "train.max_steps=1"}), dir.path / "b").run();
+  const TrainResult r0 =
+      Trainer(with({"train.pixel_seg_weight=0", "train.max_steps=1"}), dir.path / "b").run();
   ASSERT_EQ(r0.step, 1) << r0.message;
   const auto b = read_metrics(dir.path / "b");
   ASSERT_EQ(b.size(), 1u);
   const double total = a.front()["loss"]["total"].get<double>();
-  EXPECT_NEAR(total, b.front()["loss"]["total"].get<double>() + 50 * a.front()["loss"]["pixel_seg"].get<double>(),
+  EXPECT_NEAR(total,
+              b.front()["loss"]["total"].get<double>() + 50 * a.front()["loss"]["pixel_seg"].get<double>(),
               1e-5 * std::max(1.0, std::abs(total)));
-  EXPECT_DOUBLE_EQ(a.front()["loss"]["pixel_seg"].get<double>(), b.front()["loss"]["pixel_seg"].get<double>());
+  EXPECT_DOUBLE_EQ(a.front()["loss"]["pixel_seg"].get<double>(),
+                   b.front()["loss"]["pixel_seg"].get<double>());
 }
 
 TEST(Trainer, GradientNormDiagnosticRecordsEachTermAndChangesNothing) {
@@ -208,7 +224,8 @@ TEST(Trainer, GradientNormDiagnosticRecordsEachTermAndChangesNothing) {
   for (size_t i = 0; i < 3; ++i)
     for (const auto& [k, v] : a[i]["loss"].items())
       EXPECT_EQ(v.get<double>(), b[i]["loss"][k].get<double>()) << "step " << i + 1 << " term " << k;
-  EXPECT_TRUE(same_tensors(model::load_checkpoint(plain.last_checkpoint).model, model::load_checkpoint(diag.last_checkpoint).model));
+  EXPECT_TRUE(same_tensors(model::load_checkpoint(plain.last_checkpoint).model,
+                           model::load_checkpoint(diag.last_checkpoint).model));
   EXPECT_TRUE(read_metrics(dir.path / "plain", "grad_norms").empty());
 
   const auto g = read_metrics(dir.path / "diag", "grad_norms");
@@ -237,7 +254,8 @@ TEST(Trainer, ParameterGroupsOfTheDiagnostic) {
   EXPECT_EQ(parameter_group("rndla.fc0.weight"), "points");
   EXPECT_EQ(parameter_group("seg_head.0.weight"), "seg_head");
   EXPECT_EQ(parameter_group("kp_head.2.bias"), "kp_head");
-  for (const char* p : {"kp_graph.lin.weight", "local_graph.0.theta", "rot_head.0.weight", "trans_head.1.bias"})
+  for (const char* p :
+       {"kp_graph.lin.weight", "local_graph.0.theta", "rot_head.0.weight", "trans_head.1.bias"})
     EXPECT_EQ(parameter_group(p), "pose_branch") << p;
   EXPECT_EQ(parameter_group("ds_fusion.0.rgb_att.conv.weight"), "fusion");
   EXPECT_EQ(parameter_group("final_bn.weight"), "fusion");
@@ -258,7 +276,8 @@ TEST(Trainer, NonFiniteLossStopsAndKeepsLastGoodCheckpoint) {
   EXPECT_NE(r.message.find("step 2"), std::string::npos) << r.message;
   EXPECT_NE(r.message.find("term '"), std::string::npos) << r.message;
   EXPECT_NE(r.message.find("step-000000001"), std::string::npos) << r.message;
-  EXPECT_EQ(model::find_latest_checkpoint(dir.path / "run"), dir.path / "run" / "checkpoints" / "step-000000001");
+  EXPECT_EQ(model::find_latest_checkpoint(dir.path / "run"),
+            dir.path / "run" / "checkpoints" / "step-000000001");
   // The kept checkpoint has finite weights.
   for (const auto& [k, t] : model::load_checkpoint(r.last_checkpoint).model) {
     if (!is_floating(t.dtype())) continue;
@@ -297,7 +316,7 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
     v.missed = 3;
     v.median_t_cm = 1.5;
     v.median_r_deg = std::numeric_limits<double>::quiet_NaN();  // no asymmetric instance found
-    v.pred_yaw_spread_deg = 3.3;  // a model stuck at one rotation per class
+    v.pred_yaw_spread_deg = 3.3;                                // a model stuck at one rotation per class
     v.true_yaw_spread_deg = 101.5;
     v.median_r_shape_deg = 12.0;
     v.classes = nlohmann::json::array({{{"id", 2}, {"orientation", {{"pred_yaw_spread_deg", 3.3}}}}});
@@ -310,8 +329,10 @@ TEST(Trainer, BestCheckpointFollowsValidation) {
   ASSERT_EQ(r.status, TrainStatus::completed) << r.message;
   EXPECT_EQ(calls, 2);
   // Each validation is reported on its own line of the progress output.
-  EXPECT_NE(log.str().find("validation at step 2 on 'val' (0 instances): ADD-S AUC 40.00, ADD(S) AUC 0.00, 3 missed; "
-                           "segmentation mIoU n/a %; median translation error 1.50 cm, rotation n/a deg; pred yaw spread 3.3 of true 101.5 deg"),
+  EXPECT_NE(log.str().find(
+                "validation at step 2 on 'val' (0 instances): ADD-S AUC 40.00, ADD(S) AUC 0.00, 3 missed; "
+                "segmentation mIoU n/a %; median translation error 1.50 cm, rotation n/a deg; pred yaw "
+                "spread 3.3 of true 101.5 deg"),
             std::string::npos)
       << log.str();
   EXPECT_EQ(r.best_adds_auc, 40.0);
@@ -352,7 +373,8 @@ TEST(Trainer, GroupOfOneProcessIsBitIdenticalAndRecordsTheWorldSize) {
   ASSERT_EQ(a.step, 2) << a.message;
   ASSERT_EQ(b.step, 2) << b.message;
   EXPECT_EQ(a.last_losses, b.last_losses);
-  const model::Checkpoint ca = model::load_checkpoint(a.last_checkpoint), cb = model::load_checkpoint(b.last_checkpoint);
+  const model::Checkpoint ca = model::load_checkpoint(a.last_checkpoint),
+                          cb = model::load_checkpoint(b.last_checkpoint);
   EXPECT_TRUE(same_tensors(ca.model, cb.model));
   EXPECT_TRUE(same_tensors(ca.optimizer, cb.optimizer));
   EXPECT_EQ(ca.state.extra.at("world_size").get<int64_t>(), 1);
@@ -395,8 +417,9 @@ TEST(TrainMain, ConfigErrorsNameTheKeyAndExit2) {
 
 TEST(TrainMain, TrainsAndResumesFromTheCommandLine) {
   TempDir dir("trainer_cli");
-  const std::string args = "--config " + std::string(KG_SOURCE_DIR) + "/configs/tiny.yaml --set data.root=" +
-                           test::tiny_dataset().string() + " --run-dir " + (dir.path / "run").string() + " --quiet";
+  const std::string args = "--config " + std::string(KG_SOURCE_DIR) +
+                           "/configs/tiny.yaml --set data.root=" + test::tiny_dataset().string() +
+                           " --run-dir " + (dir.path / "run").string() + " --quiet";
   auto r = test::run_program("kgpose_train", args + " --set train.max_steps=1 --set eval.every_epochs=0");
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(fs::exists(dir.path / "run" / "checkpoints" / "step-000000001"));
@@ -408,7 +431,8 @@ TEST(TrainMain, TrainsAndResumesFromTheCommandLine) {
   r = test::run_program("kgpose_train", args + " --set train.max_steps=2 --set eval.every_epochs=0 --resume");
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_NE(r.output.find("resuming from"), std::string::npos) << r.output;
-  EXPECT_EQ(model::find_latest_checkpoint(dir.path / "run"), dir.path / "run" / "checkpoints" / "step-000000002");
+  EXPECT_EQ(model::find_latest_checkpoint(dir.path / "run"),
+            dir.path / "run" / "checkpoints" / "step-000000002");
   EXPECT_EQ(read_metrics(dir.path / "run").size(), 2u);
 }
 

@@ -4,8 +4,8 @@
 #include <gtest/gtest.h>
 
 #include "eval/model_predict.h"
-#include "test_trainer_util.h"
 #include "model/net_factory.h"
+#include "test_trainer_util.h"
 #include "train/trainer.h"
 
 namespace kg::train {
@@ -25,7 +25,8 @@ TEST(TrainerLearning, TinyNetworkOverfitsAFewFrames) {
   TensorMap at_step_1;
   o.before_step = [&](int64_t step, nn::kgpose::KGposeNet& net) {
     if (step != 1) return;
-    for (const auto& [k, t] : net.state_dict()) at_step_1[k] = t.clone();  // the state_dict aliases the weights
+    for (const auto& [k, t] : net.state_dict())
+      at_step_1[k] = t.clone();  // the state_dict aliases the weights
   };
   o.validate = [&](nn::kgpose::KGposeNet& net, const model::Config& c) {
     const eval::EvalSummary s = eval::evaluate_model(net, c, c.eval.split, po);
@@ -45,10 +46,11 @@ TEST(TrainerLearning, TinyNetworkOverfitsAFewFrames) {
   ASSERT_EQ(static_cast<int64_t>(recs.size()), r.step);
   const nlohmann::json& first = recs.front()["loss"];
   const nlohmann::json& last = recs.back()["loss"];
-  std::cout << "[ learning ] " << r.step << " steps: total " << first["total"] << " -> " << last["total"] << ", seg "
-            << first["seg"] << " -> " << last["seg"] << "; ADD-S AUC untrained " << before.all.adds_auc
-            << ", trained " << r.last_validation->adds_auc << " (ADD(S) " << before.all.addsym_auc << " -> "
-            << r.last_validation->addsym_auc << ", " << r.last_validation->instances << " instances)\n";
+  std::cout << "[ learning ] " << r.step << " steps: total " << first["total"] << " -> " << last["total"]
+            << ", seg " << first["seg"] << " -> " << last["seg"] << "; ADD-S AUC untrained "
+            << before.all.adds_auc << ", trained " << r.last_validation->adds_auc << " (ADD(S) "
+            << before.all.addsym_auc << " -> " << r.last_validation->addsym_auc << ", "
+            << r.last_validation->instances << " instances)\n";
   // The total of the last step includes delta_second = 1 on the pose terms (0.01 at step 1), so halving it is
   // the stricter check; each of the always-weighted terms falls too.
   EXPECT_LE(last["total"].get<double>(), 0.5 * first["total"].get<double>());

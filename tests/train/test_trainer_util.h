@@ -1,5 +1,5 @@
-// Helpers of the trainer tests: one tiny synthetic dataset per test program (made with kg_synth's library API),
-// the tiny config pointed at it, metrics.jsonl readers and bitwise tensor-map comparison.
+// Helpers of the trainer tests: one tiny synthetic dataset per test program (made with kg_synth's library
+// API), the tiny config pointed at it, metrics.jsonl readers and bitwise tensor-map comparison.
 #pragma once
 
 #include <gtest/gtest.h>
@@ -19,16 +19,16 @@
 
 #include "core/serialize.h"
 #include "data/synth/dataset_writer.h"
+#include "model/config.h"
 #include "test_util.h"
 #include "tiny_synth_dataset.h"
-#include "model/config.h"
 
 namespace kg::train::test {
 
 /// A dataset of one-frame scenes at the demo's size (160x120) of the given classes, the last `held_out`
 /// sequences held out (the keyframe split): the orientation tests' data.
-inline void write_one_frame_scenes(const std::filesystem::path& root, const std::vector<int>& classes, int sequences,
-                                   int held_out, int objects_per_frame, uint64_t seed) {
+inline void write_one_frame_scenes(const std::filesystem::path& root, const std::vector<int>& classes,
+                                   int sequences, int held_out, int objects_per_frame, uint64_t seed) {
   data::synth::SynthOptions o;
   o.out = root;
   o.sequences = sequences;
@@ -56,14 +56,16 @@ inline const std::filesystem::path& tiny_dataset() {
 }
 
 /// configs/tiny.yaml on the tiny dataset with extra overrides.
-inline model::Config tiny_config(const std::vector<std::string>& extra = {}, const std::string& file = "configs/tiny.yaml") {
+inline model::Config tiny_config(const std::vector<std::string>& extra = {},
+                                 const std::string& file = "configs/tiny.yaml") {
   std::vector<std::string> sets = {"data.root=" + tiny_dataset().string()};
   sets.insert(sets.end(), extra.begin(), extra.end());
   return model::load_config(std::filesystem::path(KG_SOURCE_DIR) / file, sets);
 }
 
 /// metrics.jsonl records of a type ("train", "val", "error").
-inline std::vector<nlohmann::json> read_metrics(const std::filesystem::path& run, const std::string& type = "train") {
+inline std::vector<nlohmann::json> read_metrics(const std::filesystem::path& run,
+                                                const std::string& type = "train") {
   std::ifstream in(run / "metrics.jsonl");
   std::vector<nlohmann::json> out;
   std::string line;
@@ -77,7 +79,8 @@ inline std::vector<nlohmann::json> read_metrics(const std::filesystem::path& run
 
 /// Same keys, shapes, dtypes and bit-identical values.
 inline ::testing::AssertionResult same_tensors(const TensorMap& a, const TensorMap& b) {
-  if (a.size() != b.size()) return ::testing::AssertionFailure() << a.size() << " vs " << b.size() << " tensors";
+  if (a.size() != b.size())
+    return ::testing::AssertionFailure() << a.size() << " vs " << b.size() << " tensors";
   for (const auto& [k, t] : a) {
     auto it = b.find(k);
     if (it == b.end()) return ::testing::AssertionFailure() << "missing " << k;
@@ -101,7 +104,8 @@ struct RunResult {
 inline RunResult run_program(const std::string& program, const std::string& args) {
   kg::test::TempDir tmp("trainer_run");
   const auto log = tmp.path / "out.log";
-  const std::string cmd = std::string(KG_BIN_DIR) + "/" + program + " " + args + " > " + log.string() + " 2>&1";
+  const std::string cmd =
+      std::string(KG_BIN_DIR) + "/" + program + " " + args + " > " + log.string() + " 2>&1";
   const int status = std::system(cmd.c_str());
   RunResult r;
   r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;

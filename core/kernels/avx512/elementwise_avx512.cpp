@@ -15,9 +15,9 @@ namespace {
 #include "core/kernels/avx512/simd_prims_avx512.inc"
 #include "core/kernels/simd_elementwise.inc"
 
-// The scalar table's entry (the ref instantiation, compiled without ISA flags), kept by the fill below: lists of
-// more than 16 go there. (Instantiating the ref template in this file could hand AVX-512 code to the scalar
-// table through the linker; kernel_abi.h.)
+// The scalar table's entry (the ref instantiation, compiled without ISA flags), kept by the fill below: lists
+// of more than 16 go there. (Instantiating the ref template in this file could hand AVX-512 code to the
+// scalar table through the linker; kernel_abi.h.)
 TopkScanFn g_topk_scan_ref = nullptr;
 
 // topk_scan with the list (want <= 16) in registers: distances in one zmm (+inf past the count), columns in
@@ -29,10 +29,12 @@ int64_t k_topk_scan(float* ld, int32_t* lj, int64_t cnt, int64_t want, const flo
   const float inf = __builtin_inff();
   // Lists over 16 are not the k-NN graph's case (k <= 17); want < 1 is the ref's no-op.
   if (want < 1 || want > 16) return g_topk_scan_ref(ld, lj, cnt, want, d, n, j0, skip);
-  const __mmask16 have = static_cast<__mmask16>((1u << cnt) - 1u), keep = static_cast<__mmask16>((1u << want) - 1u);
+  const __mmask16 have = static_cast<__mmask16>((1u << cnt) - 1u),
+                  keep = static_cast<__mmask16>((1u << want) - 1u);
   __m512 D = _mm512_mask_loadu_ps(_mm512_set1_ps(inf), have, ld);
   __m512i J = _mm512_maskz_loadu_epi32(have, lj);
-  const __m512i up = _mm512_setr_epi32(0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14);  // lane i <- i - 1
+  const __m512i up =
+      _mm512_setr_epi32(0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14);  // lane i <- i - 1
   const __m512i last = _mm512_set1_epi32(static_cast<int>(want - 1));
   float worst = cnt < want ? inf : ld[want - 1];
   for (int64_t q0 = 0; q0 < n; q0 += 16) {
@@ -47,7 +49,8 @@ int64_t k_topk_scan(float* ld, int32_t* lj, int64_t cnt, int64_t want, const flo
       const int64_t j = j0 + q0 + l;
       if (!(v < worst) || j == skip) continue;  // the worst may have dropped since the compare
       // Lanes holding a larger distance (among the kept ones) move up one; the lowest of them takes v.
-      const __mmask16 gt = static_cast<__mmask16>(_mm512_cmp_ps_mask(D, _mm512_set1_ps(v), _CMP_GT_OQ) & keep);
+      const __mmask16 gt =
+          static_cast<__mmask16>(_mm512_cmp_ps_mask(D, _mm512_set1_ps(v), _CMP_GT_OQ) & keep);
       const __mmask16 at = static_cast<__mmask16>(gt & (-static_cast<int>(gt)));
       D = _mm512_mask_blend_ps(gt, D, _mm512_permutexvar_ps(up, D));
       J = _mm512_mask_blend_epi32(gt, J, _mm512_permutexvar_epi32(up, J));

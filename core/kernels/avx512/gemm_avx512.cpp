@@ -32,9 +32,9 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
   asm volatile("" : "+r"(c));
   const auto step = [&](int u) __attribute__((always_inline)) {
     const float* bp = b + b_off[u];
-    // The B rows sit at unrelated offsets; fetch the row kIndirectReadAhead steps ahead (its 128 unaligned bytes
-    // span up to 3 lines). Callers pad b_off (kernel_abi.h). Measured: 64->64 3x3 at
-    // 240x320, one thread, 38.0 -> 35.6 ms (distance 8, 16, 32 alike).
+    // The B rows sit at unrelated offsets; fetch the row kIndirectReadAhead steps ahead (its 128 unaligned
+    // bytes span up to 3 lines). Callers pad b_off (kernel_abi.h). Measured: 64->64 3x3 at 240x320, one
+    // thread, 38.0 -> 35.6 ms (distance 8, 16, 32 alike).
     const char* pf = reinterpret_cast<const char*>(b + b_off[u + kIndirectReadAhead]);
     _mm_prefetch(pf, _MM_HINT_T0);
     _mm_prefetch(pf + 64, _MM_HINT_T0);
@@ -72,8 +72,8 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
 // image through MR pointers (one broadcast each per depth step, no im2col packing), NV groups of 16 output
 // channels of gy^T packed b_group floats apart. Two depth steps an iteration, as above.
 template <int MR, int NV>
-void conv_rows_ukernel_avx512(int64_t kc, const float* const* rows, const float* __restrict b, int64_t b_group,
-                              float* __restrict c, int64_t ldc) {
+void conv_rows_ukernel_avx512(int64_t kc, const float* const* rows, const float* __restrict b,
+                              int64_t b_group, float* __restrict c, int64_t ldc) {
   __m512 acc[MR][NV];
   const float* r[MR];
 #pragma GCC unroll 16
@@ -127,8 +127,9 @@ void fill_gemm_avx512(GemmUkernel& uk) {
   uk.fn = &sgemm_ukernel_avx512<14, 2>;
   uk.fn_indirect = &sgemm_ukernel_indirect_avx512<14, 2>;
   fill_rows(uk, std::make_integer_sequence<int, 14>());
-  // Rows x columns by the number of output channels (a 64 x 64 / 16 x 16 / 32 x 32 3x3 backward weight, in-process
-  // against other tiles: 6 x 64 beat 9 x 32 and 8 x 48; 12 x 16 beat 18 x 16, which spills its row pointers).
+  // Rows x columns by the number of output channels (a 64 x 64 / 16 x 16 / 32 x 32 3x3 backward weight,
+  // in-process against other tiles: 6 x 64 beat 9 x 32 and 8 x 48; 12 x 16 beat 18 x 16, which spills its row
+  // pointers).
   uk.conv_rows[0] = {12, &conv_rows_ukernel_avx512<12, 1>};
   uk.conv_rows[1] = {12, &conv_rows_ukernel_avx512<12, 2>};
   uk.conv_rows[2] = {6, &conv_rows_ukernel_avx512<6, 4>};

@@ -1,9 +1,9 @@
 // AVX-512 dot-product GEMM for a small C over a long depth with both operands contiguous along it (GemmDotFn,
-// kernel_abi.h): the weight gradients gy * x^T of narrow layers (C of 4 x 4 to 32 x 32 over 2,048-32,768 points
-// or pixels). A 4 x 4 tile of C keeps 16 accumulators vectorised along the depth; per 16 depth steps it loads
-// 4 rows of A and 4 rows of B (no packing) for 16 FMAs. The packed GEMM spends most of such a call on packing
-// and on the unused part of its 14 x 32 tile. The 16 accumulators are summed by a transpose-add tree.
-// GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics.
+// kernel_abi.h): the weight gradients gy * x^T of narrow layers (C of 4 x 4 to 32 x 32 over 2,048-32,768
+// points or pixels). A 4 x 4 tile of C keeps 16 accumulators vectorised along the depth; per 16 depth steps
+// it loads 4 rows of A and 4 rows of B (no packing) for 16 FMAs. The packed GEMM spends most of such a call
+// on packing and on the unused part of its 14 x 32 tile. The 16 accumulators are summed by a transpose-add
+// tree. GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics.
 #pragma GCC diagnostic ignored "-Wuninitialized"
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <immintrin.h>
@@ -39,8 +39,8 @@ __attribute__((always_inline)) inline __m512 reduce16(const __m512 a[16]) {
 
 // One 4 x 4 tile over depth [0, len): rows a[0..3] and b[0..3]. Adds its sums to c (rows ldc apart); only
 // rows x cols entries are written (the other rows repeat the last valid one).
-__attribute__((always_inline)) inline void tile4x4(const float* const a[4], const float* const b[4], int64_t len,
-                                                   float* c, int64_t ldc, int rows, int cols) {
+__attribute__((always_inline)) inline void tile4x4(const float* const a[4], const float* const b[4],
+                                                   int64_t len, float* c, int64_t ldc, int rows, int cols) {
   __m512 acc[16];
 #pragma GCC unroll 16
   for (int i = 0; i < 16; ++i) acc[i] = _mm512_setzero_ps();
@@ -61,8 +61,8 @@ __attribute__((always_inline)) inline void tile4x4(const float* const a[4], cons
   if (p < len) step(p, static_cast<__mmask16>((1u << (len - p)) - 1));
   const __m512 r = reduce16(acc);
   const __mmask8 m = static_cast<__mmask8>((1u << cols) - 1);
-  const __m128 q[4] = {_mm512_extractf32x4_ps(r, 0), _mm512_extractf32x4_ps(r, 1), _mm512_extractf32x4_ps(r, 2),
-                       _mm512_extractf32x4_ps(r, 3)};
+  const __m128 q[4] = {_mm512_extractf32x4_ps(r, 0), _mm512_extractf32x4_ps(r, 1),
+                       _mm512_extractf32x4_ps(r, 2), _mm512_extractf32x4_ps(r, 3)};
   for (int i = 0; i < rows; ++i) {
     float* d = c + i * ldc;
     _mm_mask_storeu_ps(d, m, _mm_add_ps(q[i], _mm_maskz_loadu_ps(m, d)));
@@ -74,8 +74,8 @@ __attribute__((always_inline)) inline void tile4x4(const float* const a[4], cons
 constexpr int64_t kDotChunk = 2048;
 
 // c (M x N, ldc) += A (M x K, lda) * B^T, B given as N x K (ldb).
-void gemm_dot_avx512(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B, int64_t ldb,
-                     float* c, int64_t ldc) {
+void gemm_dot_avx512(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B,
+                     int64_t ldb, float* c, int64_t ldc) {
   for (int64_t p0 = 0; p0 < K; p0 += kDotChunk) {
     const int64_t len = std::min(kDotChunk, K - p0);
     for (int64_t i0 = 0; i0 < M; i0 += 4) {

@@ -1,5 +1,5 @@
-// avx512 GEMM packing (plain matrices, both transposes, and implicit im2col): simd_pack.inc on avx512 primitives.
-// GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics.
+// avx512 GEMM packing (plain matrices, both transposes, and implicit im2col): simd_pack.inc on avx512
+// primitives. GCC 12 warns about the deliberately undefined source vectors inside its own AVX-512 intrinsics.
 #pragma GCC diagnostic ignored "-Wuninitialized"
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <immintrin.h>
@@ -17,8 +17,8 @@ namespace {
 // In-register transpose of 16 rows of 16 floats: on return r[q] holds column q (lane i = old r[i][q]).
 __attribute__((always_inline)) inline void transpose16(__m512 r[16]) {
   __m512 t[16], u[16];
-  // Every loop here and over r[] in the callers is unrolled in full: rolled, GCC -O2 keeps the arrays on the stack
-  // (pack_a at lda 1024 ran at 4.3 elements/ns rolled, 8.1 unrolled; /tmp harness, one thread).
+  // Every loop here and over r[] in the callers is unrolled in full: rolled, GCC -O2 keeps the arrays on the
+  // stack (pack_a at lda 1024 ran at 4.3 elements/ns rolled, 8.1 unrolled; /tmp harness, one thread).
 #pragma GCC unroll 16
   for (int i = 0; i < 16; i += 2) {
     t[i] = _mm512_unpacklo_ps(r[i], r[i + 1]);
@@ -46,11 +46,11 @@ __attribute__((always_inline)) inline void transpose16(__m512 r[16]) {
 }
 
 // Up to 16 rows (src, src + ld, ...; `rows` of them real, the rest zero) at depth [0, kc) into a packed panel
-// whose depth steps are `stride` floats apart: 16 depth steps of the 16 rows are loaded as rows and transposed in
-// registers, instead of one strided gather per depth step (about 3x faster at ld = 1024-76800); each store is
-// masked to the panel's first lanes (store_mask) and also writes its zero padding. ROWS > 0: rows == ROWS, a
-// constant, so that the loads unroll without branches and the 16 rows stay in registers (4.2 -> 8 elements/ns
-// for the 14-row A panels at lda 1024, one thread).
+// whose depth steps are `stride` floats apart: 16 depth steps of the 16 rows are loaded as rows and
+// transposed in registers, instead of one strided gather per depth step (about 3x faster at ld = 1024-76800);
+// each store is masked to the panel's first lanes (store_mask) and also writes its zero padding. ROWS > 0:
+// rows == ROWS, a constant, so that the loads unroll without branches and the 16 rows stay in registers (4.2
+// -> 8 elements/ns for the 14-row A panels at lda 1024, one thread).
 template <int ROWS>
 void pack_rows16(float* d, const float* src, int64_t ld, int64_t kc, int64_t stride, __mmask16 store_mask,
                  int64_t rows) {
@@ -94,10 +94,10 @@ void pack_a_avx512(float* dst, const float* a, int64_t lda, bool trans, int64_t 
   }
 }
 
-// B packed for sgemm: transposed B (the N x K weights of a linear layer, x W^T) 16 columns (rows of B) at a time
-// through pack_rows16 instead of one strided gather per depth step in pack_b_impl; plain B as pack_b_impl.
-// Measured (kg_bench_gemm avx512_nt, three alternating runs): 64x76800x576 190-197 -> 239-262 GFLOP/s, 1024^3
-// 333-344 -> 367-373, 256^3 307-328 -> 351-357.
+// B packed for sgemm: transposed B (the N x K weights of a linear layer, x W^T) 16 columns (rows of B) at a
+// time through pack_rows16 instead of one strided gather per depth step in pack_b_impl; plain B as
+// pack_b_impl. Measured (kg_bench_gemm avx512_nt, three alternating runs): 64x76800x576 190-197 -> 239-262
+// GFLOP/s, 1024^3 333-344 -> 367-373, 256^3 307-328 -> 351-357.
 void pack_b_avx512(float* dst, const float* b, int64_t ldb, bool trans, int64_t p0, int64_t kc, int64_t j0,
                    int64_t nc, int nr) {
   if (!trans || nr % 16 != 0) {
@@ -118,9 +118,9 @@ void pack_b_avx512(float* dst, const float* b, int64_t ldb, bool trans, int64_t 
   }
 }
 
-// A' of conv backward input: per output channel o, the mr x kk block of w (rows c, taps t; contiguous) is loaded
-// as rows, transposed in registers, and its columns stored in reverse tap order, instead of mr strided scalar
-// loads per depth step (the scalar version took 2.7 % of the 120x160 RGB branch's forward + backward).
+// A' of conv backward input: per output channel o, the mr x kk block of w (rows c, taps t; contiguous) is
+// loaded as rows, transposed in registers, and its columns stored in reverse tap order, instead of mr strided
+// scalar loads per depth step (the scalar version took 2.7 % of the 120x160 RGB branch's forward + backward).
 void pack_a_flipped_avx512(float* dst, const float* w, int64_t rows_total, int64_t kk, int64_t i0, int64_t mc,
                            int64_t p0, int64_t kc, int mr) {
   if (kk > 16 || mr > 16) {
@@ -141,7 +141,8 @@ void pack_a_flipped_avx512(float* dst, const float* w, int64_t rows_total, int64
       for (int i = 0; i < 16; ++i)
         r[i] = i < rows ? _mm512_maskz_loadu_ps(load_mask, src + i * kk) : _mm512_setzero_ps();
       transpose16(r);
-      // r[q] holds tap q of the rows (zero past `rows`: the panel's padding); depth step t + u takes tap kk-1-t-u.
+      // r[q] holds tap q of the rows (zero past `rows`: the panel's padding); depth step t + u takes tap
+      // kk-1-t-u.
       for (int64_t u = 0; u < n; ++u) _mm512_mask_storeu_ps(d + (p + u) * mr, store_mask, r[kk - 1 - t - u]);
       p += n;
     }
@@ -152,8 +153,8 @@ void pack_a_flipped_avx512(float* dst, const float* w, int64_t rows_total, int64
 // consecutive depth rows p are 16 consecutive floats of x (stride-1 pixels of one output row), 16 columns are
 // read as 16 contiguous runs along p and transposed in registers; elsewhere one masked gather per depth row.
 // Gathers touch 16 unrelated cache lines each and ran at ~2.3 elements/ns; this is several times faster.
-void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, const int32_t* col_off, int64_t p0,
-                          int64_t kc, int64_t j0, int64_t nc, int nr) {
+void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, const int32_t* col_off,
+                          int64_t p0, int64_t kc, int64_t j0, int64_t nc, int nr) {
   if (nr % 16 != 0) {
     pack_gather_b_impl(dst, x, row_base, col_off, p0, kc, j0, nc, nr);
     return;
@@ -184,7 +185,8 @@ void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, c
         }
         // Masked-off lanes are zero, so the panel's zero padding is written too.
         for (int64_t q = 0; q < pcnt; ++q)
-          _mm512_storeu_ps(d + (p + q) * nr + t, tc == 0 ? _mm512_setzero_ps() : vgather_idx_n(x + rb[p + q], off + t, tc));
+          _mm512_storeu_ps(d + (p + q) * nr + t,
+                           tc == 0 ? _mm512_setzero_ps() : vgather_idx_n(x + rb[p + q], off + t, tc));
       }
     }
   }

@@ -23,8 +23,8 @@ inline __mmask16 row_lanes(int64_t ix, int64_t w) {
   return static_cast<__mmask16>(first_lanes(w - ix) & ~first_lanes(-ix));
 }
 
-// row[ix + k] on the lanes of m, else 0. Integer address arithmetic: ix may be negative and the masked-off lanes
-// are never read.
+// row[ix + k] on the lanes of m, else 0. Integer address arithmetic: ix may be negative and the masked-off
+// lanes are never read.
 inline __m512 load_lanes(const float* row, int64_t ix, __mmask16 m) {
   const auto addr = reinterpret_cast<uintptr_t>(row) + static_cast<uintptr_t>(ix * 4);
   return _mm512_maskz_loadu_ps(m, reinterpret_cast<const float*>(addr));
@@ -43,31 +43,32 @@ inline void for_row_segments(const WinoGeom& g, int64_t t0, int64_t t1, int64_t 
   }
 }
 
-// Channels ahead whose patch rows the input transform prefetches: the rows of one tile group are a few lines in
-// each of 4 rows per plane, too short for the hardware prefetcher. In-process alternation (60 calls each, 64->64
-// at 240x320 forward, 2 threads): none 23.4 / 23.0 ms, 2 ahead 20.7 / 21.0, 3 ahead 19.3 / 21.8.
+// Channels ahead whose patch rows the input transform prefetches: the rows of one tile group are a few lines
+// in each of 4 rows per plane, too short for the hardware prefetcher. In-process alternation (60 calls each,
+// 64->64 at 240x320 forward, 2 threads): none 23.4 / 23.0 ms, 2 ahead 20.7 / 21.0, 3 ahead 19.3 / 21.8.
 constexpr int64_t kPrefetchAhead = 3;
 // Output channels ahead whose two output rows the output transform prefetches for writing (same alternation:
 // none 18.0 / 18.7 ms, 1 ahead 16.2 / 17.5, 2 ahead 17.0 / 16.7, 4 ahead 16.1 / 16.0, 8 ahead 15.5 / 16.5).
 constexpr int64_t kOutPrefetchAhead = 4;
 
-// One group of up to 16 tiles (one tile row, consecutive columns) over channels [c0, c1): rows[r] is row r of the
-// patches in channel c0 (channels `plane` floats apart), ix their first column. kMasked: lm gives each load's
-// lanes (borders; a row outside the image has none); else all four rows are inside and every load is whole.
-// kSplit: the tiles straddle two panels, stored as head and tail. Channel c's values go c_stride floats apart.
+// One group of up to 16 tiles (one tile row, consecutive columns) over channels [c0, c1): rows[r] is row r of
+// the patches in channel c0 (channels `plane` floats apart), ix their first column. kMasked: lm gives each
+// load's lanes (borders; a row outside the image has none); else all four rows are inside and every load is
+// whole. kSplit: the tiles straddle two panels, stored as head and tail. Channel c's values go c_stride
+// floats apart.
 template <bool kMasked, bool kSplit>
-inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 (&lm)[4][4], int64_t plane, int64_t c0,
-                        int64_t c1, float* vq, int64_t c_stride, int64_t xi_stride, int64_t block_stride,
-                        __mmask16 head, __mmask16 tail) {
+inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 (&lm)[4][4], int64_t plane,
+                        int64_t c0, int64_t c1, float* vq, int64_t c_stride, int64_t xi_stride,
+                        int64_t block_stride, __mmask16 head, __mmask16 tail) {
   const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
   const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
   for (int64_t c = c0; c < c1; ++c) {
     const int64_t off = (c - c0) * plane;
-    // The 34 floats of each patch row kPrefetchAhead channels on (integer addresses: past the last channel they
-    // point nowhere, which a prefetch never faults on).
+    // The 34 floats of each patch row kPrefetchAhead channels on (integer addresses: past the last channel
+    // they point nowhere, which a prefetch never faults on).
     for (int r = 0; r < 4; ++r) {
-      const uintptr_t at =
-          reinterpret_cast<uintptr_t>(rows[r]) + static_cast<uintptr_t>((off + kPrefetchAhead * plane + ix) * 4);
+      const uintptr_t at = reinterpret_cast<uintptr_t>(rows[r]) +
+                           static_cast<uintptr_t>((off + kPrefetchAhead * plane + ix) * 4);
       _mm_prefetch(reinterpret_cast<const char*>(at), _MM_HINT_T0);
       _mm_prefetch(reinterpret_cast<const char*>(at + 64), _MM_HINT_T0);
       _mm_prefetch(reinterpret_cast<const char*>(at + 135), _MM_HINT_T0);
@@ -118,14 +119,15 @@ inline void input_group(const float* const rows[4], int64_t ix, const __mmask16 
   }
 }
 
-// Channels in blocks of kChannelBlock (outermost: a group's loads touch the pages of only that many planes; all
-// channels per group thrashed the TLB on large images), then tile-row segments, then groups of up to 16 tiles:
-// the masks depend only on the group, the rows only on the tile row, so the channel loop inside does loads,
-// permutes, adds and stores only.
+// Channels in blocks of kChannelBlock (outermost: a group's loads touch the pages of only that many planes;
+// all channels per group thrashed the TLB on large images), then tile-row segments, then groups of up to 16
+// tiles: the masks depend only on the group, the rows only on the tile row, so the channel loop inside does
+// loads, permutes, adds and stores only.
 constexpr int64_t kChannelBlock = 8;
 
-void wino_input_avx512(const WinoGeom& g, const float* x, int64_t c_begin, int64_t c_end, int64_t t0, int64_t t1,
-                       int64_t tbase, float* v, int64_t c_stride, int64_t xi_stride, int64_t block_stride) {
+void wino_input_avx512(const WinoGeom& g, const float* x, int64_t c_begin, int64_t c_end, int64_t t0,
+                       int64_t t1, int64_t tbase, float* v, int64_t c_stride, int64_t xi_stride,
+                       int64_t block_stride) {
   const int64_t plane = g.H * g.W, C = g.C, H = g.H, W = g.W, pad_h = g.pad_h, pad_w = g.pad_w;
   for (int64_t c0 = c_begin; c0 < c_end; c0 += kChannelBlock) {
     const int64_t c1 = std::min(c_end, c0 + kChannelBlock);
@@ -154,11 +156,14 @@ void wino_input_avx512(const WinoGeom& g, const float* x, int64_t c_begin, int64
         const __mmask16 tail = static_cast<__mmask16>(all & ~head);
         float* vq = v + (q >> 5) * block_stride + lane;
         if (tail)
-          input_group<true, true>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head, tail);
+          input_group<true, true>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head,
+                                  tail);
         else if (whole)
-          input_group<false, false>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head, tail);
+          input_group<false, false>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head,
+                                    tail);
         else
-          input_group<true, false>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head, tail);
+          input_group<true, false>(rows, ix, lm, plane, c0, c1, vq, c_stride, xi_stride, block_stride, head,
+                                   tail);
       }
     });
   }
@@ -174,12 +179,12 @@ struct OutGroup {
   __mmask16 mlo, mhi;  // lanes of its 32 output columns inside OW
 };
 
-// The output side's loop: channels [o_begin, o_end) in blocks of kChannelBlock outermost (as in wino_input_avx512,
-// for the pages of y), then tile-row segments of [t0, t1), then groups of up to 16 tiles, then the block's
-// channels, calling fn(OutGroup).
+// The output side's loop: channels [o_begin, o_end) in blocks of kChannelBlock outermost (as in
+// wino_input_avx512, for the pages of y), then tile-row segments of [t0, t1), then groups of up to 16 tiles,
+// then the block's channels, calling fn(OutGroup).
 template <class Fn>
-inline void for_output_groups(const WinoGeom& g, int64_t o_begin, int64_t o_end, int64_t t0, int64_t t1, int64_t tbase,
-                              Fn&& fn) {
+inline void for_output_groups(const WinoGeom& g, int64_t o_begin, int64_t o_end, int64_t t0, int64_t t1,
+                              int64_t tbase, Fn&& fn) {
   const int64_t OH = g.OH, OW = g.OW;
   for (int64_t o0 = o_begin; o0 < o_end; o0 += kChannelBlock) {
     const int64_t o1 = std::min(o_end, o0 + kChannelBlock);
@@ -217,7 +222,8 @@ void wino_output_avx512(const WinoGeom& g, const float* m, int64_t xi_stride, in
     }
     float* dst = y + (u.b * O + u.o) * plane + u.at;
     // Both output rows of the group kOutPrefetchAhead channels on, for writing (integer addresses, as above).
-    const uintptr_t ahead = reinterpret_cast<uintptr_t>(dst) + static_cast<uintptr_t>(kOutPrefetchAhead * plane * 4);
+    const uintptr_t ahead =
+        reinterpret_cast<uintptr_t>(dst) + static_cast<uintptr_t>(kOutPrefetchAhead * plane * 4);
     for (int r = 0; r < 2; ++r) {
       _mm_prefetch(reinterpret_cast<const char*>(ahead + r * OW * 4), _MM_HINT_ET0);
       _mm_prefetch(reinterpret_cast<const char*>(ahead + r * OW * 4 + 127), _MM_HINT_ET0);
@@ -233,10 +239,11 @@ void wino_output_avx512(const WinoGeom& g, const float* m, int64_t xi_stride, in
   });
 }
 
-// The adjoint of the output transform, for the weight gradient: GY_xi(o, t) = (A Y A^T)_xi of the tile's 2 x 2
-// output gradients Y (zero past OH, OW), A = [1 0; 1 1; 1 -1; 0 -1], to out[xi*xi_stride + o*o_stride + t - tbase].
-void wino_grad_avx512(const WinoGeom& g, const float* gy, int64_t o_begin, int64_t o_end, int64_t t0, int64_t t1,
-                      int64_t tbase, float* out, int64_t o_stride, int64_t xi_stride) {
+// The adjoint of the output transform, for the weight gradient: GY_xi(o, t) = (A Y A^T)_xi of the tile's 2 x
+// 2 output gradients Y (zero past OH, OW), A = [1 0; 1 1; 1 -1; 0 -1], to out[xi*xi_stride + o*o_stride + t -
+// tbase].
+void wino_grad_avx512(const WinoGeom& g, const float* gy, int64_t o_begin, int64_t o_end, int64_t t0,
+                      int64_t t1, int64_t tbase, float* out, int64_t o_stride, int64_t xi_stride) {
   const __m512i even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
   const __m512i odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
   const int64_t O = g.O, OW = g.OW, plane = g.OH * g.OW;  // by value, as in wino_input_avx512
@@ -268,7 +275,8 @@ void wino_grad_avx512(const WinoGeom& g, const float* gy, int64_t o_begin, int64
       _mm512_mask_storeu_ps(dst + (i * 4 + 0) * xi_stride, u.mask, a[i][0]);
       _mm512_mask_storeu_ps(dst + (i * 4 + 1) * xi_stride, u.mask, _mm512_add_ps(a[i][0], a[i][1]));
       _mm512_mask_storeu_ps(dst + (i * 4 + 2) * xi_stride, u.mask, _mm512_sub_ps(a[i][0], a[i][1]));
-      _mm512_mask_storeu_ps(dst + (i * 4 + 3) * xi_stride, u.mask, _mm512_sub_ps(_mm512_setzero_ps(), a[i][1]));
+      _mm512_mask_storeu_ps(dst + (i * 4 + 3) * xi_stride, u.mask,
+                            _mm512_sub_ps(_mm512_setzero_ps(), a[i][1]));
     }
   });
 }

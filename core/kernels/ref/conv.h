@@ -1,5 +1,6 @@
-// Reference direct convolution (templates over float/double): the specification of core/kernels/conv.h and the
-// f64 path of the conv op (gradcheck). Plain loops, single-threaded, slow: for tests and small shapes only.
+// Reference direct convolution (templates over float/double): the specification of core/kernels/conv.h and
+// the f64 path of the conv op (gradcheck). Plain loops, single-threaded, slow: for tests and small shapes
+// only.
 #pragma once
 
 #include <cstdint>

@@ -46,8 +46,9 @@ struct Misaligned {
   }
 };
 
-/// Runs this test binary again as `env_assignment` (e.g. "KG_ISA=scalar") ... --gtest_filter=filter, returning its
-/// output (stdout and stderr) and setting *status to pclose's status (-1 if it could not be started).
+/// Runs this test binary again as `env_assignment` (e.g. "KG_ISA=scalar") ... --gtest_filter=filter,
+/// returning its output (stdout and stderr) and setting *status to pclose's status (-1 if it could not be
+/// started).
 inline std::string run_self(const std::string& env_assignment, const std::string& filter, int* status) {
   *status = -1;
   char self[4096] = {};

@@ -15,8 +15,8 @@
 #include "core/kernels/conv.h"
 #include "core/kernels/gemm.h"
 #include "core/kernels/ref/conv.h"
-#include "core/kernels/winograd.h"
 #include "core/kernels/tuning.h"
+#include "core/kernels/winograd.h"
 #include "core/parallel.h"
 #include "kernel_test_util.h"
 
@@ -79,7 +79,8 @@ std::vector<double> to_double(const std::vector<float>& v) { return {v.begin(), 
 class KernelsConv : public ::testing::TestWithParam<Isa> {
  protected:
   void SetUp() override {
-    if (!isa_supported(GetParam())) GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
+    if (!isa_supported(GetParam()))
+      GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
   }
 };
 
@@ -139,7 +140,8 @@ TEST_P(KernelsConv, BackwardWeightMatchesDirect) {
   }
 }
 
-// Big enough that the GEMM is threaded, the pixel range is split into several chunks and several cache blocks.
+// Big enough that the GEMM is threaded, the pixel range is split into several chunks and several cache
+// blocks.
 TEST_P(KernelsConv, LargerImageAllPasses) {
   const Conv2dShape s = shape(1, 24, 30, 70, 40, 3, 3, 1, 1, 1, 1, 1, 1);
   auto x = test::random_floats(s.C * s.H * s.W, -1, 1, 5), w = test::random_floats(s.O * s.C * 9, -1, 1, 6);
@@ -162,12 +164,12 @@ TEST_P(KernelsConv, LargerImageAllPasses) {
 INSTANTIATE_TEST_SUITE_P(AllIsas, KernelsConv, ::testing::ValuesIn(test::kAllIsas),
                          [](const auto& info) { return std::string(isa_name(info.param)); });
 
-// Backward weight's in-place row path (AVX-512: stride 1, O <= 64): the 16 / 32 / 64-column micro-kernels with
-// partial channel groups (O = 1, 17, 33, 40), tiles past the last im2col row (C*KH*KW not a multiple of the tile
-// height), shapes without junk columns (KW = 1, no horizontal padding) whose depth is odd or spans a 512-step
-// block plus an odd rest (the one-step tail counts there), dilation, wide kernels, batches, and an image whose
-// gy^T is packed in two chunks of output rows. Checked against
-// the f64 loops, against the GEMM path (switched off), and 1 thread against 2 bit for bit.
+// Backward weight's in-place row path (AVX-512: stride 1, O <= 64): the 16 / 32 / 64-column micro-kernels
+// with partial channel groups (O = 1, 17, 33, 40), tiles past the last im2col row (C*KH*KW not a multiple of
+// the tile height), shapes without junk columns (KW = 1, no horizontal padding) whose depth is odd or spans a
+// 512-step block plus an odd rest (the one-step tail counts there), dilation, wide kernels, batches, and an
+// image whose gy^T is packed in two chunks of output rows. Checked against the f64 loops, against the GEMM
+// path (switched off), and 1 thread against 2 bit for bit.
 TEST(KernelsConvRows, BackwardWeightRowPathMatchesReferenceAndGemmPath) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
   const Conv2dShape shapes[] = {
@@ -200,17 +202,19 @@ TEST(KernelsConvRows, BackwardWeightRowPathMatchesReferenceAndGemmPath) {
       return gw;
     };
     const auto rows2 = run(true, 2), rows1 = run(true, 1), gemm = run(false, 2);
-    const std::string what = "C=" + std::to_string(s.C) + " O=" + std::to_string(s.O) + " K=" +
-                             std::to_string(s.KH) + "x" + std::to_string(s.KW) + " B=" + std::to_string(s.B);
+    const std::string what = "C=" + std::to_string(s.C) + " O=" + std::to_string(s.O) +
+                             " K=" + std::to_string(s.KH) + "x" + std::to_string(s.KW) +
+                             " B=" + std::to_string(s.B);
     EXPECT_LE(max_err(rows2, gwr), tol) << what;
     EXPECT_LE(max_err(gemm, gwr), tol) << what;
     EXPECT_EQ(rows1, rows2) << what << ": the thread count changed the bits";
   }
 }
 
-// Winograd F(2x2, 3x3) (AVX-512): forward (with and without bias) and backward input against the f64 loops, for
-// both schedules and several chunk sizes, which must all give the same bits, as must 1 and 2 threads; backward
-// weight likewise, whose bits may change with the chunk size (the tiles are its depth) but not with the threads.
+// Winograd F(2x2, 3x3) (AVX-512): forward (with and without bias) and backward input against the f64 loops,
+// for both schedules and several chunk sizes, which must all give the same bits, as must 1 and 2 threads;
+// backward weight likewise, whose bits may change with the chunk size (the tiles are its depth) but not with
+// the threads.
 TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
   struct Case {
@@ -218,17 +222,20 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
     std::vector<int64_t> chunks;  // tiles per chunk to try; 0 = the size-based choice
   };
   const Case cases[] = {
-      {shape(1, 32, 9, 11, 32, 3, 3, 1, 1, 1, 1, 1, 1), {32, 64}},      // odd sizes: half tiles at both edges
-      {shape(2, 40, 17, 23, 35, 3, 3, 1, 1, 1, 1, 1, 1), {32, 64, 96}},  // chunks across rows and images; O % 14
-      {shape(1, 33, 20, 70, 47, 3, 3, 1, 1, 0, 0, 1, 1), {64, 1024}},    // no padding; rows of 3 groups
-      {shape(1, 36, 21, 66, 32, 3, 3, 1, 1, 2, 2, 1, 1), {96, 1024}},    // padding 2
-      {shape(1, 400, 12, 14, 33, 3, 3, 1, 1, 1, 1, 1, 1), {32, 96}},     // depth 400: two blocks of the GEMM
-      {shape(1, 64, 40, 48, 64, 3, 3, 1, 1, 1, 1, 1, 1), {0, 64}},       // size-based: one shared chunk
-      {shape(1, 32, 96, 128, 32, 3, 3, 1, 1, 1, 1, 1, 1), {0, 4096, 64}},  // size-based: chunks per thread;
-                                                                           // backward weight in 8 slices at 64
+      {shape(1, 32, 9, 11, 32, 3, 3, 1, 1, 1, 1, 1, 1), {32, 64}},  // odd sizes: half tiles at both edges
+      {shape(2, 40, 17, 23, 35, 3, 3, 1, 1, 1, 1, 1, 1),
+       {32, 64, 96}},  // chunks across rows and images; O % 14
+      {shape(1, 33, 20, 70, 47, 3, 3, 1, 1, 0, 0, 1, 1), {64, 1024}},  // no padding; rows of 3 groups
+      {shape(1, 36, 21, 66, 32, 3, 3, 1, 1, 2, 2, 1, 1), {96, 1024}},  // padding 2
+      {shape(1, 400, 12, 14, 33, 3, 3, 1, 1, 1, 1, 1, 1), {32, 96}},   // depth 400: two blocks of the GEMM
+      {shape(1, 64, 40, 48, 64, 3, 3, 1, 1, 1, 1, 1, 1), {0, 64}},     // size-based: one shared chunk
+      {shape(1, 32, 96, 128, 32, 3, 3, 1, 1, 1, 1, 1, 1),
+       {0, 4096, 64}},  // size-based: chunks per thread;
+                        // backward weight in 8 slices at 64
   };
   const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
-  const bool was_enabled = kg::kernels_detail::kernel_tuning().conv_winograd;  // KG_CONV_WINOGRAD may have switched it off
+  const bool was_enabled =
+      kg::kernels_detail::kernel_tuning().conv_winograd;  // KG_CONV_WINOGRAD may have switched it off
   kg::kernels_detail::kernel_tuning().conv_winograd = true;
   uint32_t seed = 1300;
   for (const auto& [s, chunks] : cases) {
@@ -241,16 +248,17 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
     ref::conv2d_forward_ref<double>(yr.data(), xd.data(), wd.data(), bd.data(), s);
     ref::conv2d_backward_input_ref<double>(gxr.data(), gyd.data(), wd.data(), s);
     ref::conv2d_backward_weight_ref<double>(gwr.data(), gbr.data(), gyd.data(), xd.data(), s);
-    const std::string what = "C=" + std::to_string(s.C) + " O=" + std::to_string(s.O) + " " + std::to_string(s.H) +
-                             "x" + std::to_string(s.W) + " pad=" + std::to_string(s.pad_h) + " B=" +
-                             std::to_string(s.B);
+    const std::string what = "C=" + std::to_string(s.C) + " O=" + std::to_string(s.O) + " " +
+                             std::to_string(s.H) + "x" + std::to_string(s.W) +
+                             " pad=" + std::to_string(s.pad_h) + " B=" + std::to_string(s.B);
     std::vector<float> y_first, gx_first, gw_two_threads;
     for (int64_t chunk : chunks)
       for (int threads : {2, 1}) {
         kg::kernels_detail::kernel_tuning().winograd_chunk_tiles = chunk;
         const int saved = num_threads();
         set_num_threads(threads);
-        Conv2dShape f = s;  // the backward input's forward convolution (the test's shapes are "same" or pad 0/2)
+        Conv2dShape f =
+            s;  // the backward input's forward convolution (the test's shapes are "same" or pad 0/2)
         std::swap(f.C, f.O), f.H = s.OH(), f.W = s.OW(), f.pad_h = 2 - s.pad_h, f.pad_w = 2 - s.pad_w;
         EXPECT_TRUE(kernels_detail::winograd_applies(s, uk)) << what;
         EXPECT_TRUE(kernels_detail::winograd_applies(f, uk)) << what;
@@ -264,7 +272,8 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
         conv2d_backward_weight(gw.data(), nullptr, gy.data(), x.data(), s, Isa::avx512);
         set_num_threads(saved);
         kg::kernels_detail::kernel_tuning().winograd_chunk_tiles = 0;
-        const std::string at = what + " chunk=" + std::to_string(chunk) + " threads=" + std::to_string(threads);
+        const std::string at =
+            what + " chunk=" + std::to_string(chunk) + " threads=" + std::to_string(threads);
         EXPECT_LE(max_err(y, yr), 1e-5 * (9 * s.C + 1)) << at;
         EXPECT_LE(max_err(gx, gxr), 1e-5 * 9 * s.O) << at;
         for (size_t i = 0; i < y0.size(); ++i) y0[i] += static_cast<float>(bias[i / (s.OH() * s.OW()) % s.O]);
@@ -285,37 +294,45 @@ TEST(KernelsConvWinograd, MatchesReferenceForEveryScheduleAndThreadCount) {
   kg::kernels_detail::kernel_tuning().conv_winograd = was_enabled;
 }
 
-// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 96 tiles and 2^20 tiles x C
-// x O, padding <= 2; backward weight also >= 128 channels each way and >= 256 tiles.
+// Whether shapes take Winograd: 3x3 stride 1 undilated, >= 32 channels each way, >= 96 tiles and 2^20 tiles x
+// C x O, padding <= 2; backward weight also >= 128 channels each way and >= 256 tiles.
 TEST(KernelsConvWinograd, AppliesOnlyWhereMeant) {
   if (!isa_supported(Isa::avx512)) GTEST_SKIP() << "avx512 not supported on this CPU/build";
   const auto& uk = kernels_detail::gemm_ukernel(Isa::avx512);
   const bool was_enabled = kg::kernels_detail::kernel_tuning().conv_winograd;
   kg::kernels_detail::kernel_tuning().conv_winograd = true;
   EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
-  EXPECT_TRUE(kernels_detail::winograd_applies(shape(4, 64, 15, 20, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // batch
-  EXPECT_FALSE(kernels_detail::winograd_applies(shape(4, 32, 15, 20, 32, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 328 K
-  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 80 tiles
-  EXPECT_TRUE(kernels_detail::winograd_applies(shape(2, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 160
-  EXPECT_TRUE(kernels_detail::winograd_applies(shape(1, 256, 23, 32, 256, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 192
+  EXPECT_TRUE(
+      kernels_detail::winograd_applies(shape(4, 64, 15, 20, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // batch
   EXPECT_FALSE(
-      kernels_detail::winograd_backward_weight_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));
-  EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 512, 10, 14, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 35 tiles
+      kernels_detail::winograd_applies(shape(4, 32, 15, 20, 32, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 328 K
+  EXPECT_FALSE(
+      kernels_detail::winograd_applies(shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 80 tiles
+  EXPECT_TRUE(
+      kernels_detail::winograd_applies(shape(2, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 160
+  EXPECT_TRUE(
+      kernels_detail::winograd_applies(shape(1, 256, 23, 32, 256, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 192
+  EXPECT_FALSE(kernels_detail::winograd_backward_weight_applies(
+      shape(1, 512, 15, 20, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));
+  EXPECT_FALSE(
+      kernels_detail::winograd_applies(shape(1, 512, 10, 14, 512, 3, 3, 1, 1, 1, 1, 1, 1), uk));  // 35 tiles
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 16, 60, 80, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 16, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 2, 2, 1, 1, 1, 1), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 1, 1, 2, 2, 2, 2), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 5, 5, 1, 1, 2, 2, 1, 1), uk));
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 60, 80, 64, 3, 3, 1, 1, 3, 3, 1, 1), uk));
-  EXPECT_FALSE(kernels_detail::winograd_backward_weight_applies(shape(1, 64, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
-  EXPECT_TRUE(kernels_detail::winograd_backward_weight_applies(shape(1, 128, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
+  EXPECT_FALSE(kernels_detail::winograd_backward_weight_applies(
+      shape(1, 64, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
+  EXPECT_TRUE(kernels_detail::winograd_backward_weight_applies(
+      shape(1, 128, 60, 80, 128, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   kg::kernels_detail::kernel_tuning().conv_winograd = false;
   EXPECT_FALSE(kernels_detail::winograd_applies(shape(1, 64, 30, 40, 64, 3, 3, 1, 1, 1, 1, 1, 1), uk));
   kg::kernels_detail::kernel_tuning().conv_winograd = was_enabled;
 }
 
-// KG_CONV_WINOGRAD: this process's switch follows it (unset: on); child processes of this binary check 0 and a
-// bad value (which warns and keeps Winograd on).
+// KG_CONV_WINOGRAD: this process's switch follows it (unset: on); child processes of this binary check 0 and
+// a bad value (which warns and keeps Winograd on).
 TEST(KernelsConvWinograd, FollowsEnvironment) {
   const char* env = std::getenv("KG_CONV_WINOGRAD");
   EXPECT_EQ(kg::kernels_detail::kernel_tuning().conv_winograd, !(env && std::strcmp(env, "0") == 0));

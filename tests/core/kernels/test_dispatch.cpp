@@ -33,19 +33,19 @@ TEST(KernelsDispatch, TablesCompleteAndLabelled) {
     const KernelTable& t = kernels_for(isa);
     EXPECT_EQ(t.isa, isa);
     const void* entries[] = {
-        reinterpret_cast<const void*>(t.add), reinterpret_cast<const void*>(t.sub),
-        reinterpret_cast<const void*>(t.mul), reinterpret_cast<const void*>(t.div),
-        reinterpret_cast<const void*>(t.maximum), reinterpret_cast<const void*>(t.minimum),
-        reinterpret_cast<const void*>(t.add_scalar), reinterpret_cast<const void*>(t.mul_scalar),
-        reinterpret_cast<const void*>(t.axpy), reinterpret_cast<const void*>(t.neg),
-        reinterpret_cast<const void*>(t.exp), reinterpret_cast<const void*>(t.log),
-        reinterpret_cast<const void*>(t.sqrt), reinterpret_cast<const void*>(t.abs),
-        reinterpret_cast<const void*>(t.relu), reinterpret_cast<const void*>(t.sigmoid),
-        reinterpret_cast<const void*>(t.tanh), reinterpret_cast<const void*>(t.mish),
+        reinterpret_cast<const void*>(t.add),           reinterpret_cast<const void*>(t.sub),
+        reinterpret_cast<const void*>(t.mul),           reinterpret_cast<const void*>(t.div),
+        reinterpret_cast<const void*>(t.maximum),       reinterpret_cast<const void*>(t.minimum),
+        reinterpret_cast<const void*>(t.add_scalar),    reinterpret_cast<const void*>(t.mul_scalar),
+        reinterpret_cast<const void*>(t.axpy),          reinterpret_cast<const void*>(t.neg),
+        reinterpret_cast<const void*>(t.exp),           reinterpret_cast<const void*>(t.log),
+        reinterpret_cast<const void*>(t.sqrt),          reinterpret_cast<const void*>(t.abs),
+        reinterpret_cast<const void*>(t.relu),          reinterpret_cast<const void*>(t.sigmoid),
+        reinterpret_cast<const void*>(t.tanh),          reinterpret_cast<const void*>(t.mish),
         reinterpret_cast<const void*>(t.relu_backward), reinterpret_cast<const void*>(t.sigmoid_backward),
         reinterpret_cast<const void*>(t.tanh_backward), reinterpret_cast<const void*>(t.mish_backward),
-        reinterpret_cast<const void*>(t.sum), reinterpret_cast<const void*>(t.max),
-        reinterpret_cast<const void*>(t.min), reinterpret_cast<const void*>(t.sgemm)};
+        reinterpret_cast<const void*>(t.sum),           reinterpret_cast<const void*>(t.max),
+        reinterpret_cast<const void*>(t.min),           reinterpret_cast<const void*>(t.sgemm)};
     for (size_t i = 0; i < sizeof(entries) / sizeof(entries[0]); ++i)
       EXPECT_NE(entries[i], nullptr) << isa_name(isa) << " entry " << i;
   }
@@ -58,7 +58,8 @@ TEST(KernelsDispatch, TablesCompleteAndLabelled) {
   }
 }
 
-// The ISA of this process agrees with KG_ISA (unset: the best supported one). Also the body of the child runs.
+// The ISA of this process agrees with KG_ISA (unset: the best supported one). Also the body of the child
+// runs.
 TEST(KernelsDispatch, DetectedIsaFollowsEnvironment) {
   Isa best = Isa::scalar;
   for (Isa isa : test::kAllIsas)

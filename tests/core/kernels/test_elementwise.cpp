@@ -46,12 +46,17 @@ struct Case {
   bool in_place = true;  // may y alias the first input
 };
 
-#define KG_BIN(op) [](const KernelTable& t, float* y, const float* a, const float* b, int64_t n) { t.op(y, a, b, n); }
-#define KG_BIN_REF(op) [](float* y, const float* a, const float* b, int64_t n) { ref::op##_ref<float>(y, a, b, n); }
-#define KG_UN(op) [](const KernelTable& t, float* y, const float* a, const float*, int64_t n) { t.op(y, a, n); }
+#define KG_BIN(op) \
+  [](const KernelTable& t, float* y, const float* a, const float* b, int64_t n) { t.op(y, a, b, n); }
+#define KG_BIN_REF(op) \
+  [](float* y, const float* a, const float* b, int64_t n) { ref::op##_ref<float>(y, a, b, n); }
+#define KG_UN(op) \
+  [](const KernelTable& t, float* y, const float* a, const float*, int64_t n) { t.op(y, a, n); }
 #define KG_UN_REF(op) [](float* y, const float* a, const float*, int64_t n) { ref::op##_ref<float>(y, a, n); }
-#define KG_SC(op) [](const KernelTable& t, float* y, const float* a, const float*, int64_t n) { t.op(y, a, 0.37f, n); }
-#define KG_SC_REF(op) [](float* y, const float* a, const float*, int64_t n) { ref::op##_ref<float>(y, a, 0.37f, n); }
+#define KG_SC(op) \
+  [](const KernelTable& t, float* y, const float* a, const float*, int64_t n) { t.op(y, a, 0.37f, n); }
+#define KG_SC_REF(op) \
+  [](float* y, const float* a, const float*, int64_t n) { ref::op##_ref<float>(y, a, 0.37f, n); }
 
 std::vector<Case> cases() {
   const Tol exact{};
@@ -94,7 +99,8 @@ std::vector<Case> cases() {
 class KernelsElementwise : public ::testing::TestWithParam<Isa> {
  protected:
   void SetUp() override {
-    if (!isa_supported(GetParam())) GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
+    if (!isa_supported(GetParam()))
+      GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
   }
 };
 
@@ -145,8 +151,8 @@ TEST_P(KernelsElementwise, AllEntriesTailsMisalignedInPlace) {
 TEST_P(KernelsElementwise, SpecialValues) {
   const auto& t = kernels_for(GetParam());
   const float inf = std::numeric_limits<float>::infinity(), nan = std::numeric_limits<float>::quiet_NaN();
-  const std::vector<float> x = {0.f, -0.f, 1.f, -1.f, 89.f, -89.f, -100.f, -104.f, 1e-40f, inf, -inf, nan,
-                                20.5f, -20.5f, 1e30f, 5e-39f, 3e38f, 0.625f, -0.625f, 0.62f};
+  const std::vector<float> x = {0.f,  -0.f, 1.f,   -1.f,   89.f,  -89.f,  -100.f, -104.f, 1e-40f,  inf,
+                                -inf, nan,  20.5f, -20.5f, 1e30f, 5e-39f, 3e38f,  0.625f, -0.625f, 0.62f};
   const int64_t n = static_cast<int64_t>(x.size());
   struct U {
     const char* name;
@@ -195,10 +201,10 @@ TEST_P(KernelsElementwise, SpecialValues) {
   EXPECT_TRUE(y[3] == 0.f && std::signbit(y[3]));
 }
 
-// Every float near exp's overflow (88.72) and through its denormal range down past the underflow to 0 (-103.97):
-// inf where std::exp overflows, zero where it rounds to zero, the relative tolerance on normal results and one
-// denormal step (1.4e-45) absolute below them (so only the last float before either edge may round the other way);
-// NaN and the infinities at both ends.
+// Every float near exp's overflow (88.72) and through its denormal range down past the underflow to 0
+// (-103.97): inf where std::exp overflows, zero where it rounds to zero, the relative tolerance on normal
+// results and one denormal step (1.4e-45) absolute below them (so only the last float before either edge may
+// round the other way); NaN and the infinities at both ends.
 TEST_P(KernelsElementwise, ExpEdgesOfTheRange) {
   const auto& t = kernels_for(GetParam());
   std::vector<float> x;
@@ -268,7 +274,8 @@ TEST_P(KernelsElementwise, TopkScan) {
       auto d = test::random_floats(n, 0, 4, seed++);
       for (auto& v : d) v = std::round(v * 8) / 8;  // many ties
       d[1] = std::numeric_limits<float>::quiet_NaN();
-      if (n > 20) d[20] = std::numeric_limits<float>::infinity(), d[13] = -std::numeric_limits<float>::infinity();
+      if (n > 20)
+        d[20] = std::numeric_limits<float>::infinity(), d[13] = -std::numeric_limits<float>::infinity();
       const int64_t skip = n / 3;
       std::vector<float> ld(16 + 8, -1.f), rd(ld);
       std::vector<int32_t> lj(ld.size(), -1), rj(ld.size(), -1);
@@ -289,8 +296,8 @@ TEST_P(KernelsElementwise, TopkScan) {
 }
 
 // softmax_rows / softmax_rows_backward of every ISA against the ref (f64 sums as the truth), over row lengths
-// around the vector width (tails), log and plain, with large offsets (the max shift), misaligned pointers, and
-// a NaN row that must stay NaN without touching its neighbours.
+// around the vector width (tails), log and plain, with large offsets (the max shift), misaligned pointers,
+// and a NaN row that must stay NaN without touching its neighbours.
 TEST_P(KernelsElementwise, SoftmaxRows) {
   const auto& t = kernels_for(GetParam());
   uint32_t seed = 900;
@@ -298,7 +305,8 @@ TEST_P(KernelsElementwise, SoftmaxRows) {
     for (bool log : {false, true}) {
       const int64_t rows = 37, n = rows * d;
       auto x = test::random_floats(n, -30, 30, seed++), g = test::random_floats(n, -1, 1, seed++);
-      for (int64_t i = 0; i < d; ++i) x[static_cast<size_t>(5 * d + i)] += 80.f;  // exp(x) alone would overflow
+      for (int64_t i = 0; i < d; ++i)
+        x[static_cast<size_t>(5 * d + i)] += 80.f;  // exp(x) alone would overflow
       x[static_cast<size_t>(9 * d + d / 2)] = std::numeric_limits<float>::quiet_NaN();
       test::Misaligned mx(x), mg(g), my(std::vector<float>(n, 0.f)), mgx(std::vector<float>(n, 0.f));
       t.softmax_rows(my.p, mx.p, rows, d, log);

@@ -1,6 +1,6 @@
 // The normalisation row kernels (kernel table norm_stats, norm_grad_stats, norm_affine, norm_combine) of
-// every ISA against plain double loops, at odd lengths around the vector widths and the 1024-value blocks, with
-// pointers misaligned by one float, in place, and with data whose mean is large against its spread.
+// every ISA against plain double loops, at odd lengths around the vector widths and the 1024-value blocks,
+// with pointers misaligned by one float, in place, and with data whose mean is large against its spread.
 // Tolerances are float rounding bounds: u = 2^-24 times the sum of the magnitudes of the terms, times the
 // number of roundings a term can see (blocked float sums: <= 64 adds per lane plus the fold, hence 80 u).
 #include <gtest/gtest.h>
@@ -19,9 +19,8 @@ namespace {
 constexpr double kU = 1.0 / (1 << 24);  // float unit roundoff
 
 const std::vector<int64_t>& norm_sizes() {
-  static const std::vector<int64_t> sizes = {1,   2,    7,    8,    9,    15,   16,   17,   31,    32,
-                                             33,  47,   63,   65,   300,  1023, 1024, 1025, 2047, 2048,
-                                             2049, 3001, 4099};
+  static const std::vector<int64_t> sizes = {1,  2,  7,   8,    9,    15,   16,   17,   31,   32,   33,  47,
+                                             63, 65, 300, 1023, 1024, 1025, 2047, 2048, 2049, 3001, 4099};
   return sizes;
 }
 
@@ -38,7 +37,8 @@ std::vector<float> row_data(int64_t n, double mean, uint32_t seed) {
 class KernelsNorm : public ::testing::TestWithParam<Isa> {
  protected:
   void SetUp() override {
-    if (!isa_supported(GetParam())) GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
+    if (!isa_supported(GetParam()))
+      GTEST_SKIP() << isa_name(GetParam()) << " not supported on this CPU/build";
   }
 };
 

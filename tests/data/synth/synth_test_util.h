@@ -32,7 +32,8 @@ inline std::string read_file(const std::filesystem::path& p) {
   return ss.str();
 }
 
-/// The small dataset most tests read: 3 sequences × 2 frames at 160×120, six classes (two symmetric), 4 objects.
+/// The small dataset most tests read: 3 sequences × 2 frames at 160×120, six classes (two symmetric), 4
+/// objects.
 inline data::synth::SynthOptions small_options(const std::filesystem::path& out) {
   data::synth::SynthOptions o;
   o.out = out;
@@ -68,7 +69,8 @@ inline RunResult run_program(const std::string& program, const std::string& args
   static std::atomic<int> n{0};
   const auto log = std::filesystem::temp_directory_path() /
                    ("kg_synth_run_" + std::to_string(::getpid()) + "_" + std::to_string(n++) + ".log");
-  const std::string cmd = std::string(KG_BIN_DIR) + "/" + program + " " + args + " > " + log.string() + " 2>&1";
+  const std::string cmd =
+      std::string(KG_BIN_DIR) + "/" + program + " " + args + " > " + log.string() + " 2>&1";
   const int status = std::system(cmd.c_str());
   RunResult r;
   r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;

@@ -86,7 +86,8 @@ TEST(SynthDataset, ProjectedModelPointsLandInLabelMask) {
       const Points3 pts = read_xyz_file(mp.points(meta.cls_indexes[i]));
       EXPECT_GT(pts.rows(), 2500);
       for (Eigen::Index k = 0; k < pts.rows(); ++k) {
-        const Eigen::Vector3d pc = meta.poses[i].leftCols<3>() * pts.row(k).transpose() + meta.poses[i].col(3);
+        const Eigen::Vector3d pc =
+            meta.poses[i].leftCols<3>() * pts.row(k).transpose() + meta.poses[i].col(3);
         const int u = static_cast<int>(std::lround(meta.K(0, 0) * pc.x() / pc.z() + meta.K(0, 2)));
         const int v = static_cast<int>(std::lround(meta.K(1, 1) * pc.y() / pc.z() + meta.K(1, 2)));
         if (u < 0 || v < 0 || u >= 160 || v >= 120) continue;
@@ -193,7 +194,8 @@ TEST(SynthDataset, SplitListsAndModelFiles) {
     const fs::path dir = root / "models" / n;
     for (const char* f : {"points.xyz", "textured.obj", "textured.mtl", "texture_map.png"})
       EXPECT_TRUE(fs::exists(dir / f)) << dir / f;
-    EXPECT_NE(kg::synth_test::read_file(dir / "textured.mtl").find("map_Kd texture_map.png"), std::string::npos);
+    EXPECT_NE(kg::synth_test::read_file(dir / "textured.mtl").find("map_Kd texture_map.png"),
+              std::string::npos);
     const ObjectModel m = load_object_model(ModelPaths{root, {}}, c);
     EXPECT_EQ(m.keypoints.rows(), 8);
     // Corners file: FFB6D order, and equal to the box of the built-in mesh.
@@ -224,7 +226,8 @@ TEST(SynthDataset, SameSeedGivesByteIdenticalFilesWhateverTheThreads) {
     if (!e.is_regular_file()) continue;
     const fs::path rel = fs::relative(e.path(), a.out);
     ASSERT_TRUE(fs::exists(b.out / rel)) << rel;
-    EXPECT_TRUE(kg::synth_test::read_file(e.path()) == kg::synth_test::read_file(b.out / rel)) << rel << " differs";
+    EXPECT_TRUE(kg::synth_test::read_file(e.path()) == kg::synth_test::read_file(b.out / rel))
+        << rel << " differs";
     ++files;
   }
   EXPECT_GT(files, 40);

@@ -27,13 +27,12 @@ std::string error_of(const std::function<void()>& f) {
   return "";
 }
 
-void write(const fs::path& p, const std::string& text) {
-  std::ofstream(p) << text;
-}
+void write(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
 
 TEST(SynthErrors, BadMeshFilesNameTheFile) {
   const fs::path dir = fresh_dir("badmesh");
-  EXPECT_NE(error_of([&] { load_user_mesh(dir / "missing.obj", 1.0, 0); }).find("missing.obj"), std::string::npos);
+  EXPECT_NE(error_of([&] { load_user_mesh(dir / "missing.obj", 1.0, 0); }).find("missing.obj"),
+            std::string::npos);
   write(dir / "garbage.ply", "this is not a ply file\n\x01\x02\x03");
   const std::string g = error_of([&] { load_user_mesh(dir / "garbage.ply", 1.0, 0); });
   EXPECT_NE(g.find("garbage.ply"), std::string::npos) << g;
@@ -131,9 +130,10 @@ TEST(SynthErrors, ProgramRejectsBadFlags) {
 
 TEST(SynthProgram, GeneratesASmallDatasetWithProgress) {
   const fs::path out = fresh_dir("prog") / "root";
-  const auto r = run_program("kgpose_synth", "--out " + out.string() +
-                                                 " --sequences 2 --frames 1 --width 160 --height 120 --classes 3,7,21 "
-                                                 "--objects-per-frame 2 --seed 3 --threads 2");
+  const auto r =
+      run_program("kgpose_synth", "--out " + out.string() +
+                                      " --sequences 2 --frames 1 --width 160 --height 120 --classes 3,7,21 "
+                                      "--objects-per-frame 2 --seed 3 --threads 2");
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_NE(r.output.find("frame 2/2"), std::string::npos) << r.output;  // progress
   EXPECT_TRUE(fs::exists(out / "data/0001/000001-meta.mat"));

@@ -34,7 +34,8 @@ TEST(SynthKeypoints, SiftFpsKeypointsLieOnTheSurfaceAndAreSpread) {
     EXPECT_EQ(r.views_used, 9);
     ASSERT_EQ(r.keypoints.rows(), 8);
     for (Eigen::Index i = 0; i < 8; ++i)
-      EXPECT_LT(distance_to_surface(m, r.keypoints.row(i).transpose()), 1e-4) << "class " << c << " keypoint " << i;
+      EXPECT_LT(distance_to_surface(m, r.keypoints.row(i).transpose()), 1e-4)
+          << "class " << c << " keypoint " << i;
     kg::Generator g(1);
     const double diameter = model_diameter(sample_surface_points(m, 800, g));
     EXPECT_GT(min_pairwise(r.keypoints), kMinSpreadFraction * diameter) << "class " << c;
@@ -57,7 +58,8 @@ TEST(SynthKeypoints, FallsBackToSurfaceFpsWhenSiftFindsTooFew) {
   opt.min_detections = 100000;
   const KeypointResult r = compute_keypoints(m, opt);
   EXPECT_EQ(r.method, "surface-fps");
-  for (Eigen::Index i = 0; i < 8; ++i) EXPECT_LT(distance_to_surface(m, r.keypoints.row(i).transpose()), 1e-5);
+  for (Eigen::Index i = 0; i < 8; ++i)
+    EXPECT_LT(distance_to_surface(m, r.keypoints.row(i).transpose()), 1e-5);
   // FPS on a box surface reaches near the corners: well spread.
   EXPECT_GT(min_pairwise(r.keypoints), 0.3 * 0.1031);  // diagonal of 5 × 7.5 × 5 cm
 }
@@ -82,8 +84,9 @@ TEST(SynthKeypoints, FarthestPointSamplingAndCorners) {
 TEST(SynthKeypoints, ProgramWritesFilesForAMesh) {
   const auto dir = kg::synth_test::fresh_dir("kp_prog");
   write_textured_obj(dir / "my_part", make_ycb_object(3, 256));
-  const auto r = kg::synth_test::run_program("kgpose_keypoints",
-                                             "--mesh " + (dir / "my_part" / "textured.obj").string() + " --out " + (dir / "kps").string());
+  const auto r = kg::synth_test::run_program(
+      "kgpose_keypoints",
+      "--mesh " + (dir / "my_part" / "textured.obj").string() + " --out " + (dir / "kps").string());
   ASSERT_EQ(r.code, 0) << r.output;
   const Points3 kps = read_xyz_file(dir / "kps" / "my_part_8_kps.txt", 8);
   const Points3 corners = read_xyz_file(dir / "kps" / "my_part_corners.txt", 8);

@@ -61,7 +61,7 @@ std::pair<double, double> compare(const std::vector<float>& a, const GBuffer& ga
 TEST(SynthObjects, AllClassesBuildWithYcbDimensions) {
   // Bounding-box extents (m) of the real objects, approximately; the procedural ones must be within 15 %.
   const std::map<int, Eigen::Vector3f> dims = {
-      {1, {0.1024f, 0.1024f, 0.1402f}}, {2, {0.06f, 0.158f, 0.21f}}, {4, {0.067f, 0.067f, 0.1016f}},
+      {1, {0.1024f, 0.1024f, 0.1402f}}, {2, {0.06f, 0.158f, 0.21f}},  {4, {0.067f, 0.067f, 0.1016f}},
       {13, {0.161f, 0.161f, 0.055f}},   {16, {0.085f, 0.085f, 0.2f}}, {21, {0.05f, 0.075f, 0.05f}}};
   for (int c = 1; c <= 21; ++c) {
     const TexturedMesh m = make_ycb_object(c, 256);
@@ -106,7 +106,8 @@ TEST(SynthObjects, AsymmetricClassesChangeUnderRotation) {
     const Eigen::Isometry3f S(Eigen::AngleAxisf(3.14159265f, Eigen::Vector3f::UnitZ()));
     const auto img1 = render(m, view_pose() * S, g1);
     const auto [diff, iou] = compare(img0, g0, img1, g1);
-    EXPECT_TRUE(diff > 0.03 || iou < 0.95) << "class " << c << " looks symmetric: diff " << diff << " iou " << iou;
+    EXPECT_TRUE(diff > 0.03 || iou < 0.95)
+        << "class " << c << " looks symmetric: diff " << diff << " iou " << iou;
   }
 }
 
@@ -127,7 +128,8 @@ Eigen::Isometry3f table_view(float azimuth, float elevation, float dist) {
 /// z), boxes and the potted-meat can are symmetric under 180° about each axis, and the marker is a lathe
 /// along x apart from its 3 mm clip, which also lifts the box centre 1.5 mm above the lathe's axis.
 std::vector<Eigen::Isometry3f> bare_shape_symmetries(int c, const TexturedMesh& m) {
-  const Eigen::Vector3f x = Eigen::Vector3f::UnitX(), y = Eigen::Vector3f::UnitY(), z = Eigen::Vector3f::UnitZ();
+  const Eigen::Vector3f x = Eigen::Vector3f::UnitX(), y = Eigen::Vector3f::UnitY(),
+                        z = Eigen::Vector3f::UnitZ();
   switch (c) {
     case 1:
     case 4:
@@ -135,7 +137,8 @@ std::vector<Eigen::Isometry3f> bare_shape_symmetries(int c, const TexturedMesh& 
     case 5:
     case 12: return {turn(180, z)};
     case 18: {
-      // The axis is one barrel radius (half the y extent, which the clip does not reach) above the lowest point.
+      // The axis is one barrel radius (half the y extent, which the clip does not reach) above the lowest
+      // point.
       const Eigen::AlignedBox3f b = m.bounds();
       const Eigen::Translation3f to_axis(0, 0, b.min().z() + 0.5f * b.sizes().y());
       return {to_axis * turn(90, x) * to_axis.inverse(), to_axis * turn(180, x) * to_axis.inverse(),
@@ -162,7 +165,8 @@ OrientationContrast orientation_contrast(int c, const TexturedMesh& m) {
     const Eigen::Isometry3f P = table_view(15.f + 60.f * static_cast<float>(i), i % 2 ? 55.f : 35.f, dist);
     GBuffer g0, g1;
     const auto img0 = render(m, P, g0, cam);
-    const auto shifted = render(m, Eigen::Translation3f(0.5f * dist / static_cast<float>(cam.fx), 0, 0) * P, g1, cam);
+    const auto shifted =
+        render(m, Eigen::Translation3f(0.5f * dist / static_cast<float>(cam.fx), 0, 0) * P, g1, cam);
     r.half_pixel = std::max(r.half_pixel, compare(img0, g0, shifted, g1).first);
     for (const auto& S : bare_shape_symmetries(c, m)) {
       const auto img1 = render(m, P * S, g1, cam);
@@ -187,8 +191,10 @@ TEST(SynthObjects, TextureShowsOrientationWhereTheShapeDoesNot) {
   constexpr double kMinContrast = 0.08;
   for (int c : {1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 18}) {
     const OrientationContrast r = orientation_contrast(c, make_ycb_object(c));
-    std::printf("class %2d %-20s colour difference under its shape's turns: min %.3f, mean %.3f (half-pixel shift %.3f)\n",
-                c, std::string(kg::data::ycb_class_name(c)).c_str(), r.min, r.mean, r.half_pixel);
+    std::printf(
+        "class %2d %-20s colour difference under its shape's turns: min %.3f, mean %.3f (half-pixel shift "
+        "%.3f)\n",
+        c, std::string(kg::data::ycb_class_name(c)).c_str(), r.min, r.mean, r.half_pixel);
     EXPECT_GT(r.min, kMinContrast) << "class " << c << ": a turn of its shape is hard to see in its texture";
   }
 }
@@ -216,7 +222,8 @@ TEST(SynthRasterizer, DepthAndPerspectiveCorrectUvOnATiltedPlane) {
   for (int y = 0; y < cam.height; y += 7)
     for (int x = 0; x < cam.width; x += 7) {
       const int p = y * cam.width + x;
-      const Eigen::Vector3f ray(static_cast<float>((x - cam.cx) / cam.fx), static_cast<float>((y - cam.cy) / cam.fy), 1.f);
+      const Eigen::Vector3f ray(static_cast<float>((x - cam.cx) / cam.fx),
+                                static_cast<float>((y - cam.cy) / cam.fy), 1.f);
       const float z = n.dot(o) / n.dot(ray);  // ray-plane intersection depth
       const Eigen::Vector3f local = T.inverse() * (ray * z);
       const bool inside = std::abs(local.x()) < 0.49f && std::abs(local.y()) < 0.49f;
@@ -242,7 +249,8 @@ TEST(SynthRasterizer, NearestSurfaceWinsAndNearPlaneClips) {
   const PinholeCamera cam = small_camera();
   GBuffer gb;
   rasterize(cam, {{&box, b, 1}, {&box, a, 0}}, gb);
-  const int centre = static_cast<int>(std::lround(cam.cy)) * cam.width + static_cast<int>(std::lround(cam.cx));
+  const int centre =
+      static_cast<int>(std::lround(cam.cy)) * cam.width + static_cast<int>(std::lround(cam.cx));
   EXPECT_EQ(gb.item[centre], 1);  // DrawItem index 1 = the near box, drawn second
   EXPECT_NEAR(gb.depth[centre], 0.5f - 0.025f, 1e-4);
   // A box straddling the near plane: only the part beyond it is drawn, nothing nearer than `near`.
