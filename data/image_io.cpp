@@ -1,6 +1,8 @@
 // PNG reading/writing through OpenImageIO into cv::Mat buffers, with checks on size, channels and bit depth.
 #include "data/image_io.h"
 
+#include <cstring>
+#include <fstream>
 #include <string>
 
 #include <OpenImageIO/imageio.h>
@@ -30,9 +32,32 @@ std::string one_line(std::string s) {
   return s;
 }
 
+// The format a file's first bytes announce: "png" for the PNG signature, else a few common image formats by
+// their magic numbers, "unknown" otherwise. Checked before OpenImageIO opens the file: given anything but a
+// PNG, OIIO tries every reader it has on the content (0.7 s and 140 MB for an 86-byte damaged file, found by
+// fuzzing).
+std::string sniff_format(const fs::path& path) {
+  unsigned char b[8] = {};
+  std::ifstream f(path, std::ios::binary);
+  f.read(reinterpret_cast<char*>(b), sizeof b);
+  const auto n = f.gcount();
+  static const unsigned char kPng[8] = {0x89, 'P', 'N', 'G', 0x0d, 0x0a, 0x1a, 0x0a};
+  if (n == 8 && std::memcmp(b, kPng, 8) == 0) return "png";
+  if (n >= 3 && b[0] == 0xff && b[1] == 0xd8 && b[2] == 0xff) return "jpeg";
+  if (n >= 4 && ((b[0] == 'I' && b[1] == 'I' && b[2] == 42 && b[3] == 0) ||
+                 (b[0] == 'M' && b[1] == 'M' && b[2] == 0 && b[3] == 42)))
+    return "tiff";
+  if (n >= 4 && std::memcmp(b, "GIF8", 4) == 0) return "gif";
+  if (n >= 2 && b[0] == 'B' && b[1] == 'M') return "bmp";
+  return n == 0 ? "no" : "unknown";
+}
+
 // Opens the file and checks its size; returns the input with its spec. `what` names the image role.
 std::unique_ptr<OIIO::ImageInput> open_checked(const fs::path& path, const char* what, ImageSize expect) {
   KG_CHECK(fs::exists(path), "missing ", what, " image ", path);
+  const std::string sniffed = sniff_format(path);
+  KG_CHECK(sniffed == "png", what, " image ", path, " is not a PNG file (it holds ", sniffed,
+           " data: no PNG signature)");
   // Unassociated alpha: by default OIIO premultiplies RGBA PNGs, which would darken (or zero) colour where
   // alpha < 255; we drop alpha and want the stored RGB.
   OIIO::ImageSpec config;

@@ -530,7 +530,7 @@ namespace {
 // depend on the thread count.
 void conv2d_backward_weight_rows(float* gw, const float* gy, const float* x, const Conv2dShape& s,
                                  const GemmUkernel& uk, int v) {
-  const kernels_detail::ConvRowsUkernel& rk = uk.conv_rows[v];
+  const kernels_detail::ConvRowsUkernel& rk = kernels_detail::conv_ukernels(uk.isa).rows[v];
   const int64_t nv = int64_t{1} << v, cols = 16 * nv, MR = rk.mr;
   KG_CHECK(MR >= 1 && MR <= kernels_detail::kMaxUkernelRows, "conv2d_backward_weight: row tile of ", MR);
   const int64_t OH = s.OH(), OW = s.OW(), pixels = OH * OW, ckk = s.C * s.KH * s.KW;
@@ -615,7 +615,8 @@ void conv2d_backward_weight(float* gw, float* gbias, const float* gy, const floa
     return;
   }
   const int rows_variant = s.O <= 16 ? 0 : s.O <= 32 ? 1 : 2;
-  if (s.O <= 64 && s.stride_h == 1 && s.stride_w == 1 && uk.conv_rows[rows_variant].fn &&
+  if (s.O <= 64 && s.stride_h == 1 && s.stride_w == 1 &&
+      kernels_detail::conv_ukernels(uk.isa).rows[rows_variant].fn &&
       kernels_detail::kernel_tuning().conv_rows) {
     conv2d_backward_weight_rows(gw, gy, x, s, uk, rows_variant);
     return;

@@ -97,6 +97,7 @@ Isa compute_detected() {
 struct Tables {
   KernelTable t[3];
   kernels_detail::GemmUkernel gemm[3];
+  kernels_detail::ConvUkernels conv[3];
   // Only ISAs this CPU runs are filled: even a fill function, compiled with ISA flags, may use wide stores.
   Tables() {
     using namespace kernels_detail;
@@ -106,6 +107,7 @@ struct Tables {
     // each ISA up to its own.
     for (int i = 0; i < 3; ++i) {
       fill_elementwise_ref(t[i]);
+      fill_select_ref(t[i]);
       fill_norm_ref(t[i]);
       t[i].isa = Isa::scalar;
       t[i].sgemm = &sgemm_scalar;
@@ -121,12 +123,14 @@ struct Tables {
 #ifdef KG_HAVE_AVX512_KERNELS
     if (best >= 2) {
       fill_elementwise_avx512(t[2]);
+      fill_select_avx512(t[2]);
       fill_norm_avx512(t[2]);
       t[2].isa = Isa::avx512;
       t[2].sgemm = &sgemm_avx512;
     }
 #endif
-    // GEMM micro-kernels, one per ISA, with the packing, dot, conv-row and Winograd kernels of that ISA.
+    // GEMM micro-kernels, one per ISA, with their packing and dot kernels; the convolution kernels beside
+    // them.
     fill_gemm_scalar(gemm[0]);
     fill_pack_scalar(gemm[0]);
 #ifdef KG_HAVE_AVX2_KERNELS
@@ -140,9 +144,11 @@ struct Tables {
       fill_gemm_avx512(gemm[2]);
       fill_pack_avx512(gemm[2]);
       fill_gemm_dot_avx512(gemm[2]);
-      fill_winograd_avx512(gemm[2]);
+      fill_conv_rows_avx512(conv[2]);
+      fill_winograd_avx512(conv[2]);
     }
 #endif
+    for (int i = 0; i < 3; ++i) gemm[i].isa = static_cast<Isa>(i);
   }
 };
 // Mutable only through tuning.h (benchmarks swap GEMM tiles and blocking); the ops see it as const.
@@ -188,6 +194,12 @@ GemmUkernel& mutable_gemm_ukernel(Isa isa) {
   KG_CHECK(isa_supported(isa), "gemm_ukernel: ISA ", isa_name(isa),
            " is not supported by this CPU or build (best: ", isa_name(best_supported()), ")");
   return tables().gemm[static_cast<int>(isa)];
+}
+
+const ConvUkernels& conv_ukernels(Isa isa) {
+  KG_CHECK(isa_supported(isa), "conv_ukernels: ISA ", isa_name(isa),
+           " is not supported by this CPU or build");
+  return tables().conv[static_cast<int>(isa)];
 }
 
 }  // namespace kernels_detail

@@ -102,6 +102,8 @@ void gemm_driver(const GemmUkernel& uk, int64_t M, int64_t N, int64_t K, float a
 /// The micro-kernel (with blocking) used for `isa`, from the kernel tables (dispatch.cpp); throws kg::Error
 /// if the build or this CPU lacks it. The switches and blocking tests and benchmarks change are in tuning.h.
 const GemmUkernel& gemm_ukernel(Isa isa);
+/// The convolution kernels beside it (conv rows, Winograd transforms); the same errors.
+const ConvUkernels& conv_ukernels(Isa isa);
 
 /// The KernelTable::sgemm entries, one per ISA.
 void sgemm_scalar(bool trans_a, bool trans_b, int64_t M, int64_t N, int64_t K, float alpha, const float* A,

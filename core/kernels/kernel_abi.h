@@ -1,7 +1,7 @@
 // The kernel ABI: what the ISA files (ref/, avx2/, avx512/) export to the dispatch point (dispatch.cpp), by
-// kernel family — the GEMM micro-kernel and its packing, the dot-product GEMM, conv rows and Winograd
-// transforms (all bundled per ISA in GemmUkernel, the unit the GEMM and convolution drivers take), and the
-// fill functions of the KernelTable's elementwise and normalisation entries. Deliberately tiny and free of
+// kernel family — the GEMM micro-kernel with its packing and dot-product variant (GemmUkernel), the
+// convolution kernels beside it (ConvUkernels: conv rows, Winograd transforms), and the fill functions of the
+// KernelTable's elementwise, select (topk_scan) and normalisation entries. Deliberately tiny and free of
 // inline code, because the ISA files (compiled with -mavx2/-mavx512*) include it: an inline function emitted
 // there could be picked by the linker for scalar callers (SIGILL on older CPUs).
 #pragma once
@@ -10,7 +10,8 @@
 
 namespace kg {
 struct KernelTable;
-}
+enum class Isa;  // kernels.h
+}  // namespace kg
 
 namespace kg::kernels_detail {
 
@@ -134,8 +135,14 @@ struct GemmUkernel {
   GemmUkernelFn fn_rows[kMaxUkernelRows + 1] = {};
   GemmIndirectUkernelFn fn_indirect_rows[kMaxUkernelRows + 1] = {};
   GemmDotFn dot = nullptr;  // null where the ISA has none (sgemm then always packs)
-  // Conv backward weight on rows read in place, for 16, 32 and 64 columns (nv = 1, 2, 4 groups of 16).
-  ConvRowsUkernel conv_rows[3] = {};
+  Isa isa{};                // the ISA whose table holds it (its ConvUkernels: conv_ukernels(isa))
+};
+
+/// The convolution kernels of one ISA that are not the GEMM itself (null where the ISA has none). They work
+/// on the same tiles as that ISA's GemmUkernel.
+struct ConvUkernels {
+  // Backward weight on rows read in place, for 16, 32 and 64 columns (nv = 1, 2, 4 groups of 16).
+  ConvRowsUkernel rows[3] = {};
   // Winograd F(2x2, 3x3) transforms for packed B panels 32 tiles wide (the AVX-512 14 x 32 tile).
   WinogradFns wino;
 };
@@ -150,14 +157,23 @@ void fill_gemm_avx512(GemmUkernel& uk);
 void fill_pack_scalar(GemmUkernel& uk);
 void fill_pack_avx2(GemmUkernel& uk);
 void fill_pack_avx512(GemmUkernel& uk);
-// The dot-product GEMM and the Winograd transforms (AVX-512 only; conv rows come with fill_gemm_avx512).
+// The dot-product GEMM (AVX-512 only).
 void fill_gemm_dot_avx512(GemmUkernel& uk);
-void fill_winograd_avx512(GemmUkernel& uk);
+// Convolution rows (on the GEMM tile's code, in avx512/gemm_avx512.cpp) and Winograd transforms (AVX-512
+// only).
+void fill_conv_rows_avx512(ConvUkernels& ck);
+void fill_winograd_avx512(ConvUkernels& ck);
 
-// Elementwise fill functions (ref in ref/elementwise_ref.cpp, SIMD in the ISA folders).
+// KernelTable entries. Elementwise, activation, reduction and softmax-row kernels (ref in
+// ref/elementwise_ref.cpp, SIMD in the ISA folders).
 void fill_elementwise_ref(KernelTable& t);
 void fill_elementwise_avx2(KernelTable& t);
 void fill_elementwise_avx512(KernelTable& t);
+
+// The k-smallest row scan of the k-NN searches (topk_scan; ref in ref/elementwise_ref.cpp, AVX-512 beside the
+// elementwise kernels, whose compare primitives it shares).
+void fill_select_ref(KernelTable& t);
+void fill_select_avx512(KernelTable& t);
 
 // Normalisation row kernels (ref in ref/norm_ref.cpp, SIMD in avx2/norm_avx2.cpp and avx512/norm_avx512.cpp).
 void fill_norm_ref(KernelTable& t);

@@ -23,6 +23,9 @@
 namespace kg::kernels_detail {
 namespace {
 
+// The Winograd transforms of the micro-kernel's ISA.
+const WinogradFns& wino_of(const GemmUkernel& uk) { return conv_ukernels(uk.isa).wino; }
+
 constexpr int kXi = 16;     // transformed values per tile
 constexpr int kPanel = 32;  // tiles per packed B panel (the transforms' layout; the micro-kernel's nr)
 constexpr int64_t kXiPad =
@@ -80,7 +83,7 @@ void transform_weights(float* up, const float* w, bool flipped, const Conv2dShap
         uk.pack_a_flipped(packed, w, O, 9, o0, rows, 0, depth, uk.mr);
       else
         uk.pack_a(packed, w, depth, false, o0, rows, 0, depth, uk.mr);
-      uk.wino.weights(packed, C, uk.mr, up + blk * C * MR, u_xi_stride(nob, C, MR));
+      wino_of(uk).weights(packed, C, uk.mr, up + blk * C * MR, u_xi_stride(nob, C, MR));
     }
   });
 }
@@ -169,8 +172,8 @@ void zero_tail(const Plan& p, float* v, int64_t n) {
 bool winograd_applies(const Conv2dShape& s, const GemmUkernel& uk) {
   const int64_t tiles = tile_count(geom_of(s));
   const int64_t chunk_tiles = kernel_tuning().winograd_chunk_tiles;
-  return kernel_tuning().conv_winograd && uk.wino.input && uk.wino.output && uk.wino.weights &&
-         uk.wino.grad && uk.mr <= 16 && uk.nr == kPanel && s.KH == 3 && s.KW == 3 && s.stride_h == 1 &&
+  return kernel_tuning().conv_winograd && wino_of(uk).input && wino_of(uk).output && wino_of(uk).weights &&
+         wino_of(uk).grad && uk.mr <= 16 && uk.nr == kPanel && s.KH == 3 && s.KW == 3 && s.stride_h == 1 &&
          s.stride_w == 1 && s.dil_h == 1 && s.dil_w == 1 && s.pad_h <= 2 && s.pad_w <= 2 &&
          s.C >= kMinChannels && s.O >= kMinChannels &&
          (chunk_tiles > 0 || (tiles >= kMinTiles && tiles * s.C * s.O >= kMinWork));
@@ -222,10 +225,10 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
       float* m = workspace(WorkspaceSlot::conv_acc, p.m_size);
       for (int64_t k = k0; k < k1; ++k) {
         const int64_t t0 = k * p.chunk, n = tiles_of(k), np = (n + kPanel - 1) / kPanel;
-        uk.wino.input(p.g, x, 0, s.C, t0, t0 + n, t0, v, kPanel, p.v_xi, p.v_block);
+        wino_of(uk).input(p.g, x, 0, s.C, t0, t0 + n, t0, v, kPanel, p.v_xi, p.v_block);
         zero_tail(p, v, n);
         chunk_gemm(p, uk, up, v, m, np, 0, kXi * p.nob);
-        uk.wino.output(p.g, m, p.m_xi, p.ldm, t0, bias, 0, s.O, t0, t0 + n, y);
+        wino_of(uk).output(p.g, m, p.m_xi, p.ldm, t0, bias, 0, s.O, t0, t0 + n, y);
       }
     });
     return;
@@ -235,12 +238,12 @@ void conv2d_winograd(float* y, const float* x, const float* w, bool flipped, con
   for (int64_t k = 0; k < nchunks; ++k) {
     const int64_t t0 = k * p.chunk, n = tiles_of(k), np = (n + kPanel - 1) / kPanel;
     parallel_for(0, s.C, 1, [&](int64_t c0, int64_t c1) {
-      uk.wino.input(p.g, x, c0, c1, t0, t0 + n, t0, v, kPanel, p.v_xi, p.v_block);
+      wino_of(uk).input(p.g, x, c0, c1, t0, t0 + n, t0, v, kPanel, p.v_xi, p.v_block);
     });
     zero_tail(p, v, n);
     parallel_for(0, kXi * p.nob, 1, [&](int64_t i0, int64_t i1) { chunk_gemm(p, uk, up, v, m, np, i0, i1); });
     parallel_for(0, s.O, 1, [&](int64_t o0, int64_t o1) {
-      uk.wino.output(p.g, m, p.m_xi, p.ldm, t0, bias, o0, o1, t0, t0 + n, y);
+      wino_of(uk).output(p.g, m, p.m_xi, p.ldm, t0, bias, o0, o1, t0, t0 + n, y);
     });
   }
 }
@@ -264,8 +267,9 @@ void conv2d_winograd_backward_weight(float* gw, const float* gy, const float* x,
   const auto accumulate = [&](float* v, float* gt, int64_t ld, int64_t t0, int64_t n, float* wt, bool first,
                               bool parallel) {
     const auto transforms = [&](int64_t k0, int64_t k1) {  // input channels, then output channels
-      if (k0 < s.C) uk.wino.input(g, x, k0, std::min(k1, s.C), t0, t0 + n, t0, v, ld, s.C * ld, kPanel);
-      if (k1 > s.C) uk.wino.grad(g, gy, std::max(k0, s.C) - s.C, k1 - s.C, t0, t0 + n, t0, gt, ld, s.O * ld);
+      if (k0 < s.C) wino_of(uk).input(g, x, k0, std::min(k1, s.C), t0, t0 + n, t0, v, ld, s.C * ld, kPanel);
+      if (k1 > s.C)
+        wino_of(uk).grad(g, gy, std::max(k0, s.C) - s.C, k1 - s.C, t0, t0 + n, t0, gt, ld, s.O * ld);
     };
     const auto gemms = [&](int64_t x0, int64_t x1) {
       for (int64_t xi = x0; xi < x1; ++xi) {

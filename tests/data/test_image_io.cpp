@@ -97,6 +97,19 @@ TEST(ImageIoBadInput, TruncatedAndMissing) {
   EXPECT_NE(e.find("missing colour image"), std::string::npos) << e;
   { std::ofstream(dir / "junk.png") << "not a png"; }
   e = error_message([&] { read_label_png(dir / "junk.png"); });
+  EXPECT_NE(e.find("label image"), std::string::npos) << e;
+  EXPECT_NE(e.find("is not a PNG file (it holds unknown data"), std::string::npos) << e;
+  // No PNG signature: refused before OpenImageIO probes every reader it has on it (found by fuzzing: 0.7 s
+  // and 140 MB for these 86 bytes).
+  e = error_message(
+      [&] { read_color_png(fs::path(KG_FIXTURE_DIR) / "fuzz/png/bad_signature_slow_probe.png"); });
+  EXPECT_NE(e.find("is not a PNG file"), std::string::npos) << e;
+  // A PNG signature with nothing after it still reaches the decoder, which names the file.
+  {
+    std::ofstream f(dir / "sig.png", std::ios::binary);
+    f << "\x89PNG\r\n\x1a\n";
+  }
+  e = error_message([&] { read_label_png(dir / "sig.png"); });
   EXPECT_NE(e.find("cannot read label image"), std::string::npos) << e;
 }
 

@@ -68,8 +68,9 @@ int64_t k_topk_scan(float* ld, int32_t* lj, int64_t cnt, int64_t want, const flo
 
 }  // namespace
 
-void fill_elementwise_avx512(KernelTable& t) {
-  fill_table(t);
+void fill_elementwise_avx512(KernelTable& t) { fill_table(t); }
+
+void fill_select_avx512(KernelTable& t) {
   g_topk_scan_ref = t.topk_scan;  // the ref's, filled first (dispatch.cpp)
   t.topk_scan = &k_topk_scan;
 }

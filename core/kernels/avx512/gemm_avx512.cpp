@@ -130,9 +130,12 @@ void fill_gemm_avx512(GemmUkernel& uk) {
   // Rows x columns by the number of output channels (a 64 x 64 / 16 x 16 / 32 x 32 3x3 backward weight,
   // in-process against other tiles: 6 x 64 beat 9 x 32 and 8 x 48; 12 x 16 beat 18 x 16, which spills its row
   // pointers).
-  uk.conv_rows[0] = {12, &conv_rows_ukernel_avx512<12, 1>};
-  uk.conv_rows[1] = {12, &conv_rows_ukernel_avx512<12, 2>};
-  uk.conv_rows[2] = {6, &conv_rows_ukernel_avx512<6, 4>};
+}
+
+void fill_conv_rows_avx512(ConvUkernels& ck) {
+  ck.rows[0] = {12, &conv_rows_ukernel_avx512<12, 1>};
+  ck.rows[1] = {12, &conv_rows_ukernel_avx512<12, 2>};
+  ck.rows[2] = {6, &conv_rows_ukernel_avx512<6, 4>};
 }
 
 }  // namespace kg::kernels_detail

@@ -308,11 +308,11 @@ void wino_weights_avx512(const float* packed, int64_t C, int mr, float* u, int64
 
 }  // namespace
 
-void fill_winograd_avx512(GemmUkernel& uk) {
-  uk.wino.input = &wino_input_avx512;
-  uk.wino.output = &wino_output_avx512;
-  uk.wino.weights = &wino_weights_avx512;
-  uk.wino.grad = &wino_grad_avx512;
+void fill_winograd_avx512(ConvUkernels& ck) {
+  ck.wino.input = &wino_input_avx512;
+  ck.wino.output = &wino_output_avx512;
+  ck.wino.weights = &wino_weights_avx512;
+  ck.wino.grad = &wino_grad_avx512;
 }
 
 }  // namespace kg::kernels_detail

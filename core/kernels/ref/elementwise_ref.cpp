@@ -23,7 +23,6 @@ void fill_elementwise_ref(KernelTable& t) {
   t.abs = &abs_ref<float>;
   t.relu = &relu_ref<float>;
   t.leaky_relu = &leaky_relu_ref<float>;
-  t.topk_scan = &topk_scan_ref<float>;
   t.softmax_rows = &softmax_rows_ref<float>;
   t.softmax_rows_backward = &softmax_rows_backward_ref<float>;
   t.leaky_relu_backward = &leaky_relu_backward_ref<float>;
@@ -38,5 +37,7 @@ void fill_elementwise_ref(KernelTable& t) {
   t.max = &max_ref<float>;
   t.min = &min_ref<float>;
 }
+
+void fill_select_ref(KernelTable& t) { t.topk_scan = &ref::topk_scan_ref<float>; }
 
 }  // namespace kg::kernels_detail
