@@ -33,8 +33,8 @@ void sgemm_ukernel_indirect_avx512(int64_t kc, const float* __restrict a, const 
   const auto step = [&](int u) __attribute__((always_inline)) {
     const float* bp = b + b_off[u];
     // The B rows sit at unrelated offsets; fetch the row kIndirectReadAhead steps ahead (its 128 unaligned
-    // bytes span up to 3 lines). Callers pad b_off (kernel_abi.h). Measured: 64->64 3x3 at 240x320, one
-    // thread, 38.0 -> 35.6 ms (distance 8, 16, 32 alike).
+    // bytes span up to 3 lines). Callers pad b_off (kernel_abi.h). Faster at any distance of 8 to 32
+    // (docs/kernels.md, "Figures behind the kernel constants").
     const char* pf = reinterpret_cast<const char*>(b + b_off[u + kIndirectReadAhead]);
     _mm_prefetch(pf, _MM_HINT_T0);
     _mm_prefetch(pf + 64, _MM_HINT_T0);

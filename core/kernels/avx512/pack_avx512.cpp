@@ -96,8 +96,7 @@ void pack_a_avx512(float* dst, const float* a, int64_t lda, bool trans, int64_t 
 
 // B packed for sgemm: transposed B (the N x K weights of a linear layer, x W^T) 16 columns (rows of B) at a
 // time through pack_rows16 instead of one strided gather per depth step in pack_b_impl; plain B as
-// pack_b_impl. Measured (kg_bench_gemm avx512_nt, three alternating runs): 64x76800x576 190-197 -> 239-262
-// GFLOP/s, 1024^3 333-344 -> 367-373, 256^3 307-328 -> 351-357.
+// pack_b_impl: 10-25 % faster nt products (docs/kernels.md, "Figures behind the kernel constants").
 void pack_b_avx512(float* dst, const float* b, int64_t ldb, bool trans, int64_t p0, int64_t kc, int64_t j0,
                    int64_t nc, int nr) {
   if (!trans || nr % 16 != 0) {
@@ -174,7 +173,7 @@ void pack_gather_b_avx512(float* dst, const float* x, const int64_t* row_base, c
           __m512 v[16];
 #pragma GCC unroll 16
           for (int i = 0; i < 16; ++i) {
-            // 4 blocks ahead along the row: 28.2-28.7 vs 29.9-30.5 ms for 64->64 3x3 at 240x320, 2 threads.
+            // 4 blocks ahead along the row (docs/kernels.md, "Figures behind the kernel constants").
             _mm_prefetch(reinterpret_cast<const char*>(base + off[t + i] + 64), _MM_HINT_T0);
             v[i] = _mm512_loadu_ps(base + off[t + i]);
           }

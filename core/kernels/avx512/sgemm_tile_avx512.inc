@@ -42,8 +42,7 @@ void sgemm_ukernel_avx512(int64_t kc, const float* __restrict a, const float* __
   };
   // The C lines are requested kCPrefetchSteps depth steps before the end, not at the start: fetched into L1
   // at the start, they were evicted again by the B micro-panel streaming through it (kc x 128 bytes) before
-  // the stores. Measured (2 threads, the driver's loops over packed operands at 2048^3, five alternating
-  // pairs): 377 / 381 / 371 / 379 / 405 -> 390 / 390 / 391 / 396 / 406 GFLOP/s (mean of 8 calls).
+  // the stores (docs/kernels.md, "Figures behind the kernel constants").
   int64_t p = 0;
   steps_to(p, kc - kCPrefetchSteps);
   asm volatile("" : "+r"(c));

@@ -44,11 +44,10 @@ inline void for_row_segments(const WinoGeom& g, int64_t t0, int64_t t1, int64_t 
 }
 
 // Channels ahead whose patch rows the input transform prefetches: the rows of one tile group are a few lines
-// in each of 4 rows per plane, too short for the hardware prefetcher. In-process alternation (60 calls each,
-// 64->64 at 240x320 forward, 2 threads): none 23.4 / 23.0 ms, 2 ahead 20.7 / 21.0, 3 ahead 19.3 / 21.8.
+// in each of 4 rows per plane, too short for the hardware prefetcher (docs/kernels.md, "Figures behind the
+// kernel constants").
 constexpr int64_t kPrefetchAhead = 3;
-// Output channels ahead whose two output rows the output transform prefetches for writing (same alternation:
-// none 18.0 / 18.7 ms, 1 ahead 16.2 / 17.5, 2 ahead 17.0 / 16.7, 4 ahead 16.1 / 16.0, 8 ahead 15.5 / 16.5).
+// Output channels ahead whose two output rows the output transform prefetches for writing (same section).
 constexpr int64_t kOutPrefetchAhead = 4;
 
 // One group of up to 16 tiles (one tile row, consecutive columns) over channels [c0, c1): rows[r] is row r of
