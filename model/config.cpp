@@ -267,6 +267,40 @@ bool parse_bool(const std::string& s, bool* out) {
   return false;
 }
 
+// Whether s is well-formed UTF-8 (no overlong forms, no surrogates, at most U+10FFFF). YAML text is UTF-8; a
+// value that is not would be written back with U+FFFD in place of its bad bytes (yaml-cpp's emitter), so a
+// run's config.yaml would no longer read back as the config it ran with (found by fuzzing).
+bool valid_utf8(const std::string& s) {
+  const auto* b = reinterpret_cast<const unsigned char*>(s.data());
+  const size_t n = s.size();
+  for (size_t i = 0; i < n;) {
+    const unsigned c = b[i];
+    size_t len = 0;
+    unsigned cp = 0;
+    if (c < 0x80) {
+      ++i;
+      continue;
+    } else if ((c & 0xe0) == 0xc0) {
+      len = 2, cp = c & 0x1f;
+    } else if ((c & 0xf0) == 0xe0) {
+      len = 3, cp = c & 0x0f;
+    } else if ((c & 0xf8) == 0xf0) {
+      len = 4, cp = c & 0x07;
+    } else {
+      return false;
+    }
+    if (i + len > n) return false;
+    for (size_t k = 1; k < len; ++k) {
+      if ((b[i + k] & 0xc0) != 0x80) return false;
+      cp = (cp << 6) | (b[i + k] & 0x3f);
+    }
+    static const unsigned kMin[5] = {0, 0, 0x80, 0x800, 0x10000};
+    if (cp < kMin[len] || cp > 0x10ffff || (cp >= 0xd800 && cp <= 0xdfff)) return false;
+    i += len;
+  }
+  return true;
+}
+
 // Sets one field from a YAML node; `ctx` prefixes errors ("file:line: key").
 void set_field(const Field& f, const YAML::Node& n, const std::string& ctx) {
   std::visit(
@@ -278,6 +312,8 @@ void set_field(const Field& f, const YAML::Node& n, const std::string& ctx) {
             return;
           }
           KG_CHECK(n.IsScalar(), ctx, ": expected a string, got ", describe(n));
+          KG_CHECK(valid_utf8(n.Scalar()), ctx,
+                   ": the value is not valid UTF-8 (config files are UTF-8 text)");
           *p = n.Scalar();
         } else if constexpr (std::is_same_v<T, bool>) {
           KG_CHECK(n.IsScalar() && parse_bool(n.Scalar(), p), ctx, ": expected true or false, got ",

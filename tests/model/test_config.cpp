@@ -70,6 +70,15 @@ TEST(Config, TypeErrorsNameFileLineAndKey) {
                    "data.symmetric_ids: expected a list of integers, got '5'");
   EXPECT_ERROR_HAS(model::parse_config("data:\n  root: [a]\n", "x.yaml"),
                    "data.root: expected a string, got a list");
+  // Not UTF-8 (a lone 0x92, found by fuzzing): written back it would read as U+FFFD, another path.
+  EXPECT_ERROR_HAS(model::parse_config("data:\n  root: \"ab\x92" "cd\"\n", "x.yaml"),
+                   "data.root: the value is not valid UTF-8");
+  EXPECT_ERROR_HAS(model::parse_config("data:\n  root: \"\xc0\xaf\"\n", "x.yaml"),
+                   "not valid UTF-8");  // overlong
+  EXPECT_NO_THROW(model::parse_config("data:\n  root: \"/data/ycb_vid\xc3\xa9o/\xe2\x82\xac\"\n", "x.yaml"));
+  model::Config d;
+  EXPECT_ERROR_HAS(model::apply_override(d, "data.root=a\xff"),
+                   "--set data.root: the value is not valid UTF-8");
   EXPECT_ERROR_HAS(model::parse_config("train:\n  lr:\n", "x.yaml"),
                    "train.lr: expected a number, got nothing");
   EXPECT_ERROR_HAS(model::parse_config("train: 5\n", "x.yaml"), "train: expected a mapping of keys");
