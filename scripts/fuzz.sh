@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Fuzzes the parsers (fuzz/fuzz_*.cpp) from seed corpora made with the synthetic generator.
-#   scripts/fuzz.sh [--runs N] [--targets "meta png ..."] [--build DIR]
+#   scripts/fuzz.sh [--runs N] [--seconds S] [--targets "meta png ..."] [--build DIR] [--no-build]
 #       libFuzzer builds (clang 14, ASan + UBSan) in DIR (default build-fuzz), each target run for N executions
-#       (default 1000000) or 30 minutes, whichever comes first, from its seeds and the regression inputs of
-#       tests/fixtures/fuzz/<target>; findings (crash-*, leak-*, timeout-*) are left in DIR/fuzz-out/<target>.
+#       (default 1000000) or S seconds (default 1800), whichever comes first, from its seeds and the regression
+#       inputs of tests/fixtures/fuzz/<target>; --no-build runs the programs already in DIR (two runs sharing
+#       one build); findings (crash-*, leak-*, timeout-*) are left in DIR/fuzz-out/<target>.
 #       A single allocation above 2 GB returns null, as under a memory limit (libmatio allocates what a damaged
 #       file declares, then reports the failure); fuzz/lsan.supp names the one library leak that is not ours.
 #   scripts/fuzz.sh --smoke BUILD_DIR [--mutations M]
@@ -11,7 +12,7 @@
 #       deterministic mutations of each: the test suite's smoke run, seconds per target.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-mode=fuzz runs=1000000 seconds=1800 mutations=200 build="$here/build-fuzz"
+mode=fuzz build_it=1 runs=1000000 seconds=1800 mutations=200 build="$here/build-fuzz"
 targets="meta png xyz split config bop_csv safetensors state_json mesh"
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -21,12 +22,13 @@ while [ $# -gt 0 ]; do
     --mutations) mutations="${2:?}"; shift ;;
     --targets) targets="${2:?}"; shift ;;
     --build) build="${2:?}"; shift ;;
+    --no-build) build_it=0 ;;
     *) echo "fuzz.sh: unknown option '$1'" >&2; exit 2 ;;
   esac
   shift
 done
 
-if [ "$mode" = fuzz ]; then
+if [ "$mode" = fuzz ] && [ "$build_it" = 1 ]; then
   bash "$here/scripts/install_deps.sh" --with-fuzz
   CC=clang-14 CXX=clang++-14 cmake -S "$here" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     -DKG_SANITIZE=ON -DKG_FUZZ=ON -DKG_BUILD_TESTS=OFF
