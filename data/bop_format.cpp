@@ -8,6 +8,7 @@
 #include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
+#include "core/atomic_file.h"
 #include "core/check.h"
 
 namespace kg::data {
@@ -214,6 +215,111 @@ std::vector<BopTarget> read_bop_targets(const std::filesystem::path& path) {
     out.push_back(t);
   }
   return out;
+}
+
+namespace {
+
+// bop_toolkit's save_json layout: "{", one `  "ID": value` line per id in numeric order, "}".
+template <typename Map, typename Fn>
+void write_id_map(const std::filesystem::path& path, const Map& entries, Fn to_json) {
+  std::string text = "{\n";
+  size_t i = 0;
+  for (const auto& [id, value] : entries) {
+    text += "  \"" + std::to_string(id) + "\": " + to_json(id, value).dump();
+    text += ++i < entries.size() ? ",\n" : "\n";
+  }
+  text += "}";
+  write_text_atomically(path, text);
+}
+
+json flat(const Eigen::Matrix3d& R) {
+  json a = json::array();
+  for (int i = 0; i < 9; ++i) a.push_back(R(i / 3, i % 3));
+  return a;
+}
+
+json millimetres(const Eigen::Vector3d& v) { return json::array({v.x() * 1000, v.y() * 1000, v.z() * 1000}); }
+
+json box(const std::array<int, 4>& b) { return json::array({b[0], b[1], b[2], b[3]}); }
+
+}  // namespace
+
+void write_bop_models_info(const std::filesystem::path& path, const std::map<int, BopModelInfo>& models) {
+  write_id_map(path, models, [](int, const BopModelInfo& m) {
+    json j = {{"diameter", m.diameter * 1000}, {"min_x", m.min.x() * 1000},   {"min_y", m.min.y() * 1000},
+              {"min_z", m.min.z() * 1000},     {"size_x", m.size.x() * 1000}, {"size_y", m.size.y() * 1000},
+              {"size_z", m.size.z() * 1000}};
+    if (!m.symmetries_discrete.empty()) {
+      json list = json::array();
+      for (const Eigen::Matrix4d& T : m.symmetries_discrete) {
+        json a = json::array();
+        for (int i = 0; i < 16; ++i) a.push_back(T(i / 4, i % 4) * (i % 4 == 3 && i < 12 ? 1000.0 : 1.0));
+        list.push_back(a);
+      }
+      j["symmetries_discrete"] = list;
+    }
+    if (!m.symmetries_continuous.empty()) {
+      json list = json::array();
+      for (const auto& c : m.symmetries_continuous)
+        list.push_back(
+            {{"axis", json::array({c.axis.x(), c.axis.y(), c.axis.z()})}, {"offset", millimetres(c.offset)}});
+      j["symmetries_continuous"] = list;
+    }
+    return j;
+  });
+}
+
+void write_bop_scene_gt(const std::filesystem::path& path,
+                        const std::map<int, std::vector<BopGtInstance>>& scene_gt) {
+  write_id_map(path, scene_gt, [](int, const std::vector<BopGtInstance>& list) {
+    json a = json::array();
+    for (const BopGtInstance& g : list)
+      a.push_back({{"cam_R_m2c", flat(g.R)}, {"cam_t_m2c", millimetres(g.t)}, {"obj_id", g.obj_id}});
+    return a;
+  });
+}
+
+void write_bop_scene_camera(const std::filesystem::path& path, const std::map<int, BopCamera>& cameras,
+                            const std::map<int, Eigen::Matrix<double, 3, 4>>& world_to_camera) {
+  write_id_map(path, cameras, [&](int id, const BopCamera& c) {
+    json j = {{"cam_K", flat(c.K)}, {"depth_scale", c.depth_scale_mm}};
+    const auto w = world_to_camera.find(id);
+    if (w != world_to_camera.end()) {
+      j["cam_R_w2c"] = flat(w->second.leftCols<3>());
+      j["cam_t_w2c"] = millimetres(w->second.col(3));
+    }
+    return j;
+  });
+}
+
+void write_bop_scene_gt_info(const std::filesystem::path& path,
+                             const std::map<int, std::vector<BopGtInfo>>& info) {
+  write_id_map(path, info, [](int, const std::vector<BopGtInfo>& list) {
+    json a = json::array();
+    for (const BopGtInfo& g : list)
+      a.push_back({{"bbox_obj", box(g.bbox_obj)},
+                   {"bbox_visib", box(g.bbox_visib)},
+                   {"px_count_all", g.px_count_all},
+                   {"px_count_valid", g.px_count_valid},
+                   {"px_count_visib", g.px_count_visib},
+                   {"visib_fract", g.visib_fract}});
+    return a;
+  });
+}
+
+void write_bop_targets(const std::filesystem::path& path, const std::vector<BopTarget>& targets) {
+  json a = json::array();
+  for (const BopTarget& t : targets)
+    a.push_back(
+        {{"im_id", t.im_id}, {"inst_count", t.inst_count}, {"obj_id", t.obj_id}, {"scene_id", t.scene_id}});
+  write_text_atomically(path, a.dump());
+}
+
+void write_bop_dataset_camera(const std::filesystem::path& path, const BopDatasetCamera& c) {
+  const json j = {{"cx", c.cx},      {"cy", c.cy}, {"depth_scale", c.depth_scale_mm},
+                  {"fx", c.fx},      {"fy", c.fy}, {"height", c.height},
+                  {"width", c.width}};
+  write_text_atomically(path, j.dump());
 }
 
 }  // namespace kg::data

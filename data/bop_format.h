@@ -7,6 +7,7 @@
 #include <array>
 #include <filesystem>
 #include <map>
+#include <string>
 #include <vector>
 
 #include <Eigen/Core>
@@ -66,5 +67,27 @@ struct BopTarget {
   int scene_id = 0, im_id = 0, obj_id = 0, inst_count = 0;
 };
 std::vector<BopTarget> read_bop_targets(const std::filesystem::path& path);
+
+/// The dataset-wide camera.json: the image size and intrinsics of every image (kgpose_synth writes one
+/// camera).
+struct BopDatasetCamera {
+  int width = 0, height = 0;
+  double fx = 0, fy = 0, cx = 0, cy = 0, depth_scale_mm = 1.0;
+};
+
+// Writers of the same files, as bop_toolkit's inout.save_* writes them: one line per image or object id in
+// numeric order, each value with sorted keys; metres become millimetres. Atomic (temporary file + rename);
+// throw kg::Error naming the file when it cannot be written.
+void write_bop_models_info(const std::filesystem::path& path, const std::map<int, BopModelInfo>& models);
+void write_bop_scene_gt(const std::filesystem::path& path,
+                        const std::map<int, std::vector<BopGtInstance>>& scene_gt);
+/// cam_R_w2c / cam_t_w2c (the world in the camera's frame, t in metres) are written when `world_to_camera`
+/// holds the image.
+void write_bop_scene_camera(const std::filesystem::path& path, const std::map<int, BopCamera>& cameras,
+                            const std::map<int, Eigen::Matrix<double, 3, 4>>& world_to_camera = {});
+void write_bop_scene_gt_info(const std::filesystem::path& path,
+                             const std::map<int, std::vector<BopGtInfo>>& info);
+void write_bop_targets(const std::filesystem::path& path, const std::vector<BopTarget>& targets);
+void write_bop_dataset_camera(const std::filesystem::path& path, const BopDatasetCamera& camera);
 
 }  // namespace kg::data

@@ -1,5 +1,6 @@
 // kgpose_data: dataset inspection (`inspect ROOT FRAME`): objects, poses, K, depth and point counts, and a
-// PNG with the projected model points and keypoints so users can check their data and units.
+// PNG with the projected model points and keypoints so users can check their data and units. ROOT is a
+// YCB-Video root, or a BOP root (one with models/models_info.json), whose frames are SPLIT/SCENE/IMAGE.
 #include <cstdio>
 #include <iostream>
 #include <set>
@@ -26,11 +27,26 @@ cv::Scalar class_colour(int cls) {
   return cv::Scalar(c[0], c[1], c[2]);
 }
 
+// A BOP frame "test/000048/000001" (split folder, scene id, image id).
+FrameId parse_bop_frame(const std::string& text, std::string& split) {
+  const size_t a = text.find('/'), b = text.find('/', a == std::string::npos ? a : a + 1);
+  auto number = [&](const std::string& s) {
+    KG_CHECK(!s.empty() && s.size() <= 9 && s.find_first_not_of("0123456789") == std::string::npos, "frame '",
+             text.substr(0, 80), "': expected SPLIT/SCENE/IMAGE of a BOP root, e.g. test/000048/000001");
+    return std::stoi(s);
+  };
+  KG_CHECK(a != std::string::npos && b != std::string::npos && a > 0, "frame '", text.substr(0, 80),
+           "': expected SPLIT/SCENE/IMAGE of a BOP root, e.g. test/000048/000001");
+  split = text.substr(0, a);
+  return FrameId{number(text.substr(a + 1, b - a - 1)), number(text.substr(b + 1))};
+}
+
 int inspect(const std::string& root, const std::string& frame, bool json, const std::string& png,
             const std::string& kp_dir, int64_t n_points) {
-  const FrameId id = parse_frame_id(frame);
   DatasetOptions opt;
   opt.root = root;
+  opt.bop = std::filesystem::exists(std::filesystem::path(root) / "models" / "models_info.json");
+  const FrameId id = opt.bop ? parse_bop_frame(frame, opt.split) : parse_frame_id(frame);
   opt.frames = {id};
   opt.keypoint_dir = kp_dir;
   opt.num_points = n_points;
@@ -38,13 +54,15 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   opt.image_size = {0, 0};
   opt.check_model_units = false;  // reported below as a warning (the projection leaves the mask)
   YcbVideoDataset ds(opt);
-  const RawFrame raw = read_raw_frame(root, id, {0, 0});
+  const RawFrame raw = ds.read_raw(id, {0, 0});
+  const std::string frame_name = opt.bop ? frame : id.rel();
   kg::Generator gen(0);
   const Sample s = ds.load(id, gen, false);
   const std::set<int64_t> distinct(s.choose.begin(), s.choose.end());
 
   nlohmann::json j;
-  j["frame"] = id.rel();
+  j["frame"] = frame_name;
+  j["layout"] = opt.bop ? "bop" : "ycb";
   j["width"] = raw.rgb.cols;
   j["height"] = raw.rgb.rows;
   j["factor_depth"] = raw.meta.factor_depth;
@@ -58,7 +76,7 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
   j["distinct_sampled_pixels"] = distinct.size();
   j["objects"] = nlohmann::json::array();
   j["warnings"] = nlohmann::json::array();
-  if (raw.meta.factor_depth != 10000.0)
+  if (!opt.bop && raw.meta.factor_depth != 10000.0)
     j["warnings"].push_back("factor_depth is " + std::to_string(raw.meta.factor_depth) +
                             ", YCB-Video uses 10000");
   if (const std::string w = depth_scale_warning(median_depth, raw.meta.factor_depth); !w.empty())
@@ -122,8 +140,11 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
     std::cout << j.dump(2) << "\n";
     return 0;
   }
-  std::printf("frame %s  %dx%d  factor_depth %g  K %s\n", id.rel().c_str(), raw.rgb.cols, raw.rgb.rows,
-              raw.meta.factor_depth, raw.meta.has_intrinsic ? "(intrinsic_matrix)" : "(K1/K2 rule)");
+  std::printf("frame %s  %dx%d  factor_depth %g  K %s\n", frame_name.c_str(), raw.rgb.cols, raw.rgb.rows,
+              raw.meta.factor_depth,
+              opt.bop                  ? "(scene_camera.json)"
+              : raw.meta.has_intrinsic ? "(intrinsic_matrix)"
+                                       : "(K1/K2 rule)");
   for (int r = 0; r < 3; ++r) std::printf("  [%10.4f %10.4f %10.4f]\n", K(r, 0), K(r, 1), K(r, 2));
   std::printf(
       "valid depth pixels %lld (after filling %lld), median depth %.3f m, sampled points %lld (%zu distinct "
@@ -153,14 +174,18 @@ int inspect(const std::string& root, const std::string& frame, bool json, const 
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"kgpose_data: YCB-Video dataset tools"};
+  CLI::App app{"kgpose_data: YCB-Video and BOP dataset tools"};
   app.require_subcommand(1);
   auto* ins = app.add_subcommand("inspect", "print a frame's objects, poses, K and point counts");
   std::string root, frame, png, kp_dir;
   bool json = false;
   int64_t n_points = 12800;
-  ins->add_option("ROOT", root, "dataset root (YCB-Video layout)")->required();
-  ins->add_option("FRAME", frame, "frame id: 0048/000001, data/0048/000001 or data_syn/000001")->required();
+  ins->add_option("ROOT", root, "dataset root (YCB-Video layout, or BOP: with models/models_info.json)")
+      ->required();
+  ins->add_option("FRAME", frame,
+                  "frame id: 0048/000001, data/0048/000001 or data_syn/000001; on a BOP root "
+                  "SPLIT/SCENE/IMAGE, e.g. test/000048/000001")
+      ->required();
   ins->add_flag("--json", json, "print the facts as JSON");
   ins->add_option("--png", png,
                   "write an overlay PNG of projected model points (dots) and keypoints (circles)");

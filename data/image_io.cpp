@@ -53,11 +53,14 @@ std::string sniff_format(const fs::path& path) {
 }
 
 // Opens the file and checks its size; returns the input with its spec. `what` names the image role.
-std::unique_ptr<OIIO::ImageInput> open_checked(const fs::path& path, const char* what, ImageSize expect) {
+// jpeg_ok: a JPEG file is accepted too (BOP's colour images may be either).
+std::unique_ptr<OIIO::ImageInput> open_checked(const fs::path& path, const char* what, ImageSize expect,
+                                               bool jpeg_ok = false) {
   KG_CHECK(fs::exists(path), "missing ", what, " image ", path);
   const std::string sniffed = sniff_format(path);
-  KG_CHECK(sniffed == "png", what, " image ", path, " is not a PNG file (it holds ", sniffed,
-           " data: no PNG signature)");
+  KG_CHECK(sniffed == "png" || (jpeg_ok && sniffed == "jpeg"), what, " image ", path, " is not a PNG",
+           jpeg_ok ? " or JPEG" : "", " file (it holds ", sniffed, " data: no ",
+           jpeg_ok ? "PNG or JPEG" : "PNG", " signature)");
   // Unassociated alpha: by default OIIO premultiplies RGBA PNGs, which would darken (or zero) colour where
   // alpha < 255; we drop alpha and want the stored RGB.
   OIIO::ImageSpec config;
@@ -69,7 +72,8 @@ std::unique_ptr<OIIO::ImageInput> open_checked(const fs::path& path, const char*
   }
   // OIIO picks a reader by content when the extension's fails: a JPEG named .png would decode.
   const std::string format = in->format_name();
-  KG_CHECK(format == "png", what, " image ", path, " is not a PNG file (it holds ", format, " data)");
+  KG_CHECK(format == "png" || (jpeg_ok && format == "jpeg"), what, " image ", path, " is not a PNG",
+           jpeg_ok ? " or JPEG" : "", " file (it holds ", format, " data)");
   const auto& spec = in->spec();
   KG_CHECK(spec.width >= 1 && spec.height >= 1 && spec.width <= kMaxImageSide &&
                spec.height <= kMaxImageSide && int64_t(spec.width) * spec.height <= kMaxImagePixels,
@@ -104,7 +108,11 @@ void write_png(const fs::path& path, const cv::Mat& img, int nch, OIIO::TypeDesc
 }  // namespace
 
 cv::Mat read_color_png(const fs::path& path, ImageSize expect) {
-  auto in = open_checked(path, "colour", expect);
+  return read_color_image(path, expect, false);
+}
+
+cv::Mat read_color_image(const fs::path& path, ImageSize expect, bool jpeg_ok) {
+  auto in = open_checked(path, "colour", expect, jpeg_ok);
   const auto& spec = in->spec();
   KG_CHECK(spec.format == OIIO::TypeDesc::UINT8, "colour image ", path, " is ", bits_name(spec.format),
            ", expected 8-bit RGB or RGBA");
@@ -133,16 +141,28 @@ cv::Mat read_depth_png(const fs::path& path, ImageSize expect) {
   return d;
 }
 
-cv::Mat read_label_png(const fs::path& path, ImageSize expect) {
-  auto in = open_checked(path, "label", expect);
+namespace {
+
+// An 8-bit single-channel image as stored; `what` names its role in errors.
+cv::Mat read_u8_single(const fs::path& path, const char* what, ImageSize expect) {
+  auto in = open_checked(path, what, expect);
   const auto& spec = in->spec();
-  KG_CHECK(spec.nchannels == 1 && spec.format == OIIO::TypeDesc::UINT8, "label image ", path, " is ",
+  KG_CHECK(spec.nchannels == 1 && spec.format == OIIO::TypeDesc::UINT8, what, " image ", path, " is ",
            bits_name(spec.format), " with ", spec.nchannels, " channel(s), expected 8-bit single-channel");
-  cv::Mat l(spec.height, spec.width, CV_8UC1);
-  read_pixels(*in, path, "label", 1, OIIO::TypeDesc::UINT8, l);
+  cv::Mat m(spec.height, spec.width, CV_8UC1);
+  read_pixels(*in, path, what, 1, OIIO::TypeDesc::UINT8, m);
+  return m;
+}
+
+}  // namespace
+
+cv::Mat read_label_png(const fs::path& path, ImageSize expect) {
+  cv::Mat l = read_u8_single(path, "label", expect);
   check_label_ids(l, path);
   return l;
 }
+
+cv::Mat read_mask_png(const fs::path& path, ImageSize expect) { return read_u8_single(path, "mask", expect); }
 
 void check_label_ids(const cv::Mat& label, const fs::path& path) {
   KG_CHECK(label.type() == CV_8UC1, "label image ", path, ": expected 8-bit single-channel ids");

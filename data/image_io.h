@@ -33,6 +33,8 @@ inline constexpr int64_t kMaxImagePixels = int64_t(1) << 26;  // 67 M pixels (81
 /// Throws kg::Error naming the file when it is missing, unreadable/truncated, not 8-bit, has another channel
 /// count, or differs from `expect` in size.
 cv::Mat read_color_png(const std::filesystem::path& path, ImageSize expect = {});
+/// read_color_png, or with jpeg_ok a JPEG file too (BOP's train_pbr colour images are JPEGs).
+cv::Mat read_color_image(const std::filesystem::path& path, ImageSize expect, bool jpeg_ok);
 
 /// Depth image: CV_16UC1, raw units (metres = value / factor_depth). Throws kg::Error naming the file when it
 /// is missing, unreadable, not single-channel 16-bit, or differs from `expect` in size.
@@ -44,6 +46,10 @@ cv::Mat read_depth_png(const std::filesystem::path& path, ImageSize expect = {})
 cv::Mat read_label_png(const std::filesystem::path& path, ImageSize expect = {});
 
 /// Throws kg::Error naming `path` when `label` (CV_8UC1) holds an id outside 0..21 (the YCB-Video classes).
+/// A mask image (BOP's mask/ and mask_visib/): CV_8UC1 as stored, non-zero = set. Throws kg::Error naming the
+/// file as read_label_png does, without the class-id check.
+cv::Mat read_mask_png(const std::filesystem::path& path, ImageSize expect = {});
+
 void check_label_ids(const cv::Mat& label, const std::filesystem::path& path);
 
 /// The size in a PNG's header (nothing decoded), after the checks above. `what` names the role ("colour").

@@ -17,7 +17,7 @@ namespace {
 std::vector<ObjectCrop> frame_crops(const YcbVideoDataset& ds, const FrameId& id,
                                     const ObjectCropOptions& opt, Generator& gen) {
   const DatasetOptions& o = ds.options();
-  const RawFrame raw = read_raw_frame(o.root, id, o.image_size);
+  const RawFrame raw = ds.read_raw(id, o.image_size);
   DatasetOptions every = o;
   every.build_tables = false;
   every.augment = false;

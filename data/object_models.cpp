@@ -1,15 +1,18 @@
 // Object model files: xyz point lists, keypoints, corners (plain text) and meshes (assimp).
 #include "data/object_models.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <sstream>
 
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
+#include <Eigen/Geometry>
 #include <assimp/Importer.hpp>
 
 #include "core/check.h"
+#include "core/random.h"
 #include "data/atomic_file.h"
 #include "data/ycb_classes.h"
 
@@ -114,8 +117,68 @@ TriMesh read_mesh(const fs::path& path) {
   return mesh;
 }
 
+bool ModelPaths::bop() const {
+  return std::any_of(bop_obj_ids.begin(), bop_obj_ids.end(), [](int o) { return o != 0; });
+}
+
 fs::path ModelPaths::points(int cls) const {
+  if (bop()) {
+    KG_CHECK(cls >= 1 && cls <= kNumYcbObjects && bop_obj_ids[static_cast<size_t>(cls - 1)] > 0,
+             "BOP dataset ", root, ": class ", cls, " has no obj_id in the object table (data.bop_obj_ids)");
+    char name[32];
+    std::snprintf(name, sizeof name, "obj_%06d.ply", bop_obj_ids[static_cast<size_t>(cls - 1)]);
+    return root / "models" / name;
+  }
   return root / "models" / std::string(ycb_class_name(cls)) / "points.xyz";
+}
+
+Points3 sample_triangle_surface(const std::vector<Eigen::Vector3f>& positions,
+                                const std::vector<Eigen::Vector3i>& triangles, int n, Generator& gen) {
+  KG_CHECK(n > 0 && !triangles.empty(), "sample_triangle_surface: expected n > 0 and a non-empty mesh");
+  std::vector<double> cdf;
+  cdf.reserve(triangles.size());
+  double acc = 0;
+  for (const auto& t : triangles) {
+    acc += 0.5 *
+           (positions[t[1]] - positions[t[0]]).cross(positions[t[2]] - positions[t[0]]).cast<double>().norm();
+    cdf.push_back(acc);
+  }
+  KG_CHECK(acc > 0, "sample_triangle_surface: mesh has zero area");
+  Points3 out(n, 3);
+  for (int i = 0; i < n; ++i) {
+    const double r = gen.uniform() * acc;
+    const size_t k = std::min(cdf.size() - 1,
+                              static_cast<size_t>(std::upper_bound(cdf.begin(), cdf.end(), r) - cdf.begin()));
+    const auto& t = triangles[k];
+    double a = gen.uniform(), b = gen.uniform();
+    if (a + b > 1) {
+      a = 1 - a;
+      b = 1 - b;
+    }
+    const Eigen::Vector3d p0 = positions[t[0]].cast<double>(), p1 = positions[t[1]].cast<double>(),
+                          p2 = positions[t[2]].cast<double>();
+    out.row(i) = (p0 + a * (p1 - p0) + b * (p2 - p0)).transpose();
+  }
+  return out;
+}
+
+Points3 read_model_points(const ModelPaths& paths, int cls) {
+  const fs::path file = paths.points(cls);
+  if (!paths.bop()) return read_xyz_file(file);
+  const TriMesh mesh = read_mesh(file);
+  KG_CHECK(mesh.vertices.allFinite(), "BOP model ", file, " has a vertex that is not a finite number");
+  std::vector<Eigen::Vector3f> positions(static_cast<size_t>(mesh.vertices.rows()));
+  for (size_t i = 0; i < positions.size(); ++i)
+    positions[i] = (mesh.vertices.row(static_cast<Eigen::Index>(i)).transpose() / 1000.0).cast<float>();
+  std::vector<Eigen::Vector3i> triangles(static_cast<size_t>(mesh.faces.rows()));
+  for (size_t i = 0; i < triangles.size(); ++i)
+    triangles[i] = mesh.faces.row(static_cast<Eigen::Index>(i)).transpose();
+  Generator gen = Generator::derive(kBopModelPointSeed, {static_cast<uint64_t>(cls)});
+  try {
+    return sample_triangle_surface(positions, triangles, kBopModelPoints, gen);
+  } catch (const Error& e) {
+    KG_FAIL("BOP model ", file, ": ", e.what());
+  }
 }
 fs::path ModelPaths::mesh(int cls) const {
   return root / "models" / std::string(ycb_class_name(cls)) / "textured.obj";
@@ -135,7 +198,7 @@ ObjectModel load_object_model(const ModelPaths& paths, int cls) {
   ObjectModel m;
   m.cls = cls;
   m.name = std::string(ycb_class_name(cls));
-  m.points = read_xyz_file(paths.points(cls));
+  m.points = read_model_points(paths, cls);
   m.keypoints = read_xyz_file(paths.keypoints(cls), 8);
   m.corners = read_xyz_file(paths.corners(cls), 8);
   m.center = m.corners.colwise().mean().transpose();

@@ -1,5 +1,5 @@
-// Per-class object models of the YCB-Video layout: points.xyz, textured.obj (assimp), keypoint and corner
-// files. Does not render or sample meshes.
+// Per-class object models of the YCB-Video layout (points.xyz, textured.obj via assimp, keypoint and corner
+// files) and of a BOP root (models/obj_NNNNNN.ply, points sampled on its surface). Does not render meshes.
 #pragma once
 
 #include <array>
@@ -8,6 +8,8 @@
 #include <vector>
 
 #include <Eigen/Core>
+
+#include "core/random.h"
 
 namespace kg::data {
 
@@ -49,11 +51,29 @@ TriMesh read_mesh(const std::filesystem::path& path);
 struct ModelPaths {
   std::filesystem::path root;
   std::filesystem::path keypoint_dir;
-  std::filesystem::path points(int cls) const;     ///< ROOT/models/<class>/points.xyz
+  /// A BOP root (data.kind: bop) when any is set: bop_obj_ids[k - 1] is the obj_id of class k (0: none).
+  std::array<int, 21> bop_obj_ids{};
+  bool bop() const;
+  /// ROOT/models/<class>/points.xyz, or a BOP root's ROOT/models/obj_NNNNNN.ply (millimetres)
+  std::filesystem::path points(int cls) const;
   std::filesystem::path mesh(int cls) const;       ///< ROOT/models/<class>/textured.obj
   std::filesystem::path keypoints(int cls) const;  ///< KP/<class>_8_kps.txt
   std::filesystem::path corners(int cls) const;    ///< KP/<class>_corners.txt
 };
+
+/// `n` points on the surface of the triangles (indices into positions), area-weighted, deterministic for
+/// gen's state. Throws kg::Error when n <= 0, there is no triangle or the area is 0.
+Points3 sample_triangle_surface(const std::vector<Eigen::Vector3f>& positions,
+                                const std::vector<Eigen::Vector3i>& triangles, int n, Generator& gen);
+
+/// Model points of a BOP model: as many as YCB-Video's points.xyz holds, sampled on the mesh surface (a
+/// mesh's vertices may be few, e.g. a box's 8 corners) with a fixed seed per class.
+inline constexpr int kBopModelPoints = 2620;
+inline constexpr uint64_t kBopModelPointSeed = 0x80b9017;
+
+/// The model points of class cls in metres: points.xyz (read_xyz_file), or for a BOP root kBopModelPoints
+/// points on the surface of models/obj_NNNNNN.ply (millimetres). Throws kg::Error naming the file.
+Points3 read_model_points(const ModelPaths& paths, int cls);
 
 /// One class's model data.
 struct ObjectModel {

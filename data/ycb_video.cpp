@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/check.h"
+#include "data/bop_dataset.h"
 #include "data/grid_knn.h"
 #include "data/pointcloud.h"
 #include "data/ycb_classes.h"
@@ -36,9 +37,16 @@ YcbVideoDataset::YcbVideoDataset(DatasetOptions opt) : opt_(std::move(opt)) {
   KG_CHECK(opt_.num_points > 0, "dataset: num_points must be > 0, got ", opt_.num_points);
   KG_CHECK(opt_.input_scale > 0 && opt_.input_scale <= 1, "dataset: input_scale must be in (0, 1], got ",
            opt_.input_scale);
-  model_paths_ = {opt_.root, opt_.keypoint_dir};
+  model_paths_ = {opt_.root, opt_.keypoint_dir, {}};
+  if (opt_.bop) {
+    model_paths_.bop_obj_ids = opt_.bop_obj_ids;
+    if (!model_paths_.bop()) model_paths_.bop_obj_ids = ycbv_bop_obj_ids();
+    bop_ = std::make_shared<const BopDataset>(opt_.root, opt_.split, model_paths_.bop_obj_ids);
+  }
   if (!opt_.frames.empty()) {
     frames_ = opt_.frames;
+  } else if (bop_) {
+    frames_ = bop_->frames();
   } else {
     const fs::path list = resolve_split(opt_.root, opt_.split);
     frames_ = read_split_list(list);
@@ -60,6 +68,10 @@ const ObjectModel& YcbVideoDataset::model(int cls) const {
     slot = std::move(m);
   }
   return *slot;
+}
+
+RawFrame YcbVideoDataset::read_raw(const FrameId& id, ImageSize expect) const {
+  return bop_ ? bop_->read(id, expect) : read_raw_frame(opt_.root, id, expect);
 }
 
 Sample YcbVideoDataset::get(size_t i, uint64_t seed, uint64_t epoch) const {
@@ -200,7 +212,7 @@ Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix
 }
 
 Sample YcbVideoDataset::load(const FrameId& id, Generator& gen, bool augment) const {
-  RawFrame raw = read_raw_frame(opt_.root, id, opt_.image_size);
+  RawFrame raw = read_raw(id, opt_.image_size);
   // Models first: a missing model or keypoint file fails before any heavy work.
   std::vector<const ObjectModel*> inst_models;
   for (int c : raw.meta.cls_indexes) inst_models.push_back(&model(c));
@@ -215,7 +227,7 @@ Sample YcbVideoDataset::load(const FrameId& id, Generator& gen, bool augment) co
       rgb_add_noise(rgb, gen);
       if (opt_.aug.background_paste && !backgrounds_.empty()) {
         const FrameId& bid = backgrounds_[gen.randint(backgrounds_.size())];
-        RawFrame back = read_raw_frame(opt_.root, bid, {rgb.cols, rgb.rows});
+        RawFrame back = read_raw(bid, {rgb.cols, rgb.rows});
         paste_real_background(rgb, depth, label, back.rgb,
                               depth_to_metres(back.depth, back.meta.factor_depth), back.label);
       }

@@ -40,8 +40,13 @@ RawFrame read_raw_frame(const std::filesystem::path& root, const FrameId& id, Im
 
 struct DatasetOptions {
   std::filesystem::path root;
-  /// Split name or list path (see resolve_split); ignored when `frames` is set.
+  /// Split name or list path (see resolve_split); ignored when `frames` is set. With `bop`, the split folder
+  /// (train_pbr, test, ...; data/bop_dataset.h).
   std::string split = "train";
+  /// A BOP-format root (data.kind: bop): frames, annotations and models come from its files, and
+  /// bop_obj_ids[k - 1] is the obj_id of class k (0: not in the dataset).
+  bool bop = false;
+  std::array<int, 21> bop_obj_ids{};
   std::vector<FrameId> frames;
   std::filesystem::path keypoint_dir;  ///< default ROOT/keypoints
   ImageSize image_size = {640, 480};   ///< expected size on disk; {0,0} accepts any
@@ -76,6 +81,8 @@ struct DatasetOptions {
 Sample preprocess_frame(cv::Mat rgb, cv::Mat depth, cv::Mat label, Eigen::Matrix3d K,
                         const DatasetOptions& opt, Generator& gen, const std::string& depth_name);
 
+class BopDataset;
+
 class YcbVideoDataset {
  public:
   /// Reads the split list. Throws kg::Error when the root or the list is missing or the list is empty.
@@ -97,10 +104,16 @@ class YcbVideoDataset {
 
   /// The model of class cls, loaded on first use (thread-safe). Throws kg::Error naming the missing file.
   const ObjectModel& model(int cls) const;
+  /// Where the models are (the BOP table included).
+  const ModelPaths& model_paths() const { return model_paths_; }
+
+  /// Reads frame `id` as stored (read_raw_frame, or BopDataset::read for a BOP root). Thread-safe.
+  RawFrame read_raw(const FrameId& id, ImageSize expect) const;
 
  private:
   DatasetOptions opt_;
   ModelPaths model_paths_;
+  std::shared_ptr<const BopDataset> bop_;
   std::vector<FrameId> frames_;
   std::vector<size_t> real_, syn_;
   std::vector<FrameId> backgrounds_;

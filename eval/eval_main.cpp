@@ -100,7 +100,7 @@ void write_overlays(const Args& a, const DatasetGt& gt, const GroupedPredictions
     if (grouped.per_frame[i].empty()) continue;
     if (a.overlay_limit > 0 && written >= a.overlay_limit) break;
     const data::FrameId& id = gt.frames[i];
-    const cv::Mat rgb = data::read_color_png(data::frame_paths(gt.root, id).color);
+    const cv::Mat rgb = data::read_color_image(gt.colour[i], {}, true);
     // The prediction beside the ground truth, at least 640 pixels wide each.
     const cv::Mat img =
         draw_prediction_and_truth(rgb, gt.K[i], grouped.per_frame[i], gt.gt[i].objects, models);
@@ -122,12 +122,12 @@ void write_overlays(const Args& a, const DatasetGt& gt, const GroupedPredictions
 // The frames of `gt` up to max_frames (list order), for a checkpoint evaluated on a prefix of the split.
 DatasetGt first_frames(const DatasetGt& gt, size_t n) {
   if (n >= gt.frames.size()) return gt;
-  DatasetGt out;
-  out.root = gt.root;
-  out.split_file = gt.split_file;
-  out.frames.assign(gt.frames.begin(), gt.frames.begin() + static_cast<std::ptrdiff_t>(n));
-  out.gt.assign(gt.gt.begin(), gt.gt.begin() + static_cast<std::ptrdiff_t>(n));
-  out.K.assign(gt.K.begin(), gt.K.begin() + static_cast<std::ptrdiff_t>(n));
+  DatasetGt out = gt;
+  out.frames.resize(n);
+  out.gt.resize(n);
+  out.K.resize(n);
+  out.colour.resize(n);
+  out.index.clear();
   for (size_t i = 0; i < n; ++i)
     out.index.emplace(std::make_pair(gt.frames[i].sequence, gt.frames[i].frame), i);
   return out;
@@ -154,7 +154,7 @@ void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopE
                       const SegmentationStats& segmentation, const SegmentationStats& pixel_segmentation,
                       Stopwatch& clock) {
   const std::vector<int> classes = gt_class_ids(gt);
-  const ModelSet models = load_model_set(gt.root, classes);
+  const ModelSet models = load_model_set(gt.models, classes);
   say("model points of " + std::to_string(classes.size()) + " classes + k-d trees in " +
       seconds(clock.lap()));
   const GroupedPredictions grouped = group_predictions(rows, gt);
@@ -194,7 +194,11 @@ void score_and_report(const Args& a, const DatasetGt& gt, const std::vector<BopE
   }
   if (!a.curves.empty()) {
     write_curves_png(a.curves, scores, sym);
-    say("wrote " + a.curves);
+    // Each class's curves in one figure beside it: curves.png -> curves_per_class.png.
+    const fs::path per_class =
+        fs::path(a.curves).replace_filename(fs::path(a.curves).stem().string() + "_per_class.png");
+    write_class_curves_png(per_class, scores, sym);
+    say("wrote " + a.curves + " and " + per_class.string());
   }
   if (!a.overlays.empty()) write_overlays(a, gt, grouped, models);
 }
@@ -222,7 +226,7 @@ model::Config evaluation_config(const Args& a, const model::LoadedModel& m) {
     file.data.image_width = cfg.data.image_width;
     cfg = file;
   }
-  if (!a.dataset.empty()) cfg.data.root = a.dataset;
+  if (!a.dataset.empty()) model::use_dataset_root(cfg, a.dataset);
   KG_CHECK(!cfg.data.root.empty(),
            "no dataset root: the checkpoint's config has an empty data.root; give --dataset "
            "ROOT or --set data.root=ROOT");
@@ -233,7 +237,7 @@ model::Config evaluation_config(const Args& a, const model::LoadedModel& m) {
 model::LoadedModel network_to_score(const Args& a) {
   if (!a.untrained) return model::load_model(a.checkpoint, a.overrides);
   model::Config cfg = model::load_config(a.config, a.overrides);
-  if (!a.dataset.empty()) cfg.data.root = a.dataset;
+  if (!a.dataset.empty()) model::use_dataset_root(cfg, a.dataset);
   return model::untrained_model(cfg);
 }
 

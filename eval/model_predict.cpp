@@ -69,18 +69,12 @@ LoadedBatch load_batch(const data::YcbVideoDataset& ds, size_t begin, size_t end
   return b;
 }
 
-FrameGt read_frame_gt(const std::filesystem::path& root, const data::FrameId& id) {
-  const data::YcbMeta meta = data::read_ycb_meta(data::frame_paths(root, id).meta);
-  FrameGt g;
-  g.frame = id.short_name();
-  for (size_t k = 0; k < meta.cls_indexes.size(); ++k) {
-    GtObject o;
-    o.class_id = meta.cls_indexes[k];
-    o.pose.R = meta.poses[k].leftCols<3>();
-    o.pose.t = meta.poses[k].col(3);
-    g.objects.push_back(o);
-  }
-  return g;
+FrameGt read_frame_gt(const data::YcbVideoDataset& ds, const data::FrameId& id) {
+  // A BOP frame's annotations come with its masks (the scene files are parsed once, then cached).
+  const data::YcbMeta meta = ds.options().bop
+                                 ? ds.read_raw(id, {0, 0}).meta
+                                 : data::read_ycb_meta(data::frame_paths(ds.options().root, id).meta);
+  return frame_gt_of(meta, id.short_name());
 }
 
 SymmetricSet symmetric_set_of(const model::Config& cfg) {
@@ -201,13 +195,19 @@ PosePrediction to_pose_prediction(const nn::kgpose::DetectedPose& d) {
 ModelSet icp_model_set(const std::filesystem::path& root, int64_t num_classes, int64_t iterations) {
   data::ModelPaths paths;
   paths.root = root;
+  return icp_model_set(paths, num_classes, iterations);
+}
+
+ModelSet icp_model_set(const data::ModelPaths& paths, int64_t num_classes, int64_t iterations) {
+  const std::filesystem::path& root = paths.root;
   std::vector<int> present;
   for (int c = 1; c < static_cast<int>(std::min<int64_t>(num_classes, 22)); ++c)
     if (std::filesystem::exists(paths.points(c))) present.push_back(c);
   KG_CHECK(!present.empty(), "ICP refinement (eval.icp_iterations = ", iterations,
            ") needs the objects' model points: ", "no ",
-           (root / "models" / "<class>" / "points.xyz").string(), " found (a dataset root with models/)");
-  return load_model_set(root, present);
+           (root / "models" / (paths.bop() ? "obj_NNNNNN.ply" : "<class>/points.xyz")).string(),
+           " found (a dataset root with models/)");
+  return load_model_set(paths, present);
 }
 
 IcpOptions icp_options(const model::Config& cfg) {
@@ -258,7 +258,7 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const model::Config& 
   out.gt.reserve(n);
   std::set<int> classes;
   for (const data::FrameId& id : out.ids) {
-    out.gt.push_back(read_frame_gt(ds.options().root, id));
+    out.gt.push_back(read_frame_gt(ds, id));
     for (const GtObject& o : out.gt.back().objects) classes.insert(o.class_id);
   }
   for (int c : classes) {
@@ -275,7 +275,7 @@ SplitPredictions predict_split(nn::kgpose::KGposeNet& net, const model::Config& 
   const IcpOptions icp = icp_options(cfg);
   // Every class with a model the network can report, not only those of the ground truth.
   const ModelSet icp_models =
-      icp.iterations > 0 ? icp_model_set(ds.options().root, cfg.model.n_classes, icp.iterations) : ModelSet();
+      icp.iterations > 0 ? icp_model_set(ds.model_paths(), cfg.model.n_classes, icp.iterations) : ModelSet();
   const auto seed = static_cast<uint64_t>(cfg.train.seed);
   const auto B = static_cast<size_t>(opt.batch_size);
   const auto t_start = std::chrono::steady_clock::now();

@@ -74,10 +74,12 @@ PosePrediction to_pose_prediction(const nn::kgpose::DetectedPose& d);
 /// defaults).
 IcpOptions icp_options(const model::Config& cfg);
 
-/// The model points of every class in [1, num_classes) that has ROOT/models/<class>/points.xyz, for the ICP
-/// refinement (a detected class without one keeps its pose). Throws kg::Error naming the folder
+/// The model points of every class in [1, num_classes) that has ROOT/models/<class>/points.xyz (or, with a
+/// BOP table in `paths`, models/obj_NNNNNN.ply), for the ICP refinement (a detected class without one keeps
+/// its pose). Throws kg::Error naming the folder
 /// when there is none, or a bad points file.
 ModelSet icp_model_set(const std::filesystem::path& root, int64_t num_classes, int64_t iterations);
+ModelSet icp_model_set(const data::ModelPaths& paths, int64_t num_classes, int64_t iterations);
 
 /// The detections as BOP results rows (scene_id = sequence, im_id = frame, t in mm, time = seconds[i]).
 /// Throws kg::Error for a synthetic frame id (BOP rows need data/NNNN frames).

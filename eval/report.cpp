@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <sstream>
 
 #include <opencv2/imgproc.hpp>
@@ -11,6 +12,7 @@
 #include "core/check.h"
 #include "data/atomic_file.h"
 #include "data/image_io.h"
+#include "data/ycb_classes.h"
 #include "eval/shape_symmetry.h"
 
 namespace kg::eval {
@@ -292,7 +294,8 @@ double accuracy_at(const std::vector<double>& sorted_distances, double threshold
          static_cast<double>(sorted_distances.size());
 }
 
-cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set, int width, int height) {
+cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set, int width, int height,
+                      const std::string& title) {
   KG_CHECK(width >= 320 && height >= 240, "render_curves: image must be at least 320x240, got ", width, "x",
            height);
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
@@ -322,8 +325,11 @@ cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set
   cv::putText(img, "distance threshold (cm)", {left + pw / 2 - 95, height - 15}, font, 0.5, black, 1,
               cv::LINE_AA);
   cv::putText(img, "accuracy (%)", {8, top - 12}, font, 0.5, black, 1, cv::LINE_AA);
-  cv::putText(img, "ALL: " + std::to_string(scores.size()) + " instances pooled", {left + pw / 2 - 110, 22},
-              font, 0.55, black, 1, cv::LINE_AA);
+  const std::string heading =
+      title.empty() ? "ALL: " + std::to_string(scores.size()) + " instances pooled" : title;
+  const cv::Size heading_size = cv::getTextSize(heading, font, 0.55, 1, nullptr);
+  cv::putText(img, heading, {std::max(4, (width - heading_size.width) / 2), 22}, font, 0.55, black, 1,
+              cv::LINE_AA);
 
   std::vector<double> adds, addsym;
   for (const InstanceScore& s : scores) {
@@ -360,6 +366,31 @@ cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set
 void write_curves_png(const std::filesystem::path& path, const std::vector<InstanceScore>& scores,
                       SymmetricSet set, int width, int height) {
   data::write_color_png(path, render_curves(scores, set, width, height));
+}
+
+cv::Mat render_class_curves(const std::vector<InstanceScore>& scores, SymmetricSet set, int columns) {
+  KG_CHECK(!scores.empty(), "render_class_curves: no instance scored");
+  std::map<int, std::vector<InstanceScore>> by_class;
+  for (const InstanceScore& s : scores) by_class[s.class_id].push_back(s);
+  std::vector<cv::Mat> panels;
+  for (const auto& [id, list] : by_class) {
+    const std::string name = (is_symmetric(id, set) ? "*" : "") + std::string(data::ycb_class_name(id)) +
+                             ": " + std::to_string(list.size()) +
+                             (list.size() == 1 ? " instance" : " instances");
+    panels.push_back(render_curves(list, set, 400, 300, name));
+  }
+  const int cols = std::max(1, std::min(columns, static_cast<int>(panels.size())));
+  const int rows = (static_cast<int>(panels.size()) + cols - 1) / cols;
+  cv::Mat sheet(rows * 300, cols * 400, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (size_t i = 0; i < panels.size(); ++i)
+    panels[i].copyTo(
+        sheet(cv::Rect(static_cast<int>(i % cols) * 400, static_cast<int>(i / cols) * 300, 400, 300)));
+  return sheet;
+}
+
+void write_class_curves_png(const std::filesystem::path& path, const std::vector<InstanceScore>& scores,
+                            SymmetricSet set) {
+  data::write_color_png(path, render_class_curves(scores, set));
 }
 
 }  // namespace kg::eval

@@ -46,12 +46,19 @@ std::string format_report_csv(const EvalSummary& s);
 void write_csv_report(const std::filesystem::path& path, const EvalSummary& s);
 
 /// The accuracy–threshold plot: % of instances with distance <= threshold against the threshold over 0–10 cm,
-/// the ADD-S and ADD(S) curves of all instances pooled (ALL), axes labelled, AUCs in the legend. Written as a
-/// PNG (OpenCV drawing, atomic). Throws kg::Error naming the file on failure.
+/// the ADD-S and ADD(S) curves of all instances pooled (ALL), axes labelled, AUCs in the legend, `title`
+/// above (empty: "ALL: N instances pooled"). Written as a PNG (OpenCV drawing, atomic). Throws kg::Error
+/// naming the file on failure.
 cv::Mat render_curves(const std::vector<InstanceScore>& scores, SymmetricSet set, int width = 800,
-                      int height = 560);  // CV_8UC3, RGB
+                      int height = 560, const std::string& title = "");  // CV_8UC3, RGB
 void write_curves_png(const std::filesystem::path& path, const std::vector<InstanceScore>& scores,
                       SymmetricSet set, int width = 800, int height = 560);
+
+/// One figure of every class's curves: a render_curves panel per class (its name, '*' when symmetric, and its
+/// instance count as the title), `columns` a row, in class-id order. Throws kg::Error when scores is empty.
+cv::Mat render_class_curves(const std::vector<InstanceScore>& scores, SymmetricSet set, int columns = 4);
+void write_class_curves_png(const std::filesystem::path& path, const std::vector<InstanceScore>& scores,
+                            SymmetricSet set);
 
 /// Percentage of `sorted_distances` (ascending) <= threshold: the curve's y at x = threshold.
 double accuracy_at(const std::vector<double>& sorted_distances, double threshold);

@@ -92,7 +92,7 @@ std::vector<Field> fields(Config& c) {
       {"model.pixel_seg_head", &m.pixel_seg_head,
        "a segmentation head on the RGB branch's full-resolution features, trained on every pixel's label "
        "(train.pixel_seg_weight) beside the point segmentation (not the paper's)"},
-      {"data.kind", &d.kind, "ycb or synthetic"},
+      {"data.kind", &d.kind, "ycb, synthetic or bop (a BOP-format root; splits are its folders)"},
       {"data.root", &d.root, "dataset root"},
       {"data.train_split", &d.train_split, "training split / list name"},
       {"data.val_split", &d.val_split, "validation split / list name"},
@@ -105,6 +105,8 @@ std::vector<Field> fields(Config& c) {
       {"data.augment", &d.augment, "training augmentation"},
       {"data.rgb_normalization", &d.rgb_normalization, "imagenet or none"},
       {"data.symmetric_ids", &d.symmetric_ids, "classes scored with ADD-S"},
+      {"data.bop_obj_ids", &d.bop_obj_ids,
+       "data.kind bop: the obj_id of each class 1, 2, ... in order (0: not in the dataset)"},
       {"data.num_workers", &d.num_workers, "data loader threads"},
       {"data.loader_nice", &d.loader_nice,
        "added to the loader threads' nice value, 0..19: they fill the compute threads' idle time (0: same "
@@ -445,8 +447,19 @@ void validate_config(const Config& c, const std::string& source) {
   need(c.model.up_rgbd_channels.size() == 3, "model.up_rgbd_channels", "expected 3 widths",
        c.model.up_rgbd_channels.size());
   need(c.model.randla_sub_ratio >= 2, "model.randla_sub_ratio", "expected >= 2", c.model.randla_sub_ratio);
-  need(c.data.kind == "ycb" || c.data.kind == "synthetic", "data.kind", "expected ycb or synthetic",
-       "'" + c.data.kind + "'");
+  need(c.data.kind == "ycb" || c.data.kind == "synthetic" || c.data.kind == "bop", "data.kind",
+       "expected ycb, synthetic or bop", "'" + c.data.kind + "'");
+  need(c.data.bop_obj_ids.size() <= 21, "data.bop_obj_ids", "expected at most 21 entries (classes 1..21)",
+       c.data.bop_obj_ids.size());
+  {
+    std::vector<int64_t> ids;
+    for (int64_t id : c.data.bop_obj_ids) {
+      need(id >= 0 && id <= 1000000, "data.bop_obj_ids", "expected obj_ids 0..1000000 (0: no object)", id);
+      need(id == 0 || std::find(ids.begin(), ids.end(), id) == ids.end(), "data.bop_obj_ids",
+           "expected each obj_id once", id);
+      ids.push_back(id);
+    }
+  }
   need(c.data.image_height >= 8 && c.data.image_height <= 8192, "data.image_height", "expected 8..8192",
        c.data.image_height);
   need(c.data.image_width >= 8 && c.data.image_width <= 8192, "data.image_width", "expected 8..8192",

@@ -58,8 +58,10 @@ struct ModelConfig {
 };
 
 struct DataConfig {
-  std::string kind = "ycb";  // "ycb" (YCB-Video layout) or "synthetic" (kgpose_synth output)
-  std::string root;          // dataset root
+  // "ycb" (YCB-Video layout), "synthetic" (kgpose_synth output) or "bop" (a BOP-format root: the splits
+  // are its folders, e.g. train_pbr and test)
+  std::string kind = "ycb";
+  std::string root;  // dataset root
   std::string train_split = "train";
   std::string val_split = "test";
   int64_t image_height = 480;  // network input size after input_scale
@@ -71,6 +73,10 @@ struct DataConfig {
   bool augment = true;
   std::string rgb_normalization = "imagenet";  // "imagenet" or "none" (FFB6D's raw 0-255)
   std::vector<int64_t> symmetric_ids = {13, 16, 19, 20, 21};
+  // data.kind bop: entry k - 1 is the obj_id of class k (0: not in the dataset); BOP's YCB-V numbers its
+  // objects as YCB's classes.
+  std::vector<int64_t> bop_obj_ids = {1,  2,  3,  4,  5,  6,  7,  8,  9,  10, 11,
+                                      12, 13, 14, 15, 16, 17, 18, 19, 20, 21};
   int64_t num_workers = 2;
   int64_t loader_nice =
       10;  // added to the loader threads' nice value (0..19; 0: the compute threads' priority)

@@ -4,6 +4,7 @@
 
 #include "core/autograd/grad_mode.h"
 #include "core/check.h"
+#include "data/bop_dataset.h"
 #include "model/checkpoint.h"
 
 namespace kg::model {
@@ -65,6 +66,9 @@ data::DatasetOptions dataset_options(const Config& cfg, const std::string& split
   data::DatasetOptions o;
   o.root = d.root;
   o.split = split;
+  o.bop = d.kind == "bop";
+  for (size_t k = 0; k < d.bop_obj_ids.size() && k < o.bop_obj_ids.size(); ++k)
+    o.bop_obj_ids[k] = static_cast<int>(d.bop_obj_ids[k]);
   o.input_scale = d.input_scale;
   // The frames on disk are the network size divided by the scale (YCB: 640x480 at scale 0.25 -> 160x120).
   o.image_size = {static_cast<int>(std::lround(static_cast<double>(d.image_width) / d.input_scale)),
@@ -77,14 +81,33 @@ data::DatasetOptions dataset_options(const Config& cfg, const std::string& split
   return o;
 }
 
+void use_dataset_root(Config& cfg, const std::string& root) {
+  cfg.data.root = root;
+  const bool bop = data::is_bop_root(root), was_bop = cfg.data.kind == "bop";
+  if (bop == was_bop) return;
+  auto to_bop = [](std::string& split) {
+    if (split == "train" || split == "trainval")
+      split = "train_pbr";
+    else if (split == "keyframe" || split == "test" || split == "val")
+      split = "test";
+  };
+  auto to_ycb = [](std::string& split) {
+    if (split == "train_pbr" || split == "train_real")
+      split = "train";
+    else if (split == "test")
+      split = "keyframe";
+  };
+  for (std::string* s : {&cfg.data.train_split, &cfg.data.val_split, &cfg.eval.split})
+    bop ? to_bop(*s) : to_ycb(*s);
+  cfg.data.kind = bop ? "bop" : "ycb";
+}
+
 Tensor model_keypoints_tensor(const data::YcbVideoDataset& ds, int64_t num_classes, int64_t num_keypoints) {
   Tensor kps = zeros({num_classes, num_keypoints, 3});
   float* p = kps.data<float>();
   // The dataset's own file locations (ModelPaths defaults keypoint_dir to ROOT/keypoints); classes without a
   // keypoint file (a dataset with a subset of the classes) keep zeros.
-  data::ModelPaths paths;
-  paths.root = ds.options().root;
-  paths.keypoint_dir = ds.options().keypoint_dir;
+  const data::ModelPaths& paths = ds.model_paths();
   for (int64_t c = 1; c < num_classes && c <= 21; ++c) {
     if (!std::filesystem::exists(paths.keypoints(static_cast<int>(c)))) continue;
     const data::Points3 k =

@@ -19,6 +19,13 @@ nn::kgpose::KGposeConfig net_config(const Config& cfg);
 /// randla k, augmentation only when `training` and data.augment).
 data::DatasetOptions dataset_options(const Config& cfg, const std::string& split, bool training);
 
+/// Points cfg at the dataset `root` in that root's own layout: data.kind becomes "bop" for a BOP root
+/// (data::is_bop_root) and "ycb" for another root of a "bop" config; on such a switch the split names follow
+/// (YCB's train -> train_pbr and keyframe / test / val -> test, and back: train_pbr / train_real -> train,
+/// test -> keyframe), so that a model trained on one layout is scored on the other. kgpose_eval --dataset
+/// and the Python module's evaluate use it.
+void use_dataset_root(Config& cfg, const std::string& root);
+
 /// The model keypoints (num_classes, num_keypoints, 3) f32 of every class the dataset has models for (row 0
 /// and classes without a keypoint file are zero). Throws kg::Error naming the file of a malformed keypoint
 /// file.

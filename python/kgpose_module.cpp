@@ -148,7 +148,7 @@ py::object evaluate(const std::string& predictions, const std::string& dataset, 
     const std::vector<kg::eval::BopEstimate> rows =
         kg::eval::read_bop_csv(predictions, kg::eval::read_options(gt, split));
     KG_CHECK(!rows.empty(), "evaluate: ", predictions, " holds no prediction row");
-    const kg::eval::ModelSet models = kg::eval::load_model_set(gt.root, kg::eval::gt_class_ids(gt));
+    const kg::eval::ModelSet models = kg::eval::load_model_set(gt.models, kg::eval::gt_class_ids(gt));
     const kg::eval::GroupedPredictions g = kg::eval::group_predictions(rows, gt);
     text = kg::eval::report_json(kg::eval::evaluate_frames(gt.gt, g.per_frame, models, set)).dump();
   }

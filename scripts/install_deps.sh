@@ -33,7 +33,7 @@ pkgs=(
   libgtest-dev libgmock-dev
   libbenchmark-dev
   libopenmpi-dev openmpi-bin
-  python3 python3-numpy python3-dev pybind11-dev
+  python3 python3-numpy python3-pil python3-dev pybind11-dev
 )
 if [ "$with_torch" = 1 ]; then
   pkgs+=(python3-torch python3-torchvision python3-scipy libjemalloc2 libopenblas0-pthread)

@@ -29,6 +29,16 @@ set_tests_properties(LayeringCheckRejectsViolation PROPERTIES
 if(TARGET kg_fuzz_input)
   add_test(NAME FuzzSmoke COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/fuzz.sh --smoke ${CMAKE_BINARY_DIR})
 endif()
+# kgpose_synth --format bop read by an outside reader (Debian's python3 with json, PIL and numpy) as BOP
+# specifies the layout.
+find_program(KG_SYSTEM_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(KG_SYSTEM_PYTHON AND TARGET kgpose_synth)
+  add_test(NAME BopLayoutOutsideReader
+           COMMAND sh -c "rm -rf \"$1\" && \"$2\" --out \"$1\" --format bop --sequences 4 --frames 2 --width 160 --height 120 --classes 1,2,10,13,16 --objects-per-frame 3 --val-sequences 1 --threads 2 --quiet && \"$3\" \"$4\" \"$1\""
+                   sh ${CMAKE_BINARY_DIR}/bop_outside_reader $<TARGET_FILE:kgpose_synth> ${KG_SYSTEM_PYTHON}
+                   ${CMAKE_CURRENT_SOURCE_DIR}/python/check_bop_layout.py)
+  set_tests_properties(BopLayoutOutsideReader PROPERTIES PASS_REGULAR_EXPRESSION "read as BOP specifies")
+endif()
 # The Python module under the interpreter it was built for: predict on a frame, evaluate a CSV, errors.
 if(KG_PYTHON_MODULE_BUILT)
   add_test(NAME PythonModule COMMAND ${KG_PYTHON_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_kgpose.py

@@ -1,6 +1,6 @@
 // The tiny synthetic dataset of the trainer and model-evaluation tests: 3 sequences x 2 frames at 80x64
 // (configs/tiny.yaml's size), classes 2, 5 and 13 (13 symmetric), 2 objects a frame; the last sequence is the
-// val / keyframe split (2 frames), so train has 4 frames.
+// val / keyframe split (2 frames), so train has 4 frames. In the BOP layout: train_pbr/ and test/.
 #pragma once
 
 #include <cstdint>
@@ -10,9 +10,11 @@
 
 namespace kg::test {
 
-inline void make_tiny_synth_dataset(const std::filesystem::path& out, uint64_t seed) {
+inline void make_tiny_synth_dataset(const std::filesystem::path& out, uint64_t seed,
+                                    data::synth::SynthFormat format = data::synth::SynthFormat::Ycb) {
   data::synth::SynthOptions o;
   o.out = out;
+  o.format = format;
   o.sequences = 3;
   o.frames = 2;
   o.seed = seed;

@@ -59,7 +59,7 @@ std::vector<int64_t> ModelPointTable::classes() const {
 ModelPointTable model_point_table(const data::YcbVideoDataset& ds, int64_t num_classes, int64_t num_points,
                                   uint64_t seed) {
   ModelPointTable table(num_points, seed);
-  const data::ModelPaths paths{ds.options().root, ds.options().keypoint_dir};
+  const data::ModelPaths& paths = ds.model_paths();
   const int64_t last = std::min<int64_t>(num_classes - 1, data::kNumYcbObjects);
   for (int64_t c = 1; c <= last; ++c) {
     if (!std::filesystem::exists(paths.points(static_cast<int>(c)))) continue;

@@ -18,6 +18,7 @@
 #include "core/thread_limit.h"
 #include "data/image_io.h"
 #include "data/object_models.h"
+#include "data/synth/bop_writer.h"
 #include "data/synth/mesh_io.h"
 #include "data/synth/ycb_objects.h"
 #include "data/ycb_classes.h"
@@ -162,9 +163,28 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
   SynthSummary summary;
   std::vector<int> classes;
   const ObjectLibrary lib = build_library(opt, classes);
+  const bool bop = opt.format == SynthFormat::Bop;
   fs::create_directories(opt.out / "models");
   fs::create_directories(opt.out / "keypoints");
-  fs::create_directories(opt.out / "image_sets");
+  if (!bop) fs::create_directories(opt.out / "image_sets");
+
+  SceneOptions so;
+  so.width = opt.width;
+  so.height = opt.height;
+  so.K = default_intrinsics(opt.width, opt.height);
+  so.classes = classes;
+  so.objects_per_frame = opt.objects_per_frame;
+  so.min_distance = opt.min_distance;
+  so.max_distance = opt.max_distance;
+  BopSceneWriter bop_writer(opt.out, lib, so);
+  if (bop) {
+    std::array<bool, 21> user{};
+    if (!opt.mesh_dir.empty()) {
+      const std::array<fs::path, 21> found = find_user_meshes(opt.mesh_dir);
+      for (int c = 1; c <= 21; ++c) user[c - 1] = !found[c - 1].empty();
+    }
+    bop_writer.write_models(classes, user);
+  }
 
   // Models and keypoints, one class per task.
   std::vector<std::string> kp_info(classes.size());
@@ -173,8 +193,10 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
     const std::string name(ycb_class_name(c));
     const TexturedMesh& m = *lib[c - 1];
     Generator g = Generator::derive(opt.seed, {0x901475, static_cast<uint64_t>(c)});
-    write_textured_obj(opt.out / "models" / name, m);  // creates the folder
-    write_xyz_file(opt.out / "models" / name / "points.xyz", sample_surface_points(m, 2620, g));
+    if (!bop) {
+      write_textured_obj(opt.out / "models" / name, m);  // creates the folder
+      write_xyz_file(opt.out / "models" / name / "points.xyz", sample_surface_points(m, 2620, g));
+    }
     const KeypointResult kp = compute_keypoints(m, opt.keypoints);
     write_keypoint_files(opt.out / "keypoints", name, kp);
     kp_info[i] = name + " " + kp.method + " detections=" + std::to_string(kp.detections) +
@@ -186,17 +208,17 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
   write_text_atomically(opt.out / "keypoints" / "keypoints_info.txt", info);
   summary.keypoint_methods = kp_info;
 
-  SceneOptions so;
-  so.width = opt.width;
-  so.height = opt.height;
-  so.K = default_intrinsics(opt.width, opt.height);
-  so.classes = classes;
-  so.objects_per_frame = opt.objects_per_frame;
-  so.min_distance = opt.min_distance;
-  so.max_distance = opt.max_distance;
+  // Splits: the last T sequences are the test / keyframe set, the V before them the validation set.
+  const int T = opt.test_sequences >= 0 ? opt.test_sequences
+                                        : (opt.sequences >= 2 ? std::max(1, opt.sequences / 4) : 0);
+  const int V = opt.val_sequences;
+  auto split_of = [&](int s) {
+    return s >= opt.sequences - T ? "test" : s >= opt.sequences - T - V ? "val" : "train_pbr";
+  };
   std::vector<SceneLayout> layouts(opt.sequences);
   run_parallel(opt.sequences, threads, [&](int s) { layouts[s] = make_layout(lib, so, opt.seed, s); });
-  for (int s = 0; s < opt.sequences; ++s) fs::create_directories(opt.out / "data" / seq_name(s));
+  if (!bop)
+    for (int s = 0; s < opt.sequences; ++s) fs::create_directories(opt.out / "data" / seq_name(s));
 
   const auto t1 = std::chrono::steady_clock::now();
   const int total = opt.sequences * opt.frames;
@@ -205,6 +227,13 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
   run_parallel(total, threads, [&](int i) {
     const int s = i / opt.frames, f = i % opt.frames;
     const SynthFrame fr = render_frame(lib, layouts[s], so, opt.seed, s, f);
+    if (bop) {
+      bop_writer.add_frame(split_of(s), s, f + 1, fr);
+      std::lock_guard<std::mutex> lock(progress_mutex);
+      ++done;
+      if (opt.progress) opt.progress(done, total);
+      return;
+    }
     const FramePaths p = frame_paths(opt.out, FrameId{s, f + 1});
     write_color_png(p.color, fr.color);
     write_depth_png(p.depth, fr.depth);
@@ -220,10 +249,13 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
   });
   const auto t2 = std::chrono::steady_clock::now();
 
-  // Splits: the last T sequences are the test / keyframe set, the V before them the validation set.
-  const int T = opt.test_sequences >= 0 ? opt.test_sequences
-                                        : (opt.sequences >= 2 ? std::max(1, opt.sequences / 4) : 0);
-  const int V = opt.val_sequences;
+  summary.frames = total;
+  summary.seconds_frames = std::chrono::duration<double>(t2 - t1).count();
+  if (bop) {
+    bop_writer.finish("test");
+    summary.seconds_total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return summary;
+  }
   std::vector<FrameId> train, val, test, all;
   for (int s = 0; s < opt.sequences; ++s)
     for (int f = 1; f <= opt.frames; ++f) {
@@ -247,8 +279,6 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
   for (std::string_view n : kYcbClassNames) class_names += std::string(n) + "\n";
   write_text_atomically(opt.out / "image_sets" / "classes.txt", class_names);
 
-  summary.frames = total;
-  summary.seconds_frames = std::chrono::duration<double>(t2 - t1).count();
   summary.seconds_total = std::chrono::duration<double>(t2 - t0).count();
   return summary;
 }

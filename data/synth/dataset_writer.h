@@ -13,10 +13,14 @@
 
 namespace kg::data::synth {
 
+/// The layout written: YCB-Video's original one, or the BOP benchmark's (data/synth/bop_writer.h).
+enum class SynthFormat { Ycb, Bop };
+
 struct SynthOptions {
   std::filesystem::path out;  ///< dataset root (created)
-  int sequences = 8;          ///< data/0000 … data/NNNN
-  int frames = 20;            ///< frames per sequence, ids 000001 …
+  SynthFormat format = SynthFormat::Ycb;
+  int sequences = 8;  ///< data/0000 … data/NNNN
+  int frames = 20;    ///< frames per sequence, ids 000001 …
   uint64_t seed = 0;
   int width = SceneDefaults::width,
       height = SceneDefaults::height;  ///< K1 scaled proportionally from 640×480
@@ -62,7 +66,8 @@ struct SynthSummary {
 /// Generates the dataset: models/<class>/{points.xyz,textured.obj,textured.mtl,texture_map.png},
 /// keypoints/{class}_8_kps.txt, _corners.txt, _center.txt and keypoints_info.txt (method per class),
 /// data/NNNN/NNNNNN-{color,depth,label}.png, -meta.mat, -box.txt,
-/// image_sets/{train,val,trainval,keyframe,classes}.txt, train_data_list.txt and test_data_list.txt. Frames
+/// image_sets/{train,val,trainval,keyframe,classes}.txt, train_data_list.txt and test_data_list.txt; with
+/// SynthFormat::Bop the same scenes and keypoints in the BOP layout instead (bop_writer.h). Frames
 /// are rendered on `threads` threads; every file depends only on the options (not on the thread count), so
 /// equal options give byte-identical files.
 SynthSummary generate_dataset(const SynthOptions& opt);

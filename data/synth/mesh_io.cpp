@@ -105,35 +105,42 @@ void write_textured_obj(const fs::path& dir, const TexturedMesh& mesh) {
   write_color_png(dir / "texture_map.png", img);
 }
 
+void write_bop_ply(const fs::path& ply, const fs::path& texture, const TexturedMesh& mesh) {
+  mesh.validate("write_bop_ply " + ply.string());
+  const bool uv = mesh.uvs.size() == mesh.num_vertices();
+  std::string text = "ply\nformat ascii 1.0\ncomment kgpose synthetic model (millimetres)\n";
+  if (uv) text += "comment TextureFile " + texture.filename().string() + "\n";
+  text += "element vertex " + std::to_string(mesh.num_vertices()) +
+          "\nproperty float x\nproperty float y\nproperty float z\n"
+          "property float nx\nproperty float ny\nproperty float nz\n";
+  if (uv) text += "property float texture_u\nproperty float texture_v\n";
+  text += "element face " + std::to_string(mesh.num_triangles()) +
+          "\nproperty list uchar int vertex_indices\nend_header\n";
+  text.reserve(text.size() + mesh.num_vertices() * 90 + mesh.num_triangles() * 24);
+  char buf[200];
+  for (size_t i = 0; i < mesh.num_vertices(); ++i) {
+    const Eigen::Vector3f p = mesh.positions[i] * 1000.f;
+    const Eigen::Vector3f n = i < mesh.normals.size() ? mesh.normals[i] : Eigen::Vector3f::Zero();
+    int len = std::snprintf(buf, sizeof buf, "%.7g %.7g %.7g %.6g %.6g %.6g", p.x(), p.y(), p.z(), n.x(),
+                            n.y(), n.z());
+    if (uv) len += std::snprintf(buf + len, sizeof buf - len, " %.7g %.7g", mesh.uvs[i].x(), mesh.uvs[i].y());
+    text.append(buf, static_cast<size_t>(len));
+    text += '\n';
+  }
+  for (const auto& f : mesh.triangles) {
+    std::snprintf(buf, sizeof buf, "3 %d %d %d\n", f[0], f[1], f[2]);
+    text += buf;
+  }
+  write_text_atomically(ply, text);
+  if (uv && !mesh.texture.empty()) {
+    cv::Mat img(mesh.texture.height, mesh.texture.width, CV_8UC3,
+                const_cast<uint8_t*>(mesh.texture.rgb.data()));
+    write_color_png(texture, img);
+  }
+}
+
 Points3 sample_surface_points(const TexturedMesh& mesh, int n, Generator& gen) {
-  KG_CHECK(n > 0 && !mesh.triangles.empty(), "sample_surface_points: expected n > 0 and a non-empty mesh");
-  std::vector<double> cdf;
-  cdf.reserve(mesh.triangles.size());
-  double acc = 0;
-  for (const auto& t : mesh.triangles) {
-    acc += 0.5 * (mesh.positions[t[1]] - mesh.positions[t[0]])
-                     .cross(mesh.positions[t[2]] - mesh.positions[t[0]])
-                     .cast<double>()
-                     .norm();
-    cdf.push_back(acc);
-  }
-  KG_CHECK(acc > 0, "sample_surface_points: mesh has zero area");
-  Points3 out(n, 3);
-  for (int i = 0; i < n; ++i) {
-    const double r = gen.uniform() * acc;
-    const size_t k = std::min(cdf.size() - 1,
-                              static_cast<size_t>(std::upper_bound(cdf.begin(), cdf.end(), r) - cdf.begin()));
-    const auto& t = mesh.triangles[k];
-    double a = gen.uniform(), b = gen.uniform();
-    if (a + b > 1) {
-      a = 1 - a;
-      b = 1 - b;
-    }
-    const Eigen::Vector3d p0 = mesh.positions[t[0]].cast<double>(), p1 = mesh.positions[t[1]].cast<double>(),
-                          p2 = mesh.positions[t[2]].cast<double>();
-    out.row(i) = (p0 + a * (p1 - p0) + b * (p2 - p0)).transpose();
-  }
-  return out;
+  return sample_triangle_surface(mesh.positions, mesh.triangles, n, gen);
 }
 
 namespace {

@@ -22,6 +22,11 @@ TexturedMesh load_user_mesh(const std::filesystem::path& path, double scale, uin
 /// texture_map.png) and `dir/texture_map.png`, each atomically; creates dir.
 void write_textured_obj(const std::filesystem::path& dir, const TexturedMesh& mesh);
 
+/// Writes a BOP model: `ply` (ASCII PLY: per vertex x y z in millimetres, nx ny nz, texture_u texture_v; a
+/// "comment TextureFile" naming the texture) and the texture PNG `texture` beside it, each atomically.
+void write_bop_ply(const std::filesystem::path& ply, const std::filesystem::path& texture,
+                   const TexturedMesh& mesh);
+
 /// `n` points on the surface, area-weighted, deterministic for `gen`'s state (YCB's points.xyz has ~2600).
 Points3 sample_surface_points(const TexturedMesh& mesh, int n, Generator& gen);
 

@@ -1,4 +1,5 @@
-// kgpose_synth: generate a synthetic dataset root in the YCB-Video layout (the project's built-in dataset).
+// kgpose_synth: generate a synthetic dataset root in the YCB-Video or BOP layout (the project's built-in
+// dataset).
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -13,10 +14,15 @@
 int main(int argc, char** argv) {
   using kg::data::synth::SynthOptions;
   SynthOptions opt;
-  std::string out, mesh_dir;
+  std::string out, mesh_dir, format = "ycb";
   bool quiet = false;
   CLI::App app{"kgpose_synth: synthetic YCB-Video-format scenes (procedural YCB objects or your meshes)"};
   app.add_option("--out", out, "dataset root to write (created)")->required();
+  app.add_option("--format", format,
+                 "layout: ycb (YCB-Video's original) or bop (the BOP benchmark's: models/obj_*.ply, "
+                 "train_pbr/ val/ test/ scenes with their JSON files)")
+      ->check(CLI::IsMember({"ycb", "bop"}))
+      ->capture_default_str();
   app.add_option("--sequences", opt.sequences, "number of sequences data/0000 ...")->capture_default_str();
   app.add_option("--frames", opt.frames, "frames per sequence")->capture_default_str();
   app.add_option("--seed", opt.seed, "random seed (equal options and seed give byte-identical files)")
@@ -58,6 +64,7 @@ int main(int argc, char** argv) {
   cv::setNumThreads(1);
   opt.out = out;
   opt.mesh_dir = mesh_dir;
+  opt.format = format == "bop" ? kg::data::synth::SynthFormat::Bop : kg::data::synth::SynthFormat::Ycb;
   const int threads = opt.threads > 0 ? opt.threads : kg::num_threads();
   const auto start = std::chrono::steady_clock::now();
   if (!quiet) {

@@ -1,6 +1,8 @@
 // Report formats: JSON shape and values, CSV rows, table labels, curve plot, overlays.
 #include <gtest/gtest.h>
 
+#include <set>
+
 #include <cmath>
 #include <fstream>
 
@@ -260,6 +262,32 @@ TEST(Report, CurvesPngIsWrittenWithBothCurves) {
     }
   EXPECT_GT(blue, 500);
   EXPECT_GT(red, 500);
+}
+
+TEST(Report, ClassCurvesAreOnePanelPerClassInOneFigure) {
+  const std::vector<InstanceScore> scores = sample_scores();
+  std::set<int> classes;
+  for (const InstanceScore& s : scores) classes.insert(s.class_id);
+  ASSERT_EQ(classes.size(), 3u);
+  const cv::Mat img = render_class_curves(scores, SymmetricSet::ycb, 2);
+  EXPECT_EQ(img.cols, 800);  // 2 panels a row, 400 wide
+  EXPECT_EQ(img.rows, 600);  // 2 rows of 300
+  // Each panel draws its own legend and ADD-S curve (blue; where ADD(S) equals it, red covers it, leaving
+  // the legend's stroke): the can's two curves differ, the bowl's and the missed clamp's coincide. The fourth
+  // cell is empty (white).
+  auto blue_in = [&](int col, int row) {
+    const cv::Mat panel = img(cv::Rect(col * 400, row * 300, 400, 300));
+    int n = 0;
+    for (int v = 0; v < panel.rows; ++v)
+      for (int u = 0; u < panel.cols; ++u) n += panel.at<cv::Vec3b>(v, u) == cv::Vec3b(31, 119, 180);
+    return n;
+  };
+  EXPECT_GT(blue_in(0, 0), 300);
+  EXPECT_GT(blue_in(1, 0), 50);
+  EXPECT_GT(blue_in(0, 1), 50);
+  EXPECT_EQ(blue_in(1, 1), 0);
+  EXPECT_NE(kg::test::error_message([] { render_class_curves({}, SymmetricSet::ycb); }).find("no instance"),
+            std::string::npos);
 }
 
 TEST(Report, AccuracyAtIsInclusiveStep) {

@@ -402,6 +402,27 @@ TEST(Trainer, SeveralRanksNeedAProcessGroup) {
   EXPECT_NE(msg.find("needs TrainerOptions::dist"), std::string::npos) << msg;
 }
 
+TEST(Trainer, TrainsAndValidatesOnABopRoot) {
+  TempDir dir("trainer_bop");
+  kg::test::make_tiny_synth_dataset(dir.path / "bop", 3, data::synth::SynthFormat::Bop);
+  const model::Config cfg =
+      tiny_config({"data.kind=bop", "data.root=" + (dir.path / "bop").string(), "data.train_split=train_pbr",
+                   "data.val_split=test", "eval.split=test", "train.max_steps=2"});
+  const TrainResult r = Trainer(cfg, dir.path / "run").run();
+  ASSERT_EQ(r.status, TrainStatus::stopped) << r.message;
+  EXPECT_EQ(r.step, 2);
+  const auto train = read_metrics(dir.path / "run");
+  ASSERT_EQ(train.size(), 2u);
+  for (const auto& rec : train) EXPECT_TRUE(std::isfinite(rec["loss"]["total"].get<double>()));
+  EXPECT_TRUE(fs::exists(dir.path / "run" / "checkpoints" / "step-000000002"));
+  // The same frames in the YCB layout give the same segmentation and keypoint targets: the first step's
+  // segmentation loss (before any update) is equal.
+  const auto ycb = Trainer(tiny_config({"train.max_steps=1"}), dir.path / "run_ycb").run();
+  ASSERT_EQ(ycb.status, TrainStatus::stopped) << ycb.message;
+  EXPECT_EQ(read_metrics(dir.path / "run_ycb").at(0)["loss"]["seg"].get<double>(),
+            train.at(0)["loss"]["seg"].get<double>());
+}
+
 TEST(TrainMain, ConfigErrorsNameTheKeyAndExit2) {
   const std::string cfgfile = std::string(KG_SOURCE_DIR) + "/configs/tiny.yaml";
   auto r = test::run_program("kgpose_train", "--config " + cfgfile + " --set train.lrr=1");
