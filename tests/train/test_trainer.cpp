@@ -402,7 +402,7 @@ TEST(Trainer, SeveralRanksNeedAProcessGroup) {
   EXPECT_NE(msg.find("needs TrainerOptions::dist"), std::string::npos) << msg;
 }
 
-TEST(Trainer, TrainsAndValidatesOnABopRoot) {
+TEST(Trainer, TrainsOnABopRoot) {
   TempDir dir("trainer_bop");
   kg::test::make_tiny_synth_dataset(dir.path / "bop", 3, data::synth::SynthFormat::Bop);
   const model::Config cfg =
