@@ -2,7 +2,6 @@
 #include "data/bop_dataset.h"
 
 #include <algorithm>
-#include <cstdio>
 #include <set>
 
 #include "core/check.h"
@@ -14,12 +13,6 @@ namespace kg::data {
 namespace fs = std::filesystem;
 
 namespace {
-
-std::string six(int id) {
-  char b[16];
-  std::snprintf(b, sizeof b, "%06d", id);
-  return b;
-}
 
 bool is_number(const std::string& s) {
   return !s.empty() && s.size() <= 9 && s.find_first_not_of("0123456789") == std::string::npos;
@@ -53,7 +46,7 @@ BopDataset::BopDataset(fs::path root, std::string split, const std::array<int, 2
   KG_CHECK(!scene_ids_.empty(), "BOP split ", dir, " has no scene folder (expected 000000, 000001, ...)");
 }
 
-fs::path BopDataset::scene_dir(int scene_id) const { return root_ / split_ / six(scene_id); }
+fs::path BopDataset::scene_dir(int scene_id) const { return root_ / split_ / bop_id(scene_id); }
 
 int BopDataset::class_of(int obj_id) const {
   for (int k = 0; k < 21; ++k)
@@ -69,7 +62,7 @@ const BopDataset::Scene& BopDataset::scene(int scene_id) const {
   }
   // Parsed outside the lock: two threads may parse one scene at once; the first to finish is kept.
   const fs::path dir = scene_dir(scene_id);
-  KG_CHECK(fs::is_directory(dir), "BOP split ", root_ / split_, " has no scene ", six(scene_id));
+  KG_CHECK(fs::is_directory(dir), "BOP split ", root_ / split_, " has no scene ", bop_id(scene_id));
   auto s = std::make_shared<Scene>();
   s->gt = read_bop_scene_gt(dir / "scene_gt.json");
   s->camera = read_bop_scene_camera(dir / "scene_camera.json");
@@ -95,52 +88,26 @@ std::vector<FrameId> BopDataset::frames() const {
   return out;
 }
 
-RawFrame BopDataset::read(const FrameId& id, ImageSize expect) const {
+YcbMeta BopDataset::meta_of(const FrameId& id, std::vector<size_t>* gt_index) const {
   const Scene& sc = scene(id.sequence);
-  const fs::path dir = scene_dir(id.sequence);
-  const std::string im = six(id.frame);
-  RawFrame f;
-  f.id = id;
-  f.paths.meta = dir / "scene_gt.json";
+  const fs::path gt_file = scene_dir(id.sequence) / "scene_gt.json";
   const auto gt = sc.gt.find(id.frame);
-  KG_CHECK(gt != sc.gt.end(), f.paths.meta, " has no image ", id.frame);
+  KG_CHECK(gt != sc.gt.end(), gt_file, " has no image ", id.frame);
   const auto cam = sc.camera.find(id.frame);
-  KG_CHECK(cam != sc.camera.end(), dir / "scene_camera.json", " has no image ", id.frame);
-
-  // Colour: rgb/ as PNG or JPEG, or gray/ (replicated to three channels).
-  for (const fs::path& p :
-       {dir / "rgb" / (im + ".png"), dir / "rgb" / (im + ".jpg"), dir / "gray" / (im + ".png")})
-    if (fs::exists(p)) {
-      f.paths.color = p;
-      break;
-    }
-  KG_CHECK(!f.paths.color.empty(), "BOP image ", im, " of ", dir, ": no rgb/", im, ".png, rgb/", im,
-           ".jpg or gray/", im, ".png");
-  f.paths.depth = dir / "depth" / (im + ".png");
-  f.paths.label = dir / "mask_visib";
-  if ((expect.width <= 0 || expect.height <= 0) && f.paths.color.extension() == ".png")
-    check_frame_sizes(f.paths.color, f.paths.depth);
-  f.rgb = read_color_image(f.paths.color, expect, true);
-  const ImageSize sz{f.rgb.cols, f.rgb.rows};
-  f.depth = read_depth_png(f.paths.depth, sz);
-
-  YcbMeta& meta = f.meta;
+  KG_CHECK(cam != sc.camera.end(), scene_dir(id.sequence) / "scene_camera.json", " has no image ", id.frame);
+  YcbMeta meta;
   meta.K = cam->second.K;
   meta.has_intrinsic = true;
   // A depth value times depth_scale is millimetres; YCB's factor_depth divides it into metres.
   meta.factor_depth = 1000.0 / cam->second.depth_scale_mm;
-  f.label = cv::Mat(sz.height, sz.width, CV_8UC1, cv::Scalar(0));
   std::set<int> classes;
   std::vector<Eigen::Vector2d> centres;
   for (size_t i = 0; i < gt->second.size(); ++i) {
     const BopGtInstance& g = gt->second[i];
     const int cls = class_of(g.obj_id);
     if (cls == 0) continue;
-    KG_CHECK(classes.insert(cls).second, f.paths.meta, ": image ", id.frame, " has two instances of obj_id ",
+    KG_CHECK(classes.insert(cls).second, gt_file, ": image ", id.frame, " has two instances of obj_id ",
              g.obj_id, "; kgpose tells the instances of a frame apart by class (one per class)");
-    const cv::Mat mask =
-        read_mask_png(dir / "mask_visib" / (im + "_" + six(static_cast<int>(i)) + ".png"), sz);
-    f.label.setTo(cls, mask > 0);
     meta.cls_indexes.push_back(cls);
     Pose34 P;
     P.leftCols<3>() = g.R;
@@ -148,11 +115,48 @@ RawFrame BopDataset::read(const FrameId& id, ImageSize expect) const {
     meta.poses.push_back(P);
     const Eigen::Vector3d uv = meta.K * g.t;
     centres.push_back(uv.head<2>() / uv.z());
+    if (gt_index) gt_index->push_back(i);
   }
   meta.center.resize(static_cast<Eigen::Index>(centres.size()), 2);
   for (size_t i = 0; i < centres.size(); ++i)
     meta.center.row(static_cast<Eigen::Index>(i)) = centres[i].transpose();
-  check_meta_poses(meta, f.paths.meta);
+  check_meta_poses(meta, gt_file);
+  return meta;
+}
+
+YcbMeta BopDataset::annotations(const FrameId& id) const { return meta_of(id, nullptr); }
+
+fs::path BopDataset::colour_path(const FrameId& id) const {
+  const fs::path dir = scene_dir(id.sequence);
+  const std::string im = bop_id(id.frame);
+  for (const fs::path& p :
+       {dir / "rgb" / (im + ".png"), dir / "rgb" / (im + ".jpg"), dir / "gray" / (im + ".png")})
+    if (fs::exists(p)) return p;
+  KG_FAIL("BOP image ", im, " of ", dir, ": no rgb/", im, ".png, rgb/", im, ".jpg or gray/", im, ".png");
+}
+
+RawFrame BopDataset::read(const FrameId& id, ImageSize expect) const {
+  const fs::path dir = scene_dir(id.sequence);
+  const std::string im = bop_id(id.frame);
+  RawFrame f;
+  f.id = id;
+  f.paths.meta = dir / "scene_gt.json";
+  std::vector<size_t> gt_index;
+  f.meta = meta_of(id, &gt_index);
+  f.paths.color = colour_path(id);
+  f.paths.depth = dir / "depth" / (im + ".png");
+  f.paths.label = dir / "mask_visib";
+  if ((expect.width <= 0 || expect.height <= 0) && f.paths.color.extension() == ".png")
+    check_frame_sizes(f.paths.color, f.paths.depth);
+  f.rgb = read_color_image(f.paths.color, expect, true);
+  const ImageSize sz{f.rgb.cols, f.rgb.rows};
+  f.depth = read_depth_png(f.paths.depth, sz);
+  f.label = cv::Mat(sz.height, sz.width, CV_8UC1, cv::Scalar(0));
+  for (size_t k = 0; k < gt_index.size(); ++k) {
+    const cv::Mat mask =
+        read_mask_png(dir / "mask_visib" / (im + "_" + bop_id(static_cast<int>(gt_index[k])) + ".png"), sz);
+    f.label.setTo(f.meta.cls_indexes[k], mask > 0);
+  }
   return f;
 }
 

@@ -42,6 +42,14 @@ class BopDataset {
   /// (`expect`: {0, 0} = any), or two instances of one class (the pipeline tells instances apart by class).
   RawFrame read(const FrameId& id, ImageSize expect = {0, 0}) const;
 
+  /// The image's annotations alone (read's meta, without reading an image): classes, poses, K, depth factor.
+  /// Throws as read does on a missing entry, two instances of a class or a pose that is not one.
+  YcbMeta annotations(const FrameId& id) const;
+
+  /// The image's colour file: rgb/IIIIII.png, rgb/IIIIII.jpg or gray/IIIIII.png, the first that exists.
+  /// Throws kg::Error naming the three when none does.
+  std::filesystem::path colour_path(const FrameId& id) const;
+
   /// The class of obj_id (0 when the table has no such object).
   int class_of(int obj_id) const;
   const std::filesystem::path& root() const { return root_; }
@@ -53,6 +61,8 @@ class BopDataset {
     std::map<int, BopCamera> camera;
   };
   const Scene& scene(int scene_id) const;
+  /// annotations(id), with the scene_gt.json index of each kept instance in gt_index when given.
+  YcbMeta meta_of(const FrameId& id, std::vector<size_t>* gt_index) const;
 
   std::filesystem::path root_;
   std::string split_;

@@ -1,6 +1,7 @@
 #include "data/bop_format.h"
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -79,6 +80,12 @@ Eigen::Matrix3d rotation(const std::vector<double>& v, const std::filesystem::pa
 }
 
 }  // namespace
+
+std::string bop_id(int id) {
+  char b[16];
+  std::snprintf(b, sizeof b, "%06d", id);
+  return b;
+}
 
 std::map<int, BopModelInfo> read_bop_models_info(const std::filesystem::path& path) {
   const json j = read_json(path);

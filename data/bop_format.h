@@ -68,6 +68,9 @@ struct BopTarget {
 };
 std::vector<BopTarget> read_bop_targets(const std::filesystem::path& path);
 
+/// "000048": a BOP scene, image or object id as its file and folder names write it.
+std::string bop_id(int id);
+
 /// The dataset-wide camera.json: the image size and intrinsics of every image (kgpose_synth writes one
 /// camera).
 struct BopDatasetCamera {

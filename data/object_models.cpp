@@ -14,6 +14,7 @@
 #include "core/check.h"
 #include "core/random.h"
 #include "data/atomic_file.h"
+#include "data/bop_format.h"
 #include "data/ycb_classes.h"
 
 namespace kg::data {
@@ -125,9 +126,7 @@ fs::path ModelPaths::points(int cls) const {
   if (bop()) {
     KG_CHECK(cls >= 1 && cls <= kNumYcbObjects && bop_obj_ids[static_cast<size_t>(cls - 1)] > 0,
              "BOP dataset ", root, ": class ", cls, " has no obj_id in the object table (data.bop_obj_ids)");
-    char name[32];
-    std::snprintf(name, sizeof name, "obj_%06d.ply", bop_obj_ids[static_cast<size_t>(cls - 1)]);
-    return root / "models" / name;
+    return root / "models" / ("obj_" + bop_id(bop_obj_ids[static_cast<size_t>(cls - 1)]) + ".ply");
   }
   return root / "models" / std::string(ycb_class_name(cls)) / "points.xyz";
 }

@@ -74,6 +74,14 @@ RawFrame YcbVideoDataset::read_raw(const FrameId& id, ImageSize expect) const {
   return bop_ ? bop_->read(id, expect) : read_raw_frame(opt_.root, id, expect);
 }
 
+YcbMeta YcbVideoDataset::read_meta(const FrameId& id) const {
+  if (bop_) return bop_->annotations(id);
+  const fs::path path = frame_paths(opt_.root, id).meta;
+  YcbMeta meta = read_ycb_meta(path);
+  check_meta_poses(meta, path);
+  return meta;
+}
+
 Sample YcbVideoDataset::get(size_t i, uint64_t seed, uint64_t epoch) const {
   Generator gen = Generator::derive(seed, {epoch, static_cast<uint64_t>(i)});
   return load(frame(i), gen, opt_.augment);

@@ -109,6 +109,9 @@ class YcbVideoDataset {
 
   /// Reads frame `id` as stored (read_raw_frame, or BopDataset::read for a BOP root). Thread-safe.
   RawFrame read_raw(const FrameId& id, ImageSize expect) const;
+  /// Frame `id`'s annotations without its images (its -meta.mat, or the BOP scene files), poses checked as
+  /// read_raw checks them. Thread-safe.
+  YcbMeta read_meta(const FrameId& id) const;
 
  private:
   DatasetOptions opt_;

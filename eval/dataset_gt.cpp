@@ -2,7 +2,6 @@
 #include "eval/dataset_gt.h"
 
 #include <algorithm>
-#include <cstdio>
 #include <set>
 
 #include "core/check.h"
@@ -50,13 +49,10 @@ DatasetGt load_bop_gt(const fs::path& root, const std::string& split, std::array
   for (size_t i = 0; i < out.frames.size(); ++i) {
     const data::FrameId& id = out.frames[i];
     out.index.emplace(std::make_pair(id.sequence, id.frame), i);
-    // The whole frame is read for its annotations (the masks check the label of each instance too).
-    const data::RawFrame raw = ds.read(id);
-    char name[32];
-    std::snprintf(name, sizeof name, "%06d/%06d", id.sequence, id.frame);
-    out.gt[i] = frame_gt_of(raw.meta, name);
-    out.K[i] = raw.meta.K;
-    out.colour[i] = raw.paths.color;
+    const data::YcbMeta meta = ds.annotations(id);
+    out.gt[i] = frame_gt_of(meta, data::bop_id(id.sequence) + "/" + data::bop_id(id.frame));
+    out.K[i] = meta.K;
+    out.colour[i] = ds.colour_path(id);
     if (progress && ((i + 1) % 256 == 0 || i + 1 == out.frames.size())) progress(i + 1, out.frames.size());
   }
   return out;

@@ -70,11 +70,7 @@ LoadedBatch load_batch(const data::YcbVideoDataset& ds, size_t begin, size_t end
 }
 
 FrameGt read_frame_gt(const data::YcbVideoDataset& ds, const data::FrameId& id) {
-  // A BOP frame's annotations come with its masks (the scene files are parsed once, then cached).
-  const data::YcbMeta meta = ds.options().bop
-                                 ? ds.read_raw(id, {0, 0}).meta
-                                 : data::read_ycb_meta(data::frame_paths(ds.options().root, id).meta);
-  return frame_gt_of(meta, id.short_name());
+  return frame_gt_of(ds.read_meta(id), id.short_name());
 }
 
 SymmetricSet symmetric_set_of(const model::Config& cfg) {

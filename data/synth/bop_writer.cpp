@@ -3,7 +3,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <set>
 #include <tuple>
 
@@ -19,12 +18,6 @@
 namespace kg::data::synth {
 
 namespace fs = std::filesystem;
-
-std::string bop_id(int id) {
-  char b[16];
-  std::snprintf(b, sizeof b, "%06d", id);
-  return b;
-}
 
 namespace {
 

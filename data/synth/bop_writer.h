@@ -57,7 +57,4 @@ class BopSceneWriter {
   std::map<std::pair<std::string, int>, Scene> scenes_;
 };
 
-/// "000048": a BOP scene or image id.
-std::string bop_id(int id);
-
 }  // namespace kg::data::synth

@@ -60,6 +60,19 @@ std::string seq_name(int s) {
   return b;
 }
 
+// One frame in the YCB-Video layout: data/SSSS/FFFFFF-{color,depth,label}.png, -meta.mat, -box.txt.
+void write_ycb_frame(const fs::path& root, const FrameId& id, const SynthFrame& fr) {
+  const FramePaths p = frame_paths(root, id);
+  write_color_png(p.color, fr.color);
+  write_depth_png(p.depth, fr.depth);
+  write_label_png(p.label, fr.label);
+  MetaWriteOptions meta_opt;
+  // A fixed header instead of matio's creation time: equal options give byte-identical files.
+  meta_opt.header = "MATLAB 5.0 MAT-file, Platform: GLNXA64, Created by: kgpose_synth";
+  write_ycb_meta(p.meta, fr.meta, meta_opt);
+  write_box_file(p.box, fr.boxes);
+}
+
 }  // namespace
 
 void validate_options(const SynthOptions& o) {
@@ -229,20 +242,9 @@ SynthSummary generate_dataset(const SynthOptions& opt) {
     const SynthFrame fr = render_frame(lib, layouts[s], so, opt.seed, s, f);
     if (bop) {
       bop_writer.add_frame(split_of(s), s, f + 1, fr);
-      std::lock_guard<std::mutex> lock(progress_mutex);
-      ++done;
-      if (opt.progress) opt.progress(done, total);
-      return;
+    } else {
+      write_ycb_frame(opt.out, FrameId{s, f + 1}, fr);
     }
-    const FramePaths p = frame_paths(opt.out, FrameId{s, f + 1});
-    write_color_png(p.color, fr.color);
-    write_depth_png(p.depth, fr.depth);
-    write_label_png(p.label, fr.label);
-    MetaWriteOptions meta_opt;
-    // A fixed header instead of matio's creation time: equal options give byte-identical files.
-    meta_opt.header = "MATLAB 5.0 MAT-file, Platform: GLNXA64, Created by: kgpose_synth";
-    write_ycb_meta(p.meta, fr.meta, meta_opt);
-    write_box_file(p.box, fr.boxes);
     std::lock_guard<std::mutex> lock(progress_mutex);
     ++done;
     if (opt.progress) opt.progress(done, total);
